@@ -1,0 +1,140 @@
+"""Discretization options: the mesh and the keep-out sample times, with their defaults.
+
+``scenario.discretization`` keys (all optional):
+
+==================== ============================================= ==========================
+key                  meaning                                       default
+==================== ============================================= ==========================
+mesh                 ``auto`` (conflict-resolved multi-interval)     ``auto``
+                     or ``single`` (one global polynomial)
+degree               LG points per segment                         6 (auto), 41 (single)
+segment_duration     fine-segment length in s (auto mesh)          6 / omega (0.84 s lateral)
+keepout              ``dense`` (sample times + compensation) or    ``dense``
+                     ``nodes`` (collocation points only, as in
+                     the paper; the path may cut the sphere)
+samples_per_segment  uniform keep-out samples per segment          2 * degree + 2
+==================== ============================================= ==========================
+
+Defaults were chosen by the convergence study in ``tests/test_accuracy.py``: on every bundled
+encounter the default mesh is within 0.5 % (in fact ~1e-4) of the fine-grid reference.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+import scipy.sparse as sp
+
+from cvxavoid.exceptions import ProblemError
+from cvxavoid.geometry import KeepOut
+from cvxavoid.mesh import Mesh, conflict_mesh, single_interval
+from cvxavoid.model import ChannelModel, characteristic_frequency, slowest_decay_rate
+from cvxavoid.scenario import Scenario
+from cvxavoid.transcription import Transcription
+
+__all__ = ["Discretization", "discretize", "DEFAULT_DEGREE", "SINGLE_DEGREE"]
+
+DEFAULT_DEGREE = 6
+SINGLE_DEGREE = 41
+#: fine segment length in characteristic times 1/omega
+SEGMENT_TIMES = 6.0
+#: the unconstrained optimum decays by this factor over the mesh margin
+MARGIN_DECAY = 1e-5
+#: keep-out samples per window equally spaced in angle (clustered at the window edges)
+ANGLE_SAMPLES = 200
+#: padding of the sampled region around each window, in characteristic times
+PAD_TIMES = 8.0
+
+
+@dataclass(frozen=True)
+class Discretization:
+    """Mesh, keep-out sample times and the region they cover."""
+
+    mesh: Mesh
+    keepout_mode: str
+    sample_t: np.ndarray
+    covered: tuple[tuple[float, float], ...]
+    options: dict
+
+    def sample_rows(self, tr: Transcription) -> sp.csr_matrix:
+        """Rows mapping the scaled variables to the deviation at the sample times."""
+        if self.keepout_mode == "nodes":
+            return tr.node_rows()[1]
+        return tr.state_rows(self.sample_t)
+
+    def with_samples(self, times: np.ndarray) -> Discretization:
+        """A copy with extra sample times (dense mode)."""
+        t = np.unique(np.concatenate([self.sample_t, np.asarray(times, dtype=float)]))
+        return replace(self, sample_t=t)
+
+    def check_covers(self, keepouts: Sequence[KeepOut]) -> None:
+        """Raise ProblemError unless every window lies in the sampled (fine) region."""
+        for ko in keepouts:
+            if not any(a - 1e-9 <= ko.t_in and ko.t_out <= b + 1e-9 for a, b in self.covered):
+                raise ProblemError(
+                    f"intruders[{ko.intruder}]: keep-out window [{ko.t_in:.3f}, {ko.t_out:.3f}] s is "
+                    "outside the region this mesh resolves; build a new Planner for this encounter")
+
+    def describe(self) -> dict:
+        """JSON-friendly summary."""
+        return self.mesh.describe() | {"keepout": self.keepout_mode, "samples": int(len(self.sample_t)),
+                                       "options": self.options}
+
+
+def _merge(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    out: list[list[float]] = []
+    for a, b in sorted(intervals):
+        if out and a <= out[-1][1]:
+            out[-1][1] = max(out[-1][1], b)
+        else:
+            out.append([a, b])
+    return [(a, b) for a, b in out]
+
+
+def discretize(scenario: Scenario, model: ChannelModel, keepouts: Sequence[KeepOut]) -> Discretization:
+    """Resolve the discretization options of ``scenario`` for ``model`` and its keep-outs."""
+    opts = dict(scenario.discretization)
+    T = scenario.horizon
+    tc = 1.0 / characteristic_frequency(model, scenario.weights)
+    mode = opts.get("mesh", "auto")
+    degree = int(opts.get("degree", SINGLE_DEGREE if mode == "single" else DEFAULT_DEGREE))
+    keep = opts.get("keepout", "dense")
+    per_seg = int(opts.get("samples_per_segment", 2 * degree + 2))
+    windows = [(k.t_in, k.t_out) for k in keepouts]
+    if mode == "single":
+        mesh = single_interval(T, degree)
+        seg = None
+    else:
+        seg = float(opts.get("segment_duration", SEGMENT_TIMES * tc))
+        if seg > T:
+            raise ProblemError(f"discretization.segment_duration: {seg:g} s is longer than the horizon")
+        margin = math.log(1.0 / MARGIN_DECAY) / slowest_decay_rate(model, scenario.weights)
+        mesh = conflict_mesh(T, windows, segment_duration=seg, margin=margin, degree=degree)
+    pad = PAD_TIMES * tc
+    covered = tuple(_merge([(max(0.0, a - pad), min(T, b + pad)) for a, b in windows]))
+    resolved = {"mesh": mode, "degree": degree, "keepout": keep, "samples_per_segment": per_seg,
+                "segment_duration": seg}
+    if keep == "nodes":
+        tau_nodes = np.concatenate([a + (np.polynomial.legendre.leggauss(n)[0] + 1) * (b - a) / 2
+                                    for a, b, n in zip(mesh.breaks[:-1], mesh.breaks[1:], mesh.degrees)])
+        return Discretization(mesh, keep, tau_nodes, covered, resolved)
+    parts = []
+    for a, b in covered:
+        for s in range(mesh.n_segments):
+            lo, hi = mesh.breaks[s], mesh.breaks[s + 1]
+            if hi >= a and lo <= b:
+                parts.append(np.linspace(lo, hi, per_seg + 1))
+        parts.append(np.linspace(a, b, max(2, math.ceil((b - a) / (0.5 * tc)) + 1)))
+    for k in keepouts:
+        parts += [k.angle_samples(ANGLE_SAMPLES), np.array([k.t_in, k.t_out])]
+    t = np.unique(np.concatenate(parts)) if parts else np.array([])
+    inside = np.zeros(len(t), dtype=bool)
+    for a, b in covered:
+        inside |= (t >= a) & (t <= b)
+    t = t[inside]
+    if len(t):
+        t = t[np.concatenate(([True], np.diff(t) > 1e-9 * T))]
+    return Discretization(mesh, keep, t, covered, resolved)

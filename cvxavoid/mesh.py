@@ -1,0 +1,150 @@
+"""Meshes for multi-interval LG collocation.
+
+A :class:`Mesh` is a partition ``0 = t_0 < t_1 < ... < t_S = T`` with a number of LG points per
+segment. Two builders:
+
+- :func:`single_interval` -- one global polynomial (the paper's N = 41 set-up, kept for
+  reproduction; it cannot resolve a 0.14 s maneuver in a 60 s horizon).
+- :func:`conflict_mesh` -- the default: short segments of equal length over the keep-out
+  windows extended by a margin in which the unconstrained optimum decays to ~1e-5, then
+  segments growing geometrically towards the ends of the horizon, where the solution is ~0.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from cvxavoid.exceptions import ProblemError
+
+__all__ = ["Mesh", "single_interval", "conflict_mesh"]
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """Segment break times (s) and LG points per segment."""
+
+    breaks: np.ndarray
+    degrees: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        b = np.asarray(self.breaks, dtype=float)
+        if b.ndim != 1 or len(b) != len(self.degrees) + 1:
+            raise ProblemError("mesh: need one more break than segments")
+        if np.any(np.diff(b) <= 0):
+            raise ProblemError("mesh: breaks must be strictly increasing")
+        if any(int(n) != n or n < 2 for n in self.degrees):
+            raise ProblemError("mesh: every segment needs at least 2 LG points")
+        object.__setattr__(self, "breaks", b)
+        object.__setattr__(self, "degrees", tuple(int(n) for n in self.degrees))
+
+    @property
+    def n_segments(self) -> int:
+        """Number of segments."""
+        return len(self.degrees)
+
+    @property
+    def n_points(self) -> int:
+        """Total number of LG collocation points."""
+        return sum(self.degrees)
+
+    def segment_of(self, t: np.ndarray) -> np.ndarray:
+        """Index of the segment containing each time (the last one for t = T)."""
+        idx = np.searchsorted(self.breaks, np.asarray(t, dtype=float), side="right") - 1
+        return np.clip(idx, 0, self.n_segments - 1)
+
+    def describe(self) -> dict:
+        """A JSON-friendly summary."""
+        h = np.diff(self.breaks)
+        return {"segments": self.n_segments, "points": self.n_points,
+                "min_segment_s": float(h.min()), "max_segment_s": float(h.max()),
+                "degrees": sorted(set(self.degrees))}
+
+
+def single_interval(horizon: float, n: int) -> Mesh:
+    """One segment over [0, horizon] with ``n`` LG points."""
+    return Mesh(np.array([0.0, horizon]), (n,))
+
+
+def _graded(length: float, h0: float, growth: float) -> list[float]:
+    """Segment lengths starting at ~h0, growing by ``growth``, summing exactly to ``length``."""
+    if length <= 0:
+        return []
+    out, h, total = [], h0, 0.0
+    while total + h < length:
+        out.append(h)
+        total += h
+        h *= growth
+    rest = length - total
+    if out and rest < 0.5 * out[-1]:
+        out[-1] += rest
+    else:
+        out.append(rest)
+    return out
+
+
+def conflict_mesh(
+    horizon: float,
+    windows: Sequence[tuple[float, float]],
+    *,
+    segment_duration: float,
+    margin: float,
+    degree: int,
+    growth: float = 2.0,
+) -> Mesh:
+    """Fine segments over the (merged) windows +- margin, graded segments elsewhere.
+
+    Parameters
+    ----------
+    horizon : float
+        T (s).
+    windows : sequence of (t_in, t_out)
+        Keep-out windows; empty means no conflict (a coarse graded mesh is returned).
+    segment_duration : float
+        Length of the fine segments (s).
+    margin : float
+        How far beyond each window the fine region extends (s).
+    degree : int
+        LG points per segment.
+    growth : float
+        Ratio of successive segment lengths away from the fine region.
+    """
+    if segment_duration <= 0:
+        raise ProblemError("discretization.segment_duration: must be positive")
+    regions = sorted((max(0.0, a - margin), min(horizon, b + margin)) for a, b in windows)
+    merged: list[list[float]] = []
+    for a, b in regions:
+        if merged and a <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], b)
+        else:
+            merged.append([a, b])
+    breaks = [0.0]
+    if not merged:
+        lengths = _graded(horizon / 2, horizon / 16, growth)
+        for h in lengths[::-1] + lengths:
+            breaks.append(breaks[-1] + h)
+    else:
+        cursor = 0.0
+        for k, (a, b) in enumerate(merged):
+            gap = a - cursor
+            if k == 0:
+                lengths = _graded(gap, segment_duration * growth, growth)[::-1]
+            else:
+                half = _graded(gap / 2, segment_duration * growth, growth)
+                lengths = half + half[::-1]
+            for h in lengths:
+                breaks.append(breaks[-1] + h)
+            m = max(1, math.ceil((b - a) / segment_duration - 1e-9))
+            breaks.extend(np.linspace(a, b, m + 1)[1:].tolist())
+            cursor = b
+        for h in _graded(horizon - cursor, segment_duration * growth, growth):
+            breaks.append(breaks[-1] + h)
+    breaks_arr = np.asarray(breaks)
+    breaks_arr[-1] = horizon
+    keep = np.concatenate(([True], np.diff(breaks_arr) > 1e-9 * horizon))
+    breaks_arr = breaks_arr[keep]
+    breaks_arr[-1] = horizon
+    return Mesh(breaks_arr, (degree,) * (len(breaks_arr) - 1))

@@ -1,0 +1,368 @@
+"""The planning pipeline: scenario -> transcription -> convex problem -> solve -> verify -> result.
+
+:func:`plan` is the whole pipeline in one call. :class:`Planner` splits it at the natural seam:
+the constructor does everything that depends only on the vehicle, the options and the mesh
+(build the LG transcription, canonicalize the DPP QP); :meth:`Planner.solve` does what depends
+on the encounter (keep-out bounds, certified side search, verification), so a new encounter on
+the same mesh re-solves without re-canonicalization.
+
+Stages and where they live:
+
+========================  ====================================================
+parse                     :mod:`cvxavoid.scenario`
+geometry / conflict       :mod:`cvxavoid.geometry`
+mesh and sample times     :mod:`cvxavoid.discretization`, :mod:`cvxavoid.mesh`
+transcription             :mod:`cvxavoid.transcription`, :mod:`cvxavoid.lg`
+scaling                   :mod:`cvxavoid.scaling`
+convex problem            :mod:`cvxavoid.problem`, :mod:`cvxavoid.bounds`
+side search               :mod:`cvxavoid.sides`
+verification              :mod:`cvxavoid.verify`
+result                    :mod:`cvxavoid.result`
+========================  ====================================================
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from cvxavoid.bounds import side_bounds
+from cvxavoid.discretization import Discretization, discretize
+from cvxavoid.exceptions import ProblemError
+from cvxavoid.geometry import SIDE_NAMES, SIDE_SIGN, KeepOut, RelativeTrack, RouteFrame, keepout, \
+    relative_tracks, route_frame
+from cvxavoid.model import CHANNEL_AXIS, ChannelModel, channel_model
+from cvxavoid.problem import FREE, ChannelQP
+from cvxavoid.result import PlanResult
+from cvxavoid.scaling import ChannelScaling, channel_scaling
+from cvxavoid.scenario import SIDES_BY_MANEUVER, Scenario
+from cvxavoid.sides import SideSearch, search_sides
+from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
+from cvxavoid.trajectory import ChannelTrajectory
+from cvxavoid.transcription import Transcription
+from cvxavoid.verify import SEPARATION_RTOL, verify_plan
+
+__all__ = ["plan", "Planner", "Encounter", "analyze"]
+
+#: Output samples of the trajectory in a result.
+OUTPUT_SAMPLES = 1201
+#: Rounds of adding sample times where the continuous-time check finds a dip.
+MAX_REFINEMENTS = 3
+
+
+@dataclass(frozen=True)
+class Encounter:
+    """Geometry of one encounter for a one-channel maneuver.
+
+    Attributes
+    ----------
+    frame : RouteFrame
+    tracks : list of RelativeTrack
+        Every intruder relative to the planned route.
+    keepouts : list of KeepOut
+        Intruders with a non-empty keep-out window for this maneuver, ordered by window start.
+    conflicts : list of bool
+        Per intruder: the planned route loses separation.
+    planned_separation, planned_separation_time : float
+        Closest approach of the planned route over all intruders.
+    """
+
+    frame: RouteFrame
+    tracks: list[RelativeTrack]
+    keepouts: list[KeepOut]
+    conflicts: list[bool]
+    planned_separation: float
+    planned_separation_time: float
+
+
+def analyze(scenario: Scenario, axis: int) -> Encounter:
+    """Route frame, relative tracks, keep-out windows and conflicts of ``scenario``."""
+    frame = route_frame(scenario)
+    tracks = relative_tracks(scenario, frame)
+    r, T = scenario.safety_distance, scenario.horizon
+    kos = [k for i, tr in enumerate(tracks) if (k := keepout(tr, i, axis, r, T)) is not None]
+    kos.sort(key=lambda k: k.t_in)
+    approach = [tr.closest_approach(T) for tr in tracks]
+    conflicts = [d < r for _, d in approach]
+    if approach:
+        i = int(np.argmin([d for _, d in approach]))
+        sep, sep_t = approach[i][1], approach[i][0]
+    else:
+        sep, sep_t = float("inf"), float("nan")
+    return Encounter(frame, tracks, kos, conflicts, sep, sep_t)
+
+
+def _resolve_maneuver(scenario: Scenario, maneuver: str | None, side: str | None) -> Scenario:
+    changes = {}
+    if maneuver is not None:
+        changes["maneuver"] = maneuver
+    if side is not None:
+        changes["side"] = side
+    if not changes:
+        return scenario
+    # re-validate through the loader so overrides get the same clear errors as files
+    data = scenario.to_dict() | changes
+    if "maneuver" in changes and "side" not in changes and not isinstance(scenario.side, str):
+        data["side"] = "auto"
+    return Scenario.from_dict(data, name=scenario.name)
+
+
+def _choices(scenario: Scenario, enc: Encounter, axis: int) -> list[tuple[int, ...]]:
+    """Allowed side signs per keep-out, from the scenario's ``side`` option."""
+    forced: list[str | None]
+    n = len(scenario.intruders)
+    if isinstance(scenario.side, str):
+        forced = [None if scenario.side == "auto" else scenario.side] * n
+    else:
+        forced = list(scenario.side)
+    out = []
+    for ko in enc.keepouts:
+        name = forced[ko.intruder]
+        # a global side applies to the intruders the planned route is in conflict with
+        if name is not None and (enc.conflicts[ko.intruder] or not isinstance(scenario.side, str)):
+            out.append((SIDE_SIGN[name],))
+        else:
+            out.append((1, -1))
+    return out
+
+
+class Planner:
+    """Transcription and QP built once; encounters solved many times.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Fixes the vehicle, limits, weights, maneuver, horizon, safety distance and the mesh
+        (built around this encounter's keep-out windows).
+    solver : {"CLARABEL", "OSQP"}
+        QP solver.
+    maneuver, side : str, optional
+        Override the scenario's maneuver / side.
+    """
+
+    def __init__(self, scenario: Scenario, *, solver: str = "CLARABEL", maneuver: str | None = None,
+                 side: str | None = None) -> None:
+        t0 = time.perf_counter()
+        scenario = _resolve_maneuver(scenario, maneuver, side)             # parse
+        if scenario.maneuver not in ("lateral", "vertical"):
+            raise ProblemError("maneuver: 'free' (all channels at once) needs the SCP planner, "
+                               "which this version does not provide; use 'lateral' or 'vertical'")
+        self.scenario = scenario
+        self.channel = scenario.maneuver
+        self.axis = CHANNEL_AXIS[self.channel]
+        self.model: ChannelModel = channel_model(scenario.vehicle, self.channel, scenario.input_limits)
+        self.scaling: ChannelScaling = channel_scaling(self.model, scenario.weights, scenario.safety_distance)
+        enc = analyze(scenario, self.axis)                                  # geometry
+        self.disc: Discretization = discretize(scenario, self.model, enc.keepouts)  # mesh, samples
+        self.transcription = Transcription(self.model, self.disc.mesh, self.scaling)  # transcribe
+        self.solver = solver.upper()
+        self._build_qp()                                                    # convex problem
+        self.build_time = time.perf_counter() - t0
+
+    def _build_qp(self) -> None:
+        rows = self.disc.sample_rows(self.transcription)
+        self.qp = ChannelQP(self.transcription, rows, self.solver)
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, scenario: Scenario | None = None) -> PlanResult:
+        """Plan ``scenario`` (default: the one the planner was built for) on this mesh.
+
+        The new encounter must share the vehicle, limits, weights, maneuver, horizon and safety
+        distance; its keep-out windows must lie in the mesh's fine region (else ProblemError:
+        build a new Planner).
+        """
+        t_start = time.perf_counter()
+        scenario = self.scenario if scenario is None else scenario
+        self._check_compatible(scenario)
+        enc = analyze(scenario, self.axis)
+        choices = _choices(scenario, enc, self.axis)
+        base = {"build": self.build_time, "compile": self.qp.compile_time}
+        if not any(enc.conflicts):
+            return self._result(scenario, enc, None, None, {}, t_start, base, 0.0, 0)
+        self.disc.check_covers(enc.keepouts)
+        t_search = time.perf_counter()
+        search = self._search(enc, choices)                                 # solve
+        search_time = time.perf_counter() - t_search
+        refinements = 0
+        best = search.best
+        trajs = {}
+        if best is not None:
+            trajs = {self.axis: self.transcription.unpack(best.solution.z)}  # postsolve
+            while self.disc.keepout_mode == "dense" and refinements < MAX_REFINEMENTS:
+                ver = verify_plan(trajs, {self.axis: self.model}, enc.tracks,
+                                  scenario.safety_distance, scenario.horizon)
+                if ver.safe:
+                    break
+                # add sample times at the dips and re-solve the chosen sides
+                self.disc = self.disc.with_samples(_dip_times(trajs, enc, scenario))
+                self._build_qp()
+                refinements += 1
+                sol = self._solve_signs(enc, dict(enumerate(best.signs)))
+                if sol.status != OPTIMAL:
+                    break
+                best = type(best)(best.signs, OPTIMAL, sol.objective, sol, True)
+                trajs = {self.axis: self.transcription.unpack(sol.z)}
+        return self._result(scenario, enc, search, best, trajs, t_start, base, search_time, refinements)
+
+    def _check_compatible(self, scenario: Scenario) -> None:
+        ref = self.scenario
+        for name in ("vehicle", "input_limits", "weights", "horizon", "safety_distance"):
+            if getattr(scenario, name) != getattr(ref, name):
+                raise ProblemError(f"{name}: differs from the scenario this Planner was built for; "
+                                   "build a new Planner")
+        if scenario.maneuver != ref.maneuver:
+            raise ProblemError("maneuver: differs from the Planner's; build a new Planner")
+
+    def _solve_signs(self, enc: Encounter, assignment: dict[int, int]):
+        lo, hi = side_bounds(enc.keepouts, {k: s for k, s in assignment.items() if s},
+                             self.disc.sample_t, FREE * self.scenario.safety_distance,
+                             compensate=self.disc.keepout_mode == "dense")
+        return self.qp.solve(self.scaling.length(lo), self.scaling.length(hi))
+
+    def _search(self, enc: Encounter, choices) -> SideSearch:
+        t = self.disc.sample_t
+        rows = self.disc.sample_rows(self.transcription)
+
+        def clear_of(z: np.ndarray, k: int) -> int:
+            ko = enc.keepouts[k]
+            inside = (t >= ko.t_in) & (t <= ko.t_out)
+            if not inside.any():
+                return 0
+            d = (rows[np.flatnonzero(inside)] @ z) * self.scaling.state_scale[0]
+            c, rho = ko.center(t[inside]), ko.half_width(t[inside])
+            tol = 1e-9 * ko.radius
+            if np.all(d - c >= rho - tol):
+                return 1
+            if np.all(c - d >= rho - tol):
+                return -1
+            return 0
+
+        return search_sides(len(enc.keepouts), choices, lambda a: self._solve_signs(enc, a), clear_of)
+
+    # ------------------------------------------------------------------ result
+    def _result(self, scenario, enc, search, best, trajs, t_start, timings, search_time, refinements):
+        axis = self.axis
+        n_intr = len(scenario.intruders)
+        passing: list[str | None] = [None] * n_intr
+        if best is None:
+            status = OPTIMAL if search is None else (SOLVER_ERROR if search.errors else INFEASIBLE)
+            trajs = {axis: ChannelTrajectory.zero(scenario.horizon, self.model.n_states)}
+            cost = 0.0 if search is None else float("nan")
+        else:
+            status = OPTIMAL
+            cost = self.scaling.unscale_cost(best.objective)
+            for k, sign in enumerate(best.signs):
+                if sign:
+                    passing[enc.keepouts[k].intruder] = SIDE_NAMES[axis][0 if sign > 0 else 1]
+        side = [s if c else None for s, c in zip(passing, enc.conflicts)]
+        t_verify = time.perf_counter()
+        ver = verify_plan(trajs, {axis: self.model}, enc.tracks, scenario.safety_distance, scenario.horizon)
+        timings = dict(timings, search=search_time, verify=time.perf_counter() - t_verify)
+        candidates, certificate = _certificate(search, enc, axis, scenario)
+        if search is not None:
+            timings["solver"] = float(sum(c.solution.solver_time or 0.0 for c in search.candidates
+                                          if c.solution is not None))
+            timings["qp_solves"] = len(search.candidates)
+        timings["refinements"] = refinements
+        t_out = np.linspace(0.0, scenario.horizon, OUTPUT_SAMPLES)
+        dev = np.zeros((OUTPUT_SAMPLES, 3))
+        dev[:, axis] = trajs[axis].deviation_at(t_out)
+        message = ""
+        if status == INFEASIBLE:
+            message = "no side combination is feasible with these input limits and horizon"
+        elif status == SOLVER_ERROR:
+            message = "the QP solver failed on: " + ", ".join(
+                c["status_detail"] for c in candidates if c["status"] == SOLVER_ERROR)
+        elif not ver.ok:
+            message = "verification failed: " + "; ".join(ver.problems)
+        timings["total"] = time.perf_counter() - t_start
+        return PlanResult(
+            status=status, cost=cost, side=side, conflict=any(enc.conflicts),
+            min_separation=ver.min_separation, min_separation_time=ver.min_separation_time,
+            solve_time=search_time, solver=self.solver, t=t_out,
+            position=enc.frame.to_world(t_out, dev), control=trajs[axis].inputs_at(t_out)[:, None],
+            maneuver=self.channel, control_names=[self.model.input_name], conflicts=enc.conflicts,
+            passing_sides=passing, planned_min_separation=enc.planned_separation, verification=ver,
+            certificate=certificate, candidates=candidates, mesh=self.disc.describe(), timings=timings,
+            message=message, scenario=scenario, frame=enc.frame, trajectories=trajs,
+        )
+
+
+def _dip_times(trajs, enc: Encounter, scenario: Scenario) -> np.ndarray:
+    """Times of the continuous-time separation minima that fall below r."""
+    from cvxavoid.verify import deviation_function, separation_profile
+
+    dev = deviation_function(trajs)
+    t = np.linspace(0.0, scenario.horizon, 40_001)
+    out = []
+    r = scenario.safety_distance
+    for track in enc.tracks:
+        sep = separation_profile(dev, [track], t)[0]
+        low = np.flatnonzero(sep < r * (1 - SEPARATION_RTOL / 10))
+        out.append(t[low])
+    return np.concatenate(out) if out else np.array([])
+
+
+def _certificate(search: SideSearch | None, enc: Encounter, axis: int, scenario: Scenario):
+    names = SIDE_NAMES[axis]
+
+    def label(signs):
+        out = [None] * len(scenario.intruders)
+        for k, s in enumerate(signs):
+            if s:
+                out[enc.keepouts[k].intruder] = names[0 if s > 0 else 1]
+        return out
+
+    if search is None:
+        return [], {"method": "none", "certified": True, "qp_solves": 0,
+                    "summary": "planned route is conflict-free: cost 0 is the global minimum"}
+    scale = channel_scaling(channel_model(scenario.vehicle, scenario.maneuver, scenario.input_limits),
+                            scenario.weights, scenario.safety_distance).cost_scale
+    cands = [{"sides": label(c.signs), "status": c.status,
+              "status_detail": c.solution.solver_status if c.solution is not None else c.status,
+              "cost": c.objective * scale if np.isfinite(c.objective) else None, "complete": c.complete}
+             for c in search.candidates]
+    k = len(enc.keepouts)
+    forced = scenario.side != "auto"
+    scope = ("every side combination allowed by the 'side' option" if forced
+             else "both sides of every keep-out window")
+    cert = {
+        "method": "branch_and_bound", "keepouts": k, "combinations": 2**k, "qp_solves": len(cands),
+        "pruned_by_bound": search.pruned_bound, "pruned_infeasible": search.pruned_infeasible,
+        "solver_failures": search.errors, "certified": search.certified and search.best is not None,
+        "scope": scope,
+    }
+    if cert["certified"]:
+        cert["summary"] = (f"global optimum over {scope} ({2**k} combinations, "
+                           f"{len(cands)} QPs solved)")
+    elif search.errors:
+        cert["summary"] = f"not certified: {search.errors} QP solve(s) failed"
+    else:
+        cert["summary"] = f"every one of the {2**k} side combinations is infeasible"
+    return cands, cert
+
+
+def plan(scenario: Scenario, *, solver: str = "CLARABEL", maneuver: str | None = None,
+         side: str | None = None) -> PlanResult:
+    """Plan the own UAV's optimal collision-free trajectory for one encounter.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The encounter (see :func:`cvxavoid.scenario.load_scenario`).
+    solver : {"CLARABEL", "OSQP"}
+        QP solver (default Clarabel).
+    maneuver : {"lateral", "vertical"}, optional
+        Override the scenario's maneuver channel.
+    side : str, optional
+        Force a passing side (``left``/``right`` or ``up``/``down``) for the intruders the
+        planned route conflicts with; default ``auto`` (certified best).
+
+    Returns
+    -------
+    PlanResult
+        Infeasible encounters and solver failures are results with that status, not errors.
+    """
+    return Planner(scenario, solver=solver, maneuver=maneuver, side=side).solve()

@@ -1,0 +1,129 @@
+"""The one-sided channel problem as a parametric (DPP) CVXPY QP.
+
+::
+
+    minimize    1/2 z' P z
+    subject to  A_eq z = b_eq                 (LG collocation, quadrature, boundary states)
+                u_lo <= S_u z <= u_hi         (input saturation at the LG points)
+                lo   <= E z   <= hi           (keep-out bounds at the sample times)
+
+``lo`` and ``hi`` are CVXPY Parameters: every side combination, and every new encounter on the
+same mesh and sample times, re-solves the same canonicalized problem (DPP) with new vectors.
+Rows of ``E`` with no active keep-out get ``-/+ FREE``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+import scipy.sparse as sp
+
+from cvxavoid.exceptions import ProblemError
+from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
+from cvxavoid.transcription import Transcription
+
+__all__ = ["SOLVERS", "FREE", "QPSolution", "ChannelQP", "solver_options"]
+
+#: Solvers this problem is tested with (CVXPY names, lower case accepted).
+SOLVERS = ("CLARABEL", "OSQP")
+#: Bound magnitude (scaled units, i.e. safety distances) meaning "no constraint".
+FREE = 1.0e3
+
+
+def solver_options(solver: str) -> dict:
+    """Tolerances that give 1e-3-relative agreement between solvers on the scaled problem."""
+    if solver == "OSQP":
+        # ADMM converges slowly on these chains; polishing recovers the active set exactly.
+        return {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 200_000, "polish": True}
+    if solver == "CLARABEL":
+        return {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9}
+    return {}
+
+
+@dataclass(frozen=True)
+class QPSolution:
+    """One QP solve: status, scaled objective and solution, timings (s)."""
+
+    status: str
+    objective: float
+    z: np.ndarray | None
+    eq_duals: np.ndarray | None
+    solve_time: float
+    solver_time: float | None
+    solver_status: str
+
+
+class ChannelQP:
+    """Parametric QP for one channel on a fixed mesh and fixed keep-out sample times.
+
+    Parameters
+    ----------
+    transcription : Transcription
+        The channel's LG transcription.
+    sample_rows : scipy.sparse matrix, shape (K, n_vars)
+        Rows mapping ``z`` to the scaled deviation at the K keep-out sample times.
+    solver : {"CLARABEL", "OSQP"}
+        The QP solver.
+    """
+
+    def __init__(self, transcription: Transcription, sample_rows: sp.spmatrix, solver: str = "CLARABEL") -> None:
+        solver = solver.upper()
+        if solver not in cp.installed_solvers():
+            raise ProblemError(f"solver: {solver!r} is not installed; installed: {cp.installed_solvers()}")
+        self.solver = solver
+        self.transcription = tr = transcription
+        t0 = time.perf_counter()
+        self.z = z = cp.Variable(tr.n_vars)
+        K = sample_rows.shape[0]
+        self.lo = cp.Parameter(K, value=-FREE * np.ones(K))
+        self.hi = cp.Parameter(K, value=FREE * np.ones(K))
+        lo_u, hi_u = tr.model.input_bounds
+        S_u = tr.input_selector()
+        self._eq = tr.A_eq @ z == tr.b_eq
+        cons = [self._eq,
+                S_u @ z >= tr.scaling.input(lo_u), S_u @ z <= tr.scaling.input(hi_u)]
+        if K:
+            E = sp.csr_matrix(sample_rows)
+            cons += [E @ z >= self.lo, E @ z <= self.hi]
+        self.P = tr.cost_matrix()
+        self.problem = cp.Problem(cp.Minimize(0.5 * cp.quad_form(z, self.P, assume_PSD=True)), cons)
+        if not self.problem.is_dcp(dpp=True):  # pragma: no cover - structural guarantee
+            raise ProblemError("internal: channel QP is not DPP")
+        self.build_time = time.perf_counter() - t0
+        self.compile_time: float | None = None
+
+    def solve(self, lo: np.ndarray, hi: np.ndarray, **options) -> QPSolution:
+        """Solve with keep-out bounds ``lo <= E z <= hi`` (scaled).
+
+        The first call canonicalizes (timed in ``compile_time``); later calls reuse it.
+        A failed or infeasible solve is returned with its status, never raised.
+        """
+        self.lo.value = np.asarray(lo, dtype=float)
+        self.hi.value = np.asarray(hi, dtype=float)
+        opts = solver_options(self.solver) | options
+        t0 = time.perf_counter()
+        try:
+            self.problem.solve(solver=self.solver, **opts)
+            raw = self.problem.status
+        except cp.error.SolverError as exc:
+            raw = f"solver failed: {exc}"
+        elapsed = time.perf_counter() - t0
+        if self.compile_time is None:
+            self.compile_time = self.problem.compilation_time
+        stats = self.problem.solver_stats
+        solver_time = getattr(stats, "solve_time", None) if stats is not None else None
+        if raw in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and self.z.value is not None:
+            status = OPTIMAL
+        elif raw in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+            status = INFEASIBLE
+        else:
+            status = SOLVER_ERROR
+        if status != OPTIMAL:
+            return QPSolution(status, float("nan"), None, None, elapsed, solver_time, str(raw))
+        z = np.array(self.z.value)
+        duals = None if self._eq.dual_value is None else np.asarray(self._eq.dual_value)
+        objective = float(0.5 * z @ (self.P @ z))
+        return QPSolution(status, objective, z, duals, elapsed, solver_time, str(raw))

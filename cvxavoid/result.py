@@ -1,0 +1,154 @@
+"""The planner's result object."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from cvxavoid.geometry import RouteFrame
+from cvxavoid.scenario import Scenario
+from cvxavoid.status import OPTIMAL
+from cvxavoid.trajectory import ChannelTrajectory
+from cvxavoid.verify import Verification, deviation_function
+
+__all__ = ["PlanResult"]
+
+
+def _clean(x: Any) -> Any:
+    """Recursively turn numpy values into JSON-friendly Python ones (nan/inf -> None)."""
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _clean(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+@dataclass
+class PlanResult:
+    """Outcome of planning one encounter.
+
+    Attributes
+    ----------
+    status : {"optimal", "infeasible", "solver_error"}
+        ``optimal`` also for an encounter without conflict (the planned route, cost 0).
+    cost : float
+        ``J = 1/2 int w_dev |delta|^2 + w_in |u|^2 dt`` of the plan; nan unless optimal.
+    side : list of str or None
+        Per intruder, the side on which the own UAV passes it; None where the planned route
+        was not in conflict with it.
+    conflict : bool
+        Whether the planned route would lose separation with any intruder.
+    min_separation, min_separation_time : float
+        Minimum over continuous time and all intruders of the plan (planned route if not
+        optimal), m and s.
+    solve_time : float
+        Wall time of the side search: every QP solve including CVXPY's work (s).
+    solver : str
+        The QP solver.
+    t, position, control : ndarray
+        Output samples: times (K,), world positions (K, 3), channel inputs (K, m) in N.
+    """
+
+    status: str
+    cost: float
+    side: list[str | None]
+    conflict: bool
+    min_separation: float
+    min_separation_time: float
+    solve_time: float
+    solver: str
+    t: np.ndarray
+    position: np.ndarray
+    control: np.ndarray
+    maneuver: str
+    control_names: list[str]
+    conflicts: list[bool]
+    passing_sides: list[str | None]
+    planned_min_separation: float
+    verification: Verification | None
+    certificate: dict
+    candidates: list[dict]
+    mesh: dict
+    timings: dict
+    message: str = ""
+    scenario: Scenario | None = field(default=None, repr=False)
+    frame: RouteFrame | None = field(default=None, repr=False)
+    trajectories: dict[int, ChannelTrajectory] = field(default_factory=dict, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        """Optimal and independently verified."""
+        return self.status == OPTIMAL and self.verification is not None and self.verification.ok
+
+    def deviation_at(self, t: np.ndarray) -> np.ndarray:
+        """Deviation from the planned route in route axes (along, left, up), (len(t), 3)."""
+        return deviation_function(self.trajectories)(t)
+
+    def position_at(self, t: np.ndarray) -> np.ndarray:
+        """World position of the own UAV at any times (s), (len(t), 3)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return self.frame.to_world(t, self.deviation_at(t))
+
+    def to_dict(self, trajectory: bool = True) -> dict:
+        """JSON-friendly dict with the fields of DESIGN.md ("Results") and diagnostics."""
+        out = {
+            "scenario": self.scenario.name if self.scenario is not None else "",
+            "status": self.status,
+            "cost": self.cost,
+            "side": self.side,
+            "conflict": self.conflict,
+            "min_separation": self.min_separation,
+            "min_separation_time": self.min_separation_time,
+            "solve_time": self.solve_time,
+            "solver": self.solver,
+            "maneuver": self.maneuver,
+            "conflicts": self.conflicts,
+            "passing_sides": self.passing_sides,
+            "planned_min_separation": self.planned_min_separation,
+            "message": self.message,
+            "verification": None if self.verification is None else self.verification.to_dict(),
+            "certificate": self.certificate,
+            "candidates": self.candidates,
+            "mesh": self.mesh,
+            "timings": self.timings,
+            "control_names": self.control_names,
+        }
+        if trajectory:
+            out.update(t=self.t, position=self.position, control=self.control)
+        return _clean(out)
+
+    def summary(self) -> str:
+        """A few human-readable lines."""
+        name = self.scenario.name if self.scenario is not None and self.scenario.name else "scenario"
+        r = self.scenario.safety_distance if self.scenario is not None else float("nan")
+        lines = [f"{name}: {self.status}" + (f" - {self.message}" if self.message else "")]
+        if not self.conflict:
+            lines.append(f"  no conflict: planned route keeps {self.planned_min_separation:.3f} m (r = {r:g} m)")
+        else:
+            lines.append(f"  conflict: planned route comes to {self.planned_min_separation:.3f} m (r = {r:g} m)")
+        if self.status == OPTIMAL:
+            sides = ", ".join("-" if s is None else s for s in self.side) or "-"
+            lines.append(f"  {self.maneuver} maneuver, side(s): {sides}, cost J = {self.cost:.6g}")
+            lines.append(f"  min separation {self.min_separation:.4f} m at t = {self.min_separation_time:.3f} s"
+                         " (continuous time)")
+        cert = self.certificate
+        if cert:
+            lines.append(f"  certificate: {cert.get('summary', '')}")
+        if self.verification is not None:
+            v = self.verification
+            lines.append("  verified: " + ("ok" if v.ok else "FAILED: " + "; ".join(v.problems)))
+        lines.append(f"  solver {self.solver}, solve time {self.solve_time * 1e3:.1f} ms, mesh "
+                     f"{self.mesh.get('segments', '-')} segments / {self.mesh.get('points', '-')} LG points")
+        return "\n".join(lines)

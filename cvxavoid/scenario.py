@@ -1,0 +1,588 @@
+"""Encounter scenarios: typed, immutable descriptions of the own UAV, intruders and options.
+
+The data model (this part is the contract the rest of the package relies on):
+
+- :class:`Vehicle` -- the paper's Table 1 quadrotor.
+- :class:`Track` -- a straight-line track: position and velocity at t = 0 (SI, world frame,
+  z up).
+- :class:`InputLimits` -- channel input bounds ``(lo, hi)`` in newtons: ``lateral`` (U2),
+  ``along_track`` (U3), ``vertical`` (U1 - m g).
+- :class:`Weights` -- cost weights on deviation (per m^2) and input (per N^2).
+- :class:`Scenario` -- everything above plus safety distance, horizon, maneuver, side and
+  discretization options.
+
+Loading and validation (:func:`load_scenario`, :meth:`Scenario.from_dict`) live below the
+data model.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, NoReturn
+
+import numpy as np
+import yaml
+
+from cvxavoid.exceptions import ScenarioError
+
+__all__ = [
+    "MANEUVERS",
+    "SIDES",
+    "SIDES_BY_MANEUVER",
+    "Vehicle",
+    "Track",
+    "InputLimits",
+    "Weights",
+    "Scenario",
+    "DISCRETIZATION_OPTIONS",
+    "load_scenario",
+    "bundled_scenarios",
+    "bundled_path",
+]
+
+MANEUVERS = ("lateral", "vertical", "free")
+SIDES = ("left", "right", "up", "down")
+SIDES_BY_MANEUVER = {"lateral": ("left", "right"), "vertical": ("up", "down"), "free": ()}
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """Quadrotor parameters (paper Table 1; ``I_y = I_x`` by symmetry, ``I_z`` is ours)."""
+
+    mass: float = 1.2
+    gravity: float = 9.8
+    arm_length: float = 0.2
+    inertia: tuple[float, float, float] = (2.353e-3, 2.353e-3, 4.706e-3)
+
+    @property
+    def weight(self) -> float:
+        """m g in newtons."""
+        return self.mass * self.gravity
+
+
+@dataclass(frozen=True)
+class Track:
+    """Straight-line motion: ``p(t) = position + velocity * t``."""
+
+    position: tuple[float, float, float]
+    velocity: tuple[float, float, float]
+
+    @property
+    def p0(self) -> np.ndarray:
+        """Position at t = 0 as an array of shape (3,)."""
+        return np.asarray(self.position, dtype=float)
+
+    @property
+    def v(self) -> np.ndarray:
+        """Velocity as an array of shape (3,)."""
+        return np.asarray(self.velocity, dtype=float)
+
+    def at(self, t: np.ndarray | float) -> np.ndarray:
+        """Positions at times ``t``; shape ``t.shape + (3,)``."""
+        t = np.asarray(t, dtype=float)
+        return self.p0 + t[..., None] * self.v
+
+
+@dataclass(frozen=True)
+class InputLimits:
+    """Channel input bounds ``(lo, hi)`` in newtons."""
+
+    lateral: tuple[float, float]
+    vertical: tuple[float, float]
+    along_track: tuple[float, float]
+
+    @classmethod
+    def default(cls, vehicle: Vehicle) -> InputLimits:
+        """The paper's limits: +-0.1 m g lateral and along-track, [-m g, 0.5 m g] vertical."""
+        w = vehicle.weight
+        return cls(
+            lateral=(-0.1 * w, 0.1 * w), vertical=(-w, 0.5 * w), along_track=(-0.1 * w, 0.1 * w)
+        )
+
+    def for_channel(self, channel: str) -> tuple[float, float]:
+        """Bounds of one channel (``"lateral"``, ``"vertical"`` or ``"along_track"``)."""
+        return getattr(self, channel)
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Cost weights: ``J = 1/2 int w_dev |delta|^2 + w_in |u|^2 dt``."""
+
+    deviation: float = 10.0
+    input: float = 1.0
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete encounter description (SI units, world frame, z up, t from 0)."""
+
+    own: Track
+    intruders: tuple[Track, ...]
+    safety_distance: float
+    horizon: float
+    vehicle: Vehicle = field(default_factory=Vehicle)
+    maneuver: str = "lateral"
+    side: str | tuple[str | None, ...] = "auto"
+    input_limits: InputLimits | None = None
+    weights: Weights = field(default_factory=Weights)
+    discretization: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        if self.input_limits is None:
+            object.__setattr__(self, "input_limits", InputLimits.default(self.vehicle))
+        if not isinstance(self.discretization, MappingProxyType):
+            object.__setattr__(self, "discretization", MappingProxyType(dict(self.discretization)))
+        object.__setattr__(self, "intruders", tuple(self.intruders))
+
+    def replace(self, **changes: Any) -> Scenario:
+        """A copy with some fields changed (``dataclasses.replace``)."""
+        return replace(self, **changes)
+
+    @property
+    def heading(self) -> np.ndarray:
+        """Unit along-track vector: the own horizontal velocity direction (+x if it hovers)."""
+        vh = np.array([self.own.velocity[0], self.own.velocity[1], 0.0])
+        n = math.hypot(vh[0], vh[1])
+        return vh / n if n > 0 else np.array([1.0, 0.0, 0.0])
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, name: str = "") -> Scenario:
+        """Build and validate a scenario from a plain mapping (the scenario file format).
+
+        Parameters
+        ----------
+        data : Mapping
+            Keys as in the scenario file format (see :func:`load_scenario`).
+        name : str, optional
+            Name used when ``data`` has no (or an empty) ``"name"`` key.
+
+        Returns
+        -------
+        Scenario
+
+        Raises
+        ------
+        ScenarioError
+            If any field is missing, unknown, of the wrong type or out of range.
+        """
+        return _scenario_from_dict(data, name)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain, JSON-serializable mapping; ``Scenario.from_dict(s.to_dict()) == s``."""
+        return _scenario_to_dict(self)
+
+
+# --------------------------------------------------------------------------------------------
+# Loading and validation
+# --------------------------------------------------------------------------------------------
+
+#: Allowed ``discretization`` keys and what they accept (all optional).
+DISCRETIZATION_OPTIONS = {
+    "mesh": ("auto", "single"),
+    "degree": "int >= 2",
+    "segment_duration": "number > 0 (s)",
+    "keepout": ("dense", "nodes"),
+    "samples_per_segment": "int >= 1",
+}
+
+_TOP_KEYS = (
+    "name", "description", "vehicle", "own", "intruders", "safety_distance", "horizon",
+    "maneuver", "side", "input_limits", "weights", "discretization",
+)  # fmt: skip
+_TRACK_KEYS = ("position", "velocity")
+_VEHICLE_KEYS = ("mass", "gravity", "arm_length", "inertia")
+_LIMIT_KEYS = ("lateral", "vertical", "along_track")
+_WEIGHT_KEYS = ("deviation", "input")
+_SUFFIXES = (".json", ".yaml", ".yml")
+_ROOT = "<scenario>"
+_FILE = "<file>"
+
+
+def _describe(value: Any) -> str:
+    """Short type-and-value description for error messages."""
+    text = repr(value)
+    text = text if len(text) <= 40 else text[:37] + "..."
+    return f"{type(value).__name__} {text}"
+
+
+class _Reader:
+    """A value plus its dotted field path; every check raises ScenarioError on that path."""
+
+    def __init__(self, value: Any, path: str = "") -> None:
+        self.value = value
+        self.path = path
+
+    def fail(self, reason: str) -> NoReturn:
+        raise ScenarioError(self.path or _ROOT, reason)
+
+    def _sub(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    # -- containers ---------------------------------------------------------------------------
+    def mapping(self, allowed: tuple[str, ...], required: tuple[str, ...] = ()) -> _Reader:
+        """Check for a mapping with only ``allowed`` keys and all ``required`` keys."""
+        if not isinstance(self.value, Mapping):
+            self.fail(f"expected a mapping, got {_describe(self.value)}")
+        for key in self.value:
+            if key not in allowed:
+                raise ScenarioError(
+                    self._sub(str(key)), f"unknown key {key!r}; allowed: {', '.join(allowed)}"
+                )
+        for key in required:
+            if key not in self.value:
+                raise ScenarioError(self._sub(key), "required key is missing")
+        return self
+
+    def get(self, key: str) -> _Reader | None:
+        """Child reader of a (checked) mapping, or None if the key is absent."""
+        return _Reader(self.value[key], self._sub(key)) if key in self.value else None
+
+    def __getitem__(self, key: str) -> _Reader:
+        return _Reader(self.value[key], self._sub(key))
+
+    def items(self) -> list[_Reader]:
+        """Child readers of a list (or tuple)."""
+        if not isinstance(self.value, (list, tuple)):
+            self.fail(f"expected a list, got {_describe(self.value)}")
+        return [_Reader(v, f"{self.path}[{i}]") for i, v in enumerate(self.value)]
+
+    # -- scalars ------------------------------------------------------------------------------
+    def number(self, *, positive: bool = False) -> float:
+        """A finite real number (bool is rejected), optionally > 0."""
+        v = self.value
+        if isinstance(v, bool) or not isinstance(v, numbers.Real):
+            hint = ""
+            if isinstance(v, str):
+                try:
+                    float(v)
+                    hint = " (quoted? note YAML 1.1 reads 1e3 as a string: write 1.0e+3)"
+                except ValueError:
+                    pass
+            self.fail(f"expected a number, got {_describe(v)}{hint}")
+        try:
+            x = float(v)
+        except OverflowError:
+            x = math.inf
+        if not math.isfinite(x):
+            self.fail(f"must be finite, got {v!r}")
+        if positive and x <= 0:
+            self.fail(f"must be > 0, got {v!r}")
+        return x
+
+    def integer(self, minimum: int) -> int:
+        """An integer (bool is rejected) >= ``minimum``."""
+        v = self.value
+        if isinstance(v, bool) or not isinstance(v, numbers.Integral):
+            self.fail(f"expected an integer, got {_describe(v)}")
+        if v < minimum:
+            self.fail(f"must be >= {minimum}, got {v!r}")
+        return int(v)
+
+    def string(self) -> str:
+        if not isinstance(self.value, str):
+            self.fail(f"expected a string, got {_describe(self.value)}")
+        return self.value
+
+    def choice(self, options: tuple[str, ...]) -> str:
+        """One of ``options``."""
+        if not isinstance(self.value, str) or self.value not in options:
+            self.fail(f"must be one of {', '.join(options)}; got {self.value!r}")
+        return self.value
+
+    def vector(self, n: int = 3, *, positive: bool = False) -> tuple[float, ...]:
+        """A list of exactly ``n`` finite numbers."""
+        if isinstance(self.value, np.ndarray):
+            self.value = self.value.tolist()
+        entries = self.items()
+        if len(entries) != n:
+            self.fail(f"expected a list of {n} numbers, got {len(entries)} entries")
+        return tuple(e.number(positive=positive) for e in entries)
+
+
+def _track(r: _Reader) -> Track:
+    r.mapping(_TRACK_KEYS, required=_TRACK_KEYS)
+    return Track(position=r["position"].vector(), velocity=r["velocity"].vector())
+
+
+def _vehicle(r: _Reader | None) -> Vehicle:
+    if r is None:
+        return Vehicle()
+    r.mapping(_VEHICLE_KEYS)
+    kw: dict[str, Any] = {k: r[k].number(positive=True) for k in _VEHICLE_KEYS[:3] if k in r.value}
+    if "inertia" in r.value:
+        kw["inertia"] = r["inertia"].vector(positive=True)
+    return Vehicle(**kw)
+
+
+def _input_limits(r: _Reader | None, vehicle: Vehicle) -> InputLimits:
+    limits = InputLimits.default(vehicle)
+    if r is None:
+        return limits
+    r.mapping(_LIMIT_KEYS)
+    kw = {}
+    for key in _LIMIT_KEYS:
+        c = r.get(key)
+        if c is None:
+            continue
+        lo, hi = c.vector(2)
+        if lo > hi:
+            c.fail(f"lower bound {lo} exceeds upper bound {hi}")
+        if not lo <= 0 <= hi:
+            c.fail(
+                f"[{lo}, {hi}] must contain 0 (the planned route, zero input, must be admissible)"
+            )
+        kw[key] = (lo, hi)
+    return replace(limits, **kw)
+
+
+def _weights(r: _Reader | None) -> Weights:
+    if r is None:
+        return Weights()
+    r.mapping(_WEIGHT_KEYS)
+    return Weights(**{k: r[k].number(positive=True) for k in _WEIGHT_KEYS if k in r.value})
+
+
+def _side(r: _Reader | None, maneuver: str, n_intruders: int) -> str | tuple[str | None, ...]:
+    if r is None:
+        return "auto"
+    allowed = ("auto", *SIDES_BY_MANEUVER[maneuver])
+
+    def one(e: _Reader) -> str:
+        if not isinstance(e.value, str) or e.value not in allowed:
+            e.fail(f"maneuver {maneuver} allows side {' | '.join(allowed)}; got {e.value!r}")
+        return e.value
+
+    if isinstance(r.value, str):
+        return one(r)
+    if not isinstance(r.value, (list, tuple)):
+        r.fail(f"expected 'auto', a side name or a list of them, got {_describe(r.value)}")
+    entries = r.items()
+    if len(entries) != n_intruders:
+        r.fail(f"needs one entry per intruder ({n_intruders}), got {len(entries)}")
+    sides = (None if e.value is None else one(e) for e in entries)
+    return tuple(None if s == "auto" else s for s in sides)
+
+
+def _discretization(r: _Reader | None) -> dict[str, Any]:
+    if r is None:
+        return {}
+    r.mapping(tuple(DISCRETIZATION_OPTIONS))
+    readers = {
+        "mesh": lambda c: c.choice(DISCRETIZATION_OPTIONS["mesh"]),
+        "degree": lambda c: c.integer(2),
+        "segment_duration": lambda c: c.number(positive=True),
+        "keepout": lambda c: c.choice(DISCRETIZATION_OPTIONS["keepout"]),
+        "samples_per_segment": lambda c: c.integer(1),
+    }
+    return {k: readers[k](r[k]) for k in r.value}
+
+
+def _scenario_from_dict(data: Any, name: str = "") -> Scenario:
+    r = _Reader(data).mapping(
+        _TOP_KEYS, required=("own", "intruders", "safety_distance", "horizon")
+    )
+    for key in ("name", "description"):
+        if (c := r.get(key)) is not None:
+            c.string()
+    vehicle = _vehicle(r.get("vehicle"))
+    own = _track(r["own"])
+    intruders = tuple(_track(c) for c in r["intruders"].items())
+    safety_distance = r["safety_distance"].number(positive=True)
+    horizon = r["horizon"].number(positive=True)
+    m = r.get("maneuver")
+    maneuver = "lateral" if m is None else m.choice(MANEUVERS)
+    if maneuver == "lateral" and math.hypot(*own.velocity[:2]) <= 1e-9:
+        r["own"]["velocity"].fail(
+            "zero horizontal speed: the lateral direction is undefined (use maneuver vertical/free)"
+        )
+    for i, intruder in enumerate(intruders):
+        gap = float(np.linalg.norm(own.p0 - intruder.p0))
+        if gap < safety_distance:
+            r["intruders"].items()[i]["position"].fail(
+                f"already inside the safety distance at t = 0 ({gap:.6g} m < {safety_distance:g} m)"
+            )
+    return Scenario(
+        own=own,
+        intruders=intruders,
+        safety_distance=safety_distance,
+        horizon=horizon,
+        vehicle=vehicle,
+        maneuver=maneuver,
+        side=_side(r.get("side"), maneuver, len(intruders)),
+        input_limits=_input_limits(r.get("input_limits"), vehicle),
+        weights=_weights(r.get("weights")),
+        discretization=_discretization(r.get("discretization")),
+        name=data.get("name") or name,
+    )
+
+
+def _floats(values: Any) -> list[float]:
+    return [float(v) for v in values]
+
+
+def _scenario_to_dict(s: Scenario) -> dict[str, Any]:
+    v, lim, w = s.vehicle, s.input_limits, s.weights
+    assert lim is not None  # filled in by Scenario.__post_init__
+
+    def track(t: Track) -> dict[str, list[float]]:
+        return {"position": _floats(t.position), "velocity": _floats(t.velocity)}
+
+    return {
+        "name": s.name,
+        "vehicle": {
+            "mass": float(v.mass),
+            "gravity": float(v.gravity),
+            "arm_length": float(v.arm_length),
+            "inertia": _floats(v.inertia),
+        },
+        "own": track(s.own),
+        "intruders": [track(t) for t in s.intruders],
+        "safety_distance": float(s.safety_distance),
+        "horizon": float(s.horizon),
+        "maneuver": s.maneuver,
+        "side": s.side if isinstance(s.side, str) else list(s.side),
+        "input_limits": {k: _floats(lim.for_channel(k)) for k in _LIMIT_KEYS},
+        "weights": {"deviation": float(w.deviation), "input": float(w.input)},
+        "discretization": dict(s.discretization),
+    }
+
+
+def _bundled_dir() -> Any:
+    return resources.files("cvxavoid").joinpath("scenarios")
+
+
+def _bundled_files() -> dict[str, Any]:
+    d = _bundled_dir()
+    files = [f for f in d.iterdir() if f.is_file()] if d.is_dir() else []
+    found: dict[str, Any] = {}
+    for f in sorted(files, key=lambda f: f.name):
+        stem, dot, ext = f.name.rpartition(".")
+        if dot and f".{ext}" in _SUFFIXES:
+            found.setdefault(stem, f)
+    return found
+
+
+def bundled_scenarios() -> list[str]:
+    """Names of the scenarios shipped with the package.
+
+    Returns
+    -------
+    list of str
+        Sorted names (file stems), e.g. ``["blocked_end", ..., "simulation1", ...]``.
+    """
+    return sorted(_bundled_files())
+
+
+def bundled_path(name: str) -> Path:
+    """Path of a bundled scenario file.
+
+    Parameters
+    ----------
+    name : str
+        Scenario name as listed by :func:`bundled_scenarios`.
+
+    Returns
+    -------
+    pathlib.Path
+
+    Raises
+    ------
+    ScenarioError
+        If there is no bundled scenario of that name.
+    """
+    files = _bundled_files()
+    if name not in files:
+        raise ScenarioError(
+            _FILE, f"no bundled scenario {name!r}; available: {', '.join(sorted(files))}"
+        )
+    return Path(str(files[name]))
+
+
+def _parse(text: str, suffix: str, where: str) -> Any:
+    try:
+        if suffix == ".json":
+            return json.loads(text)
+        return yaml.safe_load(text)
+    except json.JSONDecodeError as e:
+        raise ScenarioError(_FILE, f"{where}: invalid JSON: {e}") from e
+    except yaml.YAMLError as e:
+        raise ScenarioError(_FILE, f"{where}: invalid YAML: {e}") from e
+
+
+def load_scenario(source: str | os.PathLike[str]) -> Scenario:
+    """Load and validate a scenario file or a bundled scenario.
+
+    Parameters
+    ----------
+    source : str or os.PathLike
+        Path to a ``.json``, ``.yaml`` or ``.yml`` file, or the name of a bundled scenario
+        (see :func:`bundled_scenarios`), e.g. ``"simulation1"``.
+
+    Returns
+    -------
+    Scenario
+        Named after the ``name`` key of the file if given, otherwise the file stem.
+
+    Raises
+    ------
+    ScenarioError
+        Field ``"<file>"`` if the file cannot be found, read or parsed; otherwise the dotted
+        path of the invalid field (the reason then names the file).
+
+    Notes
+    -----
+    File format (SI units; only ``own``, ``intruders``, ``safety_distance`` and ``horizon``
+    are required)::
+
+        name: str                    # optional, default: file stem
+        description: str             # optional, ignored
+        vehicle: {mass, gravity, arm_length, inertia: [Ix, Iy, Iz]}   # default: Table 1
+        own: {position: [x, y, z], velocity: [vx, vy, vz]}
+        intruders: [{position: [...], velocity: [...]}, ...]          # may be empty
+        safety_distance: r           # m, > 0
+        horizon: T                   # s, > 0
+        maneuver: lateral | vertical | free                           # default lateral
+        side: auto | left | right | up | down, or one entry per intruder (null = auto)
+        input_limits: {lateral: [lo, hi], vertical: [lo, hi], along_track: [lo, hi]}  # N
+        weights: {deviation: 10, input: 1}
+        discretization: {mesh: auto|single, degree: int >= 2, segment_duration: s > 0,
+                         keepout: dense|nodes, samples_per_segment: int >= 1}
+    """
+    path = Path(source)
+    suffix = path.suffix.lower()
+    if suffix in _SUFFIXES or path.is_file():
+        if suffix not in _SUFFIXES:
+            raise ScenarioError(_FILE, f"{path}: unsupported file type (use .json, .yaml, .yml)")
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError as e:
+            raise ScenarioError(_FILE, f"{path}: no such file") from e
+        except (OSError, UnicodeDecodeError) as e:
+            raise ScenarioError(_FILE, f"{path}: cannot read: {e}") from e
+        where, stem = str(path), path.stem
+    elif isinstance(source, str) and source in _bundled_files():
+        resource = _bundled_files()[source]
+        text, where, stem = resource.read_text(encoding="utf-8"), f"bundled {source}", source
+        suffix = "." + resource.name.rpartition(".")[2]
+    elif path.is_dir():
+        raise ScenarioError(_FILE, f"{path}: is a directory, not a scenario file")
+    else:
+        raise ScenarioError(
+            _FILE,
+            f"{source!s}: no such file or bundled scenario "
+            f"(bundled: {', '.join(bundled_scenarios())})",
+        )
+    data = _parse(text, suffix, where)
+    try:
+        return _scenario_from_dict(data, stem)
+    except ScenarioError as e:
+        raise ScenarioError(e.field, f"{e.reason} (in {where})") from None

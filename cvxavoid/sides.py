@@ -1,0 +1,114 @@
+"""Certified choice of passing sides by branch and bound over side combinations.
+
+Each intruder with a keep-out window can be passed on either side; a full assignment of sides
+gives a convex QP, and the minimum over assignments is the global optimum of the nonconvex
+problem (see :mod:`cvxavoid.geometry`). With k intruders there are 2^k assignments. The search
+assigns intruders in order of their windows and solves the QP with only the assigned keep-outs
+(a relaxation, so its cost is a lower bound for every completion). A node is pruned when
+
+- its relaxation is infeasible (so is every completion), or
+- its lower bound is no better than the incumbent, or
+- its relaxed solution already keeps clear of every unassigned keep-out: then it is optimal
+  for the completion whose sides it takes, and no other completion can be cheaper.
+
+The root relaxation (no keep-out) is the planned route with cost 0 and is not solved.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cvxavoid.problem import QPSolution
+from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
+
+__all__ = ["SideCandidate", "SideSearch", "search_sides"]
+
+#: Relative tolerance under which a lower bound does not beat the incumbent.
+PRUNE_RTOL = 1e-9
+
+
+@dataclass(frozen=True)
+class SideCandidate:
+    """One solved node: the signs per keep-out (0 = not imposed), status and scaled cost."""
+
+    signs: tuple[int, ...]
+    status: str
+    objective: float
+    solution: QPSolution | None
+    complete: bool
+
+
+@dataclass
+class SideSearch:
+    """Outcome of the search."""
+
+    best: SideCandidate | None
+    candidates: list[SideCandidate] = field(default_factory=list)
+    pruned_bound: int = 0
+    pruned_infeasible: int = 0
+    errors: int = 0
+
+    @property
+    def certified(self) -> bool:
+        """True when every node was solved or soundly pruned (no solver failure)."""
+        return self.errors == 0
+
+
+def search_sides(
+    n_keepouts: int,
+    choices: Sequence[Sequence[int]],
+    solve: Callable[[dict[int, int]], QPSolution],
+    clear_of: Callable[[np.ndarray, int], int],
+) -> SideSearch:
+    """Depth-first branch and bound over side signs.
+
+    Parameters
+    ----------
+    n_keepouts : int
+        Number of keep-outs, already in the order to branch on.
+    choices : sequence of sequences of int
+        Allowed signs per keep-out (``(1, -1)``, or one forced sign).
+    solve : callable
+        ``solve(assignment) -> QPSolution`` for a partial assignment ``{index: sign}``.
+    clear_of : callable
+        ``clear_of(z, k)`` returns the sign of the side on which solution ``z`` passes keep-out
+        ``k`` if it keeps clear of it at every sample, else 0.
+    """
+    out = SideSearch(best=None)
+
+    def signs_of(assign: dict[int, int]) -> tuple[int, ...]:
+        return tuple(assign.get(k, 0) for k in range(n_keepouts))
+
+    def visit(assign: dict[int, int], depth: int) -> None:
+        for sign in choices[depth]:
+            node = {**assign, depth: sign}
+            sol = solve(node)
+            if sol.status == SOLVER_ERROR:
+                out.errors += 1
+                out.candidates.append(SideCandidate(signs_of(node), sol.status, np.nan, sol, False))
+                continue
+            if sol.status == INFEASIBLE:
+                out.pruned_infeasible += 1
+                out.candidates.append(SideCandidate(signs_of(node), sol.status, np.nan, sol, False))
+                continue
+            if out.best is not None and sol.objective >= out.best.objective * (1 + PRUNE_RTOL):
+                out.pruned_bound += 1
+                out.candidates.append(SideCandidate(signs_of(node), "pruned", sol.objective, sol, False))
+                continue
+            rest = {k: clear_of(sol.z, k) for k in range(depth + 1, n_keepouts)}
+            if all(rest[k] in choices[k] for k in rest):
+                full = {**node, **rest}
+                cand = SideCandidate(signs_of(full), OPTIMAL, sol.objective, sol, True)
+                out.candidates.append(cand)
+                if out.best is None or cand.objective < out.best.objective:
+                    out.best = cand
+                continue
+            out.candidates.append(SideCandidate(signs_of(node), "branched", sol.objective, sol, False))
+            visit(node, depth + 1)
+
+    if n_keepouts:
+        visit({}, 0)
+    return out

@@ -1,0 +1,226 @@
+"""Multi-interval Gauss pseudospectral transcription of one LTI channel.
+
+For segment ``s = [t_a, t_b]`` with N LG points and scaled length ``h``, the unknowns are the
+states ``X_0..X_N`` at the support points (``tau_0 = -1`` and the LG roots) and the inputs
+``U_1..U_N`` at the LG roots. The equations are
+
+- collocation:  ``D X = h/2 (A X_k + B U_k)`` at the N LG roots  (N x (N + 1) matrix D);
+- quadrature:   ``X_0^(s+1) = X_0^s + h/2 sum_k w_k (A X_k + B U_k)`` (continuity; for the last
+  segment this is the terminal state, which is not a node of the polynomial);
+- the initial state ``X_0^0 = x0`` and the terminal state ``X_f = xf``.
+
+The running cost ``1/2 (d^2 + rho_u u^2)`` is integrated by the Gauss rule of each segment.
+All matrices are in *scaled* units (see :mod:`cvxavoid.scaling`); times passed in are seconds.
+Rows of long segments are divided by ``h/2`` so that every row is O(1).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from cvxavoid.lg import differentiation_matrix, interpolation_matrix, lg_nodes, support_points
+from cvxavoid.mesh import Mesh
+from cvxavoid.model import ChannelModel
+from cvxavoid.scaling import ChannelScaling
+from cvxavoid.trajectory import ChannelTrajectory
+
+__all__ = ["Transcription"]
+
+
+class Transcription:
+    """Sparse LG transcription of ``model`` on ``mesh``.
+
+    Parameters
+    ----------
+    model : ChannelModel
+        The channel (SI).
+    mesh : Mesh
+        Segments in seconds.
+    scaling : ChannelScaling
+        Nondimensionalization; all matrices below act on the scaled variable vector ``z``.
+    x0, xf : ndarray, optional
+        Initial and terminal states (SI); zero (equilibrium on the route) by default.
+
+    Notes
+    -----
+    Layout of ``z``: per segment, the (N + 1) x n state block (node-major) followed by the N
+    inputs.
+    """
+
+    def __init__(self, model: ChannelModel, mesh: Mesh, scaling: ChannelScaling,
+                 x0: np.ndarray | None = None, xf: np.ndarray | None = None) -> None:
+        self.model, self.mesh, self.scaling = model, mesh, scaling
+        self.n = model.n_states
+        self.A, self.B = scaling.model(model)
+        self.h = scaling.time(np.diff(mesh.breaks))
+        n = self.n
+        self.x_offset, self.u_offset = [], []
+        off = 0
+        for N in mesh.degrees:
+            self.x_offset.append(off)
+            off += (N + 1) * n
+            self.u_offset.append(off)
+            off += N
+        self.n_vars = off
+        zero = np.zeros(n)
+        self.x0 = zero if x0 is None else np.asarray(x0, float) / scaling.state_scale
+        self.xf = zero if xf is None else np.asarray(xf, float) / scaling.state_scale
+        self._build_equalities()
+
+    # ------------------------------------------------------------------ equations
+    def _build_equalities(self) -> None:
+        n, A, B = self.n, sp.csr_matrix(self.A), sp.csr_matrix(self.B)
+        rhs = []
+        n_seg = self.mesh.n_segments
+        coo_r, coo_c, coo_v = [], [], []
+
+        def put(mat: sp.spmatrix, r0: int, c0: int) -> None:
+            m = sp.coo_matrix(mat)
+            coo_r.append(m.row + r0)
+            coo_c.append(m.col + c0)
+            coo_v.append(m.data)
+
+        # initial state
+        put(sp.eye(n), 0, self.x_offset[0])
+        rhs.append(self.x0)
+        rows = n
+        self.defect_rows, self.quad_rows = [], []
+        for s, N in enumerate(self.mesh.degrees):
+            D = differentiation_matrix(N)
+            _, w = lg_nodes(N)
+            half = self.h[s] / 2
+            scale = 1.0 / max(1.0, half)
+            E = sp.hstack([sp.csr_matrix((N, 1)), sp.eye(N)])  # picks nodes 1..N
+            xo, uo = self.x_offset[s], self.u_offset[s]
+            # collocation defects
+            put(scale * (sp.kron(sp.csr_matrix(D), sp.eye(n)) - half * sp.kron(E, A)), rows, xo)
+            put(-scale * half * sp.kron(sp.eye(N), B), rows, uo)
+            self.defect_rows.append((rows, scale))
+            rhs.append(np.zeros(N * n))
+            rows += N * n
+            # quadrature: next X_0 (or xf) = X_0 + half * sum_k w_k f_k
+            wq = sp.csr_matrix(w[None, :])
+            put(scale * sp.eye(n), rows, xo)  # + X_0 ...
+            put(scale * half * sp.kron(sp.hstack([sp.csr_matrix((1, 1)), wq]), A), rows, xo)
+            put(scale * half * sp.kron(wq, B), rows, uo)
+            if s + 1 < n_seg:
+                put(-scale * sp.eye(n), rows, self.x_offset[s + 1])
+                rhs.append(np.zeros(n))
+            else:
+                rhs.append(scale * self.xf)
+            self.quad_rows.append((rows, scale))
+            rows += n
+        r = np.concatenate(coo_r)
+        c = np.concatenate(coo_c)
+        v = np.concatenate(coo_v)
+        self.A_eq = sp.csr_matrix((v, (r, c)), shape=(rows, self.n_vars))
+        self.b_eq = np.concatenate(rhs)
+
+    def cost_matrix(self) -> sp.csr_matrix:
+        """Diagonal P with ``J~ = 1/2 z' P z`` (Gauss quadrature of the running cost)."""
+        diag = np.zeros(self.n_vars)
+        for s, N in enumerate(self.mesh.degrees):
+            _, w = lg_nodes(N)
+            half = self.h[s] / 2
+            xo, uo = self.x_offset[s], self.u_offset[s]
+            diag[xo + self.n * np.arange(1, N + 1)] = half * w
+            diag[uo:uo + N] = half * w * self.scaling.input_weight
+        return sp.diags(diag).tocsr()
+
+    def input_selector(self) -> sp.csr_matrix:
+        """Sparse matrix picking every input from ``z``."""
+        idx = np.concatenate([np.arange(uo, uo + N) for uo, N in zip(self.u_offset, self.mesh.degrees)])
+        return sp.csr_matrix((np.ones(len(idx)), (np.arange(len(idx)), idx)), shape=(len(idx), self.n_vars))
+
+    # ------------------------------------------------------------------ interpolation
+    def _tau(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        seg = self.mesh.segment_of(t)
+        a, b = self.mesh.breaks[seg], self.mesh.breaks[seg + 1]
+        return seg, 2.0 * (t - a) / (b - a) - 1.0
+
+    def state_rows(self, t: np.ndarray, state: int = 0) -> sp.csr_matrix:
+        """Sparse rows mapping ``z`` to the (scaled) state polynomial at times ``t`` (s)."""
+        seg, tau = self._tau(t)
+        r, c, v = [np.zeros(0, int)], [np.zeros(0, int)], [np.zeros(0)]
+        for s in np.unique(seg):
+            sel = np.flatnonzero(seg == s)
+            N = self.mesh.degrees[s]
+            L = interpolation_matrix(support_points(N), tau[sel])
+            cols = self.x_offset[s] + self.n * np.arange(N + 1) + state
+            r.append(np.repeat(sel, N + 1))
+            c.append(np.tile(cols, len(sel)))
+            v.append(L.ravel())
+        return sp.csr_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))),
+                             shape=(len(tau), self.n_vars))
+
+    def node_rows(self, state: int = 0) -> tuple[np.ndarray, sp.csr_matrix]:
+        """LG collocation times (s) and rows picking the state there (the paper's node-only set)."""
+        times, idx = [], []
+        for s, N in enumerate(self.mesh.degrees):
+            tau, _ = lg_nodes(N)
+            a, b = self.mesh.breaks[s], self.mesh.breaks[s + 1]
+            times.append(a + (tau + 1) * (b - a) / 2)
+            idx.append(self.x_offset[s] + self.n * np.arange(1, N + 1) + state)
+        idx_a = np.concatenate(idx)
+        rows = sp.csr_matrix((np.ones(len(idx_a)), (np.arange(len(idx_a)), idx_a)),
+                             shape=(len(idx_a), self.n_vars))
+        return np.concatenate(times), rows
+
+    # ------------------------------------------------------------------ postsolve
+    def unpack(self, z: np.ndarray) -> ChannelTrajectory:
+        """Node values in SI units (the inverse of the scaling) from a scaled solution ``z``."""
+        sc, n = self.scaling, self.n
+        sup_t, states, col_t, inputs = [], [], [], []
+        for s, N in enumerate(self.mesh.degrees):
+            a, b = self.mesh.breaks[s], self.mesh.breaks[s + 1]
+            tau = support_points(N)
+            xs = z[self.x_offset[s]:self.x_offset[s] + (N + 1) * n].reshape(N + 1, n)
+            sup_t.append(a + (tau + 1) * (b - a) / 2)
+            states.append(sc.unscale_states(xs))
+            col_t.append(sup_t[-1][1:])
+            inputs.append(sc.unscale_input(z[self.u_offset[s]:self.u_offset[s] + N]))
+        last = self.mesh.n_segments - 1
+        N = self.mesh.degrees[last]
+        _, w = lg_nodes(N)
+        xs = z[self.x_offset[last]:self.x_offset[last] + (N + 1) * n].reshape(N + 1, n)
+        us = z[self.u_offset[last]:self.u_offset[last] + N]
+        f = xs[1:] @ self.A.T + us[:, None] * self.B[:, 0][None, :]
+        xf = xs[0] + self.h[last] / 2 * (w @ f)
+        return ChannelTrajectory(self.mesh.breaks, sup_t, states, col_t, inputs, sc.unscale_states(xf))
+
+    def costates(self, eq_duals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Costate estimates at the LG times from the equality multipliers.
+
+        Uses the Gauss pseudospectral costate mapping (Benson 2006):
+        ``lambda(tau_k) = Lambda_k / w_k + Lambda_F`` with ``Lambda_k`` the multipliers of the
+        collocation defects (in the form ``D X - h/2 f = 0``) and ``Lambda_F`` that of the
+        segment's quadrature equation, both taken per unit of the *unscaled* row.
+
+        Parameters
+        ----------
+        eq_duals : ndarray
+            Multipliers of ``A_eq z = b_eq`` with the convention ``L = J~ + y' (A_eq z - b_eq)``.
+
+        Returns
+        -------
+        t : ndarray, shape (M,)
+            LG times (s), all segments.
+        lam : ndarray, shape (M, n)
+            Costates in SI units (``dJ/dx``).
+        """
+        n = self.n
+        times, lams = [], []
+        for s, N in enumerate(self.mesh.degrees):
+            _, w = lg_nodes(N)
+            r0, scale = self.defect_rows[s]
+            lam_k = eq_duals[r0:r0 + N * n].reshape(N, n) * scale
+            rq, qscale = self.quad_rows[s]
+            lam_f = eq_duals[rq:rq + n] * qscale
+            lam = lam_k / w[:, None] + lam_f[None, :]
+            a, b = self.mesh.breaks[s], self.mesh.breaks[s + 1]
+            tau, _ = lg_nodes(N)
+            times.append(a + (tau + 1) * (b - a) / 2)
+            lams.append(lam)
+        return np.concatenate(times), self.scaling.unscale_costates(np.vstack(lams))

@@ -1,0 +1,189 @@
+"""Independent checks of a planned trajectory (never trust the solver's status).
+
+Everything is recomputed from the SI node values with :mod:`cvxavoid.lg` and the channel
+models, not from the QP's matrices:
+
+- dynamics residual of the LG collocation equations and of the segment quadrature (continuity);
+- boundary conditions (equilibrium on the route at t = 0 and t = T);
+- input limits at the LG points (where the transcription imposes them);
+- minimum separation from every intruder over *continuous* time: the state polynomials are
+  evaluated on a dense grid (>= 20 001 samples) and every local minimum is refined by Brent's
+  method on the exact interpolant.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from cvxavoid.geometry import RelativeTrack
+from cvxavoid.lg import differentiation_matrix, lg_nodes
+from cvxavoid.model import ChannelModel
+from cvxavoid.trajectory import ChannelTrajectory
+
+__all__ = ["Verification", "verify_plan", "separation_profile", "deviation_function",
+           "SEPARATION_RTOL", "RESIDUAL_TOL"]
+
+#: A plan is safe when its continuous-time separation is at least r (1 - SEPARATION_RTOL).
+SEPARATION_RTOL = 1e-4
+#: Relative tolerance on dynamics, continuity and boundary residuals, and on input limits.
+RESIDUAL_TOL = 1e-6
+#: Samples of the dense separation grid.
+DENSE_SAMPLES = 20_001
+
+
+@dataclass(frozen=True)
+class Verification:
+    """Solver-independent verification of one plan.
+
+    Attributes
+    ----------
+    dynamics_residual : float
+        Max collocation defect relative to the state magnitude.
+    continuity_residual : float
+        Max jump between a segment's quadrature end state and the next segment's start.
+    boundary_error : float
+        Max deviation-state error at t = 0 and t = T, relative to the state magnitude.
+    input_violation : float
+        Max excess of an input over its limits at the LG points (N).
+    min_separation, min_separation_time : float
+        Over continuous time and all intruders (m, s); inf / nan without intruders.
+    separations : list of float
+        Per-intruder continuous-time minimum (m).
+    safe : bool
+        ``min_separation >= r (1 - SEPARATION_RTOL)``.
+    ok : bool
+        Safe and all residuals within tolerance.
+    problems : list of str
+        What failed, in words.
+    """
+
+    dynamics_residual: float
+    continuity_residual: float
+    boundary_error: float
+    input_violation: float
+    min_separation: float
+    min_separation_time: float
+    separations: list[float]
+    safe: bool
+    ok: bool
+    problems: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        """JSON-friendly dict."""
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+def _residuals(traj: ChannelTrajectory, model: ChannelModel) -> tuple[float, float, float, float]:
+    scale = np.max(np.abs(np.vstack(traj.states)), axis=0)
+    scale = np.maximum(scale, 1e-12 * max(scale.max(), 1.0))
+    dyn = cont = 0.0
+    lo, hi = model.input_bounds
+    viol = 0.0
+    n_seg = len(traj.states)
+    for s in range(n_seg):
+        X, U = traj.states[s], traj.inputs[s]
+        N = len(U)
+        D = differentiation_matrix(N)
+        _, w = lg_nodes(N)
+        half = (traj.breaks[s + 1] - traj.breaks[s]) / 2
+        f = X[1:] @ model.A.T + U[:, None] * model.B[:, 0][None, :]
+        dyn = max(dyn, float(np.max(np.abs(D @ X - half * f) / scale)))
+        end = X[0] + half * (w @ f)
+        nxt = traj.states[s + 1][0] if s + 1 < n_seg else traj.terminal_state
+        cont = max(cont, float(np.max(np.abs(end - nxt) / scale)))
+        viol = max(viol, float(np.max(np.maximum(lo - U, U - hi), initial=0.0)))
+    bc = float(max(np.max(np.abs(traj.states[0][0]) / scale),
+                   np.max(np.abs(traj.terminal_state) / scale)))
+    return dyn, cont, bc, viol
+
+
+def deviation_function(trajs: Mapping[int, ChannelTrajectory]):
+    """``dev(t) -> (len(t), 3)`` deviation in route axes from per-axis channel trajectories."""
+
+    def dev(t: np.ndarray) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        out = np.zeros((len(t), 3))
+        for axis, traj in trajs.items():
+            out[:, axis] = traj.deviation_at(t)
+        return out
+
+    return dev
+
+
+def separation_profile(dev, tracks: Sequence[RelativeTrack], t: np.ndarray) -> np.ndarray:
+    """Separations (len(tracks), len(t)) of the deviated own UAV from each intruder (m)."""
+    d = dev(t)
+    return np.array([np.linalg.norm(d - tr.at(t), axis=1) for tr in tracks]).reshape(len(tracks), len(t))
+
+
+def _continuous_minimum(dev, track: RelativeTrack, horizon: float, grid: np.ndarray) -> tuple[float, float]:
+    sep = separation_profile(dev, [track], grid)[0]
+    cand = [int(np.argmin(sep))]
+    interior = np.flatnonzero((sep[1:-1] <= sep[:-2]) & (sep[1:-1] <= sep[2:])) + 1
+    # refine the smallest local minima (they are where a dip between samples could hide)
+    cand += interior[np.argsort(sep[interior])[:20]].tolist()
+    best_t, best = float(grid[cand[0]]), float(sep[cand[0]])
+    for j in set(cand):
+        a, b = grid[max(j - 1, 0)], grid[min(j + 1, len(grid) - 1)]
+        if b <= a:
+            continue
+        res = minimize_scalar(lambda x: float(separation_profile(dev, [track], np.array([x]))[0, 0]),
+                              bounds=(a, b), method="bounded", options={"xatol": 1e-9 * horizon})
+        if res.fun < best:
+            best, best_t = float(res.fun), float(res.x)
+    return best, best_t
+
+
+def verify_plan(
+    trajs: Mapping[int, ChannelTrajectory],
+    models: Mapping[int, ChannelModel],
+    tracks: Sequence[RelativeTrack],
+    safety_distance: float,
+    horizon: float,
+) -> Verification:
+    """Verify a plan given per-axis channel trajectories and their models.
+
+    Parameters
+    ----------
+    trajs, models : mapping axis -> ChannelTrajectory / ChannelModel
+        The maneuver channels (axis 0 along-track, 1 lateral, 2 vertical).
+    tracks : sequence of RelativeTrack
+        Every intruder relative to the planned route.
+    safety_distance, horizon : float
+        r (m) and T (s).
+    """
+    dyn = cont = bc = viol = 0.0
+    for axis, traj in trajs.items():
+        d, c, b, v = _residuals(traj, models[axis])
+        dyn, cont, bc, viol = max(dyn, d), max(cont, c), max(bc, b), max(viol, v)
+    dev = deviation_function(trajs)
+    breaks = np.unique(np.concatenate([tr.breaks for tr in trajs.values()] or [np.array([0.0])]))
+    grid = np.unique(np.concatenate([np.linspace(0.0, horizon, DENSE_SAMPLES), breaks]))
+    seps, times = [], []
+    for track in tracks:
+        m, tm = _continuous_minimum(dev, track, horizon, grid)
+        seps.append(m)
+        times.append(tm)
+    if seps:
+        k = int(np.argmin(seps))
+        min_sep, min_t = seps[k], times[k]
+    else:
+        min_sep, min_t = float("inf"), float("nan")
+    safe = min_sep >= safety_distance * (1 - SEPARATION_RTOL)
+    problems = []
+    if not safe:
+        problems.append(f"separation {min_sep:.6g} m at t = {min_t:.4g} s is below r = {safety_distance:g} m")
+    if dyn > RESIDUAL_TOL:
+        problems.append(f"dynamics residual {dyn:.2e} exceeds {RESIDUAL_TOL:g}")
+    if cont > RESIDUAL_TOL:
+        problems.append(f"continuity residual {cont:.2e} exceeds {RESIDUAL_TOL:g}")
+    if bc > RESIDUAL_TOL:
+        problems.append(f"boundary error {bc:.2e} exceeds {RESIDUAL_TOL:g}")
+    bound_scale = max((max(abs(x) for x in models[a].input_bounds) for a in models), default=1.0)
+    if viol > RESIDUAL_TOL * bound_scale:
+        problems.append(f"input limits exceeded by {viol:.2e} N")
+    return Verification(dyn, cont, bc, viol, float(min_sep), float(min_t), seps, safe, not problems, problems)
