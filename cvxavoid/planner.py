@@ -35,6 +35,7 @@ from cvxavoid.geometry import SIDE_NAMES, SIDE_SIGN, KeepOut, RelativeTrack, Rou
     relative_tracks, route_frame
 from cvxavoid.model import CHANNEL_AXIS, ChannelModel, channel_model
 from cvxavoid.problem import FREE, ChannelQP
+from cvxavoid.relaxation import PointRelaxation
 from cvxavoid.result import PlanResult
 from cvxavoid.scaling import ChannelScaling, channel_scaling
 from cvxavoid.scenario import SIDES_BY_MANEUVER, Scenario
@@ -164,6 +165,8 @@ class Planner:
     def _build_qp(self) -> None:
         rows = self.disc.sample_rows(self.transcription)
         self.qp = ChannelQP(self.transcription, rows, self.solver)
+        spacing = 0.5 * self.scaling.time_scale
+        self.relaxation = PointRelaxation(self.transcription, rows, self.disc.sample_t, spacing)
 
     # ------------------------------------------------------------------ solve
     def solve(self, scenario: Scenario | None = None) -> PlanResult:
@@ -215,11 +218,15 @@ class Planner:
         if scenario.maneuver != ref.maneuver:
             raise ProblemError("maneuver: differs from the Planner's; build a new Planner")
 
-    def _solve_signs(self, enc: Encounter, assignment: dict[int, int]):
+    def _bounds(self, enc: Encounter, assignment: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """Scaled keep-out bounds at the sample times for a side assignment."""
         lo, hi = side_bounds(enc.keepouts, {k: s for k, s in assignment.items() if s},
                              self.disc.sample_t, FREE * self.scenario.safety_distance,
                              compensate=self.disc.keepout_mode == "dense")
-        return self.qp.solve(self.scaling.length(lo), self.scaling.length(hi))
+        return self.scaling.length(lo), self.scaling.length(hi)
+
+    def _solve_signs(self, enc: Encounter, assignment: dict[int, int]):
+        return self.qp.solve(*self._bounds(enc, assignment))
 
     def _search(self, enc: Encounter, choices) -> SideSearch:
         t = self.disc.sample_t
@@ -239,7 +246,8 @@ class Planner:
                 return -1
             return 0
 
-        return search_sides(len(enc.keepouts), choices, lambda a: self._solve_signs(enc, a), clear_of)
+        return search_sides(len(enc.keepouts), choices, lambda a: self._solve_signs(enc, a), clear_of,
+                            lambda a: self.relaxation.bound(*self._bounds(enc, a)))
 
     # ------------------------------------------------------------------ result
     def _result(self, scenario, enc, search, best, trajs, t_start, timings, search_time, refinements):
@@ -264,7 +272,7 @@ class Planner:
         if search is not None:
             timings["solver"] = float(sum(c.solution.solver_time or 0.0 for c in search.candidates
                                           if c.solution is not None))
-            timings["qp_solves"] = len(search.candidates)
+            timings["qp_solves"] = sum(c.solution is not None for c in search.candidates)
         timings["refinements"] = refinements
         t_out = np.linspace(0.0, scenario.horizon, OUTPUT_SAMPLES)
         dev = np.zeros((OUTPUT_SAMPLES, 3))
@@ -322,21 +330,23 @@ def _certificate(search: SideSearch | None, enc: Encounter, axis: int, scenario:
                             scenario.weights, scenario.safety_distance).cost_scale
     cands = [{"sides": label(c.signs), "status": c.status,
               "status_detail": c.solution.solver_status if c.solution is not None else c.status,
-              "cost": c.objective * scale if np.isfinite(c.objective) else None, "complete": c.complete}
+              "cost": c.objective * scale if np.isfinite(c.objective) else None, "complete": c.complete,
+              "lower_bound": c.lower_bound * scale}
              for c in search.candidates]
     k = len(enc.keepouts)
     forced = scenario.side != "auto"
     scope = ("every side combination allowed by the 'side' option" if forced
              else "both sides of every keep-out window")
+    solved = sum(c.solution is not None for c in search.candidates)
     cert = {
-        "method": "branch_and_bound", "keepouts": k, "combinations": 2**k, "qp_solves": len(cands),
+        "method": "branch_and_bound", "keepouts": k, "combinations": 2**k, "qp_solves": solved,
         "pruned_by_bound": search.pruned_bound, "pruned_infeasible": search.pruned_infeasible,
         "solver_failures": search.errors, "certified": search.certified and search.best is not None,
         "scope": scope,
     }
     if cert["certified"]:
-        cert["summary"] = (f"global optimum over {scope} ({2**k} combinations, "
-                           f"{len(cands)} QPs solved)")
+        cert["summary"] = (f"global optimum over {scope} ({2**k} combinations, {solved} QP(s) "
+                           f"solved, {search.pruned_bound} pruned by bound)")
     elif search.errors:
         cert["summary"] = f"not certified: {search.errors} QP solve(s) failed"
     else:

@@ -37,7 +37,7 @@ def solver_options(solver: str) -> dict:
     """Tolerances that give 1e-3-relative agreement between solvers on the scaled problem."""
     if solver == "OSQP":
         # ADMM converges slowly on these chains; polishing recovers the active set exactly.
-        return {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 200_000, "polish": True}
+        return {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 200_000, "polishing": True}
     if solver == "CLARABEL":
         return {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9}
     return {}

@@ -11,7 +11,10 @@ assigns intruders in order of their windows and solves the QP with only the assi
 - its relaxed solution already keeps clear of every unassigned keep-out: then it is optimal
   for the completion whose sides it takes, and no other completion can be cheaper.
 
-The root relaxation (no keep-out) is the planned route with cost 0 and is not solved.
+Before a node's QP is solved, a cheap lower bound (:mod:`cvxavoid.relaxation`) is compared
+with the incumbent, and sibling nodes are visited best-bound first, so that in a typical
+encounter only the winning side's QP is solved. The root relaxation (no keep-out) is the
+planned route with cost 0 and is not solved.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ class SideCandidate:
     objective: float
     solution: QPSolution | None
     complete: bool
+    lower_bound: float = 0.0
 
 
 @dataclass
@@ -62,6 +66,7 @@ def search_sides(
     choices: Sequence[Sequence[int]],
     solve: Callable[[dict[int, int]], QPSolution],
     clear_of: Callable[[np.ndarray, int], int],
+    lower_bound: Callable[[dict[int, int]], float] | None = None,
 ) -> SideSearch:
     """Depth-first branch and bound over side signs.
 
@@ -76,6 +81,8 @@ def search_sides(
     clear_of : callable
         ``clear_of(z, k)`` returns the sign of the side on which solution ``z`` passes keep-out
         ``k`` if it keeps clear of it at every sample, else 0.
+    lower_bound : callable, optional
+        ``lower_bound(assignment)``: a number that the assignment's QP optimum cannot be below.
     """
     out = SideSearch(best=None)
 
@@ -83,30 +90,37 @@ def search_sides(
         return tuple(assign.get(k, 0) for k in range(n_keepouts))
 
     def visit(assign: dict[int, int], depth: int) -> None:
+        kids = []
         for sign in choices[depth]:
             node = {**assign, depth: sign}
-            sol = solve(node)
-            if sol.status == SOLVER_ERROR:
-                out.errors += 1
-                out.candidates.append(SideCandidate(signs_of(node), sol.status, np.nan, sol, False))
+            kids.append((lower_bound(node) if lower_bound else 0.0, sign, node))
+        kids.sort(key=lambda kid: kid[0])
+        for lb, _, node in kids:
+            signs = signs_of(node)
+            if out.best is not None and lb >= out.best.objective * (1 + PRUNE_RTOL):
+                out.pruned_bound += 1
+                out.candidates.append(SideCandidate(signs, "pruned", np.nan, None, False, lb))
                 continue
-            if sol.status == INFEASIBLE:
-                out.pruned_infeasible += 1
-                out.candidates.append(SideCandidate(signs_of(node), sol.status, np.nan, sol, False))
+            sol = solve(node)
+            if sol.status in (SOLVER_ERROR, INFEASIBLE):
+                if sol.status == SOLVER_ERROR:
+                    out.errors += 1
+                else:
+                    out.pruned_infeasible += 1
+                out.candidates.append(SideCandidate(signs, sol.status, np.nan, sol, False, lb))
                 continue
             if out.best is not None and sol.objective >= out.best.objective * (1 + PRUNE_RTOL):
                 out.pruned_bound += 1
-                out.candidates.append(SideCandidate(signs_of(node), "pruned", sol.objective, sol, False))
+                out.candidates.append(SideCandidate(signs, "pruned", sol.objective, sol, False, lb))
                 continue
             rest = {k: clear_of(sol.z, k) for k in range(depth + 1, n_keepouts)}
             if all(rest[k] in choices[k] for k in rest):
-                full = {**node, **rest}
-                cand = SideCandidate(signs_of(full), OPTIMAL, sol.objective, sol, True)
+                cand = SideCandidate(signs_of({**node, **rest}), OPTIMAL, sol.objective, sol, True, lb)
                 out.candidates.append(cand)
                 if out.best is None or cand.objective < out.best.objective:
                     out.best = cand
                 continue
-            out.candidates.append(SideCandidate(signs_of(node), "branched", sol.objective, sol, False))
+            out.candidates.append(SideCandidate(signs, "branched", sol.objective, sol, False, lb))
             visit(node, depth + 1)
 
     if n_keepouts:

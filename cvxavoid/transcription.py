@@ -201,7 +201,7 @@ class Transcription:
         Parameters
         ----------
         eq_duals : ndarray
-            Multipliers of ``A_eq z = b_eq`` with the convention ``L = J~ + y' (A_eq z - b_eq)``.
+            CVXPY's dual values of ``A_eq z == b_eq`` (:attr:`QPSolution.eq_duals`).
 
         Returns
         -------
@@ -218,7 +218,9 @@ class Transcription:
             lam_k = eq_duals[r0:r0 + N * n].reshape(N, n) * scale
             rq, qscale = self.quad_rows[s]
             lam_f = eq_duals[rq:rq + n] * qscale
-            lam = lam_k / w[:, None] + lam_f[None, :]
+            # CVXPY's multipliers enter the Lagrangian with the opposite sign to Benson's for
+            # the defects; the quadrature row is written as "X_0 + h/2 sum w f - X_next = 0".
+            lam = -lam_k / w[:, None] + lam_f[None, :]
             a, b = self.mesh.breaks[s], self.mesh.breaks[s + 1]
             tau, _ = lg_nodes(N)
             times.append(a + (tau + 1) * (b - a) / 2)

@@ -1,0 +1,63 @@
+"""Shared test helpers: small reference problems with analytic solutions."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from cvxavoid.mesh import Mesh, single_interval
+from cvxavoid.model import ChannelModel, channel_model
+from cvxavoid.problem import ChannelQP
+from cvxavoid.scaling import channel_scaling
+from cvxavoid.scenario import InputLimits, Vehicle, Weights
+from cvxavoid.transcription import Transcription
+
+__all__ = ["lq_bvp", "solve_unconstrained", "wide_model"]
+
+
+def wide_model(channel: str = "vertical") -> ChannelModel:
+    """A paper channel with input limits wide enough never to bind."""
+    big = (-1e6, 1e6)
+    return channel_model(Vehicle(), channel, InputLimits(lateral=big, vertical=big, along_track=big))
+
+
+def lq_bvp(model: ChannelModel, weights: Weights, x0, horizon: float):
+    """Analytic fixed-end LQ solution (x(T) = 0) from expm of the Hamiltonian matrix.
+
+    min 1/2 int (w_dev d^2 + w_in u^2) dt,  x' = A x + B u,  x(0) = x0,  x(T) = 0.
+    Pontryagin: lambda' = -Q x - A' lambda, u = -B' lambda / w_in, so z = [x; lambda] obeys
+    z' = H z. With x(T) = 0, J = 1/2 lambda(0)' x0 (d/dt (lambda' x) = -(x'Qx + u'Ru)).
+
+    Returns
+    -------
+    cost : float
+    trajectory : callable t -> (x(t), lambda(t), u(t))
+    """
+    n = model.n_states
+    Q = np.zeros((n, n))
+    Q[0, 0] = weights.deviation
+    H = np.block([[model.A, -model.B @ model.B.T / weights.input], [-Q, -model.A.T]])
+    phi = sla.expm(H * horizon)
+    x0 = np.asarray(x0, dtype=float)
+    lam0 = np.linalg.solve(phi[:n, n:], -phi[:n, :n] @ x0)
+    z0 = np.concatenate([x0, lam0])
+
+    def at(t):
+        z = np.array([sla.expm(H * ti) @ z0 for ti in np.atleast_1d(t)])
+        x, lam = z[:, :n], z[:, n:]
+        u = -(lam @ model.B)[:, 0] / weights.input
+        return x, lam, u
+
+    return 0.5 * float(lam0 @ x0), at
+
+
+def solve_unconstrained(model: ChannelModel, weights: Weights, x0, mesh: Mesh | None = None,
+                        horizon: float = 3.0, n: int = 12, solver: str = "CLARABEL"):
+    """Transcribe and solve the fixed-end LQ problem of :func:`lq_bvp` (no keep-out)."""
+    mesh = mesh or single_interval(horizon, n)
+    scaling = channel_scaling(model, weights, 1.0)
+    tr = Transcription(model, mesh, scaling, x0=np.asarray(x0, float))
+    qp = ChannelQP(tr, sp.csr_matrix((0, tr.n_vars)), solver)
+    sol = qp.solve(np.zeros(0), np.zeros(0))
+    return tr, sol, scaling.unscale_cost(sol.objective)
