@@ -121,10 +121,8 @@ def interpolation_matrix(x: np.ndarray, tau: np.ndarray) -> np.ndarray:
     b = barycentric_weights(x)
     diff = tau[:, None] - x[None, :]
     exact = diff == 0.0
-    diff[exact] = 1.0
-    terms = b[None, :] / diff
-    L = terms / terms.sum(axis=1, keepdims=True)
     hit = exact.any(axis=1)
-    if hit.any():
-        L[hit] = exact[hit].astype(float)
+    L = exact.astype(float)  # rows that hit a node reproduce that node's value
+    terms = b[None, :] / diff[~hit]
+    L[~hit] = terms / terms.sum(axis=1, keepdims=True)
     return L

@@ -31,11 +31,13 @@ from __future__ import annotations
 import itertools
 import math
 import time
+import warnings
 from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
 import scipy.linalg
+import scipy.optimize
 import scipy.sparse as sp
 
 from cvxavoid.exceptions import ProblemError
@@ -62,6 +64,8 @@ _SIDES = {"lateral": ("left", "right"), "vertical": ("up", "down")}
 _PLUS_SIDES = ("left", "up")
 _MAX_CONFLICTS = 10
 _MAX_STEPS = 60000
+_INFEASIBLE_VIOLATION = 1e-6  # phase-1 violation (in units of r) deemed infeasible
+_INFEASIBLE_VIOLATION_INACCURATE = 1e-3  # the same when the LP is solved inaccurately
 
 
 @dataclass(frozen=True)
@@ -493,7 +497,7 @@ class _Transcription:
         kk = np.arange(k_steps)
         # Dynamics rows: x_{k+1} - Ad_k x_k - Bd_k u_k = 0  (row block k, n rows).
         rows_i, cols_i, vals_i = [], [], []
-        ri = (kk[:, None] * n + np.arange(n)[None, :])  # (K, n)
+        ri = kk[:, None] * n + np.arange(n)[None, :]  # (K, n)
         rows_i.append(ri.ravel())
         cols_i.append(((kk[:, None] + 1) * n + np.arange(n)[None, :]).ravel())
         vals_i.append(np.ones(k_steps * n))
@@ -527,54 +531,148 @@ class _Transcription:
         """Exact ZOH cost (SI) of a stacked scaled solution vector."""
         return float(0.5 * z @ (self.p_mat @ z)) * self.j_scale
 
-    def solve(
-        self,
-        lower: np.ndarray,
-        upper: np.ndarray,
-        solver: str,
-    ) -> tuple[str, float, np.ndarray | None]:
-        """Solve with deviation bounds ``lower <= d <= upper`` at the grid times (SI, m)."""
-        z = cp.Variable(self.nz)
+    def _constraints(
+        self, z: cp.Variable, lower: np.ndarray, upper: np.ndarray, slack: cp.Variable | None
+    ) -> list:
+        """Dynamics, boundary, input and (optionally relaxed by ``slack``) keep-out rows."""
         lo_u, hi_u = self.bounds
-        cons = [self.a_eq @ z == 0]
         n, nx = self.n, self.nx
+        cons = [self.a_eq @ z == 0]
         if math.isfinite(lo_u):
             cons.append(z[nx:] >= lo_u / self.u_scale)
         if math.isfinite(hi_u):
             cons.append(z[nx:] <= hi_u / self.u_scale)
         il = np.flatnonzero(np.isfinite(lower))
         iu = np.flatnonzero(np.isfinite(upper))
+        relax = 0.0 if slack is None else slack
         if il.size:
-            cons.append(z[il * n] >= lower[il] / self.s[0])
+            cons.append(z[il * n] + relax >= lower[il] / self.s[0])
         if iu.size:
-            cons.append(z[iu * n] <= upper[iu] / self.s[0])
-        prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(z, self.p_mat, assume_PSD=True)), cons)
-        opts: dict = {}
-        if solver.upper() == "CLARABEL":
-            opts = {
-                "tol_gap_abs": 1e-10,
-                "tol_gap_rel": 1e-10,
-                "tol_feas": 1e-10,
-                "tol_ktratio": 1e-8,
-                "max_iter": 300,
-            }
-        elif solver.upper() == "OSQP":
-            opts = {
-                "eps_abs": 1e-7,
-                "eps_rel": 1e-7,
-                "max_iter": 200000,
-                "polishing": True,
-            }
+            cons.append(z[iu * n] - relax <= upper[iu] / self.s[0])
+        return cons
+
+    def min_violation(
+        self, lower: np.ndarray, upper: np.ndarray, solver: str
+    ) -> tuple[float, bool]:
+        """Smallest uniform keep-out violation (m) any admissible control must accept.
+
+        A phase-1 LP: minimize ``v >= 0`` subject to dynamics, boundary conditions, input
+        limits and ``lower - v <= d <= upper + v`` (always feasible). It is solved with HiGHS
+        (:func:`scipy.optimize.linprog`) and, if that fails, with ``solver`` through CVXPY at
+        its default tolerances.
+
+        Returns
+        -------
+        violation : float
+            ``v*`` in metres, ``nan`` if both attempts fail.
+        accurate : bool
+            ``False`` if only an inaccurate solution was obtained.
+        """
+        n, nx, nz = self.n, self.nx, self.nz
+        il = np.flatnonzero(np.isfinite(lower))
+        iu = np.flatnonzero(np.isfinite(upper))
+        m = il.size + iu.size
+        g_mat = sp.hstack(
+            [
+                sp.csr_matrix(
+                    (
+                        np.concatenate([-np.ones(il.size), np.ones(iu.size)]),
+                        (np.arange(m), np.concatenate([il * n, iu * n])),
+                    ),
+                    shape=(m, nz),
+                ),
+                sp.csr_matrix(-np.ones((m, 1))),
+            ]
+        ).tocsr()
+        h = np.concatenate([-lower[il], upper[iu]]) / self.s[0]
+        a_eq = sp.hstack([self.a_eq, sp.csr_matrix((self.a_eq.shape[0], 1))]).tocsr()
+        c = np.zeros(nz + 1)
+        c[-1] = 1.0
+        lo_u, hi_u = self.bounds
+        lb = np.full(nz + 1, -np.inf)
+        ub = np.full(nz + 1, np.inf)
+        lb[nx:nz], ub[nx:nz] = lo_u / self.u_scale, hi_u / self.u_scale
+        lb[nz] = 0.0
+        res = scipy.optimize.linprog(
+            c,
+            A_ub=g_mat,
+            b_ub=h,
+            A_eq=a_eq,
+            b_eq=np.zeros(a_eq.shape[0]),
+            bounds=np.column_stack([lb, ub]),
+            method="highs",
+        )
+        if res.status == 0 and res.x is not None:
+            return max(float(res.x[-1]), 0.0) * float(self.s[0]), True
+        z = cp.Variable(nz)
+        v = cp.Variable(nonneg=True)
+        prob = cp.Problem(cp.Minimize(v), self._constraints(z, lower, upper, v))
         try:
-            prob.solve(solver=solver, **opts)
+            prob.solve(solver=solver)
         except cp.error.SolverError:
-            return "solver_error", math.nan, None
+            return math.nan, False
+        if prob.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or v.value is None:
+            return math.nan, False
+        return max(float(v.value), 0.0) * float(self.s[0]), prob.status == cp.OPTIMAL
+
+    def solve(
+        self,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        solver: str,
+    ) -> tuple[str, float, np.ndarray | None]:
+        """Solve with deviation bounds ``lower <= d <= upper`` at the grid times (SI, m).
+
+        Returns ``(status, cost, z)``. If the QP solver neither solves nor certifies
+        infeasibility (Clarabel often cannot certify infeasibility of these long
+        integrator chains), the phase-1 LP :meth:`min_violation` classifies the combination:
+        infeasible if the keep-out must be violated by more than ``1e-6 r`` (``1e-3 r`` if
+        the LP was only solved inaccurately).
+        """
+        # Exact certificate: the keep-out bound excludes d = 0 at t = 0 or t = T.
+        for k in (0, self.k_steps):
+            if lower[k] > 0.0 or upper[k] < 0.0:
+                return "infeasible", math.nan, None
+        if np.any(lower > upper):
+            return "infeasible", math.nan, None
+        z = cp.Variable(self.nz)
+        prob = cp.Problem(
+            cp.Minimize(0.5 * cp.quad_form(z, self.p_mat, assume_PSD=True)),
+            self._constraints(z, lower, upper, None),
+        )
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)
+                prob.solve(solver=solver, **_solver_options(solver))
+        except cp.error.SolverError:
+            pass
         if prob.status == cp.OPTIMAL and z.value is not None:
             zv = np.asarray(z.value, dtype=float)
             return "optimal", self.cost(zv), zv
         if prob.status == cp.INFEASIBLE:
             return "infeasible", math.nan, None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            viol, accurate = self.min_violation(lower, upper, solver)
+        threshold = _INFEASIBLE_VIOLATION if accurate else _INFEASIBLE_VIOLATION_INACCURATE
+        if viol > threshold * float(self.s[0]):
+            return "infeasible", math.nan, None
         return "solver_error", math.nan, None
+
+
+def _solver_options(solver: str) -> dict:
+    """Tight options for the solvers we know; none for others."""
+    if solver.upper() == "CLARABEL":
+        return {
+            "tol_gap_abs": 1e-10,
+            "tol_gap_rel": 1e-10,
+            "tol_feas": 1e-10,
+            "tol_ktratio": 1e-8,
+            "max_iter": 120,
+        }
+    if solver.upper() == "OSQP":
+        return {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iter": 50000, "polishing": True}
+    return {}
 
 
 def _normalize_sides(
@@ -626,12 +724,16 @@ def reference_solve(
         intruder. ``None`` (default) enumerates all ``2^k`` combinations of the ``k``
         intruders in conflict and returns the cheapest.
     dt_fine : float, optional
-        Fine step (s); default :data:`DEFAULT_DT_FINE` (0.005 s lateral, 0.02 s vertical).
+        Fine step (s). Default ``min(DEFAULT_DT_FINE, 0.036 / omega)`` with ``omega`` the
+        largest modulus of the unconstrained LQ eigenvalues: 0.005 s lateral and 0.02 s
+        vertical for the paper's vehicle and weights (``omega`` = 7.2 and 1.6 rad/s).
     margin : float, optional
-        Seconds by which each keep-out window is widened for the fine region; default
-        :data:`DEFAULT_MARGIN` (4 s lateral, 8 s vertical).
+        Seconds by which each keep-out window is widened for the fine region. Default
+        ``max(DEFAULT_MARGIN, 8 / sigma)`` with ``sigma`` the slowest LQ decay rate: 4 s
+        lateral and 8 s vertical for the paper's values (``sigma`` = 2.7 and 1.15 1/s).
     solver : str, optional
-        CVXPY solver name (``'CLARABEL'`` default; ``'OSQP'`` also gets tight options).
+        CVXPY solver name. ``'CLARABEL'`` (default) is the reference; ``'OSQP'`` gets
+        tight options but did not converge on Simulation I (> 60 s, inaccurate).
     growth : float, optional
         Growth ratio of the coarse steps outside the fine region.
     max_step : float, optional
@@ -647,7 +749,14 @@ def reference_solve(
     ------
     ProblemError
         For a ``'free'`` maneuver, an invalid ``sides`` argument, more than 10 intruders in
-        conflict when enumerating, or nonpositive ``dt_fine`` / ``margin``.
+        conflict when enumerating, invalid grid options, or a grid of more than 60000 steps.
+
+    Notes
+    -----
+    The discrete problem restricts the control to ZOH (cost from above) and imposes the
+    keep-out only at the grid times (from below); on the paper's scenarios the default grid
+    is within about 1e-6 (relative) of grids four times finer. One lateral solve of
+    Simulation I (about 4600 steps) takes about 0.4 s on two cores.
     """
     t_start = time.perf_counter()
     _direction(scenario)  # validates the maneuver
@@ -724,10 +833,7 @@ def reference_solve(
                 lower[active] = np.maximum(lower[active], lo_i[active])
             else:
                 upper[active] = np.minimum(upper[active], hi_i[active])
-        if np.any(lower > upper):
-            status, cost, z = "infeasible", math.nan, None
-        else:
-            status, cost, z = tr.solve(lower, upper, solver)
+        status, cost, z = tr.solve(lower, upper, solver)
         candidates.append((combo, status, cost))
         if status == "optimal" and z is not None and (best is None or cost < best[0]):
             best = (cost, combo, z)

@@ -1,0 +1,478 @@
+"""Figures of a planned encounter (in the style of the paper's Figs. 6-7).
+
+:func:`plot_plan` draws one :class:`~cvxavoid.result.PlanResult` in three panels:
+
+(a) plan view (x-y, equal aspect) for a lateral maneuver, or a side view (along-track distance
+    vs altitude, the vertical plane of the route) for a vertical one: planned route, planned
+    own track, intruder tracks with direction arrows, the positions at t = 0, and the closest
+    approach of the plan (intruder's safety circle, own position, the distance between them);
+(b) the deviation from the planned route in the maneuver channel vs time, with each
+    intruder's keep-out band for that channel and the conflict windows (planned route within r)
+    shaded;
+(c) the separation from every intruder vs time, planned route dashed and plan solid, the
+    safety distance r and the minimum annotated.
+
+matplotlib is imported inside the functions, so ``import cvxavoid`` does not pull it in.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from cvxavoid.geometry import keepout, relative_tracks
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from cvxavoid.result import PlanResult
+
+__all__ = ["plot_plan", "save_figure"]
+
+#: Samples of the dense time grid the curves are drawn on.
+PLOT_SAMPLES = 2401
+#: Resolution of saved figures (dots per inch).
+DPI = 120
+
+_OWN = "C0"
+_ROUTE = "0.45"
+_INTRUDER_COLORS = ("C3", "C1", "C2", "C4", "C5", "C6", "C8", "C9")
+_AXIS = {"lateral": 1, "vertical": 2}
+_CHANNEL_LABEL = {1: "lateral deviation (m, + = left)", 2: "vertical deviation (m, + = up)"}
+
+
+def _intruder_color(i: int) -> str:
+    return _INTRUDER_COLORS[i % len(_INTRUDER_COLORS)]
+
+
+class _View:
+    """Projection of world points onto the 2-D coordinates of panel (a)."""
+
+    def __init__(self, result: PlanResult) -> None:
+        frame = result.frame
+        self.side = result.maneuver == "vertical"
+        self.origin = frame.p0
+        self.along, self.left = frame.axes[0], frame.axes[1]
+        if self.side:
+            self.labels = ("along-track distance (m)", "altitude z (m)")
+            self.title = "(a) side view: vertical plane of the planned route"
+            self.offset_name = "lateral offset"
+        else:
+            self.labels = ("x (m)", "y (m)")
+            self.title = "(a) plan view"
+            self.offset_name = "\u0394z"
+
+    def __call__(self, p: np.ndarray) -> np.ndarray:
+        """(..., 3) world points -> (..., 2) view coordinates."""
+        p = np.asarray(p, dtype=float)
+        if self.side:
+            return np.stack([(p - self.origin) @ self.along, p[..., 2]], axis=-1)
+        return p[..., :2]
+
+    def out_of_plane(self, p: np.ndarray, q: np.ndarray) -> float:
+        """Offset of ``q`` from ``p`` normal to the view plane (m)."""
+        d = np.asarray(q, dtype=float) - np.asarray(p, dtype=float)
+        return float(d @ self.left) if self.side else float(d[2])
+
+
+def _closest(result: PlanResult, t: np.ndarray, seps: np.ndarray) -> list[tuple[int, float, float]]:
+    """Per intruder (intruder, time, distance) of the closest approach, the overall one first.
+
+    The overall minimum is the result's continuous-time one; the others come from the dense
+    grid (distances from the verification where it has them).
+    """
+    n = seps.shape[0]
+    if n == 0:
+        return []
+    ver = result.verification
+    exact = ver is not None and len(ver.separations) == n and math.isfinite(result.min_separation_time)
+    out = []
+    for k in range(n):
+        j = int(np.argmin(seps[k]))
+        out.append((k, float(t[j]), float(ver.separations[k]) if exact else float(seps[k, j])))
+    first = int(np.argmin([d for _, _, d in out]))
+    if exact:
+        out[first] = (first, float(result.min_separation_time), float(result.min_separation))
+    return [out[first]] + [c for i, c in enumerate(out) if i != first]
+
+
+def _conflict_windows(result: PlanResult) -> list[tuple[int, float, float]]:
+    """Per intruder, the time window in which the planned route is within r of it."""
+    r, T = result.scenario.safety_distance, result.scenario.horizon
+    out = []
+    for i, tr in enumerate(relative_tracks(result.scenario, result.frame)):
+        a, b, c = float(tr.w @ tr.w), 2.0 * float(tr.q0 @ tr.w), float(tr.q0 @ tr.q0) - r * r
+        if a == 0.0:
+            if c < 0.0:
+                out.append((i, 0.0, T))
+            continue
+        disc = b * b - 4.0 * a * c
+        if disc <= 0.0:
+            continue
+        lo, hi = (-b - math.sqrt(disc)) / (2 * a), (-b + math.sqrt(disc)) / (2 * a)
+        lo, hi = max(lo, 0.0), min(hi, T)
+        if hi > lo:
+            out.append((i, lo, hi))
+    return out
+
+
+def _arrows(ax: Axes, xy: np.ndarray, color: str, span: float, fractions=(0.3, 0.7)) -> None:
+    """Direction arrows along a polyline (skipped where it barely moves in this view)."""
+    n = len(xy)
+    step = max(n // 100, 1)
+    for f in fractions:
+        j = min(int(f * (n - 1)), n - 1 - step)
+        a, b = xy[j], xy[j + step]
+        if np.hypot(*(b - a)) < 1e-6 * span:
+            continue
+        ax.annotate("", xy=tuple(b), xytext=tuple(a), zorder=4,
+                    arrowprops={"arrowstyle": "-|>", "color": color, "lw": 0, "mutation_scale": 18})
+
+
+def _quiet_corner(ax: Axes, x: np.ndarray, y: np.ndarray, size=(0.45, 0.42)) -> str:
+    """The legend corner of ``ax`` that covers the fewest of the points (x, y) (data)."""
+    lo_x, hi_x = ax.get_xlim()
+    lo_y, hi_y = ax.get_ylim()
+    u = (np.asarray(x, dtype=float) - lo_x) / (hi_x - lo_x)
+    v = (np.asarray(y, dtype=float) - lo_y) / (hi_y - lo_y)
+    w, h = size
+    best, best_n = "upper right", None
+    for loc in ("upper right", "upper left", "lower left", "lower right"):
+        in_u = (u >= 1 - w) if "right" in loc else (u <= w)
+        in_v = (v >= 1 - h) if "upper" in loc else (v <= h)
+        n = int(np.count_nonzero(in_u & in_v & (u >= 0) & (u <= 1) & (v >= 0) & (v <= 1)))
+        if best_n is None or n < best_n:
+            best, best_n = loc, n
+    return best
+
+
+def _panel_tracks(ax: Axes, result: PlanResult, data: _Data) -> None:
+    from matplotlib.patches import Circle
+
+    scenario, view = result.scenario, data.view
+    own_xy, span = data.own_xy, data.span
+    ax.plot(*data.route_xy.T, "--", color=_ROUTE, lw=1.4, label="planned route", zorder=2)
+    if result.status == "optimal":
+        label = "own UAV, plan" + ("" if result.conflict else " (= route: no conflict)")
+        ax.plot(*own_xy.T, "-", color=_OWN, lw=2.0, label=label, zorder=3)
+    else:
+        ax.text(0.02, 0.03, f"{result.status.replace('_', ' ')}: no plan, the planned route is "
+                "shown", transform=ax.transAxes, fontsize=9, color="C3", va="bottom")
+    _arrows(ax, own_xy, _OWN, span)
+    ax.plot(*own_xy[0], "o", color=_OWN, ms=7, zorder=5)
+    ax.annotate("own, t = 0", own_xy[0], xytext=(6, -12), textcoords="offset points",
+                color=_OWN, fontsize=8.5)
+
+    for i, intr in enumerate(scenario.intruders):
+        c = _intruder_color(i)
+        xy = data.intruder_xy[i]
+        ax.plot(*xy.T, "-", color=c, lw=1.6, label=f"intruder {i + 1}", zorder=2)
+        _arrows(ax, xy, c, span)
+        ax.plot(*xy[0], "o", color=c, ms=7, zorder=5)
+        text = f"intruder {i + 1}, t = 0"
+        if np.hypot(*(xy[-1] - xy[0])) < 1e-3 * span:
+            speed = float(np.linalg.norm(intr.v))
+            if speed == 0.0:
+                text += " (hovering)"
+            elif view.side:
+                into = float(intr.v @ view.left) > 0
+                text += f"\n(moves {'into' if into else 'out of'} the page, {speed:.3g} m/s)"
+            else:
+                text += f"\n(moves vertically, {speed:.3g} m/s)"
+        ax.annotate(text, xy[0], xytext=(6, 6), textcoords="offset points", color=c, fontsize=8.5)
+
+    r = scenario.safety_distance
+    for n, (k, tk, dk) in enumerate(data.closest):
+        p_own = result.position_at(np.array([tk]))[0]
+        a, b = view(p_own), view(scenario.intruders[k].at(tk))
+        off = view.out_of_plane(p_own, scenario.intruders[k].at(tk))
+        c = _intruder_color(k)
+        label = None
+        if n == 0:
+            label = f"r = {r:g} m at closest approach" + (" (each intruder)" if
+                                                           len(data.closest) > 1 else "")
+        ax.add_patch(Circle(tuple(b), r, fill=False, ls=":", lw=1.2, ec=c, zorder=3, label=label))
+        if abs(off) < r:
+            # the safety sphere cut by the view plane: the disc the own UAV must stay out of
+            rho = math.sqrt(r * r - off * off)
+            sec = f"sphere section, {view.offset_name} {off:+.1f} m" if abs(off) > 1e-3 * r else None
+            ax.add_patch(Circle(tuple(b), rho, fc=c, ec=c if sec else "none", alpha=0.15, lw=1.0,
+                                zorder=1, label=sec))
+        ax.plot([a[0], b[0]], [a[1], b[1]], "-", color="k", lw=1.0, zorder=4)
+        ax.plot(*a, "o", mfc="white", mec=_OWN, mew=1.8, ms=7, zorder=6)
+        ax.plot(*b, "o", mfc="white", mec=c, mew=1.8, ms=7, zorder=6)
+        text = f"{dk:.3f} m\nt = {tk:.1f} s"
+        if abs(off) > 1e-2 * r:
+            text += f"\n({view.offset_name} {off:+.1f} m)"
+        ax.annotate(text, tuple((a + b) / 2), xytext=(12, -4), textcoords="offset points",
+                    fontsize=9 if n == 0 else 8, va="top", zorder=7,
+                    bbox={"boxstyle": "round,pad=0.25", "fc": "white", "ec": "0.6", "alpha": 0.9})
+
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel(view.labels[0])
+    ax.set_ylabel(view.labels[1])
+    ax.set_title(view.title, loc="left", fontsize=10.5)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8, framealpha=0.9)
+
+
+def _shade_windows(ax: Axes, windows: list[tuple[int, float, float]], label: bool) -> None:
+    for n, (_, lo, hi) in enumerate(windows):
+        ax.axvspan(lo, hi, color="0.5", alpha=0.13, lw=0,
+                   label="conflict window (route within r)" if label and n == 0 else None)
+
+
+def _panel_deviation(ax: Axes, result: PlanResult, data: _Data) -> None:
+    scenario = result.scenario
+    axis = data.axis
+    r, T = scenario.safety_distance, scenario.horizon
+    _shade_windows(ax, data.windows, True)
+    px, py = [data.t], [data.dev[:, axis]]
+    for i, track in enumerate(relative_tracks(scenario, result.frame)):
+        ko = keepout(track, i, axis, r, T)
+        if ko is None:
+            continue
+        tk = np.linspace(ko.t_in, ko.t_out, 400)
+        c = _intruder_color(i)
+        lower, upper = ko.bound(tk, -1), ko.bound(tk, 1)
+        ax.fill_between(tk, lower, upper, color=c, alpha=0.2, lw=0,
+                        label=f"keep-out, intruder {i + 1} ({result.maneuver} channel)")
+        # the edges are the two sides' linear bounds (and let the legend avoid the band)
+        ax.plot(np.r_[tk, tk[::-1]], np.r_[lower, upper[::-1]], color=c, lw=0.8, alpha=0.7)
+        for f in np.linspace(0.0, 1.0, 25):  # the band's interior, for the legend placement
+            px.append(tk)
+            py.append(lower + f * (upper - lower))
+    ax.axhline(0.0, color=_ROUTE, ls="--", lw=1.2, label="planned route")
+    d = data.dev[:, axis]
+    if result.status == "optimal":
+        ax.plot(data.t, d, color=_OWN, lw=1.8, label="plan")
+    lo, hi = min(float(d.min()), 0.0), max(float(d.max()), 0.0)
+    pad = max(0.45 * (hi - lo), 0.4 * r)
+    ax.set_ylim(lo - pad, hi + pad)
+    ax.set_xlim(0.0, T)
+    if result.status == "optimal" and not result.conflict:
+        ax.text(0.5, 0.3, "no conflict: no maneuver", transform=ax.transAxes, ha="center",
+                fontsize=9, color="0.35")
+    ax.set_ylabel(_CHANNEL_LABEL[axis])
+    ax.set_title(f"(b) {result.maneuver} deviation from the planned route", loc="left",
+                 fontsize=10.5)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc=_quiet_corner(ax, np.concatenate(px), np.concatenate(py)), fontsize=8,
+              framealpha=0.9)
+
+
+def _panel_separation(ax: Axes, result: PlanResult, data: _Data) -> None:
+    r, T = result.scenario.safety_distance, result.scenario.horizon
+    t, seps, planned = data.t, data.seps, data.planned
+    _shade_windows(ax, data.windows, False)
+    for i in range(seps.shape[0]):
+        c = _intruder_color(i)
+        lab = f"intruder {i + 1}"
+        ax.plot(t, planned[i], "--", color=c, lw=1.2, alpha=0.85,
+                label=f"{lab}, planned route (min {planned[i].min():.2f} m)")
+        if result.status == "optimal":
+            ax.plot(t, seps[i], "-", color=c, lw=1.8, label=f"{lab}, plan")
+    ax.axhline(r, color="k", ls=":", lw=1.2, label=f"r = {r:g} m")
+    top = max(float(np.max(planned)) if planned.size else 0.0, 2.0 * r)
+    annotate = data.closest if len(data.closest) <= 3 else data.closest[:1]
+    px, py = [np.tile(t, seps.shape[0]), np.tile(t, seps.shape[0])], [seps.ravel(), planned.ravel()]
+    for n, (k, tk, dk) in enumerate(data.closest):
+        ax.plot([tk], [dk], "o", mfc="white", mec=_intruder_color(k), mew=1.8, ms=7, zorder=5)
+        if (k, tk, dk) not in annotate:
+            continue
+        # text above the point (inside the V of the encounter), stacked if several
+        x_text = float(np.clip(tk, 0.15 * T, 0.85 * T))
+        y_text = dk + (0.25 + 0.1 * n) * top
+        ax.annotate(f"min {dk:.3f} m at t = {tk:.1f} s" + (f" (intruder {k + 1})" if
+                                                             len(data.closest) > 1 else ""),
+                    (tk, dk), xytext=(x_text, y_text), textcoords="data", fontsize=9, zorder=6,
+                    ha="center", va="bottom",
+                    arrowprops={"arrowstyle": "->", "color": "0.25", "lw": 1.0},
+                    bbox={"boxstyle": "round,pad=0.25", "fc": "white", "ec": "0.6"})
+        px.append(x_text + np.linspace(-0.15, 0.15, 30) * T)
+        py.append(np.full(30, y_text + 0.03 * top))
+    ax.set_ylim(0.0, 1.05 * top)
+    ax.set_xlim(0.0, T)
+    ax.set_xlabel("time t (s)")
+    ax.set_ylabel("separation (m)")
+    ax.set_title("(c) separation from the intruders (continuous time)", loc="left",
+                 fontsize=10.5)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc=_quiet_corner(ax, np.concatenate(px), np.concatenate(py)), fontsize=8,
+              framealpha=0.9)
+
+
+def _titles(result: PlanResult, title: str | None) -> tuple[str, str]:
+    scenario = result.scenario
+    name = scenario.name or "scenario"
+    if title is None:
+        if result.status == "optimal":
+            if result.conflict:
+                sides = ", ".join("-" if s is None else s for s in result.side)
+                title = (f"{name}: optimal, J = {result.cost:.6g}, {result.maneuver} maneuver, "
+                         f"side{'s' if len(result.side) > 1 else ''}: {sides}")
+            else:
+                title = f"{name}: optimal, no conflict (planned route, J = 0)"
+        else:
+            title = f"{name}: {result.status.upper().replace('_', ' ')}"
+            if result.message:
+                title += f" - {result.message}"
+    parts = [f"r = {scenario.safety_distance:g} m", f"T = {scenario.horizon:g} s"]
+    if math.isfinite(result.min_separation):
+        what = "plan" if result.status == "optimal" else "planned route"
+        parts.append(f"min separation of the {what} {result.min_separation:.4f} m at "
+                     f"t = {result.min_separation_time:.2f} s")
+    if result.status == "optimal" and result.verification is not None:
+        parts.append("verified" if result.verification.ok else "VERIFICATION FAILED")
+    parts.append(f"solver {result.solver}")
+    return title, ", ".join(parts)
+
+
+class _Data:
+    """Everything the panels draw, sampled once on a dense time grid."""
+
+    def __init__(self, result: PlanResult) -> None:
+        scenario = result.scenario
+        self.t = t = np.linspace(0.0, scenario.horizon, PLOT_SAMPLES)
+        self.axis = _AXIS.get(result.maneuver, 1)
+        self.dev = result.deviation_at(t)
+        own = result.frame.to_world(t, self.dev)
+        route = result.frame.route(t)
+        intr = [x.at(t) for x in scenario.intruders]
+        n = len(intr)
+        self.seps = np.array([np.linalg.norm(own - p, axis=1) for p in intr]).reshape(n, len(t))
+        self.planned = np.array([np.linalg.norm(route - p, axis=1) for p in intr]).reshape(n, len(t))
+        self.closest = _closest(result, t, self.seps)
+        self.windows = _conflict_windows(result)
+        self.view = view = _View(result)
+        self.route_xy, self.own_xy = view(route), view(own)
+        self.intruder_xy = [view(p) for p in intr]
+        r = scenario.safety_distance
+        pts = [self.route_xy, self.own_xy, *self.intruder_xy]
+        pts += [view(scenario.intruders[k].at(tk))[None, :] + s * r
+                for k, tk, _ in self.closest for s in (-1.0, 1.0)]
+        allpts = np.vstack(pts)
+        lo, hi = allpts.min(axis=0), allpts.max(axis=0)
+        self.span = float(np.max(hi - lo)) or 1.0
+        ext = np.maximum(hi - lo, 1e-9 * self.span)
+        #: width / height of panel (a)'s data
+        self.aspect = float(ext[0] / ext[1])
+
+
+def plot_plan(result: PlanResult, path: str | os.PathLike[str] | None = None, *,
+              title: str | None = None) -> Figure:
+    """Draw a planned encounter: tracks, deviation and separation (three panels).
+
+    Parameters
+    ----------
+    result : PlanResult
+        A result of :func:`cvxavoid.planner.plan` (it must carry its scenario and route frame).
+        Any status: an infeasible or failed result shows the planned route and says so in the
+        title; a result without conflict shows the route as the plan.
+    path : str or os.PathLike, optional
+        Save the figure there (atomically: a temporary file in the same directory, then
+        ``os.replace``). The format follows the suffix if matplotlib knows it, else PNG;
+        raster formats at 120 dpi.
+    title : str, optional
+        Replaces the first title line (default: scenario name, status, cost and sides).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Three axes, in this order: (a) plan view (lateral maneuver; x-y) or side view
+        (vertical maneuver; along-track distance vs altitude), (b) deviation in the maneuver
+        channel vs time, (c) separation vs time. Panel (a) is on the left, or across the top
+        when the encounter is much wider than tall. Without ``path`` the figure is created
+        through pyplot (``plt.show()`` displays it; close it when done); with ``path`` it is
+        a standalone Agg figure that needs no display and is not registered with pyplot.
+
+    Raises
+    ------
+    ValueError
+        If ``result`` has no scenario or route frame attached.
+    """
+    if result.scenario is None or result.frame is None:
+        raise ValueError("plot_plan needs a PlanResult from cvxavoid.planner.plan "
+                         "(with its scenario and route frame attached)")
+    data = _Data(result)
+    if data.aspect > 1.8:
+        # wide encounter: (a) across the top, (b) and (c) side by side below
+        h_a = float(np.clip(12.9 / data.aspect, 2.4, 4.6))
+        height = h_a + 5.4
+        fig = _new_figure(path is None, figsize=(14.0, height))
+        gs = fig.add_gridspec(2, 2, height_ratios=(h_a, 3.6), hspace=1.6 / (height - 1.2),
+                              wspace=0.18, left=0.06, right=0.985, bottom=0.55 / height,
+                              top=1 - 1.05 / height)
+        ax_a = fig.add_subplot(gs[0, :])
+        ax_b = fig.add_subplot(gs[1, 0])
+        ax_c = fig.add_subplot(gs[1, 1], sharex=ax_b)
+        ax_b.set_xlabel("time t (s)")
+        sub_y = 1 - 0.62 / height
+    else:
+        fig = _new_figure(path is None, figsize=(14.0, 7.6))
+        gs = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.05), hspace=0.32, wspace=0.2,
+                              left=0.06, right=0.98, bottom=0.08, top=0.88)
+        ax_a = fig.add_subplot(gs[:, 0])
+        ax_b = fig.add_subplot(gs[0, 1])
+        ax_c = fig.add_subplot(gs[1, 1], sharex=ax_b)
+        ax_b.tick_params(labelbottom=False)
+        sub_y = 0.925
+    _panel_tracks(ax_a, result, data)
+    _panel_deviation(ax_b, result, data)
+    _panel_separation(ax_c, result, data)
+    line1, line2 = _titles(result, title)
+    fig.suptitle(line1, fontsize=13, y=1 - 0.12 / fig.get_figheight())
+    fig.text(0.5, sub_y, line2, ha="center", va="center", fontsize=9.5, color="0.3")
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def _new_figure(pyplot: bool, **kw) -> Figure:
+    if pyplot:
+        import matplotlib.pyplot as plt
+
+        return plt.figure(**kw)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(**kw)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def save_figure(fig: Figure, path: str | os.PathLike[str], *, dpi: int = DPI) -> Path:
+    """Save ``fig`` atomically (temporary file in the same directory, then ``os.replace``).
+
+    The format follows the suffix of ``path`` if matplotlib supports it, else PNG.
+    Returns the path written.
+    """
+    path = Path(path)
+    fmt = path.suffix.lower().lstrip(".")
+    if fmt not in fig.canvas.get_supported_filetypes():
+        fmt = "png"
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fig.savefig(fh, format=fmt, dpi=dpi)
+        os.chmod(tmp, _default_mode())  # mkstemp makes 0600; give the usual umask mode
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def _default_mode() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
