@@ -56,6 +56,7 @@ class Discretization:
     mesh: Mesh
     keepout_mode: str
     sample_t: np.ndarray
+    sample_seg: np.ndarray
     covered: tuple[tuple[float, float], ...]
     options: dict
 
@@ -63,12 +64,12 @@ class Discretization:
         """Rows mapping the scaled variables to the deviation at the sample times."""
         if self.keepout_mode == "nodes":
             return tr.node_rows()[1]
-        return tr.state_rows(self.sample_t)
+        return tr.state_rows(self.sample_t, segments=self.sample_seg)
 
     def with_samples(self, times: np.ndarray) -> Discretization:
         """A copy with extra sample times (dense mode)."""
-        t = np.unique(np.concatenate([self.sample_t, np.asarray(times, dtype=float)]))
-        return replace(self, sample_t=t)
+        t, seg = self.mesh.sample_points(np.concatenate([self.sample_t, np.asarray(times, dtype=float)]))
+        return replace(self, sample_t=t, sample_seg=seg)
 
     def check_covers(self, keepouts: Sequence[KeepOut]) -> None:
         """Raise ProblemError unless every window lies in the sampled (fine) region."""
@@ -76,12 +77,16 @@ class Discretization:
             if not any(a - 1e-9 <= ko.t_in and ko.t_out <= b + 1e-9 for a, b in self.covered):
                 raise ProblemError(
                     f"intruders[{ko.intruder}]: keep-out window [{ko.t_in:.3f}, {ko.t_out:.3f}] s is "
-                    "outside the region this mesh resolves; build a new Planner for this encounter")
+                    "outside the region this mesh resolves; build a new Planner for this encounter"
+                )
 
     def describe(self) -> dict:
         """JSON-friendly summary."""
-        return self.mesh.describe() | {"keepout": self.keepout_mode, "samples": int(len(self.sample_t)),
-                                       "options": self.options}
+        return self.mesh.describe() | {
+            "keepout": self.keepout_mode,
+            "samples": int(len(self.sample_t)),
+            "options": self.options,
+        }
 
 
 def _merge(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -92,6 +97,23 @@ def _merge(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
         else:
             out.append([a, b])
     return [(a, b) for a, b in out]
+
+
+def _ramp_time(scenario: Scenario, model: ChannelModel, keepouts: Sequence[KeepOut]) -> float:
+    """Extra mesh margin when an attitude limit caps the acceleration at ``g tan(limit)``.
+
+    The maneuver then starts earlier: reaching the largest deviation D that either side of a
+    window asks for, accelerating and decelerating at the cap, takes ``2 sqrt(D / a_max)``.
+    """
+    lim = scenario.attitude_limit
+    if lim is None or model.n_states < 4 or not keepouts:
+        return 0.0
+    a_max = scenario.vehicle.gravity * math.tan(lim)
+    need = 0.0
+    for k in keepouts:
+        t = np.linspace(k.t_in, k.t_out, 64)
+        need = max(need, float(np.max(np.abs(k.center(t)) + k.half_width(t))))
+    return 2.0 * math.sqrt(need / a_max)
 
 
 def discretize(scenario: Scenario, model: ChannelModel, keepouts: Sequence[KeepOut]) -> Discretization:
@@ -111,16 +133,27 @@ def discretize(scenario: Scenario, model: ChannelModel, keepouts: Sequence[KeepO
         seg = float(opts.get("segment_duration", SEGMENT_TIMES * tc))
         if seg > T:
             raise ProblemError(f"discretization.segment_duration: {seg:g} s is longer than the horizon")
-        margin = math.log(1.0 / MARGIN_DECAY) / slowest_decay_rate(model, scenario.weights)
+        margin = math.log(1.0 / MARGIN_DECAY) / slowest_decay_rate(model, scenario.weights) + _ramp_time(
+            scenario, model, keepouts
+        )
         mesh = conflict_mesh(T, windows, segment_duration=seg, margin=margin, degree=degree)
     pad = PAD_TIMES * tc
     covered = tuple(_merge([(max(0.0, a - pad), min(T, b + pad)) for a, b in windows]))
-    resolved = {"mesh": mode, "degree": degree, "keepout": keep, "samples_per_segment": per_seg,
-                "segment_duration": seg}
+    resolved = {
+        "mesh": mode,
+        "degree": degree,
+        "keepout": keep,
+        "samples_per_segment": per_seg,
+        "segment_duration": seg,
+    }
     if keep == "nodes":
-        tau_nodes = np.concatenate([a + (np.polynomial.legendre.leggauss(n)[0] + 1) * (b - a) / 2
-                                    for a, b, n in zip(mesh.breaks[:-1], mesh.breaks[1:], mesh.degrees)])
-        return Discretization(mesh, keep, tau_nodes, covered, resolved)
+        tau_nodes = np.concatenate(
+            [
+                a + (np.polynomial.legendre.leggauss(n)[0] + 1) * (b - a) / 2
+                for a, b, n in zip(mesh.breaks[:-1], mesh.breaks[1:], mesh.degrees, strict=False)
+            ]
+        )
+        return Discretization(mesh, keep, tau_nodes, mesh.segment_of(tau_nodes), covered, resolved)
     parts = []
     for a, b in covered:
         for s in range(mesh.n_segments):
@@ -137,4 +170,5 @@ def discretize(scenario: Scenario, model: ChannelModel, keepouts: Sequence[KeepO
     t = t[inside]
     if len(t):
         t = t[np.concatenate(([True], np.diff(t) > 1e-9 * T))]
-    return Discretization(mesh, keep, t, covered, resolved)
+    t, seg = mesh.sample_points(t)
+    return Discretization(mesh, keep, t, seg, covered, resolved)

@@ -56,12 +56,30 @@ class Mesh:
         idx = np.searchsorted(self.breaks, np.asarray(t, dtype=float), side="right") - 1
         return np.clip(idx, 0, self.n_segments - 1)
 
+    def sample_points(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Sorted unique times with the segment whose polynomial samples each.
+
+        An interior break time is given to the segment that *ends* there (``tau = 1``), so that
+        the extrapolated end of every polynomial (beyond its last LG point) is constrained;
+        the next segment starts at the quadrature end state, tied to it by continuity.
+        (Sampling both polynomials at a break gives two nearly dependent rows, which stalls
+        interior-point solvers.)
+        """
+        t = np.unique(np.asarray(t, dtype=float))
+        seg = self.segment_of(t)
+        seg = np.where(np.isin(t, self.breaks[1:-1]) & (seg > 0), seg - 1, seg)
+        return t, seg
+
     def describe(self) -> dict:
         """A JSON-friendly summary."""
         h = np.diff(self.breaks)
-        return {"segments": self.n_segments, "points": self.n_points,
-                "min_segment_s": float(h.min()), "max_segment_s": float(h.max()),
-                "degrees": sorted(set(self.degrees))}
+        return {
+            "segments": self.n_segments,
+            "points": self.n_points,
+            "min_segment_s": float(h.min()),
+            "max_segment_s": float(h.max()),
+            "degrees": sorted(set(self.degrees)),
+        }
 
 
 def single_interval(horizon: float, n: int) -> Mesh:

@@ -22,8 +22,14 @@ import numpy as np
 
 from cvxavoid.scenario import InputLimits, Vehicle, Weights
 
-__all__ = ["CHANNELS", "CHANNEL_AXIS", "ChannelModel", "channel_model", "characteristic_frequency",
-           "slowest_decay_rate"]
+__all__ = [
+    "CHANNELS",
+    "CHANNEL_AXIS",
+    "ChannelModel",
+    "channel_model",
+    "characteristic_frequency",
+    "slowest_decay_rate",
+]
 
 CHANNELS = ("along_track", "lateral", "vertical")
 #: Index of each channel's axis in the route frame (along, left, up).

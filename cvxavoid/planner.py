@@ -31,14 +31,23 @@ import numpy as np
 from cvxavoid.bounds import side_bounds
 from cvxavoid.discretization import Discretization, discretize
 from cvxavoid.exceptions import ProblemError
-from cvxavoid.geometry import SIDE_NAMES, SIDE_SIGN, KeepOut, RelativeTrack, RouteFrame, keepout, \
-    relative_tracks, route_frame
+from cvxavoid.geometry import (
+    SIDE_NAMES,
+    SIDE_SIGN,
+    KeepOut,
+    RelativeTrack,
+    RouteFrame,
+    keepout,
+    relative_tracks,
+    route_frame,
+)
+from cvxavoid.lg import support_points
 from cvxavoid.model import CHANNEL_AXIS, ChannelModel, channel_model
-from cvxavoid.problem import FREE, ChannelQP
+from cvxavoid.problem import FREE, ChannelQP, QPSolution
 from cvxavoid.relaxation import PointRelaxation
 from cvxavoid.result import PlanResult
 from cvxavoid.scaling import ChannelScaling, channel_scaling
-from cvxavoid.scenario import SIDES_BY_MANEUVER, Scenario
+from cvxavoid.scenario import Scenario
 from cvxavoid.sides import SideSearch, search_sides
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
 from cvxavoid.trajectory import ChannelTrajectory
@@ -143,28 +152,52 @@ class Planner:
         Override the scenario's maneuver / side.
     """
 
-    def __init__(self, scenario: Scenario, *, solver: str = "CLARABEL", maneuver: str | None = None,
-                 side: str | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        *,
+        solver: str = "CLARABEL",
+        maneuver: str | None = None,
+        side: str | None = None,
+    ) -> None:
         t0 = time.perf_counter()
-        scenario = _resolve_maneuver(scenario, maneuver, side)             # parse
+        scenario = _resolve_maneuver(scenario, maneuver, side)  # parse
         if scenario.maneuver not in ("lateral", "vertical"):
-            raise ProblemError("maneuver: 'free' (all channels at once) needs the SCP planner, "
-                               "which this version does not provide; use 'lateral' or 'vertical'")
+            raise ProblemError(
+                "maneuver: 'free' (all channels at once) needs the SCP planner, "
+                "which this version does not provide; use 'lateral' or 'vertical'"
+            )
         self.scenario = scenario
         self.channel = scenario.maneuver
         self.axis = CHANNEL_AXIS[self.channel]
         self.model: ChannelModel = channel_model(scenario.vehicle, self.channel, scenario.input_limits)
         self.scaling: ChannelScaling = channel_scaling(self.model, scenario.weights, scenario.safety_distance)
-        enc = analyze(scenario, self.axis)                                  # geometry
+        enc = analyze(scenario, self.axis)  # geometry
         self.disc: Discretization = discretize(scenario, self.model, enc.keepouts)  # mesh, samples
         self.transcription = Transcription(self.model, self.disc.mesh, self.scaling)  # transcribe
         self.solver = solver.upper()
-        self._build_qp()                                                    # convex problem
+        self._build_qp()  # convex problem
         self.build_time = time.perf_counter() - t0
+
+    def _state_bounds(self) -> list:
+        """The attitude limit as constant bounds on state 2 at the support points and uniform
+        points of every segment (the polynomial can still overshoot slightly between them)."""
+        lim = self.scenario.attitude_limit
+        if lim is None or self.model.n_states < 4:
+            return []
+        mesh, per = self.disc.mesh, self.disc.options["samples_per_segment"]
+        pts = [np.linspace(a, b, per + 1) for a, b in zip(mesh.breaks[:-1], mesh.breaks[1:], strict=False)]
+        pts += [
+            a + (support_points(n) + 1) * (b - a) / 2
+            for a, b, n in zip(mesh.breaks[:-1], mesh.breaks[1:], mesh.degrees, strict=False)
+        ]
+        t, seg = mesh.sample_points(np.concatenate(pts))
+        bound = lim / self.scaling.state_scale[2]
+        return [(self.transcription.state_rows(t, state=2, segments=seg), -bound, bound)]
 
     def _build_qp(self) -> None:
         rows = self.disc.sample_rows(self.transcription)
-        self.qp = ChannelQP(self.transcription, rows, self.solver)
+        self.qp = ChannelQP(self.transcription, rows, self.solver, self._state_bounds())
         spacing = 0.5 * self.scaling.time_scale
         self.relaxation = PointRelaxation(self.transcription, rows, self.disc.sample_t, spacing)
 
@@ -186,17 +219,24 @@ class Planner:
             return self._result(scenario, enc, None, None, {}, t_start, base, 0.0, 0)
         self.disc.check_covers(enc.keepouts)
         t_search = time.perf_counter()
-        search = self._search(enc, choices)                                 # solve
+        search = self._search(enc, choices)  # solve
         search_time = time.perf_counter() - t_search
         refinements = 0
         best = search.best
-        trajs = {}
+        trajs, ver = {}, None
+        t_verify = time.perf_counter()
         if best is not None:
             trajs = {self.axis: self.transcription.unpack(best.solution.z)}  # postsolve
-            while self.disc.keepout_mode == "dense" and refinements < MAX_REFINEMENTS:
-                ver = verify_plan(trajs, {self.axis: self.model}, enc.tracks,
-                                  scenario.safety_distance, scenario.horizon)
-                if ver.safe:
+            while True:
+                ver = verify_plan(
+                    trajs,
+                    {self.axis: self.model},
+                    enc.tracks,  # check
+                    scenario.safety_distance,
+                    scenario.horizon,
+                    attitude_limit=scenario.attitude_limit,
+                )
+                if ver.safe or self.disc.keepout_mode != "dense" or refinements == MAX_REFINEMENTS:
                     break
                 # add sample times at the dips and re-solve the chosen sides
                 self.disc = self.disc.with_samples(_dip_times(trajs, enc, scenario))
@@ -207,25 +247,34 @@ class Planner:
                     break
                 best = type(best)(best.signs, OPTIMAL, sol.objective, sol, True)
                 trajs = {self.axis: self.transcription.unpack(sol.z)}
-        return self._result(scenario, enc, search, best, trajs, t_start, base, search_time, refinements)
+        base["verify"] = time.perf_counter() - t_verify
+        return self._result(scenario, enc, search, best, trajs, t_start, base, search_time, refinements, ver)
 
     def _check_compatible(self, scenario: Scenario) -> None:
         ref = self.scenario
-        for name in ("vehicle", "input_limits", "weights", "horizon", "safety_distance"):
+        for name in ("vehicle", "input_limits", "weights", "horizon", "safety_distance", "attitude_limit"):
             if getattr(scenario, name) != getattr(ref, name):
-                raise ProblemError(f"{name}: differs from the scenario this Planner was built for; "
-                                   "build a new Planner")
+                raise ProblemError(
+                    f"{name}: differs from the scenario this Planner was built for; build a new Planner"
+                )
         if scenario.maneuver != ref.maneuver:
             raise ProblemError("maneuver: differs from the Planner's; build a new Planner")
 
     def _bounds(self, enc: Encounter, assignment: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
         """Scaled keep-out bounds at the sample times for a side assignment."""
-        lo, hi = side_bounds(enc.keepouts, {k: s for k, s in assignment.items() if s},
-                             self.disc.sample_t, FREE * self.scenario.safety_distance,
-                             compensate=self.disc.keepout_mode == "dense")
+        lo, hi = side_bounds(
+            enc.keepouts,
+            {k: s for k, s in assignment.items() if s},
+            self.disc.sample_t,
+            FREE * self.scenario.safety_distance,
+            compensate=self.disc.keepout_mode == "dense",
+        )
         return self.scaling.length(lo), self.scaling.length(hi)
 
     def _solve_signs(self, enc: Encounter, assignment: dict[int, int]):
+        blocked = _boundary_conflict(enc, assignment, self.scenario.horizon)
+        if blocked:
+            return QPSolution(INFEASIBLE, float("nan"), None, None, 0.0, 0.0, blocked)
         return self.qp.solve(*self._bounds(enc, assignment))
 
     def _search(self, enc: Encounter, choices) -> SideSearch:
@@ -246,11 +295,18 @@ class Planner:
                 return -1
             return 0
 
-        return search_sides(len(enc.keepouts), choices, lambda a: self._solve_signs(enc, a), clear_of,
-                            lambda a: self.relaxation.bound(*self._bounds(enc, a)))
+        return search_sides(
+            len(enc.keepouts),
+            choices,
+            lambda a: self._solve_signs(enc, a),
+            clear_of,
+            lambda a: self.relaxation.bound(*self._bounds(enc, a)),
+        )
 
     # ------------------------------------------------------------------ result
-    def _result(self, scenario, enc, search, best, trajs, t_start, timings, search_time, refinements):
+    def _result(
+        self, scenario, enc, search, best, trajs, t_start, timings, search_time, refinements, ver=None
+    ):
         axis = self.axis
         n_intr = len(scenario.intruders)
         passing: list[str | None] = [None] * n_intr
@@ -264,14 +320,24 @@ class Planner:
             for k, sign in enumerate(best.signs):
                 if sign:
                     passing[enc.keepouts[k].intruder] = SIDE_NAMES[axis][0 if sign > 0 else 1]
-        side = [s if c else None for s, c in zip(passing, enc.conflicts)]
-        t_verify = time.perf_counter()
-        ver = verify_plan(trajs, {axis: self.model}, enc.tracks, scenario.safety_distance, scenario.horizon)
-        timings = dict(timings, search=search_time, verify=time.perf_counter() - t_verify)
-        candidates, certificate = _certificate(search, enc, axis, scenario)
+        side = [s if c else None for s, c in zip(passing, enc.conflicts, strict=False)]
+        if ver is None:
+            t_verify = time.perf_counter()
+            ver = verify_plan(
+                trajs,
+                {axis: self.model},
+                enc.tracks,
+                scenario.safety_distance,
+                scenario.horizon,
+                attitude_limit=scenario.attitude_limit,
+            )
+            timings = dict(timings, verify=time.perf_counter() - t_verify)
+        timings = dict(timings, search=search_time)
+        candidates, certificate = _certificate(search, enc, axis, scenario, _choices(scenario, enc, axis))
         if search is not None:
-            timings["solver"] = float(sum(c.solution.solver_time or 0.0 for c in search.candidates
-                                          if c.solution is not None))
+            timings["solver"] = float(
+                sum(c.solution.solver_time or 0.0 for c in search.candidates if c.solution is not None)
+            )
             timings["qp_solves"] = sum(c.solution is not None for c in search.candidates)
         timings["refinements"] = refinements
         t_out = np.linspace(0.0, scenario.horizon, OUTPUT_SAMPLES)
@@ -279,23 +345,62 @@ class Planner:
         dev[:, axis] = trajs[axis].deviation_at(t_out)
         message = ""
         if status == INFEASIBLE:
-            message = "no side combination is feasible with these input limits and horizon"
+            reasons = {c["status_detail"] for c in candidates if "safety distance" in c["status_detail"]}
+            message = (
+                "; ".join(sorted(reasons))
+                or "no side combination is feasible with these input limits and horizon"
+            )
         elif status == SOLVER_ERROR:
             message = "the QP solver failed on: " + ", ".join(
-                c["status_detail"] for c in candidates if c["status"] == SOLVER_ERROR)
+                c["status_detail"] for c in candidates if c["status"] == SOLVER_ERROR
+            )
         elif not ver.ok:
             message = "verification failed: " + "; ".join(ver.problems)
         timings["total"] = time.perf_counter() - t_start
         return PlanResult(
-            status=status, cost=cost, side=side, conflict=any(enc.conflicts),
-            min_separation=ver.min_separation, min_separation_time=ver.min_separation_time,
-            solve_time=search_time, solver=self.solver, t=t_out,
-            position=enc.frame.to_world(t_out, dev), control=trajs[axis].inputs_at(t_out)[:, None],
-            maneuver=self.channel, control_names=[self.model.input_name], conflicts=enc.conflicts,
-            passing_sides=passing, planned_min_separation=enc.planned_separation, verification=ver,
-            certificate=certificate, candidates=candidates, mesh=self.disc.describe(), timings=timings,
-            message=message, scenario=scenario, frame=enc.frame, trajectories=trajs,
+            status=status,
+            cost=cost,
+            side=side,
+            conflict=any(enc.conflicts),
+            min_separation=ver.min_separation,
+            min_separation_time=ver.min_separation_time,
+            solve_time=search_time,
+            solver=self.solver,
+            t=t_out,
+            position=enc.frame.to_world(t_out, dev),
+            control=trajs[axis].inputs_at(t_out)[:, None],
+            maneuver=self.channel,
+            control_names=[self.model.input_name],
+            conflicts=enc.conflicts,
+            passing_sides=passing,
+            planned_min_separation=enc.planned_separation,
+            verification=ver,
+            certificate=certificate,
+            candidates=candidates,
+            mesh=self.disc.describe(),
+            timings=timings,
+            message=message,
+            scenario=scenario,
+            frame=enc.frame,
+            trajectories=trajs,
         )
+
+
+def _boundary_conflict(enc: Encounter, assignment: dict[int, int], horizon: float) -> str:
+    """An exact infeasibility certificate, or "": the route must be left and rejoined in
+    equilibrium (d = 0 at t = 0 and t = T), so a side whose bound excludes d = 0 at either end
+    cannot be satisfied by any trajectory."""
+    for k, sign in assignment.items():
+        if not sign:
+            continue
+        ko = enc.keepouts[k]
+        for t in (0.0, horizon):
+            if ko.t_in <= t <= ko.t_out and sign * float(ko.bound(np.array([t]), sign)[0]) > 0:
+                return (
+                    f"intruders[{ko.intruder}] keeps the planned position at t = {t:g} s inside the "
+                    "safety distance, where the own UAV must be back on its route"
+                )
+    return ""
 
 
 def _dip_times(trajs, enc: Encounter, scenario: Scenario) -> np.ndarray:
@@ -313,7 +418,9 @@ def _dip_times(trajs, enc: Encounter, scenario: Scenario) -> np.ndarray:
     return np.concatenate(out) if out else np.array([])
 
 
-def _certificate(search: SideSearch | None, enc: Encounter, axis: int, scenario: Scenario):
+def _certificate(
+    search: SideSearch | None, enc: Encounter, axis: int, scenario: Scenario, choices: list[tuple[int, ...]]
+):
     names = SIDE_NAMES[axis]
 
     def label(signs):
@@ -324,38 +431,63 @@ def _certificate(search: SideSearch | None, enc: Encounter, axis: int, scenario:
         return out
 
     if search is None:
-        return [], {"method": "none", "certified": True, "qp_solves": 0,
-                    "summary": "planned route is conflict-free: cost 0 is the global minimum"}
-    scale = channel_scaling(channel_model(scenario.vehicle, scenario.maneuver, scenario.input_limits),
-                            scenario.weights, scenario.safety_distance).cost_scale
-    cands = [{"sides": label(c.signs), "status": c.status,
-              "status_detail": c.solution.solver_status if c.solution is not None else c.status,
-              "cost": c.objective * scale if np.isfinite(c.objective) else None, "complete": c.complete,
-              "lower_bound": c.lower_bound * scale}
-             for c in search.candidates]
+        return [], {
+            "method": "none",
+            "certified": True,
+            "qp_solves": 0,
+            "summary": "planned route is conflict-free: cost 0 is the global minimum",
+        }
+    scale = channel_scaling(
+        channel_model(scenario.vehicle, scenario.maneuver, scenario.input_limits),
+        scenario.weights,
+        scenario.safety_distance,
+    ).cost_scale
+    cands = [
+        {
+            "sides": label(c.signs),
+            "status": c.status,
+            "status_detail": c.solution.solver_status if c.solution is not None else c.status,
+            "cost": c.objective * scale if np.isfinite(c.objective) else None,
+            "complete": c.complete,
+            "lower_bound": c.lower_bound * scale,
+        }
+        for c in search.candidates
+    ]
     k = len(enc.keepouts)
-    forced = scenario.side != "auto"
-    scope = ("every side combination allowed by the 'side' option" if forced
-             else "both sides of every keep-out window")
+    n_comb = int(np.prod([len(c) for c in choices])) if choices else 1
+    forced = n_comb < 2**k
+    scope = (
+        "every side combination allowed by the 'side' option"
+        if forced
+        else "both sides of every keep-out window"
+    )
     solved = sum(c.solution is not None for c in search.candidates)
     cert = {
-        "method": "branch_and_bound", "keepouts": k, "combinations": 2**k, "qp_solves": solved,
-        "pruned_by_bound": search.pruned_bound, "pruned_infeasible": search.pruned_infeasible,
-        "solver_failures": search.errors, "certified": search.certified and search.best is not None,
+        "method": "branch_and_bound",
+        "keepouts": k,
+        "combinations": n_comb,
+        "qp_solves": solved,
+        "pruned_by_bound": search.pruned_bound,
+        "pruned_infeasible": search.pruned_infeasible,
+        "solver_failures": search.errors,
+        "certified": search.certified and search.best is not None,
         "scope": scope,
     }
     if cert["certified"]:
-        cert["summary"] = (f"global optimum over {scope} ({2**k} combinations, {solved} QP(s) "
-                           f"solved, {search.pruned_bound} pruned by bound)")
+        cert["summary"] = (
+            f"global optimum over {scope} ({n_comb} combination(s), {solved} QP(s) "
+            f"solved, {search.pruned_bound} pruned by bound)"
+        )
     elif search.errors:
         cert["summary"] = f"not certified: {search.errors} QP solve(s) failed"
     else:
-        cert["summary"] = f"every one of the {2**k} side combinations is infeasible"
+        cert["summary"] = f"every one of the {n_comb} side combination(s) is infeasible"
     return cands, cert
 
 
-def plan(scenario: Scenario, *, solver: str = "CLARABEL", maneuver: str | None = None,
-         side: str | None = None) -> PlanResult:
+def plan(
+    scenario: Scenario, *, solver: str = "CLARABEL", maneuver: str | None = None, side: str | None = None
+) -> PlanResult:
     """Plan the own UAV's optimal collision-free trajectory for one encounter.
 
     Parameters

@@ -91,7 +91,8 @@ def _closest(result: PlanResult, t: np.ndarray, seps: np.ndarray) -> list[tuple[
     if n == 0:
         return []
     ver = result.verification
-    exact = ver is not None and len(ver.separations) == n and math.isfinite(result.min_separation_time)
+    exact = (ver is not None and len(ver.separations) == n
+             and math.isfinite(result.min_separation_time))
     out = []
     for k in range(n):
         j = int(np.argmin(seps[k]))
@@ -152,6 +153,13 @@ def _quiet_corner(ax: Axes, x: np.ndarray, y: np.ndarray, size=(0.45, 0.42)) -> 
     return best
 
 
+def _label_side(data: _Data, xy: np.ndarray, dy: float) -> dict:
+    """annotate() keywords that put a label beside ``xy``, inward from the right edge."""
+    right = xy[0] > data.lo[0] + 0.8 * (data.hi[0] - data.lo[0])
+    return {"xytext": (-6 if right else 6, dy), "textcoords": "offset points",
+            "ha": "right" if right else "left"}
+
+
 def _panel_tracks(ax: Axes, result: PlanResult, data: _Data) -> None:
     from matplotlib.patches import Circle
 
@@ -166,8 +174,8 @@ def _panel_tracks(ax: Axes, result: PlanResult, data: _Data) -> None:
                 "shown", transform=ax.transAxes, fontsize=9, color="C3", va="bottom")
     _arrows(ax, own_xy, _OWN, span)
     ax.plot(*own_xy[0], "o", color=_OWN, ms=7, zorder=5)
-    ax.annotate("own, t = 0", own_xy[0], xytext=(6, -12), textcoords="offset points",
-                color=_OWN, fontsize=8.5)
+    ax.annotate("own, t = 0", own_xy[0], color=_OWN, fontsize=8.5,
+                **_label_side(data, own_xy[0], -12))
 
     for i, intr in enumerate(scenario.intruders):
         c = _intruder_color(i)
@@ -185,7 +193,7 @@ def _panel_tracks(ax: Axes, result: PlanResult, data: _Data) -> None:
                 text += f"\n(moves {'into' if into else 'out of'} the page, {speed:.3g} m/s)"
             else:
                 text += f"\n(moves vertically, {speed:.3g} m/s)"
-        ax.annotate(text, xy[0], xytext=(6, 6), textcoords="offset points", color=c, fontsize=8.5)
+        ax.annotate(text, xy[0], color=c, fontsize=8.5, **_label_side(data, xy[0], 6))
 
     r = scenario.safety_distance
     for n, (k, tk, dk) in enumerate(data.closest):
@@ -201,7 +209,9 @@ def _panel_tracks(ax: Axes, result: PlanResult, data: _Data) -> None:
         if abs(off) < r:
             # the safety sphere cut by the view plane: the disc the own UAV must stay out of
             rho = math.sqrt(r * r - off * off)
-            sec = f"sphere section, {view.offset_name} {off:+.1f} m" if abs(off) > 1e-3 * r else None
+            sec = None
+            if abs(off) > 1e-3 * r:
+                sec = f"sphere section, {view.offset_name} {off:+.1f} m"
             ax.add_patch(Circle(tuple(b), rho, fc=c, ec=c if sec else "none", alpha=0.15, lw=1.0,
                                 zorder=1, label=sec))
         ax.plot([a[0], b[0]], [a[1], b[1]], "-", color="k", lw=1.0, zorder=4)
@@ -210,8 +220,10 @@ def _panel_tracks(ax: Axes, result: PlanResult, data: _Data) -> None:
         text = f"{dk:.3f} m\nt = {tk:.1f} s"
         if abs(off) > 1e-2 * r:
             text += f"\n({view.offset_name} {off:+.1f} m)"
-        ax.annotate(text, tuple((a + b) / 2), xytext=(12, -4), textcoords="offset points",
-                    fontsize=9 if n == 0 else 8, va="top", zorder=7,
+        side = _label_side(data, (a + b) / 2, -4)
+        side["xytext"] = (2 * side["xytext"][0], side["xytext"][1])
+        ax.annotate(text, tuple((a + b) / 2), fontsize=9 if n == 0 else 8, va="top", zorder=7,
+                    **side,
                     bbox={"boxstyle": "round,pad=0.25", "fc": "white", "ec": "0.6", "alpha": 0.9})
 
     ax.set_aspect("equal", adjustable="datalim")
@@ -253,7 +265,7 @@ def _panel_deviation(ax: Axes, result: PlanResult, data: _Data) -> None:
     if result.status == "optimal":
         ax.plot(data.t, d, color=_OWN, lw=1.8, label="plan")
     lo, hi = min(float(d.min()), 0.0), max(float(d.max()), 0.0)
-    pad = max(0.45 * (hi - lo), 0.4 * r)
+    pad = max(0.45 * (hi - lo), 0.4 * r if result.status == "optimal" else 1.3 * r)
     ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlim(0.0, T)
     if result.status == "optimal" and not result.conflict:
@@ -279,9 +291,13 @@ def _panel_separation(ax: Axes, result: PlanResult, data: _Data) -> None:
         if result.status == "optimal":
             ax.plot(t, seps[i], "-", color=c, lw=1.8, label=f"{lab}, plan")
     ax.axhline(r, color="k", ls=":", lw=1.2, label=f"r = {r:g} m")
+    if seps.shape[0] == 0:
+        ax.text(0.5, 0.7, "no intruders", transform=ax.transAxes, ha="center", fontsize=9,
+                color="0.35")
     top = max(float(np.max(planned)) if planned.size else 0.0, 2.0 * r)
     annotate = data.closest if len(data.closest) <= 3 else data.closest[:1]
-    px, py = [np.tile(t, seps.shape[0]), np.tile(t, seps.shape[0])], [seps.ravel(), planned.ravel()]
+    px = [np.tile(t, 2 * seps.shape[0]), t]
+    py = [seps.ravel(), planned.ravel(), np.full(len(t), r)]
     for n, (k, tk, dk) in enumerate(data.closest):
         ax.plot([tk], [dk], "o", mfc="white", mec=_intruder_color(k), mew=1.8, ms=7, zorder=5)
         if (k, tk, dk) not in annotate:
@@ -346,8 +362,10 @@ class _Data:
         route = result.frame.route(t)
         intr = [x.at(t) for x in scenario.intruders]
         n = len(intr)
-        self.seps = np.array([np.linalg.norm(own - p, axis=1) for p in intr]).reshape(n, len(t))
-        self.planned = np.array([np.linalg.norm(route - p, axis=1) for p in intr]).reshape(n, len(t))
+        def distances(track: np.ndarray) -> np.ndarray:
+            return np.array([np.linalg.norm(track - p, axis=1) for p in intr]).reshape(n, len(t))
+
+        self.seps, self.planned = distances(own), distances(route)
         self.closest = _closest(result, t, self.seps)
         self.windows = _conflict_windows(result)
         self.view = view = _View(result)
@@ -358,7 +376,7 @@ class _Data:
         pts += [view(scenario.intruders[k].at(tk))[None, :] + s * r
                 for k, tk, _ in self.closest for s in (-1.0, 1.0)]
         allpts = np.vstack(pts)
-        lo, hi = allpts.min(axis=0), allpts.max(axis=0)
+        self.lo, self.hi = lo, hi = allpts.min(axis=0), allpts.max(axis=0)
         self.span = float(np.max(hi - lo)) or 1.0
         ext = np.maximum(hi - lo, 1e-9 * self.span)
         #: width / height of panel (a)'s data

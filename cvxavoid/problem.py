@@ -5,6 +5,7 @@
     minimize    1/2 z' P z
     subject to  A_eq z = b_eq                 (LG collocation, quadrature, boundary states)
                 u_lo <= S_u z <= u_hi         (input saturation at the LG points)
+                s_lo <= C z   <= s_hi         (optional state bounds, e.g. attitude)
                 lo   <= E z   <= hi           (keep-out bounds at the sample times)
 
 ``lo`` and ``hi`` are CVXPY Parameters: every side combination, and every new encounter on the
@@ -67,9 +68,17 @@ class ChannelQP:
         Rows mapping ``z`` to the scaled deviation at the K keep-out sample times.
     solver : {"CLARABEL", "OSQP"}
         The QP solver.
+    state_bounds : list of (rows, lo, hi), optional
+        Constant bounds ``lo <= rows @ z <= hi`` (scaled), e.g. an attitude limit.
     """
 
-    def __init__(self, transcription: Transcription, sample_rows: sp.spmatrix, solver: str = "CLARABEL") -> None:
+    def __init__(
+        self,
+        transcription: Transcription,
+        sample_rows: sp.spmatrix,
+        solver: str = "CLARABEL",
+        state_bounds: list[tuple[sp.spmatrix, float, float]] | None = None,
+    ) -> None:
         solver = solver.upper()
         if solver not in cp.installed_solvers():
             raise ProblemError(f"solver: {solver!r} is not installed; installed: {cp.installed_solvers()}")
@@ -83,11 +92,12 @@ class ChannelQP:
         lo_u, hi_u = tr.model.input_bounds
         S_u = tr.input_selector()
         self._eq = tr.A_eq @ z == tr.b_eq
-        cons = [self._eq,
-                S_u @ z >= tr.scaling.input(lo_u), S_u @ z <= tr.scaling.input(hi_u)]
+        cons = [self._eq, S_u @ z >= tr.scaling.input(lo_u), S_u @ z <= tr.scaling.input(hi_u)]
         if K:
             E = sp.csr_matrix(sample_rows)
             cons += [E @ z >= self.lo, E @ z <= self.hi]
+        for rows, lo_s, hi_s in state_bounds or []:
+            cons += [rows @ z >= lo_s, rows @ z <= hi_s]
         self.P = tr.cost_matrix()
         self.problem = cp.Problem(cp.Minimize(0.5 * cp.quad_form(z, self.P, assume_PSD=True)), cons)
         if not self.problem.is_dcp(dpp=True):  # pragma: no cover - structural guarantee
@@ -115,7 +125,8 @@ class ChannelQP:
             self.compile_time = self.problem.compilation_time
         stats = self.problem.solver_stats
         solver_time = getattr(stats, "solve_time", None) if stats is not None else None
-        if raw in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and self.z.value is not None:
+        # an inaccurate "solution" is a failure, never an optimum (its status is kept)
+        if raw == cp.OPTIMAL and self.z.value is not None:
             status = OPTIMAL
         elif raw in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
             status = INFEASIBLE

@@ -47,8 +47,14 @@ class PointRelaxation:
         At most this many bound points, evenly spread.
     """
 
-    def __init__(self, tr: Transcription, rows: sp.spmatrix, sample_t: np.ndarray, spacing: float,
-                 points: int = BOUND_POINTS) -> None:
+    def __init__(
+        self,
+        tr: Transcription,
+        rows: sp.spmatrix,
+        sample_t: np.ndarray,
+        spacing: float,
+        points: int = BOUND_POINTS,
+    ) -> None:
         self.G = None
         self.index = np.zeros(0, dtype=int)
         if rows.shape[0] == 0:
@@ -59,7 +65,9 @@ class PointRelaxation:
                 keep.append(j)
                 last = t
         keep = np.asarray(keep)
-        self.index = keep[np.unique(np.linspace(0, len(keep) - 1, min(points, len(keep))).round().astype(int))]
+        self.index = keep[
+            np.unique(np.linspace(0, len(keep) - 1, min(points, len(keep))).round().astype(int))
+        ]
         E = sp.csr_matrix(rows)[self.index]
         kkt = sp.bmat([[tr.cost_matrix(), tr.A_eq.T], [tr.A_eq, None]], format="csc")
         try:

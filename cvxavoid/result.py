@@ -134,21 +134,31 @@ class PlanResult:
         name = self.scenario.name if self.scenario is not None and self.scenario.name else "scenario"
         r = self.scenario.safety_distance if self.scenario is not None else float("nan")
         lines = [f"{name}: {self.status}" + (f" - {self.message}" if self.message else "")]
-        if not self.conflict:
-            lines.append(f"  no conflict: planned route keeps {self.planned_min_separation:.3f} m (r = {r:g} m)")
+        if not self.conflicts:
+            lines.append("  no intruders: the planned route is kept")
+        elif not self.conflict:
+            lines.append(
+                f"  no conflict: planned route keeps {self.planned_min_separation:.3f} m (r = {r:g} m)"
+            )
         else:
-            lines.append(f"  conflict: planned route comes to {self.planned_min_separation:.3f} m (r = {r:g} m)")
+            lines.append(
+                f"  conflict: planned route comes to {self.planned_min_separation:.3f} m (r = {r:g} m)"
+            )
         if self.status == OPTIMAL:
             sides = ", ".join("-" if s is None else s for s in self.side) or "-"
             lines.append(f"  {self.maneuver} maneuver, side(s): {sides}, cost J = {self.cost:.6g}")
-            lines.append(f"  min separation {self.min_separation:.4f} m at t = {self.min_separation_time:.3f} s"
-                         " (continuous time)")
+            lines.append(
+                f"  min separation {self.min_separation:.4f} m at t = {self.min_separation_time:.3f} s"
+                " (continuous time)"
+            )
         cert = self.certificate
         if cert:
             lines.append(f"  certificate: {cert.get('summary', '')}")
-        if self.verification is not None:
+        if self.verification is not None and self.status == OPTIMAL:
             v = self.verification
             lines.append("  verified: " + ("ok" if v.ok else "FAILED: " + "; ".join(v.problems)))
-        lines.append(f"  solver {self.solver}, solve time {self.solve_time * 1e3:.1f} ms, mesh "
-                     f"{self.mesh.get('segments', '-')} segments / {self.mesh.get('points', '-')} LG points")
+        lines.append(
+            f"  solver {self.solver}, solve time {self.solve_time * 1e3:.1f} ms, mesh "
+            f"{self.mesh.get('segments', '-')} segments / {self.mesh.get('points', '-')} LG points"
+        )
         return "\n".join(lines)

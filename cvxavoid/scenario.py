@@ -135,6 +135,8 @@ class Scenario:
     weights: Weights = field(default_factory=Weights)
     discretization: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
     name: str = ""
+    #: Optional bound on roll / pitch (rad) imposed by the planner; None = unbounded (paper).
+    attitude_limit: float | None = None
 
     def __post_init__(self) -> None:
         if self.input_limits is None:
@@ -196,7 +198,7 @@ DISCRETIZATION_OPTIONS = {
 
 _TOP_KEYS = (
     "name", "description", "vehicle", "own", "intruders", "safety_distance", "horizon",
-    "maneuver", "side", "input_limits", "weights", "discretization",
+    "maneuver", "side", "input_limits", "weights", "discretization", "attitude_limit",
 )  # fmt: skip
 _TRACK_KEYS = ("position", "velocity")
 _VEHICLE_KEYS = ("mass", "gravity", "arm_length", "inertia")
@@ -422,7 +424,17 @@ def _scenario_from_dict(data: Any, name: str = "") -> Scenario:
         weights=_weights(r.get("weights")),
         discretization=_discretization(r.get("discretization")),
         name=data.get("name") or name,
+        attitude_limit=_attitude_limit(r.get("attitude_limit")),
     )
+
+
+def _attitude_limit(r: _Reader | None) -> float | None:
+    if r is None or r.value is None:
+        return None
+    value = r.number(positive=True)
+    if value >= math.pi / 2:
+        r.fail(f"must be below pi/2 rad (the hover model needs small angles); got {value:g}")
+    return value
 
 
 def _floats(values: Any) -> list[float]:
@@ -453,6 +465,7 @@ def _scenario_to_dict(s: Scenario) -> dict[str, Any]:
         "input_limits": {k: _floats(lim.for_channel(k)) for k in _LIMIT_KEYS},
         "weights": {"deviation": float(w.deviation), "input": float(w.input)},
         "discretization": dict(s.discretization),
+        "attitude_limit": s.attitude_limit,
     }
 
 
@@ -556,6 +569,7 @@ def load_scenario(source: str | os.PathLike[str]) -> Scenario:
         weights: {deviation: 10, input: 1}
         discretization: {mesh: auto|single, degree: int >= 2, segment_duration: s > 0,
                          keepout: dense|nodes, samples_per_segment: int >= 1}
+        attitude_limit: rad in (0, pi/2)   # optional bound on roll/pitch; default none (paper)
     """
     path = Path(source)
     suffix = path.suffix.lower()

@@ -85,5 +85,11 @@ class ChannelTrajectory:
         """The planned route itself: all deviation states and inputs zero."""
         tau = np.array([-1.0, -0.5, 0.5])
         t = (tau + 1) * horizon / 2
-        return cls(np.array([0.0, horizon]), [t], [np.zeros((3, n_states))], [t[1:]],
-                   [np.zeros(2)], np.zeros(n_states))
+        return cls(
+            np.array([0.0, horizon]),
+            [t],
+            [np.zeros((3, n_states))],
+            [t[1:]],
+            [np.zeros(2)],
+            np.zeros(n_states),
+        )

@@ -48,8 +48,14 @@ class Transcription:
     inputs.
     """
 
-    def __init__(self, model: ChannelModel, mesh: Mesh, scaling: ChannelScaling,
-                 x0: np.ndarray | None = None, xf: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        model: ChannelModel,
+        mesh: Mesh,
+        scaling: ChannelScaling,
+        x0: np.ndarray | None = None,
+        xf: np.ndarray | None = None,
+    ) -> None:
         self.model, self.mesh, self.scaling = model, mesh, scaling
         self.n = model.n_states
         self.A, self.B = scaling.model(model)
@@ -125,12 +131,14 @@ class Transcription:
             half = self.h[s] / 2
             xo, uo = self.x_offset[s], self.u_offset[s]
             diag[xo + self.n * np.arange(1, N + 1)] = half * w
-            diag[uo:uo + N] = half * w * self.scaling.input_weight
+            diag[uo : uo + N] = half * w * self.scaling.input_weight
         return sp.diags(diag).tocsr()
 
     def input_selector(self) -> sp.csr_matrix:
         """Sparse matrix picking every input from ``z``."""
-        idx = np.concatenate([np.arange(uo, uo + N) for uo, N in zip(self.u_offset, self.mesh.degrees)])
+        idx = np.concatenate(
+            [np.arange(uo, uo + N) for uo, N in zip(self.u_offset, self.mesh.degrees, strict=False)]
+        )
         return sp.csr_matrix((np.ones(len(idx)), (np.arange(len(idx)), idx)), shape=(len(idx), self.n_vars))
 
     # ------------------------------------------------------------------ interpolation
@@ -140,9 +148,20 @@ class Transcription:
         a, b = self.mesh.breaks[seg], self.mesh.breaks[seg + 1]
         return seg, 2.0 * (t - a) / (b - a) - 1.0
 
-    def state_rows(self, t: np.ndarray, state: int = 0) -> sp.csr_matrix:
-        """Sparse rows mapping ``z`` to the (scaled) state polynomial at times ``t`` (s)."""
-        seg, tau = self._tau(t)
+    def state_rows(self, t: np.ndarray, state: int = 0, segments: np.ndarray | None = None) -> sp.csr_matrix:
+        """Sparse rows mapping ``z`` to the (scaled) state polynomial at times ``t`` (s).
+
+        ``segments`` names the segment whose polynomial each row uses (default: the one that
+        contains t, the later one at a break); a break time evaluated with the earlier segment
+        gives that polynomial's value at ``tau = 1``.
+        """
+        if segments is None:
+            seg, tau = self._tau(t)
+        else:
+            t = np.atleast_1d(np.asarray(t, dtype=float))
+            seg = np.asarray(segments, dtype=int)
+            a, b = self.mesh.breaks[seg], self.mesh.breaks[seg + 1]
+            tau = 2.0 * (t - a) / (b - a) - 1.0
         r, c, v = [np.zeros(0, int)], [np.zeros(0, int)], [np.zeros(0)]
         for s in np.unique(seg):
             sel = np.flatnonzero(seg == s)
@@ -152,8 +171,9 @@ class Transcription:
             r.append(np.repeat(sel, N + 1))
             c.append(np.tile(cols, len(sel)))
             v.append(L.ravel())
-        return sp.csr_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))),
-                             shape=(len(tau), self.n_vars))
+        return sp.csr_matrix(
+            (np.concatenate(v), (np.concatenate(r), np.concatenate(c))), shape=(len(tau), self.n_vars)
+        )
 
     def node_rows(self, state: int = 0) -> tuple[np.ndarray, sp.csr_matrix]:
         """LG collocation times (s) and rows picking the state there (the paper's node-only set)."""
@@ -164,8 +184,9 @@ class Transcription:
             times.append(a + (tau + 1) * (b - a) / 2)
             idx.append(self.x_offset[s] + self.n * np.arange(1, N + 1) + state)
         idx_a = np.concatenate(idx)
-        rows = sp.csr_matrix((np.ones(len(idx_a)), (np.arange(len(idx_a)), idx_a)),
-                             shape=(len(idx_a), self.n_vars))
+        rows = sp.csr_matrix(
+            (np.ones(len(idx_a)), (np.arange(len(idx_a)), idx_a)), shape=(len(idx_a), self.n_vars)
+        )
         return np.concatenate(times), rows
 
     # ------------------------------------------------------------------ postsolve
@@ -176,16 +197,16 @@ class Transcription:
         for s, N in enumerate(self.mesh.degrees):
             a, b = self.mesh.breaks[s], self.mesh.breaks[s + 1]
             tau = support_points(N)
-            xs = z[self.x_offset[s]:self.x_offset[s] + (N + 1) * n].reshape(N + 1, n)
+            xs = z[self.x_offset[s] : self.x_offset[s] + (N + 1) * n].reshape(N + 1, n)
             sup_t.append(a + (tau + 1) * (b - a) / 2)
             states.append(sc.unscale_states(xs))
             col_t.append(sup_t[-1][1:])
-            inputs.append(sc.unscale_input(z[self.u_offset[s]:self.u_offset[s] + N]))
+            inputs.append(sc.unscale_input(z[self.u_offset[s] : self.u_offset[s] + N]))
         last = self.mesh.n_segments - 1
         N = self.mesh.degrees[last]
         _, w = lg_nodes(N)
-        xs = z[self.x_offset[last]:self.x_offset[last] + (N + 1) * n].reshape(N + 1, n)
-        us = z[self.u_offset[last]:self.u_offset[last] + N]
+        xs = z[self.x_offset[last] : self.x_offset[last] + (N + 1) * n].reshape(N + 1, n)
+        us = z[self.u_offset[last] : self.u_offset[last] + N]
         f = xs[1:] @ self.A.T + us[:, None] * self.B[:, 0][None, :]
         xf = xs[0] + self.h[last] / 2 * (w @ f)
         return ChannelTrajectory(self.mesh.breaks, sup_t, states, col_t, inputs, sc.unscale_states(xf))
@@ -215,9 +236,9 @@ class Transcription:
         for s, N in enumerate(self.mesh.degrees):
             _, w = lg_nodes(N)
             r0, scale = self.defect_rows[s]
-            lam_k = eq_duals[r0:r0 + N * n].reshape(N, n) * scale
+            lam_k = eq_duals[r0 : r0 + N * n].reshape(N, n) * scale
             rq, qscale = self.quad_rows[s]
-            lam_f = eq_duals[rq:rq + n] * qscale
+            lam_f = eq_duals[rq : rq + n] * qscale
             # CVXPY's multipliers enter the Lagrangian with the opposite sign to Benson's for
             # the defects; the quadrature row is written as "X_0 + h/2 sum w f - X_next = 0".
             lam = -lam_k / w[:, None] + lam_f[None, :]

@@ -52,8 +52,15 @@ def lq_bvp(model: ChannelModel, weights: Weights, x0, horizon: float):
     return 0.5 * float(lam0 @ x0), at
 
 
-def solve_unconstrained(model: ChannelModel, weights: Weights, x0, mesh: Mesh | None = None,
-                        horizon: float = 3.0, n: int = 12, solver: str = "CLARABEL"):
+def solve_unconstrained(
+    model: ChannelModel,
+    weights: Weights,
+    x0,
+    mesh: Mesh | None = None,
+    horizon: float = 3.0,
+    n: int = 12,
+    solver: str = "CLARABEL",
+):
     """Transcribe and solve the fixed-end LQ problem of :func:`lq_bvp` (no keep-out)."""
     mesh = mesh or single_interval(horizon, n)
     scaling = channel_scaling(model, weights, 1.0)

@@ -5,7 +5,7 @@ channel problem discretized exactly with zero-order hold (scipy.linalg.expm, tho
 steps, keep-out at every step), solved as a sparse QP, sharing no code with the LG planner.
 """
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -14,17 +14,23 @@ from cvxavoid.planner import plan
 from cvxavoid.reference import reference_solve
 from cvxavoid.scenario import load_scenario
 
-ENCOUNTERS = ["simulation1", "oblique_left", "oblique_right", "near_head_on", "vertical_crossing",
-              "two_intruders"]
+ENCOUNTERS = [
+    "simulation1",
+    "oblique_left",
+    "oblique_right",
+    "near_head_on",
+    "vertical_crossing",
+    "two_intruders",
+]
 SINGLE = ["simulation1", "oblique_left", "near_head_on", "vertical_crossing"]
 
 
-@lru_cache(maxsize=None)
+@cache
 def reference(name: str, sides: tuple | None = None):
     return reference_solve(load_scenario(name), sides=sides)
 
 
-@lru_cache(maxsize=None)
+@cache
 def planned(name: str, solver: str = "CLARABEL", side: str | None = None):
     return plan(load_scenario(name), solver=solver, side=side)
 
@@ -67,7 +73,7 @@ def test_convergence_with_mesh_size():
         res = plan(sc.replace(discretization={"segment_duration": seg}))
         assert res.verification.safe
         errors.append(abs(res.cost / ref - 1))
-    assert all(b < a for a, b in zip(errors, errors[1:])), errors
+    assert all(b < a for a, b in zip(errors, errors[1:], strict=False)), errors
     assert errors[-1] < 2e-4
 
 
@@ -119,3 +125,17 @@ def test_no_conflict_returns_planned_route():
     assert res.side == [None]
     route = res.frame.route(res.t)
     assert np.abs(res.position - route).max() == 0.0
+
+
+@pytest.mark.parametrize("name", ["simulation1", "near_head_on", "oblique_left", "two_intruders"])
+def test_attitude_limit_bounds_roll_and_keeps_separation(name):
+    free = planned(name)
+    limited = plan(load_scenario(name).replace(attitude_limit=0.3))
+    t = np.linspace(0.0, 60.0, 60_001)
+    phi_free = np.abs(free.trajectories[1].states_at(t)[:, 2]).max()
+    phi = np.abs(limited.trajectories[1].states_at(t)[:, 2]).max()
+    assert phi_free > 1.0  # the paper's unbounded model asks for > 1 rad of roll
+    assert phi <= 0.3 * 1.03 and limited.verification.ok, limited.verification.problems
+    assert limited.cost > free.cost  # a restriction can only cost more
+    assert limited.side == free.side
+    assert limited.min_separation >= limited.scenario.safety_distance * (1 - 1e-4)

@@ -6,10 +6,10 @@ the matrix exponential of the Hamiltonian (tests/helpers.py::lq_bvp).
 
 import numpy as np
 import pytest
+from helpers import lq_bvp, solve_unconstrained, wide_model
 
 from cvxavoid.mesh import Mesh
 from cvxavoid.scenario import Weights
-from helpers import lq_bvp, solve_unconstrained, wide_model
 
 CASES = [("vertical", [1.0, 0.0], 3.0), ("lateral", [1.0, 0.0, 0.0, 0.0], 2.0)]
 
