@@ -7,12 +7,22 @@ Usage::
                             [--side {auto,left,right,up,down}]
     cvxavoid demo [--plot PNG] [--json]
     cvxavoid scenarios [--verbose]
+    cvxavoid simulate SCENARIO [--plant {linear,nonlinear}] [--noise SIGMA] [--wind SPEED]
+                               [--runs N] [--seed S] [--json] [--plot PNG] [--out FILE]
+                               [--attitude-limit RAD|none] [--integrator {rk4,adaptive}]
+                               [--dt DT] [--gain {finite,infinite}] [--solver {clarabel,osqp}]
     cvxavoid --version
 
 SCENARIO is a ``.json`` / ``.yaml`` file or the name of a bundled scenario (``cvxavoid
 scenarios`` lists them). ``solve`` prints the result summary, or with ``--json`` the result as
 JSON (stdout is then exactly one JSON document; notes go to stderr). ``--out`` writes the
 JSON to a file and ``--plot`` the figure (both atomically).
+
+``simulate`` plans the encounter and flies the plan on a plant (the paper's linear model or a
+nonlinear rigid-body quadrotor) open loop and with the finite-horizon LQR tracking law, with
+optional measurement noise and wind; ``--runs N`` adds N seeded Monte Carlo flights. For the
+nonlinear plant the plan is made with a roll/pitch bound (``--attitude-limit``, default
+0.3 rad). Its exit codes are those of ``solve`` for the plan.
 
 Exit codes:
 
@@ -31,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import sys
@@ -105,7 +116,80 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="store_true",
                    help="print the full descriptions")
     p.set_defaults(func=_cmd_scenarios)
+
+    p = sub.add_parser("simulate", help="fly the plan: open loop, LQR closed loop, Monte Carlo",
+                       formatter_class=fmt, epilog=_EPILOG,
+                       description="Plan one encounter, then fly the plan on a plant open loop "
+                                   "and with the finite-horizon LQR tracking law (paper eqs. "
+                                   "(13)-(14)), optionally with measurement noise, wind and "
+                                   "Monte Carlo runs (the paper's Fig. 7).")
+    p.add_argument("scenario", metavar="SCENARIO",
+                   help="scenario file (.json, .yaml, .yml) or bundled scenario name")
+    _output_options(p, plot_help="write the Fig. 7-like figure to PNG")
+    p.add_argument("--out", metavar="FILE", type=Path, help="write the JSON result to FILE")
+    p.add_argument("--plant", choices=("linear", "nonlinear"), default="linear", type=str.lower,
+                   help="linear: the paper's eq. (1); nonlinear: rigid-body quadrotor with "
+                        "motor forces >= 0 and drag (default: linear)")
+    p.add_argument("--noise", metavar="SIGMA", type=_nonnegative("--noise"), default=0.0,
+                   help="measurement noise: SIGMA m on position, 0.2 SIGMA m/s on velocity, "
+                        "0.02 SIGMA rad (rad/s) on angles (rates) (default: 0)")
+    p.add_argument("--wind", metavar="SPEED", type=_nonnegative("--wind"), default=0.0,
+                   help="steady wind SPEED m/s in a random direction per run, plus "
+                        "Ornstein-Uhlenbeck gusts of 0.3 SPEED m/s (default: 0)")
+    p.add_argument("--runs", metavar="N", type=_positive_int("--runs"), default=1,
+                   help="Monte Carlo flights (default: 1, a single flight)")
+    p.add_argument("--seed", metavar="S", type=_nonnegative_int("--seed"), default=0,
+                   help="random seed of the disturbances (default: 0)")
+    p.add_argument("--attitude-limit", metavar="RAD", type=_attitude_limit, default=None,
+                   help="roll/pitch bound the plan is made with (rad, or 'none'); default "
+                        "0.3 for the nonlinear plant unless the scenario sets one, none for "
+                        "the linear plant")
+    p.add_argument("--integrator", choices=("rk4", "adaptive"), default="rk4", type=str.lower,
+                   help="fixed-step RK4 (default) or adaptive RK45 for the two single flights")
+    p.add_argument("--dt", metavar="DT", type=_positive("--dt"), default=None,
+                   help="largest RK4 step in s (default: 0.005)")
+    p.add_argument("--gain", choices=("finite", "infinite"), default="finite", type=str.lower,
+                   help="finite-horizon Riccati (14) or steady-state control.lqr gain")
+    p.add_argument("--solver", choices=("clarabel", "osqp"), default="clarabel",
+                   type=str.lower, help="QP solver (default: clarabel)")
+    p.set_defaults(func=_cmd_simulate)
     return parser
+
+
+def _number_type(option: str, check, what: str, cast=float):
+    def parse(text: str):
+        try:
+            value = cast(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option}: expected {what}, got {text!r}") from None
+        if not check(value):
+            raise argparse.ArgumentTypeError(f"{option}: expected {what}, got {text!r}")
+        return value
+
+    return parse
+
+
+def _nonnegative(option: str):
+    return _number_type(option, lambda v: math.isfinite(v) and v >= 0, "a number >= 0")
+
+
+def _positive(option: str):
+    return _number_type(option, lambda v: math.isfinite(v) and v > 0, "a number > 0")
+
+
+def _positive_int(option: str):
+    return _number_type(option, lambda v: v >= 1, "an integer >= 1", int)
+
+
+def _nonnegative_int(option: str):
+    return _number_type(option, lambda v: v >= 0, "an integer >= 0", int)
+
+
+def _attitude_limit(text: str):
+    if text.strip().lower() in ("none", "null", "off"):
+        return "none"
+    return _number_type("--attitude-limit", lambda v: 0 < v < math.pi / 2,
+                        "a number in (0, pi/2) or 'none'")(text)
 
 
 def _output_options(p: argparse.ArgumentParser, *, plot_help: str) -> None:
@@ -165,6 +249,54 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     _check_writable(plot, "--plot")
     result = plan(load_scenario(DEMO_SCENARIO))
     return _report(result, args, out=None, plot=plot)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from cvxavoid.disturbances import Disturbances, StateSigma, Wind
+    from cvxavoid.montecarlo import run_study
+    from cvxavoid.planner import plan
+    from cvxavoid.scenario import Scenario, load_scenario
+    from cvxavoid.simulation import DEFAULT_DT, flight_scenario
+
+    _check_writable(args.out, "--out")
+    _check_writable(args.plot, "--plot")
+    scenario = load_scenario(args.scenario)
+    if args.attitude_limit is None:
+        scenario = flight_scenario(scenario, args.plant)  # 0.3 rad for the nonlinear plant
+    else:
+        limit = None if args.attitude_limit == "none" else args.attitude_limit
+        # through the loader, so the option gets the same checks as the scenario file key
+        scenario = Scenario.from_dict(scenario.to_dict() | {"attitude_limit": limit},
+                                      name=scenario.name)
+    result = plan(scenario, solver=args.solver.upper())
+    if result.status != "optimal":
+        # nothing to fly: report the plan as ``solve`` does
+        return _report(result, args, out=args.out, plot=None)
+    dist = Disturbances(noise=StateSigma.scaled(args.noise) if args.noise > 0 else None,
+                        wind=Wind(args.wind) if args.wind > 0 else None)
+    study = run_study(result, plant=args.plant, disturbances=dist, runs=args.runs,
+                      seed=args.seed, integrator=args.integrator,
+                      dt=args.dt if args.dt is not None else DEFAULT_DT, gain=args.gain)
+    text = json.dumps(study.to_dict(), indent=2)
+    print(text if args.json else study.summary())
+    note = sys.stderr if args.json else sys.stdout
+    if args.out is not None:
+        _write_text(args.out, text + "\n", "--out")
+        print(f"wrote JSON result to {args.out}", file=note)
+    if args.plot is not None:
+        from cvxavoid.plotting import plot_simulation
+
+        try:
+            plot_simulation(study, args.plot)
+        except OSError as e:
+            raise _InputError(f"--plot {args.plot}: cannot write: {e.strerror or e}") from e
+        print(f"wrote plot to {args.plot}", file=note)
+    r = scenario.safety_distance
+    if study.closed_loop.min_separation < r * (1 - 1e-4):
+        print(f"cvxavoid: warning: the closed-loop flight comes to "
+              f"{study.closed_loop.min_separation:.4f} m of an intruder (r = {r:g} m)",
+              file=sys.stderr)
+    return _exit_code(result)
 
 
 def _cmd_scenarios(args: argparse.Namespace) -> int:

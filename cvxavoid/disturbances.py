@@ -104,7 +104,8 @@ class Wind:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.speed) and self.speed >= 0):
             raise ValueError(f"speed: must be finite and >= 0, got {self.speed!r}")
-        if self.gust_sigma is not None and not (math.isfinite(self.gust_sigma) and self.gust_sigma >= 0):
+        gs = self.gust_sigma
+        if gs is not None and not (math.isfinite(gs) and gs >= 0):
             raise ValueError(f"gust_sigma: must be finite and >= 0, got {self.gust_sigma!r}")
         if not (math.isfinite(self.gust_time) and self.gust_time > 0):
             raise ValueError(f"gust_time: must be > 0, got {self.gust_time!r}")
@@ -185,8 +186,8 @@ class Disturbances:
     @property
     def random(self) -> bool:
         """Whether any part is random (else every seed gives the same flight)."""
-        wind_random = self.wind is not None and (self.wind.sigma > 0 or
-                                                 (self.wind.direction is None and self.wind.speed > 0))
+        w = self.wind
+        wind_random = w is not None and (w.sigma > 0 or (w.direction is None and w.speed > 0))
         return bool((self.noise is not None and self.noise.active) or wind_random or
                     (self.initial_sigma is not None and self.initial_sigma.active))
 

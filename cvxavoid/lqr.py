@@ -77,7 +77,7 @@ class Gain:
     _BR: Callable[[np.ndarray], np.ndarray]  # t -> R^-1 B(t)' for each t, (len(t), m, n)
 
     def P(self, t: np.ndarray | float) -> np.ndarray:
-        """Riccati solution at times ``t``: shape ``(n, n)`` for a scalar, else ``(len(t), n, n)``."""
+        """Riccati solution at ``t``: shape ``(n, n)`` for a scalar, else ``(len(t), n, n)``."""
         scalar = np.ndim(t) == 0
         tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), self.t0, self.tf)
         out = self._P(tt)

@@ -126,7 +126,10 @@ class _PlantBase:
 
     # ---------------------------------------------------------------- linearization
     def linearize(self, t: float = 0.0, eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
-        """Jacobians ``A = df/dx``, ``B = df/dU`` at the trimmed route flight (central differences)."""
+        """Jacobians ``A = df/dx``, ``B = df/dU`` at the trimmed route flight.
+
+        Central differences of :meth:`derivative` (exact for the linear plant).
+        """
         x0 = self.trim_state(np.array([t]))[0]
         u0 = self.trim_input()
         A = np.empty((N_STATES, N_STATES))
@@ -202,7 +205,8 @@ class LinearPlant(_PlantBase):
         A, B = self._AB
         out = X @ A.T + (U - self.trim_input()) @ B.T
         if wind is not None and self.drag:
-            out[..., 3:6] += (self.drag / self.vehicle.mass) * (np.asarray(wind) @ self.frame.axes.T)
+            wind_route = np.asarray(wind) @ self.frame.axes.T
+            out[..., 3:6] += (self.drag / self.vehicle.mass) * wind_route
         return out
 
     def __post_init__(self) -> None:
@@ -217,7 +221,8 @@ class LinearPlant(_PlantBase):
         """World velocities (..., 3)."""
         return self.frame.v + X[..., 3:6] @ self.frame.axes
 
-    def reference(self, t: np.ndarray, Z: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def reference(self, t: np.ndarray, Z: np.ndarray,
+                  u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Plant states and inputs of the plan: ``Z`` (len(t), 12) in this very layout and the
         channel inputs ``u = [U1 - m g, U2, U3, U4]`` (len(t), 4)."""
         return np.array(Z, dtype=float), u + self.trim_input()
@@ -333,7 +338,8 @@ class QuadrotorPlant(_PlantBase):
         """World velocities (..., 3)."""
         return np.asarray(X)[..., 3:6]
 
-    def reference(self, t: np.ndarray, Z: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def reference(self, t: np.ndarray, Z: np.ndarray,
+                  u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Plant states and inputs of the plan.
 
         ``Z`` (len(t), 12) is the plan in :class:`LinearPlant`'s layout (route-frame deviation,
@@ -359,7 +365,7 @@ class QuadrotorPlant(_PlantBase):
             c = self.drag / veh.mass
             ix, iy, _ = veh.inertia
             arm = veh.arm_length
-            # d_left'' = -g phi - c d_left'  =>  phi_ff = phi - c d_left' / g, with d_left'' = -g phi
+            # d_left'' = -g phi_ff - c d_left' = -g phi  =>  phi_ff = phi - c d_left' / g
             Z[:, 6] = phi - c * Z[:, 4] / veh.gravity
             Z[:, 9] = dphi + c * phi
             u[:, 1] += (ix / arm) * c * dphi
@@ -381,14 +387,16 @@ class QuadrotorPlant(_PlantBase):
             g = veh.gravity
             # the planned acceleration of eq. (1), route axes
             acc = np.stack([g * theta, -g * phi, u[:, 0] / veh.mass], axis=1)
-            force = veh.mass * (acc @ axes) + np.array([0.0, 0.0, veh.weight]) + self.drag * X[:, 3:6]
+            force = (veh.mass * (acc @ axes) + np.array([0.0, 0.0, veh.weight])
+                     + self.drag * X[:, 3:6])
             cp, sp = np.cos(psi), np.sin(psi)
             b3 = np.stack([cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf], axis=1)
             U[:, 0] = np.sum(force * b3, axis=1)
         return X, U
 
 
-def make_plant(kind: str, scenario: Scenario, frame: RouteFrame, **options) -> LinearPlant | QuadrotorPlant:
+def make_plant(kind: str, scenario: Scenario, frame: RouteFrame,
+               **options) -> LinearPlant | QuadrotorPlant:
     """``"linear"`` (eq. (1)) or ``"nonlinear"`` (rigid body) plant for ``scenario``'s own UAV."""
     if kind == "linear":
         cls = LinearPlant

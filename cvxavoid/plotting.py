@@ -33,7 +33,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from cvxavoid.result import PlanResult
 
-__all__ = ["plot_plan", "save_figure"]
+__all__ = ["plot_plan", "plot_simulation", "save_figure"]
 
 #: Samples of the dense time grid the curves are drawn on.
 PLOT_SAMPLES = 2401
@@ -494,3 +494,147 @@ def _default_mode() -> int:
     umask = os.umask(0)
     os.umask(umask)
     return 0o666 & ~umask
+
+
+# ---------------------------------------------------------------------------------- flights
+_OPTIMAL, _OPEN, _CLOSED = "C0", "C3", "C2"
+
+
+def plot_simulation(study, path: str | os.PathLike[str] | None = None, *,
+                    title: str | None = None) -> Figure:
+    """Fig. 7-like figure of a flown plan: optimal, open-loop and closed-loop flights.
+
+    Parameters
+    ----------
+    study : cvxavoid.montecarlo.Study
+        From :func:`cvxavoid.montecarlo.run_study` (plan, open- and closed-loop flights,
+        optional Monte Carlo statistics).
+    path : str or os.PathLike, optional
+        Save the figure there (atomically, as :func:`plot_plan`).
+    title : str, optional
+        Replaces the first title line.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Axes in this order: (a) deviation from the planned route in the maneuver channel vs
+        time (optimal, open loop, closed loop), (b) distance from the planned optimal position
+        vs time (log scale), (c) separation from the intruders vs time with r, and, when the
+        study has Monte Carlo statistics, (d) the histogram of the per-run minimum separation.
+    """
+    result = study.plan
+    scenario, frame = result.scenario, result.frame
+    r, T = scenario.safety_distance, scenario.horizon
+    ol, cl = study.open_loop, study.closed_loop
+    t = cl.t
+    axis = _AXIS.get(result.maneuver, 1)
+    stats = study.stats
+    fig = _new_figure(path is None, figsize=(13.0 if stats is not None else 10.0, 9.0))
+    if stats is not None:
+        gs = fig.add_gridspec(3, 2, width_ratios=(2.2, 1.0), hspace=0.42, wspace=0.22,
+                              left=0.07, right=0.98, bottom=0.07, top=0.9)
+        ax_d = fig.add_subplot(gs[:, 1])
+    else:
+        gs = fig.add_gridspec(3, 1, hspace=0.42, left=0.09, right=0.97, bottom=0.07, top=0.9)
+    ax_a = fig.add_subplot(gs[0, 0])
+    ax_b = fig.add_subplot(gs[1, 0], sharex=ax_a)
+    ax_c = fig.add_subplot(gs[2, 0], sharex=ax_a)
+
+    def channel(p: np.ndarray) -> np.ndarray:
+        return (p - frame.route(t)) @ frame.axes[axis]
+
+    # (a) deviation in the maneuver channel
+    ax_a.axhline(0.0, color=_ROUTE, ls="--", lw=1.1, label="planned route")
+    ax_a.plot(t, channel(cl.reference_positions), color=_OPTIMAL, lw=2.4, label="optimal (plan)")
+    ax_a.plot(t, channel(ol.positions), color=_OPEN, lw=1.3, label="open loop")
+    ax_a.plot(t, channel(cl.positions), color=_CLOSED, lw=1.3, ls=(0, (5, 2)),
+              label="closed loop (LQR)")
+    dev = channel(cl.reference_positions)
+    lo, hi = min(float(dev.min()), 0.0), max(float(dev.max()), 0.0)
+    pad = 0.25 * max(hi - lo, 1e-3)
+    ax_a.set_ylim(lo - pad, hi + pad)  # the open loop may leave the frame: (b) shows how far
+    ax_a.set_ylabel(_CHANNEL_LABEL[axis])
+    ax_a.set_title(f"(a) {result.maneuver} deviation from the planned route", loc="left",
+                   fontsize=10.5)
+    ax_a.grid(True, alpha=0.3)
+    ax_a.legend(loc="best", fontsize=8, framealpha=0.9)
+
+    # (b) tracking error
+    floor = 1e-6 * r
+    ax_b.semilogy(t, np.maximum(ol.deviation, floor), color=_OPEN, lw=1.3,
+                  label=f"open loop (max {ol.max_deviation:.3g} m)")
+    ax_b.semilogy(t, np.maximum(cl.deviation, floor), color=_CLOSED, lw=1.3,
+                  label=f"closed loop (max {cl.max_deviation:.3g} m)")
+    ax_b.axhline(1e-3 * r, color="k", ls=":", lw=1.0, label=f"1e-3 r = {1e-3 * r:g} m")
+    ax_b.set_ylabel("distance from the plan (m)")
+    ax_b.set_title("(b) distance from the planned optimal position", loc="left", fontsize=10.5)
+    ax_b.grid(True, which="both", alpha=0.3)
+    ax_b.legend(loc="best", fontsize=8, framealpha=0.9)
+
+    # (c) separation
+    for i, intr in enumerate(scenario.intruders):
+        q = intr.at(t)
+        c = _intruder_color(i)
+        lab = f"intruder {i + 1}" if len(scenario.intruders) > 1 else "intruder"
+        ax_c.plot(t, np.linalg.norm(cl.reference_positions - q, axis=1), color=_OPTIMAL, lw=2.4,
+                  label="optimal" if i == 0 else None)
+        ax_c.plot(t, np.linalg.norm(ol.positions - q, axis=1), color=_OPEN, lw=1.2,
+                  label="open loop" if i == 0 else None)
+        ax_c.plot(t, np.linalg.norm(cl.positions - q, axis=1), color=_CLOSED, lw=1.2,
+                  ls=(0, (5, 2)), label="closed loop" if i == 0 else None)
+        if len(scenario.intruders) > 1:
+            j = int(np.argmin(np.linalg.norm(cl.positions - q, axis=1)))
+            ax_c.annotate(lab, (t[j], float(np.linalg.norm(cl.positions[j] - q[j]))),
+                          xytext=(4, -12), textcoords="offset points", fontsize=8, color=c)
+    ax_c.axhline(r, color="k", ls=":", lw=1.2, label=f"r = {r:g} m")
+    if math.isfinite(cl.min_separation):
+        ax_c.plot([cl.min_separation_time], [cl.min_separation], "o", mfc="white", mec=_CLOSED,
+                  mew=1.8, ms=7, zorder=5)
+        ax_c.annotate(f"closed loop min {cl.min_separation:.3f} m\nat t = "
+                      f"{cl.min_separation_time:.1f} s", (cl.min_separation_time, cl.min_separation),
+                      xytext=(12, 28), textcoords="offset points", fontsize=8.5,
+                      arrowprops={"arrowstyle": "->", "color": "0.3"},
+                      bbox={"boxstyle": "round,pad=0.25", "fc": "white", "ec": "0.6"})
+        ax_c.set_ylim(0.0, max(3.0 * r, 1.05 * cl.min_separation + r))
+    else:
+        ax_c.text(0.5, 0.5, "no intruders", transform=ax_c.transAxes, ha="center", color="0.35")
+    ax_c.set_xlim(0.0, T)
+    ax_c.set_xlabel("time t (s)")
+    ax_c.set_ylabel("separation (m)")
+    ax_c.set_title("(c) separation from the intruders (continuous time)", loc="left",
+                   fontsize=10.5)
+    ax_c.grid(True, alpha=0.3)
+    ax_c.legend(loc="upper right", fontsize=8, framealpha=0.9)
+    for ax in (ax_a, ax_b):
+        ax.tick_params(labelbottom=False)
+
+    if stats is not None:
+        ms = stats.min_separation
+        ax_d.hist(ms, bins=max(10, min(40, stats.runs // 3)), color=_CLOSED, alpha=0.75,
+                  orientation="horizontal")
+        ax_d.axhline(r, color="k", ls=":", lw=1.2, label=f"r = {r:g} m")
+        ax_d.axhline(stats.min_separation_p5, color="C1", lw=1.2,
+                     label=f"p5 = {stats.min_separation_p5:.3f} m")
+        ax_d.axhline(stats.min_separation_median, color="C0", lw=1.2,
+                     label=f"median = {stats.min_separation_median:.3f} m")
+        ax_d.set_xlabel("runs")
+        ax_d.set_ylabel("minimum separation (m)")
+        ax_d.set_title(f"(d) {stats.runs} runs: loss of separation "
+                       f"{100 * stats.loss_of_separation_fraction:.1f} %", loc="left",
+                       fontsize=10.5)
+        ax_d.grid(True, alpha=0.3)
+        ax_d.legend(loc="best", fontsize=8, framealpha=0.9)
+
+    s = study.settings
+    if title is None:
+        title = (f"{scenario.name or 'scenario'}: {s['plant']} plant, open vs closed loop "
+                 f"({s['gain']}-horizon LQR)")
+    lim = scenario.attitude_limit
+    sub = [f"r = {r:g} m", f"T = {T:g} s", f"{s['integrator']} dt = {s['dt']:g} s",
+           "attitude unbounded" if lim is None else f"attitude limit {lim:g} rad",
+           f"closed-loop min separation {cl.min_separation:.4f} m"]
+    fig.suptitle(title, fontsize=13, y=0.985)
+    fig.text(0.5, 0.945, ", ".join(sub), ha="center", va="center", fontsize=9.5, color="0.3")
+    if path is not None:
+        save_figure(fig, path)
+    return fig

@@ -91,7 +91,8 @@ class TrackingWeights:
         for name, shape in (("Q", (N_STATES, N_STATES)), ("R", (N_INPUTS, N_INPUTS)),
                             ("S", (N_STATES, N_STATES))):
             if np.shape(getattr(self, name)) != shape:
-                raise ValueError(f"{name}: expected shape {shape}, got {np.shape(getattr(self, name))}")
+                got = np.shape(getattr(self, name))
+                raise ValueError(f"{name}: expected shape {shape}, got {got}")
 
 
 def default_weights(plant: LinearPlant | QuadrotorPlant, *, position: float = 0.25,
@@ -152,7 +153,8 @@ class PlanReference:
         side = "left" if left else "right"
         return np.clip(np.searchsorted(traj.breaks, t, side=side) - 1, 0, len(traj.states) - 1)
 
-    def evaluate(self, t: np.ndarray, *, left: bool | np.ndarray = False) -> tuple[np.ndarray, np.ndarray]:
+    def evaluate(self, t: np.ndarray, *,
+                 left: bool | np.ndarray = False) -> tuple[np.ndarray, np.ndarray]:
         """``(Z, u)`` at times ``t``: states (len(t), 12) and inputs ``[U1-mg, U2, U3, U4]``.
 
         ``left`` (per time or for all) takes the segment ending at a break time instead of
@@ -450,8 +452,9 @@ class Simulator:
         return self.plant.reference(t, Z, u)
 
     # -------------------------------------------------------------------- flying
-    def run(self, runs: int = 1, *, closed_loop: bool = True, disturbances: Disturbances | None = None,
-            seed: int = 0, first_run: int = 0, integrator: str = "rk4", keep: bool = True,
+    def run(self, runs: int = 1, *, closed_loop: bool = True,
+            disturbances: Disturbances | None = None, seed: int = 0, first_run: int = 0,
+            integrator: str = "rk4", keep: bool = True,
             rtol: float = 1e-8, atol: float = 1e-9,
             progress: Callable[[float], None] | None = None) -> BatchResult:
         """Fly ``runs`` flights (runs ``first_run ..`` of ``seed``) at once.
