@@ -21,7 +21,7 @@ reference signals.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -73,8 +73,8 @@ class Gain:
     n_states: int
     n_inputs: int
     kind: str
-    _P: Callable[[np.ndarray], np.ndarray]
-    _BR: Callable[[np.ndarray], np.ndarray]  # t -> R^-1 B(t)' for each t, (len(t), m, n)
+    _P: Callable[[np.ndarray], np.ndarray] = field(repr=False)
+    _BR: Callable[[np.ndarray], np.ndarray] = field(repr=False)  # t -> R^-1 B(t)', (len(t), m, n)
 
     def P(self, t: np.ndarray | float) -> np.ndarray:
         """Riccati solution at ``t``: shape ``(n, n)`` for a scalar, else ``(len(t), n, n)``."""

@@ -429,6 +429,9 @@ class Study:
     disturbances : Disturbances
     settings : dict
         Plant, integrator, dt, gain kind, seed and runs.
+    planned_input_excess : float
+        Largest excess of the planned input polynomial over the input limits (N; the planner
+        bounds the inputs at the LG points only).
     """
 
     plan: PlanResult
@@ -437,6 +440,7 @@ class Study:
     stats: MonteCarloStats | None
     disturbances: Disturbances
     settings: dict
+    planned_input_excess: float = 0.0
 
     def to_dict(self) -> dict:
         """The ``simulate`` JSON: flat headline keys plus the details."""
@@ -456,6 +460,7 @@ class Study:
             "closed_loop_max_attitude": cl.max_attitude,
             "closed_loop_saturated_fraction": cl.saturated_fraction,
             "planned_min_separation": self.plan.min_separation,
+            "planned_input_excess": self.planned_input_excess,
             "plan_cost": self.plan.cost, "side": self.plan.side,
             "runs": self.settings["runs"], "seed": self.settings["seed"],
             "integrator": self.settings["integrator"], "dt": self.settings["dt"],
@@ -487,6 +492,10 @@ class Study:
                  f"(t = {cl.max_deviation_time:.2f} s), min separation {cl.min_separation:.4f} m "
                  f"at t = {cl.min_separation_time:.2f} s (r = {r:g} m, "
                  f"{cl.min_separation / r:.4f} r)"]
+        if self.planned_input_excess > 1e-9:
+            lines.append(f"  note: the planned input exceeds its limits by up to "
+                         f"{self.planned_input_excess:.3g} N between the LG points; the flight "
+                         "saturates there (plan with --attitude-limit to avoid it)")
         if self.stats is not None:
             s = self.stats
             te = s.tracking_error
@@ -543,4 +552,4 @@ def run_study(result: PlanResult, *, plant: str = "linear", disturbances: Distur
                             progress=progress)
     settings = {"plant": sim.plant.kind, "integrator": integrator, "dt": sim.dt, "gain": gain,
                 "seed": seed, "runs": runs}
-    return Study(result, ol, cl, stats, dist, settings)
+    return Study(result, ol, cl, stats, dist, settings, sim.reference_input_excess)

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from cvxavoid.geometry import RouteFrame
+from cvxavoid.jsonable import jsonable
 from cvxavoid.scenario import Scenario
 from cvxavoid.status import OPTIMAL
 from cvxavoid.trajectory import ChannelTrajectory
@@ -16,23 +15,7 @@ from cvxavoid.verify import Verification, deviation_function
 
 __all__ = ["PlanResult"]
 
-
-def _clean(x: Any) -> Any:
-    """Recursively turn numpy values into JSON-friendly Python ones (nan/inf -> None)."""
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if math.isfinite(v) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x
+_clean = jsonable  # TEMPORARY alias for an in-flight module; removed at integration
 
 
 @dataclass
@@ -127,7 +110,7 @@ class PlanResult:
         }
         if trajectory:
             out.update(t=self.t, position=self.position, control=self.control)
-        return _clean(out)
+        return jsonable(out)
 
     def summary(self) -> str:
         """A few human-readable lines."""

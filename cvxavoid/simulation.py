@@ -13,21 +13,27 @@ mapped into the plant's coordinates (:meth:`LinearPlant.reference`,
 up to and including the break, and the integrators never step across a break (the step grid
 contains every break), so the piecewise polynomials are integrated at full order.
 
-Why open loop drifts (Fig. 7). Collocation makes ``x*' = A x* + B u*`` hold only at the N LG
-points of each segment. For the chain ``d'' = -g phi, phi'' = (l / I_x) U2`` the last equation
-holds identically (degree N-1 on both sides), but the others leave a defect ``delta(t)``
-(1.3 m/s^2 peak in the ``d''`` equation on Simulation I, zero-mean per segment to 1e-3 m/s).
-Integrated exactly, the input polynomial therefore produces a state that leaves the state
-polynomial, and the chain of integrators (a quadruple pole at 0) turns each residual
-velocity/attitude error into a deviation growing like t, t^2 ... after the maneuver. The LQR
-feedback makes the error dynamics ``e' = (A - B K) e - delta`` stable, so the error stays of
-the order of the high-frequency defect filtered by the closed loop.
+Open loop vs closed loop (Fig. 7), measured. Collocation makes ``x*' = A x* + B u*`` hold
+only at the N LG points of each segment; in between the state polynomial leaves a defect
+``delta(t)`` (on Simulation I: 1.3 m/s^2 peak in the ``d''`` equation; the ``phi''`` equation
+holds identically). Integrated exactly, the input polynomial therefore gives a state that
+differs from the state polynomial *inside* the segments (1.83 mm at most on Simulation I), but
+for a chain of integrators with N >= n the differences are iterated integrals of the Legendre
+polynomial P_N, which vanish at the segment ends (Gauss quadrature + orthogonality): the exact
+open loop does *not* drift on a converged mesh (2e-8 m at t = T with solve_ivp at rtol 1e-12).
+What drifts is the numerical integration: RK4's truncation error on the marginally stable
+chain (0.85 mm at T with dt = 5 ms, 13 mm with 10 ms) -- the paper's own explanation -- and a
+transcription that does not resolve the maneuver (one global polynomial, N = 41: the open loop
+leaves the plan by 2.1 m, 16x the closed loop's 0.13 m). The LQR feedback makes the error
+dynamics ``e' = (A - B K) e - delta`` stable, so the closed-loop error stays of the order of
+the defect filtered by the loop (2.4 mm on Simulation I) whatever the integrator.
 
 Gains. The default weights (:func:`default_weights`) follow Bryson's rule: Q = diag of
-1 / (0.05 m)^2 on position, 1 / (0.2 m/s)^2 on velocity, 1 / (0.05 rad)^2 on angles,
-1 / (0.5 rad/s)^2 on rates; R = diag of 1 / U_max^2 from the input limits (U4: 1 N); S = Q.
-The finite-horizon gain solves (14) on the plant's linearization about the trimmed route
-flight; ``horizon="infinite"`` uses ``control.lqr``.
+1 / (0.1 m)^2 on position, 1 / (0.5 m/s)^2 on velocity, 1 / (0.1 rad)^2 on angles,
+1 / (2 rad/s)^2 on rates; R = diag of 1 / U_max^2 from the input limits (``U1 - m g``: 5.88 N,
+U2, U3: 1.18 N; U4: 0.05); S = Q. Closed-loop poles 3-45 rad/s (RK4 at 5 ms: |lambda| h
+< 0.25). The finite-horizon gain solves (14) on the plant's linearization about the trimmed
+route flight; ``gain="infinite"`` uses ``control.lqr``.
 
 Saturation. The closed-loop input is clipped to the scenario's input limits in the loop
 (:meth:`saturate` of the plant); the nonlinear plant also clips each motor force to >= 0.
@@ -43,6 +49,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from cvxavoid.disturbances import Disturbances, Realization
+from cvxavoid.jsonable import jsonable
 from cvxavoid.lg import interpolation_matrix
 from cvxavoid.lqr import Gain, finite_horizon_lqr, infinite_horizon_lqr
 from cvxavoid.plants import N_INPUTS, N_STATES, LinearPlant, QuadrotorPlant, make_plant
@@ -95,8 +102,8 @@ class TrackingWeights:
                 raise ValueError(f"{name}: expected shape {shape}, got {got}")
 
 
-def default_weights(plant: LinearPlant | QuadrotorPlant, *, position: float = 0.25,
-                    velocity: float = 1.0, angle: float = 0.1, rate: float = 2.0,
+def default_weights(plant: LinearPlant | QuadrotorPlant, *, position: float = 0.1,
+                    velocity: float = 0.5, angle: float = 0.1, rate: float = 2.0,
                     yaw_input: float = 0.05) -> TrackingWeights:
     """Bryson's-rule weights: ``Q_ii = 1 / x_max^2``, ``R_jj = 1 / U_max^2``, ``S = Q``.
 
@@ -188,15 +195,19 @@ class TrackingController:
     plant : LinearPlant or QuadrotorPlant
     gain : Gain
     weights : TrackingWeights
+    saturate : bool
+        Clip the inputs to the plant's input limits (default; False only for analysis).
     """
 
     plant: LinearPlant | QuadrotorPlant
     gain: Gain
     weights: TrackingWeights
+    saturate: bool = True
 
     @classmethod
     def design(cls, plant: LinearPlant | QuadrotorPlant, horizon: float, *,
-               weights: TrackingWeights | None = None, kind: str = "finite") -> TrackingController:
+               weights: TrackingWeights | None = None, kind: str = "finite",
+               saturate: bool = True) -> TrackingController:
         """LQR on the plant's linearization about the trimmed route flight.
 
         Parameters
@@ -208,6 +219,8 @@ class TrackingController:
             Default :func:`default_weights`.
         kind : {"finite", "infinite"}
             Riccati differential equation (14) or the steady-state gain (``control.lqr``).
+        saturate : bool
+            In-loop input saturation.
         """
         weights = weights or default_weights(plant)
         A, B = plant.linearize()
@@ -217,13 +230,17 @@ class TrackingController:
             gain = infinite_horizon_lqr(A, B, weights.Q, weights.R, 0.0, horizon)
         else:
             raise ValueError(f"kind: expected 'finite' or 'infinite', got {kind!r}")
-        return cls(plant, gain, weights)
+        return cls(plant, gain, weights, saturate)
+
+    def limit(self, U: np.ndarray) -> np.ndarray:
+        """The input saturation (identity when disabled)."""
+        return self.plant.saturate(U) if self.saturate else np.asarray(U, dtype=float)
 
     def control(self, X_meas: np.ndarray, X_ref: np.ndarray, U_ref: np.ndarray,
                 K: np.ndarray) -> np.ndarray:
         """Saturated closed-loop input for measured states (R, 12) and references (12,), (4,)."""
         e = self.plant.state_error(X_meas, X_ref)
-        return self.plant.saturate(U_ref - e @ K.T)
+        return self.limit(U_ref - e @ K.T)
 
 
 # ------------------------------------------------------------------------------ integrators
@@ -301,23 +318,6 @@ def min_separation_hermite(t: np.ndarray, p: np.ndarray, v: np.ndarray, q0: np.n
 
 
 # ------------------------------------------------------------------------------ results
-def _clean(x):
-    """numpy values -> JSON-friendly Python ones (nan / inf -> None), recursively."""
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (int, np.integer)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        return float(x) if math.isfinite(float(x)) else None
-    return x
-
-
 @dataclass
 class SimulationResult:
     """One simulated flight.
@@ -344,7 +344,8 @@ class SimulationResult:
     max_attitude : float
         Largest |roll| or |pitch| flown (rad; for the nonlinear plant relative to the world).
     saturated_fraction : float
-        Fraction of grid times at which some input was clipped by the input limits.
+        Fraction of grid times at which some commanded input sits on (or, without saturation,
+        beyond) an input limit.
     plant, integrator : str
     closed_loop : bool
     """
@@ -375,7 +376,7 @@ class SimulationResult:
             "saturated_fraction", "safety_distance")}
         if trajectory:
             out.update(t=self.t, position=self.positions, control=self.inputs)
-        return _clean(out)
+        return jsonable(out)
 
 
 @dataclass
@@ -418,12 +419,15 @@ class Simulator:
         Largest RK4 step (s).
     plant_options : dict, optional
         Keyword arguments of the plant (``drag``, ``max_motor_force``, ...).
+    saturate : bool
+        In-loop input saturation (default True; False only to analyse its effect).
     """
 
     def __init__(self, result: PlanResult, plant: str | LinearPlant | QuadrotorPlant = "linear", *,
                  controller: TrackingController | None = None,
                  weights: TrackingWeights | None = None, gain: str = "finite",
-                 dt: float = DEFAULT_DT, plant_options: dict | None = None) -> None:
+                 dt: float = DEFAULT_DT, plant_options: dict | None = None,
+                 saturate: bool = True) -> None:
         self.result = result
         self.scenario: Scenario = result.scenario
         self.reference = PlanReference.from_plan(result)
@@ -431,8 +435,8 @@ class Simulator:
             plant = make_plant(plant, self.scenario, result.frame, **(plant_options or {}))
         self.plant = plant
         T = self.scenario.horizon
-        self.controller = controller or TrackingController.design(plant, T, weights=weights,
-                                                                  kind=gain)
+        self.controller = controller or TrackingController.design(
+            plant, T, weights=weights, kind=gain, saturate=saturate)
         self.dt = float(dt)
         self.t = step_grid(T, self.dt, self.reference.breaks)
         t = self.t
@@ -445,6 +449,10 @@ class Simulator:
         self.X_ref, self.U_ref = self._plant_reference(t, np.r_[np.zeros(len(t) - 1, bool), True])
         Z, _ = self.reference.evaluate(t, left=np.r_[np.zeros(len(t) - 1, bool), True])
         self.reference_positions = result.frame.to_world(t, Z[:, 0:3])
+        lo, hi = plant.input_bounds()
+        #: Largest excess of the planned inputs u*(t) over the input limits at the grid times
+        #: (N): the planner bounds them at the LG points only; > 0 means saturation in flight.
+        self.reference_input_excess = float(np.max(np.maximum(self.U_ref - hi, lo - self.U_ref)))
         self._tracks = [(intr.p0, intr.v) for intr in self.scenario.intruders]
 
     def _plant_reference(self, t: np.ndarray, left) -> tuple[np.ndarray, np.ndarray]:
@@ -513,7 +521,7 @@ class Simulator:
         x = X0.copy()
         (x0r, u0r), (xmr, umr), (x1r, u1r) = self._ref
         K0, Km, K1 = self._K
-        saturate = plant.saturate
+        saturate = ctl.limit
 
         def inp(xs, xr, ur, K, v):
             if not closed_loop:
@@ -567,7 +575,7 @@ class Simulator:
         def inp(s, xs, v, left):
             xr, ur = self._plant_reference(np.array([s]), left)
             if not closed_loop:
-                return plant.saturate(ur[0])
+                return ctl.limit(ur[0])
             y = xs if v is None else xs + v
             return ctl.control(y[None], xr[0], ur[0], gain.K(s))[0]
 
@@ -611,10 +619,7 @@ class Simulator:
             min_sep, min_t = S[i, np.arange(R)], TM[i, np.arange(R)]
         else:
             min_sep, min_t = np.full(R, np.inf), np.full(R, np.nan)
-        att = X[..., 6:8]
-        if plant.kind == "linear":
-            att = att  # the linear plant's angles are already relative to level flight
-        max_att = np.max(np.abs(att), axis=(1, 2))
+        max_att = np.max(np.abs(X[..., 6:8]), axis=(1, 2))  # roll and pitch
         lo, hi = plant.input_bounds()
         # saturation: the commanded input sits on a bound
         tol = 1e-12 * np.maximum(1.0, np.abs(np.r_[lo[:3], hi[:3]]).max())
