@@ -8,11 +8,15 @@ key                  meaning                                       default
 mesh                 ``auto`` (conflict-resolved multi-interval)     ``auto``
                      or ``single`` (one global polynomial)
 degree               LG points per segment                         6 (auto), 41 (single)
-segment_duration     fine-segment length in s (auto mesh)          6 / omega (0.84 s lateral)
+segment_duration     fine-segment length in s (auto mesh)          min(6 / omega, 3 s)
+                                                                   (0.84 s lateral, 3 s vert.)
 keepout              ``dense`` (sample times + compensation) or    ``dense``
                      ``nodes`` (collocation points only, as in
                      the paper; the path may cut the sphere)
 samples_per_segment  uniform keep-out samples per segment          2 * degree + 2
+inputs               input limits at the LG points (``nodes``) or  ``dense``
+                     also at samples_per_segment + 1 uniform
+                     points of every segment (``dense``)
 ==================== ============================================= ==========================
 
 Defaults were chosen by the convergence study in ``tests/test_accuracy.py``: on every bundled
@@ -38,9 +42,15 @@ from cvxavoid.transcription import Transcription
 __all__ = ["Discretization", "discretize", "DEFAULT_DEGREE", "SINGLE_DEGREE"]
 
 DEFAULT_DEGREE = 6
+#: where input limits are imposed: "nodes" (the LG points, standard for pseudospectral methods,
+#: but the input polynomial then overshoots between them by up to 1.6 N over a 1.2 N limit) or
+#: "dense" (also at uniform points of every segment: eq. (6) holds in continuous time to ~1 %)
+DEFAULT_INPUTS = "dense"
 SINGLE_DEGREE = 41
-#: fine segment length in characteristic times 1/omega
+#: fine segment length in characteristic times 1/omega, and at most MAX_SEGMENT seconds (so a
+#: window of a few seconds spans several segments: the vertical channel's 1/omega is 0.62 s)
 SEGMENT_TIMES = 6.0
+MAX_SEGMENT = 3.0
 #: the unconstrained optimum decays by this factor over the mesh margin
 MARGIN_DECAY = 1e-5
 #: keep-out samples per window equally spaced in angle (clustered at the window edges)
@@ -130,7 +140,7 @@ def discretize(scenario: Scenario, model: ChannelModel, keepouts: Sequence[KeepO
         mesh = single_interval(T, degree)
         seg = None
     else:
-        seg = float(opts.get("segment_duration", SEGMENT_TIMES * tc))
+        seg = float(opts.get("segment_duration", min(SEGMENT_TIMES * tc, MAX_SEGMENT)))
         if seg > T:
             raise ProblemError(f"discretization.segment_duration: {seg:g} s is longer than the horizon")
         margin = math.log(1.0 / MARGIN_DECAY) / slowest_decay_rate(model, scenario.weights) + _ramp_time(
@@ -145,6 +155,7 @@ def discretize(scenario: Scenario, model: ChannelModel, keepouts: Sequence[KeepO
         "keepout": keep,
         "samples_per_segment": per_seg,
         "segment_duration": seg,
+        "inputs": opts.get("inputs", DEFAULT_INPUTS),
     }
     if keep == "nodes":
         tau_nodes = np.concatenate(

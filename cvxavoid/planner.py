@@ -180,11 +180,17 @@ class Planner:
         self.build_time = time.perf_counter() - t0
 
     def _state_bounds(self) -> list:
-        """The attitude limit as constant bounds on state 2 at the support points and uniform
-        points of every segment (the polynomial can still overshoot slightly between them)."""
+        """Constant bounds: the input polynomial between LG points (``discretization.inputs:
+        dense``), and the attitude limit at the support points and uniform points of every
+        segment (the polynomials can still overshoot slightly between them)."""
+        out = []
+        if self.disc.options["inputs"] == "dense":
+            lo_u, hi_u = self.scaling.input(np.array(self.model.input_bounds))
+            out.append((self.transcription.input_rows(self.disc.options["samples_per_segment"]),
+                        float(lo_u), float(hi_u)))
         lim = self.scenario.attitude_limit
         if lim is None or self.model.n_states < 4:
-            return []
+            return out
         mesh, per = self.disc.mesh, self.disc.options["samples_per_segment"]
         pts = [np.linspace(a, b, per + 1) for a, b in zip(mesh.breaks[:-1], mesh.breaks[1:], strict=False)]
         pts += [
@@ -193,7 +199,7 @@ class Planner:
         ]
         t, seg = mesh.sample_points(np.concatenate(pts))
         bound = lim / self.scaling.state_scale[2]
-        return [(self.transcription.state_rows(t, state=2, segments=seg), -bound, bound)]
+        return out + [(self.transcription.state_rows(t, state=2, segments=seg), -bound, bound)]
 
     def _build_qp(self) -> None:
         rows = self.disc.sample_rows(self.transcription)

@@ -194,6 +194,7 @@ DISCRETIZATION_OPTIONS = {
     "segment_duration": "number > 0 (s)",
     "keepout": ("dense", "nodes"),
     "samples_per_segment": "int >= 1",
+    "inputs": ("nodes", "dense"),
 }
 
 _TOP_KEYS = (
@@ -384,6 +385,7 @@ def _discretization(r: _Reader | None) -> dict[str, Any]:
         "segment_duration": lambda c: c.number(positive=True),
         "keepout": lambda c: c.choice(DISCRETIZATION_OPTIONS["keepout"]),
         "samples_per_segment": lambda c: c.integer(1),
+        "inputs": lambda c: c.choice(DISCRETIZATION_OPTIONS["inputs"]),
     }
     return {k: readers[k](r[k]) for k in r.value}
 

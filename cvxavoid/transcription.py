@@ -141,6 +141,21 @@ class Transcription:
         )
         return sp.csr_matrix((np.ones(len(idx)), (np.arange(len(idx)), idx)), shape=(len(idx), self.n_vars))
 
+    def input_rows(self, per_segment: int) -> sp.csr_matrix:
+        """Rows mapping ``z`` to the input polynomial (through the LG points) at ``per_segment``
+        + 1 uniform points of every segment, ends included (scaled)."""
+        r, c, v, row = [], [], [], 0
+        for s, N in enumerate(self.mesh.degrees):
+            tau_lg, _ = lg_nodes(N)
+            L = interpolation_matrix(tau_lg, np.linspace(-1.0, 1.0, per_segment + 1))
+            k = L.shape[0]
+            r.append(np.repeat(np.arange(row, row + k), N))
+            c.append(np.tile(self.u_offset[s] + np.arange(N), k))
+            v.append(L.ravel())
+            row += k
+        return sp.csr_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))),
+                             shape=(row, self.n_vars))
+
     # ------------------------------------------------------------------ interpolation
     def _tau(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t = np.atleast_1d(np.asarray(t, dtype=float))

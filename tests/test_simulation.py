@@ -345,15 +345,21 @@ def test_adaptive_closed_loop_agrees_with_rk4(sim1_linear):
 
 
 def test_saturation_of_the_overshooting_input_polynomial():
-    """near_head_on with the paper's unbounded attitude: the planned input polynomial exceeds
-    the 1.18 N limit between the LG points (by > 1 N) -- without saturation the closed loop
-    tracks it, with the in-loop saturation it cannot; planned with the attitude limit the
-    saturated closed loop tracks again."""
+    """near_head_on with the paper's unbounded attitude. With input limits at the LG points only
+    (``inputs: nodes``) the planned input polynomial exceeds the 1.18 N limit between them by
+    > 1 N; without saturation the closed loop tracks it. The default (``inputs: dense``) keeps
+    the polynomial within ~1 % of the limit, and the saturated closed loop tracks; so does a
+    plan with the attitude limit."""
     s = load_scenario("near_head_on")
     r = s.safety_distance
-    free = Simulator(plan(s), "linear", dt=0.01, saturate=False)
+    free = Simulator(plan(s.replace(discretization={"inputs": "nodes"})), "linear", dt=0.01,
+                     saturate=False)
     assert free.reference_input_excess > 1.0
     assert free.fly().max_deviation < 1e-3 * r
+    dense = Simulator(plan(s), "linear", dt=0.01)
+    assert dense.reference_input_excess < 0.02
+    f = dense.fly()
+    assert f.max_deviation < 1e-3 * r and f.min_separation >= r * (1 - 1e-3)
     bounded = Simulator(plan(s.replace(attitude_limit=0.3)), "linear", dt=0.01)
     assert bounded.reference_input_excess <= 0.0
     f = bounded.fly()
