@@ -7,6 +7,8 @@ Usage::
                             [--side {auto,left,right,up,down}]
     cvxavoid demo [--plot PNG] [--json]
     cvxavoid scenarios [--verbose]
+    cvxavoid certify SCENARIO [--starts N] [--seed S] [--method auto|ipopt|slsqp|trust-constr]
+                              [--solver {clarabel,osqp}] [--json]
     cvxavoid simulate SCENARIO [--plant {linear,nonlinear}] [--noise SIGMA] [--wind SPEED]
                                [--runs N] [--seed S] [--json] [--plot PNG] [--out FILE]
                                [--attitude-limit RAD|none] [--integrator {rk4,adaptive}]
@@ -116,6 +118,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="store_true",
                    help="print the full descriptions")
     p.set_defaults(func=_cmd_scenarios)
+
+    p = sub.add_parser("certify", help="check the global-optimality claim against a multi-start NLP",
+                       formatter_class=fmt, epilog=_EPILOG,
+                       description="Solve the encounter (certified convex optimum, or SCP for a "
+                                   "free maneuver) and a local NLP on the same discretized "
+                                   "nonconvex problem from seeded starts; report every local "
+                                   "optimum and the gap. Exit 0 if no start beat the convex "
+                                   "result, 4 if one did.")
+    p.add_argument("scenario", metavar="SCENARIO",
+                   help="scenario file (.json, .yaml, .yml) or bundled scenario name")
+    p.add_argument("--starts", type=_positive_int("--starts"), default=20,
+                   help="number of NLP starts (default 20)")
+    p.add_argument("--seed", type=_nonnegative_int("--seed"), default=0, help="seed (default 0)")
+    p.add_argument("--method", choices=("auto", "ipopt", "slsqp", "trust-constr"), default="auto",
+                   help="NLP solver (auto: IPOPT if CasADi is installed, else SciPy SLSQP)")
+    p.add_argument("--solver", choices=("clarabel", "osqp"), default="clarabel", type=str.lower,
+                   help="QP solver of the convex side (default: clarabel)")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=_cmd_certify)
 
     p = sub.add_parser("simulate", help="fly the plan: open loop, LQR closed loop, Monte Carlo",
                        formatter_class=fmt, epilog=_EPILOG,
@@ -249,6 +270,21 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     _check_writable(plot, "--plot")
     result = plan(load_scenario(DEMO_SCENARIO))
     return _report(result, args, out=None, plot=plot)
+
+
+def _cmd_certify(args: argparse.Namespace) -> int:
+    from cvxavoid.certify import certify
+    from cvxavoid.scenario import load_scenario
+
+    rep = certify(load_scenario(args.scenario), starts=args.starts, seed=args.seed,
+                  solver=args.solver.upper(), method=args.method)
+    print(json.dumps(rep, indent=2) if args.json else rep["summary"])
+    status = rep.get("convex_status", "optimal")
+    if status == "infeasible":
+        return EXIT_INFEASIBLE
+    if status != "optimal":
+        return EXIT_SOLVER
+    return EXIT_OK if rep["certified"] else EXIT_UNVERIFIED
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:

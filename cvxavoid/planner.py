@@ -512,5 +512,12 @@ def plan(
     -------
     PlanResult
         Infeasible encounters and solver failures are results with that status, not errors.
+        For ``maneuver: free`` a :class:`cvxavoid.scp.FreePlanResult` (SCP; local optimum,
+        never worse than the best one-sided plan).
     """
-    return Planner(scenario, solver=solver, maneuver=maneuver, side=side).solve()
+    scenario = _resolve_maneuver(scenario, maneuver, side)
+    if scenario.maneuver == "free":
+        from cvxavoid.scp import solve_free  # scp builds on this module
+
+        return solve_free(scenario, solver=solver)
+    return Planner(scenario, solver=solver).solve()

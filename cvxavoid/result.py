@@ -15,8 +15,6 @@ from cvxavoid.verify import Verification, deviation_function
 
 __all__ = ["PlanResult"]
 
-_clean = jsonable  # TEMPORARY alias for an in-flight module; removed at integration
-
 
 @dataclass
 class PlanResult:

@@ -172,7 +172,8 @@ def _side_for_maneuver(tmp_path):
 
 
 def _free_maneuver(tmp_path):
-    return ["solve", "simulation1", "--maneuver", "free"], "maneuver"
+    # a free maneuver has no passing side to force
+    return ["solve", "simulation1", "--maneuver", "free", "--side", "left"], "side"
 
 
 def _unwritable_out(tmp_path):
@@ -332,3 +333,28 @@ def test_cli_not_imported_by_package():
     offenders = [p.name for p in package.glob("*.py")
                  if p.name != "cli.py" and pattern.search(p.read_text(encoding="utf-8"))]
     assert offenders == []
+
+
+def test_solve_free_maneuver_runs_scp(capsys):
+    code, out, err = run(capsys, "solve", "simulation1", "--maneuver", "free", "--json")
+    assert code == cli.EXIT_OK, err
+    data = json.loads(out)
+    assert data["status"] == "optimal" and data["maneuver"] == "free"
+    assert data["history"] and data["stop_reason"]
+    assert data["cost"] < 414.0  # cheaper than the certified lateral plan (414.67)
+    assert len(data["control"][0]) == 3 and data["min_separation"] >= 25 * (1 - 1e-4)
+
+
+def test_certify_one_sided(capsys):
+    code, out, err = run(capsys, "certify", "vertical_crossing", "--starts", "4", "--seed", "1", "--json")
+    assert code == cli.EXIT_OK, err
+    data = json.loads(out)
+    for key in ("convex_cost", "nlp_costs", "nlp_best", "gap", "certified"):
+        assert key in data
+    assert data["certified"] and len(data["nlp_costs"]) == 4
+    assert data["nlp_best"] >= data["convex_cost"] * (1 - 1e-6)
+
+
+def test_certify_rejects_bad_starts(capsys):
+    code, out, err = run(capsys, "certify", "simulation1", "--starts", "0")
+    assert code == cli.EXIT_INPUT and "--starts" in err
