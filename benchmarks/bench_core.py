@@ -1,12 +1,14 @@
 """Core performance on Simulation I: build, first solve, re-solve, against CasADi + IPOPT.
 
 Run ``python -m benchmarks.bench_core [--encounters 21] [--json PATH]`` from the repository
-root. Every re-solve is a *certified two-sided* solve of a new encounter (the intruder moved by
-a few metres, seeded) on the Planner built for Simulation I: keep-out bounds, side search with
-lower-bound pruning, QP, independent verification. Beside it: the solver's own reported time
-for the same solves, and IPOPT (via CasADi) on the *same* discretized nonconvex problem (same
-mesh, samples and compensation, true keep-out ``(d - m)^2 >= w^2``) started from the planned
-route. Medians over the encounters; all methods measured in the same run.
+root. (The full runner, ``python -m benchmarks.run``, measures this and much more; see
+``benchmarks/README.md``.) Every re-solve is a *certified two-sided* solve of a new
+encounter (the intruder moved by a few metres, seeded) on the Planner built for Simulation I:
+keep-out bounds, side search with lower-bound pruning, QP, independent verification. Beside
+it: the solver's own reported time for the same solves, and IPOPT (via CasADi) on the *same*
+discretized nonconvex problem (same mesh, samples and compensation, true keep-out
+``(d - m)^2 >= w^2``) started from the planned route. Medians over the encounters; all
+methods measured in the same run.
 """
 
 from __future__ import annotations
@@ -14,13 +16,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
-import sys
 import time
 
 import numpy as np
 
+from cvxavoid.bench import machine
 from cvxavoid.nlp import NLPProblem, casadi_available
 from cvxavoid.planner import Planner, analyze
 from cvxavoid.scenario import Track, load_scenario
@@ -39,27 +40,6 @@ def encounters(base, count: int, seed: int = 0):
         if any(analyze(enc, 1).conflicts):
             out.append(enc)
     return out
-
-
-def machine() -> dict:
-    import clarabel
-    import cvxpy
-    import osqp
-
-    info = {
-        "python": sys.version.split()[0],
-        "platform": platform.platform(),
-        "cpus": os.cpu_count(),
-        "cvxpy": cvxpy.__version__,
-        "clarabel": clarabel.__version__,
-        "osqp": osqp.__version__,
-        "numpy": np.__version__,
-    }
-    if casadi_available():
-        import casadi
-
-        info["casadi"] = casadi.__version__
-    return info
 
 
 def run(n_encounters: int = 21, builds: int = 5) -> dict:

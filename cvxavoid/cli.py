@@ -7,6 +7,7 @@ Usage::
                             [--side {auto,left,right,up,down}]
     cvxavoid demo [--plot PNG] [--json]
     cvxavoid scenarios [--verbose]
+    cvxavoid bench [--quick] [--json PATH] [--csv PATH] [--plots DIR] [--markdown PATH]
     cvxavoid certify SCENARIO [--starts N] [--seed S] [--method auto|ipopt|slsqp|trust-constr]
                               [--solver {clarabel,osqp}] [--json]
     cvxavoid simulate SCENARIO [--plant {linear,nonlinear}] [--noise SIGMA] [--wind SPEED]
@@ -138,6 +139,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=_cmd_certify)
 
+    p = sub.add_parser("bench", help="benchmark solvers and methods side by side", add_help=False,
+                       description="Run the benchmark runner (cvxavoid.bench); "
+                                   "'cvxavoid bench --help' lists its options.")
+    p.add_argument("bench_args", nargs=argparse.REMAINDER)
+    p.set_defaults(func=_cmd_bench)
+
     p = sub.add_parser("simulate", help="fly the plan: open loop, LQR closed loop, Monte Carlo",
                        formatter_class=fmt, epilog=_EPILOG,
                        description="Plan one encounter, then fly the plan on a plant open loop "
@@ -222,6 +229,9 @@ def _output_options(p: argparse.ArgumentParser, *, plot_help: str) -> None:
 # ---------------------------------------------------------------------------------- main
 def main(argv: list[str] | None = None) -> int:
     """Run the ``cvxavoid`` command; returns the exit code (see the module docstring)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["bench"]:  # the runner parses its own options
+        return _cmd_bench(argparse.Namespace(bench_args=argv[1:]))
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -270,6 +280,15 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     _check_writable(plot, "--plot")
     result = plan(load_scenario(DEMO_SCENARIO))
     return _report(result, args, out=None, plot=plot)
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from cvxavoid.bench import main as bench_main
+
+    try:
+        return bench_main(args.bench_args)
+    except SystemExit as e:  # its own --help or usage error
+        return e.code if isinstance(e.code, int) else EXIT_INPUT
 
 
 def _cmd_certify(args: argparse.Namespace) -> int:

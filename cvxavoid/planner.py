@@ -150,6 +150,9 @@ class Planner:
         QP solver.
     maneuver, side : str, optional
         Override the scenario's maneuver / side.
+    fast : bool
+        Solve the QPs with the exact warm-started active-set solver of
+        :mod:`cvxavoid.fastpath` (same optimum, ~7x faster re-solves; see benchmarks/README.md).
     """
 
     def __init__(
@@ -159,8 +162,10 @@ class Planner:
         solver: str = "CLARABEL",
         maneuver: str | None = None,
         side: str | None = None,
+        fast: bool = False,
     ) -> None:
         t0 = time.perf_counter()
+        self.fast = fast
         scenario = _resolve_maneuver(scenario, maneuver, side)  # parse
         if scenario.maneuver not in ("lateral", "vertical"):
             raise ProblemError(
@@ -204,6 +209,10 @@ class Planner:
     def _build_qp(self) -> None:
         rows = self.disc.sample_rows(self.transcription)
         self.qp = ChannelQP(self.transcription, rows, self.solver, self._state_bounds())
+        if self.fast:
+            from cvxavoid.fastpath import FastQP  # builds on problem.py
+
+            self.qp = FastQP(self.qp)
         spacing = 0.5 * self.scaling.time_scale
         self.relaxation = PointRelaxation(self.transcription, rows, self.disc.sample_t, spacing)
 

@@ -358,3 +358,8 @@ def test_certify_one_sided(capsys):
 def test_certify_rejects_bad_starts(capsys):
     code, out, err = run(capsys, "certify", "simulation1", "--starts", "0")
     assert code == cli.EXIT_INPUT and "--starts" in err
+
+
+def test_bench_help_is_the_runners(capsys):
+    code, out, err = run(capsys, "bench", "--help")
+    assert code == 0 and "--quick" in out

@@ -1,0 +1,925 @@
+"""Fast repeated solves of one channel QP: canonicalize once, update vectors, warm-start.
+
+:class:`~cvxavoid.problem.ChannelQP` is a DPP problem, so CVXPY canonicalizes it once and
+then only re-applies the parameters. Each solve still pays CVXPY's per-call work and, above
+all, a cold interior-point solve (Clarabel: about 25 iterations on Simulation I). Between two
+encounters on the same mesh only the keep-out bound vectors ``lo`` and ``hi`` change, and the
+optimal active set changes by a few rows. This module exploits that:
+
+1. :func:`canonical_data` extracts CVXPY's canonical cone program once
+   (``problem.get_problem_data(cp.CLARABEL)``) together with the affine map from the
+   parameters to the constraint vector ``b`` (read from the parametric program's tensor, so
+   a solve only multiplies a sparse matrix by ``[lo; hi; 1]``)::
+
+       minimize 1/2 x' P x + c' x   s.t.  A_z x = b_z,  A_n x <= b_n(lo, hi)
+
+2. :class:`CondensedQP` is an exact dual active-set solver (Goldfarb-Idnani) for that
+   program. The equality-constrained KKT matrix is factorized once; the Schur complement
+   ``S = G H G'`` of all distinct inequality rows ``G`` is formed once, so an iteration only
+   touches dense vectors of the number of rows. It warm-starts from the active set of a
+   previous solve, and its answer is accepted only if the KKT conditions of the *original*
+   cone program hold (equalities, primal feasibility, dual signs, stationarity, measured with
+   the sparse data), which makes it the global optimum of the convex QP.
+3. :class:`FastQP` wraps a :class:`ChannelQP` with the same ``solve(lo, hi) -> QPSolution``
+   signature, with three methods: ``"active_set"`` (default; falls back to the plain CVXPY
+   solve whenever it cannot certify its answer, e.g. on an infeasible side), ``"clarabel"``
+   (Clarabel's own API on the extracted data, ``b`` updated in place) and ``"osqp"`` (OSQP's
+   own API, ``l``/``u`` updated, warm-started from the last solution of the same side).
+
+Plugging it into a :class:`~cvxavoid.planner.Planner`: wrap the QP where it is built,
+``self.qp = FastQP(ChannelQP(...))`` in ``Planner._build_qp``; :func:`enable_fast_path` does
+that to an existing planner.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import cvxpy as cp
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from cvxavoid.exceptions import ProblemError
+from cvxavoid.problem import FREE, ChannelQP, QPSolution, solver_options
+from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
+
+__all__ = [
+    "METHODS",
+    "CanonicalData",
+    "canonical_data",
+    "CondensedQP",
+    "ActiveSetResult",
+    "FastQP",
+    "FastStats",
+    "enable_fast_path",
+    "numba_available",
+    "warm_up",
+]
+
+#: Methods of :class:`FastQP`.
+METHODS = ("active_set", "clarabel", "osqp")
+#: Primal feasibility tolerance of the active-set solver (scaled units: safety distances).
+FEAS_TOL = 1e-9
+#: Relative stationarity tolerance of the KKT certificate.
+STAT_TOL = 1e-7
+#: Largest active set the work arrays hold (beyond it the solve is handed to the fallback).
+MAX_ACTIVE = 512
+#: Right-hand sides per SuperLU solve when the Schur complement is formed.
+_BLOCK = 16
+#: A constraint whose Schur complement is below this fraction of its diagonal is dependent.
+DEPENDENT_RTOL = 1e-11
+
+
+# ---------------------------------------------------------------------------------- canonical data
+@dataclass(frozen=True)
+class CanonicalData:
+    """CVXPY's canonical form of a QP with linear constraints and an affine ``b``.
+
+    ``minimize 1/2 x' P x + c' x`` subject to ``A_z x = b_z`` and ``A_n x <= b_n``, with
+    ``[b_z; b_n] = B @ [p_1; ...; p_k; 1]`` for the parameter values ``p_i``.
+
+    Attributes
+    ----------
+    P : scipy.sparse.csc_matrix
+        Full symmetric objective matrix (CVXPY hands Clarabel its upper triangle).
+    P_triu : scipy.sparse.csc_matrix
+        Its upper triangle, as Clarabel and OSQP take it.
+    c : ndarray
+    A : scipy.sparse.csc_matrix
+        All constraint rows, zero-cone rows first.
+    n_zero : int
+        Number of equality rows.
+    B : scipy.sparse.csr_matrix
+        Affine map from the stacked parameter vector (plus a trailing 1) to ``b``.
+    param_slices : list of slice
+        Where each parameter's (flattened) value goes in that vector.
+    var_offset, var_size : int
+        Where the CVXPY variable sits in ``x``.
+    offset : float
+        Constant term of the objective.
+    """
+
+    P: sp.csc_matrix
+    P_triu: sp.csc_matrix
+    c: np.ndarray
+    A: sp.csc_matrix
+    n_zero: int
+    B: sp.csr_matrix
+    param_slices: list
+    var_offset: int
+    var_size: int
+    offset: float
+
+    def b(self, values: Sequence[np.ndarray]) -> np.ndarray:
+        """The constraint vector for parameter values (same order as at extraction)."""
+        vec = np.empty(self.B.shape[1])
+        for sl, v in zip(self.param_slices, values, strict=True):
+            vec[sl] = np.ravel(v, order="F")
+        vec[-1] = 1.0
+        return self.B @ vec
+
+
+def canonical_data(
+    problem: cp.Problem, parameters: Sequence[cp.Parameter], variable: cp.Variable
+) -> CanonicalData:
+    """Extract the canonical cone program of a DPP QP once, with ``b`` affine in ``parameters``.
+
+    Parameters
+    ----------
+    problem : cvxpy.Problem
+        A DPP problem whose cones are zero and nonnegative only and whose parameters enter the
+        constraint vector only (not ``P``, ``c`` or ``A``).
+    parameters : sequence of cvxpy.Parameter
+        Every parameter of the problem, each with a value.
+    variable : cvxpy.Variable
+        The problem's (single) variable.
+
+    Raises
+    ------
+    ProblemError
+        If the problem does not have that structure, or the extracted map does not reproduce
+        CVXPY's own ``b``.
+    """
+    data, _, _ = problem.get_problem_data(cp.CLARABEL)
+    pp = data[cp.settings.PARAM_PROB]
+    dims = data["dims"]
+    if dims.soc or dims.psd or dims.exp or dims.p3d:
+        raise ProblemError("internal: fast path supports zero and nonnegative cones only")
+    if {p.id for p in parameters} != {p.id for p in pp.parameters}:
+        raise ProblemError("internal: fast path needs every parameter of the problem")
+    A = sp.csc_matrix(data["A"])
+    m, n = A.shape
+    tensor = sp.csc_matrix(pp.A)
+    n_par = pp.total_param_size
+    # rows [0, m n) of the tensor hold A (column-major), rows [m n, m (n + 1)) hold b
+    if tensor.shape[0] != m * (n + 1) or tensor[: m * n, :n_par].nnz:
+        raise ProblemError("internal: fast path needs parameters in the constraint vector only")
+    if pp.q is not None and sp.csc_matrix(pp.q)[:, :n_par].nnz:
+        raise ProblemError("internal: fast path needs a parameter-free objective")
+    B = sp.csr_matrix(tensor[m * n :])
+    slices = [slice(pp.param_id_to_col[p.id], pp.param_id_to_col[p.id] + p.size) for p in parameters]
+    P_triu = sp.csc_matrix(sp.triu(data["P"]))
+    P_full = sp.csc_matrix(P_triu + sp.triu(P_triu, k=1).T)
+    q_const = sp.csc_matrix(pp.q)[:, -1].toarray().ravel()
+    out = CanonicalData(
+        P=P_full,
+        P_triu=P_triu,
+        c=np.asarray(data["c"], dtype=float),
+        A=A,
+        n_zero=int(dims.zero),
+        B=B,
+        param_slices=slices,
+        var_offset=int(pp.var_id_to_col[variable.id]),
+        var_size=int(variable.size),
+        offset=float(q_const[-1]) if q_const.size > n else 0.0,
+    )
+    if not np.allclose(out.b([p.value for p in parameters]), data["b"], rtol=0, atol=1e-12):
+        raise ProblemError("internal: fast path's parameter map does not reproduce CVXPY's b")
+    return out
+
+
+# ---------------------------------------------------------------------------------- active set
+@dataclass
+class ActiveSetResult:
+    """Outcome of :meth:`CondensedQP.solve`.
+
+    Attributes
+    ----------
+    status : {"optimal", "infeasible", "max_iter", "not_certified"}
+        ``optimal`` only if the KKT conditions of the cone program hold.
+    x, nu, lam : ndarray or None
+        Primal solution, equality multipliers (``P x + c + A_z' nu + A_n' lam = 0``) and
+        inequality multipliers (``lam >= 0``) of the cone program.
+    active : tuple of (ndarray, ndarray)
+        Active distinct rows and their signs (+1 upper, -1 lower), for a warm start.
+    iterations : int
+        Constraint additions and deletions, including the warm start's deletions.
+    residuals : dict
+        ``eq``, ``primal`` (largest bound violation), ``dual`` (most negative multiplier),
+        ``stationarity`` (relative).
+    """
+
+    status: str
+    x: np.ndarray | None
+    nu: np.ndarray | None
+    lam: np.ndarray | None
+    active: tuple[np.ndarray, np.ndarray]
+    iterations: int
+    residuals: dict = field(default_factory=dict)
+
+
+def _distinct_rows(A: sp.csr_matrix) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
+    """Rows of ``A`` up to sign: ``A[i] = sign[i] * G[index[i]]``."""
+    A = sp.csr_matrix(A)
+    A.sort_indices()
+    keys: dict[bytes, int] = {}
+    index = np.empty(A.shape[0], dtype=int)
+    sign = np.empty(A.shape[0])
+    keep = []
+    for i in range(A.shape[0]):
+        lo, hi = A.indptr[i], A.indptr[i + 1]
+        cols, vals = A.indices[lo:hi], A.data[lo:hi]
+        s = 1.0 if vals.size == 0 or vals[0] > 0 else -1.0
+        key = cols.tobytes() + (s * vals).tobytes()
+        j = keys.get(key)
+        if j is None:
+            j = keys[key] = len(keep)
+            keep.append(i)
+        index[i], sign[i] = j, s
+    G = sp.diags(sign[keep]) @ A[keep]
+    return sp.csr_matrix(G), index, sign
+
+
+class CondensedQP:
+    """Exact dual active-set (Goldfarb-Idnani) solver for a QP whose ``b_n`` changes.
+
+    ``minimize 1/2 x' P x + c' x  s.t.  A_z x = b_z,  A_n x <= b_n``, with ``P`` positive
+    definite on the null space of ``A_z`` (true for every transcription here: the states follow
+    from the inputs, which all carry a cost).
+
+    Parameters
+    ----------
+    P : sparse (n, n)
+        Full symmetric objective matrix.
+    c : ndarray (n,)
+    A_z : sparse (m_z, n)
+    b_z : ndarray (m_z,)
+    A_n : sparse (m_n, n)
+        Inequality rows; rows equal up to sign (the two sides of a two-sided bound) are merged
+        into one row with a lower and an upper bound.
+    free : float
+        Bounds at least this large in magnitude are treated as absent by the warm start.
+    compiled : bool
+        Run the iterations compiled with Numba when it is installed (else in NumPy; the two
+        give the same iterates up to round-off).
+
+    Notes
+    -----
+    The build factorizes the KKT matrix ``[[P, A_z'], [A_z, 0]]`` once (sparse LU) and forms
+    ``S = G H G'`` for the distinct rows ``G`` (``H`` the reduced inverse Hessian), so it
+    costs one LU and ``len(G)`` back-substitutions, and keeps a dense ``len(G)``-square matrix.
+    A solve is then dense arithmetic on vectors of length ``len(G)`` and an ``|active|``-sized
+    inverse, updated in O(|active|^2) per step; at the end the multipliers are recomputed from
+    scratch and the KKT conditions checked on the sparse data.
+    """
+
+    def __init__(
+        self,
+        P: sp.spmatrix,
+        c: np.ndarray,
+        A_z: sp.spmatrix,
+        b_z: np.ndarray,
+        A_n: sp.spmatrix,
+        free: float = np.inf,
+        compiled: bool = True,
+    ) -> None:
+        t0 = time.perf_counter()
+        self.compiled = compiled
+        self._work = None
+        self.P = sp.csr_matrix(P)
+        self.c = np.asarray(c, dtype=float)
+        self.A_z = sp.csr_matrix(A_z)
+        self.b_z = np.asarray(b_z, dtype=float)
+        self.A_n = sp.csr_matrix(A_n)
+        self.A_n_T = sp.csr_matrix(self.A_n.T)
+        self.free = float(free)
+        n, m_z = self.P.shape[0], self.A_z.shape[0]
+        self.n = n
+        G, self.row_index, self.row_sign = _distinct_rows(self.A_n)
+        self.G = G
+        self._GT = sp.csr_matrix(G.T)
+        self._AzT = sp.csr_matrix(self.A_z.T)
+        self.m = G.shape[0]
+        self._upper_rows = np.flatnonzero(self.row_sign > 0)
+        self._lower_rows = np.flatnonzero(self.row_sign < 0)
+        self._dup = (
+            len(np.unique(self.row_index[self._upper_rows])) < len(self._upper_rows)
+            or len(np.unique(self.row_index[self._lower_rows])) < len(self._lower_rows)
+        )
+        self._orig_up = np.full(self.m, -1, dtype=np.int64)
+        self._orig_dn = np.full(self.m, -1, dtype=np.int64)
+        self._orig_up[self.row_index[self._upper_rows]] = self._upper_rows
+        self._orig_dn[self.row_index[self._lower_rows]] = self._lower_rows
+        self._rows_of: dict = {}
+        if self._dup:
+            for i, (j, sg) in enumerate(zip(self.row_index.tolist(), self.row_sign.tolist(), strict=True)):
+                self._rows_of.setdefault((j, sg), []).append(i)
+            self._rows_of = {key: np.asarray(v) for key, v in self._rows_of.items()}
+        kkt = sp.bmat([[self.P, self.A_z.T], [self.A_z, None]], format="csc")
+        try:
+            lu = spla.splu(kkt)
+        except RuntimeError as exc:
+            raise ProblemError(f"internal: equality KKT matrix is singular ({exc})") from exc
+        self._lu = lu
+        sol0 = lu.solve(np.concatenate([-self.c, self.b_z]))
+        self.x0, self.nu0 = sol0[:n], sol0[n:]
+        # S = G H G' from W = K^-1 [G'; 0] in column blocks (SuperLU is slow on very wide
+        # right-hand sides); W itself is not kept: a solution is one more LU solve
+        self.S = np.empty((self.m, self.m))
+        GT = sp.csc_matrix(G.T)
+        for j in range(0, self.m, _BLOCK):
+            cols = slice(j, min(j + _BLOCK, self.m))
+            rhs = np.zeros((n + m_z, cols.stop - cols.start), order="F")
+            rhs[:n] = GT[:, cols].toarray()
+            self.S[:, cols] = G @ lu.solve(rhs)[:n]
+        self.S += self.S.T
+        self.S *= 0.5
+        self.diag = np.diag(self.S).copy()
+        self.g0 = G @ self.x0
+        self.build_time = time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ bounds
+    def row_bounds(self, b_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds on the distinct rows ``G x`` for the inequality vector."""
+        lo = np.full(self.m, -np.inf)
+        hi = np.full(self.m, np.inf)
+        up, dn = self._upper_rows, self._lower_rows
+        if self._dup:
+            np.minimum.at(hi, self.row_index[up], b_n[up])
+            np.maximum.at(lo, self.row_index[dn], -b_n[dn])
+        else:
+            hi[self.row_index[up]] = b_n[up]
+            lo[self.row_index[dn]] = -b_n[dn]
+        return lo, hi
+
+    # ------------------------------------------------------------------ solve
+    def solve(
+        self,
+        b_n: np.ndarray,
+        warm: tuple[np.ndarray, np.ndarray] | None = None,
+        max_iter: int | None = None,
+        feas_tol: float = FEAS_TOL,
+    ) -> ActiveSetResult:
+        """Solve for the inequality vector ``b_n``, optionally from a previous active set.
+
+        Parameters
+        ----------
+        b_n : ndarray (m_n,)
+        warm : (rows, signs), optional
+            Active distinct rows and signs of a previous solve (:attr:`ActiveSetResult.active`).
+        max_iter : int, optional
+            Limit on constraint additions and deletions (default ``4 * len(G) + 50``).
+        feas_tol : float
+            Primal feasibility tolerance on every row.
+        """
+        b_n = np.asarray(b_n, dtype=float)
+        lo, hi = self.row_bounds(b_n)
+        if np.any(lo > hi + feas_tol):
+            return ActiveSetResult(INFEASIBLE, None, None, None, _EMPTY, 0)
+        max_iter = 4 * self.m + 50 if max_iter is None else max_iter
+        status, act, sgn, iters = self._iterate(lo, hi, warm, max_iter, feas_tol)
+        if status != OPTIMAL:
+            return ActiveSetResult(status, None, None, None, _EMPTY, iters)
+        return self._finish(act, sgn, lo, hi, b_n, iters, feas_tol)
+
+    def _iterate(self, lo, hi, warm, max_iter, feas_tol):
+        """Goldfarb-Idnani iterations; returns (status, active rows, signs, iterations).
+
+        Work arrays: ``SA[:k]`` holds the signed rows ``s_i S[a_i]`` of the active set,
+        ``Minv[:k, :k]`` the inverse of ``M = diag(s) S_AA diag(s)``, ``lam[:k]`` the
+        multipliers (all >= 0), ``g`` the row values ``G x`` at the current point.
+        """
+        if self._work is None:
+            cap = min(self.m, self.n, MAX_ACTIVE) + 1
+            self._work = (np.empty((cap, self.m)), np.empty((cap, cap)), np.empty(cap),
+                          np.empty(cap, dtype=np.int64), np.empty(cap))
+        SA, Minv, lam, act, sgn = self._work
+        g = self.g0.copy()
+        prio = np.zeros(self.m, dtype=np.bool_)
+        k = 0
+        if warm is not None and len(warm[0]):
+            k, g = self._warm(warm, lo, hi, SA, Minv, lam, act, sgn)
+            if not k:
+                prio[np.asarray(warm[0], dtype=np.int64)] = True
+        kernel = _kernel() if self.compiled else None
+        run = kernel if kernel is not None else _gi_numpy
+        code, k, iters = run(self.S, self.diag, lo, hi, g, SA, Minv, lam, act, sgn, k, 0, max_iter,
+                             feas_tol, DEPENDENT_RTOL, prio)
+        if code == 0:
+            return OPTIMAL, act[:k].copy(), sgn[:k].copy(), iters
+        return (INFEASIBLE if code == 1 else "max_iter"), None, None, iters
+
+    def _warm(self, warm, lo, hi, SA, Minv, lam, act, sgn):
+        """Start at the previous active set if its multipliers for the new bounds are all
+        nonnegative (then it is a valid Goldfarb-Idnani start); returns (k, g), k = 0 if not.
+        Otherwise the caller lets the previous rows enter first, one at a time."""
+        rows, signs = np.asarray(warm[0], dtype=np.int64), np.asarray(warm[1], dtype=float)
+        bound = np.where(signs > 0, hi[rows], lo[rows])
+        ok = np.isfinite(bound) & (np.abs(bound) < self.free)
+        rows, signs, bound = rows[ok], signs[ok], bound[ok]
+        if not 0 < rows.size < len(lam):
+            return 0, self.g0.copy()
+        M = self.S[np.ix_(rows, rows)] * np.outer(signs, signs)
+        try:
+            cf = sla.cho_factor(M)
+        except np.linalg.LinAlgError:
+            return 0, self.g0.copy()
+        mult = sla.cho_solve(cf, signs * (self.g0[rows] - bound))
+        if mult.min() < 0:
+            return 0, self.g0.copy()
+        k = len(rows)
+        Minv[:k, :k] = sla.cho_solve(cf, np.eye(k))
+        SA[:k] = signs[:, None] * self.S[rows]
+        lam[:k], act[:k], sgn[:k] = mult, rows, signs
+        return k, self.g0 - mult @ SA[:k]
+
+    def _finish(self, act, sgn, lo, hi, b_n, iters, feas_tol) -> ActiveSetResult:
+        """Recompute the multipliers from scratch and certify the KKT conditions."""
+        ia = np.asarray(act, dtype=int)
+        sa = np.asarray(sgn, dtype=float)
+        if ia.size:
+            M = self.S[np.ix_(ia, ia)] * np.outer(sa, sa)
+            bnd = np.where(sa > 0, hi[ia], lo[ia])
+            try:
+                lam_a = sla.cho_solve(sla.cho_factor(M), sa * (self.g0[ia] - bnd))
+            except np.linalg.LinAlgError:
+                lam_a = np.linalg.lstsq(M, sa * (self.g0[ia] - bnd), rcond=None)[0]
+            mu = np.zeros(self.m)
+            mu[ia] = sa * lam_a
+            sol = self._lu.solve(np.concatenate([-self.c - self._GT @ mu, self.b_z]))
+            x, nu = sol[: self.n], sol[self.n :]
+        else:
+            lam_a = np.zeros(0)
+            x, nu = self.x0.copy(), self.nu0.copy()
+        # multipliers of the original rows: the tightest row of each (distinct row, sign) pair
+        lam = np.zeros(self.A_n.shape[0])
+        if ia.size:
+            if self._dup:
+                orig = [self._rows_of[(j, s)] for j, s in zip(ia.tolist(), sa.tolist(), strict=True)]
+                orig = np.array([o[np.argmin(b_n[o])] for o in orig])
+            else:
+                orig = np.where(sa > 0, self._orig_up[ia], self._orig_dn[ia])
+            lam[orig] = lam_a
+        res = {
+            "eq": float(np.abs(self.A_z @ x - self.b_z).max(initial=0.0)),
+            "primal": float(np.max(self.A_n @ x - b_n, initial=-np.inf)),
+            "dual": float(lam.min(initial=0.0)),
+        }
+        grad = self.P @ x + self.c
+        ineq = self.A_n_T @ lam
+        stat = grad + self._AzT @ nu + ineq
+        scale = max(1.0, float(np.abs(grad).max(initial=0.0)), float(np.abs(ineq).max(initial=0.0)))
+        res["stationarity"] = float(np.abs(stat).max(initial=0.0)) / scale
+        lam_scale = max(1.0, float(lam.max(initial=0.0)))
+        ok = (
+            res["eq"] <= 1e-8
+            and res["primal"] <= 10 * feas_tol
+            and res["dual"] >= -1e-9 * lam_scale
+            and res["stationarity"] <= STAT_TOL
+        )
+        status = OPTIMAL if ok else "not_certified"
+        return ActiveSetResult(status, x, nu, lam, (ia, sa), iters, res)
+
+
+def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, feas_tol, dep_rtol, prio):
+    """Goldfarb-Idnani iterations in NumPy (see :func:`_gi_loops` for the compiled twin).
+
+    Any violated row may enter in Goldfarb-Idnani; rows flagged in ``prio`` (the previous
+    active set: the warm start) are taken first, most violated first, then the most violated
+    of all. Returns ``(code, k, iterations)``: code 0 optimal, 1 infeasible, 2 iteration
+    limit; the work arrays hold the active set ``act[:k]``, ``sgn[:k]`` on return.
+    """
+    cap = SA.shape[0]
+    warm = bool(prio.any())
+    while True:
+        vu = g - hi
+        vl = lo - g
+        v = np.maximum(vu, vl)
+        p = -1
+        if warm:
+            vw = np.where(prio, v, -np.inf)
+            p = int(vw.argmax())
+            if vw[p] <= feas_tol:
+                warm, p = False, -1
+        if p < 0:
+            p = int(v.argmax())
+            if v[p] <= feas_tol:
+                return 0, k, iters
+        if iters >= max_iter:
+            return 2, k, iters
+        sp_ = 1.0 if vu[p] >= vl[p] else -1.0
+        bound_p = hi[p] if sp_ > 0 else lo[p]
+        row_p = sp_ * S[p]
+        lam_p = 0.0
+        while True:
+            iters += 1
+            if k == cap:
+                return 2, k, iters
+            if k:
+                r = SA[:k, p] * sp_
+                h = Minv[:k, :k] @ r  # the active multipliers change by -t h
+                schur = diag[p] - r @ h
+                dg = h @ SA[:k] - row_p
+            else:
+                h = np.zeros(0)
+                schur = diag[p]
+                dg = -row_p
+            vp = sp_ * (g[p] - bound_p)
+            t_full = vp / schur if schur > dep_rtol * diag[p] else np.inf
+            t_part, j = np.inf, -1
+            if k:
+                pos = h > 0
+                if pos.any():
+                    ratios = np.where(pos, lam[:k] / np.where(pos, h, 1.0), np.inf)
+                    j = int(ratios.argmin())
+                    t_part = float(ratios[j])
+            if t_full == np.inf and t_part == np.inf:
+                # the violated row is a combination of active rows that cannot move
+                return 1, k, iters
+            t = min(t_full, t_part)
+            g += t * dg
+            if k:
+                lam[:k] -= t * h
+            lam_p += t
+            if t_full <= t_part:
+                # bordered inverse with the new row
+                if k:
+                    Minv[:k, :k] += np.outer(h, h) / schur
+                    Minv[:k, k] = Minv[k, :k] = -h / schur
+                Minv[k, k] = 1.0 / schur
+                SA[k] = row_p
+                lam[k], act[k], sgn[k] = lam_p, p, sp_
+                k += 1
+                break
+            # drop active row j: move the last one into its place, then downdate
+            last = k - 1
+            if j != last:
+                SA[j] = SA[last]
+                lam[j], act[j], sgn[j] = lam[last], act[last], sgn[last]
+                Minv[[j, last], :k] = Minv[[last, j], :k]
+                Minv[:k, [j, last]] = Minv[:k, [last, j]]
+            b = Minv[:last, last].copy()
+            Minv[:last, :last] -= np.outer(b, b) / Minv[last, last]
+            k = last
+            if iters >= max_iter:
+                return 2, k, iters
+
+
+def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, feas_tol, dep_rtol, prio):
+    """The same iterations as :func:`_gi_numpy` written as loops, for Numba."""
+    m = S.shape[0]
+    cap = SA.shape[0]
+    h = np.empty(cap)
+    r = np.empty(cap)
+    dg = np.empty(m)
+    inf = np.inf
+    warm = False
+    for i in range(m):
+        if prio[i]:
+            warm = True
+    while True:
+        p = -1
+        vmax = feas_tol
+        sp_ = 0.0
+        if warm:
+            for i in range(m):
+                if prio[i]:
+                    a = g[i] - hi[i]
+                    b = lo[i] - g[i]
+                    if a > vmax:
+                        vmax, p, sp_ = a, i, 1.0
+                    if b > vmax:
+                        vmax, p, sp_ = b, i, -1.0
+            if p < 0:
+                warm = False
+        if p < 0:
+            for i in range(m):
+                a = g[i] - hi[i]
+                b = lo[i] - g[i]
+                if a > vmax:
+                    vmax, p, sp_ = a, i, 1.0
+                if b > vmax:
+                    vmax, p, sp_ = b, i, -1.0
+        if p < 0:
+            return 0, k, iters
+        if iters >= max_iter:
+            return 2, k, iters
+        bound_p = hi[p] if sp_ > 0 else lo[p]
+        lam_p = 0.0
+        while True:
+            iters += 1
+            if k == cap:
+                return 2, k, iters
+            for i in range(k):
+                r[i] = SA[i, p] * sp_
+            schur = diag[p]
+            for i in range(k):
+                acc = 0.0
+                for j in range(k):
+                    acc += Minv[i, j] * r[j]
+                h[i] = acc
+                schur -= r[i] * acc
+            for c in range(m):
+                dg[c] = -sp_ * S[p, c]
+            for i in range(k):
+                hv = h[i]
+                for c in range(m):
+                    dg[c] += hv * SA[i, c]
+            vp = sp_ * (g[p] - bound_p)
+            t_full = vp / schur if schur > dep_rtol * diag[p] else inf
+            t_part = inf
+            jb = -1
+            for i in range(k):
+                if h[i] > 0.0:
+                    q = lam[i] / h[i]
+                    if q < t_part:
+                        t_part, jb = q, i
+            if t_full == inf and t_part == inf:
+                return 1, k, iters
+            t = min(t_full, t_part)
+            for c in range(m):
+                g[c] += t * dg[c]
+            for i in range(k):
+                lam[i] -= t * h[i]
+            lam_p += t
+            if t_full <= t_part:
+                inv_s = 1.0 / schur
+                for i in range(k):
+                    for j in range(k):
+                        Minv[i, j] += h[i] * h[j] * inv_s
+                    Minv[i, k] = -h[i] * inv_s
+                    Minv[k, i] = -h[i] * inv_s
+                Minv[k, k] = inv_s
+                for c in range(m):
+                    SA[k, c] = sp_ * S[p, c]
+                lam[k] = lam_p
+                act[k] = p
+                sgn[k] = sp_
+                k += 1
+                break
+            last = k - 1
+            if jb != last:
+                for c in range(m):
+                    SA[jb, c] = SA[last, c]
+                lam[jb] = lam[last]
+                act[jb] = act[last]
+                sgn[jb] = sgn[last]
+                for c in range(k):
+                    tmp = Minv[jb, c]
+                    Minv[jb, c] = Minv[last, c]
+                    Minv[last, c] = tmp
+                for c in range(k):
+                    tmp = Minv[c, jb]
+                    Minv[c, jb] = Minv[c, last]
+                    Minv[c, last] = tmp
+            piv = Minv[last, last]
+            for i in range(last):
+                bi = Minv[i, last] / piv
+                for j in range(last):
+                    Minv[i, j] -= bi * Minv[j, last]
+            k = last
+            if iters >= max_iter:
+                return 2, k, iters
+
+
+_KERNEL: list = []
+
+
+def _kernel():
+    """The Numba-compiled :func:`_gi_loops` (compiled on first use, cached on disk), or None
+    when Numba is not installed."""
+    if not _KERNEL:
+        try:
+            import numba
+        except ImportError:
+            _KERNEL.append(None)
+        else:
+            _KERNEL.append(numba.njit(cache=True, nogil=True)(_gi_loops))
+    return _KERNEL[0]
+
+
+def numba_available() -> bool:
+    """Whether the active-set iterations run compiled (Numba installed)."""
+    return _kernel() is not None
+
+
+def warm_up() -> bool:
+    """Compile (or load from Numba's cache) the active-set kernel on a tiny problem, so that
+    the first real solve is not charged for it. Returns whether the kernel is compiled."""
+    kernel = _kernel()
+    if kernel is None:
+        return False
+    S = np.array([[2.0, 1.0], [1.0, 2.0]])
+    cap = 3
+    kernel(S, np.diag(S).copy(), np.array([1.0, -np.inf]), np.array([np.inf, np.inf]), np.zeros(2),
+           np.empty((cap, 2)), np.empty((cap, cap)), np.empty(cap), np.empty(cap, dtype=np.int64),
+           np.empty(cap), 0, 0, 10, FEAS_TOL, DEPENDENT_RTOL, np.zeros(2, dtype=np.bool_))
+    return True
+
+
+_EMPTY = (np.zeros(0, dtype=int), np.zeros(0))
+
+
+def _drop(Minv: np.ndarray, k: int) -> np.ndarray:
+    """Inverse of a symmetric matrix with row and column ``k`` removed, from its inverse."""
+    keep = np.r_[0:k, k + 1 : Minv.shape[0]]
+    b = Minv[keep, k]
+    return Minv[np.ix_(keep, keep)] - np.outer(b, b) / Minv[k, k]
+
+
+# ---------------------------------------------------------------------------------- FastQP
+@dataclass
+class FastStats:
+    """Counters of a :class:`FastQP` (for benchmarks and tests)."""
+
+    solves: int = 0
+    fallbacks: int = 0
+    iterations: int = 0
+    warm_starts: int = 0
+    last_iterations: int = 0
+    last_method: str = ""
+    fallback_reasons: list = field(default_factory=list)
+
+
+class FastQP:
+    """Drop-in replacement for :class:`~cvxavoid.problem.ChannelQP` for repeated solves.
+
+    Parameters
+    ----------
+    qp : ChannelQP
+        The plain parametric problem; it stays the modeling layer (its canonical form is
+        extracted once) and the fallback.
+    method : {"active_set", "clarabel", "osqp"}
+        ``active_set``: the exact warm-started dual active-set solver (:class:`CondensedQP`);
+        ``clarabel`` / ``osqp``: the solver's own API on the extracted matrices, with the
+        vectors updated in place (OSQP also warm-started).
+    fallback : bool
+        ``active_set`` only: when the answer cannot be certified (infeasible side, iteration
+        limit, KKT check failed), return the plain ``qp.solve`` instead (counted in
+        :attr:`stats`). Without it such solves are returned as ``solver_error``.
+
+    Notes
+    -----
+    Warm starts are kept per *side pattern* (whether any keep-out row has a lower, and whether
+    any has an upper bound), so that the two sides of an intruder do not spoil each other's
+    start. Results are those of the plain path: same status, objective ``1/2 z' P z`` and
+    ``z``; ``eq_duals`` in CVXPY's sign convention (with nearly dependent active rows the
+    multipliers are not unique and can differ from Clarabel's by a few per cent).
+
+    Costs: the build extracts the canonical data (about CVXPY's compile time) and forms the
+    dense Schur complement of all distinct inequality rows (``m`` rows: ``8 m^2`` bytes, 16 MB
+    and about 0.1 s on Simulation I's default mesh with ``m = 1425``). Not thread-safe (work
+    arrays are reused between solves).
+    """
+
+    def __init__(self, qp: ChannelQP, method: str = "active_set", *, fallback: bool = True) -> None:
+        if method not in METHODS:
+            raise ProblemError(f"method: {method!r} is not one of {METHODS}")
+        t0 = time.perf_counter()
+        self.plain = qp
+        self.method = method
+        self.fallback = fallback
+        self.transcription = qp.transcription
+        self.solver = qp.solver
+        self.P = qp.P
+        self.lo, self.hi = qp.lo, qp.hi
+        self.build_time = qp.build_time
+        self.stats = FastStats()
+        self.data = data = canonical_data(qp.problem, [qp.lo, qp.hi], qp.z)
+        nz = data.n_zero
+        if data.B[:nz, :-1].nnz:
+            raise ProblemError("internal: fast path needs parameter-free equality constraints")
+        self._A_z = data.A[:nz]
+        self._A_n = data.A[nz:]
+        self._b_z = data.b([qp.lo.value, qp.hi.value])[:nz]
+        self._zsl = slice(data.var_offset, data.var_offset + data.var_size)
+        self._warm: dict = {}
+        self._eq_sign = 1.0  # CVXPY's dual of ``A_eq z == b_eq`` is nu (checked in the tests)
+        self._n_eq = qp.transcription.A_eq.shape[0]
+        if method == "active_set":
+            self.engine = CondensedQP(data.P, data.c, self._A_z, self._b_z, self._A_n, free=0.5 * FREE)
+        elif method == "clarabel":
+            self.engine = self._setup_clarabel()
+        else:
+            self.engine = self._setup_osqp()
+        self.compile_time = time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ backends
+    def _setup_clarabel(self):
+        import clarabel
+
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.presolve_enable = False  # keeps data updates allowed
+        for k, v in solver_options("CLARABEL").items():
+            setattr(settings, k, v)
+        d = self.data
+        cones = [clarabel.ZeroConeT(d.n_zero), clarabel.NonnegativeConeT(d.A.shape[0] - d.n_zero)]
+        b = d.b([self.lo.value, self.hi.value])
+        return clarabel.DefaultSolver(d.P_triu, d.c, d.A, b, cones, settings)
+
+    def _setup_osqp(self):
+        import osqp
+
+        d = self.data
+        nz = d.n_zero
+        b = d.b([self.lo.value, self.hi.value])
+        l_ = np.concatenate([b[:nz], np.full(d.A.shape[0] - nz, -np.inf)])
+        solver = osqp.OSQP()
+        opts = solver_options("OSQP")
+        solver.setup(P=d.P_triu, q=d.c, A=d.A, l=l_, u=b, verbose=False, warm_starting=True, **opts)
+        return solver
+
+    # ------------------------------------------------------------------ solve
+    def _key(self, lo: np.ndarray, hi: np.ndarray) -> tuple[bool, bool]:
+        return bool(np.any(lo > -0.5 * FREE)), bool(np.any(hi < 0.5 * FREE))
+
+    def solve(self, lo: np.ndarray, hi: np.ndarray, **options) -> QPSolution:
+        """Solve with keep-out bounds ``lo <= E z <= hi`` (scaled), like :meth:`ChannelQP.solve`.
+
+        ``options`` are accepted for signature compatibility and passed to the fallback only.
+        """
+        t0 = time.perf_counter()
+        lo = np.asarray(lo, dtype=float)
+        hi = np.asarray(hi, dtype=float)
+        b = self.data.b([lo, hi])
+        key = self._key(lo, hi)
+        self.stats.solves += 1
+        self.stats.last_method = self.method
+        if self.method == "active_set":
+            return self._solve_active_set(lo, hi, b, key, t0, options)
+        if self.method == "clarabel":
+            return self._solve_clarabel(b, t0)
+        return self._solve_osqp(b, key, t0)
+
+    def _solution(self, x, nu, t0, solver_time, detail="optimal") -> QPSolution:
+        z = np.array(x[self._zsl])
+        eq = None if nu is None else self._eq_sign * np.asarray(nu[: self._n_eq])
+        objective = float(0.5 * z @ (self.P @ z))
+        return QPSolution(OPTIMAL, objective, z, eq, time.perf_counter() - t0, solver_time, detail)
+
+    def _solve_active_set(self, lo, hi, b, key, t0, options) -> QPSolution:
+        nz = self.data.n_zero
+        warm = self._warm.get(key)
+        t1 = time.perf_counter()
+        res = self.engine.solve(b[nz:], warm=warm)
+        solver_time = time.perf_counter() - t1
+        self.stats.iterations += res.iterations
+        self.stats.last_iterations = res.iterations
+        self.stats.warm_starts += warm is not None
+        if res.status == OPTIMAL:
+            self._warm[key] = res.active
+            return self._solution(res.x, res.nu, t0, solver_time)
+        self.stats.fallback_reasons.append(res.status)
+        if not self.fallback:
+            return QPSolution(SOLVER_ERROR, float("nan"), None, None, time.perf_counter() - t0,
+                              solver_time, f"active set: {res.status}")
+        self.stats.fallbacks += 1
+        self.stats.last_method = "plain"
+        sol = self.plain.solve(lo, hi, **options)
+        return QPSolution(sol.status, sol.objective, sol.z, sol.eq_duals, time.perf_counter() - t0,
+                          sol.solver_time, sol.solver_status)
+
+    def _solve_clarabel(self, b, t0) -> QPSolution:
+        solver = self.engine
+        solver.update(b=b)
+        sol = solver.solve()
+        raw = str(sol.status)
+        solver_time = float(sol.solve_time)
+        if raw == "Solved":
+            return self._solution(np.asarray(sol.x), np.asarray(sol.z)[: self.data.n_zero], t0,
+                                  solver_time)
+        status = INFEASIBLE if raw in ("PrimalInfeasible", "AlmostPrimalInfeasible") else SOLVER_ERROR
+        return QPSolution(status, float("nan"), None, None, time.perf_counter() - t0, solver_time, raw)
+
+    def _solve_osqp(self, b, key, t0) -> QPSolution:
+        solver = self.engine
+        solver.update(u=b)
+        warm = self._warm.get(key)
+        if warm is not None:
+            solver.warm_start(x=warm[0], y=warm[1])
+            self.stats.warm_starts += 1
+        res = solver.solve(raise_error=False)
+        info = res.info
+        solver_time = float(info.solve_time + info.polish_time)
+        self.stats.last_iterations = int(info.iter)
+        self.stats.iterations += int(info.iter)
+        raw = str(info.status)
+        if raw == "solved" and res.x is not None:
+            self._warm[key] = (np.array(res.x), np.array(res.y))
+            return self._solution(np.asarray(res.x), np.asarray(res.y)[: self.data.n_zero], t0,
+                                  solver_time, "optimal")
+        status = INFEASIBLE if raw in ("primal infeasible", "primal infeasible inaccurate") else SOLVER_ERROR
+        return QPSolution(status, float("nan"), None, None, time.perf_counter() - t0, solver_time, raw)
+
+
+def enable_fast_path(planner, method: str = "active_set"):
+    """Make an existing :class:`~cvxavoid.planner.Planner` solve its QPs with :class:`FastQP`.
+
+    The planner's QP is wrapped now and again whenever the planner rebuilds it (refinement of
+    the sample times). Returns the planner. This is what ``Planner(..., fast=True)`` would do
+    with one line in ``Planner._build_qp``: ``self.qp = FastQP(self.qp)``.
+    """
+    build = planner._build_qp
+
+    def _build_qp() -> None:
+        build()
+        planner.qp = FastQP(planner.qp, method)
+
+    planner._build_qp = _build_qp
+    planner.qp = FastQP(planner.qp, method)
+    return planner

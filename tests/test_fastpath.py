@@ -1,0 +1,134 @@
+"""The fast path (cvxavoid.fastpath) gives the plain CVXPY path's results."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from cvxavoid.bench import perturbed_encounters
+from cvxavoid.fastpath import CondensedQP, FastQP, canonical_data, enable_fast_path, numba_available
+from cvxavoid.planner import Planner, analyze
+from cvxavoid.scenario import load_scenario
+from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
+
+
+@pytest.fixture(scope="module")
+def sim1():
+    sc = load_scenario("simulation1")
+    planner = Planner(sc)
+    encs = [sc] + perturbed_encounters(sc, 4, seed=3, planner=planner)
+    return sc, planner, encs
+
+
+def _bounds(planner, enc, sign):
+    return planner._bounds(analyze(enc, planner.axis), {0: sign})
+
+
+def test_canonical_data_reproduces_cvxpy(sim1):
+    _, planner, encs = sim1
+    qp = planner.qp
+    lo, hi = _bounds(planner, encs[1], -1)
+    qp.lo.value, qp.hi.value = lo, hi
+    data = canonical_data(qp.problem, [qp.lo, qp.hi], qp.z)
+    ref = qp.problem.get_problem_data("CLARABEL")[0]
+    assert np.array_equal(data.b([lo, hi]), ref["b"])
+    assert abs(data.P - data.P.T).max() == 0
+    assert data.var_offset == 0 and data.var_size == planner.transcription.n_vars
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_active_set_equals_plain_qp(sim1, compiled):
+    if compiled and not numba_available():
+        pytest.skip("Numba is not installed")
+    _, planner, encs = sim1
+    fast = FastQP(planner.qp)
+    fast.engine.compiled = compiled
+    for enc in encs:
+        for sign in (1, -1):
+            lo, hi = _bounds(planner, enc, sign)
+            a, b = planner.qp.solve(lo, hi), fast.solve(lo, hi)
+            assert a.status == b.status == OPTIMAL
+            assert b.objective == pytest.approx(a.objective, rel=1e-7)
+            assert np.abs(a.z - b.z).max() < 1e-4 * max(1.0, np.abs(a.z).max())
+            # CVXPY's sign convention for the equality duals (costates); with many nearly
+            # dependent active sample rows (the expensive side) they are not unique
+            scale = np.abs(a.eq_duals).max()
+            assert np.abs(a.eq_duals - b.eq_duals).max() < (1e-3 if sign < 0 else 2e-2) * scale
+    assert fast.stats.fallbacks == 0 and fast.stats.warm_starts >= 2 * len(encs) - 2
+
+
+def test_planner_with_fast_path_equals_plain(sim1):
+    sc, planner, encs = sim1
+    fast = enable_fast_path(Planner(sc))
+    for enc in encs:
+        a, b = planner.solve(enc), fast.solve(enc)
+        assert a.ok and b.ok
+        assert b.cost == pytest.approx(a.cost, rel=1e-7)
+        assert b.side == a.side
+        assert b.certificate["certified"] and b.certificate["qp_solves"] == a.certificate["qp_solves"]
+        assert b.min_separation == pytest.approx(a.min_separation, abs=1e-6 * sc.safety_distance)
+    assert isinstance(fast.qp, FastQP) and fast.qp.stats.fallbacks == 0
+
+
+def test_vertical_encounter_equals_plain():
+    sc = load_scenario("vertical_crossing")
+    plain, fast = Planner(sc), enable_fast_path(Planner(sc))
+    for enc in [sc] + perturbed_encounters(sc, 2, seed=1, planner=plain):
+        a, b = plain.solve(enc), fast.solve(enc)
+        assert b.status == a.status == OPTIMAL
+        assert b.cost == pytest.approx(a.cost, rel=1e-6)
+        assert b.side == a.side
+
+
+def test_infeasible_side_falls_back_to_plain(sim1):
+    _, planner, encs = sim1
+    lo, hi = _bounds(planner, encs[0], 1)
+    k = int(np.argmax(lo))
+    lo[k], hi[k] = 0.5, 0.4  # an empty interval at one sample
+    fast = FastQP(planner.qp)
+    a, b = planner.qp.solve(lo, hi), fast.solve(lo, hi)
+    assert a.status == b.status == INFEASIBLE
+    assert fast.stats.fallbacks == 1
+    strict = FastQP(planner.qp, fallback=False)
+    assert strict.solve(lo, hi).status == SOLVER_ERROR
+
+
+def test_solver_api_backends_equal_plain(sim1):
+    _, planner, encs = sim1
+    lo, hi = _bounds(planner, encs[1], -1)
+    a = planner.qp.solve(lo, hi)
+    c = FastQP(planner.qp, "clarabel").solve(lo, hi)
+    assert c.status == OPTIMAL and c.objective == pytest.approx(a.objective, rel=1e-7)
+    o = FastQP(planner.qp, "osqp").solve(lo, hi)
+    assert o.status == OPTIMAL and o.objective == pytest.approx(a.objective, rel=1e-4)
+
+
+def test_condensed_qp_on_a_generic_problem():
+    """Random strictly convex QP with equalities, two-sided and duplicate rows, against CVXPY."""
+    import cvxpy as cp
+
+    rng = np.random.default_rng(0)
+    n, me, mi = 30, 5, 40
+    L = rng.normal(size=(n, n))
+    P = L @ L.T / n + 0.1 * np.eye(n)
+    c = rng.normal(size=n)
+    A_z = rng.normal(size=(me, n))
+    b_z = rng.normal(size=me)
+    F = rng.normal(size=(mi, n))
+    A_n = np.vstack([F, -F, F[:5]])  # two-sided rows and duplicates
+    hi = rng.uniform(0.0, 1.0, mi)
+    lo = -rng.uniform(0.0, 1.0, mi)
+    b_n = np.concatenate([hi, -lo, hi[:5] + 0.05 * rng.uniform(-1, 1, 5)])
+    x = cp.Variable(n)
+    prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(x, P) + c @ x), [A_z @ x == b_z, A_n @ x <= b_n])
+    prob.solve(solver="CLARABEL", tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11)
+    qp = CondensedQP(sp.csr_matrix(P), c, sp.csr_matrix(A_z), b_z, sp.csr_matrix(A_n))
+    assert qp.m == mi  # the two-sided and duplicate rows are merged
+    cold = qp.solve(b_n)
+    warm = qp.solve(b_n, warm=cold.active)
+    for res in (cold, warm):
+        assert res.status == OPTIMAL
+        obj = 0.5 * res.x @ P @ res.x + c @ res.x
+        assert obj == pytest.approx(prob.value, rel=1e-8, abs=1e-9)
+        assert np.abs(res.x - x.value).max() < 1e-5
+    # warm start from the optimal active set: nothing to change
+    assert cold.iterations > 0 and warm.iterations == 0
