@@ -247,6 +247,10 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(str(e), EXIT_INPUT)
     except KeyboardInterrupt:
         return _fail("interrupted", 130)
+    except BrokenPipeError:  # e.g. `cvxavoid scenarios | head`: the reader left, not an error
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so the interpreter's final flush does not fail
+        return EXIT_OK
 
 
 def _describe(e: Exception) -> str:

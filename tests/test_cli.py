@@ -363,3 +363,12 @@ def test_certify_rejects_bad_starts(capsys):
 def test_bench_help_is_the_runners(capsys):
     code, out, err = run(capsys, "bench", "--help")
     assert code == 0 and "--quick" in out
+
+
+def test_closed_pipe_is_not_a_traceback():
+    import subprocess
+    import sys
+
+    cmd = f"{sys.executable} -m cvxavoid.cli scenarios -v | head -c 10"
+    out = subprocess.run(cmd, shell=True, capture_output=True, text=True)
+    assert "Traceback" not in out.stderr and "BrokenPipe" not in out.stderr
