@@ -34,7 +34,7 @@ import scipy.sparse as sp
 
 from cvxavoid.exceptions import ProblemError
 from cvxavoid.geometry import KeepOut
-from cvxavoid.mesh import Mesh, conflict_mesh, single_interval
+from cvxavoid.mesh import Mesh, conflict_mesh, merge_intervals, single_interval
 from cvxavoid.model import ChannelModel, characteristic_frequency, slowest_decay_rate
 from cvxavoid.scenario import Scenario
 from cvxavoid.transcription import Transcription
@@ -99,16 +99,6 @@ class Discretization:
         }
 
 
-def _merge(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    out: list[list[float]] = []
-    for a, b in sorted(intervals):
-        if out and a <= out[-1][1]:
-            out[-1][1] = max(out[-1][1], b)
-        else:
-            out.append([a, b])
-    return [(a, b) for a, b in out]
-
-
 def _ramp_time(scenario: Scenario, model: ChannelModel, keepouts: Sequence[KeepOut]) -> float:
     """Extra mesh margin when an attitude limit caps the acceleration at ``g tan(limit)``.
 
@@ -148,7 +138,7 @@ def discretize(scenario: Scenario, model: ChannelModel, keepouts: Sequence[KeepO
         )
         mesh = conflict_mesh(T, windows, segment_duration=seg, margin=margin, degree=degree)
     pad = PAD_TIMES * tc
-    covered = tuple(_merge([(max(0.0, a - pad), min(T, b + pad)) for a, b in windows]))
+    covered = tuple(merge_intervals([(max(0.0, a - pad), min(T, b + pad)) for a, b in windows]))
     resolved = {
         "mesh": mode,
         "degree": degree,

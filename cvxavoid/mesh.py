@@ -20,7 +20,7 @@ import numpy as np
 
 from cvxavoid.exceptions import ProblemError
 
-__all__ = ["Mesh", "single_interval", "conflict_mesh"]
+__all__ = ["Mesh", "single_interval", "conflict_mesh", "merge_intervals"]
 
 
 @dataclass(frozen=True)
@@ -82,6 +82,17 @@ class Mesh:
         }
 
 
+def merge_intervals(intervals: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Union of time intervals as sorted, disjoint ``(a, b)`` pairs (touching ones merge)."""
+    out: list[list[float]] = []
+    for a, b in sorted(intervals):
+        if out and a <= out[-1][1]:
+            out[-1][1] = max(out[-1][1], b)
+        else:
+            out.append([a, b])
+    return [(a, b) for a, b in out]
+
+
 def single_interval(horizon: float, n: int) -> Mesh:
     """One segment over [0, horizon] with ``n`` LG points."""
     return Mesh(np.array([0.0, horizon]), (n,))
@@ -132,13 +143,7 @@ def conflict_mesh(
     """
     if segment_duration <= 0:
         raise ProblemError("discretization.segment_duration: must be positive")
-    regions = sorted((max(0.0, a - margin), min(horizon, b + margin)) for a, b in windows)
-    merged: list[list[float]] = []
-    for a, b in regions:
-        if merged and a <= merged[-1][1]:
-            merged[-1][1] = max(merged[-1][1], b)
-        else:
-            merged.append([a, b])
+    merged = merge_intervals([(max(0.0, a - margin), min(horizon, b + margin)) for a, b in windows])
     breaks = [0.0]
     if not merged:
         lengths = _graded(horizon / 2, horizon / 16, growth)

@@ -81,7 +81,7 @@ from cvxavoid.exceptions import ProblemError
 from cvxavoid.geometry import KeepOut, RelativeTrack, keepout, relative_tracks, route_frame
 from cvxavoid.jsonable import jsonable as _clean
 from cvxavoid.lg import support_points
-from cvxavoid.mesh import Mesh, conflict_mesh, single_interval
+from cvxavoid.mesh import Mesh, conflict_mesh, merge_intervals, single_interval
 from cvxavoid.model import CHANNELS, ChannelModel, channel_model, characteristic_frequency, slowest_decay_rate
 from cvxavoid.problem import solver_options
 from cvxavoid.result import PlanResult
@@ -321,16 +321,6 @@ def _quadratic_window(track: RelativeTrack, radius: float, horizon: float) -> tu
     return (lo, hi) if hi > lo else None
 
 
-def _merge(intervals: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
-    out: list[list[float]] = []
-    for a, b in sorted(intervals):
-        if out and a <= out[-1][1]:
-            out[-1][1] = max(out[-1][1], b)
-        else:
-            out.append([a, b])
-    return [(a, b) for a, b in out]
-
-
 class FreeProblem:
     """The free-maneuver discretization and its parametric (DPP) SCP subproblem.
 
@@ -452,13 +442,13 @@ class FreeProblem:
             win = _quadratic_window(tr, self.radius + self.reach, self.horizon)
             if win is not None:
                 parts.append(win)
-            out.append(_merge([(max(0.0, a - pad), min(self.horizon, b + pad)) for a, b in parts]))
+            out.append(merge_intervals([(max(0.0, a - pad), min(self.horizon, b + pad)) for a, b in parts]))
         return out
 
     def _samples(self) -> None:
         mesh, per_seg = self.mesh, self.options["samples_per_segment"]
         spacing = SAMPLE_SPACING * self.tc_fast
-        covered = _merge([reg for regs in self.regions for reg in regs])
+        covered = merge_intervals([reg for regs in self.regions for reg in regs])
         parts = []
         for a, b in covered:
             for s in range(mesh.n_segments):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
@@ -13,7 +15,25 @@ from cvxavoid.scaling import channel_scaling
 from cvxavoid.scenario import InputLimits, Vehicle, Weights
 from cvxavoid.transcription import Transcription
 
-__all__ = ["lq_bvp", "solve_unconstrained", "wide_model"]
+__all__ = ["lq_bvp", "solve_unconstrained", "wide_model", "run_cli", "strict_json"]
+
+
+def strict_json(text: str):
+    """Parse JSON, rejecting NaN / Infinity (not valid JSON)."""
+
+    def reject(name):
+        raise ValueError(f"non-standard JSON constant {name}")
+
+    return json.loads(text, parse_constant=reject)
+
+
+def run_cli(capsys, *argv: str) -> tuple[int, str, str]:
+    """Run ``cvxavoid`` in-process: exit code, stdout, stderr."""
+    from cvxavoid import cli
+
+    code = cli.main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
 
 
 def wide_model(channel: str = "vertical") -> ChannelModel:

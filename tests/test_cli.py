@@ -9,6 +9,8 @@ import re
 from pathlib import Path
 
 import pytest
+from helpers import run_cli as run
+from helpers import strict_json as _strict_json
 
 import cvxavoid
 import cvxavoid.planner
@@ -28,18 +30,8 @@ VALID = {
 }
 
 
-def _strict_json(text: str):
-    """Parse JSON, rejecting NaN / Infinity (not valid JSON)."""
-    def reject(name):
-        raise ValueError(f"non-standard JSON constant {name}")
-
-    return json.loads(text, parse_constant=reject)
 
 
-def run(capsys, *argv: str) -> tuple[int, str, str]:
-    code = cli.main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def _write(tmp_path: Path, data: dict, name: str = "scenario.json") -> Path:

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pytest
+from helpers import run_cli as run
+from helpers import strict_json as _strict_json
 
 from cvxavoid import cli
 
@@ -13,17 +14,8 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FAST = ("--dt", "0.02")
 
 
-def _strict_json(text: str):
-    def reject(name):
-        raise ValueError(f"non-standard JSON constant {name}")
-
-    return json.loads(text, parse_constant=reject)
 
 
-def run(capsys, *argv: str) -> tuple[int, str, str]:
-    code = cli.main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def test_simulate_simulation1_json(capsys):
