@@ -4,8 +4,10 @@ Run ``python -m benchmarks.bench_core [--encounters 21] [--json PATH]`` from the
 root. (The full runner, ``python -m benchmarks.run``, measures this and much more; see
 ``benchmarks/README.md``.) Every re-solve is a *certified two-sided* solve of a new
 encounter (the intruder moved by a few metres, seeded) on the Planner built for Simulation I:
-keep-out bounds, side search with lower-bound pruning, QP, independent verification. Beside
-it: the solver's own reported time for the same solves, and IPOPT (via CasADi) on the *same*
+keep-out bounds, side search with lower-bound pruning, QPs; then the independent verification
+and the result. Both paths are measured on the same encounters: the plain CVXPY + Clarabel
+path (``Planner(sc)``) and the fast path (``Planner(sc, fast=True)``). Beside them: the
+solver's own reported time for the same solves, and IPOPT (via CasADi) on the *same*
 discretized nonconvex problem (same mesh, samples and compensation, true keep-out
 ``(d - m)^2 >= w^2``) started from the planned route. Medians over the encounters; all
 methods measured in the same run.
@@ -42,6 +44,27 @@ def encounters(base, count: int, seed: int = 0):
     return out
 
 
+def _path(planner: Planner, encs) -> dict:
+    """Medians over the certified re-solves of ``encs`` on ``planner``."""
+    rows = []
+    for enc in encs:
+        res = planner.solve(enc)
+        assert res.ok and res.certificate["certified"], res.message
+        rows.append((res.timings["total"], res.solve_time, res.timings["solver"], res.timings["verify"],
+                     res.timings["qp_solves"], res.cost))
+    med = statistics.median
+    out = {
+        "resolve_median_s": med(r[1] for r in rows),
+        "verified_median_s": med(r[0] for r in rows),
+        "verify_median_s": med(r[3] for r in rows),
+        "solver_time_median_s": med(r[2] for r in rows),
+        "qp_solves_median": med(r[4] for r in rows),
+        "costs": [r[5] for r in rows],
+    }
+    out["overhead_ratio"] = out["resolve_median_s"] / out["solver_time_median_s"]
+    return out
+
+
 def run(n_encounters: int = 21, builds: int = 5) -> dict:
     sc = load_scenario("simulation1")
     build = []
@@ -52,62 +75,80 @@ def run(n_encounters: int = 21, builds: int = 5) -> dict:
     t0 = time.perf_counter()
     first = planner.solve()
     first_time = time.perf_counter() - t0
-    rows, ipopt_wall, ipopt_own, ipopt_ok = [], [], [], []
-    for enc in encounters(sc, n_encounters):
-        res = planner.solve(enc)
-        assert res.ok and res.certificate["certified"], res.message
-        rows.append((res.timings["total"], res.solve_time, res.timings["solver"], res.timings["qp_solves"]))
-        if casadi_available():
+    t0 = time.perf_counter()
+    fast = Planner(sc, fast=True)
+    fast_build = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fast.solve()
+    fast_first = time.perf_counter() - t0
+    encs = encounters(sc, n_encounters)
+    plain_stats = _path(planner, encs)
+    fast_stats = _path(fast, encs)
+    ipopt_wall, ipopt_own, ipopt_ok = [], [], []
+    if casadi_available():
+        for enc, cost in zip(encs, plain_stats["costs"], strict=True):
             nlp = NLPProblem(planner, enc)
             nlp.solve_ipopt()  # build + warm the JIT-free function once; timed solve below
             sol = nlp.solve_ipopt()
             ipopt_wall.append(sol.wall_time)
             ipopt_own.append(sol.solver_time)
-            ipopt_ok.append(bool(sol.feasible and sol.cost >= res.cost * (1 - 1e-6)))
+            ipopt_ok.append(bool(sol.feasible and sol.cost >= cost * (1 - 1e-6)))
     med = statistics.median
-    resolve = med(r[0] for r in rows)
-    solver = med(r[2] for r in rows)
-    out = {
+    ip = med(ipopt_wall) if ipopt_wall else None
+    agree = max(abs(a / b - 1) for a, b in zip(fast_stats["costs"], plain_stats["costs"], strict=True))
+    for stats in (plain_stats, fast_stats):
+        del stats["costs"]
+        stats["speedup_vs_ipopt"] = ip / stats["resolve_median_s"] if ip else None
+        stats["speedup_vs_ipopt_verified"] = ip / stats["verified_median_s"] if ip else None
+    return {
         "scenario": "simulation1",
         "mesh": first.mesh,
         "cost": first.cost,
         "build_median_s": med(build),
         "first_solve_s": first_time,
         "first_solve_compile_s": planner.qp.compile_time,
-        "resolve_median_s": resolve,
-        "search_median_s": med(r[1] for r in rows),
-        "solver_time_median_s": solver,
-        "qp_solves_median": med(r[3] for r in rows),
-        "overhead_ratio": resolve / solver,
-        "ipopt_median_s": med(ipopt_wall) if ipopt_wall else None,
+        "fast_build_s": fast_build,
+        "fast_first_solve_s": fast_first,
+        "fast_compile_s": fast.qp.compile_time,
+        "plain": plain_stats,
+        "fast": fast_stats,
+        "fast_vs_plain_max_rel_cost_diff": agree,
+        "ipopt_median_s": ip,
         "ipopt_own_median_s": med(ipopt_own) if ipopt_own else None,
-        "speedup_vs_ipopt": (med(ipopt_wall) / resolve) if ipopt_wall else None,
         "ipopt_never_below_certified": all(ipopt_ok) if ipopt_ok else None,
         "encounters": n_encounters,
         "machine": machine(),
     }
-    return out
 
 
 def table(r: dict) -> str:
     def ms(x):
         return "-" if x is None else f"{1e3 * x:.1f} ms"
 
+    def x_(v):
+        return "-" if v is None else f"{v:.1f}x"
+
+    p, f = r["plain"], r["fast"]
     lines = [
-        "| quantity | median |",
-        "|---|---|",
-        f"| build (transcription + CVXPY problem) | {ms(r['build_median_s'])} |",
-        f"| first solve (incl. canonicalization {ms(r['first_solve_compile_s'])}) "
-        f"| {ms(r['first_solve_s'])} |",
-        f"| re-solve of a new encounter, end to end (certified, verified) | {ms(r['resolve_median_s'])} |",
-        f"| of which side search (bounds + QP via CVXPY) | {ms(r['search_median_s'])} |",
-        f"| solver's own time (Clarabel, {r['qp_solves_median']:g} QP per certified solve) | "
-        f"{ms(r['solver_time_median_s'])} |",
-        f"| CasADi + IPOPT, same discretized nonconvex problem, from the route | {ms(r['ipopt_median_s'])} |",
-        f"| overhead ratio (re-solve / solver time) | {r['overhead_ratio']:.2f} |",
+        f"build: {ms(r['build_median_s'])} (plain), first solve {ms(r['first_solve_s'])} "
+        f"(canonicalization {ms(r['first_solve_compile_s'])}); fast path: build {ms(r['fast_build_s'])}, "
+        f"first solve {ms(r['fast_first_solve_s'])} (matrix extraction {ms(r['fast_compile_s'])})",
+        "",
+        "| re-solve of a new encounter (median) | plain CVXPY + Clarabel | fast path (active set) |",
+        "|---|---|---|",
+        f"| certified two-sided re-solve (bounds, side search, QPs) | {ms(p['resolve_median_s'])} "
+        f"| {ms(f['resolve_median_s'])} |",
+        f"| solver's own time ({p['qp_solves_median']:g} QP per certified solve) "
+        f"| {ms(p['solver_time_median_s'])} | {ms(f['solver_time_median_s'])} |",
+        f"| overhead ratio (re-solve / solver time) | {p['overhead_ratio']:.2f} "
+        f"| {f['overhead_ratio']:.2f} |",
+        f"| speed-up vs CasADi + IPOPT ({ms(r['ipopt_median_s'])}) | {x_(p['speedup_vs_ipopt'])} "
+        f"| {x_(f['speedup_vs_ipopt'])} |",
+        f"| plus independent verification and result | {ms(p['verified_median_s'])} "
+        f"| {ms(f['verified_median_s'])} |",
+        f"| speed-up vs IPOPT, verified result | {x_(p['speedup_vs_ipopt_verified'])} "
+        f"| {x_(f['speedup_vs_ipopt_verified'])} |",
     ]
-    if r["speedup_vs_ipopt"] is not None:
-        lines.append(f"| speed-up vs IPOPT (IPOPT / re-solve) | {r['speedup_vs_ipopt']:.2f}x |")
     return "\n".join(lines)
 
 
@@ -120,7 +161,9 @@ def main(argv=None) -> int:
     print(table(r))
     print(
         f"\nmesh: {r['mesh']['segments']} segments, {r['mesh']['points']} LG points, "
-        f"{r['mesh']['samples']} keep-out samples; {r['encounters']} encounters; {r['machine']}"
+        f"{r['mesh']['samples']} keep-out samples; {r['encounters']} encounters; fast == plain to "
+        f"{r['fast_vs_plain_max_rel_cost_diff']:.1e}; IPOPT never below certified: "
+        f"{r['ipopt_never_below_certified']}; {r['machine']}"
     )
     if args.json:
         tmp = args.json + ".tmp"

@@ -80,8 +80,6 @@ AGREEMENT_RTOL = 1e-3
 BELOW_RTOL = 1e-5
 #: Extra options of solvers that :func:`cvxavoid.problem.solver_options` leaves at defaults.
 EXTRA_OPTIONS = {
-    # SCS's default eps (1e-4) fails the verification (dynamics residual ~2e-5)
-    "SCS": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 100_000},
     # HiGHS's QP solver ran 51 s and failed on Simulation I: bounded, and shown as a failure
     "HIGHS": {"time_limit": 20.0},
 }
@@ -288,18 +286,22 @@ def problems(quick: bool = False, seed: int = 0) -> list[Problem]:
 # Measurement
 # ---------------------------------------------------------------------------------------------
 def _status(res) -> str:
-    """``res.status``, qualified when an optimum is not certified (a side's QP failed, so a
-    worse side may have been returned) or fails the independent verification."""
+    """``res.status``, qualified when a side's QP failed with this solver and was re-solved
+    with Clarabel (so the result is not this solver's alone), when a plan is not certified
+    (``solver_error`` with the best of the sides that solved) or when it fails the independent
+    verification. Only plain ``optimal`` results enter the cross-solver agreement."""
     out = res.status
-    if out == "optimal":
-        extra = []
-        if res.conflict and not res.certificate.get("certified", True):
-            extra.append("not certified")
-        if res.verification is not None and not res.verification.ok:
-            extra.append("verification failed")
-        if extra:
-            out += ", " + ", ".join(extra)
-    return out
+    extra = []
+    retried = res.certificate.get("fallback_solves", 0)
+    if retried:
+        extra.append(f"{retried} side(s) re-solved with Clarabel")
+    if out == "solver_error" and np.isfinite(res.cost):
+        extra.append("plan returned, not certified")
+    elif out == "optimal" and res.conflict and not res.certificate.get("certified", True):
+        extra.append("not certified")  # a local optimum (SCP)
+    if np.isfinite(res.cost) and res.verification is not None and not res.verification.ok:
+        extra.append("verification failed")
+    return ", ".join([out, *extra])
 
 
 def _stats(xs: Sequence[float]) -> dict:

@@ -21,39 +21,77 @@ import numpy as np
 
 from cvxavoid.geometry import KeepOut
 
-__all__ = ["side_bounds", "SUBSAMPLES"]
+__all__ = ["side_bounds", "SampledKeepOuts", "SUBSAMPLES"]
 
 #: Points per sample interval at which the chord error of the bound is evaluated.
 SUBSAMPLES = 24
+_FRAC = np.linspace(0.0, 1.0, SUBSAMPLES + 2)[1:-1]
 
 
-def _one_side(ko: KeepOut, sign: int, t: np.ndarray, compensate: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of the samples constrained by ``ko`` and their (compensated) bounds (m)."""
-    inside = np.flatnonzero((t >= ko.t_in) & (t <= ko.t_out))
+def _sample(ko: KeepOut, t: np.ndarray, compensate: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Indices of the samples constrained by ``ko``, the centre ``c`` there and the
+    (compensated) half-width, so that side ``s`` is bounded by ``c + s * half`` (m).
+
+    The chord error of ``b = c + s rho`` does not depend on the side: ``c`` is linear in t, so
+    ``s (b - chord(b)) = rho - chord(rho)``, and one compensation serves both sides.
+    """
+    # samples j0 .. j1 - 1 lie in [t_in, t_out]
+    j0, j1 = int(np.searchsorted(t, ko.t_in, side="left")), int(np.searchsorted(t, ko.t_out, side="right"))
     if not compensate:
-        return inside, ko.bound(t[inside], sign)
-    if inside.size == 0:
-        # window between two samples: bound both neighbours
-        j = np.searchsorted(t, ko.t_in)
-        inside = np.array([i for i in (j - 1, j) if 0 <= i < len(t)], dtype=int)
-    else:
-        lo, hi = inside[0], inside[-1]
-        inside = np.arange(max(lo - 1, 0), min(hi + 1, len(t) - 1) + 1)
+        inside = np.arange(j0, j1)
+        ts = t[inside]
+        return inside, ko.center(ts), ko.half_width(ts)
+    # bound the neighbours just outside the window too (a window between two samples bounds both)
+    inside = np.arange(max(j0 - 1, 0), min(j1, len(t) - 1) + 1)
     ts = t[inside]
-    b = ko.bound(ts, sign)
+    rho = ko.half_width(ts)
     if len(ts) == 1:
-        return inside, b
-    frac = np.linspace(0.0, 1.0, SUBSAMPLES + 2)[1:-1]
-    sub = ts[:-1, None] + frac[None, :] * np.diff(ts)[:, None]
-    in_window = (sub >= ko.t_in) & (sub <= ko.t_out)
-    chord = b[:-1, None] + frac[None, :] * np.diff(b)[:, None]
-    gap = sign * (ko.bound(sub, sign) - chord)
-    err = np.max(np.where(in_window, gap, 0.0), axis=1).clip(min=0.0)
+        return inside, ko.center(ts), rho
+    sub = ts[:-1, None] + _FRAC[None, :] * np.diff(ts)[:, None]
+    gap = ko.half_width(sub) - (rho[:-1, None] + _FRAC[None, :] * np.diff(rho)[:, None])
+    gap[(sub < ko.t_in) | (sub > ko.t_out)] = 0.0
+    err = gap.max(axis=1).clip(min=0.0)
     e = np.zeros(len(ts))
     e[:-1] = err
     e[1:] = np.maximum(e[1:], err)
     # a small relative cushion for the finite sub-sampling of the chord error
-    return inside, b + sign * 1.05 * e
+    return inside, ko.center(ts), rho + 1.05 * e
+
+
+class SampledKeepOuts:
+    """Keep-outs sampled once at sorted times ``t``; bounds for any side assignment.
+
+    Each keep-out is sampled (and its chord error computed) the first time an assignment uses
+    it, for both sides at once, so a side search pays for it once per encounter.
+
+    Parameters
+    ----------
+    keepouts : sequence of KeepOut
+    t : ndarray
+        Sorted sample times (s).
+    compensate : bool
+        See :func:`side_bounds`.
+    """
+
+    def __init__(self, keepouts: Sequence[KeepOut], t: np.ndarray, compensate: bool = True) -> None:
+        self.keepouts = keepouts
+        self.t = np.asarray(t, dtype=float)
+        self.compensate = compensate
+        self._sampled: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def bounds(self, assignment: Mapping[int, int], free: float) -> tuple[np.ndarray, np.ndarray]:
+        """``lo, hi`` (m) at the sample times; see :func:`side_bounds`."""
+        lo = np.full(len(self.t), -free)
+        hi = np.full(len(self.t), free)
+        for k, sign in assignment.items():
+            if k not in self._sampled:
+                self._sampled[k] = _sample(self.keepouts[k], self.t, self.compensate)
+            idx, c, half = self._sampled[k]
+            if sign > 0:
+                lo[idx] = np.maximum(lo[idx], c + half)
+            else:
+                hi[idx] = np.minimum(hi[idx], c - half)
+        return lo, hi
 
 
 def side_bounds(
@@ -85,12 +123,4 @@ def side_bounds(
     lo, hi : ndarray
         ``lo <= d(t) <= hi``; with several intruders, the largest lower and smallest upper bound.
     """
-    lo = np.full(len(t), -free)
-    hi = np.full(len(t), free)
-    for k, sign in assignment.items():
-        idx, b = _one_side(keepouts[k], sign, t, compensate)
-        if sign > 0:
-            lo[idx] = np.maximum(lo[idx], b)
-        else:
-            hi[idx] = np.minimum(hi[idx], b)
-    return lo, hi
+    return SampledKeepOuts(keepouts, t, compensate).bounds(assignment, free)

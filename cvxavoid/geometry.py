@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -121,11 +122,18 @@ class KeepOut:
         t = np.asarray(t, dtype=float)
         return self.track.q0[self.axis] + t * self.track.w[self.axis]
 
+    @cached_property
+    def _s2(self) -> tuple[float, float, float]:
+        """Coefficients of ``s2(t) = a t^2 + b t + c``."""
+        others = [i for i in range(3) if i != self.axis]
+        q0, w = self.track.q0[others], self.track.w[others]
+        return float(w @ w), 2.0 * float(q0 @ w), float(q0 @ q0)
+
     def half_width(self, t: np.ndarray) -> np.ndarray:
         """``rho(t) = sqrt(r^2 - s2(t))``, 0 outside the window (m)."""
-        q = self.track.at(t)
-        s2 = np.sum(q**2, axis=-1) - q[..., self.axis] ** 2
-        return np.sqrt(np.maximum(self.radius**2 - s2, 0.0))
+        t = np.asarray(t, dtype=float)
+        a, b, c = self._s2
+        return np.sqrt(np.maximum(self.radius**2 - (c + t * (b + t * a)), 0.0))
 
     def bound(self, t: np.ndarray, sign: int) -> np.ndarray:
         """The side's linear bound on the deviation: ``c + sign * rho`` (m)."""

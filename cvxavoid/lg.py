@@ -89,6 +89,11 @@ def differentiation_matrix(n: int) -> np.ndarray:
         points ``[-1, tau_1..tau_n]`` and ``tau_k`` (row k) is the k-th LG root. ``D @ X``
         is the exact derivative at the LG roots of the degree-n polynomial through ``X``.
     """
+    return _differentiation_cached(int(n))
+
+
+@lru_cache(maxsize=64)
+def _differentiation_cached(n: int) -> np.ndarray:
     x = support_points(n)
     b = barycentric_weights(x)
     diff = x[:, None] - x[None, :]
@@ -96,7 +101,9 @@ def differentiation_matrix(n: int) -> np.ndarray:
     full = (b[None, :] / b[:, None]) / diff
     np.fill_diagonal(full, 0.0)
     np.fill_diagonal(full, -full.sum(axis=1))
-    return full[1:, :]
+    D = full[1:, :]
+    D.setflags(write=False)
+    return D
 
 
 def interpolation_matrix(x: np.ndarray, tau: np.ndarray) -> np.ndarray:

@@ -467,7 +467,7 @@ class NLPProblem(KeepoutNLP):
         lbx[u_idx], ubx[u_idx] = sc.input(lo_u), sc.input(hi_u)
         self._init(
             tr.cost_matrix(), sc.cost_scale, tr.A_eq, tr.b_eq, lbx, ubx, [(self.E, self.c)], rho,
-            planner._state_bounds(), [(tr, 0)],
+            planner.state_bounds(), [(tr, 0)],
         )  # fmt: skip
 
     def cost(self, z: np.ndarray) -> float:

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cvxavoid.bounds import side_bounds
+from cvxavoid.bounds import SampledKeepOuts
 from cvxavoid.discretization import Discretization, discretize
 from cvxavoid.exceptions import ProblemError
 from cvxavoid.geometry import (
@@ -60,6 +60,8 @@ __all__ = ["plan", "Planner", "Encounter", "analyze"]
 OUTPUT_SAMPLES = 1201
 #: Rounds of adding sample times where the continuous-time check finds a dip.
 MAX_REFINEMENTS = 3
+#: Solver that re-solves a side whose QP failed with another solver.
+FALLBACK_SOLVER = "CLARABEL"
 
 
 @dataclass(frozen=True)
@@ -184,10 +186,12 @@ class Planner:
         self._build_qp()  # convex problem
         self.build_time = time.perf_counter() - t0
 
-    def _state_bounds(self) -> list:
-        """Constant bounds: the input polynomial between LG points (``discretization.inputs:
-        dense``), and the attitude limit at the support points and uniform points of every
-        segment (the polynomials can still overshoot slightly between them)."""
+    def state_bounds(self) -> list[tuple]:
+        """The QP's constant bounds ``(rows, lo, hi)`` (scaled) besides the input limits at the
+        LG points: the input polynomial between LG points (``discretization.inputs: dense``),
+        and the attitude limit at the support points and uniform points of every segment (the
+        polynomials can still overshoot slightly between them). Other planners on the same
+        transcription (the NLP reference) impose the same rows."""
         out = []
         if self.disc.options["inputs"] == "dense":
             lo_u, hi_u = self.scaling.input(np.array(self.model.input_bounds))
@@ -207,12 +211,13 @@ class Planner:
         return out + [(self.transcription.state_rows(t, state=2, segments=seg), -bound, bound)]
 
     def _build_qp(self) -> None:
-        rows = self.disc.sample_rows(self.transcription)
-        self.qp = ChannelQP(self.transcription, rows, self.solver, self._state_bounds())
+        self.sample_rows = rows = self.disc.sample_rows(self.transcription)
+        self.qp = ChannelQP(self.transcription, rows, self.solver, self.state_bounds())
         if self.fast:
             from cvxavoid.fastpath import FastQP  # builds on problem.py
 
             self.qp = FastQP(self.qp)
+        self._fallback: ChannelQP | None = None  # built on the first failure (_retry)
         spacing = 0.5 * self.scaling.time_scale
         self.relaxation = PointRelaxation(self.transcription, rows, self.disc.sample_t, spacing)
 
@@ -275,26 +280,54 @@ class Planner:
         if scenario.maneuver != ref.maneuver:
             raise ProblemError("maneuver: differs from the Planner's; build a new Planner")
 
-    def _bounds(self, enc: Encounter, assignment: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    def _bounds(
+        self, enc: Encounter, assignment: dict[int, int], sampled: SampledKeepOuts | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Scaled keep-out bounds at the sample times for a side assignment."""
-        lo, hi = side_bounds(
-            enc.keepouts,
-            {k: s for k, s in assignment.items() if s},
-            self.disc.sample_t,
-            FREE * self.scenario.safety_distance,
-            compensate=self.disc.keepout_mode == "dense",
-        )
+        if sampled is None:
+            sampled = SampledKeepOuts(enc.keepouts, self.disc.sample_t, self.disc.keepout_mode == "dense")
+        free = FREE * self.scenario.safety_distance
+        lo, hi = sampled.bounds({k: s for k, s in assignment.items() if s}, free)
         return self.scaling.length(lo), self.scaling.length(hi)
 
-    def _solve_signs(self, enc: Encounter, assignment: dict[int, int]):
+    def _solve_signs(self, enc: Encounter, assignment: dict[int, int], bounds=None):
         blocked = _boundary_conflict(enc, assignment, self.scenario.horizon)
         if blocked:
             return QPSolution(INFEASIBLE, float("nan"), None, None, 0.0, 0.0, blocked)
-        return self.qp.solve(*self._bounds(enc, assignment))
+        bounds = bounds or self._bounds(enc, assignment)
+        sol = self.qp.solve(*bounds)
+        if sol.status == SOLVER_ERROR:
+            sol = self._retry(bounds, sol)
+        return sol
+
+    def _retry(self, bounds: tuple[np.ndarray, np.ndarray], failed: QPSolution) -> QPSolution:
+        """Re-solve a side whose QP failed with :data:`FALLBACK_SOLVER` (unless that is the
+        solver that failed); the result says so in ``solver_status``. A side that still fails
+        stays a failure, and the search is then not certified (status ``solver_error``)."""
+        if self.solver == FALLBACK_SOLVER:
+            return failed
+        if self._fallback is None:
+            self._fallback = ChannelQP(self.transcription, self.sample_rows, FALLBACK_SOLVER,
+                                       self.state_bounds())
+        sol = self._fallback.solve(*bounds)
+        detail = (f"{self.solver}: {failed.solver_status}; "
+                  f"re-solved with {FALLBACK_SOLVER}: {sol.solver_status}")
+        time_ = (failed.solver_time or 0.0) + (sol.solver_time or 0.0)
+        return QPSolution(sol.status, sol.objective, sol.z, sol.eq_duals,
+                          failed.solve_time + sol.solve_time, time_, detail)
 
     def _search(self, enc: Encounter, choices) -> SideSearch:
         t = self.disc.sample_t
-        rows = self.disc.sample_rows(self.transcription)
+        rows = self.sample_rows
+        sampled = SampledKeepOuts(enc.keepouts, t, self.disc.keepout_mode == "dense")
+        memo: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+
+        def bounds(a: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
+            # each node's bounds serve its lower bound and its QP: compute them once
+            key = tuple(sorted(a.items()))
+            if key not in memo:
+                memo[key] = self._bounds(enc, a, sampled)
+            return memo[key]
 
         def clear_of(z: np.ndarray, k: int) -> int:
             ko = enc.keepouts[k]
@@ -313,9 +346,9 @@ class Planner:
         return search_sides(
             len(enc.keepouts),
             choices,
-            lambda a: self._solve_signs(enc, a),
+            lambda a: self._solve_signs(enc, a, bounds(a)),
             clear_of,
-            lambda a: self.relaxation.bound(*self._bounds(enc, a)),
+            lambda a: self.relaxation.bound(*bounds(a)),
         )
 
     # ------------------------------------------------------------------ result
@@ -330,7 +363,8 @@ class Planner:
             trajs = {axis: ChannelTrajectory.zero(scenario.horizon, self.model.n_states)}
             cost = 0.0 if search is None else float("nan")
         else:
-            status = OPTIMAL
+            # a side whose QP failed may have been cheaper: the plan is safe but not certified
+            status = SOLVER_ERROR if search.errors else OPTIMAL
             cost = self.scaling.unscale_cost(best.objective)
             for k, sign in enumerate(best.signs):
                 if sign:
@@ -369,6 +403,11 @@ class Planner:
             message = "the QP solver failed on: " + ", ".join(
                 c["status_detail"] for c in candidates if c["status"] == SOLVER_ERROR
             )
+            if best is not None:
+                message += (
+                    "; the trajectory returned is the best of the sides that solved "
+                    f"({'verified' if ver.ok else 'verification failed'}), not certified optimal"
+                )
         elif not ver.ok:
             message = "verification failed: " + "; ".join(ver.problems)
         timings["total"] = time.perf_counter() - t_start
@@ -485,6 +524,9 @@ def _certificate(
         "pruned_by_bound": search.pruned_bound,
         "pruned_infeasible": search.pruned_infeasible,
         "solver_failures": search.errors,
+        "fallback_solves": sum(
+            "re-solved with" in c.solution.solver_status for c in search.candidates if c.solution is not None
+        ),
         "certified": search.certified and search.best is not None,
         "scope": scope,
     }

@@ -41,6 +41,9 @@ def solver_options(solver: str) -> dict:
         return {"eps_abs": 1e-6, "eps_rel": 1e-6, "max_iter": 200_000, "polishing": True}
     if solver == "CLARABEL":
         return {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9}
+    if solver == "SCS":
+        # SCS's default eps (1e-4) fails the verification (dynamics residual ~2e-5)
+        return {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 100_000}
     return {}
 
 

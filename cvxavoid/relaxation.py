@@ -102,10 +102,10 @@ class PointRelaxation:
         beta = np.where(up, lo_s, -hi_s)[active]  # |bound| > 0
         G = self.G[np.ix_(active, active)] * np.outer(sign, sign)
         try:
-            R = sla.cholesky(G, lower=False)  # G = R'R
+            R = sla.cholesky(G, lower=False, check_finite=False)  # G = R'R
         except np.linalg.LinAlgError:
             return 0.0
-        c = sla.solve_triangular(R, beta, trans="T", lower=False)
+        c = sla.solve_triangular(R, beta, trans="T", lower=False, check_finite=False)
         nu, _ = nnls(R, c, maxiter=50 * len(beta))
         value = -0.5 * float(nu @ G @ nu) + float(beta @ nu)
         return max(value, 0.0) * (1.0 - SAFETY)

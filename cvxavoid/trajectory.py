@@ -9,10 +9,11 @@ the solver and of the transcription's matrices.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
-from cvxavoid.lg import interpolation_matrix
+from cvxavoid.lg import barycentric_weights
 
 __all__ = ["ChannelTrajectory"]
 
@@ -49,36 +50,29 @@ class ChannelTrajectory:
         seg = np.clip(np.searchsorted(self.breaks, t, side="right") - 1, 0, len(self.states) - 1)
         return t, seg
 
-    def _tau(self, s: int, t: np.ndarray) -> np.ndarray:
-        a, b = self.breaks[s], self.breaks[s + 1]
-        return 2.0 * (t - a) / (b - a) - 1.0
+    @cached_property
+    def _state_basis(self) -> _Basis:
+        return _Basis(self.breaks, self.support_t, self.states)
 
-    def _support_tau(self, s: int, times: np.ndarray) -> np.ndarray:
-        return self._tau(s, times)
+    @cached_property
+    def _input_basis(self) -> _Basis:
+        return _Basis(self.breaks, self.collocation_t, [u[:, None] for u in self.inputs])
 
-    def states_at(self, t: np.ndarray) -> np.ndarray:
-        """State polynomial at times ``t`` (s); shape (len(t), n)."""
+    def states_at(self, t: np.ndarray, state: int | None = None) -> np.ndarray:
+        """State polynomial at times ``t`` (s): shape (len(t), n), or (len(t),) for one
+        ``state`` index."""
         t, seg = self._segments(t)
-        out = np.empty((len(t), self.states[0].shape[1]))
-        for s in np.unique(seg):
-            sel = seg == s
-            L = interpolation_matrix(self._support_tau(s, self.support_t[s]), self._tau(s, t[sel]))
-            out[sel] = L @ self.states[s]
-        return out
+        out = self._state_basis.evaluate(t, seg, None if state is None else [state])
+        return out if state is None else out[:, 0]
 
     def inputs_at(self, t: np.ndarray) -> np.ndarray:
         """Input polynomial (through the LG points) at times ``t`` (s); shape (len(t),)."""
         t, seg = self._segments(t)
-        out = np.empty(len(t))
-        for s in np.unique(seg):
-            sel = seg == s
-            L = interpolation_matrix(self._support_tau(s, self.collocation_t[s]), self._tau(s, t[sel]))
-            out[sel] = L @ self.inputs[s]
-        return out
+        return self._input_basis.evaluate(t, seg)[:, 0]
 
     def deviation_at(self, t: np.ndarray) -> np.ndarray:
         """Position deviation d(t) (m)."""
-        return self.states_at(t)[:, 0]
+        return self.states_at(t, state=0)
 
     @classmethod
     def zero(cls, horizon: float, n_states: int) -> ChannelTrajectory:
@@ -93,3 +87,57 @@ class ChannelTrajectory:
             [np.zeros(2)],
             np.zeros(n_states),
         )
+
+
+class _Basis:
+    """Per-segment interpolation data of one family of polynomials (states or inputs),
+    grouped by node count so that evaluation is one vectorized barycentric formula per group.
+
+    Local coordinates ``tau = 2 (t - a) / (b - a) - 1`` of the nodes and the barycentric
+    weights are computed once per trajectory; evaluation is the second (true) barycentric
+    formula, exact at the nodes.
+    """
+
+    def __init__(self, breaks: np.ndarray, node_t: list[np.ndarray], values: list[np.ndarray]) -> None:
+        self.a = np.asarray(breaks[:-1], dtype=float)
+        self.h = np.diff(np.asarray(breaks, dtype=float))
+        self.count = np.array([len(x) for x in node_t])
+        self.groups = {}
+        for m in np.unique(self.count):
+            segs = np.flatnonzero(self.count == m)
+            tau = np.array([2.0 * (node_t[s] - self.a[s]) / self.h[s] - 1.0 for s in segs])
+            if np.abs(tau - tau[0]).max() <= 1e-13:
+                tau = tau[:1]  # the usual case: the same local nodes (LG family) in every segment
+            w = np.array([barycentric_weights(x) for x in tau])
+            vals = np.array([values[s] for s in segs])  # (segments, m, columns)
+            local = np.full(len(self.count), -1)
+            local[segs] = np.arange(len(segs))
+            self.groups[int(m)] = (local, tau, w, vals)
+        self.columns = values[0].shape[1]
+
+    def evaluate(self, t: np.ndarray, seg: np.ndarray, columns: list[int] | None = None) -> np.ndarray:
+        width = self.columns if columns is None else len(columns)
+        out = np.empty((len(t), width))
+        single = len(self.groups) == 1
+        for m, (local, tau, w, vals) in self.groups.items():
+            sel = slice(None) if single else np.flatnonzero(self.count[seg] == m)
+            s = seg[sel]
+            k = local[s]
+            x = 2.0 * (t[sel] - self.a[s]) / self.h[s] - 1.0
+            shared = len(tau) == 1
+            diff = x[:, None] - (tau if shared else tau[k])
+            exact = diff == 0.0
+            hit = None
+            if exact.any():  # a time on a node reproduces that node's value
+                hit = exact.any(axis=1)
+                diff[exact] = 1.0
+            terms = (w if shared else w[k]) / diff
+            if hit is not None:
+                terms[hit] = exact[hit]
+            v = (vals if columns is None else vals[:, :, columns])[k]
+            den = terms @ np.ones(terms.shape[1])  # a matrix product: faster than sum(axis=1)
+            if v.shape[2] == 1:
+                out[sel, 0] = np.einsum("ij,ij->i", terms, v[:, :, 0]) / den
+            else:
+                out[sel] = np.einsum("ij,ijc->ic", terms, v) / den[:, None]
+        return out

@@ -137,13 +137,21 @@ def deviation_function(trajs: Mapping[int, ChannelTrajectory]):
 def separation_profile(dev, tracks: Sequence[RelativeTrack], t: np.ndarray) -> np.ndarray:
     """Separations (len(tracks), len(t)) of the deviated own UAV from each intruder (m)."""
     d = dev(t)
-    return np.array([np.linalg.norm(d - tr.at(t), axis=1) for tr in tracks]).reshape(len(tracks), len(t))
+    return np.array([_norms(d - tr.at(t)) for tr in tracks]).reshape(len(tracks), len(t))
 
 
-def _continuous_minimum(dev, track: RelativeTrack, grid: np.ndarray, radius: float) -> tuple[float, float]:
-    """Minimum separation over continuous time: dense grid, then a local fine grid at each
-    candidate minimum (the global one and every local one within 0.1 % of r)."""
-    sep = separation_profile(dev, [track], grid)[0]
+def _norms(v: np.ndarray) -> np.ndarray:
+    """Row norms of an (n, 3) array (einsum: much faster than ``norm(axis=1)`` here)."""
+    return np.sqrt(np.einsum("ij,ij->i", v, v))
+
+
+def _continuous_minimum(
+    dev, track: RelativeTrack, grid: np.ndarray, dev_grid: np.ndarray, radius: float
+) -> tuple[float, float]:
+    """Minimum separation over continuous time: dense grid (deviation ``dev_grid`` at
+    ``grid``), then a local fine grid at each candidate minimum (the global one and every local
+    one within 0.1 % of r)."""
+    sep = _norms(dev_grid - track.at(grid))
     interior = np.flatnonzero((sep[1:-1] <= sep[:-2]) & (sep[1:-1] <= sep[2:])) + 1
     near = interior[sep[interior] <= radius * (1 + 1e-3)]
     cand = np.unique(np.r_[np.argmin(sep), near[np.argsort(sep[near])[:REFINED_MINIMA]]])
@@ -156,6 +164,13 @@ def _continuous_minimum(dev, track: RelativeTrack, grid: np.ndarray, radius: flo
         if s[k] < best:
             best, best_t = float(s[k]), float(fine[k])
     return best, best_t
+
+
+def _dense_grid(horizon: float, breaks: np.ndarray) -> np.ndarray:
+    """``DENSE_SAMPLES`` uniform times on [0, T] merged with the segment breaks (sorted, unique)."""
+    grid = np.linspace(0.0, horizon, DENSE_SAMPLES)
+    extra = np.setdiff1d(breaks[(breaks > 0.0) & (breaks < horizon)], grid)
+    return np.insert(grid, np.searchsorted(grid, extra), extra) if extra.size else grid
 
 
 def verify_plan(
@@ -188,18 +203,19 @@ def verify_plan(
         dyn, cont, bc, viol = max(dyn, d), max(cont, c), max(bc, b), max(viol, v)
     dev = deviation_function(trajs)
     breaks = np.unique(np.concatenate([tr.breaks for tr in trajs.values()] or [np.array([0.0])]))
-    grid = np.unique(np.concatenate([np.linspace(0.0, horizon, DENSE_SAMPLES), breaks]))
+    grid = _dense_grid(horizon, breaks)
     overshoot = att = 0.0
     for axis, traj in trajs.items():
         lo, hi = models[axis].input_bounds
         u = traj.inputs_at(grid)
         overshoot = max(overshoot, float(np.max(np.maximum(lo - u, u - hi), initial=0.0)))
         if attitude_limit is not None and models[axis].n_states >= 4:
-            att = max(att, float(np.max(np.abs(traj.states_at(grid)[:, 2]))) - attitude_limit)
+            att = max(att, float(np.max(np.abs(traj.states_at(grid, state=2)))) - attitude_limit)
     att = max(att, 0.0)
     seps, times = [], []
+    dev_grid = dev(grid) if tracks else None
     for track in tracks:
-        m, tm = _continuous_minimum(dev, track, grid, safety_distance)
+        m, tm = _continuous_minimum(dev, track, grid, dev_grid, safety_distance)
         seps.append(m)
         times.append(tm)
     if seps:

@@ -1,0 +1,74 @@
+"""Keep-out windows and their linear bounds at sample times.
+
+References are computed here directly from the definition of the keep-out: the own UAV at
+deviation ``d`` along the maneuver axis is safe from an intruder at relative position ``q`` when
+``|d e_k - q| >= r`` (DESIGN.md, "Shared conventions"; geometry.py module docs).
+"""
+
+import numpy as np
+import pytest
+
+from cvxavoid.bounds import side_bounds
+from cvxavoid.geometry import RelativeTrack, keepout
+
+R, T = 25.0, 60.0
+TRACKS = [
+    RelativeTrack(np.array([-90.0, 3.0, 0.0]), np.array([3.0, 0.1, 0.0])),  # slow overtaking
+    RelativeTrack(np.array([300.0, -180.0, 4.0]), np.array([-10.0, 6.0, -0.1])),  # oblique
+    RelativeTrack(np.array([120.0, 0.0, -30.0]), np.array([-4.0, 0.0, 1.0])),  # vertical crossing
+]
+
+
+def direct_half_width(track: RelativeTrack, axis: int, t: np.ndarray) -> np.ndarray:
+    q = track.at(t)
+    others = [i for i in range(3) if i != axis]
+    s2 = np.sum(q[:, others] ** 2, axis=1)
+    return np.sqrt(np.maximum(R**2 - s2, 0.0))
+
+
+@pytest.mark.parametrize("track", TRACKS)
+@pytest.mark.parametrize("axis", [1, 2])
+def test_window_and_half_width_match_the_definition(track, axis):
+    ko = keepout(track, 0, axis, R, T)
+    t = np.linspace(0.0, T, 6001)
+    rho = direct_half_width(track, axis, t)
+    if ko is None:
+        assert np.all(rho == 0.0)
+        return
+    np.testing.assert_allclose(ko.half_width(t), rho, atol=1e-9 * R)
+    inside = rho > 0
+    assert ko.t_in <= t[inside].min() and t[inside].max() <= ko.t_out
+    # the window edges are the roots of rho: just inside them rho > 0
+    eps = 1e-6 * (ko.t_out - ko.t_in)
+    assert np.all(direct_half_width(track, axis, np.array([ko.t_in + eps, ko.t_out - eps])) > 0)
+
+
+@pytest.mark.parametrize("track", TRACKS[:2])
+@pytest.mark.parametrize("sign", [1, -1])
+def test_compensated_bounds_keep_the_chord_clear_between_samples(track, sign):
+    ko = keepout(track, 0, 1, R, T)
+    t = np.linspace(0.0, T, 181)  # coarse: 0.33 s apart, the chord error is large
+    lo, hi = side_bounds([ko], {0: sign}, t, free=1e6)
+    b = lo if sign > 0 else hi
+    # the piecewise-linear interpolant of the bounds clears the exact keep-out everywhere
+    fine = np.linspace(0.0, T, 60_001)
+    chord = np.interp(fine, t, b)
+    true = ko.center(fine) + sign * ko.half_width(fine)
+    in_window = (fine >= ko.t_in) & (fine <= ko.t_out)
+    assert np.all(sign * (chord - true)[in_window] >= -1e-9 * R)
+    # and without compensation it would not (the test can fail)
+    lo0, hi0 = side_bounds([ko], {0: sign}, t, free=1e6, compensate=False)
+    b0 = np.where(np.abs(lo0 if sign > 0 else hi0) < 1e5, lo0 if sign > 0 else hi0, 0.0)
+    assert np.min(sign * (np.interp(fine, t, b0) - true)[in_window]) < -1e-3 * R
+
+
+def test_unassigned_keepouts_impose_nothing_and_two_sides_combine():
+    kos = [keepout(tr, i, 1, R, T) for i, tr in enumerate(TRACKS[:2])]
+    t = np.linspace(0.0, T, 601)
+    lo, hi = side_bounds(kos, {}, t, free=1e6)
+    assert np.all(lo == -1e6) and np.all(hi == 1e6)
+    lo, hi = side_bounds(kos, {0: 1, 1: -1}, t, free=1e6)
+    lo0, _ = side_bounds(kos[:1], {0: 1}, t, free=1e6)
+    _, hi1 = side_bounds(kos[1:], {0: -1}, t, free=1e6)
+    np.testing.assert_array_equal(lo, lo0)
+    np.testing.assert_array_equal(hi, hi1)

@@ -1,0 +1,85 @@
+"""Planner mechanics: what happens when a side's QP fails, and re-solves on one mesh."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from cvxavoid.planner import Planner
+from cvxavoid.problem import QPSolution
+from cvxavoid.scenario import load_scenario
+from cvxavoid.status import OPTIMAL, SOLVER_ERROR
+
+
+def failing(qp, fail_when):
+    """Wrap ``qp.solve`` so that it reports a solver failure when ``fail_when(lo, hi)``."""
+    plain = qp.solve
+
+    def solve(lo, hi, **options):
+        if fail_when(lo, hi):
+            return QPSolution(SOLVER_ERROR, float("nan"), None, None, 0.0, 0.0, "injected failure")
+        return plain(lo, hi, **options)
+
+    qp.solve = solve
+
+
+def side_of(lo, hi):
+    """The side a QP's keep-out bounds impose (one intruder): + is left, - is right."""
+    return "left" if np.any(lo > -1.0) else "right" if np.any(hi < 1.0) else None
+
+
+@pytest.fixture(scope="module")
+def sim1():
+    return load_scenario("simulation1")
+
+
+@pytest.fixture(scope="module")
+def certified(sim1):
+    return Planner(sim1).solve()
+
+
+def test_failed_side_is_re_solved_with_clarabel(sim1, certified):
+    p = Planner(sim1, solver="OSQP")
+    failing(p.qp, lambda lo, hi: True)  # every OSQP solve fails
+    res = p.solve()
+    assert res.status == OPTIMAL and res.certificate["certified"]
+    assert res.certificate["fallback_solves"] >= 1
+    assert res.cost == pytest.approx(certified.cost, rel=1e-6) and res.side == certified.side
+    assert all("re-solved with CLARABEL" in c["status_detail"] for c in res.candidates if c["cost"])
+
+
+def test_a_side_that_keeps_failing_gives_solver_error_with_the_safe_plan(sim1, certified):
+    p = Planner(sim1)  # Clarabel: no other solver to fall back to
+    # make the certified optimum's side fail
+    (best,) = certified.side
+    other = {"left": "right", "right": "left"}[best]
+    failing(p.qp, lambda lo, hi: side_of(lo, hi) == best)
+    res = p.solve()
+    assert res.status == SOLVER_ERROR and not res.certificate["certified"]
+    assert res.certificate["solver_failures"] == 1
+    # the plan of the side that did solve is returned, verified, and says it is not certified
+    assert res.side == [other] and np.isfinite(res.cost) and res.cost > certified.cost
+    assert res.verification.ok and "not certified" in res.message
+    assert res.to_dict()["status"] == "solver_error"
+
+
+def test_every_side_failing_gives_solver_error_without_a_plan(sim1):
+    p = Planner(sim1)
+    failing(p.qp, lambda lo, hi: True)
+    res = p.solve()
+    assert res.status == SOLVER_ERROR and np.isnan(res.cost)
+    assert "injected failure" in res.message
+
+
+def test_re_solve_on_the_built_mesh_matches_a_fresh_planner(sim1):
+    # a new encounter on the same mesh equals planning it from scratch (up to the mesh)
+    intr = sim1.intruders[0]
+    moved = dataclasses.replace(intr, position=tuple(np.asarray(intr.position) + [0.0, 1.5, 0.0]))
+    new = sim1.replace(intruders=(moved,))
+    p = Planner(sim1)
+    p.solve()
+    again = p.solve(new)
+    fresh = Planner(new).solve()
+    assert again.status == fresh.status == OPTIMAL and again.side == fresh.side
+    assert again.cost == pytest.approx(fresh.cost, rel=2e-3)
+    assert again.verification.ok
