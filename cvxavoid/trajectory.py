@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
+import scipy.sparse as sp
 
 from cvxavoid.lg import barycentric_weights
 
@@ -70,6 +71,25 @@ class ChannelTrajectory:
         t, seg = self._segments(t)
         return self._input_basis.evaluate(t, seg)[:, 0]
 
+    def operator(self, t: np.ndarray, kind: str = "states") -> sp.csr_matrix:
+        """Sparse interpolation matrix ``L`` with ``L @ self.node_values(kind)`` equal to
+        :meth:`states_at` (``kind="states"``) or :meth:`inputs_at` (``"inputs"``) at ``t``.
+
+        It depends only on the node times, so trajectories on one mesh can share it.
+        """
+        t, seg = self._segments(t)
+        basis = self._state_basis if kind == "states" else self._input_basis
+        return basis.operator(t, seg)
+
+    def node_values(self, kind: str = "states") -> np.ndarray:
+        """Node values stacked by segment: states (total support points, n) or inputs (total LG
+        points,)."""
+        return np.vstack(self.states) if kind == "states" else np.concatenate(self.inputs)
+
+    def layout(self) -> tuple[bytes, bytes]:
+        """A hashable key of the node times (equal for trajectories on the same mesh)."""
+        return (np.concatenate(self.support_t).tobytes(), np.concatenate(self.collocation_t).tobytes())
+
     def deviation_at(self, t: np.ndarray) -> np.ndarray:
         """Position deviation d(t) (m)."""
         return self.states_at(t, state=0)
@@ -115,29 +135,47 @@ class _Basis:
             self.groups[int(m)] = (local, tau, w, vals)
         self.columns = values[0].shape[1]
 
-    def evaluate(self, t: np.ndarray, seg: np.ndarray, columns: list[int] | None = None) -> np.ndarray:
-        width = self.columns if columns is None else len(columns)
-        out = np.empty((len(t), width))
+    def weights(self, t: np.ndarray, seg: np.ndarray):
+        """Per node-count group: ``(m, sel, seg[sel], W)`` with ``W[i, j]`` the weight of node j
+        of the segment of point ``t[sel][i]`` (rows sum to 1; exact rows at the nodes)."""
         single = len(self.groups) == 1
-        for m, (local, tau, w, vals) in self.groups.items():
+        for m, (local, tau, w, _) in self.groups.items():
             sel = slice(None) if single else np.flatnonzero(self.count[seg] == m)
             s = seg[sel]
-            k = local[s]
             x = 2.0 * (t[sel] - self.a[s]) / self.h[s] - 1.0
             shared = len(tau) == 1
-            diff = x[:, None] - (tau if shared else tau[k])
+            diff = x[:, None] - (tau if shared else tau[local[s]])
             exact = diff == 0.0
             hit = None
             if exact.any():  # a time on a node reproduces that node's value
                 hit = exact.any(axis=1)
                 diff[exact] = 1.0
-            terms = (w if shared else w[k]) / diff
+            terms = (w if shared else w[local[s]]) / diff
             if hit is not None:
                 terms[hit] = exact[hit]
-            v = (vals if columns is None else vals[:, :, columns])[k]
             den = terms @ np.ones(terms.shape[1])  # a matrix product: faster than sum(axis=1)
+            yield m, sel, s, terms / den[:, None]
+
+    def evaluate(self, t: np.ndarray, seg: np.ndarray, columns: list[int] | None = None) -> np.ndarray:
+        width = self.columns if columns is None else len(columns)
+        out = np.empty((len(t), width))
+        for m, sel, s, W in self.weights(t, seg):
+            local, vals = self.groups[m][0], self.groups[m][3]
+            v = (vals if columns is None else vals[:, :, columns])[local[s]]
             if v.shape[2] == 1:
-                out[sel, 0] = np.einsum("ij,ij->i", terms, v[:, :, 0]) / den
+                out[sel, 0] = np.einsum("ij,ij->i", W, v[:, :, 0])
             else:
-                out[sel] = np.einsum("ij,ijc->ic", terms, v) / den[:, None]
+                out[sel] = np.einsum("ij,ijc->ic", W, v)
         return out
+
+    def operator(self, t: np.ndarray, seg: np.ndarray) -> sp.csr_matrix:
+        """Sparse ``L`` (len(t), total nodes): ``L @ stacked node values`` = :meth:`evaluate`."""
+        offset = np.concatenate(([0], np.cumsum(self.count)[:-1]))
+        rows, cols, data = [], [], []
+        index = np.arange(len(t))
+        for m, sel, s, W in self.weights(t, seg):
+            rows.append(np.repeat(index[sel], m))
+            cols.append((offset[s][:, None] + np.arange(m)[None, :]).ravel())
+            data.append(W.ravel())
+        ij = (np.concatenate(rows), np.concatenate(cols))
+        return sp.csr_matrix((np.concatenate(data), ij), shape=(len(t), int(self.count.sum())))

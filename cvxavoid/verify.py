@@ -10,12 +10,18 @@ models, not from the QP's matrices:
   evaluated on a dense grid (20 001 samples over the horizon, 3 ms apart for T = 60 s) and the
   global minimum and every near-critical local one are refined on a local grid 1/128 as fine
   (the separation error is then second order in 12 microseconds).
+
+The dense-grid interpolation matrices depend only on the mesh's node times, so they are built
+once per mesh and reused by the next plans on it (a Planner's re-solves); they are checked
+against the plain Lagrange formula in tests/test_verify.py.
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -99,24 +105,30 @@ class Verification:
 
 
 def _residuals(traj: ChannelTrajectory, model: ChannelModel) -> tuple[float, float, float, float]:
+    """Collocation defect, continuity jump, boundary error (relative to the state magnitude)
+    and input-limit excess at the LG points; segments of equal degree at once."""
     scale = np.max(np.abs(np.vstack(traj.states)), axis=0)
     scale = np.maximum(scale, 1e-12 * max(scale.max(), 1.0))
-    dyn = cont = 0.0
     lo, hi = model.input_bounds
-    viol = 0.0
     n_seg = len(traj.states)
-    for s in range(n_seg):
-        X, U = traj.states[s], traj.inputs[s]
-        N = len(U)
-        D = differentiation_matrix(N)
-        _, w = lg_nodes(N)
-        half = (traj.breaks[s + 1] - traj.breaks[s]) / 2
-        f = X[1:] @ model.A.T + U[:, None] * model.B[:, 0][None, :]
-        dyn = max(dyn, float(np.max(np.abs(D @ X - half * f) / scale)))
-        end = X[0] + half * (w @ f)
-        nxt = traj.states[s + 1][0] if s + 1 < n_seg else traj.terminal_state
-        cont = max(cont, float(np.max(np.abs(end - nxt) / scale)))
-        viol = max(viol, float(np.max(np.maximum(lo - U, U - hi), initial=0.0)))
+    degree = np.array([len(u) for u in traj.inputs])
+    half_h = np.diff(traj.breaks) / 2
+    ends = np.empty((n_seg, scale.size))
+    dyn = 0.0
+    for N in np.unique(degree):
+        segs = np.flatnonzero(degree == N)
+        X = np.array([traj.states[s] for s in segs])  # (segments, N + 1, n)
+        U = np.array([traj.inputs[s] for s in segs])  # (segments, N)
+        h = half_h[segs][:, None, None]
+        f = X[:, 1:] @ model.A.T + U[:, :, None] * model.B[:, 0]
+        defect = np.einsum("kj,sjn->skn", differentiation_matrix(int(N)), X) - h * f
+        dyn = max(dyn, float(np.max(np.abs(defect) / scale)))
+        ends[segs] = X[:, 0] + h[:, 0] * np.einsum("k,skn->sn", lg_nodes(int(N))[1], f)
+    nxt = np.vstack([np.array([traj.states[s][0] for s in range(1, n_seg)]).reshape(-1, scale.size),
+                     traj.terminal_state[None, :]])
+    cont = float(np.max(np.abs(ends - nxt) / scale))
+    u = np.concatenate(traj.inputs)
+    viol = float(np.max(np.maximum(lo - u, u - hi), initial=0.0))
     bc = float(max(np.max(np.abs(traj.states[0][0]) / scale), np.max(np.abs(traj.terminal_state) / scale)))
     return dyn, cont, bc, viol
 
@@ -156,21 +168,52 @@ def _continuous_minimum(
     near = interior[sep[interior] <= radius * (1 + 1e-3)]
     cand = np.unique(np.r_[np.argmin(sep), near[np.argsort(sep[near])[:REFINED_MINIMA]]])
     best, best_t = float(sep[cand[0]]), float(grid[cand[0]])
-    for j in cand:
-        a, b = grid[max(j - 1, 0)], grid[min(j + 1, len(grid) - 1)]
-        fine = np.linspace(a, b, FINE_SAMPLES)
-        s = separation_profile(dev, [track], fine)[0]
-        k = int(np.argmin(s))
-        if s[k] < best:
-            best, best_t = float(s[k]), float(fine[k])
+    # every candidate's local grid [t_{j-1}, t_{j+1}], evaluated in one batch
+    a, b = grid[np.maximum(cand - 1, 0)], grid[np.minimum(cand + 1, len(grid) - 1)]
+    fine = (a[:, None] + np.linspace(0.0, 1.0, FINE_SAMPLES)[None, :] * (b - a)[:, None]).ravel()
+    s = separation_profile(dev, [track], fine)[0]
+    k = int(np.argmin(s))
+    if s[k] < best:
+        best, best_t = float(s[k]), float(fine[k])
     return best, best_t
+
+
+#: Dense-grid interpolation operators of recent meshes (a re-solve on one mesh reuses them).
+_OPERATORS: OrderedDict = OrderedDict()
+_OPERATOR_CACHE = 8
+
+
+def _dense_operators(traj: ChannelTrajectory, horizon: float, grid: np.ndarray):
+    """Sparse state and input interpolation matrices of ``traj``'s mesh at the dense ``grid``.
+
+    They depend only on the node times (and the grid, fixed by the horizon and the breaks),
+    never on the solution, so they are computed once per mesh and kept for the next plans.
+    """
+    key = (traj.layout(), horizon, len(grid))
+    ops = _OPERATORS.get(key)
+    if ops is None:
+        ops = (traj.operator(grid, "states"), traj.operator(grid, "inputs"))
+        _OPERATORS[key] = ops
+        if len(_OPERATORS) > _OPERATOR_CACHE:
+            _OPERATORS.popitem(last=False)
+    else:
+        _OPERATORS.move_to_end(key)
+    return ops
 
 
 def _dense_grid(horizon: float, breaks: np.ndarray) -> np.ndarray:
     """``DENSE_SAMPLES`` uniform times on [0, T] merged with the segment breaks (sorted, unique)."""
+    return _dense_grid_cached(float(horizon), np.asarray(breaks, dtype=float).tobytes())
+
+
+@lru_cache(maxsize=_OPERATOR_CACHE)
+def _dense_grid_cached(horizon: float, breaks_bytes: bytes) -> np.ndarray:
+    breaks = np.frombuffer(breaks_bytes)
     grid = np.linspace(0.0, horizon, DENSE_SAMPLES)
     extra = np.setdiff1d(breaks[(breaks > 0.0) & (breaks < horizon)], grid)
-    return np.insert(grid, np.searchsorted(grid, extra), extra) if extra.size else grid
+    grid = np.insert(grid, np.searchsorted(grid, extra), extra) if extra.size else grid
+    grid.setflags(write=False)
+    return grid
 
 
 def verify_plan(
@@ -205,15 +248,18 @@ def verify_plan(
     breaks = np.unique(np.concatenate([tr.breaks for tr in trajs.values()] or [np.array([0.0])]))
     grid = _dense_grid(horizon, breaks)
     overshoot = att = 0.0
+    dev_grid = np.zeros((len(grid), 3))
     for axis, traj in trajs.items():
         lo, hi = models[axis].input_bounds
-        u = traj.inputs_at(grid)
+        L_x, L_u = _dense_operators(traj, horizon, grid)
+        u = L_u @ traj.node_values("inputs")
         overshoot = max(overshoot, float(np.max(np.maximum(lo - u, u - hi), initial=0.0)))
+        X = traj.node_values("states")
+        dev_grid[:, axis] = L_x @ X[:, 0]
         if attitude_limit is not None and models[axis].n_states >= 4:
-            att = max(att, float(np.max(np.abs(traj.states_at(grid, state=2)))) - attitude_limit)
+            att = max(att, float(np.max(np.abs(L_x @ X[:, 2]))) - attitude_limit)
     att = max(att, 0.0)
     seps, times = [], []
-    dev_grid = dev(grid) if tracks else None
     for track in tracks:
         m, tm = _continuous_minimum(dev, track, grid, dev_grid, safety_distance)
         seps.append(m)
