@@ -149,12 +149,15 @@ class Planner:
         Fixes the vehicle, limits, weights, maneuver, horizon, safety distance and the mesh
         (built around this encounter's keep-out windows).
     solver : {"CLARABEL", "OSQP"}
-        QP solver.
+        QP solver. A side whose QP another solver fails, or declares infeasible, is re-solved
+        with :data:`FALLBACK_SOLVER` (Clarabel), and the candidate's ``status_detail`` says so.
     maneuver, side : str, optional
         Override the scenario's maneuver / side.
     fast : bool
         Solve the QPs with the exact warm-started active-set solver of
-        :mod:`cvxavoid.fastpath` (same optimum, ~7x faster re-solves; see benchmarks/README.md).
+        :mod:`cvxavoid.fastpath`: the same optimum, a certified re-solve ~20x faster than the
+        plain CVXPY + Clarabel path once built (see benchmarks/README.md); building it costs
+        more (matrix extraction, and a JIT compilation on first use with numba).
     """
 
     def __init__(
@@ -296,14 +299,17 @@ class Planner:
             return QPSolution(INFEASIBLE, float("nan"), None, None, 0.0, 0.0, blocked)
         bounds = bounds or self._bounds(enc, assignment)
         sol = self.qp.solve(*bounds)
-        if sol.status == SOLVER_ERROR:
+        if sol.status in (SOLVER_ERROR, INFEASIBLE):
             sol = self._retry(bounds, sol)
         return sol
 
     def _retry(self, bounds: tuple[np.ndarray, np.ndarray], failed: QPSolution) -> QPSolution:
-        """Re-solve a side whose QP failed with :data:`FALLBACK_SOLVER` (unless that is the
-        solver that failed); the result says so in ``solver_status``. A side that still fails
-        stays a failure, and the search is then not certified (status ``solver_error``)."""
+        """Re-solve a side whose QP failed, or was declared infeasible, with
+        :data:`FALLBACK_SOLVER` (unless that is the solver that said so); the result says so in
+        ``solver_status``. An infeasible side prunes the search, so that status is not taken
+        from a first-order method on trust: OSQP declared a feasible side of Simulation I
+        infeasible on a single N = 11 interval. A side that still fails stays a failure, and
+        the search is then not certified (status ``solver_error``)."""
         if self.solver == FALLBACK_SOLVER:
             return failed
         if self._fallback is None:

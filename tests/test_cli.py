@@ -357,10 +357,16 @@ def test_bench_help_is_the_runners(capsys):
     assert code == 0 and "--quick" in out
 
 
-def test_closed_pipe_is_not_a_traceback():
+def test_closed_pipe_is_not_a_traceback(capsys):
+    code, full, _ = run(capsys, "solve", "simulation1", "--json")
+    assert code == 0 and len(full) > 2 * 65536  # the premise: more than a pipe buffer
     import subprocess
     import sys
 
-    cmd = f"{sys.executable} -m cvxavoid.cli scenarios -v | head -c 10"
-    out = subprocess.run(cmd, shell=True, capture_output=True, text=True)
+    # the JSON result (~100 KB) exceeds a pipe's buffer, so writing it to a reader that has
+    # left must fail with EPIPE: the command still ends cleanly, with exit code 0
+    cmd = f"{sys.executable} -m cvxavoid.cli solve simulation1 --json | head -c 10; exit ${{PIPESTATUS[0]}}"
+    out = subprocess.run(["bash", "-c", cmd], capture_output=True, text=True)
+    assert out.stdout.startswith("{") and len(out.stdout) == 10
     assert "Traceback" not in out.stderr and "BrokenPipe" not in out.stderr
+    assert out.returncode == 0

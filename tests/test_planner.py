@@ -8,7 +8,7 @@ import pytest
 from cvxavoid.planner import Planner
 from cvxavoid.problem import QPSolution
 from cvxavoid.scenario import load_scenario
-from cvxavoid.status import OPTIMAL, SOLVER_ERROR
+from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
 
 
 def failing(qp, fail_when):
@@ -46,6 +46,18 @@ def test_failed_side_is_re_solved_with_clarabel(sim1, certified):
     assert res.certificate["fallback_solves"] >= 1
     assert res.cost == pytest.approx(certified.cost, rel=1e-6) and res.side == certified.side
     assert all("re-solved with CLARABEL" in c["status_detail"] for c in res.candidates if c["cost"])
+
+
+def test_infeasible_from_osqp_is_confirmed_by_clarabel(sim1, certified):
+    # an infeasible side prunes the search: a wrong "infeasible" must not certify a worse side
+    p = Planner(sim1, solver="OSQP")
+    plain = p.qp.solve
+    wrong = QPSolution(INFEASIBLE, float("nan"), None, None, 0.0, 0.0, "primal infeasible")
+    p.qp.solve = lambda lo, hi, **o: wrong if side_of(lo, hi) else plain(lo, hi, **o)
+    res = p.solve()
+    assert res.status == OPTIMAL and res.certificate["certified"] and res.side == certified.side
+    assert res.cost == pytest.approx(certified.cost, rel=1e-6)
+    assert res.certificate["pruned_infeasible"] == 0 and res.certificate["fallback_solves"] >= 1
 
 
 def test_a_side_that_keeps_failing_gives_solver_error_with_the_safe_plan(sim1, certified):
