@@ -545,7 +545,7 @@ class FreeNLP(KeepoutNLP):
             terms.append((E, q[:, ax]))
         linear = []
         for ax in range(3):
-            for C, lo, hi in problem._state_bounds(ax):
+            for C, lo, hi in problem.state_bounds(ax):
                 blocks = [C if a == ax else sp.csr_matrix((C.shape[0], trs[a].n_vars)) for a in range(3)]
                 linear.append((sp.hstack(blocks), lo, hi))
         self._init(

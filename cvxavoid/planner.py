@@ -41,9 +41,8 @@ from cvxavoid.geometry import (
     relative_tracks,
     route_frame,
 )
-from cvxavoid.lg import support_points
 from cvxavoid.model import CHANNEL_AXIS, ChannelModel, channel_model
-from cvxavoid.problem import FREE, ChannelQP, QPSolution
+from cvxavoid.problem import FREE, ChannelQP, QPSolution, constant_bounds
 from cvxavoid.relaxation import PointRelaxation
 from cvxavoid.result import PlanResult
 from cvxavoid.scaling import ChannelScaling, channel_scaling
@@ -191,27 +190,10 @@ class Planner:
 
     def state_bounds(self) -> list[tuple]:
         """The QP's constant bounds ``(rows, lo, hi)`` (scaled) besides the input limits at the
-        LG points: the input polynomial between LG points (``discretization.inputs: dense``),
-        and the attitude limit at the support points and uniform points of every segment (the
-        polynomials can still overshoot slightly between them). Other planners on the same
-        transcription (the NLP reference) impose the same rows."""
-        out = []
-        if self.disc.options["inputs"] == "dense":
-            lo_u, hi_u = self.scaling.input(np.array(self.model.input_bounds))
-            out.append((self.transcription.input_rows(self.disc.options["samples_per_segment"]),
-                        float(lo_u), float(hi_u)))
-        lim = self.scenario.attitude_limit
-        if lim is None or self.model.n_states < 4:
-            return out
-        mesh, per = self.disc.mesh, self.disc.options["samples_per_segment"]
-        pts = [np.linspace(a, b, per + 1) for a, b in zip(mesh.breaks[:-1], mesh.breaks[1:], strict=False)]
-        pts += [
-            a + (support_points(n) + 1) * (b - a) / 2
-            for a, b, n in zip(mesh.breaks[:-1], mesh.breaks[1:], mesh.degrees, strict=False)
-        ]
-        t, seg = mesh.sample_points(np.concatenate(pts))
-        bound = lim / self.scaling.state_scale[2]
-        return out + [(self.transcription.state_rows(t, state=2, segments=seg), -bound, bound)]
+        LG points (:func:`cvxavoid.problem.constant_bounds`): the input polynomial between LG
+        points and the attitude limit. Other planners on the same transcription (the NLP
+        reference) impose the same rows."""
+        return constant_bounds(self.transcription, self.disc.options, self.scenario.attitude_limit)
 
     def _build_qp(self) -> None:
         self.sample_rows = rows = self.disc.sample_rows(self.transcription)

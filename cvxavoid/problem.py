@@ -16,6 +16,7 @@ Rows of ``E`` with no active keep-out get ``-/+ FREE``.
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import cvxpy as cp
@@ -23,10 +24,11 @@ import numpy as np
 import scipy.sparse as sp
 
 from cvxavoid.exceptions import ProblemError
+from cvxavoid.lg import support_points
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
 from cvxavoid.transcription import Transcription
 
-__all__ = ["SOLVERS", "FREE", "QPSolution", "ChannelQP", "solver_options"]
+__all__ = ["SOLVERS", "FREE", "QPSolution", "ChannelQP", "solver_options", "constant_bounds"]
 
 #: Solvers this problem is tested with (CVXPY names, lower case accepted).
 SOLVERS = ("CLARABEL", "OSQP")
@@ -45,6 +47,37 @@ def solver_options(solver: str) -> dict:
         # SCS's default eps (1e-4) fails the verification (dynamics residual ~2e-5)
         return {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 100_000}
     return {}
+
+
+def constant_bounds(
+    tr: Transcription, options: Mapping, attitude_limit: float | None
+) -> list[tuple[sp.spmatrix, float, float]]:
+    """The constant bounds ``(rows, lo, hi)`` (scaled) besides the input limits at the LG
+    points, as every planner on a transcription imposes them.
+
+    - ``options["inputs"] == "dense"``: the input polynomial at ``samples_per_segment + 1``
+      uniform points of every segment;
+    - ``attitude_limit`` (rad): roll / pitch (state 2 of a 4-state channel) at the support
+      points and the uniform points of every segment (the polynomial can still overshoot
+      slightly between them; the verification allows for it).
+    """
+    out: list[tuple[sp.spmatrix, float, float]] = []
+    per = options["samples_per_segment"]
+    if options["inputs"] == "dense":
+        lo_u, hi_u = tr.scaling.input(np.array(tr.model.input_bounds))
+        out.append((tr.input_rows(per), float(lo_u), float(hi_u)))
+    if attitude_limit is None or tr.model.n_states < 4:
+        return out
+    mesh = tr.mesh
+    edges = zip(mesh.breaks[:-1], mesh.breaks[1:], strict=True)
+    pts = [np.linspace(a, b, per + 1) for a, b in edges]
+    pts += [
+        a + (support_points(n) + 1) * (b - a) / 2
+        for a, b, n in zip(mesh.breaks[:-1], mesh.breaks[1:], mesh.degrees, strict=True)
+    ]
+    t, seg = mesh.sample_points(np.concatenate(pts))
+    bound = attitude_limit / tr.scaling.state_scale[2]
+    return out + [(tr.state_rows(t, state=2, segments=seg), -bound, bound)]
 
 
 @dataclass(frozen=True)

@@ -80,10 +80,9 @@ import scipy.sparse as sp
 from cvxavoid.exceptions import ProblemError
 from cvxavoid.geometry import KeepOut, RelativeTrack, keepout, relative_tracks, route_frame
 from cvxavoid.jsonable import jsonable as _clean
-from cvxavoid.lg import support_points
 from cvxavoid.mesh import Mesh, conflict_mesh, merge_intervals, single_interval
 from cvxavoid.model import CHANNELS, ChannelModel, channel_model, characteristic_frequency, slowest_decay_rate
-from cvxavoid.problem import solver_options
+from cvxavoid.problem import constant_bounds, solver_options
 from cvxavoid.result import PlanResult
 from cvxavoid.scaling import ChannelScaling, channel_scaling
 from cvxavoid.scenario import Scenario
@@ -500,27 +499,10 @@ class FreeProblem:
             2.0 * NODE_FRACTIONS - 1.0, np.linspace(-1.0, 1.0, SEARCH_POINTS)
         )
 
-    def _state_bounds(self, ax: int) -> list[tuple[sp.spmatrix, float, float]]:
-        """Constant bounds as the core imposes them: the input polynomial at uniform points of
-        every segment (``discretization.inputs: dense``, when the transcription provides
-        ``input_rows``), and the attitude limit on roll / pitch (state 2 of axes 0, 1)."""
-        out: list[tuple[sp.spmatrix, float, float]] = []
-        tr = self.transcriptions[ax]
-        if self.options["inputs"] == "dense" and hasattr(tr, "input_rows"):
-            lo_u, hi_u = tr.scaling.input(np.array(tr.model.input_bounds))
-            out.append((tr.input_rows(self.options["samples_per_segment"]), float(lo_u), float(hi_u)))
-        lim = self.scenario.attitude_limit
-        if lim is None or self.models[ax].n_states < 4:
-            return out
-        mesh, per = self.mesh, self.options["samples_per_segment"]
-        pts = [np.linspace(a, b, per + 1) for a, b in zip(mesh.breaks[:-1], mesh.breaks[1:], strict=True)]
-        pts += [
-            a + (support_points(n) + 1) * (b - a) / 2
-            for a, b, n in zip(mesh.breaks[:-1], mesh.breaks[1:], mesh.degrees, strict=True)
-        ]
-        t, seg = mesh.sample_points(np.concatenate(pts))
-        bound = lim / self.scalings[ax].state_scale[2]
-        return out + [(tr.state_rows(t, state=2, segments=seg), -bound, bound)]
+    def state_bounds(self, ax: int) -> list[tuple[sp.spmatrix, float, float]]:
+        """Constant bounds of channel ``ax`` as the core imposes them
+        (:func:`cvxavoid.problem.constant_bounds`)."""
+        return constant_bounds(self.transcriptions[ax], self.options, self.scenario.attitude_limit)
 
     # ------------------------------------------------------------------ the parametric QP
     def _build(self) -> None:
@@ -551,7 +533,7 @@ class FreeProblem:
             S_u = tr.input_selector()
             cons += [tr.A_eq @ z == tr.b_eq]
             cons += [S_u @ z >= tr.scaling.input(lo_u), S_u @ z <= tr.scaling.input(hi_u)]
-            for rows, lo_s, hi_s in self._state_bounds(ax):
+            for rows, lo_s, hi_s in self.state_bounds(ax):
                 cons += [rows @ z >= lo_s, rows @ z <= hi_s]
             self.center[ax] = c = cp.Parameter(len(self.tr_idx), value=np.zeros(len(self.tr_idx)))
             if K:
