@@ -86,9 +86,13 @@ class ChannelTrajectory:
         points,)."""
         return np.vstack(self.states) if kind == "states" else np.concatenate(self.inputs)
 
-    def layout(self) -> tuple[bytes, bytes]:
-        """A hashable key of the node times (equal for trajectories on the same mesh)."""
-        return (np.concatenate(self.support_t).tobytes(), np.concatenate(self.collocation_t).tobytes())
+    def layout(self) -> tuple[bytes, bytes, bytes]:
+        """A hashable key of the breaks and node times (equal for trajectories on one mesh)."""
+        return (
+            np.asarray(self.breaks, dtype=float).tobytes(),
+            np.concatenate(self.support_t).tobytes(),
+            np.concatenate(self.collocation_t).tobytes(),
+        )
 
     def deviation_at(self, t: np.ndarray) -> np.ndarray:
         """Position deviation d(t) (m)."""

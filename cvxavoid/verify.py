@@ -189,6 +189,8 @@ def _dense_operators(traj: ChannelTrajectory, horizon: float, grid: np.ndarray):
     They depend only on the node times (and the grid, fixed by the horizon and the breaks),
     never on the solution, so they are computed once per mesh and kept for the next plans.
     """
+    # the grid is the uniform one merged with the breaks of every channel: for a given
+    # trajectory (its own breaks included) its length determines it
     key = (traj.layout(), horizon, len(grid))
     ops = _OPERATORS.get(key)
     if ops is None:

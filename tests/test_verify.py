@@ -103,3 +103,23 @@ def test_input_limit_and_boundary_violations_are_reported(solved):
     moved = dataclasses.replace(traj, terminal_state=traj.terminal_state + 1e-3)
     ver = verify_plan({p.axis: moved}, {p.axis: p.model}, enc.tracks, sc.safety_distance, sc.horizon)
     assert ver.boundary_error > RESIDUAL_TOL and any("boundary" in s for s in ver.problems)
+
+
+def test_cached_operators_are_per_mesh():
+    # plans on two different meshes verified alternately give the same answers as fresh ones
+    plans = []
+    for name in ("simulation1", "oblique_left"):
+        sc = load_scenario(name)
+        p = Planner(sc)
+        plans.append((sc, p, p.solve()))
+    for sc, p, res in plans + plans[::-1]:
+        enc = analyze(sc, p.axis)
+        traj = res.trajectories[p.axis]
+        ver = verify_plan({p.axis: traj}, {p.axis: p.model}, enc.tracks, sc.safety_distance, sc.horizon)
+        t = np.linspace(0.0, sc.horizon, 200_001)
+        X, _ = brute_force(traj, t)
+        dev = np.zeros((len(t), 3))
+        dev[:, p.axis] = X[:, 0]
+        brute = min(np.linalg.norm(dev - tr.at(t), axis=1).min() for tr in enc.tracks)
+        assert ver.min_separation == pytest.approx(brute, abs=1e-6)
+        assert ver.min_separation == res.verification.min_separation
