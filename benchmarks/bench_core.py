@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import time
 
 import numpy as np
 
 from cvxavoid.bench import machine
+from cvxavoid.files import atomic_write
 from cvxavoid.nlp import NLPProblem, casadi_available
 from cvxavoid.planner import Planner, analyze
 from cvxavoid.scenario import Track, load_scenario
@@ -49,7 +49,8 @@ def _path(planner: Planner, encs) -> dict:
     rows = []
     for enc in encs:
         res = planner.solve(enc)
-        assert res.ok and res.certificate["certified"], res.message
+        if not (res.ok and res.certificate["certified"]):  # a timing of a wrong answer is no timing
+            raise RuntimeError(f"re-solve not certified and verified: {res.status}: {res.message}")
         rows.append((res.timings["total"], res.solve_time, res.timings["solver"], res.timings["verify"],
                      res.timings["qp_solves"], res.cost))
     med = statistics.median
@@ -166,10 +167,7 @@ def main(argv=None) -> int:
         f"{r['ipopt_never_below_certified']}; {r['machine']}"
     )
     if args.json:
-        tmp = args.json + ".tmp"
-        with open(tmp, "w") as fh:
-            json.dump(r, fh, indent=2)
-        os.replace(tmp, args.json)
+        atomic_write(args.json, lambda fh: json.dump(r, fh, indent=2))
     return 0
 
 

@@ -53,6 +53,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cvxavoid.files import atomic_write
 from cvxavoid.jsonable import jsonable
 from cvxavoid.scenario import Scenario, Track, load_scenario
 
@@ -956,16 +957,9 @@ def plot_report(report: dict, directory: str) -> list[str]:
                           {r["method"] for r in recs if r["family"] == "sim1-multi"} else None)
     ax.plot([], [], "k--o", label="single interval, N = 11..81")
     ax.plot([], [], "k-s", label="multi-interval meshes")
-    ax.set_xlabel("QP variables")
-    ax.set_ylabel("certified re-solve time (s), median")
-    ax.set_title("Simulation I: time against problem size")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    fig.tight_layout()
-    path = os.path.join(directory, "time_vs_size.png")
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    paths.append(path)
+    paths.append(_finish_plot(fig, ax, "QP variables", "certified re-solve time (s), median",
+                              "Simulation I: time against problem size",
+                              os.path.join(directory, "time_vs_size.png")))
 
     fig, ax = plt.subplots(figsize=(8.5, 4.5))
     pts = []
@@ -988,25 +982,30 @@ def plot_report(report: dict, directory: str) -> list[str]:
         ax.loglog([p[0] for p in front], [p[1] for p in front], "k-", lw=1, label="Pareto front")
         for p in front:
             ax.annotate(f"{p[2]} {p[3]}", (p[0], p[1]), fontsize=6, xytext=(3, 3), textcoords="offset points")
-    ax.set_xlabel("time (s): certified re-solve median")
-    ax.set_ylabel("|cost / reference - 1|")
-    ax.set_title("Simulation I: accuracy against time (certified, verified optimal runs)")
+    paths.append(_finish_plot(fig, ax, "time (s): certified re-solve median", "|cost / reference - 1|",
+                              "Simulation I: accuracy against time (certified, verified optimal runs)",
+                              os.path.join(directory, "accuracy_vs_time.png")))
+    return paths
+
+
+def _finish_plot(fig, ax, xlabel: str, ylabel: str, title: str, path: str) -> str:
+    """Labels, grid and legend of a report figure; save it atomically and close it."""
+    import matplotlib.pyplot as plt
+
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
-    path = os.path.join(directory, "accuracy_vs_time.png")
-    fig.savefig(path, dpi=120)
+    atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=120), binary=True)
     plt.close(fig)
-    paths.append(path)
-    return paths
+    return path
 
 
 def _atomic_write(path: str, write: Callable) -> None:
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = path + ".tmp"
-    with open(tmp, "w", newline="") as fh:
-        write(fh)
-    os.replace(tmp, path)
+    atomic_write(path, write)
 
 
 def write_outputs(report: dict, json_path: str | None = None, csv_path: str | None = None,

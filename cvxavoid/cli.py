@@ -48,12 +48,12 @@ import math
 import os
 import shutil
 import sys
-import tempfile
 import textwrap
 from pathlib import Path
 
 from cvxavoid import __version__
 from cvxavoid.exceptions import CvxAvoidError, ProblemError, ScenarioError, SolverError
+from cvxavoid.files import atomic_write
 
 __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_INFEASIBLE", "EXIT_INPUT",
            "EXIT_SOLVER", "EXIT_UNVERIFIED"]
@@ -437,31 +437,12 @@ def _check_writable(path: Path | None, option: str) -> None:
 
 
 def _write_text(path: Path, text: str, option: str) -> None:
-    """Write ``text`` atomically: a temporary file in the same directory, then os.replace."""
+    """Write ``text`` atomically (:func:`cvxavoid.files.atomic_write`); a failure is bad
+    output, named by its option."""
     try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        atomic_write(path, lambda fh: fh.write(text))
     except OSError as e:
         raise _InputError(f"{option} {path}: cannot write: {e.strerror or e}") from e
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except OSError as e:
-        _unlink(tmp)
-        raise _InputError(f"{option} {path}: cannot write: {e.strerror or e}") from e
-    except BaseException:
-        _unlink(tmp)
-        raise
-
-
-def _unlink(path: str) -> None:
-    try:
-        os.unlink(path)
-    except FileNotFoundError:
-        pass
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -575,25 +575,23 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
         p = -1
         vmax = feas_tol
         sp_ = 0.0
-        if warm:
+        # most violated row: among the warm-start rows first, then among all once they hold
+        for scan in range(2):
+            only_prio = warm and scan == 0
             for i in range(m):
-                if prio[i]:
-                    a = g[i] - hi[i]
-                    b = lo[i] - g[i]
-                    if a > vmax:
-                        vmax, p, sp_ = a, i, 1.0
-                    if b > vmax:
-                        vmax, p, sp_ = b, i, -1.0
-            if p < 0:
-                warm = False
-        if p < 0:
-            for i in range(m):
+                if only_prio and not prio[i]:
+                    continue
                 a = g[i] - hi[i]
                 b = lo[i] - g[i]
                 if a > vmax:
                     vmax, p, sp_ = a, i, 1.0
                 if b > vmax:
                     vmax, p, sp_ = b, i, -1.0
+            if p >= 0:
+                break
+            if not only_prio:
+                break
+            warm = False
         if p < 0:
             return 0, k, iters
         if iters >= max_iter:

@@ -221,7 +221,7 @@ class Planner:
         choices = _choices(scenario, enc, self.axis)
         base = {"build": self.build_time, "compile": self.qp.compile_time}
         if not any(enc.conflicts):
-            return self._result(scenario, enc, None, None, {}, t_start, base, 0.0, 0)
+            return self._result(scenario, enc, choices, None, None, {}, t_start, base, 0.0, 0)
         self.disc.check_covers(enc.keepouts)
         t_search = time.perf_counter()
         search = self._search(enc, choices)  # solve
@@ -253,7 +253,9 @@ class Planner:
                 best = type(best)(best.signs, OPTIMAL, sol.objective, sol, True)
                 trajs = {self.axis: self.transcription.unpack(sol.z)}
         base["verify"] = time.perf_counter() - t_verify
-        return self._result(scenario, enc, search, best, trajs, t_start, base, search_time, refinements, ver)
+        return self._result(
+            scenario, enc, choices, search, best, trajs, t_start, base, search_time, refinements, ver
+        )
 
     def _check_compatible(self, scenario: Scenario) -> None:
         ref = self.scenario
@@ -275,7 +277,10 @@ class Planner:
         lo, hi = sampled.bounds({k: s for k, s in assignment.items() if s}, free)
         return self.scaling.length(lo), self.scaling.length(hi)
 
-    def _solve_signs(self, enc: Encounter, assignment: dict[int, int], bounds=None):
+    def _solve_signs(
+        self, enc: Encounter, assignment: dict[int, int],
+        bounds: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> QPSolution:
         blocked = _boundary_conflict(enc, assignment, self.scenario.horizon)
         if blocked:
             return QPSolution(INFEASIBLE, float("nan"), None, None, 0.0, 0.0, blocked)
@@ -341,7 +346,8 @@ class Planner:
 
     # ------------------------------------------------------------------ result
     def _result(
-        self, scenario, enc, search, best, trajs, t_start, timings, search_time, refinements, ver=None
+        self, scenario, enc, choices, search, best, trajs, t_start, timings, search_time, refinements,
+        ver=None,
     ):
         axis = self.axis
         n_intr = len(scenario.intruders)
@@ -370,7 +376,7 @@ class Planner:
             )
             timings = dict(timings, verify=time.perf_counter() - t_verify)
         timings = dict(timings, search=search_time)
-        candidates, certificate = _certificate(search, enc, axis, scenario, _choices(scenario, enc, axis))
+        candidates, certificate = _certificate(search, enc, axis, scenario, choices, self.scaling.cost_scale)
         if search is not None:
             timings["solver"] = float(
                 sum(c.solution.solver_time or 0.0 for c in search.candidates if c.solution is not None)
@@ -461,8 +467,14 @@ def _dip_times(trajs, enc: Encounter, scenario: Scenario) -> np.ndarray:
 
 
 def _certificate(
-    search: SideSearch | None, enc: Encounter, axis: int, scenario: Scenario, choices: list[tuple[int, ...]]
+    search: SideSearch | None,
+    enc: Encounter,
+    axis: int,
+    scenario: Scenario,
+    choices: list[tuple[int, ...]],
+    scale: float,
 ):
+    """Candidates (costs in SI with the cost ``scale``) and the certificate of a side search."""
     names = SIDE_NAMES[axis]
 
     def label(signs):
@@ -479,11 +491,6 @@ def _certificate(
             "qp_solves": 0,
             "summary": "planned route is conflict-free: cost 0 is the global minimum",
         }
-    scale = channel_scaling(
-        channel_model(scenario.vehicle, scenario.maneuver, scenario.input_limits),
-        scenario.weights,
-        scenario.safety_distance,
-    ).cost_scale
     cands = [
         {
             "sides": label(c.signs),

@@ -19,12 +19,12 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from cvxavoid.files import atomic_write
 from cvxavoid.geometry import keepout, relative_tracks
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -475,25 +475,7 @@ def save_figure(fig: Figure, path: str | os.PathLike[str], *, dpi: int = DPI) ->
     fmt = path.suffix.lower().lstrip(".")
     if fmt not in fig.canvas.get_supported_filetypes():
         fmt = "png"
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format=fmt, dpi=dpi)
-        os.chmod(tmp, _default_mode())  # mkstemp makes 0600; give the usual umask mode
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
-
-
-def _default_mode() -> int:
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
+    return atomic_write(path, lambda fh: fig.savefig(fh, format=fmt, dpi=dpi), binary=True)
 
 
 # ---------------------------------------------------------------------------------- flights

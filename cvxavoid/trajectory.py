@@ -129,7 +129,7 @@ class _Basis:
         self.groups = {}
         for m in np.unique(self.count):
             segs = np.flatnonzero(self.count == m)
-            tau = np.array([2.0 * (node_t[s] - self.a[s]) / self.h[s] - 1.0 for s in segs])
+            tau = 2.0 * (np.array([node_t[s] for s in segs]) - self.a[segs, None]) / self.h[segs, None] - 1.0
             if np.abs(tau - tau[0]).max() <= 1e-13:
                 tau = tau[:1]  # the usual case: the same local nodes (LG family) in every segment
             w = np.array([barycentric_weights(x) for x in tau])
