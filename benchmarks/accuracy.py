@@ -1,15 +1,15 @@
 """Accuracy table: the default planner against the independent fine-grid ZOH reference.
 
 Run ``python -m benchmarks.accuracy`` from the repository root. For every bundled encounter
-with a conflict: the reference's best sides and cost (cvxavoid.reference, zero-order hold,
+with a conflict: the reference's best sides and cost (cvxavoid.evidence.reference, zero-order hold,
 exact expm discretization, keep-out at every step), the planner's certified cost and sides,
 their relative difference, the continuous-time minimum separation and the QPs solved.
 """
 
 from __future__ import annotations
 
-from cvxavoid.planner import plan
-from cvxavoid.reference import reference_solve
+from cvxavoid.api import plan
+from cvxavoid.evidence.reference import reference_solve
 from cvxavoid.scenario import load_scenario
 
 ENCOUNTERS = ["simulation1", "oblique_left", "oblique_right", "near_head_on", "vertical_crossing",

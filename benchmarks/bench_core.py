@@ -23,9 +23,10 @@ import time
 import numpy as np
 
 from cvxavoid.bench import machine
+from cvxavoid.convex.planner import Planner
+from cvxavoid.encounter.analysis import analyze
+from cvxavoid.evidence.nlp import NLPProblem, casadi_available
 from cvxavoid.files import atomic_write
-from cvxavoid.nlp import NLPProblem, casadi_available
-from cvxavoid.planner import Planner, analyze
 from cvxavoid.scenario import Track, load_scenario
 
 

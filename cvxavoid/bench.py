@@ -11,24 +11,24 @@ Every *problem* is a base encounter with a discretization (the mesh). On it, eve
   canonicalization and, for the fast path, the extraction of the canonical matrices and the
   condensed factorization),
 - solves the base encounter (``first_solve_s``; its cost is compared with the fine-grid
-  reference :func:`cvxavoid.reference.reference_solve`),
+  reference :func:`cvxavoid.evidence.reference.reference_solve`),
 - re-solves a list of *new encounters* on the same mesh (the intruders moved by a few metres,
   seeded; the same list for every method; a prefix of it for the slow solvers). For the QP
-  methods a re-solve is :meth:`cvxavoid.planner.Planner.solve`: keep-out bounds, certified
+  methods a re-solve is :meth:`cvxavoid.convex.planner.Planner.solve`: keep-out bounds, certified
   two-sided side search with lower-bound pruning, QP(s), then the independent continuous-time
   verification and the result. ``search`` is the certified solve (no verification),
   ``resolve`` the whole call; ``solver`` is the QP solver's own reported time for the same
   solves. For IPOPT a re-solve is one IPOPT call on the same discretized nonconvex problem
-  (:class:`cvxavoid.nlp.NLPProblem`: same mesh, samples, compensation, input and state rows)
+  (:class:`cvxavoid.evidence.nlp.NLPProblem`: same mesh, samples, compensation, input and state rows)
   from the planned route; the NLP is built per encounter, outside the timing.
 
 Methods: ``clarabel``, ``osqp``, ``scs``, ``highs`` (the project's parametric CVXPY path with
 that solver; the last two in full mode only where they are slow), ``fast`` (the same planner
-with :class:`cvxavoid.fastpath.FastQP`, exact warm-started active set), ``fast-clarabel`` and
+with :class:`cvxavoid.convex.fastpath.FastQP`, exact warm-started active set), ``fast-clarabel`` and
 ``fast-osqp`` (full mode: the solvers' own APIs on the extracted matrices, OSQP warm-started
 from the previous encounter), ``ipopt`` (CasADi + IPOPT), ``slsqp`` (SciPy, full mode, base
 encounter only: it is slow), and for the free maneuver ``scp-clarabel`` / ``scp-osqp``
-(:func:`cvxavoid.scp.solve_free`) with IPOPT on the same free discretization.
+(:func:`cvxavoid.free.scp.solve_free`) with IPOPT on the same free discretization.
 
 Families: ``sim1-single`` (Simulation I, one LG interval of degree N), ``sim1-multi``
 (Simulation I, multi-interval meshes by fine-segment length; ``default`` is the headline
@@ -79,7 +79,7 @@ AGREEMENT_RTOL = 1e-3
 #: Relative slack under which an NLP cost counts as below the certified optimum (IPOPT's
 #: constraint tolerance lets it undercut by ~1e-7, and by up to ~5e-6 on tiny costs).
 BELOW_RTOL = 1e-5
-#: Extra options of solvers that :func:`cvxavoid.problem.solver_options` leaves at defaults.
+#: Extra options of solvers that :func:`cvxavoid.convex.problem.solver_options` leaves at defaults.
 EXTRA_OPTIONS = {
     # HiGHS's QP solver ran 51 s and failed on Simulation I: bounded, and shown as a failure
     "HIGHS": {"time_limit": 20.0},
@@ -101,7 +101,7 @@ class Method:
     solver : str
         CVXPY solver name (QP kinds).
     fast : str or None
-        :class:`~cvxavoid.fastpath.FastQP` method, or None for the plain CVXPY path.
+        :class:`~cvxavoid.convex.fastpath.FastQP` method, or None for the plain CVXPY path.
     repeats : (int, int)
         Re-solves in quick and in full mode (``-1``: as many as the problem has encounters).
     quick : bool
@@ -191,8 +191,8 @@ def perturbed_encounters(base: Scenario, count: int, seed: int = 0, planner=None
     planned route keeps separation, or (with ``planner``) whose keep-out windows leave the
     mesh's resolved region, are skipped. At most ``50 * count`` draws.
     """
+    from cvxavoid.encounter.analysis import analyze
     from cvxavoid.exceptions import ProblemError
-    from cvxavoid.planner import analyze
 
     rng = np.random.default_rng(seed)
     out: list[Scenario] = []
@@ -221,7 +221,7 @@ def perturbed_encounters(base: Scenario, count: int, seed: int = 0, planner=None
 def random_scenarios(count: int, seed: int = 0) -> list[Scenario]:
     """Seeded random conflicting encounters (the distribution of ``tests/test_properties.py``,
     with the closest approach inside [12, 48] s and a miss distance below 0.9 r)."""
-    from cvxavoid.planner import analyze
+    from cvxavoid.encounter.analysis import analyze
 
     rng = np.random.default_rng(seed)
     out: list[Scenario] = []
@@ -381,8 +381,8 @@ def _record(problem: Problem, method: Method, **kw) -> dict:
 
 
 def _run_qp(problem: Problem, method: Method, encs: list[Scenario], repeats: int) -> tuple[dict, object]:
-    from cvxavoid.fastpath import FastQP, enable_fast_path
-    from cvxavoid.planner import Planner
+    from cvxavoid.convex.fastpath import FastQP, enable_fast_path
+    from cvxavoid.convex.planner import Planner
 
     t0 = time.perf_counter()
     planner = Planner(problem.scenario, solver=method.solver)
@@ -436,7 +436,7 @@ def _run_qp(problem: Problem, method: Method, encs: list[Scenario], repeats: int
 
 
 def _run_ipopt(problem: Problem, method: Method, planner, encs: list[Scenario]) -> dict:
-    from cvxavoid.nlp import NLPProblem, casadi_available
+    from cvxavoid.evidence.nlp import NLPProblem, casadi_available
 
     if not casadi_available():
         return _record(problem, method, status="skipped", note="CasADi is not installed")
@@ -476,7 +476,7 @@ def _run_ipopt(problem: Problem, method: Method, planner, encs: list[Scenario]) 
 
 
 def _run_slsqp(problem: Problem, method: Method, planner, repeats: int) -> dict:
-    from cvxavoid.nlp import NLPProblem
+    from cvxavoid.evidence.nlp import NLPProblem
 
     t0 = time.perf_counter()
     nlp = NLPProblem(planner, problem.scenario)
@@ -502,7 +502,7 @@ def _run_slsqp(problem: Problem, method: Method, planner, repeats: int) -> dict:
 
 
 def _run_free(problem: Problem, method: Method, scp_result=None) -> tuple[dict, object]:
-    from cvxavoid.scp import solve_free
+    from cvxavoid.free.scp import solve_free
 
     if method.kind == "scp":
         t0 = time.perf_counter()
@@ -526,7 +526,7 @@ def _run_free(problem: Problem, method: Method, scp_result=None) -> tuple[dict, 
             rec["size"] = {"variables": int(sum(tr.n_vars for tr in res.problem.transcriptions.values())),
                            "samples": int(len(res.problem.sample_t))}
         return rec, res
-    from cvxavoid.nlp import FreeNLP, casadi_available
+    from cvxavoid.evidence.nlp import FreeNLP, casadi_available
 
     if not casadi_available():
         return _record(problem, method, status="skipped", note="CasADi is not installed"), None
@@ -560,7 +560,7 @@ _REFERENCE_CACHE: dict[str, tuple] = {}
 
 def _reference(sc: Scenario) -> tuple[float | None, float, str]:
     """Fine-grid reference cost (cached per physical encounter), its time and status."""
-    from cvxavoid.reference import reference_solve
+    from cvxavoid.evidence.reference import reference_solve
 
     data = sc.to_dict()
     data.pop("discretization", None)
@@ -584,7 +584,7 @@ def _error_record(problem: Problem, method: Method, exc: BaseException) -> dict:
 
 
 def _run_problem(problem: Problem, quick: bool, n_enc: int, seed: int, log: Callable[[str], None]) -> list:
-    from cvxavoid.planner import Planner
+    from cvxavoid.convex.planner import Planner
 
     records: list[dict] = []
     methods = [
@@ -794,7 +794,7 @@ def run(
         ``machine``, ``options``, ``records`` (one per problem and method), ``agreement``,
         ``headline``, ``notes``, ``elapsed_s``.
     """
-    from cvxavoid import fastpath
+    from cvxavoid.convex import fastpath
 
     log = log or (lambda s: print(s, file=sys.stderr, flush=True))
     t_start = time.perf_counter()
@@ -807,10 +807,10 @@ def run(
         notes.append("Numba is not installed: the fast path's active-set iterations ran in NumPy "
                      "(about 2-3x slower); pip install 'cvxavoid[bench]'")
     try:
-        import cvxavoid.scp  # noqa: F401
+        import cvxavoid.free.scp  # noqa: F401
     except Exception as exc:  # noqa: BLE001
         scp_ok = False
-        notes.append(f"free (SCP) family skipped: cvxavoid.scp does not import ({exc})")
+        notes.append(f"free (SCP) family skipped: cvxavoid.free.scp does not import ({exc})")
     else:
         scp_ok = True
     probs = problems(quick, seed)

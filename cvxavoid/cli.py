@@ -51,7 +51,7 @@ import sys
 import textwrap
 from pathlib import Path
 
-from cvxavoid import __version__
+from cvxavoid._version import __version__
 from cvxavoid.exceptions import CvxAvoidError, ProblemError, ScenarioError, SolverError
 from cvxavoid.files import atomic_write
 
@@ -266,7 +266,7 @@ def _fail(message: str, code: int) -> int:
 
 # ---------------------------------------------------------------------------------- commands
 def _cmd_solve(args: argparse.Namespace) -> int:
-    from cvxavoid.planner import plan
+    from cvxavoid.api import plan
     from cvxavoid.scenario import load_scenario
 
     _check_writable(args.out, "--out")
@@ -277,7 +277,7 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from cvxavoid.planner import plan
+    from cvxavoid.api import plan
     from cvxavoid.scenario import load_scenario
 
     plot = args.plot if args.plot is not None else Path(DEMO_PLOT).absolute()
@@ -296,7 +296,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_certify(args: argparse.Namespace) -> int:
-    from cvxavoid.certify import certify
+    from cvxavoid.evidence.certify import certify
     from cvxavoid.scenario import load_scenario
 
     rep = certify(load_scenario(args.scenario), starts=args.starts, seed=args.seed,
@@ -311,11 +311,11 @@ def _cmd_certify(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from cvxavoid.disturbances import Disturbances, StateSigma, Wind
-    from cvxavoid.montecarlo import run_study
-    from cvxavoid.planner import plan
+    from cvxavoid.api import plan
+    from cvxavoid.flight.disturbances import Disturbances, StateSigma, Wind
+    from cvxavoid.flight.montecarlo import run_study
+    from cvxavoid.flight.simulation import DEFAULT_DT, flight_scenario
     from cvxavoid.scenario import Scenario, load_scenario
-    from cvxavoid.simulation import DEFAULT_DT, flight_scenario
 
     _check_writable(args.out, "--out")
     _check_writable(args.plot, "--plot")

@@ -24,8 +24,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from cvxavoid.encounter.geometry import keepout, relative_tracks
 from cvxavoid.files import atomic_write
-from cvxavoid.geometry import keepout, relative_tracks
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
@@ -390,7 +390,7 @@ def plot_plan(result: PlanResult, path: str | os.PathLike[str] | None = None, *,
     Parameters
     ----------
     result : PlanResult
-        A result of :func:`cvxavoid.planner.plan` (it must carry its scenario and route frame).
+        A result of :func:`cvxavoid.api.plan` (it must carry its scenario and route frame).
         Any status: an infeasible or failed result shows the planned route and says so in the
         title; a result without conflict shows the route as the plan.
     path : str or os.PathLike, optional
@@ -416,7 +416,7 @@ def plot_plan(result: PlanResult, path: str | os.PathLike[str] | None = None, *,
         If ``result`` has no scenario or route frame attached.
     """
     if result.scenario is None or result.frame is None:
-        raise ValueError("plot_plan needs a PlanResult from cvxavoid.planner.plan "
+        raise ValueError("plot_plan needs a PlanResult from cvxavoid.api.plan "
                          "(with its scenario and route frame attached)")
     data = _Data(result)
     if data.aspect > 1.8:
@@ -488,8 +488,8 @@ def plot_simulation(study, path: str | os.PathLike[str] | None = None, *,
 
     Parameters
     ----------
-    study : cvxavoid.montecarlo.Study
-        From :func:`cvxavoid.montecarlo.run_study` (plan, open- and closed-loop flights,
+    study : cvxavoid.flight.montecarlo.Study
+        From :func:`cvxavoid.flight.montecarlo.run_study` (plan, open- and closed-loop flights,
         optional Monte Carlo statistics).
     path : str or os.PathLike, optional
         Save the figure there (atomically, as :func:`plot_plan`).

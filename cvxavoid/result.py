@@ -6,12 +6,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cvxavoid.geometry import RouteFrame
+from cvxavoid.encounter.geometry import RouteFrame
 from cvxavoid.jsonable import jsonable
 from cvxavoid.scenario import Scenario
 from cvxavoid.status import OPTIMAL
-from cvxavoid.trajectory import ChannelTrajectory
-from cvxavoid.verify import Verification, deviation_function
+from cvxavoid.transcription.trajectory import ChannelTrajectory
+from cvxavoid.verification.verify import Verification, deviation_function
 
 __all__ = ["PlanResult"]
 

@@ -36,9 +36,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import scipy.linalg as sla  # noqa: E402
 
-from cvxavoid.bounds import side_bounds  # noqa: E402
-from cvxavoid.planner import Planner, analyze  # noqa: E402
-from cvxavoid.problem import FREE  # noqa: E402
+from cvxavoid.convex.bounds import side_bounds  # noqa: E402
+from cvxavoid.convex.planner import Planner  # noqa: E402
+from cvxavoid.convex.problem import FREE  # noqa: E402
+from cvxavoid.encounter.analysis import analyze  # noqa: E402
 from cvxavoid.scenario import load_scenario  # noqa: E402
 
 FIG_DIR = os.environ.get("CVXAVOID_FIGURES") or tempfile.mkdtemp(prefix="cvxavoid-nb01-")
@@ -112,7 +113,7 @@ fig.savefig(os.path.join(FIG_DIR, "hessian.png"), dpi=100)
 #
 # At the sample times ``t_j`` the deviation is ``E z`` (LG interpolation rows) and a side is
 # ``E z >= b+`` or ``E z <= b-`` with ``b+- = c +- rho`` (plus a small compensation for the
-# curvature of ``rho`` between samples, :mod:`cvxavoid.bounds`). The map ``z -> E z - b`` is
+# curvature of ``rho`` between samples, :mod:`cvxavoid.convex.bounds`). The map ``z -> E z - b`` is
 # affine: it commutes with convex combinations exactly.
 
 # %%

@@ -22,7 +22,7 @@
 #    two-sided feasible set is *exactly* the union of the two one-sided (convex) sets.
 # 3. The minimum of a function over a union is the smaller of the minima over the parts:
 #    ``J* = min(J_left, J_right)``, each a certified convex optimum. (With k intruders: 2^k
-#    side combinations, searched by branch and bound in :mod:`cvxavoid.sides`.)
+#    side combinations, searched by branch and bound in :mod:`cvxavoid.convex.sides`.)
 #
 # Then we give the *same* discretized nonconvex problem (same LG variables, equations,
 # limits, samples; keep-out ``(d - m)^2 >= w^2``, at every sample exactly the union of the two
@@ -38,9 +38,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cvxavoid.certify import certify  # noqa: E402
-from cvxavoid.nlp import NLPProblem, casadi_available, initial_guesses  # noqa: E402
-from cvxavoid.planner import Planner, analyze, plan  # noqa: E402
+from cvxavoid.api import plan  # noqa: E402
+from cvxavoid.convex.planner import Planner  # noqa: E402
+from cvxavoid.encounter.analysis import analyze  # noqa: E402
+from cvxavoid.evidence.certify import certify  # noqa: E402
+from cvxavoid.evidence.nlp import NLPProblem, casadi_available, initial_guesses  # noqa: E402
 from cvxavoid.scenario import load_scenario  # noqa: E402
 
 FIG_DIR = os.environ.get("CVXAVOID_FIGURES") or tempfile.mkdtemp(prefix="cvxavoid-nb02-")

@@ -12,7 +12,7 @@
 #
 # With all three translational channels of eq. (1) free (along-track via pitch, lateral via
 # roll, vertical via thrust) the keep-out ``|p(t) - q(t)| >= r`` is the outside of a ball in
-# 3D and no one-sided restriction makes it convex. :func:`cvxavoid.scp.solve_free` solves it
+# 3D and no one-sided restriction makes it convex. :func:`cvxavoid.free.scp.solve_free` solves it
 # by sequential convex programming: each iteration replaces the ball by tangent half-spaces
 # ``n . (p - q) >= r`` at the previous iterate (a convex *inner* approximation: every iterate
 # stays clear of the intruder at all samples), with a trust region, Anderson acceleration of
@@ -29,10 +29,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cvxavoid.planner import plan  # noqa: E402
+from cvxavoid.api import plan  # noqa: E402
+from cvxavoid.free.scp import run_scp, solve_free  # noqa: E402
 from cvxavoid.scenario import load_scenario  # noqa: E402
-from cvxavoid.scp import run_scp, solve_free  # noqa: E402
-from cvxavoid.verify import SEPARATION_RTOL, deviation_function  # noqa: E402
+from cvxavoid.verification.verify import SEPARATION_RTOL, deviation_function  # noqa: E402
 
 FIG_DIR = os.environ.get("CVXAVOID_FIGURES") or tempfile.mkdtemp(prefix="cvxavoid-nb03-")
 scenario = load_scenario("near_head_on").replace(maneuver="free", side="auto")

@@ -8,12 +8,12 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from cvxavoid.mesh import Mesh, single_interval
-from cvxavoid.model import ChannelModel, channel_model
-from cvxavoid.problem import ChannelQP
-from cvxavoid.scaling import channel_scaling
+from cvxavoid.convex.problem import ChannelQP
 from cvxavoid.scenario import InputLimits, Vehicle, Weights
-from cvxavoid.transcription import Transcription
+from cvxavoid.transcription.collocation import Transcription
+from cvxavoid.transcription.mesh import Mesh, single_interval
+from cvxavoid.transcription.model import ChannelModel, channel_model
+from cvxavoid.transcription.scaling import channel_scaling
 
 __all__ = ["lq_bvp", "solve_unconstrained", "wide_model", "run_cli", "strict_json"]
 

@@ -1,6 +1,6 @@
 """Accuracy of the default planner against the independent fine-grid ZOH reference.
 
-Reference values are computed in the tests by ``cvxavoid.reference.reference_solve``: the same
+Reference values are computed in the tests by ``cvxavoid.evidence.reference.reference_solve``: the same
 channel problem discretized exactly with zero-order hold (scipy.linalg.expm, thousands of
 steps, keep-out at every step), solved as a sparse QP, sharing no code with the LG planner.
 """
@@ -10,8 +10,8 @@ from functools import cache
 import numpy as np
 import pytest
 
-from cvxavoid.planner import plan
-from cvxavoid.reference import reference_solve
+from cvxavoid.api import plan
+from cvxavoid.evidence.reference import reference_solve
 from cvxavoid.scenario import load_scenario
 
 ENCOUNTERS = [

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from cvxavoid import bench
-from cvxavoid.nlp import casadi_available
+from cvxavoid.evidence.nlp import casadi_available
 from cvxavoid.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

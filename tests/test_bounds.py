@@ -8,8 +8,8 @@ deviation ``d`` along the maneuver axis is safe from an intruder at relative pos
 import numpy as np
 import pytest
 
-from cvxavoid.bounds import side_bounds
-from cvxavoid.geometry import RelativeTrack, keepout
+from cvxavoid.convex.bounds import side_bounds
+from cvxavoid.encounter.geometry import RelativeTrack, keepout
 
 R, T = 25.0, 60.0
 TRACKS = [

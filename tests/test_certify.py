@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from cvxavoid.certify import CERTIFY_RTOL, certify
-from cvxavoid.nlp import NLPProblem, casadi_available, initial_guesses
-from cvxavoid.planner import Planner
+from cvxavoid.convex.planner import Planner
+from cvxavoid.evidence.certify import CERTIFY_RTOL, certify
+from cvxavoid.evidence.nlp import NLPProblem, casadi_available, initial_guesses
 from cvxavoid.scenario import load_scenario
 
 needs_ipopt = pytest.mark.skipif(not casadi_available(), reason="needs CasADi + IPOPT")

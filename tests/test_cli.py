@@ -13,7 +13,7 @@ from helpers import run_cli as run
 from helpers import strict_json as _strict_json
 
 import cvxavoid
-import cvxavoid.planner
+import cvxavoid.api
 from cvxavoid import cli
 from cvxavoid.exceptions import SolverError
 from cvxavoid.scenario import bundled_scenarios, load_scenario
@@ -220,12 +220,12 @@ def test_help_and_version(capsys):
 
 # ---------------------------------------------------------------------------------- exit codes 3, 4
 def _patched_plan(monkeypatch, change):
-    real = cvxavoid.planner.plan
+    real = cvxavoid.api.plan
 
     def fake(scenario, **kw):
         return change(real(scenario, **kw))
 
-    monkeypatch.setattr(cvxavoid.planner, "plan", fake)
+    monkeypatch.setattr(cvxavoid.api, "plan", fake)
 
 
 def test_verification_failure_exits_4(capsys, monkeypatch):
@@ -252,7 +252,7 @@ def test_solver_exception_exits_3(capsys, monkeypatch):
     def broken(scenario, **kw):
         raise SolverError("the QP solver crashed", status="NumericalError")
 
-    monkeypatch.setattr(cvxavoid.planner, "plan", broken)
+    monkeypatch.setattr(cvxavoid.api, "plan", broken)
     code, out, err = run(capsys, "solve", "simulation1")
     assert code == cli.EXIT_SOLVER and out == ""
     assert err == "cvxavoid: error: the QP solver crashed (status: NumericalError)\n"

@@ -1,12 +1,13 @@
-"""The fast path (cvxavoid.fastpath) gives the plain CVXPY path's results."""
+"""The fast path (cvxavoid.convex.fastpath) gives the plain CVXPY path's results."""
 
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
 from cvxavoid.bench import perturbed_encounters
-from cvxavoid.fastpath import CondensedQP, FastQP, canonical_data, enable_fast_path, numba_available
-from cvxavoid.planner import Planner, analyze
+from cvxavoid.convex.fastpath import CondensedQP, FastQP, canonical_data, enable_fast_path, numba_available
+from cvxavoid.convex.planner import Planner
+from cvxavoid.encounter.analysis import analyze
 from cvxavoid.scenario import load_scenario
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
 

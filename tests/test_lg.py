@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from numpy.polynomial import legendre as npleg
 
-from cvxavoid.lg import differentiation_matrix, interpolation_matrix, lg_nodes, support_points
+from cvxavoid.transcription.lg import differentiation_matrix, interpolation_matrix, lg_nodes, support_points
 
 
 @pytest.mark.parametrize("n", [1, 2, 5, 10, 41])

@@ -1,4 +1,4 @@
-"""Tests of the LQR gains (cvxavoid.lqr) and the default tracking design."""
+"""Tests of the LQR gains (cvxavoid.flight.lqr) and the default tracking design."""
 
 from __future__ import annotations
 
@@ -6,12 +6,12 @@ import control
 import numpy as np
 import pytest
 
-from cvxavoid.geometry import route_frame
-from cvxavoid.lqr import finite_horizon_lqr, infinite_horizon_lqr, riccati_rhs
-from cvxavoid.model import channel_model
-from cvxavoid.plants import make_plant
+from cvxavoid.encounter.geometry import route_frame
+from cvxavoid.flight.lqr import finite_horizon_lqr, infinite_horizon_lqr, riccati_rhs
+from cvxavoid.flight.plants import make_plant
+from cvxavoid.flight.simulation import DEFAULT_DT, TrackingController, default_weights
 from cvxavoid.scenario import InputLimits, Vehicle, load_scenario
-from cvxavoid.simulation import DEFAULT_DT, TrackingController, default_weights
+from cvxavoid.transcription.model import channel_model
 
 
 def _lateral():

@@ -1,4 +1,4 @@
-"""Tests of the Monte Carlo statistics and the quantile safety margin (cvxavoid.montecarlo)."""
+"""Tests of the Monte Carlo statistics and the quantile safety margin (cvxavoid.flight.montecarlo)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from cvxavoid.disturbances import Disturbances, StateSigma, Wind
-from cvxavoid.montecarlo import (
+from cvxavoid.api import plan
+from cvxavoid.flight.disturbances import Disturbances, StateSigma, Wind
+from cvxavoid.flight.montecarlo import (
     MonteCarloStats,
     ProgressBar,
     monte_carlo,
@@ -18,9 +19,8 @@ from cvxavoid.montecarlo import (
     quantile_upper_bound,
     run_study,
 )
-from cvxavoid.planner import plan
+from cvxavoid.flight.simulation import Simulator
 from cvxavoid.scenario import load_scenario
-from cvxavoid.simulation import Simulator
 
 #: Noise (5 cm GPS-like) and a 3 m/s wind with gusts, flown at dt = 10 ms to keep tests fast.
 DIST = Disturbances(noise=StateSigma.scaled(0.05), wind=Wind(3.0))

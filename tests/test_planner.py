@@ -5,8 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cvxavoid.planner import Planner
-from cvxavoid.problem import QPSolution
+from cvxavoid.convex.planner import Planner
+from cvxavoid.convex.problem import QPSolution
 from cvxavoid.scenario import load_scenario
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
 

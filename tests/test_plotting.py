@@ -17,7 +17,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from cvxavoid.planner import plan  # noqa: E402
+from cvxavoid.api import plan  # noqa: E402
 from cvxavoid.plotting import plot_plan, save_figure  # noqa: E402
 from cvxavoid.scenario import Scenario, load_scenario  # noqa: E402
 

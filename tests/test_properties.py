@@ -1,7 +1,7 @@
 """Property tests: a random encounter gives a verified-safe plan or an explicit infeasible status.
 
 Never an unsafe "optimal": every optimal result is checked over continuous time by the
-solver-independent verification (cvxavoid.verify), and its cost by a cheap lower bound.
+solver-independent verification (cvxavoid.verification.verify), and its cost by a cheap lower bound.
 """
 
 import math
@@ -10,7 +10,7 @@ import numpy as np
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
-from cvxavoid.planner import plan
+from cvxavoid.api import plan
 from cvxavoid.scenario import Scenario, Track
 
 

@@ -1,4 +1,4 @@
-"""Tests of the independent fine-grid ZOH reference (:mod:`cvxavoid.reference`).
+"""Tests of the independent fine-grid ZOH reference (:mod:`cvxavoid.evidence.reference`).
 
 The checks below re-derive everything they compare against (model matrices, propagation,
 cost integral, 3-D separation) without using the module's internals.
@@ -13,13 +13,13 @@ import pytest
 import scipy.linalg
 from scipy.integrate import solve_ivp
 
-from cvxavoid.exceptions import ProblemError
-from cvxavoid.reference import (
+from cvxavoid.evidence.reference import (
     ReferenceSolution,
     keepout_window,
     reference_solve,
     zoh_discretize,
 )
+from cvxavoid.exceptions import ProblemError
 from cvxavoid.scenario import InputLimits, Scenario, Track, Vehicle
 
 # ------------------------------------------------------------------------------------------
@@ -81,7 +81,7 @@ def hover_at_end(x: float = 300.0) -> Scenario:
 MIRROR = {"left": "right", "right": "left", "up": "down", "down": "up", None: None}
 
 # ------------------------------------------------------------------------------------------
-# Independent model, propagation and geometry (no use of cvxavoid.reference internals)
+# Independent model, propagation and geometry (no use of cvxavoid.evidence.reference internals)
 # ------------------------------------------------------------------------------------------
 
 

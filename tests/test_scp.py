@@ -8,13 +8,20 @@ import math
 import numpy as np
 import pytest
 
-from cvxavoid.certify import certify
-from cvxavoid.nlp import FreeNLP, casadi_available
-from cvxavoid.planner import plan
+from cvxavoid.api import plan
+from cvxavoid.evidence.certify import certify
+from cvxavoid.evidence.nlp import FreeNLP, casadi_available
+from cvxavoid.free.scp import (
+    FreePlanResult,
+    FreeProblem,
+    one_sided_starts,
+    passing_sides,
+    run_scp,
+    solve_free,
+)
 from cvxavoid.scenario import load_scenario
-from cvxavoid.scp import FreePlanResult, FreeProblem, one_sided_starts, passing_sides, run_scp, solve_free
 from cvxavoid.status import INFEASIBLE, OPTIMAL
-from cvxavoid.verify import SEPARATION_RTOL, deviation_function
+from cvxavoid.verification.verify import SEPARATION_RTOL, deviation_function
 
 _CACHE: dict[str, FreePlanResult] = {}
 _REPORTS: dict[str, dict] = {}
@@ -144,7 +151,7 @@ def test_first_subproblem_is_an_inner_approximation():
 
 
 def test_passing_side_definition():
-    from cvxavoid.geometry import RelativeTrack
+    from cvxavoid.encounter.geometry import RelativeTrack
 
     track = RelativeTrack(np.array([10.0, 0.0, 0.0]), np.array([-1.0, 0.0, 0.0]))
 

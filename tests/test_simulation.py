@@ -1,4 +1,4 @@
-"""Tests of the plants, disturbances and the simulator (cvxavoid.plants / disturbances /
+"""Tests of the plants, disturbances and the simulator (cvxavoid.flight.plants / disturbances /
 simulation): RK4 accuracy, equilibria, small-angle agreement, the paper's Fig. 7, the nonlinear
 closed loop on every bundled encounter, saturation and reproducibility."""
 
@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cvxavoid.disturbances import Disturbances, StateSigma, Wind
-from cvxavoid.geometry import route_frame
-from cvxavoid.planner import plan
-from cvxavoid.plants import (
+from cvxavoid.api import plan
+from cvxavoid.encounter.geometry import route_frame
+from cvxavoid.flight.disturbances import Disturbances, StateSigma, Wind
+from cvxavoid.flight.plants import (
     MIXER,
     LinearPlant,
     QuadrotorPlant,
@@ -18,8 +18,7 @@ from cvxavoid.plants import (
     make_plant,
     motor_forces,
 )
-from cvxavoid.scenario import Scenario, bundled_scenarios, load_scenario
-from cvxavoid.simulation import (
+from cvxavoid.flight.simulation import (
     NONLINEAR_ATTITUDE_LIMIT,
     PlanReference,
     Simulator,
@@ -28,6 +27,7 @@ from cvxavoid.simulation import (
     simulate,
     step_grid,
 )
+from cvxavoid.scenario import Scenario, bundled_scenarios, load_scenario
 
 
 @pytest.fixture(scope="module")
@@ -168,7 +168,7 @@ def test_small_angle_trajectories_agree():
 
 
 def test_linear_plant_is_the_channel_models():
-    from cvxavoid.model import channel_model
+    from cvxavoid.transcription.model import channel_model
 
     s = load_scenario("simulation1")
     lin = make_plant("linear", s, route_frame(s))
@@ -208,7 +208,7 @@ def test_fig7_closed_loop_tracks_simulation1(sim1_linear):
 
 
 def test_fig7_exact_open_loop_does_not_drift_on_the_converged_mesh(sim1_linear):
-    """Measured and explained (see cvxavoid.simulation): the input polynomial integrated
+    """Measured and explained (see cvxavoid.flight.simulation): the input polynomial integrated
     exactly leaves the state polynomial only inside the segments (1.83 mm) and is back on it
     at every segment end (Gauss quadrature), so the exact open loop does not drift; RK4 at the
     default step drifts by its truncation error only."""

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from helpers import lq_bvp, solve_unconstrained, wide_model
 
-from cvxavoid.mesh import Mesh
 from cvxavoid.scenario import Weights
+from cvxavoid.transcription.mesh import Mesh
 
 CASES = [("vertical", [1.0, 0.0], 3.0), ("lateral", [1.0, 0.0, 0.0, 0.0], 2.0)]
 

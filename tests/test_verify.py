@@ -10,10 +10,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from cvxavoid.lg import interpolation_matrix
-from cvxavoid.planner import Planner, analyze
+from cvxavoid.convex.planner import Planner
+from cvxavoid.encounter.analysis import analyze
 from cvxavoid.scenario import load_scenario
-from cvxavoid.verify import DENSE_SAMPLES, RESIDUAL_TOL, verify_plan
+from cvxavoid.transcription.lg import interpolation_matrix
+from cvxavoid.verification.verify import DENSE_SAMPLES, RESIDUAL_TOL, verify_plan
 
 
 @pytest.fixture(scope="module")

@@ -4,8 +4,8 @@ For a one-sided maneuver (``lateral`` / ``vertical``) the planner's result is *c
 side combination is a convex QP, and a continuous path cannot switch sides inside a keep-out
 window, so the two-sided feasible set is exactly the union of the one-sided sets and the
 minimum over side combinations is the global optimum of the nonconvex problem (see
-:mod:`cvxavoid.geometry`, :mod:`cvxavoid.sides`). :func:`certify` checks that claim against a
-local NLP solver run on the *same* discretized nonconvex problem (:class:`cvxavoid.nlp.NLPProblem`:
+:mod:`cvxavoid.encounter.geometry`, :mod:`cvxavoid.convex.sides`). :func:`certify` checks that claim against a
+local NLP solver run on the *same* discretized nonconvex problem (:class:`cvxavoid.evidence.nlp.NLPProblem`:
 same variables, equations, input and state bounds, sample times and compensation, with the
 keep-out ``(d - m)^2 >= w^2``: at each sample exactly the union of the two one-sided bounds)
 from many initial guesses. No feasible NLP point may cost less than the convex optimum (up to
@@ -13,7 +13,7 @@ solver tolerance); a local solver typically ends in a worse local optimum from a
 the starts, which is the point of the convex formulation.
 
 For the free maneuver (all channels) there is no certificate: the reference is the SCP result
-(:func:`cvxavoid.scp.solve_free`) and the NLP (:class:`cvxavoid.nlp.FreeNLP`) imposes the true
+(:func:`cvxavoid.free.scp.solve_free`) and the NLP (:class:`cvxavoid.evidence.nlp.FreeNLP`) imposes the true
 keep-out at the SCP's sample times (slightly less conservative than the SCP's chord rows, so
 its optima may be marginally cheaper). Then ``certified`` only says that no start found a
 better local optimum than SCP.
@@ -24,11 +24,11 @@ from __future__ import annotations
 import math
 import time
 
+from cvxavoid.evidence.nlp import FreeNLP, NLPProblem, NLPSolution, casadi_available, initial_guesses
 from cvxavoid.jsonable import jsonable as _clean
-from cvxavoid.nlp import FreeNLP, NLPProblem, NLPSolution, casadi_available, initial_guesses
 from cvxavoid.scenario import Scenario
 from cvxavoid.status import OPTIMAL
-from cvxavoid.verify import deviation_function
+from cvxavoid.verification.verify import deviation_function
 
 __all__ = ["certify", "CERTIFY_RTOL", "WORSE_RTOL"]
 
@@ -74,9 +74,9 @@ def certify(
     ----------
     scenario : Scenario
         The encounter; its ``maneuver`` decides: ``lateral`` / ``vertical`` (certified convex
-        optimum by :class:`cvxavoid.planner.Planner`) or ``free`` (SCP).
+        optimum by :class:`cvxavoid.convex.planner.Planner`) or ``free`` (SCP).
     starts : int
-        Number of NLP initial guesses (:func:`cvxavoid.nlp.initial_guesses`: one on each side,
+        Number of NLP initial guesses (:func:`cvxavoid.evidence.nlp.initial_guesses`: one on each side,
         then seeded random ones).
     seed : int
         Seed of the random guesses.
@@ -87,8 +87,8 @@ def certify(
     tolerance : float
         Relative tolerance of ``certified`` (default 1e-6).
     reference : FreePlanResult or Planner, optional
-        Reuse a computed reference: the result of :func:`cvxavoid.scp.solve_free` (free) or a
-        :class:`~cvxavoid.planner.Planner` of this scenario (one-sided; solved here again,
+        Reuse a computed reference: the result of :func:`cvxavoid.free.scp.solve_free` (free) or a
+        :class:`~cvxavoid.convex.planner.Planner` of this scenario (one-sided; solved here again,
         which is cheap, for its final discretization).
 
     Returns
@@ -126,7 +126,7 @@ def certify(
         "tolerance": float(tolerance),
     }
     if scenario.maneuver == "free":
-        from cvxavoid.scp import passing_sides, solve_free
+        from cvxavoid.free.scp import passing_sides, solve_free
 
         res = reference if reference is not None else solve_free(scenario, solver=solver)
         out["reference"] = "scp"
@@ -148,8 +148,9 @@ def certify(
             "source": res.certificate.get("source"),
         }
     else:
-        from cvxavoid.geometry import SIDE_NAMES
-        from cvxavoid.planner import Planner, analyze
+        from cvxavoid.convex.planner import Planner
+        from cvxavoid.encounter.analysis import analyze
+        from cvxavoid.encounter.geometry import SIDE_NAMES
 
         planner = reference if reference is not None else Planner(scenario, solver=solver)
         res = planner.solve()
@@ -162,7 +163,7 @@ def certify(
             return [names[0] if s > 0 else (names[1] if s < 0 else "mixed") for s in signs]
 
         def separation_of(z):
-            from cvxavoid.verify import verify_plan
+            from cvxavoid.verification.verify import verify_plan
 
             traj = planner.transcription.unpack(z)
             enc = analyze(scenario, planner.axis)

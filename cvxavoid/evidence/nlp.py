@@ -21,9 +21,9 @@ Problems
                 lo <= C z <= hi                   (linear state bounds, e.g. attitude)
                 sum_a (E_a z - h_a)^2 >= rho^2    (keep-out, one row per sample and intruder)
 
-:class:`NLPProblem` builds it for a one-sided :class:`~cvxavoid.planner.Planner` (one term:
+:class:`NLPProblem` builds it for a one-sided :class:`~cvxavoid.convex.planner.Planner` (one term:
 ``E z`` the channel deviation), :class:`FreeNLP` for the free maneuver on a
-:class:`~cvxavoid.scp.FreeProblem` (three terms: the 3D distance at the samples).
+:class:`~cvxavoid.free.scp.FreeProblem` (three terms: the 3D distance at the samples).
 
 Solvers
 -------
@@ -58,9 +58,9 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from cvxavoid.bounds import side_bounds
+from cvxavoid.convex.bounds import side_bounds
+from cvxavoid.convex.problem import FREE
 from cvxavoid.exceptions import ProblemError
-from cvxavoid.problem import FREE
 
 __all__ = [
     "FEASIBILITY_TOL",
@@ -421,7 +421,7 @@ class NLPProblem(KeepoutNLP):
     ----------
     planner : Planner
         Supplies the transcription, the sample times, the state bounds and the scaling (use it
-        after :meth:`~cvxavoid.planner.Planner.solve`, which may have added sample times).
+        after :meth:`~cvxavoid.convex.planner.Planner.solve`, which may have added sample times).
     scenario : Scenario, optional
         The encounter (default: the planner's own).
 
@@ -433,7 +433,7 @@ class NLPProblem(KeepoutNLP):
     """
 
     def __init__(self, planner, scenario=None) -> None:
-        from cvxavoid.planner import analyze
+        from cvxavoid.encounter.analysis import analyze
 
         self.planner = planner
         scenario = planner.scenario if scenario is None else scenario
@@ -493,7 +493,7 @@ class NLPProblem(KeepoutNLP):
 # Three channels (free maneuver, SCP discretization)
 # ---------------------------------------------------------------------------------------------
 class FreeNLP(KeepoutNLP):
-    """The free-maneuver NLP on a :class:`~cvxavoid.scp.FreeProblem`'s mesh and samples.
+    """The free-maneuver NLP on a :class:`~cvxavoid.free.scp.FreeProblem`'s mesh and samples.
 
     ``z`` stacks the scaled variables of the along-track, lateral and vertical channels; the
     keep-out is ``|p(t_j) - q_i(t_j)| >= r`` at every sample time of intruder i's region (the

@@ -2,7 +2,7 @@
 
 Each intruder with a keep-out window can be passed on either side; a full assignment of sides
 gives a convex QP, and the minimum over assignments is the global optimum of the nonconvex
-problem (see :mod:`cvxavoid.geometry`). With k intruders there are 2^k assignments. The search
+problem (see :mod:`cvxavoid.encounter.geometry`). With k intruders there are 2^k assignments. The search
 assigns intruders in order of their windows and solves the QP with only the assigned keep-outs
 (a relaxation, so its cost is a lower bound for every completion). A node is pruned when
 
@@ -11,7 +11,7 @@ assigns intruders in order of their windows and solves the QP with only the assi
 - its relaxed solution already keeps clear of every unassigned keep-out: then it is optimal
   for the completion whose sides it takes, and no other completion can be cheaper.
 
-Before a node's QP is solved, a cheap lower bound (:mod:`cvxavoid.relaxation`) is compared
+Before a node's QP is solved, a cheap lower bound (:mod:`cvxavoid.convex.relaxation`) is compared
 with the incumbent, and sibling nodes are visited best-bound first, so that in a typical
 encounter only the winning side's QP is solved. The root relaxation (no keep-out) is the
 planned route with cost 0 and is not solved.
@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cvxavoid.problem import QPSolution
+from cvxavoid.convex.problem import QPSolution
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
 
 __all__ = ["SideCandidate", "SideSearch", "search_sides"]

@@ -1,22 +1,21 @@
-"""The planning pipeline: scenario -> transcription -> convex problem -> solve -> verify -> result.
+"""The one-sided planner: transcription -> convex problem -> certified side search -> verify -> result.
 
-:func:`plan` is the whole pipeline in one call. :class:`Planner` splits it at the natural seam:
-the constructor does everything that depends only on the vehicle, the options and the mesh
-(build the LG transcription, canonicalize the DPP QP); :meth:`Planner.solve` does what depends
-on the encounter (keep-out bounds, certified side search, verification), so a new encounter on
-the same mesh re-solves without re-canonicalization.
+:class:`Planner` splits the pipeline at the natural seam: the constructor does everything that
+depends only on the vehicle, the options and the mesh (build the LG transcription, canonicalize
+the DPP QP); :meth:`Planner.solve` does what depends on the encounter (keep-out bounds,
+certified side search, verification), so a new encounter on the same mesh re-solves without
+re-canonicalization. :func:`cvxavoid.plan` is the whole pipeline in one call.
 
 Stages and where they live:
 
 ========================  ====================================================
 parse                     :mod:`cvxavoid.scenario`
-geometry / conflict       :mod:`cvxavoid.geometry`
-mesh and sample times     :mod:`cvxavoid.discretization`, :mod:`cvxavoid.mesh`
-transcription             :mod:`cvxavoid.transcription`, :mod:`cvxavoid.lg`
-scaling                   :mod:`cvxavoid.scaling`
-convex problem            :mod:`cvxavoid.problem`, :mod:`cvxavoid.bounds`
-side search               :mod:`cvxavoid.sides`
-verification              :mod:`cvxavoid.verify`
+geometry / conflict       :mod:`cvxavoid.encounter`
+mesh and sample times     :mod:`cvxavoid.transcription.discretization`
+transcription, scaling    :mod:`cvxavoid.transcription`
+convex problem            :mod:`cvxavoid.convex.problem`, :mod:`cvxavoid.convex.bounds`
+side search               :mod:`cvxavoid.convex.sides`, :mod:`cvxavoid.convex.relaxation`
+verification              :mod:`cvxavoid.verification`
 result                    :mod:`cvxavoid.result`
 ========================  ====================================================
 """
@@ -24,36 +23,27 @@ result                    :mod:`cvxavoid.result`
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
-from cvxavoid.bounds import SampledKeepOuts
-from cvxavoid.discretization import Discretization, discretize
+from cvxavoid.convex.bounds import SampledKeepOuts
+from cvxavoid.convex.problem import FREE, ChannelQP, QPSolution, constant_bounds
+from cvxavoid.convex.relaxation import PointRelaxation
+from cvxavoid.convex.sides import SideSearch, search_sides
+from cvxavoid.encounter.analysis import Encounter, analyze
+from cvxavoid.encounter.geometry import SIDE_NAMES, SIDE_SIGN
 from cvxavoid.exceptions import ProblemError
-from cvxavoid.geometry import (
-    SIDE_NAMES,
-    SIDE_SIGN,
-    KeepOut,
-    RelativeTrack,
-    RouteFrame,
-    keepout,
-    relative_tracks,
-    route_frame,
-)
-from cvxavoid.model import CHANNEL_AXIS, ChannelModel, channel_model
-from cvxavoid.problem import FREE, ChannelQP, QPSolution, constant_bounds
-from cvxavoid.relaxation import PointRelaxation
 from cvxavoid.result import PlanResult
-from cvxavoid.scaling import ChannelScaling, channel_scaling
 from cvxavoid.scenario import Scenario
-from cvxavoid.sides import SideSearch, search_sides
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
-from cvxavoid.trajectory import ChannelTrajectory
-from cvxavoid.transcription import Transcription
-from cvxavoid.verify import SEPARATION_RTOL, verify_plan
+from cvxavoid.transcription.collocation import Transcription
+from cvxavoid.transcription.discretization import Discretization, discretize
+from cvxavoid.transcription.model import CHANNEL_AXIS, ChannelModel, channel_model
+from cvxavoid.transcription.scaling import ChannelScaling, channel_scaling
+from cvxavoid.transcription.trajectory import ChannelTrajectory
+from cvxavoid.verification.verify import SEPARATION_RTOL, verify_plan
 
-__all__ = ["plan", "Planner", "Encounter", "analyze"]
+__all__ = ["Planner", "resolve_maneuver"]
 
 #: Output samples of the trajectory in a result.
 OUTPUT_SAMPLES = 1201
@@ -63,49 +53,8 @@ MAX_REFINEMENTS = 3
 FALLBACK_SOLVER = "CLARABEL"
 
 
-@dataclass(frozen=True)
-class Encounter:
-    """Geometry of one encounter for a one-channel maneuver.
-
-    Attributes
-    ----------
-    frame : RouteFrame
-    tracks : list of RelativeTrack
-        Every intruder relative to the planned route.
-    keepouts : list of KeepOut
-        Intruders with a non-empty keep-out window for this maneuver, ordered by window start.
-    conflicts : list of bool
-        Per intruder: the planned route loses separation.
-    planned_separation, planned_separation_time : float
-        Closest approach of the planned route over all intruders.
-    """
-
-    frame: RouteFrame
-    tracks: list[RelativeTrack]
-    keepouts: list[KeepOut]
-    conflicts: list[bool]
-    planned_separation: float
-    planned_separation_time: float
-
-
-def analyze(scenario: Scenario, axis: int) -> Encounter:
-    """Route frame, relative tracks, keep-out windows and conflicts of ``scenario``."""
-    frame = route_frame(scenario)
-    tracks = relative_tracks(scenario, frame)
-    r, T = scenario.safety_distance, scenario.horizon
-    kos = [k for i, tr in enumerate(tracks) if (k := keepout(tr, i, axis, r, T)) is not None]
-    kos.sort(key=lambda k: k.t_in)
-    approach = [tr.closest_approach(T) for tr in tracks]
-    conflicts = [d < r for _, d in approach]
-    if approach:
-        i = int(np.argmin([d for _, d in approach]))
-        sep, sep_t = approach[i][1], approach[i][0]
-    else:
-        sep, sep_t = float("inf"), float("nan")
-    return Encounter(frame, tracks, kos, conflicts, sep, sep_t)
-
-
-def _resolve_maneuver(scenario: Scenario, maneuver: str | None, side: str | None) -> Scenario:
+def resolve_maneuver(scenario: Scenario, maneuver: str | None, side: str | None) -> Scenario:
+    """``scenario`` with its maneuver / side overridden, re-validated as a file would be."""
     changes = {}
     if maneuver is not None:
         changes["maneuver"] = maneuver
@@ -154,7 +103,7 @@ class Planner:
         Override the scenario's maneuver / side.
     fast : bool
         Solve the QPs with the exact warm-started active-set solver of
-        :mod:`cvxavoid.fastpath`: the same optimum, a certified re-solve ~20x faster than the
+        :mod:`cvxavoid.convex.fastpath`: the same optimum, a certified re-solve ~20x faster than the
         plain CVXPY + Clarabel path once built (see benchmarks/README.md); building it costs
         more (matrix extraction, and a JIT compilation on first use with numba).
     """
@@ -170,11 +119,11 @@ class Planner:
     ) -> None:
         t0 = time.perf_counter()
         self.fast = fast
-        scenario = _resolve_maneuver(scenario, maneuver, side)  # parse
+        scenario = resolve_maneuver(scenario, maneuver, side)  # parse
         if scenario.maneuver not in ("lateral", "vertical"):
             raise ProblemError(
-                "maneuver: 'free' (all channels at once) needs the SCP planner, "
-                "which this version does not provide; use 'lateral' or 'vertical'"
+                "maneuver: a Planner plans one channel ('lateral' or 'vertical'); plan 'free' "
+                "maneuvers (all channels at once, SCP) with cvxavoid.plan or cvxavoid.free.scp.solve_free"
             )
         self.scenario = scenario
         self.channel = scenario.maneuver
@@ -190,7 +139,7 @@ class Planner:
 
     def state_bounds(self) -> list[tuple]:
         """The QP's constant bounds ``(rows, lo, hi)`` (scaled) besides the input limits at the
-        LG points (:func:`cvxavoid.problem.constant_bounds`): the input polynomial between LG
+        LG points (:func:`cvxavoid.convex.problem.constant_bounds`): the input polynomial between LG
         points and the attitude limit. Other planners on the same transcription (the NLP
         reference) impose the same rows."""
         return constant_bounds(self.transcription, self.disc.options, self.scenario.attitude_limit)
@@ -199,7 +148,7 @@ class Planner:
         self.sample_rows = rows = self.disc.sample_rows(self.transcription)
         self.qp = ChannelQP(self.transcription, rows, self.solver, self.state_bounds())
         if self.fast:
-            from cvxavoid.fastpath import FastQP  # builds on problem.py
+            from cvxavoid.convex.fastpath import FastQP  # builds on problem.py
 
             self.qp = FastQP(self.qp)
         self._fallback: ChannelQP | None = None  # built on the first failure (_retry)
@@ -453,7 +402,7 @@ def _boundary_conflict(enc: Encounter, assignment: dict[int, int], horizon: floa
 
 def _dip_times(trajs, enc: Encounter, scenario: Scenario) -> np.ndarray:
     """Times of the continuous-time separation minima that fall below r."""
-    from cvxavoid.verify import deviation_function, separation_profile
+    from cvxavoid.verification.verify import deviation_function, separation_profile
 
     dev = deviation_function(trajs)
     t = np.linspace(0.0, scenario.horizon, 40_001)
@@ -535,35 +484,3 @@ def _certificate(
     else:
         cert["summary"] = f"every one of the {n_comb} side combination(s) is infeasible"
     return cands, cert
-
-
-def plan(
-    scenario: Scenario, *, solver: str = "CLARABEL", maneuver: str | None = None, side: str | None = None
-) -> PlanResult:
-    """Plan the own UAV's optimal collision-free trajectory for one encounter.
-
-    Parameters
-    ----------
-    scenario : Scenario
-        The encounter (see :func:`cvxavoid.scenario.load_scenario`).
-    solver : {"CLARABEL", "OSQP"}
-        QP solver (default Clarabel).
-    maneuver : {"lateral", "vertical"}, optional
-        Override the scenario's maneuver channel.
-    side : str, optional
-        Force a passing side (``left``/``right`` or ``up``/``down``) for the intruders the
-        planned route conflicts with; default ``auto`` (certified best).
-
-    Returns
-    -------
-    PlanResult
-        Infeasible encounters and solver failures are results with that status, not errors.
-        For ``maneuver: free`` a :class:`cvxavoid.scp.FreePlanResult` (SCP; local optimum,
-        never worse than the best one-sided plan).
-    """
-    scenario = _resolve_maneuver(scenario, maneuver, side)
-    if scenario.maneuver == "free":
-        from cvxavoid.scp import solve_free  # scp builds on this module
-
-        return solve_free(scenario, solver=solver)
-    return Planner(scenario, solver=solver).solve()

@@ -32,12 +32,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 import scipy.sparse as sp
 
+from cvxavoid.encounter.geometry import KeepOut
 from cvxavoid.exceptions import ProblemError
-from cvxavoid.geometry import KeepOut
-from cvxavoid.mesh import Mesh, conflict_mesh, merge_intervals, single_interval
-from cvxavoid.model import ChannelModel, characteristic_frequency, slowest_decay_rate
 from cvxavoid.scenario import Scenario
-from cvxavoid.transcription import Transcription
+from cvxavoid.transcription.collocation import Transcription
+from cvxavoid.transcription.mesh import Mesh, conflict_mesh, merge_intervals, single_interval
+from cvxavoid.transcription.model import ChannelModel, characteristic_frequency, slowest_decay_rate
 
 __all__ = ["Discretization", "discretize", "DEFAULT_DEGREE", "SINGLE_DEGREE"]
 

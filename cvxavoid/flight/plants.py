@@ -20,7 +20,7 @@ reproduces eq. (1) (``psi'' = U4 / I_z``).
 
 :class:`LinearPlant` is eq. (1) written in the route frame (``d_along'' = g theta``,
 ``d_left'' = -g phi``, ``d_up'' = (U1 - m g) / m``, ``phi'' = l U2 / I_x``, ...), i.e. the four
-decoupled channels of :mod:`cvxavoid.model`, plus the wind force ``c_d w(t)``.
+decoupled channels of :mod:`cvxavoid.transcription.model`, plus the wind force ``c_d w(t)``.
 
 :class:`QuadrotorPlant` is the nonlinear rigid body: ZYX Euler angles
 (``R = Rz(psi) Ry(theta) Rx(phi)``, singular only at ``|theta| = pi/2``), thrust ``U1`` along
@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cvxavoid.geometry import RouteFrame
+from cvxavoid.encounter.geometry import RouteFrame
 from cvxavoid.scenario import InputLimits, Scenario, Vehicle
 
 __all__ = [

@@ -8,7 +8,7 @@ equilibrium-to-equilibrium problem). The bound for an assignment is then a tiny 
 constrained least-squares problem in ``d``, bounded from below through its Lagrange dual so the
 number is valid however accurately it is solved; it is a relaxation of the side's QP, so it
 never exceeds that QP's optimum. ``G`` depends only on the mesh and the points and is computed once
-per :class:`~cvxavoid.planner.Planner` (one sparse LU factorization, m solves).
+per :class:`~cvxavoid.convex.planner.Planner` (one sparse LU factorization, m solves).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.optimize import nnls
 
-from cvxavoid.transcription import Transcription
+from cvxavoid.transcription.collocation import Transcription
 
 __all__ = ["PointRelaxation", "BOUND_POINTS"]
 

@@ -14,7 +14,7 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from cvxavoid.lg import barycentric_weights
+from cvxavoid.transcription.lg import barycentric_weights
 
 __all__ = ["ChannelTrajectory"]
 

@@ -1,6 +1,6 @@
 """Fast repeated solves of one channel QP: canonicalize once, update vectors, warm-start.
 
-:class:`~cvxavoid.problem.ChannelQP` is a DPP problem, so CVXPY canonicalizes it once and
+:class:`~cvxavoid.convex.problem.ChannelQP` is a DPP problem, so CVXPY canonicalizes it once and
 then only re-applies the parameters. Each solve still pays CVXPY's per-call work and, above
 all, a cold interior-point solve (Clarabel: about 25 iterations on Simulation I). Between two
 encounters on the same mesh only the keep-out bound vectors ``lo`` and ``hi`` change, and the
@@ -26,7 +26,7 @@ optimal active set changes by a few rows. This module exploits that:
    (Clarabel's own API on the extracted data, ``b`` updated in place) and ``"osqp"`` (OSQP's
    own API, ``l``/``u`` updated, warm-started from the last solution of the same side).
 
-Plugging it into a :class:`~cvxavoid.planner.Planner`: wrap the QP where it is built,
+Plugging it into a :class:`~cvxavoid.convex.planner.Planner`: wrap the QP where it is built,
 ``self.qp = FastQP(ChannelQP(...))`` in ``Planner._build_qp``; :func:`enable_fast_path` does
 that to an existing planner.
 """
@@ -43,8 +43,8 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from cvxavoid.convex.problem import FREE, ChannelQP, QPSolution, solver_options
 from cvxavoid.exceptions import ProblemError
-from cvxavoid.problem import FREE, ChannelQP, QPSolution, solver_options
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
 
 __all__ = [
@@ -734,7 +734,7 @@ class FastStats:
 
 
 class FastQP:
-    """Drop-in replacement for :class:`~cvxavoid.problem.ChannelQP` for repeated solves.
+    """Drop-in replacement for :class:`~cvxavoid.convex.problem.ChannelQP` for repeated solves.
 
     Parameters
     ----------
@@ -906,7 +906,7 @@ class FastQP:
 
 
 def enable_fast_path(planner, method: str = "active_set"):
-    """Make an existing :class:`~cvxavoid.planner.Planner` solve its QPs with :class:`FastQP`.
+    """Make an existing :class:`~cvxavoid.convex.planner.Planner` solve its QPs with :class:`FastQP`.
 
     The planner's QP is wrapped now and again whenever the planner rebuilds it (refinement of
     the sample times). Returns the planner. This is what ``Planner(..., fast=True)`` would do

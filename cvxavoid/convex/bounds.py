@@ -1,7 +1,7 @@
 """Keep-out bounds at sample times, valid between the samples as well.
 
 On a side with sign ``s`` the keep-out of one intruder is ``s (d(t) - b(t)) >= 0`` with
-``b = c + s rho`` (see :mod:`cvxavoid.geometry`). The QP imposes it at sample times only.
+``b = c + s rho`` (see :mod:`cvxavoid.encounter.geometry`). The QP imposes it at sample times only.
 Between two samples the deviation is, to second order, the chord of its sample values, while
 ``b`` is concave for ``s = +1`` (convex for ``s = -1``) and lies beyond its own chord by up to
 ``e`` on that interval. Imposing ``s (d_j - b_j) >= e_j`` with ``e_j`` the larger chord error of
@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from cvxavoid.geometry import KeepOut
+from cvxavoid.encounter.geometry import KeepOut
 
 __all__ = ["side_bounds", "SampledKeepOuts", "SUBSAMPLES"]
 

@@ -7,7 +7,7 @@ Pipeline::
                --Simulator--> plant flown by fixed-step RK4 (the paper's) or solve_ivp
 
 Reference signals. ``x*(t)`` is the LG state polynomial of each segment and ``u*(t)`` the input
-polynomial through the segment's LG points (:class:`cvxavoid.trajectory.ChannelTrajectory`),
+polynomial through the segment's LG points (:class:`cvxavoid.transcription.trajectory.ChannelTrajectory`),
 mapped into the plant's coordinates (:meth:`LinearPlant.reference`,
 :meth:`QuadrotorPlant.reference`). At a segment break the *left* segment's polynomials are used
 up to and including the break, and the integrators never step across a break (the step grid
@@ -48,14 +48,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from cvxavoid.disturbances import Disturbances, Realization
+from cvxavoid.flight.disturbances import Disturbances, Realization
+from cvxavoid.flight.lqr import Gain, finite_horizon_lqr, infinite_horizon_lqr
+from cvxavoid.flight.plants import N_INPUTS, N_STATES, LinearPlant, QuadrotorPlant, make_plant
 from cvxavoid.jsonable import jsonable
-from cvxavoid.lg import interpolation_matrix
-from cvxavoid.lqr import Gain, finite_horizon_lqr, infinite_horizon_lqr
-from cvxavoid.plants import N_INPUTS, N_STATES, LinearPlant, QuadrotorPlant, make_plant
 from cvxavoid.result import PlanResult
 from cvxavoid.scenario import Scenario
-from cvxavoid.trajectory import ChannelTrajectory
+from cvxavoid.transcription.lg import interpolation_matrix
+from cvxavoid.transcription.trajectory import ChannelTrajectory
 
 __all__ = [
     "DEFAULT_DT",
@@ -327,7 +327,7 @@ class SimulationResult:
     t : ndarray (K,)
         Output times (the integration grid).
     states : ndarray (K, 12)
-        Plant states (layout of :mod:`cvxavoid.plants`).
+        Plant states (layout of :mod:`cvxavoid.flight.plants`).
     positions, reference_positions : ndarray (K, 3)
         Flown and planned (optimal) world positions.
     inputs : ndarray (K, 4)
@@ -671,7 +671,7 @@ def simulate(result: PlanResult, *, plant: str = "linear", closed_loop: bool = T
     Parameters
     ----------
     result : PlanResult
-        From :func:`cvxavoid.planner.plan` (status optimal). For the nonlinear plant plan
+        From :func:`cvxavoid.api.plan` (status optimal). For the nonlinear plant plan
         with an attitude limit (:func:`flight_scenario`).
     plant : {"linear", "nonlinear"}
     closed_loop : bool

@@ -28,11 +28,11 @@ from typing import TextIO
 
 import numpy as np
 
-from cvxavoid.disturbances import Disturbances
+from cvxavoid.flight.disturbances import Disturbances
+from cvxavoid.flight.simulation import DEFAULT_DT, SimulationResult, Simulator, TrackingWeights
 from cvxavoid.result import PlanResult
 from cvxavoid.scenario import Scenario
-from cvxavoid.simulation import DEFAULT_DT, SimulationResult, Simulator, TrackingWeights
-from cvxavoid.verify import SEPARATION_RTOL
+from cvxavoid.verification.verify import SEPARATION_RTOL
 
 __all__ = [
     "ProgressBar",
@@ -225,7 +225,7 @@ def monte_carlo(result: PlanResult, *, runs: int = 100, seed: int = 0,
     simulator : Simulator, optional
         Reuse a prepared simulator (plan, plant and controller).
     dt, gain, weights, plant_options
-        As for :class:`cvxavoid.simulation.Simulator`.
+        As for :class:`cvxavoid.flight.simulation.Simulator`.
     safety_distance : float, optional
         r for the loss of separation (default: the plan's scenario's).
     batch : int
@@ -350,7 +350,7 @@ def plan_with_margin(scenario: Scenario, *, quantile: float = 0.95,
     ----------
     scenario : Scenario
         The encounter with the true safety distance r (for the nonlinear plant give it its
-        attitude limit: :func:`cvxavoid.simulation.flight_scenario`).
+        attitude limit: :func:`cvxavoid.flight.simulation.flight_scenario`).
     quantile : float
         Target fraction of flights that keep r (e.g. 0.95).
     confidence : float or None
@@ -362,7 +362,7 @@ def plan_with_margin(scenario: Scenario, *, quantile: float = 0.95,
     disturbances : Disturbances
     plant : {"linear", "nonlinear"}
     planner : callable, optional
-        ``Scenario -> PlanResult``; default :func:`cvxavoid.planner.plan`.
+        ``Scenario -> PlanResult``; default :func:`cvxavoid.api.plan`.
     max_iterations : int
         Rounds of re-estimating the margin on the inflated plan.
     dt, gain, weights, plant_options, progress
@@ -378,7 +378,7 @@ def plan_with_margin(scenario: Scenario, *, quantile: float = 0.95,
         If a plan is not optimal (for example infeasible with the inflated r).
     """
     if planner is None:
-        from cvxavoid.planner import plan as planner
+        from cvxavoid.api import plan as planner
     r = float(scenario.safety_distance)
     sim_kw = {"dt": dt, "gain": gain, "weights": weights, "plant_options": plant_options}
     mc_kw = {"seed": seed, "disturbances": disturbances, "progress": progress}
@@ -537,7 +537,7 @@ def run_study(result: PlanResult, *, plant: str = "linear", disturbances: Distur
               plant_options: dict | None = None, progress: bool | None = None) -> Study:
     """Fly a plan open and closed loop (run 0 of ``seed``) and, for ``runs > 1``, Monte Carlo.
 
-    Parameters are those of :class:`cvxavoid.simulation.Simulator` and :func:`monte_carlo`;
+    Parameters are those of :class:`cvxavoid.flight.simulation.Simulator` and :func:`monte_carlo`;
     the Monte Carlo flights use fixed-step RK4.
     """
     if runs < 1:

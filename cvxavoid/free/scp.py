@@ -8,7 +8,7 @@ nonconvex. :func:`solve_free` solves it by a sequence of convex QPs on one share
 The convex subproblem
 ---------------------
 The three channels are transcribed on the same multi-interval mesh (fine segments over the
-union of the lateral and vertical keep-out windows, :func:`cvxavoid.mesh.conflict_mesh`), each
+union of the lateral and vertical keep-out windows, :func:`cvxavoid.transcription.mesh.conflict_mesh`), each
 with its own nondimensionalization; the cost is the sum of the channel costs (DESIGN.md).
 The keep-out is imposed wherever the own UAV could come within reach of an intruder (the
 times at which the intruder is within ``2 r`` of the *planned* position, padded), in rows
@@ -31,7 +31,7 @@ linearized about the previous iterate ``p_k`` as tangent half-spaces
   points 2 % above the NLP optimum). Between iterations the minima move by second-order
   amounts; a run is converged only when the violation at the samples and interval minima is
   below ``DIP_RTOL r`` (1e-5 r), and the continuous-time verification
-  (:func:`cvxavoid.verify.verify_plan`) of the result decides whether to polish (more plain
+  (:func:`cvxavoid.verification.verify.verify_plan`) of the result decides whether to polish (more plain
   iterations) or re-sample (a dip outside the sampled regions).
 
 A box trust region ``|p(t_j) - p_k(t_j)| <= Delta`` on the deviation (every ``TR_STRIDE``-th
@@ -48,13 +48,13 @@ Starts and what is guaranteed
 SCP converges to a local optimum (a KKT point) of the discretized free problem, whose basin
 depends on the start: on a near head-on encounter the free problem has two local optima 44 %
 apart. :func:`solve_free` therefore starts from **every** feasible one-sided plan
-(:func:`cvxavoid.planner.plan` with the lateral and vertical maneuver and each forced side,
+(:func:`cvxavoid.api.plan` with the lateral and vertical maneuver and each forced side,
 and each side combination when there are several intruders), iterates each a few times
 (``screen_iter``), continues the best ones (within ``screen_ratio``, at most ``screen_keep``)
 to convergence and keeps the best. The returned
 plan is never worse than the best one-sided plan (if no SCP run improves on it, that plan
 itself is returned: it is a feasible free maneuver). The result is **not** a certified global
-optimum; :mod:`cvxavoid.certify` compares it with a multi-start nonconvex NLP.
+optimum; :mod:`cvxavoid.evidence.certify` compares it with a multi-start nonconvex NLP.
 
 Side of a free maneuver
 -----------------------
@@ -77,19 +77,27 @@ import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
+from cvxavoid.convex.planner import Planner
+from cvxavoid.convex.problem import constant_bounds, solver_options
+from cvxavoid.encounter.analysis import analyze
+from cvxavoid.encounter.geometry import KeepOut, RelativeTrack, keepout, relative_tracks, route_frame
 from cvxavoid.exceptions import ProblemError
-from cvxavoid.geometry import KeepOut, RelativeTrack, keepout, relative_tracks, route_frame
 from cvxavoid.jsonable import jsonable as _clean
-from cvxavoid.mesh import Mesh, conflict_mesh, merge_intervals, single_interval
-from cvxavoid.model import CHANNELS, ChannelModel, channel_model, characteristic_frequency, slowest_decay_rate
-from cvxavoid.problem import constant_bounds, solver_options
 from cvxavoid.result import PlanResult
-from cvxavoid.scaling import ChannelScaling, channel_scaling
 from cvxavoid.scenario import Scenario
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
-from cvxavoid.trajectory import ChannelTrajectory
-from cvxavoid.transcription import Transcription
-from cvxavoid.verify import Verification, deviation_function, separation_profile, verify_plan
+from cvxavoid.transcription.collocation import Transcription
+from cvxavoid.transcription.mesh import Mesh, conflict_mesh, merge_intervals, single_interval
+from cvxavoid.transcription.model import (
+    CHANNELS,
+    ChannelModel,
+    channel_model,
+    characteristic_frequency,
+    slowest_decay_rate,
+)
+from cvxavoid.transcription.scaling import ChannelScaling, channel_scaling
+from cvxavoid.transcription.trajectory import ChannelTrajectory
+from cvxavoid.verification.verify import Verification, deviation_function, separation_profile, verify_plan
 
 __all__ = [
     "FreeProblem",
@@ -287,7 +295,7 @@ class FreePlanResult(PlanResult):
     stop_reason : str
         Why the winning run stopped.
     problem : FreeProblem or None
-        The discretization the SCP ran on (for :class:`cvxavoid.nlp.FreeNLP`).
+        The discretization the SCP ran on (for :class:`cvxavoid.evidence.nlp.FreeNLP`).
     """
 
     history: list[SCPIteration] = field(default_factory=list)
@@ -339,7 +347,7 @@ class FreeProblem:
     Notes
     -----
     Layout: one scaled variable vector per axis (0 along-track, 1 lateral, 2 vertical), each a
-    :class:`~cvxavoid.transcription.Transcription` of its channel on the shared mesh. All
+    :class:`~cvxavoid.transcription.collocation.Transcription` of its channel on the shared mesh. All
     channels use the safety distance as length unit, so the scaled deviation of every axis is
     in units of r.
     """
@@ -493,7 +501,7 @@ class FreeProblem:
             sel = self.row_owner == i
             self.q_samples[sel] = track.at(self.sample_t[self.row_sample[sel]]) / r
         # Lagrange basis of the node interpolant at the search points (fractions of the interval)
-        from cvxavoid.lg import interpolation_matrix
+        from cvxavoid.transcription.lg import interpolation_matrix
 
         self.search_basis = interpolation_matrix(
             2.0 * NODE_FRACTIONS - 1.0, np.linspace(-1.0, 1.0, SEARCH_POINTS)
@@ -501,7 +509,7 @@ class FreeProblem:
 
     def state_bounds(self, ax: int) -> list[tuple[sp.spmatrix, float, float]]:
         """Constant bounds of channel ``ax`` as the core imposes them
-        (:func:`cvxavoid.problem.constant_bounds`)."""
+        (:func:`cvxavoid.convex.problem.constant_bounds`)."""
         return constant_bounds(self.transcriptions[ax], self.options, self.scenario.attitude_limit)
 
     # ------------------------------------------------------------------ the parametric QP
@@ -678,7 +686,7 @@ class FreeProblem:
         return {ax: self.transcriptions[ax].unpack(z[ax]) for ax in range(3)}
 
     def verify(self, trajs: dict[int, ChannelTrajectory]) -> Verification:
-        """Continuous-time verification (:func:`cvxavoid.verify.verify_plan`) of a plan."""
+        """Continuous-time verification (:func:`cvxavoid.verification.verify.verify_plan`) of a plan."""
         sc = self.scenario
         return verify_plan(trajs, self.models, self.tracks, sc.safety_distance, sc.horizon, sc.attitude_limit)
 
@@ -857,8 +865,6 @@ def one_sided_starts(scenario: Scenario, solver: str = "CLARABEL") -> list[tuple
     list of (label, PlanResult)
         Label ``"channel:side,side,..."``; duplicates (same channel and passing sides) dropped.
     """
-    from cvxavoid.planner import analyze, plan
-
     conflicts = analyze(scenario, 1).conflicts
     idx = [i for i, c in enumerate(conflicts) if c]
     out, seen = [], set()
@@ -876,7 +882,7 @@ def one_sided_starts(scenario: Scenario, solver: str = "CLARABEL") -> list[tuple
         else:
             options = ["auto", *names]
         for side in options:
-            res = plan(sc.replace(side=side), solver=solver)
+            res = Planner(sc.replace(side=side), solver=solver).solve()
             key = (channel, tuple(res.side))
             if res.status == OPTIMAL and key in seen:
                 continue
@@ -998,13 +1004,11 @@ def solve_free(
     FreePlanResult
         ``maneuver="free"``; trajectories for axes 0, 1, 2; ``control`` columns
         ``[U3, U2, U1-mg]``; ``history`` of the winning run; ``certificate["certified"]`` is
-        False (SCP is local; see :mod:`cvxavoid.certify` for the NLP comparison).
+        False (SCP is local; see :mod:`cvxavoid.evidence.certify` for the NLP comparison).
     """
     t_start = time.perf_counter()
     solver = solver.upper()
     scenario = scenario.replace(maneuver="free", side="auto")
-    from cvxavoid.planner import analyze
-
     enc = analyze(scenario, 1)
     timings: dict = {}
     if not any(enc.conflicts):

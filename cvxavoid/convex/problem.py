@@ -24,9 +24,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from cvxavoid.exceptions import ProblemError
-from cvxavoid.lg import support_points
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
-from cvxavoid.transcription import Transcription
+from cvxavoid.transcription.collocation import Transcription
+from cvxavoid.transcription.lg import support_points
 
 __all__ = ["SOLVERS", "FREE", "QPSolution", "ChannelQP", "solver_options", "constant_bounds"]
 

@@ -14,7 +14,7 @@ python-control's :func:`control.lqr` (the algebraic Riccati equation), as a cons
 the same interface. ``A`` and ``B`` may be constant matrices or callables of t (a time-varying
 linearization); ``control.lqr`` needs constant ones.
 
-Nothing here knows about quadrotors: see :mod:`cvxavoid.simulation` for the weights and the
+Nothing here knows about quadrotors: see :mod:`cvxavoid.flight.simulation` for the weights and the
 reference signals.
 """
 

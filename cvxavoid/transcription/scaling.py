@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cvxavoid.model import ChannelModel, characteristic_frequency
 from cvxavoid.scenario import Weights
+from cvxavoid.transcription.model import ChannelModel, characteristic_frequency
 
 __all__ = ["ChannelScaling", "channel_scaling"]
 

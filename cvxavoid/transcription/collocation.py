@@ -10,7 +10,7 @@ states ``X_0..X_N`` at the support points (``tau_0 = -1`` and the LG roots) and 
 - the initial state ``X_0^0 = x0`` and the terminal state ``X_f = xf``.
 
 The running cost ``1/2 (d^2 + rho_u u^2)`` is integrated by the Gauss rule of each segment.
-All matrices are in *scaled* units (see :mod:`cvxavoid.scaling`); times passed in are seconds.
+All matrices are in *scaled* units (see :mod:`cvxavoid.transcription.scaling`); times passed in are seconds.
 Rows of long segments are divided by ``h/2`` so that every row is O(1).
 """
 
@@ -19,11 +19,11 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from cvxavoid.lg import differentiation_matrix, interpolation_matrix, lg_nodes, support_points
-from cvxavoid.mesh import Mesh
-from cvxavoid.model import ChannelModel
-from cvxavoid.scaling import ChannelScaling
-from cvxavoid.trajectory import ChannelTrajectory
+from cvxavoid.transcription.lg import differentiation_matrix, interpolation_matrix, lg_nodes, support_points
+from cvxavoid.transcription.mesh import Mesh
+from cvxavoid.transcription.model import ChannelModel
+from cvxavoid.transcription.scaling import ChannelScaling
+from cvxavoid.transcription.trajectory import ChannelTrajectory
 
 __all__ = ["Transcription"]
 

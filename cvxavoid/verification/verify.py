@@ -1,6 +1,6 @@
 """Independent checks of a planned trajectory (never trust the solver's status).
 
-Everything is recomputed from the SI node values with :mod:`cvxavoid.lg` and the channel
+Everything is recomputed from the SI node values with :mod:`cvxavoid.transcription.lg` and the channel
 models, not from the QP's matrices:
 
 - dynamics residual of the LG collocation equations and of the segment quadrature (continuity);
@@ -25,10 +25,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from cvxavoid.geometry import RelativeTrack
-from cvxavoid.lg import differentiation_matrix, lg_nodes
-from cvxavoid.model import ChannelModel
-from cvxavoid.trajectory import ChannelTrajectory
+from cvxavoid.encounter.geometry import RelativeTrack
+from cvxavoid.transcription.lg import differentiation_matrix, lg_nodes
+from cvxavoid.transcription.model import ChannelModel
+from cvxavoid.transcription.trajectory import ChannelTrajectory
 
 __all__ = [
     "Verification",
@@ -69,7 +69,7 @@ class Verification:
     input_overshoot : float
         Max excess of the input *polynomial* over its limits between the LG points (N);
         informational: the transcription imposes limits at the LG points only, and a tracking
-        controller with saturation in the loop (:mod:`cvxavoid.simulation`) absorbs it.
+        controller with saturation in the loop (:mod:`cvxavoid.flight.simulation`) absorbs it.
     attitude_violation : float
         Max excess of |roll| / |pitch| over ``attitude_limit`` on the dense grid (rad); 0 without
         a limit.

@@ -1,0 +1,52 @@
+"""The one entry point: :func:`plan` dispatches one-sided maneuvers to the convex planner
+(:mod:`cvxavoid.convex`) and free maneuvers to SCP (:mod:`cvxavoid.free`), so that neither layer
+imports the other upward.
+
+The pipeline of a one-sided plan, and where each stage lives::
+
+    parse            cvxavoid.scenario
+    geometry         cvxavoid.encounter            route frame, keep-out windows, conflicts
+    transcription    cvxavoid.transcription        mesh, LG collocation, scaling
+    convex problem   cvxavoid.convex               DPP QP, keep-out bounds, side search
+    verification     cvxavoid.verification         solver-independent, continuous time
+    result           cvxavoid.result
+"""
+
+from __future__ import annotations
+
+from cvxavoid.convex.planner import Planner, resolve_maneuver
+from cvxavoid.free.scp import solve_free
+from cvxavoid.result import PlanResult
+from cvxavoid.scenario import Scenario
+
+__all__ = ["plan"]
+
+
+def plan(
+    scenario: Scenario, *, solver: str = "CLARABEL", maneuver: str | None = None, side: str | None = None
+) -> PlanResult:
+    """Plan the own UAV's optimal collision-free trajectory for one encounter.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The encounter (see :func:`cvxavoid.scenario.load_scenario`).
+    solver : {"CLARABEL", "OSQP"}
+        QP solver (default Clarabel).
+    maneuver : {"lateral", "vertical"}, optional
+        Override the scenario's maneuver channel.
+    side : str, optional
+        Force a passing side (``left``/``right`` or ``up``/``down``) for the intruders the
+        planned route conflicts with; default ``auto`` (certified best).
+
+    Returns
+    -------
+    PlanResult
+        Infeasible encounters and solver failures are results with that status, not errors.
+        For ``maneuver: free`` a :class:`cvxavoid.free.scp.FreePlanResult` (SCP; local optimum,
+        never worse than the best one-sided plan).
+    """
+    scenario = resolve_maneuver(scenario, maneuver, side)
+    if scenario.maneuver == "free":
+        return solve_free(scenario, solver=solver)
+    return Planner(scenario, solver=solver).solve()
