@@ -32,6 +32,7 @@ import numpy as np
 import yaml
 
 from cvxavoid.exceptions import ScenarioError
+from cvxavoid.traffic import read_traffic
 
 __all__ = [
     "MANEUVERS",
@@ -157,7 +158,8 @@ class Scenario:
         return vh / n if n > 0 else np.array([1.0, 0.0, 0.0])
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], *, name: str = "") -> Scenario:
+    def from_dict(cls, data: Mapping[str, Any], *, name: str = "",
+                  base_dir: str | os.PathLike[str] | None = None) -> Scenario:
         """Build and validate a scenario from a plain mapping (the scenario file format).
 
         Parameters
@@ -166,6 +168,9 @@ class Scenario:
             Keys as in the scenario file format (see :func:`load_scenario`).
         name : str, optional
             Name used when ``data`` has no (or an empty) ``"name"`` key.
+        base_dir : str or os.PathLike, optional
+            Folder that a relative ``traffic.file`` is resolved against (default: the current
+            directory).
 
         Returns
         -------
@@ -176,7 +181,7 @@ class Scenario:
         ScenarioError
             If any field is missing, unknown, of the wrong type or out of range.
         """
-        return _scenario_from_dict(data, name)
+        return _scenario_from_dict(data, name, None if base_dir is None else Path(base_dir))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain, JSON-serializable mapping; ``Scenario.from_dict(s.to_dict()) == s``."""
@@ -200,7 +205,9 @@ DISCRETIZATION_OPTIONS = {
 _TOP_KEYS = (
     "name", "description", "vehicle", "own", "intruders", "safety_distance", "horizon",
     "maneuver", "side", "input_limits", "weights", "discretization", "attitude_limit",
+    "normalized_safety", "traffic",
 )  # fmt: skip
+_TRAFFIC_KEYS = ("file", "time")
 _TRACK_KEYS = ("position", "velocity")
 _VEHICLE_KEYS = ("mass", "gravity", "arm_length", "inertia")
 _LIMIT_KEYS = ("lateral", "vertical", "along_track")
@@ -390,17 +397,66 @@ def _discretization(r: _Reader | None) -> dict[str, Any]:
     return {k: readers[k](r[k]) for k in r.value}
 
 
-def _scenario_from_dict(data: Any, name: str = "") -> Scenario:
-    r = _Reader(data).mapping(
-        _TOP_KEYS, required=("own", "intruders", "safety_distance", "horizon")
-    )
+def _traffic(r: _Reader, base: Path | None) -> tuple[Track, tuple[Track, ...]]:
+    """Own track and intruders from ``traffic: {file, time}`` (a DAIDALUS .daa / .xyz file)."""
+    r.mapping(_TRAFFIC_KEYS, required=("file",))
+    f = r["file"]
+    path = Path(f.string())
+    if not path.is_absolute() and base is not None:
+        path = base / path
+    time = None if r.value.get("time") is None else r["time"].number()
+    try:
+        states = read_traffic(path).states(time)
+    except ScenarioError as e:
+        f.fail(e.reason)
+    tracks = [Track(tuple(map(float, p)), tuple(map(float, v)))
+              for p, v in zip(states.positions, states.velocities, strict=True)]
+    return tracks[0], tuple(tracks[1:])
+
+
+def _normalized_safety(r: _Reader, own: Track, intruders: tuple[Track, ...]) -> float:
+    """``safety_distance = r_n |v_r|``: one value, so every intruder must give the same one."""
+    r_n = r.number(positive=True)
+    if not intruders:
+        r.fail("needs an intruder (r = r_n |v_r| per intruder); with none give safety_distance")
+    radii = [r_n * float(np.linalg.norm(own.v - t.v)) for t in intruders]
+    for i, rad in enumerate(radii):
+        if rad == 0.0:
+            r.fail(f"intruder {i} has zero relative speed, so r = r_n |v_r| = 0")
+    if max(radii) - min(radii) > 1e-9 * max(radii):
+        listed = ", ".join(f"{x:.6g}" for x in radii)
+        r.fail(f"r = r_n |v_r| differs between the intruders ({listed} m); the planners use one "
+               f"safety distance per scenario: give safety_distance, or intruders at one "
+               f"relative speed")
+    return max(radii)
+
+
+def _scenario_from_dict(data: Any, name: str = "", base: Path | None = None) -> Scenario:
+    r = _Reader(data).mapping(_TOP_KEYS, required=("horizon",))
     for key in ("name", "description"):
         if (c := r.get(key)) is not None:
             c.string()
     vehicle = _vehicle(r.get("vehicle"))
-    own = _track(r["own"])
-    intruders = tuple(_track(c) for c in r["intruders"].items())
-    safety_distance = r["safety_distance"].number(positive=True)
+    if (c := r.get("traffic")) is not None:
+        for key in ("own", "intruders"):
+            if key in r.value:
+                raise ScenarioError(key, "traffic supplies the own state and the intruders: "
+                                         "give one or the other")
+        own, intruders = _traffic(c, base)
+    else:
+        for key in ("own", "intruders"):
+            if key not in r.value:
+                raise ScenarioError(key, "required key is missing (or give traffic: {file, time})")
+        own = _track(r["own"])
+        intruders = tuple(_track(c) for c in r["intruders"].items())
+    if ("safety_distance" in r.value) == ("normalized_safety" in r.value):
+        raise ScenarioError("safety_distance",
+            "give exactly one of safety_distance (m) and normalized_safety (r_n in s: r = r_n |v_r|)"
+            if "safety_distance" in r.value else "required key is missing (or give normalized_safety)")
+    if "safety_distance" in r.value:
+        safety_distance = r["safety_distance"].number(positive=True)
+    else:
+        safety_distance = _normalized_safety(r["normalized_safety"], own, intruders)
     horizon = r["horizon"].number(positive=True)
     m = r.get("maneuver")
     maneuver = "lateral" if m is None else m.choice(MANEUVERS)
@@ -572,6 +628,15 @@ def load_scenario(source: str | os.PathLike[str]) -> Scenario:
         discretization: {mesh: auto|single, degree: int >= 2, segment_duration: s > 0,
                          keepout: dense|nodes, samples_per_segment: int >= 1}
         attitude_limit: rad in (0, pi/2)   # optional bound on roll/pitch; default none (paper)
+        normalized_safety: r_n       # s, > 0: instead of safety_distance, r = r_n |v_r| (paper)
+        traffic: {file: PATH, time: s}   # instead of own and intruders: a DAIDALUS .daa/.xyz file
+
+    ``normalized_safety`` is resolved here, to ``safety_distance = r_n |v_r|``; as the planners
+    use one safety distance per scenario, every intruder must then have the same relative speed
+    (one intruder always does). ``traffic`` takes the own state (the file's first aircraft) and
+    the intruders present at time step ``time`` (default: the file's first), projected as
+    DAIDALUS does (:mod:`cvxavoid.traffic`); a relative ``file`` is resolved against the
+    scenario file's folder. The scenario's t = 0 is the file's ``time``.
     """
     path = Path(source)
     suffix = path.suffix.lower()
@@ -598,7 +663,8 @@ def load_scenario(source: str | os.PathLike[str]) -> Scenario:
             f"(bundled: {', '.join(bundled_scenarios())})",
         )
     data = _parse(text, suffix, where)
+    base = path.parent if path.is_file() else Path(str(_bundled_dir()))
     try:
-        return _scenario_from_dict(data, stem)
+        return _scenario_from_dict(data, stem, base)
     except ScenarioError as e:
         raise ScenarioError(e.field, f"{e.reason} (in {where})") from None
