@@ -14,6 +14,8 @@ Usage::
                                [--runs N] [--seed S] [--json] [--plot PNG] [--out FILE]
                                [--attitude-limit RAD|none] [--integrator {rk4,adaptive}]
                                [--dt DT] [--gain {finite,infinite}] [--solver {clarabel,osqp}]
+    cvxavoid encounter SCENARIO_OR_TRAFFIC [--time T] [--lookahead S] [--json] [--plot PNG]
+                       [--safety-distance R | --normalized-safety RN]
     cvxavoid --version
 
 SCENARIO is a ``.json`` / ``.yaml`` file or the name of a bundled scenario (``cvxavoid
@@ -181,6 +183,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--solver", choices=("clarabel", "osqp"), default="clarabel",
                    type=str.lower, help="QP solver (default: clarabel)")
     p.set_defaults(func=_cmd_simulate)
+    _add_encounter_parser(sub, fmt)
     return parser
 
 
@@ -389,6 +392,87 @@ def _description(name: str) -> str:
     data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
     desc = data.get("description", "") if isinstance(data, dict) else ""
     return desc.strip() if isinstance(desc, str) else ""
+
+
+# ---------------------------------------------------------------------------------- encounter
+def _add_encounter_parser(sub, fmt) -> None:
+    """``cvxavoid encounter``: relative coordinates and DAIDALUS metrics per intruder."""
+    p = sub.add_parser(
+        "encounter", help="relative coordinates (D_n, alpha, eq. 17) and DAA metrics per intruder",
+        formatter_class=fmt,
+        description="Describe every own-intruder pair of a scenario or a DAIDALUS traffic file "
+                    "(.daa / .xyz): the paper's normalized relative coordinates (|v_r|, D_n, "
+                    "r_n, alpha, the eq. (17) limit and test) and DAIDALUS's metrics (separation, "
+                    "closure rates, tcpa, dcpa, hmd, vmd, tcoa, taumod) plus the exact "
+                    "loss-of-separation window of the sphere of radius r. SI units, angles in "
+                    "degrees. Exit 0, or 2 on bad input.")
+    p.add_argument("source", metavar="SCENARIO_OR_TRAFFIC",
+                   help="scenario file or bundled name, or a traffic file (.daa, .xyz)")
+    p.add_argument("--time", metavar="T", type=_finite("--time"), default=None,
+                   help="traffic file: its time step T (s; default the first); scenario: the "
+                        "states T s after t = 0 (straight lines)")
+    p.add_argument("--lookahead", metavar="S", type=_positive("--lookahead"), default=None,
+                   help="lookahead for hmd, vmd and [t_in, t_out] (s; default the scenario "
+                        "horizon, 180 s for a traffic file)")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--safety-distance", metavar="R", type=_positive("--safety-distance"),
+                       help="r (m); default the scenario's, 0.66 nmi (DMOD) for a traffic file")
+    group.add_argument("--normalized-safety", metavar="RN", type=_positive("--normalized-safety"),
+                       help="r_n (s): r = r_n |v_r| per intruder")
+    _output_options(p, plot_help="write the paper's Fig. 3 for each intruder to PNG")
+    p.set_defaults(func=_cmd_encounter)
+
+
+def _finite(option: str):
+    return _number_type(option, math.isfinite, "a finite number")
+
+
+def _cmd_encounter(args: argparse.Namespace) -> int:
+    from cvxavoid.encounter.daa import DMOD, LOOKAHEAD
+    from cvxavoid.encounter.report import encounter_report, report_table
+    from cvxavoid.scenario import Track, load_scenario
+    from cvxavoid.traffic import is_traffic_file, traffic_states
+
+    _check_writable(args.plot, "--plot")
+    if is_traffic_file(args.source):
+        states = traffic_states(args.source, args.time)
+        tracks = [Track(tuple(map(float, p)), tuple(map(float, v)))
+                  for p, v in zip(states.positions, states.velocities, strict=True)]
+        own, intruders, names = tracks[0], tracks[1:], list(states.names[1:])
+        lookahead, r = LOOKAHEAD, DMOD
+        where = f"{args.source} at t = {states.time:g} s"
+    else:
+        scenario = load_scenario(args.source)
+        t = 0.0 if args.time is None else args.time
+        own, intruders = (Track(tuple(map(float, tr.at(t))), tr.velocity)
+                          for tr in (scenario.own, *scenario.intruders)), None
+        own, *intruders = own
+        names = [f"intruder {i}" for i in range(len(intruders))]
+        lookahead, r = scenario.horizon, scenario.safety_distance
+        where = f"{scenario.name or args.source} at t = {t:g} s"
+    lookahead = args.lookahead if args.lookahead is not None else lookahead
+    if args.normalized_safety is not None:
+        report = encounter_report(own, intruders, lookahead=lookahead,
+                                  normalized_safety=args.normalized_safety)
+    else:
+        report = encounter_report(own, intruders, lookahead=lookahead,
+                                  safety_distance=args.safety_distance or r)
+    note = sys.stderr if args.json else sys.stdout
+    if args.json:
+        print(json.dumps({"intruders": report}, indent=2))
+    else:
+        print(f"{where}: {len(intruders)} intruder(s), lookahead {lookahead:g} s")
+        if report:
+            print(report_table(report))
+    if args.plot is not None:
+        from cvxavoid.plotting import plot_relative
+
+        try:
+            plot_relative(report, args.plot, names=names, title=f"{where}: relative coordinates")
+        except OSError as e:
+            raise _InputError(f"--plot {args.plot}: cannot write: {e.strerror or e}") from e
+        print(f"wrote plot to {args.plot}", file=note)
+    return EXIT_OK
 
 
 # ---------------------------------------------------------------------------------- output

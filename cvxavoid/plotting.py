@@ -33,7 +33,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from cvxavoid.result import PlanResult
 
-__all__ = ["plot_plan", "plot_simulation", "save_figure"]
+__all__ = ["plot_plan", "plot_simulation", "plot_relative", "save_figure"]
 
 #: Samples of the dense time grid the curves are drawn on.
 PLOT_SAMPLES = 2401
@@ -620,3 +620,90 @@ def plot_simulation(study, path: str | os.PathLike[str] | None = None, *,
     if path is not None:
         save_figure(fig, path)
     return fig
+
+
+# ---------------------------------------------------------------------------------- encounters
+def plot_relative(report: list[dict], path: str | os.PathLike[str] | None = None, *,
+                  title: str | None = None, names: list[str] | None = None) -> Figure:
+    """The paper's Fig. 3 for each intruder: the normalized relative frame and collision cone.
+
+    Intruder at the origin, standing still, with its protected circle of radius ``r_n``; the own
+    UAV on the +x axis at ``D_n``, moving with the unit relative velocity at angle ``alpha`` to
+    the line of sight (the paper's sign: + into the upper half-plane); the cone
+    ``|alpha| < arcsin(r_n / D_n)`` of eq. (17) shaded. Lengths are normalized (s).
+
+    Parameters
+    ----------
+    report : list of dict
+        :func:`cvxavoid.encounter.report.encounter_report` (uses ``D_n``, ``r_n``, ``alpha``,
+        ``alpha_limit``, ``conflict``, ``relative_speed``); one panel per intruder.
+    path : str or os.PathLike, optional
+        Save the figure there (atomically, as :func:`plot_plan`).
+    title : str, optional
+        Figure title.
+    names : list of str, optional
+        Panel titles (default ``intruder 0``, ...).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    n = max(len(report), 1)
+    cols = min(n, 3)
+    rows = math.ceil(n / cols)
+    fig = _new_figure(path is None, figsize=(4.6 * cols, 4.2 * rows + 0.6))
+    for k in range(n):
+        ax = fig.add_subplot(rows, cols, k + 1)
+        ax.set_aspect("equal")
+        ax.grid(True, alpha=0.3)
+        if not report:
+            ax.set_title("no intruders")
+            continue
+        e = report[k]
+        label = names[k] if names else f"intruder {k}"
+        if e["D_n"] is None or e["alpha"] is None:
+            ax.set_title(f"{label}: no relative motion")
+            continue
+        d_n, r_n = float(e["D_n"]), float(e["r_n"])
+        a, lim = math.radians(e["alpha"]), math.radians(e["alpha_limit"])
+        ax.add_patch(_circle(r_n))
+        ax.plot([0], [0], "o", color="C3", label="intruder (origin, at rest)")
+        ax.plot([d_n], [0], "o", color="C2", label="own UAV")
+        # the cone: lines from the own UAV tangent to the circle, at +-limit from the los
+        far = 1.25 * d_n
+        for sgn in (1, -1):
+            ax.plot([d_n, d_n - far * math.cos(lim)], [0, sgn * far * math.sin(lim)], "--",
+                    color="0.4", lw=1)
+        tri_x = [d_n, d_n - far * math.cos(lim), d_n - far * math.cos(lim)]
+        tri_y = [0, far * math.sin(lim), -far * math.sin(lim)]
+        ax.fill(tri_x, tri_y, color="C1", alpha=0.12, lw=0, label="eq. (17) cone")
+        # relative path: direction (-cos a, sin a), drawn to the closest approach and beyond
+        length = max(2.0 * d_n * max(math.cos(a), 0.0), 0.6 * d_n)
+        ax.plot([d_n, d_n - length * math.cos(a)], [0, length * math.sin(a)], color="C0", lw=1.2,
+                label="relative path")
+        arrow = 0.25 * d_n
+        ax.annotate("", xy=(d_n - arrow * math.cos(a), arrow * math.sin(a)), xytext=(d_n, 0),
+                    arrowprops={"arrowstyle": "->", "color": "C0", "lw": 2})
+        ax.plot([0, d_n], [0, 0], color="0.6", lw=0.8)
+        verdict = "conflict" if e["conflict"] else "no conflict"
+        ax.set_title(f"{label}: D_n = {d_n:.3g} s, r_n = {r_n:.3g} s\n"
+                     f"\u03b1 = {e['alpha']:.2f}\u00b0, limit {e['alpha_limit']:.2f}\u00b0: {verdict}",
+                     fontsize=9.5)
+        span = 1.1 * max(d_n, r_n)
+        ax.set_xlim(-span, 1.15 * d_n + 0.1 * span)
+        ax.set_ylim(-0.75 * span, 0.75 * span)
+        ax.set_xlabel("x / |v_r| (s)")
+        ax.set_ylabel("y / |v_r| (s)")
+        if k == 0:
+            ax.legend(loc="lower left", fontsize=7.5, framealpha=0.9)
+    fig.suptitle(title or "Encounters in normalized relative coordinates (paper Fig. 3)", fontsize=12)
+    fig.tight_layout()
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def _circle(radius: float):
+    from matplotlib.patches import Circle
+
+    return Circle((0.0, 0.0), radius, facecolor="C3", alpha=0.15, edgecolor="C3", label="r_n")

@@ -124,11 +124,12 @@ def tcoa(s: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.where(t >= 0, t + 0.0, np.nan)  # + 0.0 turns -0.0 into 0.0
 
 
-def taumod(s: np.ndarray, v: np.ndarray, dmod: float = DMOD) -> np.ndarray:
+def taumod(s: np.ndarray, v: np.ndarray, dmod: float | np.ndarray = DMOD) -> np.ndarray:
     """Modified tau ``(DMOD^2 - |s_h|^2) / (s_h . v_h)`` (s); NaN unless ``|s_h| > DMOD`` and
     the pair closes horizontally (``s_h . v_h < 0``)."""
     sh, vh = _h(np.asarray(s, float)), _h(np.asarray(v, float))
     ss, sv = _dot(sh, sh), _dot(sh, vh)
+    dmod = np.asarray(dmod, float)
     ok = (ss > dmod**2) & (sv < 0)
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(ok, (dmod**2 - ss) / sv, np.nan)
@@ -223,7 +224,8 @@ class DAAMetrics:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
-def daa_metrics(s: np.ndarray, v: np.ndarray, lookahead: float = LOOKAHEAD, dmod: float = DMOD) -> DAAMetrics:
+def daa_metrics(s: np.ndarray, v: np.ndarray, lookahead: float = LOOKAHEAD,
+                dmod: float | np.ndarray = DMOD) -> DAAMetrics:
     """All of DAIDALUS's metrics of the pairs ``(s, v)`` (see :func:`relative_state`).
 
     Parameters
@@ -232,8 +234,8 @@ def daa_metrics(s: np.ndarray, v: np.ndarray, lookahead: float = LOOKAHEAD, dmod
         Relative position and velocity (own minus intruder), shape ``(..., 3)``.
     lookahead : float
         For ``hmd`` and ``vmd`` (s); DAIDALUS's default 180 s.
-    dmod : float
-        For ``taumod`` (m); DO-365's 0.66 nmi.
+    dmod : float or numpy.ndarray
+        For ``taumod`` (m), broadcast over the pairs; DO-365's 0.66 nmi.
 
     Returns
     -------
