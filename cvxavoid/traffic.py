@@ -36,6 +36,7 @@ import math
 import os
 import re
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -103,6 +104,10 @@ _SPLIT = re.compile(r"[,\s]+")
 TIME_TOLERANCE = 1e-6
 
 
+def _time_key(t: float) -> int:
+    return round(t / TIME_TOLERANCE)
+
+
 def _fail(path: str, line: int | None, problem: str) -> ScenarioError:
     where = f"{path} line {line}" if line is not None else path
     return ScenarioError("<file>", f"{where}: {problem}")
@@ -155,10 +160,17 @@ class TrafficFile:
     ownship: str
     rows: tuple[TrafficRow, ...]
 
-    @property
+    @cached_property
     def times(self) -> np.ndarray:
         """The distinct time steps, sorted (s)."""
         return np.unique([r.time for r in self.rows])
+
+    @cached_property
+    def _by_time(self) -> dict[int, list[TrafficRow]]:
+        steps: dict[int, list[TrafficRow]] = {}
+        for r in self.rows:
+            steps.setdefault(_time_key(r.time), []).append(r)
+        return steps
 
     @property
     def aircraft(self) -> tuple[str, ...]:
@@ -180,7 +192,8 @@ class TrafficFile:
         if not math.isfinite(t) or t < times[0] - TIME_TOLERANCE or t > times[-1] + TIME_TOLERANCE:
             raise _fail(self.path, None, f"time {t:g} s is outside the file (time steps "
                                          f"{times[0]:g} .. {times[-1]:g} s on lines {first}-{last})")
-        at = [r for r in self.rows if abs(r.time - t) <= TIME_TOLERANCE]
+        k = int(np.argmin(np.abs(times - t)))
+        at = self._by_time[_time_key(times[k])] if abs(times[k] - t) <= TIME_TOLERANCE else []
         if not at:
             k = int(np.searchsorted(times, t))
             raise _fail(self.path, None, f"time {t:g} s is not a time step of the file "
@@ -365,7 +378,7 @@ def read_traffic(path: str | os.PathLike[str]) -> TrafficFile:
                                            f"number, got {token!r}")
             values[c] = x * scale[c]
         name, t = fields[0], values["time"]
-        key = (name, round(t / TIME_TOLERANCE))
+        key = (name, _time_key(t))
         if key in seen:
             raise _fail(where, number, f"aircraft {name!r} appears twice at time {t:g} s "
                                        f"(also line {seen[key]})")
