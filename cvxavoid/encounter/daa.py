@@ -33,6 +33,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 __all__ = [
+    "components",
     "DMOD",
     "LOOKAHEAD",
     "DAAMetrics",
@@ -72,67 +73,93 @@ def relative_state(own_position, own_velocity, intruder_position,
     return np.broadcast_arrays(s, v)
 
 
-def _h(a: np.ndarray) -> np.ndarray:
-    return a[..., :2]
+def components(a) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The x, y, z components of ``(..., 3)`` vectors as three contiguous arrays.
+
+    One transposing copy: arithmetic on the strided views ``a[..., i]`` is several times slower
+    than on contiguous arrays.
+    """
+    c = np.ascontiguousarray(np.moveaxis(np.asarray(a, float), -1, 0))
+    return c[0], c[1], c[2]
 
 
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.einsum("...i,...i->...", a, b)
+_xyz = components
+
+
+def _tcpa(sx, sy, vx, vy, clamp: bool = True) -> np.ndarray:
+    vv = vx * vx + vy * vy
+    sv = sx * vx + sy * vy
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.asarray(-sv / vv)
+    t[~(vv > 0)] = 0.0
+    return np.maximum(t, 0.0, out=t) if clamp else t
+
+
+def _horizontal_at(sx, sy, vx, vy, t) -> np.ndarray:
+    return np.hypot(sx + t * vx, sy + t * vy)
 
 
 def tcpa(s: np.ndarray, v: np.ndarray, clamp: bool = True) -> np.ndarray:
     """Horizontal time of closest approach (s), clamped at 0 as DAIDALUS does unless
     ``clamp=False``; 0 when ``v_h = 0``."""
-    sh, vh = _h(np.asarray(s, float)), _h(np.asarray(v, float))
-    vv = _dot(vh, vh)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(vv > 0, -_dot(sh, vh) / vv, 0.0)
-    return np.maximum(t, 0.0) if clamp else t
-
-
-def _horizontal_at(s: np.ndarray, v: np.ndarray, t: np.ndarray) -> np.ndarray:
-    return np.linalg.norm(_h(s) + t[..., None] * _h(v), axis=-1)
+    (sx, sy, _), (vx, vy, _) = _xyz(s), _xyz(v)
+    return np.asarray(_tcpa(sx, sy, vx, vy, clamp))
 
 
 def dcpa(s: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Horizontal distance at :func:`tcpa` (m)."""
-    s, v = np.asarray(s, float), np.asarray(v, float)
-    return _horizontal_at(s, v, tcpa(s, v))
+    (sx, sy, _), (vx, vy, _) = _xyz(s), _xyz(v)
+    return _horizontal_at(sx, sy, vx, vy, _tcpa(sx, sy, vx, vy))
 
 
 def hmd(s: np.ndarray, v: np.ndarray, lookahead: float = LOOKAHEAD) -> np.ndarray:
     """Horizontal miss distance: the least horizontal distance within ``[0, lookahead]`` (m)."""
-    s, v = np.asarray(s, float), np.asarray(v, float)
-    return _horizontal_at(s, v, np.minimum(tcpa(s, v), lookahead))
+    (sx, sy, _), (vx, vy, _) = _xyz(s), _xyz(v)
+    return _horizontal_at(sx, sy, vx, vy, np.minimum(_tcpa(sx, sy, vx, vy), lookahead))
+
+
+def _vmd(sz, vz, lookahead: float) -> np.ndarray:
+    out = np.asarray(np.abs(sz + lookahead * vz))
+    converging = sz * vz < 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        reach = -sz / vz
+    out[converging & (reach <= lookahead)] = 0.0
+    diverging = ~converging
+    out[diverging] = np.abs(sz[diverging])
+    return out
 
 
 def vmd(s: np.ndarray, v: np.ndarray, lookahead: float = LOOKAHEAD) -> np.ndarray:
     """Vertical miss distance: the least vertical distance within ``[0, lookahead]`` (m)."""
-    sz, vz = np.asarray(s, float)[..., 2], np.asarray(v, float)[..., 2]
-    converging = sz * vz < 0
+    return np.asarray(_vmd(np.asarray(_xyz(s)[2]), np.asarray(_xyz(v)[2]), lookahead))
+
+
+def _tcoa(sz, vz) -> np.ndarray:
     with np.errstate(divide="ignore", invalid="ignore"):
-        reach = np.where(converging, -sz / vz, np.inf)
-    at_end = np.abs(sz + lookahead * vz)
-    return np.where(converging, np.where(reach <= lookahead, 0.0, at_end), np.abs(sz))
+        t = np.asarray(-sz / vz + 0.0)  # + 0.0 turns -0.0 into 0.0
+    t[~(t >= 0)] = np.nan  # also vz = 0: -sz/0 is -inf, inf or nan
+    t[vz == 0] = np.nan
+    return t
 
 
 def tcoa(s: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Time to co-altitude ``-s_z / v_z`` (s); NaN when ``v_z = 0`` or it is negative."""
-    sz, vz = np.asarray(s, float)[..., 2], np.asarray(v, float)[..., 2]
+    return np.asarray(_tcoa(np.asarray(_xyz(s)[2]), np.asarray(_xyz(v)[2])))
+
+
+def _taumod(ss, sv, dmod) -> np.ndarray:
+    d2 = np.asarray(dmod, float) ** 2
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(vz != 0, -sz / vz, np.nan)
-    return np.where(t >= 0, t + 0.0, np.nan)  # + 0.0 turns -0.0 into 0.0
+        tau = np.asarray((d2 - ss) / sv)
+    tau[~((ss > d2) & (sv < 0))] = np.nan
+    return tau
 
 
 def taumod(s: np.ndarray, v: np.ndarray, dmod: float | np.ndarray = DMOD) -> np.ndarray:
     """Modified tau ``(DMOD^2 - |s_h|^2) / (s_h . v_h)`` (s); NaN unless ``|s_h| > DMOD`` and
     the pair closes horizontally (``s_h . v_h < 0``)."""
-    sh, vh = _h(np.asarray(s, float)), _h(np.asarray(v, float))
-    ss, sv = _dot(sh, sh), _dot(sh, vh)
-    dmod = np.asarray(dmod, float)
-    ok = (ss > dmod**2) & (sv < 0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(ok, (dmod**2 - ss) / sv, np.nan)
+    (sx, sy, _), (vx, vy, _) = _xyz(s), _xyz(v)
+    return np.asarray(_taumod(sx * sx + sy * sy, sx * vx + sy * vy, dmod))
 
 
 def _roots_inside(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -141,22 +168,27 @@ def _roots_inside(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> tuple[np.ndarr
     Returns ``(lo, hi)``; NaN where the set is empty; ``(-inf, inf)`` when ``a = 0`` and
     ``c < 0``. Roots by the cancellation-free formula.
     """
+    a, b, c = np.broadcast_arrays(a, b, c)
     disc = b * b - 4.0 * a * c
     with np.errstate(divide="ignore", invalid="ignore"):
         q = -0.5 * (b + np.copysign(np.sqrt(np.maximum(disc, 0.0)), b))
         r1, r2 = q / a, c / q
-    lo, hi = np.minimum(r1, r2), np.maximum(r1, r2)
+    lo, hi = np.asarray(np.minimum(r1, r2)), np.asarray(np.maximum(r1, r2))
     moving = a > 0
-    inside_still = (~moving) & (c < 0)
-    lo = np.where(moving & (disc > 0), lo, np.where(inside_still, -np.inf, np.nan))
-    hi = np.where(moving & (disc > 0), hi, np.where(inside_still, np.inf, np.nan))
+    lo[~(disc > 0)] = np.nan
+    hi[~(disc > 0)] = np.nan
+    still = ~moving
+    lo[still] = np.where(c[still] < 0, -np.inf, np.nan)
+    hi[still] = np.where(c[still] < 0, np.inf, np.nan)
     return lo, hi
 
 
 def _clip(lo: np.ndarray, hi: np.ndarray, lookahead: float) -> tuple[np.ndarray, np.ndarray]:
-    t_in, t_out = np.maximum(lo, 0.0), np.minimum(hi, lookahead)
+    t_in, t_out = np.asarray(np.maximum(lo, 0.0)), np.asarray(np.minimum(hi, lookahead))
     empty = ~(t_out > t_in)  # also catches NaN
-    return np.where(empty, np.nan, t_in), np.where(empty, np.nan, t_out)
+    t_in[empty] = np.nan
+    t_out[empty] = np.nan
+    return t_in, t_out
 
 
 def sphere_window(s: np.ndarray, v: np.ndarray, r,
@@ -177,9 +209,10 @@ def sphere_window(s: np.ndarray, v: np.ndarray, r,
     t_in, t_out : numpy.ndarray
         The window's ends (s); NaN where the pair never loses separation in ``[0, T]``.
     """
-    s, v = np.asarray(s, float), np.asarray(v, float)
+    (sx, sy, sz), (vx, vy, vz) = _xyz(s), _xyz(v)
     r = np.asarray(r, float)
-    lo, hi = _roots_inside(_dot(v, v), 2.0 * _dot(s, v), _dot(s, s) - r * r)
+    lo, hi = _roots_inside(vx * vx + vy * vy + vz * vz, 2.0 * (sx * vx + sy * vy + sz * vz),
+                           sx * sx + sy * sy + sz * sz - r * r)
     return _clip(lo, hi, lookahead)
 
 
@@ -189,17 +222,11 @@ def cylinder_window(s: np.ndarray, v: np.ndarray, r, h,
 
     Parameters and returns as :func:`sphere_window`, with ``h`` the half-height (m).
     """
-    s, v = np.asarray(s, float), np.asarray(v, float)
+    (sx, sy, sz), (vx, vy, vz) = _xyz(s), _xyz(v)
     r, h = np.asarray(r, float), np.asarray(h, float)
-    sh, vh = _h(s), _h(v)
-    lo_h, hi_h = _roots_inside(_dot(vh, vh), 2.0 * _dot(sh, vh), _dot(sh, sh) - r * r)
-    sz, vz = s[..., 2], v[..., 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        a, b = (-h - sz) / vz, (h - sz) / vz
-    still = vz == 0
-    inside = np.abs(sz) < h
-    lo_z = np.where(still, np.where(inside, -np.inf, np.nan), np.minimum(a, b))
-    hi_z = np.where(still, np.where(inside, np.inf, np.nan), np.maximum(a, b))
+    lo_h, hi_h = _roots_inside(vx * vx + vy * vy, 2.0 * (sx * vx + sy * vy), sx * sx + sy * sy - r * r)
+    # |sz + t vz| < h  <=>  (vz t + sz)^2 - h^2 < 0: the same quadratic solver, in one dimension
+    lo_z, hi_z = _roots_inside(vz * vz, 2.0 * sz * vz, sz * sz - h * h)
     return _clip(np.maximum(lo_h, lo_z), np.minimum(hi_h, hi_z), lookahead)
 
 
@@ -242,16 +269,17 @@ def daa_metrics(s: np.ndarray, v: np.ndarray, lookahead: float = LOOKAHEAD,
     DAAMetrics
     """
     s, v = np.broadcast_arrays(np.asarray(s, float), np.asarray(v, float))
-    t = tcpa(s, v)
+    (sx, sy, sz), (vx, vy, vz) = _xyz(s), _xyz(v)
+    t = _tcpa(sx, sy, vx, vy)
     return DAAMetrics(
-        horizontal_separation=np.linalg.norm(_h(s), axis=-1),
-        vertical_separation=np.abs(s[..., 2]),
-        horizontal_closure_rate=np.linalg.norm(_h(v), axis=-1),
-        vertical_closure_rate=np.abs(v[..., 2]),
+        horizontal_separation=np.hypot(sx, sy),
+        vertical_separation=np.abs(sz),
+        horizontal_closure_rate=np.hypot(vx, vy),
+        vertical_closure_rate=np.abs(vz),
         tcpa=t,
-        dcpa=_horizontal_at(s, v, t),
-        hmd=_horizontal_at(s, v, np.minimum(t, lookahead)),
-        vmd=vmd(s, v, lookahead),
-        tcoa=tcoa(s, v),
-        taumod=taumod(s, v, dmod),
+        dcpa=_horizontal_at(sx, sy, vx, vy, t),
+        hmd=_horizontal_at(sx, sy, vx, vy, np.minimum(t, lookahead)),
+        vmd=_vmd(sz, vz, lookahead),
+        tcoa=_tcoa(sz, vz),
+        taumod=_taumod(sx * sx + sy * sy, sx * vx + sy * vy, dmod),
     )

@@ -51,6 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cvxavoid.encounter.daa import components
 from cvxavoid.scenario import Scenario, Track
 
 __all__ = ["Relative", "relative", "scenario_relative", "alpha_limit", "world_states", "route_angle"]
@@ -141,21 +142,22 @@ def relative(own_position, own_velocity, intruder_position, intruder_velocity, *
     los = np.asarray(intruder_position, float) - po
     vr = vo - np.asarray(intruder_velocity, float)
     los, vr, vo = np.broadcast_arrays(los, vr, vo)
-    speed = np.linalg.norm(vr, axis=-1)
-    dist = np.linalg.norm(los, axis=-1)
+    (lx, ly, lz), (wx, wy, wz) = components(los), components(vr)
+    speed = np.sqrt(wx * wx + wy * wy + wz * wz)
+    dist = np.sqrt(lx * lx + ly * ly + lz * lz)
+    moving = speed > 0
     with np.errstate(divide="ignore", invalid="ignore"):
         if normalized_safety is not None:
             r_n = np.broadcast_to(np.asarray(normalized_safety, float), speed.shape) + 0.0
             r = r_n * speed
         else:
             r = np.broadcast_to(np.asarray(safety_distance, float), speed.shape) + 0.0
-            r_n = np.where(speed > 0, r / speed, np.inf)
-        d_n = np.where(speed > 0, dist / speed, np.inf)
-    cross = np.cross(vr, los)
-    mag = np.arctan2(np.linalg.norm(cross, axis=-1), np.einsum("...i,...i->...", vr, los))
-    sign = np.where(cross[..., 2] < 0, -1.0, 1.0)
-    moving = speed > 0
-    alpha = np.where(moving, sign * mag, np.nan)
+            r_n = np.where(moving, r / speed, np.inf)
+        d_n = np.where(moving, dist / speed, np.inf)
+    # v_r x los: its norm and z component give |alpha| (with v_r . los) and the sign
+    cx, cy, cz = wy * lz - wz * ly, wz * lx - wx * lz, wx * ly - wy * lx
+    mag = np.arctan2(np.sqrt(cx * cx + cy * cy + cz * cz), wx * lx + wy * ly + wz * lz)
+    alpha = np.where(moving, np.where(cz < 0, -mag, mag), np.nan)
     limit = alpha_limit(dist, r)
     with np.errstate(invalid="ignore"):
         conflict = np.where(moving, np.abs(alpha) < limit, dist < r)
