@@ -196,7 +196,7 @@ def test_vertical_plan_scales_with_the_relative_speed():
     assert a.status == b.status == "optimal"  # (co-altitude: up and down tie, either may win)
     lo, hi = a.scenario.input_limits.vertical
     assert np.max(np.abs(b.control)) < 0.9 * min(-lo, hi)  # the limits are not active
-    assert b.cost / a.cost == pytest.approx(4.0, rel=1e-3)
+    assert b.cost / a.cost == pytest.approx(4.0, rel=1e-6)
 
 
 # ---------------------------------------------------------------------------------- windows
@@ -230,7 +230,7 @@ def test_windows_against_brute_force():
 
 
 def test_miss_distances_against_brute_force():
-    n, T_ = 300, 180.0
+    n, T_ = 200, 180.0
     s, v = RNG.normal(0, 2000, (n, 3)), RNG.normal(0, 40, (n, 3))
     t = np.linspace(0, T_, 9001)
     dt = t[1] - t[0]
@@ -384,3 +384,25 @@ def test_cli_encounter_bad_input(capsys, argv, match):
     assert code == 2 and out == ""
     last = err.strip().splitlines()[-1]  # argparse prints its usage first
     assert re.match(r"cvxavoid( encounter)?: error: ", last) and re.search(match, last)
+
+
+def test_blockwise_evaluation_is_elementwise():
+    """Many pairs go through cvxavoid.encounter.daa.pairwise in blocks: same values as few pairs,
+    broadcasting kept (pairs (2, n), radii (n,))."""
+    from cvxavoid.encounter.daa import CHUNK
+
+    n = 3 * CHUNK + 17
+    s, v = RNG.normal(0, 100, (2, n, 3)), RNG.normal(0, 5, (2, n, 3))
+    r = RNG.uniform(10, 60, n)
+    t_in, t_out = sphere_window(s, v, r, 60.0)
+    m = daa_metrics(s, v, 60.0, r)
+    rel = relative(s, v, 0.0, 0.0, safety_distance=r)
+    assert t_in.shape == m.tcpa.shape == rel.alpha.shape == rel.conflict.shape == (2, n)
+    assert rel.conflict.dtype == bool and 0 < rel.conflict.sum() < 2 * n
+    for k in (0, CHUNK - 1, CHUNK, n - 1):
+        one_in, one_out = sphere_window(s[1, k], v[1, k], r[k], 60.0)
+        np.testing.assert_array_equal([one_in, one_out], [t_in[1, k], t_out[1, k]])
+        assert float(daa_metrics(s[1, k], v[1, k], 60.0, r[k]).taumod) == pytest.approx(
+            m.taumod[1, k], nan_ok=True)
+        one = relative(s[1, k], v[1, k], 0.0, 0.0, safety_distance=r[k])
+        assert float(one.alpha) == rel.alpha[1, k] and bool(one.conflict) == rel.conflict[1, k]

@@ -28,12 +28,15 @@ broadcasts; there are no Python loops, so half a million pairs take a few tens o
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 import numpy as np
 
 __all__ = [
     "components",
+    "pairwise",
+    "CHUNK",
     "DMOD",
     "LOOKAHEAD",
     "DAAMetrics",
@@ -84,6 +87,49 @@ def components(a) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 _xyz = components
+
+#: Pairs per block in :func:`pairwise`: the temporaries of a block stay in cache, which halves
+#: the time of half a million pairs against one whole-array pass (benchmarks/encounter_metrics.py).
+CHUNK = 4096
+
+
+def pairwise(fn, vectors, scalars=(), chunk: int = CHUNK) -> tuple[np.ndarray, ...]:
+    """Evaluate a per-pair kernel block by block over broadcast pairs.
+
+    Parameters
+    ----------
+    fn : callable
+        ``fn(*vectors, *scalars)`` on one block (vectors of shape ``(m, 3)``, scalars of shape
+        ``(m,)``) returning a tuple of arrays of shape ``(m,)``.
+    vectors : sequence of array_like
+        Shape ``(..., 3)``; broadcast together with ``scalars`` to the pairs' shape.
+    scalars : sequence of array_like
+        Shape ``(...)`` (or scalars).
+    chunk : int
+        Pairs per block.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``fn``'s outputs for every pair, of the pairs' shape.
+    """
+    vectors = [np.asarray(a, float) for a in vectors]
+    scalars = [np.asarray(a, float) for a in scalars]
+    shape = np.broadcast_shapes(*(a.shape[:-1] for a in vectors), *(a.shape for a in scalars))
+    n = math.prod(shape)
+    vs = [np.broadcast_to(a, (*shape, 3)).reshape(n, 3) for a in vectors]
+    ss = [np.broadcast_to(a, shape).reshape(n) for a in scalars]
+    if n <= chunk:
+        return tuple(np.asarray(o).reshape(shape) for o in fn(*vs, *ss))
+    outs: list[np.ndarray] | None = None
+    for i in range(0, n, chunk):
+        block = fn(*(a[i:i + chunk] for a in vs), *(a[i:i + chunk] for a in ss))
+        if outs is None:
+            outs = [np.empty(n, dtype=np.asarray(o).dtype) for o in block]
+        for out, o in zip(outs, block, strict=True):
+            out[i:i + chunk] = o
+    assert outs is not None
+    return tuple(o.reshape(shape) for o in outs)
 
 
 def _tcpa(sx, sy, vx, vy, clamp: bool = True) -> np.ndarray:
@@ -209,8 +255,11 @@ def sphere_window(s: np.ndarray, v: np.ndarray, r,
     t_in, t_out : numpy.ndarray
         The window's ends (s); NaN where the pair never loses separation in ``[0, T]``.
     """
+    return pairwise(lambda s, v, r: _sphere(s, v, r, lookahead), (s, v), (r,))
+
+
+def _sphere(s, v, r, lookahead):
     (sx, sy, sz), (vx, vy, vz) = _xyz(s), _xyz(v)
-    r = np.asarray(r, float)
     lo, hi = _roots_inside(vx * vx + vy * vy + vz * vz, 2.0 * (sx * vx + sy * vy + sz * vz),
                            sx * sx + sy * sy + sz * sz - r * r)
     return _clip(lo, hi, lookahead)
@@ -222,8 +271,11 @@ def cylinder_window(s: np.ndarray, v: np.ndarray, r, h,
 
     Parameters and returns as :func:`sphere_window`, with ``h`` the half-height (m).
     """
+    return pairwise(lambda s, v, r, h: _cylinder(s, v, r, h, lookahead), (s, v), (r, h))
+
+
+def _cylinder(s, v, r, h, lookahead):
     (sx, sy, sz), (vx, vy, vz) = _xyz(s), _xyz(v)
-    r, h = np.asarray(r, float), np.asarray(h, float)
     lo_h, hi_h = _roots_inside(vx * vx + vy * vy, 2.0 * (sx * vx + sy * vy), sx * sx + sy * sy - r * r)
     # |sz + t vz| < h  <=>  (vz t + sz)^2 - h^2 < 0: the same quadratic solver, in one dimension
     lo_z, hi_z = _roots_inside(vz * vz, 2.0 * sz * vz, sz * sz - h * h)
@@ -268,18 +320,13 @@ def daa_metrics(s: np.ndarray, v: np.ndarray, lookahead: float = LOOKAHEAD,
     -------
     DAAMetrics
     """
-    s, v = np.broadcast_arrays(np.asarray(s, float), np.asarray(v, float))
+    return DAAMetrics(*pairwise(lambda s, v, d: _metrics(s, v, d, lookahead), (s, v), (dmod,)))
+
+
+def _metrics(s, v, dmod, lookahead) -> tuple[np.ndarray, ...]:
+    """The fields of :class:`DAAMetrics`, in order, for one block of pairs."""
     (sx, sy, sz), (vx, vy, vz) = _xyz(s), _xyz(v)
     t = _tcpa(sx, sy, vx, vy)
-    return DAAMetrics(
-        horizontal_separation=np.hypot(sx, sy),
-        vertical_separation=np.abs(sz),
-        horizontal_closure_rate=np.hypot(vx, vy),
-        vertical_closure_rate=np.abs(vz),
-        tcpa=t,
-        dcpa=_horizontal_at(sx, sy, vx, vy, t),
-        hmd=_horizontal_at(sx, sy, vx, vy, np.minimum(t, lookahead)),
-        vmd=_vmd(sz, vz, lookahead),
-        tcoa=_tcoa(sz, vz),
-        taumod=_taumod(sx * sx + sy * sy, sx * vx + sy * vy, dmod),
-    )
+    return (np.hypot(sx, sy), np.abs(sz), np.hypot(vx, vy), np.abs(vz), t,
+            _horizontal_at(sx, sy, vx, vy, t), _horizontal_at(sx, sy, vx, vy, np.minimum(t, lookahead)),
+            _vmd(sz, vz, lookahead), _tcoa(sz, vz), _taumod(sx * sx + sy * sy, sx * vx + sy * vy, dmod))

@@ -51,7 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cvxavoid.encounter.daa import components
+from cvxavoid.encounter.daa import components, pairwise
 from cvxavoid.scenario import Scenario, Track
 
 __all__ = ["Relative", "relative", "scenario_relative", "alpha_limit", "world_states", "route_angle"]
@@ -141,17 +141,25 @@ def relative(own_position, own_velocity, intruder_position, intruder_velocity, *
     po, vo = np.asarray(own_position, float), np.asarray(own_velocity, float)
     los = np.asarray(intruder_position, float) - po
     vr = vo - np.asarray(intruder_velocity, float)
-    los, vr, vo = np.broadcast_arrays(los, vr, vo)
+    normalized = normalized_safety is not None
+    safety = normalized_safety if normalized else safety_distance
+    out = pairwise(lambda los, vr, vo, x: _kernel(los, vr, vo, x, normalized), (los, vr, vo), (safety,))
+    los, vr = np.broadcast_arrays(los, vr, vo)[:2]
+    return Relative(los, vr, *out)
+
+
+def _kernel(los, vr, vo, safety, normalized: bool) -> tuple[np.ndarray, ...]:
+    """The scalar fields of :class:`Relative` (from ``relative_speed`` on) for one block."""
     (lx, ly, lz), (wx, wy, wz) = components(los), components(vr)
     speed = np.sqrt(wx * wx + wy * wy + wz * wz)
     dist = np.sqrt(lx * lx + ly * ly + lz * lz)
     moving = speed > 0
     with np.errstate(divide="ignore", invalid="ignore"):
-        if normalized_safety is not None:
-            r_n = np.broadcast_to(np.asarray(normalized_safety, float), speed.shape) + 0.0
+        if normalized:
+            r_n = safety + 0.0
             r = r_n * speed
         else:
-            r = np.broadcast_to(np.asarray(safety_distance, float), speed.shape) + 0.0
+            r = safety + 0.0
             r_n = np.where(moving, r / speed, np.inf)
         d_n = np.where(moving, dist / speed, np.inf)
     # v_r x los: its norm and z component give |alpha| (with v_r . los) and the sign
@@ -161,7 +169,7 @@ def relative(own_position, own_velocity, intruder_position, intruder_velocity, *
     limit = alpha_limit(dist, r)
     with np.errstate(invalid="ignore"):
         conflict = np.where(moving, np.abs(alpha) < limit, dist < r)
-    return Relative(los, vr, speed, dist, r, d_n, r_n, alpha, limit, conflict, route_angle(vo, vr))
+    return speed, dist, r, d_n, r_n, alpha, limit, conflict, route_angle(vo, vr)
 
 
 def scenario_relative(scenario: Scenario) -> Relative:
