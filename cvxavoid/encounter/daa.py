@@ -141,8 +141,12 @@ def _tcpa(sx, sy, vx, vy, clamp: bool = True) -> np.ndarray:
     return np.maximum(t, 0.0, out=t) if clamp else t
 
 
+def _norm2(x, y) -> np.ndarray:
+    return np.sqrt(x * x + y * y)  # np.hypot guards against overflow, at twice the cost
+
+
 def _horizontal_at(sx, sy, vx, vy, t) -> np.ndarray:
-    return np.hypot(sx + t * vx, sy + t * vy)
+    return _norm2(sx + t * vx, sy + t * vy)
 
 
 def tcpa(s: np.ndarray, v: np.ndarray, clamp: bool = True) -> np.ndarray:
@@ -327,6 +331,6 @@ def _metrics(s, v, dmod, lookahead) -> tuple[np.ndarray, ...]:
     """The fields of :class:`DAAMetrics`, in order, for one block of pairs."""
     (sx, sy, sz), (vx, vy, vz) = _xyz(s), _xyz(v)
     t = _tcpa(sx, sy, vx, vy)
-    return (np.hypot(sx, sy), np.abs(sz), np.hypot(vx, vy), np.abs(vz), t,
+    return (_norm2(sx, sy), np.abs(sz), _norm2(vx, vy), np.abs(vz), t,
             _horizontal_at(sx, sy, vx, vy, t), _horizontal_at(sx, sy, vx, vy, np.minimum(t, lookahead)),
             _vmd(sz, vz, lookahead), _tcoa(sz, vz), _taumod(sx * sx + sy * sy, sx * vx + sy * vy, dmod))
