@@ -430,23 +430,21 @@ def _finite(option: str):
 def _cmd_encounter(args: argparse.Namespace) -> int:
     from cvxavoid.encounter.daa import DMOD, LOOKAHEAD
     from cvxavoid.encounter.report import encounter_report, report_table
-    from cvxavoid.scenario import Track, load_scenario
+    from cvxavoid.scenario import Track, load_scenario, traffic_tracks
     from cvxavoid.traffic import is_traffic_file, traffic_states
 
     _check_writable(args.plot, "--plot")
     if is_traffic_file(args.source):
         states = traffic_states(args.source, args.time)
-        tracks = [Track(tuple(map(float, p)), tuple(map(float, v)))
-                  for p, v in zip(states.positions, states.velocities, strict=True)]
-        own, intruders, names = tracks[0], tracks[1:], list(states.names[1:])
+        own, intruders = traffic_tracks(states)
+        names = list(states.names[1:])
         lookahead, r = LOOKAHEAD, DMOD
         where = f"{args.source} at t = {states.time:g} s"
     else:
         scenario = load_scenario(args.source)
         t = 0.0 if args.time is None else args.time
-        own, intruders = (Track(tuple(map(float, tr.at(t))), tr.velocity)
-                          for tr in (scenario.own, *scenario.intruders)), None
-        own, *intruders = own
+        own, *intruders = (Track(tuple(map(float, tr.at(t))), tr.velocity)
+                           for tr in (scenario.own, *scenario.intruders))
         names = [f"intruder {i}" for i in range(len(intruders))]
         lookahead, r = scenario.horizon, scenario.safety_distance
         where = f"{scenario.name or args.source} at t = {t:g} s"

@@ -32,7 +32,7 @@ import numpy as np
 import yaml
 
 from cvxavoid.exceptions import ScenarioError
-from cvxavoid.traffic import read_traffic
+from cvxavoid.traffic import TrafficStates, read_traffic
 
 __all__ = [
     "MANEUVERS",
@@ -45,6 +45,7 @@ __all__ = [
     "Scenario",
     "DISCRETIZATION_OPTIONS",
     "load_scenario",
+    "traffic_tracks",
     "bundled_scenarios",
     "bundled_path",
 ]
@@ -409,6 +410,23 @@ def _traffic(r: _Reader, base: Path | None) -> tuple[Track, tuple[Track, ...]]:
         states = read_traffic(path).states(time)
     except ScenarioError as e:
         f.fail(e.reason)
+    return traffic_tracks(states)
+
+
+def traffic_tracks(states: TrafficStates) -> tuple[Track, tuple[Track, ...]]:
+    """The own track and the intruders' of a traffic file's time step (its t = 0 is that time).
+
+    Parameters
+    ----------
+    states : cvxavoid.traffic.TrafficStates
+        From :meth:`cvxavoid.traffic.TrafficFile.states`.
+
+    Returns
+    -------
+    own : Track
+    intruders : tuple of Track
+        In the file's order.
+    """
     tracks = [Track(tuple(map(float, p)), tuple(map(float, v)))
               for p, v in zip(states.positions, states.velocities, strict=True)]
     return tracks[0], tuple(tracks[1:])
