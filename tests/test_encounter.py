@@ -308,7 +308,7 @@ def sim1_traffic(tmp_path):
     return path
 
 
-def test_traffic_scenario_solves_like_simulation1(sim1_traffic, tmp_path, monkeypatch):
+def test_traffic_scenario_solves_like_simulation1(sim1_traffic, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path / "traffic")  # the file is found relative to the scenario, not cwd
     sc = load_scenario(sim1_traffic)
     sim1 = load_scenario("simulation1")
@@ -318,13 +318,15 @@ def test_traffic_scenario_solves_like_simulation1(sim1_traffic, tmp_path, monkey
                                sim1.intruders[0].at(1.0) - sim1.own.at(1.0), atol=1e-12)
     r = 5.0 * math.hypot(3.536, 3.536)
     assert sc.safety_distance == pytest.approx(r, rel=1e-15)
-    ours = plan(sc)
+    code, out, _ = run_cli(capsys, "solve", str(sim1_traffic), "--json")
+    ours = strict_json(out)
+    assert code == 0 and ours["verification"]["ok"]
     ref = plan(Scenario(own=Track(tuple(sim1.own.at(1.0)), sim1.own.velocity),
                         intruders=(Track(tuple(sim1.intruders[0].at(1.0)), sim1.intruders[0].velocity),),
                         safety_distance=r, horizon=60.0))
-    assert ours.status == ref.status == "optimal" and ours.conflict
-    assert ours.cost == pytest.approx(ref.cost, rel=1e-9) and ours.side == ref.side
-    assert ours.min_separation >= r * (1 - 1e-4)
+    assert ours["status"] == ref.status == "optimal" and ours["conflict"]
+    assert ours["cost"] == pytest.approx(ref.cost, rel=1e-9) and ours["side"] == list(ref.side)
+    assert ours["min_separation"] >= r * (1 - 1e-4)
 
 
 # ---------------------------------------------------------------------------------- CLI
@@ -406,3 +408,20 @@ def test_blockwise_evaluation_is_elementwise():
             m.taumod[1, k], nan_ok=True)
         one = relative(s[1, k], v[1, k], 0.0, 0.0, safety_distance=r[k])
         assert float(one.alpha) == rel.alpha[1, k] and bool(one.conflict) == rel.conflict[1, k]
+
+
+def test_plot_relative_panels():
+    from cvxavoid.encounter.report import encounter_report
+    from cvxavoid.plotting import plot_relative
+
+    sc = load_scenario("two_intruders")
+    still = Track(sc.intruders[0].position, sc.own.velocity)  # no relative motion
+    report = encounter_report(sc.own, [*sc.intruders, still], lookahead=60.0, safety_distance=20.0)
+    assert report[2]["D_n"] is None and report[2]["alpha"] is None
+    fig = plot_relative(report, names=["a", "b", "c"])
+    titles = [ax.get_title() for ax in fig.axes]
+    assert len(titles) == 3 and titles[2] == "c: no relative motion" and "conflict" in titles[0]
+    assert len(plot_relative([]).axes) == 1
+    import matplotlib.pyplot as plt
+
+    plt.close("all")
