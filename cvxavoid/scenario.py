@@ -468,9 +468,10 @@ def _scenario_from_dict(data: Any, name: str = "", base: Path | None = None) -> 
         own = _track(r["own"])
         intruders = tuple(_track(c) for c in r["intruders"].items())
     if ("safety_distance" in r.value) == ("normalized_safety" in r.value):
-        raise ScenarioError("safety_distance",
-            "give exactly one of safety_distance (m) and normalized_safety (r_n in s: r = r_n |v_r|)"
-            if "safety_distance" in r.value else "required key is missing (or give normalized_safety)")
+        reason = ("give exactly one of safety_distance (m) and normalized_safety (r_n in s: "
+                  "r = r_n |v_r|)" if "safety_distance" in r.value
+                  else "required key is missing (or give normalized_safety)")
+        raise ScenarioError("safety_distance", reason)
     if "safety_distance" in r.value:
         safety_distance = r["safety_distance"].number(positive=True)
     else:

@@ -184,6 +184,23 @@ def test_lateral_keepout_depends_on_the_route_angle():
     assert abs((k2.t_out - k2.t_in) - (k0.t_out - k0.t_in)) > 1.0
 
 
+def test_out_of_plane_offset_changes_the_vertical_keepout():
+    """Same 3-D (D_n, alpha, r_n, |v_r|), but the offset vertical instead of horizontal: the eq.
+    (17) verdict is the same, the vertical keep-out is not (its centre is no longer 0)."""
+    d, a, speed, r = 40.0, math.radians(5.0), 2.0, 8.0
+    own = Track((0.0, 0.0, 50.0), (speed, 0.0, 0.0))
+    flat = Track((d * math.cos(a), d * math.sin(a), 50.0), (0.0, 0.0, 0.0))
+    tall = Track((d * math.cos(a), 0.0, 50.0 + d * math.sin(a)), (0.0, 0.0, 0.0))
+    rels = [scenario_relative(_scenario(own, t, r, "vertical")) for t in (flat, tall)]
+    for name in ("D_n", "alpha", "alpha_limit", "conflict"):
+        assert getattr(rels[0], name)[0] == pytest.approx(getattr(rels[1], name)[0], abs=1e-12)
+    k_flat, k_tall = (_keepout(_scenario(own, t, r, "vertical"), 2) for t in (flat, tall))
+    assert k_flat.center(T).max() == 0.0 and k_tall.center(T).min() == pytest.approx(d * math.sin(a))
+    # window lengths: the whole chord 2 r / |v_r| above the intruder, a shorter one beside it
+    assert k_tall.t_out - k_tall.t_in == pytest.approx(2 * r / speed)
+    assert k_flat.t_out - k_flat.t_in == pytest.approx(2 * math.sqrt(r**2 - (d * math.sin(a)) ** 2) / speed)
+
+
 def test_vertical_plan_scales_with_the_relative_speed():
     """Input limits inactive, r = r_n |v_r|: the optimal vertical deviation scales by |v_r| and the
     cost by |v_r|^2 (linear dynamics, homogeneous cost, zero boundary deviation)."""
