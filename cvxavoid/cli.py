@@ -400,11 +400,11 @@ def _add_encounter_parser(sub, fmt) -> None:
     p = sub.add_parser(
         "encounter", help="relative coordinates (D_n, alpha, eq. 17) and DAA metrics per intruder",
         formatter_class=fmt,
-        description="Describe every own-intruder pair of a scenario or a DAIDALUS traffic file "
-                    "(.daa / .xyz): the paper's normalized relative coordinates (|v_r|, D_n, "
-                    "r_n, alpha, the eq. (17) limit and test) and DAIDALUS's metrics (separation, "
-                    "closure rates, tcpa, dcpa, hmd, vmd, tcoa, taumod) plus the exact "
-                    "loss-of-separation window of the sphere of radius r. SI units, angles in "
+        description="Describe every own-intruder pair of a scenario or a DAIDALUS traffic file\n"
+                    "(.daa / .xyz): the paper's normalized relative coordinates (|v_r|, D_n, r_n,\n"
+                    "alpha, the eq. (17) limit and test) and DAIDALUS's metrics (separation,\n"
+                    "closure rates, tcpa, dcpa, hmd, vmd, tcoa, taumod) plus the exact\n"
+                    "loss-of-separation window of the sphere of radius r. SI units, angles in\n"
                     "degrees. Exit 0, or 2 on bad input.")
     p.add_argument("source", metavar="SCENARIO_OR_TRAFFIC",
                    help="scenario file or bundled name, or a traffic file (.daa, .xyz)")

@@ -101,6 +101,9 @@ class Relative:
         ``arcsin(r_n / D_n)`` (rad), ``pi/2`` when ``D <= r``.
     conflict : numpy.ndarray
         Eq. (17): ``|alpha| < alpha_limit``; for ``|v_r| = 0`` (no relative motion) ``D < r``.
+        A pair already within ``r`` that moves apart (``|alpha| >= 90`` deg) has no conflict by
+        eq. (17) although it has lost separation now
+        (:func:`~cvxavoid.encounter.daa.sphere_window` gives ``t_in = 0``).
     route_angle : numpy.ndarray
         Angle from the own route to ``v_r`` (rad; see :func:`route_angle`).
     """
