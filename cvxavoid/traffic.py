@@ -3,8 +3,8 @@
 The format (DAIDALUS, github.com/nasa/daidalus): the first non-comment line names the columns,
 the second gives their units (``[deg]``, ``[knot]``, ... or a bare ``unitless`` / ``none``),
 then one row per aircraft per time step; fields are separated by commas and/or white space;
-lines starting with ``#`` and blank lines are ignored. The first aircraft named is the
-ownship. Columns this module uses (names case-insensitive):
+lines starting with ``#``, blank lines and ``key = value`` parameter lines are ignored. The first
+aircraft named is the ownship. Columns this module uses (names case-insensitive):
 
 - ``name`` and ``time``;
 - the position: ``lat, lon, alt`` (geodetic) or ``sx, sy, sz`` (Euclidean: east, north, up);
@@ -100,6 +100,8 @@ _DIMENSION = {
     "trk": "angle", "gs": "speed", "vs": "speed",
 }  # fmt: skip
 _SPLIT = re.compile(r"[,\s]+")
+#: ``key = value`` lines: DAIDALUS's configuration parameters, which a traffic file may carry.
+_PARAMETER = re.compile(r"^\s*[A-Za-z_][\w.]*\s*=")
 #: Two times closer than this (s) are the same time step.
 TIME_TOLERANCE = 1e-6
 
@@ -312,7 +314,7 @@ def read_traffic(path: str | os.PathLike[str]) -> TrafficFile:
     except (OSError, UnicodeDecodeError) as e:
         raise _fail(where, None, f"cannot read: {e}") from None
     lines = [(i, ln) for i, ln in enumerate(text.splitlines(), 1)
-             if ln.strip() and not ln.lstrip().startswith("#")]
+             if ln.strip() and not ln.lstrip().startswith("#") and not _PARAMETER.match(ln)]
     if not lines:
         raise _fail(where, None, "no header line (expected column names, e.g. NAME lat lon alt ...)")
     head_line, header = lines[0][0], _tokens(lines[0][1])

@@ -192,6 +192,16 @@ def test_bad_traffic_files(tmp_path, text, time, match):
     assert info.value.field == "<file>" and str(path) in info.value.reason
 
 
+def test_comments_and_parameter_lines_are_skipped(tmp_path):
+    path = tmp_path / "ok.daa"
+    path.write_text("# a comment\nlookahead_time = 180 [s]\n\n" + HEADER + UNITS + ROW0 + ROW1)
+    f = read_traffic(path)
+    assert f.aircraft == ("Own", "Intr") and f.times.tolist() == [0.0, 1.0]
+    assert [r.line for r in f.rows] == [6, 7, 8]
+    st = f.states(1.0)
+    assert st.names == ("Own",) and st.lines == (8,)
+
+
 def test_bad_traffic_file_cli_exit_2(tmp_path, capsys):
     path = tmp_path / "bad.daa"
     path.write_text(HEADER + UNITS + "Own, 33.8, -117.0, 17000, 0, 200, 0\n")
