@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -134,6 +135,7 @@ def test_h0_xyz_seed_closest_approach(cases):
     np.testing.assert_allclose(line_dcpa, 0.5 * NMI, rtol=0, atol=1e-3)
     first = t == 0
     assert tcpa(s[first], v[first]) == pytest.approx(100.0, abs=1e-3)
+    assert daa_metrics(s[first], v[first]).dcpa == pytest.approx(0.5 * NMI, abs=1e-3)
 
 
 def test_geodetic_track_groundspeed_files():
@@ -202,7 +204,17 @@ def test_comments_and_parameter_lines_are_skipped(tmp_path):
     assert st.names == ("Own",) and st.lines == (8,)
 
 
-def test_bad_traffic_file_cli_exit_2(tmp_path, capsys):
+@pytest.mark.parametrize(("text", "time", "match"), BAD_FILES)
+def test_bad_traffic_files_exit_2(tmp_path, capsys, text, time, match):
+    path = tmp_path / "bad.daa"
+    path.write_text(text)
+    code, out, err = run_cli(capsys, "encounter", str(path), *(["--time", str(time)] if time else []))
+    assert code == 2 and out == ""
+    assert err.startswith(f"cvxavoid: error: {path}") and err.count("\n") == 1
+    assert re.search(match, err)
+
+
+def test_bad_traffic_file_message(tmp_path, capsys):
     path = tmp_path / "bad.daa"
     path.write_text(HEADER + UNITS + "Own, 33.8, -117.0, 17000, 0, 200, 0\n")
     code, out, err = run_cli(capsys, "encounter", str(path))
