@@ -38,6 +38,12 @@ def test_world_states_round_trip(d_n, alpha, speed, heading, v_int):
     assert math.atan2(vr[1], vr[0]) == pytest.approx(math.remainder(heading, 2 * math.pi), abs=1e-12)
     assert own.position[2] == intr.position[2] == 30.0 and own.velocity[2] == 0.0
     assert float(rel.safety_distance) == pytest.approx(5.0 * speed)
+    np.testing.assert_allclose(rel.relative_position, own.p0 - intr.p0)
+    # the paper's frame: at t = D_n cos(alpha) the own UAV passes the intruder at D sin|alpha|
+    t_ca = d_n * math.cos(alpha)
+    if t_ca > 0:
+        miss = np.linalg.norm(rel.relative_position + t_ca * rel.relative_velocity)
+        assert miss == pytest.approx(d_n * speed * abs(math.sin(alpha)), rel=1e-9)
 
 
 def test_alpha_sign_is_the_papers_fig3():

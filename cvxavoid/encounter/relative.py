@@ -120,6 +120,12 @@ class Relative:
     conflict: np.ndarray
     route_angle: np.ndarray
 
+    @property
+    def relative_position(self) -> np.ndarray:
+        """``p_own - p_intruder`` (m): the own UAV in the paper's frame (intruder at the origin);
+        DAIDALUS's ``s``. Moves with :attr:`relative_velocity`."""
+        return -self.line_of_sight
+
 
 def relative(own_position, own_velocity, intruder_position, intruder_velocity, *,
              safety_distance=None, normalized_safety=None) -> Relative:
