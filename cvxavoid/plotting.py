@@ -651,7 +651,7 @@ def plot_relative(report: list[dict], path: str | os.PathLike[str] | None = None
     n = max(len(report), 1)
     cols = min(n, 3)
     rows = math.ceil(n / cols)
-    fig = _new_figure(path is None, figsize=(4.6 * cols, 4.2 * rows + 0.6))
+    fig = _new_figure(path is None, figsize=(5.0 * cols, 3.6 * rows + 0.7))
     for k in range(n):
         ax = fig.add_subplot(rows, cols, k + 1)
         ax.set_aspect("equal")
@@ -691,7 +691,7 @@ def plot_relative(report: list[dict], path: str | os.PathLike[str] | None = None
                      fontsize=9.5)
         span = 1.1 * max(d_n, r_n)
         ax.set_xlim(-span, 1.15 * d_n + 0.1 * span)
-        ax.set_ylim(-0.75 * span, 0.75 * span)
+        ax.set_ylim(-0.6 * span, 0.6 * span)
         ax.set_xlabel("x / |v_r| (s)")
         ax.set_ylabel("y / |v_r| (s)")
         if k == 0:
