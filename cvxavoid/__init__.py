@@ -24,7 +24,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from cvxavoid.exceptions import CvxAvoidError, ProblemError, ScenarioError, SolverError
     from cvxavoid.result import PlanResult
     from cvxavoid.scenario import Scenario, Track, bundled_scenarios, load_scenario
-    from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
+    from cvxavoid.status import INFEASIBLE, NOT_CONVERGED, OPTIMAL, SOLVER_ERROR
 
 #: Public name -> the module that defines it.
 _EXPORTS = {
@@ -42,12 +42,13 @@ _EXPORTS = {
     "OPTIMAL": "cvxavoid.status",
     "INFEASIBLE": "cvxavoid.status",
     "SOLVER_ERROR": "cvxavoid.status",
+    "NOT_CONVERGED": "cvxavoid.status",
 }
 
 __all__ = [
     "CvxAvoidError", "ProblemError", "ScenarioError", "SolverError",
     "Planner", "plan", "PlanResult", "Scenario", "Track", "bundled_scenarios", "load_scenario",
-    "OPTIMAL", "INFEASIBLE", "SOLVER_ERROR", "__version__",
+    "OPTIMAL", "INFEASIBLE", "SOLVER_ERROR", "NOT_CONVERGED", "__version__",
 ]
 
 

@@ -15,6 +15,7 @@ The pipeline of a one-sided plan, and where each stage lives::
 from __future__ import annotations
 
 from cvxavoid.convex.planner import Planner, resolve_maneuver
+from cvxavoid.exceptions import ProblemError
 from cvxavoid.free.scp import solve_free
 from cvxavoid.result import PlanResult
 from cvxavoid.scenario import Scenario
@@ -23,7 +24,12 @@ __all__ = ["plan"]
 
 
 def plan(
-    scenario: Scenario, *, solver: str = "CLARABEL", maneuver: str | None = None, side: str | None = None
+    scenario: Scenario,
+    *,
+    solver: str = "CLARABEL",
+    maneuver: str | None = None,
+    side: str | None = None,
+    max_iter: int | None = None,
 ) -> PlanResult:
     """Plan the own UAV's optimal collision-free trajectory for one encounter.
 
@@ -38,15 +44,31 @@ def plan(
     side : str, optional
         Force a passing side (``left``/``right`` or ``up``/``down``) for the intruders the
         planned route conflicts with; default ``auto`` (certified best).
+    max_iter : int, optional
+        Free maneuvers only: most SCP iterations per start (default
+        :data:`cvxavoid.free.scp.MAX_ITER`); a run cut short has status ``not_converged``.
 
     Returns
     -------
     PlanResult
         Infeasible encounters and solver failures are results with that status, not errors.
-        For ``maneuver: free`` a :class:`cvxavoid.free.scp.FreePlanResult` (SCP; local optimum,
-        never worse than the best one-sided plan).
+        For ``maneuver: free`` a :class:`cvxavoid.free.scp.FreePlanResult` (SCP; status
+        ``optimal`` for a converged run, a local optimum, ``not_converged`` otherwise; never
+        worse than the best one-sided plan).
+
+    Raises
+    ------
+    ProblemError
+        ``max_iter`` given for a one-sided maneuver, or not a positive integer.
     """
     scenario = resolve_maneuver(scenario, maneuver, side)
     if scenario.maneuver == "free":
-        return solve_free(scenario, solver=solver)
+        if max_iter is None:
+            return solve_free(scenario, solver=solver)
+        if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
+            raise ProblemError(f"max_iter: expected an integer >= 1, got {max_iter!r}")
+        return solve_free(scenario, solver=solver, max_iter=max_iter)
+    if max_iter is not None:
+        raise ProblemError("max_iter: applies to free maneuvers (SCP) only; this maneuver is "
+                           f"{scenario.maneuver!r}")
     return Planner(scenario, solver=solver).solve()

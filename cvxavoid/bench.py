@@ -314,26 +314,6 @@ def _stats(xs: Sequence[float]) -> dict:
             "q3": float(q[1])}
 
 
-def _wrap_options(planner, options: dict):
-    """Pass extra solver options to every QP solve of ``planner`` (also after a rebuild)."""
-    if not options:
-        return planner
-    build = planner._build_qp
-
-    def wrap() -> None:
-        qp = planner.qp
-        plain = qp.solve
-        qp.solve = lambda lo, hi, **o: plain(lo, hi, **(options | o))
-
-    def _build_qp() -> None:
-        build()
-        wrap()
-
-    planner._build_qp = _build_qp
-    wrap()
-    return planner
-
-
 def _size(planner) -> dict:
     qp = planner.qp
     plain = getattr(qp, "plain", qp)
@@ -381,17 +361,18 @@ def _record(problem: Problem, method: Method, **kw) -> dict:
 
 
 def _run_qp(problem: Problem, method: Method, encs: list[Scenario], repeats: int) -> tuple[dict, object]:
-    from cvxavoid.convex.fastpath import FastQP, enable_fast_path
+    from cvxavoid.convex.fastpath import FastQP
     from cvxavoid.convex.planner import Planner
 
     t0 = time.perf_counter()
-    planner = Planner(problem.scenario, solver=method.solver)
+    planner = Planner(problem.scenario, solver=method.solver, fast=method.fast or False,
+                      qp_options=EXTRA_OPTIONS.get(method.solver))
     build = time.perf_counter() - t0
-    _wrap_options(planner, EXTRA_OPTIONS.get(method.solver, {}))
     compile_s = None
     if method.fast:
-        enable_fast_path(planner, method.fast)
+        # the fast path's set-up (canonical data, factorization) is its compile time, not build
         compile_s = planner.qp.compile_time
+        build -= compile_s
     t0 = time.perf_counter()
     first = planner.solve()
     first_time = time.perf_counter() - t0

@@ -1,10 +1,10 @@
-"""Command-line interface: ``cvxavoid solve | demo | scenarios``.
+"""Command-line interface: ``cvxavoid solve | demo | scenarios | bench | certify | simulate``.
 
 Usage::
 
     cvxavoid solve SCENARIO [--json] [--plot PNG] [--out FILE] [--solver {clarabel,osqp}]
                             [--maneuver {lateral,vertical,free}]
-                            [--side {auto,left,right,up,down}]
+                            [--side {auto,left,right,up,down}] [--max-iter N]
     cvxavoid demo [--plot PNG] [--json]
     cvxavoid scenarios [--verbose]
     cvxavoid bench [--quick] [--json PATH] [--csv PATH] [--plots DIR] [--markdown PATH]
@@ -35,7 +35,10 @@ Exit codes:
   error; one line ``cvxavoid: error: FIELD: REASON`` on stderr (outputs are checked before
   solving, so normally nothing reaches stdout);
 - 3 -- solver error: the QP solver failed (the result is still printed);
-- 4 -- solved but the independent verification failed (a warning on stderr names the check).
+- 4 -- solved but the independent verification failed (a warning on stderr names the check);
+- 5 -- not converged: the SCP of a free maneuver stopped (iteration limit, ``--max-iter``, or a
+  failed subproblem) before its convergence test held; the best feasible plan found is printed
+  (verified), but it is not a local optimum. A plan that also fails the verification exits 4.
 
 Nothing else in the package imports this module.
 """
@@ -54,15 +57,17 @@ from pathlib import Path
 from cvxavoid._version import __version__
 from cvxavoid.exceptions import CvxAvoidError, ProblemError, ScenarioError, SolverError
 from cvxavoid.files import atomic_write
+from cvxavoid.status import INFEASIBLE, NOT_CONVERGED, OPTIMAL
 
 __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_INFEASIBLE", "EXIT_INPUT",
-           "EXIT_SOLVER", "EXIT_UNVERIFIED"]
+           "EXIT_SOLVER", "EXIT_UNVERIFIED", "EXIT_NOT_CONVERGED"]
 
 EXIT_OK = 0
 EXIT_INFEASIBLE = 1
 EXIT_INPUT = 2
 EXIT_SOLVER = 3
 EXIT_UNVERIFIED = 4
+EXIT_NOT_CONVERGED = 5
 
 DEMO_SCENARIO = "simulation1"
 DEMO_PLOT = "cvxavoid-demo.png"
@@ -74,6 +79,8 @@ exit codes:
   2  bad input: invalid scenario/option, file problem or usage error (one line on stderr)
   3  solver error (the result is still printed)
   4  solved, but the independent verification failed (warning on stderr)
+  5  not converged: the SCP (free maneuver) stopped before converging; the best
+     feasible plan found is printed, not a local optimum
 """
 
 
@@ -105,6 +112,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--side", choices=("auto", "left", "right", "up", "down"), type=str.lower,
                    help="force the passing side for the conflicting intruders "
                         "(auto: certified best; left/right for lateral, up/down for vertical)")
+    p.add_argument("--max-iter", metavar="N", type=_positive_int("--max-iter"), default=None,
+                   help="free maneuvers only: most SCP iterations per start (default 30); a "
+                        "run cut short exits 5")
     p.set_defaults(func=_cmd_solve)
 
     p = sub.add_parser("demo", help=f"solve the paper's Simulation I ({DEMO_SCENARIO})",
@@ -272,7 +282,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     _check_writable(args.out, "--out")
     _check_writable(args.plot, "--plot")
     scenario = load_scenario(args.scenario)
-    result = plan(scenario, solver=args.solver.upper(), maneuver=args.maneuver, side=args.side)
+    result = plan(scenario, solver=args.solver.upper(), maneuver=args.maneuver, side=args.side,
+                  max_iter=args.max_iter)
     return _report(result, args, out=args.out, plot=args.plot)
 
 
@@ -302,11 +313,9 @@ def _cmd_certify(args: argparse.Namespace) -> int:
     rep = certify(load_scenario(args.scenario), starts=args.starts, seed=args.seed,
                   solver=args.solver.upper(), method=args.method)
     print(json.dumps(rep, indent=2) if args.json else rep["summary"])
-    status = rep.get("convex_status", "optimal")
-    if status == "infeasible":
-        return EXIT_INFEASIBLE
-    if status != "optimal":
-        return EXIT_SOLVER
+    status = rep.get("convex_status", OPTIMAL)
+    if status != OPTIMAL:
+        return _status_code(status)
     return EXIT_OK if rep["certified"] else EXIT_UNVERIFIED
 
 
@@ -316,6 +325,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from cvxavoid.flight.montecarlo import run_study
     from cvxavoid.flight.simulation import DEFAULT_DT, flight_scenario
     from cvxavoid.scenario import Scenario, load_scenario
+    from cvxavoid.verification.verify import SEPARATION_RTOL
 
     _check_writable(args.out, "--out")
     _check_writable(args.plot, "--plot")
@@ -328,7 +338,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         scenario = Scenario.from_dict(scenario.to_dict() | {"attitude_limit": limit},
                                       name=scenario.name)
     result = plan(scenario, solver=args.solver.upper())
-    if result.status != "optimal":
+    if result.status != OPTIMAL:
         # nothing to fly: report the plan as ``solve`` does
         return _report(result, args, out=args.out, plot=None)
     dist = Disturbances(noise=StateSigma.scaled(args.noise) if args.noise > 0 else None,
@@ -351,7 +361,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             raise _InputError(f"--plot {args.plot}: cannot write: {e.strerror or e}") from e
         print(f"wrote plot to {args.plot}", file=note)
     r = scenario.safety_distance
-    if study.closed_loop.min_separation < r * (1 - 1e-4):
+    if study.closed_loop.min_separation < r * (1 - SEPARATION_RTOL):
         print(f"cvxavoid: warning: the closed-loop flight comes to "
               f"{study.closed_loop.min_separation:.4f} m of an intruder (r = {r:g} m)",
               file=sys.stderr)
@@ -411,16 +421,19 @@ def _report(result, args: argparse.Namespace, *, out: Path | None, plot: Path | 
     return _exit_code(result)
 
 
+def _status_code(status: str) -> int:
+    """The exit code of a result status other than ``optimal`` (see the module docstring)."""
+    return {INFEASIBLE: EXIT_INFEASIBLE, NOT_CONVERGED: EXIT_NOT_CONVERGED}.get(status, EXIT_SOLVER)
+
+
 def _exit_code(result) -> int:
-    if result.status == "infeasible":
-        return EXIT_INFEASIBLE
-    if result.status != "optimal":
-        return EXIT_SOLVER
+    if result.status not in (OPTIMAL, NOT_CONVERGED):
+        return _status_code(result.status)
     if result.verification is not None and not result.verification.ok:
         problems = "; ".join(result.verification.problems) or "unknown check"
         print(f"cvxavoid: warning: verification failed: {problems}", file=sys.stderr)
         return EXIT_UNVERIFIED
-    return EXIT_OK
+    return EXIT_OK if result.status == OPTIMAL else EXIT_NOT_CONVERGED
 
 
 def _check_writable(path: Path | None, option: str) -> None:

@@ -9,7 +9,7 @@ import numpy as np
 from cvxavoid.encounter.geometry import RouteFrame
 from cvxavoid.jsonable import jsonable
 from cvxavoid.scenario import Scenario
-from cvxavoid.status import OPTIMAL
+from cvxavoid.status import NOT_CONVERGED, OPTIMAL
 from cvxavoid.transcription.trajectory import ChannelTrajectory
 from cvxavoid.verification.verify import Verification, deviation_function
 
@@ -22,18 +22,23 @@ class PlanResult:
 
     Attributes
     ----------
-    status : {"optimal", "infeasible", "solver_error"}
-        ``optimal`` also for an encounter without conflict (the planned route, cost 0).
+    status : {"optimal", "infeasible", "solver_error", "not_converged"}
+        ``optimal`` also for an encounter without conflict (the planned route, cost 0);
+        ``not_converged`` only for a free maneuver whose SCP stopped before converging (see
+        :mod:`cvxavoid.status`).
     cost : float
-        ``J = 1/2 int w_dev |delta|^2 + w_in |u|^2 dt`` of the plan; nan unless optimal.
+        ``J = 1/2 int w_dev |delta|^2 + w_in |u|^2 dt`` of the plan returned; nan when no plan
+        is returned (``infeasible``, or a ``solver_error`` where no side solved). A
+        ``solver_error`` with the best of the sides that solved, and a ``not_converged`` plan,
+        carry their cost (not certified).
     side : list of str or None
         Per intruder, the side on which the own UAV passes it; None where the planned route
         was not in conflict with it.
     conflict : bool
         Whether the planned route would lose separation with any intruder.
     min_separation, min_separation_time : float
-        Minimum over continuous time and all intruders of the plan (planned route if not
-        optimal), m and s.
+        Minimum over continuous time and all intruders of the plan (of the planned route when
+        no plan is returned), m and s.
     solve_time : float
         Wall time of the side search: every QP solve including CVXPY's work (s).
     solver : str
@@ -125,7 +130,7 @@ class PlanResult:
             lines.append(
                 f"  conflict: planned route comes to {self.planned_min_separation:.3f} m (r = {r:g} m)"
             )
-        if self.status == OPTIMAL:
+        if self.status == OPTIMAL or (self.status == NOT_CONVERGED and np.isfinite(self.cost)):
             sides = ", ".join("-" if s is None else s for s in self.side) or "-"
             lines.append(f"  {self.maneuver} maneuver, side(s): {sides}, cost J = {self.cost:.6g}")
             lines.append(
@@ -135,7 +140,7 @@ class PlanResult:
         cert = self.certificate
         if cert:
             lines.append(f"  certificate: {cert.get('summary', '')}")
-        if self.verification is not None and self.status == OPTIMAL:
+        if self.verification is not None and self.status in (OPTIMAL, NOT_CONVERGED):
             v = self.verification
             lines.append("  verified: " + ("ok" if v.ok else "FAILED: " + "; ".join(v.problems)))
         lines.append(

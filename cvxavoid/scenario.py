@@ -570,7 +570,8 @@ def load_scenario(source: str | os.PathLike[str]) -> Scenario:
         input_limits: {lateral: [lo, hi], vertical: [lo, hi], along_track: [lo, hi]}  # N
         weights: {deviation: 10, input: 1}
         discretization: {mesh: auto|single, degree: int >= 2, segment_duration: s > 0,
-                         keepout: dense|nodes, samples_per_segment: int >= 1}
+                         keepout: dense|nodes, samples_per_segment: int >= 1,
+                         inputs: nodes|dense}   # cvxavoid.transcription.discretization
         attitude_limit: rad in (0, pi/2)   # optional bound on roll/pitch; default none (paper)
     """
     path = Path(source)

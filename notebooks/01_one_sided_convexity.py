@@ -38,7 +38,7 @@ import scipy.linalg as sla  # noqa: E402
 
 from cvxavoid.convex.bounds import side_bounds  # noqa: E402
 from cvxavoid.convex.planner import Planner  # noqa: E402
-from cvxavoid.convex.problem import FREE  # noqa: E402
+from cvxavoid.convex.problem import UNBOUNDED  # noqa: E402
 from cvxavoid.encounter.analysis import analyze  # noqa: E402
 from cvxavoid.scenario import load_scenario  # noqa: E402
 
@@ -123,7 +123,7 @@ pl = planners["right"]
 t = pl.disc.sample_t
 E = pl.disc.sample_rows(pl.transcription)
 scale = pl.scaling.state_scale[0]
-_, hi_r = side_bounds(enc.keepouts, {0: -1}, t, FREE * r)
+_, hi_r = side_bounds(enc.keepouts, {0: -1}, t, UNBOUNDED * r)
 z_r = pl.qp.z.value.copy()  # the right-side optimum (scaled)
 rng = np.random.default_rng(0)
 z_a, z_b = rng.normal(size=tr.n_vars), rng.normal(size=tr.n_vars)
@@ -135,7 +135,7 @@ def g(z):
 
 
 assert np.allclose(g(alpha * z_a + (1 - alpha) * z_b), alpha * g(z_a) + (1 - alpha) * g(z_b))
-inside = hi_r < FREE * r / 2
+inside = hi_r < UNBOUNDED * r / 2
 print(f"right side: {inside.sum()} bounded samples, largest violation of the optimum "
       f"{np.max(g(z_r)[inside]):.2e} m (<= 0)")
 assert np.max(g(z_r)[inside]) <= 1e-6

@@ -5,7 +5,8 @@ import pytest
 import scipy.sparse as sp
 
 from cvxavoid.bench import perturbed_encounters
-from cvxavoid.convex.fastpath import CondensedQP, FastQP, canonical_data, enable_fast_path, numba_available
+from cvxavoid.convex import fastpath
+from cvxavoid.convex.fastpath import CondensedQP, FastQP, canonical_data, numba_available
 from cvxavoid.convex.planner import Planner
 from cvxavoid.encounter.analysis import analyze
 from cvxavoid.scenario import load_scenario
@@ -59,7 +60,8 @@ def test_active_set_equals_plain_qp(sim1, compiled):
 
 def test_planner_with_fast_path_equals_plain(sim1):
     sc, planner, encs = sim1
-    fast = enable_fast_path(Planner(sc))
+    fast = Planner(sc, fast=True)  # the one documented way (README's Python API)
+    assert isinstance(fast.qp, FastQP) and fast.qp.method == "active_set"
     for enc in encs:
         a, b = planner.solve(enc), fast.solve(enc)
         assert a.ok and b.ok
@@ -68,11 +70,25 @@ def test_planner_with_fast_path_equals_plain(sim1):
         assert b.certificate["certified"] and b.certificate["qp_solves"] == a.certificate["qp_solves"]
         assert b.min_separation == pytest.approx(a.min_separation, abs=1e-6 * sc.safety_distance)
     assert isinstance(fast.qp, FastQP) and fast.qp.stats.fallbacks == 0
+    fast._build_qp()  # what a refinement of the sample times does: the fast path stays on
+    assert isinstance(fast.qp, FastQP) and fast.qp.method == "active_set"
+
+
+def test_fast_option_selects_the_backend_and_there_is_no_patching(sim1):
+    sc, planner, encs = sim1
+    fast = Planner(sc, fast="clarabel")
+    assert isinstance(fast.qp, FastQP) and fast.qp.method == "clarabel"
+    a, b = planner.solve(encs[1]), fast.solve(encs[1])
+    assert b.status == a.status == OPTIMAL and b.side == a.side
+    assert b.cost == pytest.approx(a.cost, rel=1e-6)
+    # no second way that patches the planner's private methods
+    assert not hasattr(fastpath, "enable_fast_path")
+    assert "_build_qp" not in vars(fast)
 
 
 def test_vertical_encounter_equals_plain():
     sc = load_scenario("vertical_crossing")
-    plain, fast = Planner(sc), enable_fast_path(Planner(sc))
+    plain, fast = Planner(sc), Planner(sc, fast=True)
     for enc in [sc] + perturbed_encounters(sc, 2, seed=1, planner=plain):
         a, b = plain.solve(enc), fast.solve(enc)
         assert b.status == a.status == OPTIMAL

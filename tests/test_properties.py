@@ -1,7 +1,9 @@
 """Property tests: a random encounter gives a verified-safe plan or an explicit infeasible status.
 
 Never an unsafe "optimal": every optimal result is checked over continuous time by the
-solver-independent verification (cvxavoid.verification.verify), and its cost by a cheap lower bound.
+solver-independent verification (cvxavoid.verification.verify), and its cost against the
+trivial bounds: positive when the planned route is in conflict (a deviation is needed), exactly
+0 when it is not.
 """
 
 import math
@@ -61,8 +63,8 @@ def test_random_encounters_are_safe_or_infeasible(sc):
         assert res.verification.safe, res.verification.problems
         assert res.verification.ok, res.verification.problems
         assert res.min_separation >= sc.safety_distance * (1 - 1e-4)
-        assert res.cost >= 0.0
         if res.conflict:
+            assert res.cost > 0.0
             assert res.certificate["certified"]
             assert all(s is not None for s, c in zip(res.side, res.conflicts, strict=False) if c)
         else:

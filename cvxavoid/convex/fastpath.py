@@ -26,9 +26,9 @@ optimal active set changes by a few rows. This module exploits that:
    (Clarabel's own API on the extracted data, ``b`` updated in place) and ``"osqp"`` (OSQP's
    own API, ``l``/``u`` updated, warm-started from the last solution of the same side).
 
-Plugging it into a :class:`~cvxavoid.convex.planner.Planner`: wrap the QP where it is built,
-``self.qp = FastQP(ChannelQP(...))`` in ``Planner._build_qp``; :func:`enable_fast_path` does
-that to an existing planner.
+A :class:`~cvxavoid.convex.planner.Planner` uses it when built with ``fast=True`` (the active
+set) or ``fast="clarabel"`` / ``fast="osqp"`` (one of :data:`METHODS`); it wraps every QP it
+builds, also after a refinement of the sample times.
 """
 
 from __future__ import annotations
@@ -43,9 +43,9 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from cvxavoid.convex.problem import FREE, ChannelQP, QPSolution, solver_options
+from cvxavoid.convex.problem import UNBOUNDED, ChannelQP, QPSolution, solver_options
 from cvxavoid.exceptions import ProblemError
-from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
+from cvxavoid.status import INFEASIBLE, INFEASIBLE_INACCURATE, OPTIMAL, SOLVER_ERROR
 
 __all__ = [
     "METHODS",
@@ -55,7 +55,6 @@ __all__ = [
     "ActiveSetResult",
     "FastQP",
     "FastStats",
-    "enable_fast_path",
     "numba_available",
     "warm_up",
 ]
@@ -72,6 +71,15 @@ MAX_ACTIVE = 512
 _BLOCK = 16
 #: A constraint whose Schur complement is below this fraction of its diagonal is dependent.
 DEPENDENT_RTOL = 1e-11
+#: KKT certificate of an active-set answer (on the sparse data of the cone program): largest
+#: equality residual (scaled units), and most negative multiplier relative to the largest one.
+EQ_TOL = 1e-8
+DUAL_RTOL = 1e-9
+#: The certificate's primal feasibility tolerance, in multiples of the solve's ``feas_tol``
+#: (the recomputed multipliers move the point by round-off beyond the iterations' tolerance).
+PRIMAL_FACTOR = 10.0
+#: Backend statuses that are an inaccurate infeasibility (Clarabel's and OSQP's own names).
+_INACCURATE = ("AlmostPrimalInfeasible", "primal infeasible inaccurate")
 
 
 # ---------------------------------------------------------------------------------- canonical data
@@ -466,9 +474,9 @@ class CondensedQP:
         res["stationarity"] = float(np.abs(stat).max(initial=0.0)) / scale
         lam_scale = max(1.0, float(lam.max(initial=0.0)))
         ok = (
-            res["eq"] <= 1e-8
-            and res["primal"] <= 10 * feas_tol
-            and res["dual"] >= -1e-9 * lam_scale
+            res["eq"] <= EQ_TOL
+            and res["primal"] <= PRIMAL_FACTOR * feas_tol
+            and res["dual"] >= -DUAL_RTOL * lam_scale
             and res["stationarity"] <= STAT_TOL
         )
         status = OPTIMAL if ok else "not_certified"
@@ -501,16 +509,16 @@ def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                 return 0, k, iters
         if iters >= max_iter:
             return 2, k, iters
-        sp_ = 1.0 if vu[p] >= vl[p] else -1.0
-        bound_p = hi[p] if sp_ > 0 else lo[p]
-        row_p = sp_ * S[p]
+        sign_p = 1.0 if vu[p] >= vl[p] else -1.0
+        bound_p = hi[p] if sign_p > 0 else lo[p]
+        row_p = sign_p * S[p]
         lam_p = 0.0
         while True:
             iters += 1
             if k == cap:
                 return 2, k, iters
             if k:
-                r = SA[:k, p] * sp_
+                r = SA[:k, p] * sign_p
                 h = Minv[:k, :k] @ r  # the active multipliers change by -t h
                 schur = diag[p] - r @ h
                 dg = h @ SA[:k] - row_p
@@ -518,7 +526,7 @@ def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                 h = np.zeros(0)
                 schur = diag[p]
                 dg = -row_p
-            vp = sp_ * (g[p] - bound_p)
+            vp = sign_p * (g[p] - bound_p)
             t_full = vp / schur if schur > dep_rtol * diag[p] else np.inf
             t_part, j = np.inf, -1
             if k:
@@ -542,7 +550,7 @@ def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                     Minv[:k, k] = Minv[k, :k] = -h / schur
                 Minv[k, k] = 1.0 / schur
                 SA[k] = row_p
-                lam[k], act[k], sgn[k] = lam_p, p, sp_
+                lam[k], act[k], sgn[k] = lam_p, p, sign_p
                 k += 1
                 break
             # drop active row j: move the last one into its place, then downdate
@@ -574,7 +582,7 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
     while True:
         p = -1
         vmax = feas_tol
-        sp_ = 0.0
+        sign_p = 0.0
         # most violated row: among the warm-start rows first, then among all once they hold
         for scan in range(2):
             only_prio = warm and scan == 0
@@ -584,9 +592,9 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                 a = g[i] - hi[i]
                 b = lo[i] - g[i]
                 if a > vmax:
-                    vmax, p, sp_ = a, i, 1.0
+                    vmax, p, sign_p = a, i, 1.0
                 if b > vmax:
-                    vmax, p, sp_ = b, i, -1.0
+                    vmax, p, sign_p = b, i, -1.0
             if p >= 0:
                 break
             if not only_prio:
@@ -596,14 +604,14 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
             return 0, k, iters
         if iters >= max_iter:
             return 2, k, iters
-        bound_p = hi[p] if sp_ > 0 else lo[p]
+        bound_p = hi[p] if sign_p > 0 else lo[p]
         lam_p = 0.0
         while True:
             iters += 1
             if k == cap:
                 return 2, k, iters
             for i in range(k):
-                r[i] = SA[i, p] * sp_
+                r[i] = SA[i, p] * sign_p
             schur = diag[p]
             for i in range(k):
                 acc = 0.0
@@ -612,12 +620,12 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                 h[i] = acc
                 schur -= r[i] * acc
             for c in range(m):
-                dg[c] = -sp_ * S[p, c]
+                dg[c] = -sign_p * S[p, c]
             for i in range(k):
                 hv = h[i]
                 for c in range(m):
                     dg[c] += hv * SA[i, c]
-            vp = sp_ * (g[p] - bound_p)
+            vp = sign_p * (g[p] - bound_p)
             t_full = vp / schur if schur > dep_rtol * diag[p] else inf
             t_part = inf
             jb = -1
@@ -643,10 +651,10 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                     Minv[k, i] = -h[i] * inv_s
                 Minv[k, k] = inv_s
                 for c in range(m):
-                    SA[k, c] = sp_ * S[p, c]
+                    SA[k, c] = sign_p * S[p, c]
                 lam[k] = lam_p
                 act[k] = p
-                sgn[k] = sp_
+                sgn[k] = sign_p
                 k += 1
                 break
             last = k - 1
@@ -710,13 +718,6 @@ def warm_up() -> bool:
 
 
 _EMPTY = (np.zeros(0, dtype=int), np.zeros(0))
-
-
-def _drop(Minv: np.ndarray, k: int) -> np.ndarray:
-    """Inverse of a symmetric matrix with row and column ``k`` removed, from its inverse."""
-    keep = np.r_[0:k, k + 1 : Minv.shape[0]]
-    b = Minv[keep, k]
-    return Minv[np.ix_(keep, keep)] - np.outer(b, b) / Minv[k, k]
 
 
 # ---------------------------------------------------------------------------------- FastQP
@@ -786,10 +787,9 @@ class FastQP:
         self._b_z = data.b([qp.lo.value, qp.hi.value])[:nz]
         self._zsl = slice(data.var_offset, data.var_offset + data.var_size)
         self._warm: dict = {}
-        self._eq_sign = 1.0  # CVXPY's dual of ``A_eq z == b_eq`` is nu (checked in the tests)
         self._n_eq = qp.transcription.A_eq.shape[0]
         if method == "active_set":
-            self.engine = CondensedQP(data.P, data.c, self._A_z, self._b_z, self._A_n, free=0.5 * FREE)
+            self.engine = CondensedQP(data.P, data.c, self._A_z, self._b_z, self._A_n, free=0.5 * UNBOUNDED)
         elif method == "clarabel":
             self.engine = self._setup_clarabel()
         else:
@@ -823,8 +823,12 @@ class FastQP:
         return solver
 
     # ------------------------------------------------------------------ solve
+    def confirm_infeasible(self, lo: np.ndarray, hi: np.ndarray, failed: QPSolution) -> QPSolution:
+        """:meth:`ChannelQP.confirm_infeasible` of the plain problem (same constraints)."""
+        return self.plain.confirm_infeasible(lo, hi, failed)
+
     def _key(self, lo: np.ndarray, hi: np.ndarray) -> tuple[bool, bool]:
-        return bool(np.any(lo > -0.5 * FREE)), bool(np.any(hi < 0.5 * FREE))
+        return bool(np.any(lo > -0.5 * UNBOUNDED)), bool(np.any(hi < 0.5 * UNBOUNDED))
 
     def solve(self, lo: np.ndarray, hi: np.ndarray, **options) -> QPSolution:
         """Solve with keep-out bounds ``lo <= E z <= hi`` (scaled), like :meth:`ChannelQP.solve`.
@@ -846,7 +850,8 @@ class FastQP:
 
     def _solution(self, x, nu, t0, solver_time, detail="optimal") -> QPSolution:
         z = np.array(x[self._zsl])
-        eq = None if nu is None else self._eq_sign * np.asarray(nu[: self._n_eq])
+        # CVXPY's dual of ``A_eq z == b_eq`` is nu itself (checked in the tests)
+        eq = None if nu is None else np.asarray(nu[: self._n_eq])
         objective = float(0.5 * z @ (self.P @ z))
         return QPSolution(OPTIMAL, objective, z, eq, time.perf_counter() - t0, solver_time, detail)
 
@@ -881,7 +886,7 @@ class FastQP:
         if raw == "Solved":
             return self._solution(np.asarray(sol.x), np.asarray(sol.z)[: self.data.n_zero], t0,
                                   solver_time)
-        status = INFEASIBLE if raw in ("PrimalInfeasible", "AlmostPrimalInfeasible") else SOLVER_ERROR
+        status = _backend_status(raw, "PrimalInfeasible")
         return QPSolution(status, float("nan"), None, None, time.perf_counter() - t0, solver_time, raw)
 
     def _solve_osqp(self, b, key, t0) -> QPSolution:
@@ -901,23 +906,13 @@ class FastQP:
             self._warm[key] = (np.array(res.x), np.array(res.y))
             return self._solution(np.asarray(res.x), np.asarray(res.y)[: self.data.n_zero], t0,
                                   solver_time, "optimal")
-        status = INFEASIBLE if raw in ("primal infeasible", "primal infeasible inaccurate") else SOLVER_ERROR
+        status = _backend_status(raw, "primal infeasible")
         return QPSolution(status, float("nan"), None, None, time.perf_counter() - t0, solver_time, raw)
 
 
-def enable_fast_path(planner, method: str = "active_set"):
-    """Make an existing :class:`~cvxavoid.convex.planner.Planner` solve its QPs with :class:`FastQP`.
-
-    The planner's QP is wrapped now and again whenever the planner rebuilds it (refinement of
-    the sample times). Returns the planner. This is what ``Planner(..., fast=True)`` would do
-    with one line in ``Planner._build_qp``: ``self.qp = FastQP(self.qp)``.
-    """
-    build = planner._build_qp
-
-    def _build_qp() -> None:
-        build()
-        planner.qp = FastQP(planner.qp, method)
-
-    planner._build_qp = _build_qp
-    planner.qp = FastQP(planner.qp, method)
-    return planner
+def _backend_status(raw: str, infeasible: str) -> str:
+    """Status of a failed backend solve: ``infeasible`` only on the solver's exact
+    infeasibility certificate, ``infeasible_inaccurate`` on its inaccurate one."""
+    if raw == infeasible:
+        return INFEASIBLE
+    return INFEASIBLE_INACCURATE if raw in _INACCURATE else SOLVER_ERROR

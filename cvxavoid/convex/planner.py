@@ -23,11 +23,12 @@ result                    :mod:`cvxavoid.result`
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 
 import numpy as np
 
 from cvxavoid.convex.bounds import SampledKeepOuts
-from cvxavoid.convex.problem import FREE, ChannelQP, QPSolution, constant_bounds
+from cvxavoid.convex.problem import UNBOUNDED, ChannelQP, QPSolution, constant_bounds
 from cvxavoid.convex.relaxation import PointRelaxation
 from cvxavoid.convex.sides import SideSearch, search_sides
 from cvxavoid.encounter.analysis import Encounter, analyze
@@ -35,13 +36,13 @@ from cvxavoid.encounter.geometry import SIDE_NAMES, SIDE_SIGN
 from cvxavoid.exceptions import ProblemError
 from cvxavoid.result import PlanResult
 from cvxavoid.scenario import Scenario
-from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
+from cvxavoid.status import INFEASIBLE, INFEASIBLE_INACCURATE, OPTIMAL, SOLVER_ERROR
 from cvxavoid.transcription.collocation import Transcription
 from cvxavoid.transcription.discretization import Discretization, discretize
 from cvxavoid.transcription.model import CHANNEL_AXIS, ChannelModel, channel_model
 from cvxavoid.transcription.scaling import ChannelScaling, channel_scaling
 from cvxavoid.transcription.trajectory import ChannelTrajectory
-from cvxavoid.verification.verify import SEPARATION_RTOL, verify_plan
+from cvxavoid.verification.verify import DENSE_SAMPLES, SEPARATION_RTOL, verify_plan
 
 __all__ = ["Planner", "resolve_maneuver"]
 
@@ -51,6 +52,15 @@ OUTPUT_SAMPLES = 1201
 MAX_REFINEMENTS = 3
 #: Solver that re-solves a side whose QP failed with another solver.
 FALLBACK_SOLVER = "CLARABEL"
+#: A solution keeps clear of a keep-out it was not asked to when it is outside the keep-out
+#: interval at every sample up to this fraction of the safety distance (the QP's own
+#: feasibility tolerance is ~1e-9 in these units).
+CLEAR_RTOL = 1e-9
+#: A re-sampling round adds sample times where the separation is below r (1 - DIP_RTOL): a
+#: tenth of the verification's tolerance, so that a refined plan passes it with margin.
+DIP_RTOL = SEPARATION_RTOL / 10
+#: Values of the ``fast`` option: the :mod:`cvxavoid.convex.fastpath` method of each.
+FAST_METHODS = {True: "active_set", "active_set": "active_set", "clarabel": "clarabel", "osqp": "osqp"}
 
 
 def resolve_maneuver(scenario: Scenario, maneuver: str | None, side: str | None) -> Scenario:
@@ -99,13 +109,23 @@ class Planner:
     solver : {"CLARABEL", "OSQP"}
         QP solver. A side whose QP another solver fails, or declares infeasible, is re-solved
         with :data:`FALLBACK_SOLVER` (Clarabel), and the candidate's ``status_detail`` says so.
+        An inaccurate infeasibility is never taken as one: it is confirmed by a phase-1 LP
+        (:meth:`~cvxavoid.convex.problem.ChannelQP.confirm_infeasible`), and an unconfirmed
+        one is a failure (the side is not pruned; the search is not certified).
     maneuver, side : str, optional
         Override the scenario's maneuver / side.
-    fast : bool
-        Solve the QPs with the exact warm-started active-set solver of
-        :mod:`cvxavoid.convex.fastpath`: the same optimum, a certified re-solve ~20x faster than the
-        plain CVXPY + Clarabel path once built (see benchmarks/README.md); building it costs
-        more (matrix extraction, and a JIT compilation on first use with numba).
+    fast : bool or {"active_set", "clarabel", "osqp"}
+        Solve the QPs with :class:`cvxavoid.convex.fastpath.FastQP` (the one way to use the
+        fast path). ``True`` (= ``"active_set"``): the exact warm-started active-set solver,
+        the same optimum (KKT-checked; anything it cannot certify goes to the plain solve), a
+        certified re-solve ~20x faster than the plain CVXPY + Clarabel path once built (see
+        benchmarks/README.md); building it costs more (matrix extraction, and a JIT
+        compilation on first use with numba). ``"clarabel"`` / ``"osqp"``: that solver's own
+        API on the extracted matrices (``solver`` should name the same solver). Default
+        False: the plain CVXPY path.
+    qp_options : mapping, optional
+        Extra options of ``solver`` for every plain QP solve (e.g. ``{"time_limit": 20.0}``
+        for HiGHS), over :func:`cvxavoid.convex.problem.solver_options`.
     """
 
     def __init__(
@@ -115,10 +135,16 @@ class Planner:
         solver: str = "CLARABEL",
         maneuver: str | None = None,
         side: str | None = None,
-        fast: bool = False,
+        fast: bool | str = False,
+        qp_options: Mapping | None = None,
     ) -> None:
         t0 = time.perf_counter()
+        if fast is not False and (not isinstance(fast, bool | str) or fast not in FAST_METHODS):
+            raise ProblemError(
+                f"fast: {fast!r} is not one of False, True, 'active_set', 'clarabel', 'osqp'"
+            )
         self.fast = fast
+        self.qp_options = dict(qp_options or {})
         scenario = resolve_maneuver(scenario, maneuver, side)  # parse
         if scenario.maneuver not in ("lateral", "vertical"):
             raise ProblemError(
@@ -146,11 +172,11 @@ class Planner:
 
     def _build_qp(self) -> None:
         self.sample_rows = rows = self.disc.sample_rows(self.transcription)
-        self.qp = ChannelQP(self.transcription, rows, self.solver, self.state_bounds())
-        if self.fast:
+        self.qp = ChannelQP(self.transcription, rows, self.solver, self.state_bounds(), self.qp_options)
+        if self.fast is not False:
             from cvxavoid.convex.fastpath import FastQP  # builds on problem.py
 
-            self.qp = FastQP(self.qp)
+            self.qp = FastQP(self.qp, FAST_METHODS[self.fast])
         self._fallback: ChannelQP | None = None  # built on the first failure (_retry)
         spacing = 0.5 * self.scaling.time_scale
         self.relaxation = PointRelaxation(self.transcription, rows, self.disc.sample_t, spacing)
@@ -222,8 +248,8 @@ class Planner:
         """Scaled keep-out bounds at the sample times for a side assignment."""
         if sampled is None:
             sampled = SampledKeepOuts(enc.keepouts, self.disc.sample_t, self.disc.keepout_mode == "dense")
-        free = FREE * self.scenario.safety_distance
-        lo, hi = sampled.bounds({k: s for k, s in assignment.items() if s}, free)
+        unbounded = UNBOUNDED * self.scenario.safety_distance
+        lo, hi = sampled.bounds({k: s for k, s in assignment.items() if s}, unbounded)
         return self.scaling.length(lo), self.scaling.length(hi)
 
     def _solve_signs(
@@ -235,8 +261,10 @@ class Planner:
             return QPSolution(INFEASIBLE, float("nan"), None, None, 0.0, 0.0, blocked)
         bounds = bounds or self._bounds(enc, assignment)
         sol = self.qp.solve(*bounds)
-        if sol.status in (SOLVER_ERROR, INFEASIBLE):
+        if sol.status != OPTIMAL:
             sol = self._retry(bounds, sol)
+        if sol.status == INFEASIBLE_INACCURATE:
+            sol = self.qp.confirm_infeasible(*bounds, sol)  # the fallback has the same rows
         return sol
 
     def _retry(self, bounds: tuple[np.ndarray, np.ndarray], failed: QPSolution) -> QPSolution:
@@ -245,7 +273,8 @@ class Planner:
         ``solver_status``. An infeasible side prunes the search, so that status is not taken
         from a first-order method on trust: OSQP declared a feasible side of Simulation I
         infeasible on a single N = 11 interval. A side that still fails stays a failure, and
-        the search is then not certified (status ``solver_error``)."""
+        the search is then not certified (status ``solver_error``). An inaccurate infeasibility
+        that comes back is confirmed or refuted by the caller (:meth:`_solve_signs`)."""
         if self.solver == FALLBACK_SOLVER:
             return failed
         if self._fallback is None:
@@ -278,7 +307,7 @@ class Planner:
                 return 0
             d = (rows[np.flatnonzero(inside)] @ z) * self.scaling.state_scale[0]
             c, rho = ko.center(t[inside]), ko.half_width(t[inside])
-            tol = 1e-9 * ko.radius
+            tol = CLEAR_RTOL * ko.radius
             if np.all(d - c >= rho - tol):
                 return 1
             if np.all(c - d >= rho - tol):
@@ -405,12 +434,12 @@ def _dip_times(trajs, enc: Encounter, scenario: Scenario) -> np.ndarray:
     from cvxavoid.verification.verify import deviation_function, separation_profile
 
     dev = deviation_function(trajs)
-    t = np.linspace(0.0, scenario.horizon, 40_001)
+    t = np.linspace(0.0, scenario.horizon, 2 * DENSE_SAMPLES - 1)  # twice the verification's
     out = []
     r = scenario.safety_distance
     for track in enc.tracks:
         sep = separation_profile(dev, [track], t)[0]
-        low = np.flatnonzero(sep < r * (1 - SEPARATION_RTOL / 10))
+        low = np.flatnonzero(sep < r * (1 - DIP_RTOL))
         out.append(t[low])
     return np.concatenate(out) if out else np.array([])
 

@@ -10,7 +10,11 @@
 
 ``lo`` and ``hi`` are CVXPY Parameters: every side combination, and every new encounter on the
 same mesh and sample times, re-solves the same canonicalized problem (DPP) with new vectors.
-Rows of ``E`` with no active keep-out get ``-/+ FREE``.
+Rows of ``E`` with no active keep-out get ``-/+ UNBOUNDED``.
+
+A solver's inaccurate infeasibility (``infeasible_inaccurate``) is reported as
+:data:`~cvxavoid.status.INFEASIBLE_INACCURATE`, never as infeasible: it can be confirmed (or
+refuted) by the phase-1 LP :meth:`ChannelQP.min_violation` (:meth:`ChannelQP.confirm_infeasible`).
 """
 
 from __future__ import annotations
@@ -21,19 +25,29 @@ from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
+import scipy.optimize
 import scipy.sparse as sp
 
 from cvxavoid.exceptions import ProblemError
-from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
+from cvxavoid.status import INFEASIBLE, INFEASIBLE_INACCURATE, OPTIMAL, SOLVER_ERROR
 from cvxavoid.transcription.collocation import Transcription
 from cvxavoid.transcription.lg import support_points
 
-__all__ = ["SOLVERS", "FREE", "QPSolution", "ChannelQP", "solver_options", "constant_bounds"]
+__all__ = [
+    "UNBOUNDED",
+    "INFEASIBLE_VIOLATION",
+    "QPSolution",
+    "ChannelQP",
+    "solver_options",
+    "constant_bounds",
+]
 
-#: Solvers this problem is tested with (CVXPY names, lower case accepted).
-SOLVERS = ("CLARABEL", "OSQP")
 #: Bound magnitude (scaled units, i.e. safety distances) meaning "no constraint".
-FREE = 1.0e3
+UNBOUNDED = 1.0e3
+#: Keep-out violation (scaled units: safety distances) above which the phase-1 LP
+#: (:meth:`ChannelQP.min_violation`) confirms an inaccurate infeasibility; at or below it the
+#: side is within solver tolerances of feasible, and the failed QP counts as a failure.
+INFEASIBLE_VIOLATION = 1e-6
 
 
 def solver_options(solver: str) -> dict:
@@ -57,16 +71,18 @@ def constant_bounds(
 
     - ``options["inputs"] == "dense"``: the input polynomial at ``samples_per_segment + 1``
       uniform points of every segment;
-    - ``attitude_limit`` (rad): roll / pitch (state 2 of a 4-state channel) at the support
-      points and the uniform points of every segment (the polynomial can still overshoot
-      slightly between them; the verification allows for it).
+    - ``attitude_limit`` (rad): roll / pitch (the state named in
+      :data:`~cvxavoid.transcription.model.ATTITUDE_STATES`) at the support points and the
+      uniform points of every segment (the polynomial can still overshoot slightly between
+      them; the verification allows for it).
     """
     out: list[tuple[sp.spmatrix, float, float]] = []
     per = options["samples_per_segment"]
     if options["inputs"] == "dense":
         lo_u, hi_u = tr.scaling.input(np.array(tr.model.input_bounds))
         out.append((tr.input_rows(per), float(lo_u), float(hi_u)))
-    if attitude_limit is None or tr.model.n_states < 4:
+    state = tr.model.attitude_state
+    if attitude_limit is None or state is None:
         return out
     mesh = tr.mesh
     edges = zip(mesh.breaks[:-1], mesh.breaks[1:], strict=True)
@@ -76,8 +92,8 @@ def constant_bounds(
         for a, b, n in zip(mesh.breaks[:-1], mesh.breaks[1:], mesh.degrees, strict=True)
     ]
     t, seg = mesh.sample_points(np.concatenate(pts))
-    bound = attitude_limit / tr.scaling.state_scale[2]
-    return out + [(tr.state_rows(t, state=2, segments=seg), -bound, bound)]
+    bound = attitude_limit / tr.scaling.state_scale[state]
+    return out + [(tr.state_rows(t, state=state, segments=seg), -bound, bound)]
 
 
 @dataclass(frozen=True)
@@ -106,6 +122,9 @@ class ChannelQP:
         The QP solver.
     state_bounds : list of (rows, lo, hi), optional
         Constant bounds ``lo <= rows @ z <= hi`` (scaled), e.g. an attitude limit.
+    options : mapping, optional
+        Extra solver options for every solve (over :func:`solver_options`; a solve's own
+        options override both).
     """
 
     def __init__(
@@ -114,19 +133,25 @@ class ChannelQP:
         sample_rows: sp.spmatrix,
         solver: str = "CLARABEL",
         state_bounds: list[tuple[sp.spmatrix, float, float]] | None = None,
+        options: Mapping | None = None,
     ) -> None:
         solver = solver.upper()
         if solver not in cp.installed_solvers():
             raise ProblemError(f"solver: {solver!r} is not installed; installed: {cp.installed_solvers()}")
         self.solver = solver
+        self.options = dict(options or {})
         self.transcription = tr = transcription
         t0 = time.perf_counter()
         self.z = z = cp.Variable(tr.n_vars)
         K = sample_rows.shape[0]
-        self.lo = cp.Parameter(K, value=-FREE * np.ones(K))
-        self.hi = cp.Parameter(K, value=FREE * np.ones(K))
+        self.lo = cp.Parameter(K, value=-UNBOUNDED * np.ones(K))
+        self.hi = cp.Parameter(K, value=UNBOUNDED * np.ones(K))
         lo_u, hi_u = tr.model.input_bounds
         S_u = tr.input_selector()
+        self._sample_rows = sp.csr_matrix(sample_rows)
+        # every constant bound (input limits at the LG points, state bounds), for min_violation
+        self._fixed = [(sp.csr_matrix(S_u), tr.scaling.input(lo_u), tr.scaling.input(hi_u))]
+        self._fixed += [(sp.csr_matrix(rows), lo_s, hi_s) for rows, lo_s, hi_s in state_bounds or []]
         self._eq = tr.A_eq @ z == tr.b_eq
         cons = [self._eq, S_u @ z >= tr.scaling.input(lo_u), S_u @ z <= tr.scaling.input(hi_u)]
         if K:
@@ -149,7 +174,7 @@ class ChannelQP:
         """
         self.lo.value = np.asarray(lo, dtype=float)
         self.hi.value = np.asarray(hi, dtype=float)
-        opts = solver_options(self.solver) | options
+        opts = solver_options(self.solver) | self.options | options
         t0 = time.perf_counter()
         try:
             self.problem.solve(solver=self.solver, **opts)
@@ -161,11 +186,14 @@ class ChannelQP:
             self.compile_time = self.problem.compilation_time
         stats = self.problem.solver_stats
         solver_time = getattr(stats, "solve_time", None) if stats is not None else None
-        # an inaccurate "solution" is a failure, never an optimum (its status is kept)
+        # an inaccurate "solution" is a failure, never an optimum, and an inaccurate
+        # infeasibility is not an infeasibility (its status is kept in solver_status)
         if raw == cp.OPTIMAL and self.z.value is not None:
             status = OPTIMAL
-        elif raw in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
+        elif raw == cp.INFEASIBLE:
             status = INFEASIBLE
+        elif raw == cp.INFEASIBLE_INACCURATE:
+            status = INFEASIBLE_INACCURATE
         else:
             status = SOLVER_ERROR
         if status != OPTIMAL:
@@ -174,3 +202,72 @@ class ChannelQP:
         duals = None if self._eq.dual_value is None else np.asarray(self._eq.dual_value)
         objective = float(0.5 * z @ (self.P @ z))
         return QPSolution(status, objective, z, duals, elapsed, solver_time, str(raw))
+
+    def min_violation(self, lo: np.ndarray, hi: np.ndarray) -> float:
+        """Smallest uniform violation of the keep-out bounds that the other constraints force.
+
+        The phase-1 LP ``minimize v`` over ``(z, v >= 0)`` subject to the collocation
+        equalities, the input limits, the state bounds and ``lo - v <= E z <= hi + v`` (rows
+        with a bound beyond ``UNBOUNDED / 2`` are left out), solved by HiGHS's simplex
+        (:func:`scipy.optimize.linprog`), independently of the QP solver.
+
+        Returns
+        -------
+        float
+            ``v*`` in scaled units (safety distances); ``inf`` if even the constraints without
+            keep-out are infeasible, ``nan`` if HiGHS fails.
+        """
+        lo = np.asarray(lo, dtype=float)
+        hi = np.asarray(hi, dtype=float)
+        tr = self.transcription
+        n = tr.n_vars
+        E = self._sample_rows
+        il = np.flatnonzero(lo > -0.5 * UNBOUNDED)
+        iu = np.flatnonzero(hi < 0.5 * UNBOUNDED)
+        rows = [E[iu], -E[il]]
+        rhs = [hi[iu], -lo[il]]
+        slack = [-np.ones(iu.size), -np.ones(il.size)]
+        for M, lo_c, hi_c in self._fixed:  # hard constraints: no slack
+            rows += [M, -M]
+            rhs += [np.full(M.shape[0], float(hi_c)), np.full(M.shape[0], -float(lo_c))]
+            slack += [np.zeros(2 * M.shape[0])]
+        A_ub = sp.hstack([sp.vstack(rows), sp.csr_matrix(np.concatenate(slack)[:, None])]).tocsr()
+        A_eq = sp.hstack([sp.csr_matrix(tr.A_eq), sp.csr_matrix((tr.A_eq.shape[0], 1))]).tocsr()
+        c = np.zeros(n + 1)
+        c[-1] = 1.0
+        bounds = [(None, None)] * n + [(0.0, None)]
+        res = scipy.optimize.linprog(
+            c, A_ub=A_ub, b_ub=np.concatenate(rhs), A_eq=A_eq, b_eq=np.asarray(tr.b_eq, dtype=float),
+            bounds=bounds, method="highs-ds",
+        )  # fmt: skip
+        if res.status == 2:
+            return float("inf")
+        if res.status != 0 or res.x is None:
+            return float("nan")
+        return max(float(res.x[-1]), 0.0)
+
+    def confirm_infeasible(self, lo: np.ndarray, hi: np.ndarray, failed: QPSolution) -> QPSolution:
+        """Confirm or refute an inaccurate infeasibility with :meth:`min_violation`.
+
+        Returns ``failed`` as :data:`~cvxavoid.status.INFEASIBLE` if the keep-out bounds must
+        be violated by more than :data:`INFEASIBLE_VIOLATION` (or the other constraints alone
+        are infeasible), else as :data:`~cvxavoid.status.SOLVER_ERROR` (the side may be
+        feasible, so it must not be pruned); ``solver_status`` says which and why.
+        """
+        t0 = time.perf_counter()
+        v = self.min_violation(lo, hi)
+        if v > INFEASIBLE_VIOLATION:  # inf included; nan is not
+            status, verdict = INFEASIBLE, (
+                "confirmed by the phase-1 LP (HiGHS): "
+                + ("the constraints without keep-out are infeasible" if np.isinf(v)
+                   else f"the keep-out bounds must be violated by {v:.3g} r")
+            )  # fmt: skip
+        elif np.isnan(v):
+            status, verdict = SOLVER_ERROR, "not confirmed: the phase-1 LP (HiGHS) failed"
+        else:
+            status, verdict = SOLVER_ERROR, (
+                f"not confirmed: the phase-1 LP (HiGHS) meets the keep-out bounds to {v:.1e} r "
+                f"(<= {INFEASIBLE_VIOLATION:g} r), so the side may be feasible"
+            )
+        return QPSolution(status, float("nan"), None, None, failed.solve_time + time.perf_counter() - t0,
+                          failed.solver_time, f"{failed.solver_status}; {verdict}")

@@ -6,7 +6,11 @@ problem (see :mod:`cvxavoid.encounter.geometry`). With k intruders there are 2^k
 assigns intruders in order of their windows and solves the QP with only the assigned keep-outs
 (a relaxation, so its cost is a lower bound for every completion). A node is pruned when
 
-- its relaxation is infeasible (so is every completion), or
+- its relaxation is infeasible (so is every completion) -- only on an established
+  infeasibility (status ``infeasible``): any other failure of its QP, an unconfirmed
+  inaccurate infeasibility included, leaves the search uncertified, unless its cheap lower
+  bound turns out to be no better than the final incumbent (then nothing cheaper can hide
+  there and it counts as pruned by bound), or
 - its lower bound is no better than the incumbent, or
 - its relaxed solution already keeps clear of every unassigned keep-out: then it is optimal
   for the completion whose sides it takes, and no other completion can be cheaper.
@@ -20,7 +24,7 @@ planned route with cost 0 and is not solved.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -57,7 +61,8 @@ class SideSearch:
 
     @property
     def certified(self) -> bool:
-        """True when every node was solved or soundly pruned (no solver failure)."""
+        """True when every node was solved or soundly pruned (no solver failure that could
+        hide a cheaper side)."""
         return self.errors == 0
 
 
@@ -102,12 +107,14 @@ def search_sides(
                 out.candidates.append(SideCandidate(signs, "pruned", np.nan, None, False, lb))
                 continue
             sol = solve(node)
-            if sol.status in (SOLVER_ERROR, INFEASIBLE):
-                if sol.status == SOLVER_ERROR:
-                    out.errors += 1
-                else:
+            if sol.status != OPTIMAL:
+                # only an established infeasibility prunes; anything else is a failure
+                status = INFEASIBLE if sol.status == INFEASIBLE else SOLVER_ERROR
+                if status == INFEASIBLE:
                     out.pruned_infeasible += 1
-                out.candidates.append(SideCandidate(signs, sol.status, np.nan, sol, False, lb))
+                else:
+                    out.errors += 1
+                out.candidates.append(SideCandidate(signs, status, np.nan, sol, False, lb))
                 continue
             if out.best is not None and sol.objective >= out.best.objective * (1 + PRUNE_RTOL):
                 out.pruned_bound += 1
@@ -125,4 +132,11 @@ def search_sides(
 
     if n_keepouts:
         visit({}, 0)
+    if out.best is not None:
+        # a failed node whose lower bound the final incumbent meets cannot hide a cheaper side
+        for i, cand in enumerate(out.candidates):
+            if cand.status == SOLVER_ERROR and cand.lower_bound >= out.best.objective * (1 + PRUNE_RTOL):
+                out.candidates[i] = replace(cand, status="pruned")
+                out.errors -= 1
+                out.pruned_bound += 1
     return out

@@ -59,7 +59,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from cvxavoid.convex.bounds import side_bounds
-from cvxavoid.convex.problem import FREE
+from cvxavoid.convex.problem import UNBOUNDED
 from cvxavoid.exceptions import ProblemError
 
 __all__ = [
@@ -444,7 +444,7 @@ class NLPProblem(KeepoutNLP):
         t = planner.disc.sample_t
         rows = sp.csr_matrix(planner.disc.sample_rows(tr))
         keep_rows, centers, radii, owner = [], [], [], []
-        free = FREE * scenario.safety_distance
+        free = UNBOUNDED * scenario.safety_distance
         dense = planner.disc.keepout_mode == "dense"
         for k in range(len(enc.keepouts)):
             # the union of the two one-sided sets the QP uses: d >= b+ or d <= b-

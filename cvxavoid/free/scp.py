@@ -85,7 +85,7 @@ from cvxavoid.exceptions import ProblemError
 from cvxavoid.jsonable import jsonable as _clean
 from cvxavoid.result import PlanResult
 from cvxavoid.scenario import Scenario
-from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
+from cvxavoid.status import INFEASIBLE, INFEASIBLE_INACCURATE, NOT_CONVERGED, OPTIMAL, SOLVER_ERROR
 from cvxavoid.transcription.collocation import Transcription
 from cvxavoid.transcription.mesh import Mesh, conflict_mesh, merge_intervals, single_interval
 from cvxavoid.transcription.model import (
@@ -97,7 +97,13 @@ from cvxavoid.transcription.model import (
 )
 from cvxavoid.transcription.scaling import ChannelScaling, channel_scaling
 from cvxavoid.transcription.trajectory import ChannelTrajectory
-from cvxavoid.verification.verify import Verification, deviation_function, separation_profile, verify_plan
+from cvxavoid.verification.verify import (
+    DENSE_SAMPLES,
+    Verification,
+    deviation_function,
+    separation_profile,
+    verify_plan,
+)
 
 __all__ = [
     "FreeProblem",
@@ -150,6 +156,15 @@ INTERIOR = (1, 2, 3)
 ANDERSON_MEMORY = 4
 #: Axis -> channel name (route axes: 0 along-track, 1 lateral / left, 2 vertical / up).
 AXIS_CHANNEL = dict(enumerate(CHANNELS))
+#: Default most SCP iterations per start (``max_iter`` of :func:`solve_free` and :func:`run_scp`).
+MAX_ITER = 30
+#: The recorded costs of a run count as non-increasing when no iterate costs more than its
+#: predecessor by this relative amount (the QP tolerance and the second-order motion of the
+#: interval minima).
+COST_INCREASE_RTOL = 1e-5
+#: The inner approximation holds at the samples and interval nodes when no iterate violates
+#: the keep-out there by more than this fraction of r (the QP's feasibility tolerance).
+SAMPLE_VIOLATION_RTOL = 1e-7
 
 
 # ---------------------------------------------------------------------------------------------
@@ -654,7 +669,8 @@ class FreeProblem:
         -------
         status : str
         z : dict axis -> ndarray, or None
-        wall_time : float
+        solve_time : float
+            Wall time of the QP solve (s).
         """
         lin = self.linearize(about)
         for ax in range(3):
@@ -678,8 +694,8 @@ class FreeProblem:
         elapsed = time.perf_counter() - t0
         if raw == cp.OPTIMAL and all(v.value is not None for v in self.z.values()):
             return OPTIMAL, {ax: np.array(v.value) for ax, v in self.z.items()}, elapsed
-        status = INFEASIBLE if raw in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE) else SOLVER_ERROR
-        return status, None, elapsed
+        statuses = {cp.INFEASIBLE: INFEASIBLE, cp.INFEASIBLE_INACCURATE: INFEASIBLE_INACCURATE}
+        return statuses.get(raw, SOLVER_ERROR), None, elapsed
 
     def trajectories(self, z: dict[int, np.ndarray]) -> dict[int, ChannelTrajectory]:
         """SI channel trajectories per axis."""
@@ -710,7 +726,7 @@ def run_scp(
     *,
     label: str = "start",
     start_cost: float = float("nan"),
-    max_iter: int = 30,
+    max_iter: int = MAX_ITER,
     cost_tol: float = 1e-6,
     step_tol: float = 1e-3,
     trust_radius: float = TRUST_RADIUS,
@@ -743,7 +759,9 @@ def run_scp(
     start_cost : float
         Cost of the start, for the record.
     max_iter : int
-        Most iterations (in this call).
+        Most iterations (in this call; default :data:`MAX_ITER`). A run that reaches it without
+        meeting the convergence test is not converged (``converged`` False, ``stop_reason``
+        says so).
     cost_tol : float
         Relative cost change below which (together with ``step_tol``) the run has converged.
     step_tol : float
@@ -771,12 +789,14 @@ def run_scp(
     cur, delta = run._cur, run._delta
     cost_k = run.cost if run.z is not None else run.start_cost
     k0 = len(run.history)
+    if max_iter > 0:
+        run.converged = False  # continuing: converged again only if the test holds again
     for k in range(k0 + 1, k0 + max_iter + 1):
         solves, wall, z, accel = 0, 0.0, None, 0.0
         lin = _anderson(run._pairs) if accelerate and not run._polish else None
         if lin is not None:
-            status, z, w = problem.solve_subproblem(cur, cur.like(lin), delta)
-            solves, wall = 1, w
+            status, z, qp_time = problem.solve_subproblem(cur, cur.like(lin), delta)
+            solves, wall = 1, qp_time
             if z is None or (np.isfinite(cost_k) and problem.cost(z) > cost_k):
                 z = None
                 run._pairs.clear()
@@ -784,8 +804,8 @@ def run_scp(
                 accel = float(np.max(np.abs(lin - cur.vector()))) * r
         if z is None:
             lin = cur.vector()
-            status, z, w = problem.solve_subproblem(cur, cur, delta)
-            solves, wall = solves + 1, wall + w
+            status, z, qp_time = problem.solve_subproblem(cur, cur, delta)
+            solves, wall = solves + 1, wall + qp_time
         if z is None:
             run.history.append(
                 SCPIteration(k, math.nan, math.nan, math.nan, delta * r, status, wall, 0.0, solves)
@@ -823,7 +843,7 @@ def run_scp(
         if step >= 0.95 * delta:
             delta = min(2.0 * delta, TRUST_RADIUS_MAX)
     else:
-        run.stop_reason = f"iteration limit ({len(run.history)}) reached"
+        run.stop_reason = f"iteration limit ({len(run.history)}) reached, not converged"
     run._cur, run._delta = cur, delta
     return run
 
@@ -906,7 +926,8 @@ def passing_sides(
     tracks : sequence of RelativeTrack
         The intruders relative to the planned route.
     horizon : float
-        T (s); the closest approach is searched on a 20 001-point grid over [0, T].
+        T (s); the closest approach is searched on the verification's dense grid
+        (:data:`~cvxavoid.verification.verify.DENSE_SAMPLES` points over [0, T]).
 
     Returns
     -------
@@ -916,7 +937,7 @@ def passing_sides(
     times : list of float
         Closest-approach times (s).
     """
-    t = np.linspace(0.0, horizon, 20_001)
+    t = np.linspace(0.0, horizon, DENSE_SAMPLES)
     sides, dirs, times = [], [], []
     d = dev(t)
     for tr in tracks:
@@ -944,7 +965,7 @@ def _dips(problem: FreeProblem, trajs) -> tuple[bool, dict[int, list[tuple[float
     """
     dev = deviation_function(trajs)
     T, r = problem.horizon, problem.radius
-    t = np.linspace(0.0, T, 40_001)
+    t = np.linspace(0.0, T, 2 * DENSE_SAMPLES - 1)  # twice as fine as the verification's grid
     pad = PAD_TIMES * problem.tc_slow
     any_dip, uncovered = False, {}
     for i, track in enumerate(problem.tracks):
@@ -968,7 +989,7 @@ def solve_free(
     scenario: Scenario,
     *,
     solver: str = "CLARABEL",
-    max_iter: int = 30,
+    max_iter: int = MAX_ITER,
     cost_tol: float = 1e-6,
     step_tol: float = 1e-3,
     trust_radius: float = TRUST_RADIUS,
@@ -986,7 +1007,11 @@ def solve_free(
     solver : {"CLARABEL", "OSQP"}
         QP solver of the one-sided starts and the SCP subproblems.
     max_iter : int
-        Most SCP iterations per start (default 30).
+        Most SCP iterations per start (default :data:`MAX_ITER`, 30), before the polishing
+        and re-sampling rounds (at most ``MAX_REFINEMENTS``, of ``POLISH_ITER`` or
+        ``max_iter`` iterations) that a dip between samples triggers. If the winning run has
+        not met the convergence test when it stops, the status is ``not_converged``: the
+        best feasible plan found is returned, but it is not a local optimum.
     cost_tol, step_tol : float
         Convergence tolerances: relative cost change, and step in safety distances (see
         :func:`run_scp`).
@@ -1003,8 +1028,10 @@ def solve_free(
     -------
     FreePlanResult
         ``maneuver="free"``; trajectories for axes 0, 1, 2; ``control`` columns
-        ``[U3, U2, U1-mg]``; ``history`` of the winning run; ``certificate["certified"]`` is
-        False (SCP is local; see :mod:`cvxavoid.evidence.certify` for the NLP comparison).
+        ``[U3, U2, U1-mg]``; ``history`` of the winning run; status ``optimal`` (a converged
+        run: a local optimum) or ``not_converged``; ``certificate["certified"]`` is False
+        (SCP is local; see :mod:`cvxavoid.evidence.certify` for the NLP comparison), and
+        ``certificate["checks"]`` / ``["guarantee"]`` say what was checked.
     """
     t_start = time.perf_counter()
     solver = solver.upper()
@@ -1157,16 +1184,15 @@ def _result(
         }
     else:
         source = "one_sided" if kept_one_sided else ("scp" if best_run is not None else "none")
+        converged = best_run is not None and best_run.converged
+        if status == OPTIMAL and has_plan and not converged:
+            status = NOT_CONVERGED
+        checks = _checks(history, best_run, ver, cost, best_one_sided, r) if has_plan else {}
         certificate = {
             "method": "scp",
             "certified": False,
-            "guarantee": (
-                "local: every iterate is feasible (convex inner approximation of the keep-out on the "
-                "sample chords, verified over continuous time), the cost never increases, and the "
-                "best of the runs from every feasible one-sided plan is kept, so the plan is never "
-                "worse than the best one-sided plan; it is a local optimum (KKT point) of the "
-                "discretized free problem, not a certified global optimum"
-            ),
+            "checks": checks,
+            "guarantee": _guarantee(checks, source, stop_reason) if has_plan else message,
             "source": source,
             "starts": len(starts),
             "feasible_starts": sum(1 for rn in runs if "(re-sampled)" not in rn.start),
@@ -1176,7 +1202,7 @@ def _result(
                 (1.0 - cost / best_one_sided) if np.isfinite(best_one_sided) and has_plan else None
             ),
             "iterations": len(history),
-            "converged": bool(best_run.converged) if best_run is not None else False,
+            "converged": converged,
             "stop_reason": stop_reason,
             "passing_directions": dirs,
             "closest_approach_times": times,
@@ -1185,6 +1211,15 @@ def _result(
             certificate["summary"] = (
                 f"SCP local optimum (not certified global): cost {cost:.6g} vs best one-sided "
                 f"{best_one_sided:.6g}; {stop_reason}"
+            )
+        elif status == NOT_CONVERGED:
+            message = (
+                f"SCP did not converge ({stop_reason}): the plan returned is the best feasible one "
+                "found, not a local optimum"
+            )
+            certificate["summary"] = (
+                f"SCP not converged: cost {cost:.6g} vs best one-sided {best_one_sided:.6g}; "
+                f"{stop_reason}"
             )
         else:
             certificate["summary"] = message
@@ -1200,8 +1235,9 @@ def _result(
             c.update(
                 scp_cost=rn.cost, iterations=rn.iterations, converged=rn.converged, stop_reason=rn.stop_reason
             )
-    if status == OPTIMAL and has_plan and not ver.ok:
-        message = "verification failed: " + "; ".join(ver.problems)
+    if status in (OPTIMAL, NOT_CONVERGED) and has_plan and not ver.ok:
+        failed = "verification failed: " + "; ".join(ver.problems)
+        message = f"{message}; {failed}" if message else failed
     timings = dict(timings)
     timings["total"] = time.perf_counter() - t_start
     timings["qp_solves"] = sum(rn.iterations for rn in runs)
@@ -1238,3 +1274,71 @@ def _result(
         stop_reason=stop_reason,
         problem=problem,
     )
+
+
+def _checks(
+    history: Sequence[SCPIteration], best_run: SCPRun | None, ver: Verification, cost: float,
+    best_one_sided: float, r: float,
+) -> dict:
+    """What was checked about a free plan and its SCP run (the ``certificate["checks"]``):
+    each entry a bool, or None where there is nothing to check (no SCP iterate)."""
+    costs = [h.cost for h in history if math.isfinite(h.cost)]
+    start = best_run.start_cost if best_run is not None else float("nan")
+    if math.isfinite(start):
+        costs = [start, *costs]
+    viol = [h.sample_violation for h in history if math.isfinite(h.cost)]
+    return {
+        "converged": bool(best_run is not None and best_run.converged),
+        "verified": bool(ver.ok),
+        "iterates_keep_samples": (
+            bool(max(viol) <= SAMPLE_VIOLATION_RTOL * r) if viol else None
+        ),
+        "max_sample_violation": max(viol) if viol else None,
+        "cost_non_increasing": (
+            all(b <= a * (1 + COST_INCREASE_RTOL) for a, b in itertools.pairwise(costs))
+            if len(costs) > 1 else None
+        ),
+        "no_worse_than_one_sided": (
+            bool(cost <= best_one_sided * (1 + 1e-12)) if math.isfinite(best_one_sided) else None
+        ),
+    }
+
+
+def _guarantee(checks: dict, source: str, stop_reason: str) -> str:
+    """The guarantee of a free plan, in words, built from :func:`_checks` only."""
+    parts = []
+    if checks["converged"] and source == "scp":
+        parts.append(
+            "local: the SCP run met its convergence test (cost change, step and keep-out violation "
+            "within tolerance), a fixed point of the iteration: a KKT point of the discretized "
+            "free problem"
+        )
+    elif checks["converged"]:
+        parts.append(
+            "the SCP run converged to a local optimum no better than the best one-sided plan, "
+            "which is returned"
+        )
+    else:
+        parts.append(
+            f"none beyond feasibility: the SCP did not converge ({stop_reason}); not a local optimum"
+        )
+    parts.append(
+        "the plan passed the continuous-time verification" if checks["verified"]
+        else "the plan FAILED the continuous-time verification"
+    )
+    keep = checks["iterates_keep_samples"]
+    if keep is not None:
+        parts.append(
+            f"{'every' if keep else 'NOT every'} iterate kept r at the sample times and interval "
+            f"nodes (largest violation {checks['max_sample_violation']:.1e} m)"
+        )
+    mono = checks["cost_non_increasing"]
+    if mono is not None:
+        parts.append("the cost never increased along the run" if mono else "the cost INCREASED along the run")
+    if checks["no_worse_than_one_sided"] is not None:
+        parts.append(
+            "no worse than the best one-sided plan" if checks["no_worse_than_one_sided"]
+            else "WORSE than the best one-sided plan"
+        )
+    parts.append("not a certified global optimum")
+    return "; ".join(parts)

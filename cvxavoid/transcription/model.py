@@ -25,6 +25,7 @@ from cvxavoid.scenario import InputLimits, Vehicle, Weights
 __all__ = [
     "CHANNELS",
     "CHANNEL_AXIS",
+    "ATTITUDE_STATES",
     "ChannelModel",
     "channel_model",
     "characteristic_frequency",
@@ -34,6 +35,8 @@ __all__ = [
 CHANNELS = ("along_track", "lateral", "vertical")
 #: Index of each channel's axis in the route frame (along, left, up).
 CHANNEL_AXIS = {"along_track": 0, "lateral": 1, "vertical": 2}
+#: Names of the attitude states (roll, pitch) that a scenario's ``attitude_limit`` bounds.
+ATTITUDE_STATES = ("phi", "theta")
 
 
 @dataclass(frozen=True)
@@ -56,6 +59,13 @@ class ChannelModel:
     def axis(self) -> int:
         """Index of the channel's axis in the route frame (along, left, up)."""
         return CHANNEL_AXIS[self.name]
+
+    @property
+    def attitude_state(self) -> int | None:
+        """Index of the channel's attitude state (roll ``phi`` / pitch ``theta``, by name:
+        :data:`ATTITUDE_STATES`), or None for a channel without one (vertical)."""
+        found = [k for k, name in enumerate(self.state_names) if name in ATTITUDE_STATES]
+        return found[0] if found else None
 
 
 def _chain(gains: list[float]) -> tuple[np.ndarray, np.ndarray]:

@@ -5,7 +5,9 @@ models, not from the QP's matrices:
 
 - dynamics residual of the LG collocation equations and of the segment quadrature (continuity);
 - boundary conditions (equilibrium on the route at t = 0 and t = T);
-- input limits at the LG points (where the transcription imposes them);
+- input limits at the LG points (where the transcription always imposes them; with
+  ``inputs: dense``, the default, it also imposes them at uniform points of every segment,
+  and the overshoot of the input polynomial between them is reported);
 - minimum separation from every intruder over *continuous* time: the state polynomials are
   evaluated on a dense grid (20 001 samples over the horizon, 3 ms apart for T = 60 s) and the
   global minimum and every near-critical local one are refined on a local grid 1/128 as fine
@@ -67,8 +69,10 @@ class Verification:
     input_violation : float
         Max excess of an input over its limits at the LG points (N), where they are imposed.
     input_overshoot : float
-        Max excess of the input *polynomial* over its limits between the LG points (N);
-        informational: the transcription imposes limits at the LG points only, and a tracking
+        Max excess of the input *polynomial* over its limits on the dense grid (N);
+        informational: the transcription imposes the limits at the LG points and, with
+        ``inputs: dense`` (the default), at uniform points of every segment, so the polynomial
+        can still overshoot slightly between them (more with ``inputs: nodes``); a tracking
         controller with saturation in the loop (:mod:`cvxavoid.flight.simulation`) absorbs it.
     attitude_violation : float
         Max excess of |roll| / |pitch| over ``attitude_limit`` on the dense grid (rad); 0 without
@@ -258,8 +262,9 @@ def verify_plan(
         overshoot = max(overshoot, float(np.max(np.maximum(lo - u, u - hi), initial=0.0)))
         X = traj.node_values("states")
         dev_grid[:, axis] = L_x @ X[:, 0]
-        if attitude_limit is not None and models[axis].n_states >= 4:
-            att = max(att, float(np.max(np.abs(L_x @ X[:, 2]))) - attitude_limit)
+        state = models[axis].attitude_state  # roll / pitch, by name
+        if attitude_limit is not None and state is not None:
+            att = max(att, float(np.max(np.abs(L_x @ X[:, state]))) - attitude_limit)
     att = max(att, 0.0)
     seps, times = [], []
     for track in tracks:
