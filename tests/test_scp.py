@@ -81,6 +81,10 @@ def test_free_plan_improves_on_one_sided_and_is_safe(name):
     assert res.certificate["converged"] and len(res.history) <= 30
     assert res.stop_reason.startswith("converged")
     assert not res.certificate["certified"] and "local" in res.certificate["guarantee"]
+    # the guarantee is built from checks that were made, and here every one of them held
+    checks = res.certificate["checks"]
+    assert all(checks[k] for k in ("converged", "verified", "iterates_keep_samples",
+                                   "cost_non_increasing", "no_worse_than_one_sided")), checks
     # result shape: three channels, three control columns
     assert set(res.trajectories) == {0, 1, 2}
     assert res.control.shape == (len(res.t), 3) and res.control_names == ["U3", "U2", "U1-mg"]

@@ -106,7 +106,7 @@ def _ramp_time(scenario: Scenario, model: ChannelModel, keepouts: Sequence[KeepO
     window asks for, accelerating and decelerating at the cap, takes ``2 sqrt(D / a_max)``.
     """
     lim = scenario.attitude_limit
-    if lim is None or model.n_states < 4 or not keepouts:
+    if lim is None or model.attitude_state is None or not keepouts:
         return 0.0
     a_max = scenario.vehicle.gravity * math.tan(lim)
     need = 0.0
