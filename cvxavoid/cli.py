@@ -37,8 +37,9 @@ Exit codes:
 - 3 -- solver error: the QP solver failed (the result is still printed);
 - 4 -- solved but the independent verification failed (a warning on stderr names the check);
 - 5 -- not converged: the SCP of a free maneuver stopped (iteration limit, ``--max-iter``, or a
-  failed subproblem) before its convergence test held; the best feasible plan found is printed
-  (verified), but it is not a local optimum. A plan that also fails the verification exits 4.
+  failed subproblem) before its convergence test held, or had no feasible start; the best
+  feasible plan found, if any, is printed (verified), but it is not a local optimum. A plan that
+  also fails the verification exits 4.
 
 Nothing else in the package imports this module.
 """
@@ -80,7 +81,7 @@ exit codes:
   3  solver error (the result is still printed)
   4  solved, but the independent verification failed (warning on stderr)
   5  not converged: the SCP (free maneuver) stopped before converging; the best
-     feasible plan found is printed, not a local optimum
+     feasible plan found, if any, is printed, not a local optimum
 """
 
 
@@ -427,7 +428,8 @@ def _status_code(status: str) -> int:
 
 
 def _exit_code(result) -> int:
-    if result.status not in (OPTIMAL, NOT_CONVERGED):
+    planned = result.status == OPTIMAL or (result.status == NOT_CONVERGED and math.isfinite(result.cost))
+    if not planned:
         return _status_code(result.status)
     if result.verification is not None and not result.verification.ok:
         problems = "; ".join(result.verification.problems) or "unknown check"

@@ -15,8 +15,9 @@ A status says exactly what was established:
 - :data:`SOLVER_ERROR`: a solver failed where its answer mattered (the result may still carry
   the best plan found, not certified);
 - :data:`NOT_CONVERGED`: an iterative method (the SCP of a free maneuver) stopped before its
-  convergence test held (iteration limit, or a subproblem that failed); the result carries the
-  best feasible plan found, which is not a local optimum.
+  convergence test held (iteration limit, or a subproblem that failed), or could not start
+  (no feasible one-sided start, while the free maneuver's infeasibility is not established);
+  the result carries the best feasible plan found, if any, which is not a local optimum.
 """
 
 from __future__ import annotations

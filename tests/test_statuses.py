@@ -168,3 +168,20 @@ def test_exit_code_table_documents_not_converged(capsys):
 def test_bad_options(sim1, call, match):
     with pytest.raises(ProblemError, match=match):
         call(sim1)
+
+
+def test_no_feasible_one_sided_start_does_not_make_the_free_maneuver_infeasible(capsys):
+    # the channels combined may reach r where each alone cannot: only a blocked route end is an
+    # infeasibility of the free maneuver (bundled blocked_end, tests/test_scp.py)
+    import dataclasses
+
+    from cvxavoid.free.scp import solve_free
+
+    start = dataclasses.replace(plan(load_scenario("no_conflict")), status=INFEASIBLE,
+                                cost=math.nan, message="injected: no feasible side")
+    sc = load_scenario("near_head_on").replace(maneuver="free", side="auto")
+    res = solve_free(sc, starts=[("lateral:left", start), ("vertical:up", start)])
+    assert res.status == NOT_CONVERGED and math.isnan(res.cost) and res.history == []
+    assert "feasibility is not established" in res.message
+    assert cli._exit_code(res) == cli.EXIT_NOT_CONVERGED
+    assert capsys.readouterr().err == ""  # no verification warning for a result without a plan

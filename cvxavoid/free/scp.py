@@ -1046,11 +1046,17 @@ def solve_free(
     timings["starts"] = time.perf_counter() - t0
     feasible = [(lab, res) for lab, res in starts if res.status == OPTIMAL and res.verification.safe]
     if not feasible:
+        # a one-sided infeasibility does not make the free maneuver infeasible (the channels
+        # combined may reach r); only an end blocked for every maneuver does
         statuses = {res.status for _, res in starts}
-        status = SOLVER_ERROR if SOLVER_ERROR in statuses and INFEASIBLE not in statuses else INFEASIBLE
+        blocked = _ends_blocked(enc.tracks, scenario.safety_distance, scenario.horizon)
+        status = INFEASIBLE if blocked else (SOLVER_ERROR if SOLVER_ERROR in statuses else NOT_CONVERGED)
         msg = "; ".join(sorted({res.message for _, res in starts if res.message})) or (
-            "no one-sided plan is feasible, so SCP has no feasible start"
+            "no one-sided plan is feasible"
         )
+        if not blocked:
+            msg += ("; SCP has no feasible start, and the free maneuver's feasibility is not "
+                    "established")
         return _result(
             scenario, enc, None, None, None, list(starts), [], solver, t_start, timings, msg, status
         )  # fmt: skip
@@ -1114,6 +1120,12 @@ def solve_free(
         scenario, enc, problem, best_run, (trajs, ver), list(starts), runs, solver, t_start, timings, "",
         one_sided=one_sided,
     )  # fmt: skip
+
+
+def _ends_blocked(tracks: Sequence[RelativeTrack], radius: float, horizon: float) -> bool:
+    """An exact infeasibility certificate for every maneuver: the own UAV is on its planned
+    position at t = 0 and t = T, and an intruder is closer than r to it at one of them."""
+    return any(float(np.linalg.norm(tr.at(t))) < radius for tr in tracks for t in (0.0, horizon))
 
 
 def _one_sided_trajs(res: PlanResult) -> dict[int, ChannelTrajectory]:
@@ -1212,7 +1224,7 @@ def _result(
                 f"SCP local optimum (not certified global): cost {cost:.6g} vs best one-sided "
                 f"{best_one_sided:.6g}; {stop_reason}"
             )
-        elif status == NOT_CONVERGED:
+        elif status == NOT_CONVERGED and has_plan:
             message = (
                 f"SCP did not converge ({stop_reason}): the plan returned is the best feasible one "
                 "found, not a local optimum"
