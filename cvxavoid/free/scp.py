@@ -56,6 +56,14 @@ plan is never worse than the best one-sided plan (if no SCP run improves on it, 
 itself is returned: it is a feasible free maneuver). The result is **not** a certified global
 optimum; :mod:`cvxavoid.evidence.certify` compares it with a multi-start nonconvex NLP.
 
+The status is ``optimal`` only when the winning run met its convergence test; a run cut short
+(``max_iter``) or stopped by a failed subproblem gives ``not_converged``, with the best
+feasible plan found. ``certificate["checks"]`` records what was checked about the plan and its
+run (convergence, the continuous-time verification of the plan, the largest keep-out
+violation of any iterate at its samples and interval nodes, a non-increasing recorded cost, no
+worse than the best one-sided plan), and ``certificate["guarantee"]`` states those results,
+nothing more: the iterates themselves are not verified over continuous time.
+
 Side of a free maneuver
 -----------------------
 For a free plan, ``side[i]`` is defined geometrically: at the time of closest approach of the
