@@ -16,6 +16,8 @@ Usage::
                                [--dt DT] [--gain {finite,infinite}] [--solver {clarabel,osqp}]
     cvxavoid encounter SCENARIO_OR_TRAFFIC [--time T] [--lookahead S] [--json] [--plot PNG]
                        [--safety-distance R | --normalized-safety RN]
+    cvxavoid fleet FLEET [--json] [--out DIR] [--dt DT] [--workers N] [--scheduler ADDRESS]
+                         [--plot PNG] [--animate GIF]
     cvxavoid --version
 
 SCENARIO is a ``.json`` / ``.yaml`` file or the name of a bundled scenario (``cvxavoid
@@ -195,6 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
                    type=str.lower, help="QP solver (default: clarabel)")
     p.set_defaults(func=_cmd_simulate)
     _add_encounter_parser(sub, fmt)
+    _add_fleet_parser(sub, fmt)
     return parser
 
 
@@ -482,6 +485,83 @@ def _cmd_encounter(args: argparse.Namespace) -> int:
             raise _InputError(f"--plot {args.plot}: cannot write: {e.strerror or e}") from e
         print(f"wrote plot to {args.plot}", file=note)
     return EXIT_OK
+
+
+# ---------------------------------------------------------------------------------- fleet
+def _add_fleet_parser(sub, fmt) -> None:
+    """``cvxavoid fleet``: prioritized deconfliction of a fleet file (issue 14)."""
+    p = sub.add_parser(
+        "fleet", help="deconflict a fleet of UAVs by priority (the paper's Simulation III)",
+        formatter_class=fmt,
+        description="Plan every UAV of a fleet file against the final trajectories of the\n"
+                    "higher-priority UAVs it can meet, then verify every pair over continuous\n"
+                    "time. Exit 0 when every UAV is unchanged or has a verified maneuver and no\n"
+                    "pair is below its r; 1 if a UAV is infeasible, 3 on a solver error, 4 if\n"
+                    "pairs remain in conflict otherwise; 2 on bad input.")
+    p.add_argument("fleet", metavar="FLEET", help="fleet file (.json / .yaml) or bundled name "
+                                                  "(simulation3)")
+    p.add_argument("--json", action="store_true", help="print the fleet summary as JSON")
+    p.add_argument("--out", metavar="DIR", type=Path,
+                   help="write DIR/<name>.csv, DIR/<name>.poly.csv (Crazyswarm) and DIR/fleet.json")
+    p.add_argument("--dt", metavar="DT", type=_positive("--dt"), default=0.1,
+                   help="CSV sample spacing (s, default 0.1)")
+    p.add_argument("--workers", metavar="N", type=_positive_int("--workers"), default=1,
+                   help="worker processes (default 1: plan in this process)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="Dask distributed scheduler address")
+    p.add_argument("--plot", metavar="PNG", type=Path, help="plan view, altitudes, pair distances")
+    p.add_argument("--animate", metavar="GIF", type=Path, help="animated plan view (GIF)")
+    p.set_defaults(func=_cmd_fleet)
+
+
+def _cmd_fleet(args: argparse.Namespace) -> int:
+    from cvxavoid.fleet import load_fleet, plan_fleet
+    from cvxavoid.status import SOLVER_ERROR
+
+    _check_writable(args.plot, "--plot")
+    _check_writable(args.animate, "--animate")
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        raise _InputError(f"--out {args.out}: is not a directory")
+    fleet = load_fleet(args.fleet)
+    result = plan_fleet(fleet, workers=args.workers, scheduler=args.scheduler)
+    note = sys.stderr if args.json else sys.stdout
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2, allow_nan=False))
+    else:
+        print(f"{fleet.name or args.fleet}: {len(fleet.uavs)} UAVs, "
+              f"{'verified' if result.verified else 'NOT verified'}, min separation "
+              f"{result.min_separation:.4f} r ({' & '.join(result.min_separation_pair or ('-',))})")
+        for u in result.uavs:
+            how = f" {u.maneuver} ({u.source}), cost {u.cost:.6g}" if u.maneuvered else ""
+            why = f" - {u.message}" if u.message and not u.maneuvered else ""
+            print(f"  {u.name}: {u.status}{how}{why}")
+        for a, b, sep, r, t in result.conflicts:
+            print(f"  conflict {a} & {b}: {sep:.4f} m < r = {r:.4g} m at t = {t:.3f} s")
+    if args.out is not None:
+        from cvxavoid.fleet.export import write_fleet
+
+        try:
+            write_fleet(args.out, result, dt=args.dt)
+        except OSError as e:
+            raise _InputError(f"--out {args.out}: cannot write: {e.strerror or e}") from e
+        print(f"wrote {len(fleet.uavs)} trajectories and fleet.json to {args.out}", file=note)
+    for option, target in (("--plot", args.plot), ("--animate", args.animate)):
+        if target is None:
+            continue
+        from cvxavoid.plotting import animate_fleet, plot_fleet
+
+        try:
+            (plot_fleet if option == "--plot" else animate_fleet)(result, target)
+        except OSError as e:
+            raise _InputError(f"{option} {target}: cannot write: {e.strerror or e}") from e
+        print(f"wrote {option[2:]} to {target}", file=note)
+    if result.verified:
+        return EXIT_OK
+    statuses = {u.status for u in result.uavs}
+    if INFEASIBLE in statuses:
+        return EXIT_INFEASIBLE
+    if SOLVER_ERROR in statuses:
+        return EXIT_SOLVER
+    return EXIT_UNVERIFIED
 
 
 # ---------------------------------------------------------------------------------- output

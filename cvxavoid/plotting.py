@@ -33,7 +33,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from cvxavoid.result import PlanResult
 
-__all__ = ["plot_plan", "plot_simulation", "plot_relative", "save_figure"]
+__all__ = ["plot_plan", "plot_simulation", "plot_relative", "plot_fleet", "animate_fleet", "save_figure"]
 
 #: Samples of the dense time grid the curves are drawn on.
 PLOT_SAMPLES = 2401
@@ -707,3 +707,109 @@ def _circle(radius: float):
     from matplotlib.patches import Circle
 
     return Circle((0.0, 0.0), radius, facecolor="C3", alpha=0.15, edgecolor="C3", label="r_n")
+
+
+# ---------------------------------------------------------------------------------- fleets
+def _fleet_samples(result, samples: int = 1201):
+    """Fleet times and every UAV's final positions there (nan where not in the air)."""
+    from cvxavoid.fleet.plan import trajectory_function
+
+    uavs = result.fleet.uavs
+    t = np.linspace(min(u.departure for u in uavs), max(u.arrival for u in uavs), samples)
+    pos = np.array([trajectory_function(u, p)(t) for u, p in zip(uavs, result.uavs, strict=True)])
+    pos[~np.isfinite(pos)] = np.nan
+    return t, pos
+
+
+def plot_fleet(result, path: str | os.PathLike[str] | None = None, *, max_pairs: int = 12,
+               pyplot: bool = False) -> Figure:
+    """The paper's Figs. 13, 15 and 16 for a :class:`~cvxavoid.fleet.plan.FleetResult`.
+
+    (a) plan view: straight routes dashed, final trajectories solid, maneuvering UAVs marked;
+    (b) altitude vs time of every UAV; (c) the distance of each pair (the ``max_pairs`` closest
+    ones) divided by its r, vs time, with the line 1 (= r).
+    """
+    t, pos = _fleet_samples(result)
+    uavs = result.fleet.uavs
+    fig = _new_figure(pyplot, figsize=(15, 4.6), layout="constrained")
+    ax1, ax2, ax3 = fig.subplots(1, 3)
+    for k, (u, p) in enumerate(zip(uavs, result.uavs, strict=True)):
+        c = f"C{k % 10}"
+        ax1.plot([u.start[0], u.end[0]], [u.start[1], u.end[1]], "--", color=c, lw=0.8, alpha=0.6)
+        ax1.plot(pos[k, :, 0], pos[k, :, 1], "-", color=c, lw=1.4,
+                 label=f"{u.name} ({p.status})" if len(uavs) <= 12 else None)
+        ax1.plot(*u.start[:2], "o", color=c, ms=4)
+        ax2.plot(t, pos[k, :, 2], color=c, lw=1.2 if p.maneuvered else 0.8)
+    ax1.set_aspect("equal", adjustable="datalim")
+    ax1.set(xlabel="x (m)", ylabel="y (m)", title="plan view (routes dashed)")
+    if len(uavs) <= 12:
+        ax1.legend(fontsize=7, loc="best")
+    ax2.set(xlabel="t (s)", ylabel="z (m)", title="altitudes")
+    R = result.fleet.radii()
+    ratios = []
+    for i in range(len(uavs)):
+        for j in range(i + 1, len(uavs)):
+            d = np.linalg.norm(pos[i] - pos[j], axis=1) / R[i, j]
+            if np.isfinite(d).any():
+                ratios.append((float(np.nanmin(d)), i, j, d))
+    ratios.sort(key=lambda x: x[0])
+    for m, i, j, d in ratios[:max_pairs]:
+        ax3.plot(t, d, lw=1.0, label=f"{uavs[i].name}-{uavs[j].name} (min {m:.3f})")
+    ax3.axhline(1.0, color="k", lw=1.0, ls=":", label="r")
+    top = min(6.0, max([np.nanmax(d) for *_, d in ratios[:max_pairs]], default=2.0))
+    ax3.set(xlabel="t (s)", ylabel="distance / r", title="pair distances (units of each pair's r)",
+            ylim=(0.0, top))
+    ax3.legend(fontsize=7, loc="upper right")
+    fig.suptitle(f"{result.fleet.name or 'fleet'}: {len(uavs)} UAVs, "
+                 f"{sum(p.maneuvered for p in result.uavs)} maneuvered, min separation "
+                 f"{result.min_separation:.4f} r, {'verified' if result.verified else 'NOT verified'}")
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def animate_fleet(result, path: str | os.PathLike[str], *, frames: int = 120, fps: int = 15) -> Path:
+    """An animated GIF of the fleet in plan view (matplotlib ``FuncAnimation``, Pillow writer),
+    each UAV with its safety circle of radius min r / 2 (two circles touch at r); written
+    atomically."""
+    import tempfile
+
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    t, pos = _fleet_samples(result, frames)
+    uavs = result.fleet.uavs
+    R = result.fleet.radii()
+    r_half = 0.5 * float(np.min(R[R > 0])) if len(uavs) > 1 else 1.0
+    fig = _new_figure(False, figsize=(6, 6), layout="constrained")
+    ax = fig.subplots()
+    for k, u in enumerate(uavs):
+        ax.plot([u.start[0], u.end[0]], [u.start[1], u.end[1]], "--", color=f"C{k % 10}", lw=0.6, alpha=0.5)
+    dots = ax.scatter(pos[:, 0, 0], pos[:, 0, 1], s=12, c=[f"C{k % 10}" for k in range(len(uavs))])
+    circles = [ax.add_patch(_mpl_circle((0, 0), r_half, f"C{k % 10}")) for k in range(len(uavs))]
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set(xlabel="x (m)", ylabel="y (m)")
+    title = ax.set_title("")
+
+    def update(n):
+        xy = pos[:, n, :2]
+        dots.set_offsets(np.nan_to_num(xy, nan=1e12))
+        for c, p in zip(circles, xy, strict=True):
+            c.set_visible(bool(np.all(np.isfinite(p))))
+            if c.get_visible():
+                c.center = tuple(p)
+        title.set_text(f"t = {t[n]:.1f} s")
+        return [dots, title, *circles]
+
+    anim = FuncAnimation(fig, update, frames=len(t), blit=False)
+    path = Path(path)
+    with tempfile.TemporaryDirectory(dir=path.parent if str(path.parent) else ".") as tmp:
+        out = Path(tmp) / "anim.gif"
+        anim.save(out, writer=PillowWriter(fps=fps))
+        data = out.read_bytes()
+    return atomic_write(path, lambda fh: fh.write(data), binary=True)
+
+
+def _mpl_circle(center, radius: float, color: str):
+    from matplotlib.patches import Circle
+
+    return Circle(center, radius, fill=False, color=color, lw=0.8)

@@ -34,6 +34,7 @@ LAYERS = [
     ["free"],
     ["api"],
     ["flight"],
+    ["fleet"],  # fleets: prioritized planning on top of the planners
     ["evidence"],
     ["plotting"],
     ["bench"],

@@ -11,6 +11,14 @@ which the continuous-time verification measures.
 
 The sample just outside each window also gets a bound (with ``rho = 0`` there), so the
 intervals straddling the window edges are covered without knowing the edge times.
+
+A maneuvering intruder (:class:`~cvxavoid.encounter.geometry.PathKeepOut`) has a centre ``c``
+that is not linear in t. Then ``s (b - chord(b)) = s (c - chord(c)) + (rho - chord(rho))``, and
+``|c - chord(c)| <= h^2 max|c''| / 8`` on an interval of length ``h``
+(:meth:`~cvxavoid.encounter.geometry.KeepOut.center_chord_error`, from the path's exact
+second-derivative bound). Adding that term to the ``rho`` compensation bounds the chord error
+of either side, so one compensation still serves both sides; for a straight intruder the term
+is exactly 0 and the bounds are unchanged.
 """
 
 from __future__ import annotations
@@ -54,8 +62,9 @@ def _sample(ko: KeepOut, t: np.ndarray, compensate: bool) -> tuple[np.ndarray, n
     e = np.zeros(len(ts))
     e[:-1] = err
     e[1:] = np.maximum(e[1:], err)
-    # a small relative cushion for the finite sub-sampling of the chord error
-    return inside, ko.center(ts), rho + 1.05 * e
+    # a small relative cushion for the finite sub-sampling of the chord error; the centre's
+    # chord error (0 for a straight intruder) is an exact bound and needs none
+    return inside, ko.center(ts), rho + 1.05 * e + ko.center_chord_error(ts)
 
 
 class SampledKeepOuts:

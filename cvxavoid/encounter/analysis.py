@@ -12,6 +12,7 @@ import numpy as np
 
 from cvxavoid.encounter.geometry import (
     KeepOut,
+    RelativePath,
     RelativeTrack,
     RouteFrame,
     keepout,
@@ -56,7 +57,9 @@ def analyze(scenario: Scenario, axis: int) -> Encounter:
     kos = [k for i, tr in enumerate(tracks) if (k := keepout(tr, i, axis, r, T)) is not None]
     kos.sort(key=lambda k: k.t_in)
     approach = [tr.closest_approach(T) for tr in tracks]
-    conflicts = [d < r for _, d in approach]
+    # a maneuvering intruder's keep-out radius includes its path's margin (geometry.PathKeepOut)
+    radii = [r + tr.path.margin if isinstance(tr, RelativePath) else r for tr in tracks]
+    conflicts = [d < rad for (_, d), rad in zip(approach, radii, strict=True)]
     if approach:
         i = int(np.argmin([d for _, d in approach]))
         sep, sep_t = approach[i][1], approach[i][0]

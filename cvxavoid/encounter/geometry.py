@@ -11,6 +11,14 @@ The one-sided ("half-plane") restriction: if the own UAV deviates only along axi
 (left / up) is the linear bound ``d >= c + rho`` and the ``-`` side (right / down) is
 ``d <= c - rho``. A continuous ``d`` cannot switch sides inside the window, so the two-sided
 feasible set is exactly the union of the two one-sided (convex) sets.
+
+Maneuvering intruders (:class:`~cvxavoid.encounter.paths.SampledPath`, any known trajectory)
+give a :class:`RelativePath` and a :class:`PathKeepOut`: the bound is still linear in the own
+deviation (so each side is still a QP), but ``c(t)`` is no longer linear and ``s2(t)`` no longer
+quadratic. Its window is the hull ``[first entry, last exit]`` of ``{s2 < r^2}``, found on a
+dense grid and refined by bisection; where ``s2 >= r^2`` inside the hull, ``rho = 0`` and the
+bound is ``d >= c`` (resp. ``<=``): one side for the whole hull, which is a restriction (the
+certified optimum is over that set) but never unsafe.
 """
 
 from __future__ import annotations
@@ -21,14 +29,17 @@ from functools import cached_property
 
 import numpy as np
 
-from cvxavoid.scenario import Scenario
+from cvxavoid.encounter.paths import SampledPath
+from cvxavoid.scenario import Scenario, Track
 
 __all__ = [
     "SIDE_SIGN",
     "SIDE_NAMES",
     "RouteFrame",
     "RelativeTrack",
+    "RelativePath",
     "KeepOut",
+    "PathKeepOut",
     "route_frame",
     "relative_tracks",
     "keepout",
@@ -85,12 +96,72 @@ class RelativeTrack:
         return t, float(np.linalg.norm(self.at(t)))
 
 
-def relative_tracks(scenario: Scenario, frame: RouteFrame | None = None) -> list[RelativeTrack]:
-    """Relative tracks of every intruder in the route frame."""
+#: Uniform grid points on [0, T] on which a path's keep-out window and closest approach are
+#: searched (the path's own sample times inside [0, T] are added).
+PATH_GRID = 4001
+#: Bisection steps that refine a path's window edges (to ~T 2^-40).
+PATH_BISECTIONS = 40
+
+
+@dataclass(frozen=True)
+class RelativePath:
+    """A maneuvering intruder relative to the own planned position, in route axes.
+
+    ``at(t) = axes (p(t) - route(t))`` with ``p`` the intruder's :class:`SampledPath`; ``inf``
+    where the intruder is not in the airspace.
+    """
+
+    path: SampledPath
+    frame: RouteFrame
+
+    def at(self, t: np.ndarray | float) -> np.ndarray:
+        """``q(t)``, shape ``t.shape + (3,)`` (inf where absent)."""
+        t = np.asarray(t, dtype=float)
+        q = self.held(t)
+        lo, hi = self.path.span
+        q[(t < lo) | (t > hi)] = np.inf
+        return q
+
+    def held(self, t: np.ndarray | float) -> np.ndarray:
+        """``q(t)`` with the intruder's time clamped to its span (finite everywhere)."""
+        t = np.asarray(t, dtype=float)
+        return (self.path.held(t) - self.frame.route(t)) @ self.frame.axes.T
+
+    def grid(self, horizon: float) -> np.ndarray:
+        """Search grid on [0, T]: :data:`PATH_GRID` uniform times plus the path's samples."""
+        ts = self.path.t[(self.path.t > 0.0) & (self.path.t < horizon)]
+        return np.union1d(np.linspace(0.0, horizon, PATH_GRID), ts)
+
+    def closest_approach(self, horizon: float) -> tuple[float, float]:
+        """Time in [0, horizon] and distance of the closest approach to the planned route
+        (dense grid, then a fine grid around the grid minimum); ``(nan, inf)`` if never present."""
+        t = self.grid(horizon)
+        d = np.linalg.norm(self.at(t), axis=-1)
+        j = int(np.argmin(d))
+        if not np.isfinite(d[j]):
+            return float("nan"), float("inf")
+        fine = np.linspace(t[max(j - 1, 0)], t[min(j + 1, len(t) - 1)], 201)
+        df = np.linalg.norm(self.at(fine), axis=-1)
+        k = int(np.argmin(df))
+        return (float(fine[k]), float(df[k])) if df[k] < d[j] else (float(t[j]), float(d[j]))
+
+
+def relative_tracks(scenario: Scenario,
+                    frame: RouteFrame | None = None) -> list[RelativeTrack | RelativePath]:
+    """Relative tracks of every intruder in the route frame.
+
+    A straight :class:`~cvxavoid.scenario.Track` gives a :class:`RelativeTrack`; a
+    :class:`~cvxavoid.encounter.paths.SampledPath` (any known trajectory) a :class:`RelativePath`.
+    """
     frame = frame or route_frame(scenario)
-    out = []
+    out: list[RelativeTrack | RelativePath] = []
     for intr in scenario.intruders:
-        out.append(RelativeTrack(frame.axes @ (intr.p0 - frame.p0), frame.axes @ (intr.v - frame.v)))
+        if isinstance(intr, Track):
+            out.append(RelativeTrack(frame.axes @ (intr.p0 - frame.p0), frame.axes @ (intr.v - frame.v)))
+        elif isinstance(intr, SampledPath):
+            out.append(RelativePath(intr, frame))
+        else:
+            raise TypeError(f"intruders: expected a Track or a SampledPath, got {type(intr).__name__}")
     return out
 
 
@@ -139,6 +210,11 @@ class KeepOut:
         """The side's linear bound on the deviation: ``c + sign * rho`` (m)."""
         return self.center(t) + sign * self.half_width(t)
 
+    def center_chord_error(self, t: np.ndarray) -> np.ndarray:
+        """Per sample of sorted ``t``: a bound on ``|c - chord(c)|`` over the sample intervals
+        next to it (m); 0 here, ``c`` being linear (see :meth:`PathKeepOut.center_chord_error`)."""
+        return np.zeros(len(np.asarray(t)))
+
     def angle_samples(self, count: int) -> np.ndarray:
         """Window times equally spaced in the angle ``atan2(rho, s)`` around the intruder.
 
@@ -159,11 +235,90 @@ class KeepOut:
         return t[(t >= self.t_in) & (t <= self.t_out)]
 
 
-def keepout(track: RelativeTrack, index: int, axis: int, radius: float, horizon: float) -> KeepOut | None:
+@dataclass(frozen=True)
+class PathKeepOut(KeepOut):
+    """The keep-out of a maneuvering intruder (:class:`RelativePath`) on its hull window.
+
+    ``radius`` is the safety distance plus the path's ``margin``. The centre is the held
+    relative coordinate (finite everywhere); ``rho`` is 0 where the intruder is absent.
+    """
+
+    track: RelativePath
+
+    def center(self, t: np.ndarray) -> np.ndarray:
+        """``c(t)``: the intruder's coordinate along the maneuver axis (m), time held to its span."""
+        return self.track.held(t)[..., self.axis]
+
+    def half_width(self, t: np.ndarray) -> np.ndarray:
+        """``rho(t) = sqrt(r^2 - s2(t))``, 0 outside ``{s2 < r^2}`` and where absent (m)."""
+        q = self.track.at(t)
+        others = [i for i in range(3) if i != self.axis]
+        with np.errstate(invalid="ignore"):
+            s2 = np.sum(q[..., others] ** 2, axis=-1)
+        s2 = np.where(np.isfinite(s2), s2, np.inf)
+        return np.sqrt(np.maximum(self.radius**2 - s2, 0.0))
+
+    def center_chord_error(self, t: np.ndarray) -> np.ndarray:
+        """Per sample of sorted ``t``: ``max h^2 A / 8`` over the (one or two) intervals next to
+        it, ``h`` the interval length and ``A`` a bound on ``|c''|`` there.
+
+        The own route is straight, so ``c'' = e_k . p''`` with ``p`` the intruder's path and
+        ``|c''| <= sum_j |e_kj| max|p_j''|``; on an interval where ``|c''| <= A`` the linear
+        interpolation error is at most ``h^2 A / 8`` (the standard remainder), so
+        ``|c - chord(c)| <= h^2 A / 8`` on both sides at once.
+        """
+        t = np.asarray(t, dtype=float)
+        e = np.zeros(len(t))
+        if len(t) < 2:
+            return e
+        acc = self.track.path.accel_bound(t[:-1], t[1:]) @ np.abs(self.track.frame.axes[self.axis])
+        err = np.diff(t) ** 2 * acc / 8.0
+        e[:-1] = err
+        e[1:] = np.maximum(e[1:], err)
+        return e
+
+    def angle_samples(self, count: int) -> np.ndarray:
+        """Window times clustered at the window edges (cosine spacing)."""
+        theta = np.linspace(0.0, math.pi, count)
+        mid, half = 0.5 * (self.t_in + self.t_out), 0.5 * (self.t_out - self.t_in)
+        return mid - half * np.cos(theta)
+
+
+def _path_keepout(track: RelativePath, index: int, axis: int, radius: float,
+                  horizon: float) -> PathKeepOut | None:
+    """The hull window of ``{s2 < (r + margin)^2}`` on [0, T] (grid, then bisection)."""
+    radius = radius + track.path.margin
+    probe = PathKeepOut(index, axis, radius, track, 0.0, horizon)
+    t = track.grid(horizon)
+    inside = np.flatnonzero(probe.half_width(t) > 0.0)
+    if not len(inside):
+        return None
+
+    def edge(a: float, b: float, entering: bool) -> float:
+        # a is outside (entering) / inside (leaving) and b the opposite
+        for _ in range(PATH_BISECTIONS):
+            m = 0.5 * (a + b)
+            if (probe.half_width(np.array([m]))[0] > 0.0) == entering:
+                b = m
+            else:
+                a = m
+        return b if entering else a
+
+    j0, j1 = int(inside[0]), int(inside[-1])
+    t_in = float(t[0]) if j0 == 0 else edge(float(t[j0 - 1]), float(t[j0]), True)
+    t_out = float(t[-1]) if j1 == len(t) - 1 else edge(float(t[j1]), float(t[j1 + 1]), False)
+    return PathKeepOut(index, axis, radius, track, t_in, t_out)
+
+
+def keepout(track: RelativeTrack | RelativePath, index: int, axis: int, radius: float,
+            horizon: float) -> KeepOut | None:
     """The keep-out window of ``track`` for a maneuver along ``axis``; None if empty in [0, T].
 
-    Solves ``s2(t) = a t^2 + b t + c0 < r^2`` in closed form.
+    Solves ``s2(t) = a t^2 + b t + c0 < r^2`` in closed form for a straight track; a
+    :class:`RelativePath` gives a :class:`PathKeepOut` on its hull window.
     """
+    if isinstance(track, RelativePath):
+        return _path_keepout(track, index, axis, radius, horizon)
     others = [i for i in range(3) if i != axis]
     q0, w = track.q0[others], track.w[others]
     a, b, c0 = float(w @ w), 2.0 * float(q0 @ w), float(q0 @ q0) - radius**2

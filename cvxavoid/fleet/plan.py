@@ -1,0 +1,572 @@
+"""Prioritized deconfliction of a fleet: screen, plan by priority (in parallel), verify.
+
+Phases (each timed in :attr:`FleetResult.timings`):
+
+1. **Screening.** Candidate pairs come from a sweep over time windows: in each window of
+   :data:`WINDOW` s the UAVs in the air occupy short straight segments, and a k-d tree
+   (``scipy.spatial.cKDTree``) on the segment midpoints returns the pairs within reach, so
+   far-apart or never-simultaneous pairs cost nothing. Each candidate is then measured exactly
+   on its straight routes (:func:`cvxavoid.encounter.daa.sphere_window` over the time both are
+   in the air): a *neighbour* pair comes within ``r + reach``, a *conflict* pair within ``r``.
+2. **Planning.** By priority, every UAV is planned against the final trajectories of its
+   higher-priority neighbours (straight :class:`~cvxavoid.encounter.paths.SampledPath` or its
+   planned one, with the pair's r carried as the path's margin over the scenario's r): a UAV
+   that keeps clear of all of them is ``unchanged``; otherwise the one-sided planner
+   (:class:`cvxavoid.convex.planner.Planner`, several intruders, certified side search) in the
+   fleet's channel, then in the other one-sided channel if both sides of the first are
+   blocked. UAVs whose higher-priority neighbours are all planned are planned in parallel
+   through a ``concurrent.futures`` executor (:func:`cvxavoid.fleet.executor.make_executor`).
+3. **Verification**, independent of the planners: every pair whose straight routes come within
+   ``r + dev_i + dev_j`` (``dev`` the largest deviation of each final trajectory from its route;
+   any other pair is at least r apart by the triangle inequality) is measured over continuous
+   time on the final trajectories themselves (each PlanResult's polynomials, not the sampled
+   paths the planners saw): a dense grid, then a fine grid around every local minimum below
+   ``r (1 + 1e-3)``.
+
+Not done here: a library query before the QP (issue 13's query API had not landed on main) and
+SCP against maneuvering intruders (:mod:`cvxavoid.free.scp` takes straight tracks only), so a
+UAV blocked in both one-sided channels is reported ``infeasible`` with the reason.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from concurrent.futures import FIRST_COMPLETED, Executor, wait
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from cvxavoid.convex.planner import Planner
+from cvxavoid.encounter.daa import sphere_window
+from cvxavoid.encounter.geometry import RelativePath, route_frame
+from cvxavoid.encounter.paths import SampledPath
+from cvxavoid.fleet.model import Fleet, FleetUAV, own_track
+from cvxavoid.jsonable import jsonable
+from cvxavoid.result import PlanResult
+from cvxavoid.scenario import Scenario
+from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
+from cvxavoid.transcription.model import CHANNEL_AXIS
+from cvxavoid.verification.verify import SEPARATION_RTOL
+
+__all__ = ["UAVPlan", "FleetResult", "plan_fleet", "screen", "path_of_result", "UNCHANGED", "WINDOW"]
+
+#: Status of a UAV that keeps its straight route.
+UNCHANGED = "unchanged"
+#: Length of the screening time windows (s).
+WINDOW = 30.0
+#: Default reach (in units of the largest r): pairs whose routes come within ``r + reach`` are
+#: neighbours, planned against each other.
+REACH_FACTOR = 2.0
+#: Verification grid: at most this spacing (s) and at least VERIFY_SAMPLES points per pair.
+VERIFY_DT = 0.02
+VERIFY_SAMPLES = 2001
+#: Fine points around each candidate minimum.
+VERIFY_FINE = 201
+
+
+@dataclass
+class UAVPlan:
+    """One UAV's outcome.
+
+    Attributes
+    ----------
+    name, status : str
+        ``unchanged`` (keeps its route), ``optimal`` (a verified maneuver), or ``infeasible`` /
+        ``solver_error`` / ``not_converged`` with a ``message``.
+    maneuvered : bool
+    source : str or None
+        ``qp`` for a one-sided plan (``maneuver`` says which channel); None when unchanged.
+    cost : float
+        The plan's J (0 when unchanged; nan without a plan).
+    intruders : list of str
+        The higher-priority UAVs it was planned against.
+    result : PlanResult or None
+        The planner's result (scenario time 0 = departure).
+    """
+
+    name: str
+    status: str
+    maneuvered: bool = False
+    source: str | None = None
+    maneuver: str | None = None
+    cost: float = 0.0
+    message: str = ""
+    intruders: list[str] = field(default_factory=list)
+    planning_time: float = 0.0
+    result: PlanResult | None = field(default=None, repr=False)
+
+    def to_dict(self) -> dict:
+        """JSON-friendly summary (no trajectory)."""
+        out = {
+            "name": self.name, "status": self.status, "maneuvered": self.maneuvered,
+            "source": self.source, "maneuver": self.maneuver, "cost": self.cost,
+            "message": self.message, "intruders": self.intruders, "planning_time": self.planning_time,
+        }
+        if self.result is not None:
+            out["side"] = self.result.side
+            out["verification"] = None if self.result.verification is None else self.result.verification.ok
+        return jsonable(out)
+
+
+@dataclass
+class FleetResult:
+    """Outcome of :func:`plan_fleet`.
+
+    ``min_separation`` is the least ratio (separation / the pair's r) over every pair and
+    continuous time; ``conflicts`` lists the pairs below r (1 - SEPARATION_RTOL): ``(a, b,
+    separation m, r m, time s)``; ``verified`` is True when no pair is in conflict and every
+    UAV is ``unchanged`` or ``optimal``.
+    """
+
+    fleet: Fleet
+    uavs: list[UAVPlan]
+    min_separation: float
+    min_separation_pair: tuple[str, str] | None
+    conflicts: list[tuple[str, str, float, float, float]]
+    verified: bool
+    counts: dict
+    timings: dict
+    executor: str
+
+    def plan(self, name: str) -> UAVPlan:
+        """The plan of UAV ``name``."""
+        return self.uavs[[u.name for u in self.uavs].index(name)]
+
+    def to_dict(self) -> dict:
+        """The fleet JSON summary."""
+        return jsonable({
+            "fleet": self.fleet.name,
+            "uavs": [u.to_dict() for u in self.uavs],
+            "min_separation": self.min_separation,
+            "min_separation_pair": self.min_separation_pair,
+            "conflicts": [{"pair": [a, b], "separation": s, "r": r, "time": t}
+                          for a, b, s, r, t in self.conflicts],
+            "verified": self.verified,
+            "counts": self.counts,
+            "timings": self.timings,
+            "executor": self.executor,
+        })
+
+
+# --------------------------------------------------------------------------------------------
+# Trajectories in fleet time
+# --------------------------------------------------------------------------------------------
+def kinematics(result: PlanResult, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World position, velocity and acceleration of a plan at scenario times ``t`` (exact: the
+    plan's polynomials; acceleration from the channel dynamics ``d'' = A[1] x + B[1] u``)."""
+    from cvxavoid.transcription.model import channel_model
+
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    frame = result.frame
+    sc = result.scenario
+    dev = np.zeros((len(t), 3, 3))  # (time, derivative, route axis)
+    for axis, traj in result.trajectories.items():
+        channel = {v: k for k, v in CHANNEL_AXIS.items()}[axis]
+        model = channel_model(sc.vehicle, channel, sc.input_limits)
+        x = traj.states_at(t)
+        u = traj.inputs_at(t).reshape(len(t), -1)
+        dev[:, 0, axis] = x[:, 0]
+        dev[:, 1, axis] = x[:, 1]
+        dev[:, 2, axis] = x @ model.A[1] + u @ np.atleast_1d(model.B[1])
+    pos = frame.route(t) + dev[:, 0] @ frame.axes
+    vel = frame.v + dev[:, 1] @ frame.axes
+    return pos, vel, dev[:, 2] @ frame.axes
+
+
+def path_of_result(result: PlanResult, departure: float, samples: int | None = None) -> SampledPath:
+    """A planned trajectory as a :class:`SampledPath` in fleet time (its departure added),
+    sampled at the result's output times (or ``samples`` uniform ones); ``margin`` = twice the
+    measured Hermite error at the interval midpoints (the real trajectory is the plan's)."""
+    T = result.scenario.horizon
+    t = np.asarray(result.t, float) if samples is None else np.linspace(0.0, T, samples)
+    p, v, _ = kinematics(result, t)
+    path = SampledPath(t, p, v)
+    mid = 0.5 * (t[1:] + t[:-1])
+    err = float(np.max(np.linalg.norm(path.at(mid) - kinematics(result, mid)[0], axis=1)))
+    return SampledPath(t + departure, p, v, margin=2.0 * err)
+
+
+def _straight_path(u: FleetUAV) -> SampledPath:
+    return SampledPath.straight(np.asarray(u.start) - u.departure * u.velocity, u.velocity,
+                                u.departure, u.arrival)
+
+
+# --------------------------------------------------------------------------------------------
+# Screening
+# --------------------------------------------------------------------------------------------
+def _candidates(uavs: Sequence[FleetUAV], reach: np.ndarray | float, window: float) -> np.ndarray:
+    """Pairs ``(i < j)`` that may come within ``reach`` (m, scalar bound) of each other while
+    both fly: a sweep over time windows with a k-d tree per window on the segment midpoints."""
+    n = len(uavs)
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    dep = np.array([u.departure for u in uavs])
+    arr = np.array([u.arrival for u in uavs])
+    p0 = np.array([u.start for u in uavs], float)
+    v = np.array([u.velocity for u in uavs])
+    keys = []
+    reach = float(np.max(reach))
+    for w0 in np.arange(dep.min(), arr.max(), window):
+        w1 = w0 + window
+        act = np.flatnonzero((dep <= w1) & (arr >= w0))
+        if len(act) < 2:
+            continue
+        a = np.maximum(dep[act], w0) - dep[act]
+        b = np.minimum(arr[act], w1) - dep[act]
+        pa, pb = p0[act] + a[:, None] * v[act], p0[act] + b[:, None] * v[act]
+        mid, half = 0.5 * (pa + pb), 0.5 * np.linalg.norm(pb - pa, axis=1)
+        pairs = cKDTree(mid).query_pairs(2.0 * half.max() + reach, output_type="ndarray")
+        if len(pairs):
+            i, j = act[pairs[:, 0]], act[pairs[:, 1]]
+            keys.append(np.minimum(i, j) * n + np.maximum(i, j))
+    if not keys:
+        return np.zeros((0, 2), dtype=np.int64)
+    k = np.unique(np.concatenate(keys))
+    return np.stack([k // n, k % n], axis=1)
+
+
+def _route_pairs(uavs: Sequence[FleetUAV], pairs: np.ndarray):
+    """For pairs on straight routes: overlap start ``t0``, duration, relative state at ``t0``."""
+    i, j = pairs[:, 0], pairs[:, 1]
+    dep = np.array([u.departure for u in uavs])
+    arr = np.array([u.arrival for u in uavs])
+    p0 = np.array([u.start for u in uavs], float)
+    v = np.array([u.velocity for u in uavs])
+    t0 = np.maximum(dep[i], dep[j])
+    dur = np.minimum(arr[i], arr[j]) - t0
+    s = (p0[i] + (t0 - dep[i])[:, None] * v[i]) - (p0[j] + (t0 - dep[j])[:, None] * v[j])
+    return t0, dur, s, v[i] - v[j]
+
+
+def _within(s: np.ndarray, vr: np.ndarray, dur: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """Pairs whose straight relative motion comes strictly within ``radius`` during ``[0, dur]``."""
+    if not len(s):
+        return np.zeros(0, dtype=bool)
+    t_in, _ = sphere_window(s, vr, radius)
+    return np.isfinite(t_in) & (t_in < dur)
+
+
+def _route_min(s: np.ndarray, vr: np.ndarray, dur: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least distance of straight relative motion over ``[0, dur]`` and its time (from t0)."""
+    vv = np.einsum("ij,ij->i", vr, vr)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tau = np.where(vv > 0, -np.einsum("ij,ij->i", s, vr) / vv, 0.0)
+    tau = np.clip(tau, 0.0, np.maximum(dur, 0.0))
+    return np.linalg.norm(s + tau[:, None] * vr, axis=1), tau
+
+
+@dataclass
+class Screening:
+    """Candidate pairs and which of them are neighbours / conflicts on the straight routes."""
+
+    pairs: np.ndarray
+    neighbour: np.ndarray
+    conflict: np.ndarray
+    radius: np.ndarray
+    reach: float
+
+
+def screen(fleet: Fleet, reach: float | None = None, window: float = WINDOW) -> Screening:
+    """Screen all pairs of ``fleet`` (see the module docs)."""
+    R = fleet.radii()
+    reach = REACH_FACTOR * float(R.max(initial=0.0)) if reach is None else float(reach)
+    pairs = _candidates(fleet.uavs, R.max(initial=0.0) + reach, window)
+    t0, dur, s, vr = _route_pairs(fleet.uavs, pairs)
+    r = R[pairs[:, 0], pairs[:, 1]] if len(pairs) else np.zeros(0)
+    ok = dur >= 0
+    neighbour = ok & _within(s, vr, dur, r + reach)
+    conflict = ok & _within(s, vr, dur, r * (1 - SEPARATION_RTOL))
+    return Screening(pairs, neighbour, conflict, r, reach)
+
+
+# --------------------------------------------------------------------------------------------
+# Planning one UAV
+# --------------------------------------------------------------------------------------------
+def _scenario(fleet: Fleet, i: int, intruders: list[tuple[int, SampledPath]]) -> Scenario:
+    """UAV ``i``'s encounter (scenario time 0 = its departure) against ``intruders`` (fleet
+    index, path in fleet time); each pair's r above the scenario's goes into the path margin."""
+    u = fleet.uavs[i]
+    radii = [fleet.pair_radius(i, j) for j, _ in intruders]
+    r = min(radii)
+    paths = tuple(
+        SampledPath(p.t - u.departure, p.position, p.velocity, p.margin + (rj - r))
+        for (_, p), rj in zip(intruders, radii, strict=True)
+    )
+    base = fleet.base
+    vehicle = fleet.vehicle_of(i)
+    limits = base.input_limits if (u.vehicle is None or fleet.explicit_limits) else None
+    return Scenario(own=own_track(u), intruders=paths, safety_distance=r, horizon=u.duration,
+                    vehicle=vehicle, maneuver=base.maneuver, input_limits=limits,
+                    weights=base.weights, discretization=base.discretization, name=u.name,
+                    attitude_limit=base.attitude_limit)
+
+
+def _plan_job(scenario: Scenario, solver: str) -> tuple[PlanResult | None, str, float]:
+    """Worker: the one-sided planner in the scenario's channel, then in the other one if the
+    first is infeasible (both sides blocked). Returns (result, message, seconds)."""
+    t0 = time.perf_counter()
+    notes = []
+    result = None
+    for maneuver in dict.fromkeys((scenario.maneuver, "vertical", "lateral")):
+        if maneuver == "lateral" and math.hypot(*scenario.own.velocity[:2]) <= 1e-9:
+            continue
+        try:
+            result = Planner(scenario.replace(maneuver=maneuver), solver=solver).solve()
+        except Exception as e:  # noqa: BLE001 - reported per UAV, never dropped
+            notes.append(f"{maneuver}: {type(e).__name__}: {e}")
+            result = None
+            continue
+        if result.ok:
+            break
+        notes.append(f"{maneuver}: {result.status}" + (f" ({result.message})" if result.message else ""))
+        if result.status != INFEASIBLE:
+            break
+    return result, "; ".join(notes), time.perf_counter() - t0
+
+
+def _clear(u: FleetUAV, r: float, path: SampledPath) -> bool:
+    """The straight route of ``u`` keeps at least r from ``path`` (continuous time)."""
+    sc = Scenario(own=own_track(u), intruders=(), safety_distance=r, horizon=u.duration)
+    rel = RelativePath(path.shifted(u.departure), route_frame(sc))
+    return rel.closest_approach(u.duration)[1] >= (r + path.margin) * (1 - SEPARATION_RTOL)
+
+
+# --------------------------------------------------------------------------------------------
+# The fleet
+# --------------------------------------------------------------------------------------------
+def plan_fleet(
+    fleet: Fleet,
+    *,
+    workers: int = 1,
+    scheduler: str | None = None,
+    executor: Executor | None = None,
+    solver: str = "CLARABEL",
+    reach: float | None = None,
+) -> FleetResult:
+    """Deconflict ``fleet`` by priority and verify every pair over continuous time.
+
+    Parameters
+    ----------
+    fleet : Fleet
+    workers : int
+        Worker processes (1: plan in this process).
+    scheduler : str, optional
+        Address of a Dask distributed scheduler (``tcp://host:port``); overrides ``workers``.
+    executor : concurrent.futures.Executor, optional
+        Use this executor instead (not shut down here).
+    solver : str
+        QP solver of the one-sided planner.
+    reach : float, optional
+        Pairs whose straight routes come within ``r + reach`` (m) are planned against each
+        other (default :data:`REACH_FACTOR` times the largest r).
+
+    Returns
+    -------
+    FleetResult
+        Every UAV is in it, with its status; unplanned UAVs keep their straight route in the
+        final verification, and the pairs left in conflict are listed.
+    """
+    from cvxavoid.fleet.executor import make_executor
+
+    timings: dict[str, float] = {}
+    c0, w0 = time.process_time(), time.perf_counter()
+    scr = screen(fleet, reach)
+    timings["screening"] = time.perf_counter() - w0
+    n = len(fleet.uavs)
+    rank = {i: k for k, i in enumerate(fleet.order)}
+    higher: list[list[int]] = [[] for _ in range(n)]
+    conflict_pairs = set()
+    for (a, b), nb, cf in zip(scr.pairs.tolist(), scr.neighbour.tolist(), scr.conflict.tolist(), strict=True):
+        if nb:
+            hi, lo = (a, b) if rank[a] < rank[b] else (b, a)
+            higher[lo].append(hi)
+        if cf:
+            conflict_pairs.add((min(a, b), max(a, b)))
+    w1 = time.perf_counter()
+    own_executor = None
+    label = "this process"
+    if executor is None and (workers > 1 or scheduler):
+        executor, own_executor, label = make_executor(workers, scheduler)
+    elif executor is not None:
+        label = type(executor).__name__
+    paths: dict[int, SampledPath] = {}
+    plans: dict[int, UAVPlan] = {}
+    waiting = {i: set(higher[i]) for i in range(n)}
+    dependants: list[list[int]] = [[] for _ in range(n)]
+    for i in range(n):
+        for j in higher[i]:
+            dependants[j].append(i)
+    running: dict = {}
+    planned_relations = 0
+
+    def finish(i: int, plan: UAVPlan, path: SampledPath) -> list[int]:
+        plans[i], paths[i] = plan, path
+        ready = []
+        for k in dependants[i]:
+            waiting[k].discard(i)
+            if not waiting[k]:
+                ready.append(k)
+        return ready
+
+    def start(i: int) -> list[int]:
+        """Decide UAV i (unchanged, or submit / run its plan); returns UAVs made ready."""
+        nonlocal planned_relations
+        u = fleet.uavs[i]
+        hs = sorted(higher[i], key=rank.__getitem__)
+        meets = [j for j in hs if (plans[j].maneuvered and not _clear(u, fleet.pair_radius(i, j), paths[j]))
+                 or (not plans[j].maneuvered and (min(i, j), max(i, j)) in conflict_pairs)]
+        if not meets:
+            return finish(i, UAVPlan(u.name, UNCHANGED), _straight_path(u))
+        planned_relations += len(hs)
+        sc = _scenario(fleet, i, [(j, paths[j]) for j in hs])
+        names = [fleet.uavs[j].name for j in hs]
+        if executor is None:
+            return done(i, names, *_plan_job(sc, solver))
+        running[executor.submit(_plan_job, sc, solver)] = (i, names)
+        return []
+
+    def done(i: int, names: list[str], result: PlanResult | None, notes: str, seconds: float) -> list[int]:
+        u = fleet.uavs[i]
+        if result is not None and result.ok:
+            plan = UAVPlan(u.name, OPTIMAL, True, "qp", result.maneuver, float(result.cost),
+                           notes, names, seconds, result)
+            return finish(i, plan, path_of_result(result, u.departure))
+        status = SOLVER_ERROR if result is None else result.status
+        if status == OPTIMAL:  # a plan that failed its own verification is not a plan
+            status = SOLVER_ERROR
+        msg = notes or (result.message if result is not None else "")
+        if result is not None and result.verification is not None and not result.verification.ok:
+            msg += "; verification: " + "; ".join(result.verification.problems)
+        plan = UAVPlan(u.name, status, False, None, None, float("nan"), msg.strip("; "), names, seconds,
+                       result)
+        return finish(i, plan, _straight_path(u))  # it stays in the airspace on its route
+
+    try:
+        queue = [i for i in fleet.order if not waiting[i]]
+        while queue or running:
+            while queue:
+                queue.extend(start(queue.pop(0)))
+            if running:
+                finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    i, names = running.pop(fut)
+                    try:
+                        out = fut.result()
+                    except Exception as e:  # noqa: BLE001 - a crashed worker is reported
+                        out = (None, f"worker failed: {type(e).__name__}: {e}", 0.0)
+                    queue.extend(done(i, names, *out))
+                queue.sort(key=rank.__getitem__)
+    finally:
+        if own_executor is not None:
+            own_executor()
+    timings["planning"] = time.perf_counter() - w1
+    missing = [fleet.uavs[i].name for i in range(n) if i not in plans]
+    assert not missing, f"unplanned UAVs {missing}"  # a dependency cycle is impossible (ranks)
+    w2 = time.perf_counter()
+    uav_plans = [plans[i] for i in range(n)]
+    min_ratio, min_pair, conflicts, verified_pairs = _verify(fleet, uav_plans, scr)
+    timings["verification"] = time.perf_counter() - w2
+    timings["total"] = time.perf_counter() - w0
+    timings["cpu_main"] = time.process_time() - c0
+    timings["cpu_planning_sum"] = float(sum(p.planning_time for p in uav_plans))
+    verified = not conflicts and all(p.status in (UNCHANGED, OPTIMAL) for p in uav_plans)
+    counts = {
+        "uavs": n,
+        "pairs_total": n * (n - 1) // 2,
+        "pairs_screened": int(len(scr.pairs)),
+        "pairs_neighbours": int(scr.neighbour.sum()),
+        "pairs_conflicting_routes": int(scr.conflict.sum()),
+        "pairs_planned": int(planned_relations),
+        "pairs_verified": int(verified_pairs),
+        "maneuvered": int(sum(p.maneuvered for p in uav_plans)),
+        "unplanned": int(sum(p.status not in (UNCHANGED, OPTIMAL) for p in uav_plans)),
+        "extra_cost": float(sum(p.cost for p in uav_plans if p.maneuvered)),
+    }
+    return FleetResult(fleet, uav_plans, min_ratio, min_pair, conflicts, verified, counts, timings, label)
+
+
+# --------------------------------------------------------------------------------------------
+# Independent verification
+# --------------------------------------------------------------------------------------------
+def trajectory_function(u: FleetUAV, plan: UAVPlan):
+    """``f(t) -> (len(t), 3)`` world positions at fleet times (the plan's polynomials, or the
+    straight route); inf where the UAV is not in the air."""
+    if not plan.maneuvered:
+        return u.route_at
+
+    def f(t: np.ndarray) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        out = np.full((len(t), 3), np.inf)
+        m = (t >= u.departure) & (t <= u.arrival)
+        if m.any():
+            out[m] = plan.result.position_at(t[m] - u.departure)
+        return out
+
+    return f
+
+
+def pair_minimum(f, g, t0: float, t1: float, radius: float) -> tuple[float, float]:
+    """Least distance of trajectories ``f`` and ``g`` over ``[t0, t1]`` and its time: a dense
+    grid, then a fine grid over the two grid intervals around the global minimum and every local
+    minimum below ``radius (1 + 1e-3)``."""
+    k = max(VERIFY_SAMPLES, int(math.ceil((t1 - t0) / VERIFY_DT)) + 1)
+    t = np.linspace(t0, t1, k)
+    d = np.linalg.norm(f(t) - g(t), axis=1)
+    loc = np.flatnonzero((d[1:-1] <= d[:-2]) & (d[1:-1] <= d[2:])) + 1
+    cand = np.unique(np.r_[int(np.argmin(d)), loc[d[loc] <= radius * (1 + 1e-3)]])
+    best, best_t = float(d[cand[0]]), float(t[cand[0]])
+    for c in cand:
+        fine = np.linspace(t[max(c - 1, 0)], t[min(c + 1, k - 1)], VERIFY_FINE)
+        df = np.linalg.norm(f(fine) - g(fine), axis=1)
+        m = int(np.argmin(df))
+        if df[m] < best:
+            best, best_t = float(df[m]), float(fine[m])
+        if d[c] < best:
+            best, best_t = float(d[c]), float(t[c])
+    return best, best_t
+
+
+def _deviation(u: FleetUAV, plan: UAVPlan) -> float:
+    if not plan.maneuvered:
+        return 0.0
+    t = np.linspace(0.0, u.duration, 2001)
+    return float(np.max(np.linalg.norm(plan.result.deviation_at(t), axis=1))) * 1.01 + 1e-6
+
+
+def _verify(fleet: Fleet, plans: list[UAVPlan], scr: Screening):
+    """Every pair that could be within r: ``(min ratio, its pair, conflicts, pairs measured)``."""
+    uavs = fleet.uavs
+    dev = np.array([_deviation(u, p) for u, p in zip(uavs, plans, strict=True)])
+    R = fleet.radii()
+    pairs = scr.pairs
+    if len(uavs) > 1 and 2 * dev.max() > scr.reach:  # deviations beyond the screening reach
+        pairs = _candidates(uavs, R.max() + 2 * dev.max(), WINDOW)
+    t0, dur, s, vr = _route_pairs(uavs, pairs)
+    dmin, tau = _route_min(s, vr, dur)
+    r = R[pairs[:, 0], pairs[:, 1]] if len(pairs) else np.zeros(0)
+    # a lower bound of each pair's ratio (triangle inequality); measure in its order until the
+    # bound alone shows the rest safe and above the least ratio found
+    lower = (dmin - dev[pairs[:, 0]] - dev[pairs[:, 1]]) / np.where(r > 0, r, 1.0) if len(pairs) else r
+    best, best_pair, conflicts, measured = math.inf, None, [], 0
+    fns: dict = {}
+    for k in np.argsort(lower, kind="stable"):
+        if dur[k] < 0:
+            continue
+        if lower[k] >= best and lower[k] >= 1.0:
+            break
+        i, j = (int(x) for x in pairs[k])
+        if dev[i] == 0 and dev[j] == 0:
+            sep, ts = float(dmin[k]), float(t0[k] + tau[k])  # exact on two straight routes
+        else:
+            fi = fns.setdefault(i, trajectory_function(uavs[i], plans[i]))
+            fj = fns.setdefault(j, trajectory_function(uavs[j], plans[j]))
+            sep, ts = pair_minimum(fi, fj, t0[k], t0[k] + dur[k], r[k])
+        measured += 1
+        if sep < r[k] * (1 - SEPARATION_RTOL):
+            conflicts.append((uavs[i].name, uavs[j].name, float(sep), float(r[k]), float(ts)))
+        if sep / r[k] < best:
+            best, best_pair = sep / r[k], (uavs[i].name, uavs[j].name)
+    return float(best), best_pair, conflicts, measured
