@@ -250,3 +250,32 @@ def test_cli_bad_fleet_names_the_uav(capsys, tmp_path):
     f.write_text(json.dumps({"safety_distance": 10.0, "uavs": [_uav("A", (0, 0, 0)), _uav("A", (0, 50, 0))]}))
     code, out, err = run_cli(capsys, "fleet", str(f))
     assert code == 2 and "uavs[1] (A).name" in err
+
+
+def test_lower_priority_uav_avoids_the_maneuvered_trajectory():
+    """C crosses B's *maneuvered* trajectory where B's straight route is clear of it: C is
+    planned against the real (curved) trajectory, and keeps r from it over continuous time."""
+    ab = {"safety_distance": 20.0, "maneuver": "vertical",
+          "uavs": [_uav("A", (0, 0, 50), (200, 0, 50)) | {"speed": 10.0},
+                   _uav("B", (200, 3, 50), (0, 3, 50)) | {"speed": 10.0}]}
+    first = plan_fleet(Fleet.from_dict(ab))
+    b = first.plan("B")
+    assert b.maneuvered and first.plan("A").status == "unchanged"
+    t = np.linspace(0.0, 20.0, 2001)
+    dev = b.result.deviation_at(t)
+    tm = float(t[np.argmax(np.abs(dev[:, 2]))])
+    up = np.sign(dev[np.argmax(np.abs(dev[:, 2])), 2])
+    pm = b.result.position_at(np.array([tm]))[0] + np.array([0.0, 0.0, 5.0 * up])  # 5 m beyond B
+    assert abs(pm[2] - 50.0) > 20.0  # C's route is more than r from B's (and A's) straight route
+    vc = np.array([0.0, 8.0, 0.0])
+    c = {"name": "C", "start": (pm - 12.0 * vc).tolist(), "end": (pm + 12.0 * vc).tolist(), "speed": 8.0,
+         "departure": tm - 12.0}
+    res = plan_fleet(Fleet.from_dict(ab | {"uavs": ab["uavs"] + [c]}))
+    pc = res.plan("C")
+    assert pc.status == "optimal" and pc.maneuvered and "B" in pc.intruders
+    assert res.verified
+    # independent check on the plans' own polynomials
+    s = np.linspace(max(tm - 12.0, 0.0), min(tm + 12.0, 20.0), 20001)
+    pb = res.plan("B").result.position_at(s)
+    pcs = pc.result.position_at(s - (tm - 12.0))
+    assert np.min(np.linalg.norm(pb - pcs, axis=1)) >= 20.0 * (1 - 1e-4)

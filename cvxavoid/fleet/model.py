@@ -186,23 +186,32 @@ def _fleet_from_dict(data: Any, name: str) -> Fleet:
 
 
 def _check_starts(fleet: Fleet, entries: list[_Reader]) -> None:
-    """No UAV may depart inside another's safety distance (nor share its route velocity with
-    a normalized safety of zero radius)."""
+    """No UAV may depart inside the safety distance of another UAV in the air at that moment
+    (simultaneous departures: the later one in the file is named); no pair flying at the same
+    time may have r = 0 (same velocity under normalized_safety)."""
     R = fleet.radii()
-    for i, u in enumerate(fleet.uavs):
-        for j, o in enumerate(fleet.uavs):
-            if i == j:
-                continue
-            if R[i, j] == 0.0 and u.departure <= o.arrival and o.departure <= u.arrival:
-                entries[i]["speed"].fail(
-                    f"same velocity as {o.name!r}: r = r_n |v_r| = 0 for that pair; give safety_distance")
-            if not (o.departure <= u.departure <= o.arrival) or (o.departure == u.departure and j > i):
-                continue
-            gap = float(np.linalg.norm(o.route_at(np.array([u.departure]))[0] - np.asarray(u.start)))
-            if gap < R[i, j]:
-                entries[i]["start"].fail(
-                    f"departs at t = {u.departure:g} s inside the safety distance of {o.name!r} "
-                    f"({gap:.6g} m < r = {R[i, j]:.6g} m)")
+    uavs = fleet.uavs
+    dep = np.array([u.departure for u in uavs])
+    arr = np.array([u.arrival for u in uavs])
+    p0 = np.array([u.start for u in uavs], float)
+    v = np.array([u.velocity for u in uavs])
+    order = np.argsort(dep, kind="stable")
+    for i in order.tolist():
+        u = uavs[i]
+        others = np.flatnonzero((dep <= u.departure) & (arr >= u.departure))
+        others = others[(others != i) & ((dep[others] < u.departure) | (others < i))]
+        if not len(others):
+            continue
+        gap = np.linalg.norm(p0[others] + (u.departure - dep[others])[:, None] * v[others] - p0[i], axis=1)
+        for k in np.flatnonzero(R[i, others] == 0.0):
+            entries[i]["speed"].fail(f"same velocity as {uavs[others[k]].name!r}: r = r_n |v_r| = 0 for "
+                                     "that pair; give safety_distance")
+        bad = np.flatnonzero(gap < R[i, others])
+        if len(bad):
+            j = int(others[bad[0]])
+            entries[i]["start"].fail(
+                f"departs at t = {u.departure:g} s inside the safety distance of {uavs[j].name!r} "
+                f"({gap[bad[0]]:.6g} m < r = {R[i, j]:.6g} m)")
 
 
 def load_fleet(source: str | os.PathLike[str]) -> Fleet:

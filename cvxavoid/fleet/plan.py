@@ -35,6 +35,7 @@ import time
 from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, wait
 from dataclasses import dataclass, field
+from dataclasses import fields as dataclass_fields
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -304,6 +305,23 @@ def _scenario(fleet: Fleet, i: int, intruders: list[tuple[int, SampledPath]]) ->
                     attitude_limit=base.attitude_limit)
 
 
+def _picklable(scenario: Scenario) -> dict:
+    """A Scenario's fields, its read-only ``discretization`` mapping (a ``mappingproxy``, which
+    does not pickle) as a dict: what a worker process is sent."""
+    kw = {f.name: getattr(scenario, f.name) for f in dataclass_fields(scenario)}
+    kw["discretization"] = dict(scenario.discretization)
+    return kw
+
+
+def _remote_job(scenario_fields: dict, solver: str) -> tuple[PlanResult | None, str, float]:
+    """:func:`_plan_job` in a worker process: the result goes back without its scenario (the
+    caller puts its own back)."""
+    result, notes, seconds = _plan_job(Scenario(**scenario_fields), solver)
+    if result is not None:
+        result.scenario = None
+    return result, notes, seconds
+
+
 def _plan_job(scenario: Scenario, solver: str) -> tuple[PlanResult | None, str, float]:
     """Worker: the one-sided planner in the scenario's channel, then in the other one if the
     first is infeasible (both sides blocked). Returns (result, message, seconds)."""
@@ -425,7 +443,7 @@ def plan_fleet(
         names = [fleet.uavs[j].name for j in hs]
         if executor is None:
             return done(i, names, *_plan_job(sc, solver))
-        running[executor.submit(_plan_job, sc, solver)] = (i, names)
+        running[executor.submit(_remote_job, _picklable(sc), solver)] = (i, names, sc)
         return []
 
     def done(i: int, names: list[str], result: PlanResult | None, notes: str, seconds: float) -> list[int]:
@@ -452,11 +470,13 @@ def plan_fleet(
             if running:
                 finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
                 for fut in finished:
-                    i, names = running.pop(fut)
+                    i, names, sc = running.pop(fut)
                     try:
                         out = fut.result()
                     except Exception as e:  # noqa: BLE001 - a crashed worker is reported
                         out = (None, f"worker failed: {type(e).__name__}: {e}", 0.0)
+                    if out[0] is not None:
+                        out[0].scenario = sc
                     queue.extend(done(i, names, *out))
                 queue.sort(key=rank.__getitem__)
     finally:
