@@ -9,8 +9,8 @@ different sides of its boundary, at one of the altitude layers (30, 60, 90 m); s
 in 5-15 m/s; departures uniform over ``max(120, 1.8 n)`` s (so the traffic density is about the
 same at every size); one safety distance r for the fleet (default 15 m; the issue's range is
 10-25 m); priorities in file order (random). Reported per run: wall time per phase (screening,
-planning, verification) and in total, the main process's CPU time, the sum of the planners' own
-times, UAVs with a verified plan (unchanged or optimal), pairs screened / neighbours /
+planning, verification) and in total, the CPU time of the main process and of the worker
+processes (``getrusage(RUSAGE_CHILDREN)``), the sum of the planners' own wall times, UAVs with a verified plan (unchanged or optimal), pairs screened / neighbours /
 conflicting on the routes / planned against / measured in the verification, maneuvered UAVs,
 the extra cost over the straight routes (sum of J), and ``uptime``'s load average.
 """
@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import time
 
 import numpy as np
@@ -69,8 +70,11 @@ def run(n: int, workers: int, seed: int, radius: float, maneuver: str) -> dict:
     """One deconfliction of the city fleet of ``n`` UAVs; the measured numbers."""
     fleet = city_fleet(n, seed, radius, maneuver)
     c0 = time.process_time()
+    k0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     res = plan_fleet(fleet, workers=workers)
     cpu = time.process_time() - c0
+    k1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the worker processes, once shut down
+    cpu_workers = (k1.ru_utime + k1.ru_stime) - (k0.ru_utime + k0.ru_stime)
     ok = sum(u.status in ("unchanged", "optimal") for u in res.uavs)
     reasons: dict[str, int] = {}
     for u in res.uavs:
@@ -78,9 +82,12 @@ def run(n: int, workers: int, seed: int, radius: float, maneuver: str) -> dict:
             reasons[u.status] = reasons.get(u.status, 0) + 1
     return {
         "uavs": n, "workers": workers, "seed": seed, "radius": radius, "maneuver": maneuver,
-        "timings": res.timings, "cpu_main": cpu, "verified_fraction": ok / n,
+        "timings": res.timings, "cpu_main": cpu, "cpu_workers": cpu_workers, "verified_fraction": ok / n,
         "verified": res.verified, "pair_conflicts_left": len(res.conflicts),
         "min_separation": res.min_separation, "counts": res.counts, "unplanned": reasons,
+        "unplanned_uavs": [(u.name, u.status, u.message) for u in res.uavs
+                           if u.status not in ("unchanged", "optimal")],
+        "conflicts_left": res.conflicts,
         "load": os.getloadavg(),
     }
 
@@ -118,7 +125,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--plot", metavar="PNG")
     args = ap.parse_args(argv)
     rows = []
-    print("uavs workers | screen plan verify total (s wall) | cpu main | plan cpu sum | verified | "
+    print("uavs workers | screen plan verify total (s wall) | cpu main + workers | planners' wall sum | "
+          "verified | "
           "pairs screened/neigh/confl/planned/measured | maneuvered | extra cost | load")
     for n in args.sizes:
         for w in args.workers:
@@ -126,7 +134,7 @@ def main(argv: list[str] | None = None) -> None:
             rows.append(r)
             t, c = r["timings"], r["counts"]
             print(f"{n:5d} {w:2d} | {t['screening']:.2f} {t['planning']:.1f} {t['verification']:.2f} "
-                  f"{t['total']:.1f} | {r['cpu_main']:.1f} | {t['cpu_planning_sum']:.1f} | "
+                  f"{t['total']:.1f} | {r['cpu_main']:.1f} + {r['cpu_workers']:.1f} | {t['planners_wall_sum']:.1f} | "
                   f"{100 * r['verified_fraction']:.1f}% {r['unplanned'] or ''} | {c['pairs_screened']}/"
                   f"{c['pairs_neighbours']}/{c['pairs_conflicting_routes']}/{c['pairs_planned']}/"
                   f"{c['pairs_verified']} | {c['maneuvered']} | {c['extra_cost']:.4g} | "

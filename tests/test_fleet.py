@@ -279,3 +279,14 @@ def test_lower_priority_uav_avoids_the_maneuvered_trajectory():
     pb = res.plan("B").result.position_at(s)
     pcs = pc.result.position_at(s - (tm - 12.0))
     assert np.min(np.linalg.norm(pb - pcs, axis=1)) >= 20.0 * (1 - 1e-4)
+
+
+def test_fleet_figures_and_animation(sim3, tmp_path):
+    """Figs. 13/15/16 in one figure and the GIF are written (atomically, valid file headers)."""
+    from cvxavoid.plotting import animate_fleet, plot_fleet
+
+    fig = plot_fleet(sim3, tmp_path / "f.png")
+    assert len(fig.axes) == 3 and (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    animate_fleet(sim3, tmp_path / "f.gif", frames=4)
+    assert (tmp_path / "f.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.gif", "f.png"]  # no temporary left

@@ -491,7 +491,7 @@ def plan_fleet(
     timings["verification"] = time.perf_counter() - w2
     timings["total"] = time.perf_counter() - w0
     timings["cpu_main"] = time.process_time() - c0
-    timings["cpu_planning_sum"] = float(sum(p.planning_time for p in uav_plans))
+    timings["planners_wall_sum"] = float(sum(p.planning_time for p in uav_plans))
     verified = not conflicts and all(p.status in (UNCHANGED, OPTIMAL) for p in uav_plans)
     counts = {
         "uavs": n,
