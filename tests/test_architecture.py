@@ -35,7 +35,7 @@ LAYERS = [
     ["flight"],
     ["evidence"],
     ["plotting"],
-    ["bench"],
+    ["bench", "baselines"],
     ["cli"],
     [""],  # the package __init__
 ]

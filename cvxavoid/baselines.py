@@ -1,0 +1,942 @@
+"""Baselines a user would pick instead of the planner, at equal accuracy and safety (issue 15).
+
+``python -m benchmarks.run baselines`` (:func:`main`) measures, side by side in one run, the
+whole :meth:`cvxavoid.convex.planner.Planner.solve` call (certified side search + independent
+verification + result; fast and plain path) against what a practitioner would write on an
+*exact zero-order-hold grid* of ``N`` uniform steps over the horizon:
+
+``ipopt``
+    CasADi + IPOPT on the ZOH grid with the nonconvex keep-out ``|p - p_int|^2 >= r^2`` at
+    every grid time, started from the planned route (one NLP, built once per grid with the
+    intruder geometry as parameters, one IPOPT call per encounter).
+``cvxpy-clarabel``, ``cvxpy-osqp``
+    The same half-plane QP as the planner's on the ZOH grid in CVXPY, parametrized (the keep-out
+    bounds are :class:`cvxpy.Parameter`\\ s, canonicalized once), re-solved per encounter for
+    every passing side, minimum over the sides; solver defaults as CVXPY sets them.
+``piqp``
+    The same QP through PIQP's own sparse API (a proximal interior-point solver written for
+    MPC-type QPs): the keep-out bounds are box bounds on the deviation variables, updated in
+    place per side; the strongest installable peer found here (see :data:`PEERS_TRIED`).
+
+Every baseline shares one discretization, :class:`ZOHGrid`, which builds nothing of its own:
+the channel model, the exact ZOH step and the Van Loan cost (the running cost integrated exactly
+over each hold interval), the scaling and the sparse QP matrices come from
+:mod:`cvxavoid.evidence.reference` (its ``_Transcription`` on a uniform grid), so the fine-grid
+reference stays the one implementation of that machinery and stays independent of the planner.
+
+Accuracy and safety, per baseline and grid: (a) cost within :data:`COST_RTOL` (0.5 %) of the
+continuous optimum, taken as :func:`cvxavoid.evidence.reference.reference_solve` of the same
+encounter (its fine grid is within ~1e-6 of the continuous optimum); (b) the continuous-time
+separation at least ``r (1 - SEPARATION_RTOL)``, measured *between* the steps on the exact ZOH
+response: the deviation is a polynomial of degree ``n`` on each hold interval (the channel
+matrix is nilpotent), so the squared distance to each intruder is a polynomial of degree ``2n``
+per step whose minimum is found from the real roots of its derivative
+(:meth:`ZOHGrid.min_separation`). Each baseline is reported at the coarsest ``N`` of
+:data:`N_STEPS` (doubled beyond its end if none qualifies) at which every encounter solved
+and met (a) and (b).
+
+Timings are wall-clock times of the call a user makes per encounter: for the baselines the
+keep-out geometry, every side's solve and the choice of the best; for the planner the whole
+``Planner.solve`` (``res.timings["total"]``), with its parts. Medians and p10 / p90 over the
+encounters; failures (no optimal answer) and, for IPOPT, worse local optima (cost above the
+certified same-grid optimum of ``cvxpy-clarabel`` by more than :data:`WORSE_RTOL`) and costs
+below it (more than :data:`BELOW_RTOL`) are counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import math
+import statistics
+import sys
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from cvxavoid.bench import machine, perturbed_encounters
+from cvxavoid.evidence.reference import (
+    _direction,
+    _relative,
+    _Transcription,
+    channel_model,
+    keepout_bounds,
+    keepout_window,
+    reference_solve,
+)
+from cvxavoid.files import atomic_write
+from cvxavoid.jsonable import jsonable
+from cvxavoid.scenario import Scenario, load_scenario
+
+__all__ = [
+    "BASELINES",
+    "BELOW_RTOL",
+    "COST_RTOL",
+    "N_STEPS",
+    "Outcome",
+    "PEERS_TRIED",
+    "SCENARIOS",
+    "SEPARATION_RTOL",
+    "WORSE_RTOL",
+    "ZOHGrid",
+    "build_baseline",
+    "main",
+    "render_markdown",
+    "run",
+    "write_outputs",
+]
+
+#: (a) largest relative cost error to the continuous optimum (fine-grid reference).
+COST_RTOL = 5e-3
+#: (b) the continuous-time separation must be at least ``r (1 - SEPARATION_RTOL)``.
+SEPARATION_RTOL = 1e-4
+#: Uniform step counts searched, coarsest first (doubled beyond the last if none qualifies).
+N_STEPS = (50, 100, 200, 400, 800)
+#: Largest step count tried when extending :data:`N_STEPS`.
+MAX_STEPS = 3200
+#: The bundled scenarios of the comparison.
+SCENARIOS = ("simulation1", "near_head_on", "vertical_crossing")
+#: The baselines, in the order they run.
+BASELINES = ("ipopt", "cvxpy-clarabel", "cvxpy-osqp", "piqp")
+#: An NLP cost above the certified same-grid optimum by more than this is a worse local optimum.
+WORSE_RTOL = 1e-4
+#: An NLP cost below the certified same-grid optimum by more than this is flagged (IPOPT's
+#: constraint tolerance lets it undercut slightly).
+BELOW_RTOL = 1e-5
+#: Finite stand-in (scaled units, multiples of r) for an absent bound in the CVXPY parameters.
+_BIG = 1e3
+#: Peers considered for the "stronger peer" slot and what became of them.
+PEERS_TRIED = {
+    "piqp": "pip wheel (0.7.0); sparse proximal interior point; used",
+    "acados": "no PyPI wheel",
+    "hpipm": "no PyPI wheel of its own (CasADi ships a plugin); not tried",
+    "daqp, proxsuite, qpax, cvxpygen": "on PyPI; not tried in the time available",
+}
+
+
+# --------------------------------------------------------------------------------------------
+# The shared exact-ZOH discretization
+# --------------------------------------------------------------------------------------------
+class ZOHGrid:
+    """One maneuver channel on ``n_steps`` uniform zero-order-hold steps over ``[0, T]``.
+
+    The QP data (exact ZOH dynamics, Van Loan cost, scaling) are
+    :mod:`cvxavoid.evidence.reference`'s, on a uniform grid. The stacked scaled variable is
+    ``z = [x_0, ..., x_N, u_0, ..., u_{N-1}]`` (states of ``n`` entries, deviation first).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Fixes vehicle, limits, weights, maneuver (``'lateral'`` or ``'vertical'``), horizon and
+        safety distance; any encounter with the same values can be solved on the grid.
+    n_steps : int
+        Number of hold intervals ``N``.
+    """
+
+    def __init__(self, scenario: Scenario, n_steps: int) -> None:
+        if int(n_steps) < 2:
+            raise ValueError(f"n_steps: must be at least 2, got {n_steps}")
+        self.scenario = scenario
+        self.n_steps = int(n_steps)
+        self.t = np.linspace(0.0, float(scenario.horizon), self.n_steps + 1)
+        self.qp = _Transcription(scenario, self.t)
+        self.n, self.nx, self.nz = self.qp.n, self.qp.nx, self.qp.nz
+        self.radius = float(scenario.safety_distance)
+        self.direction = _direction(scenario)
+        a_mat, b_mat, self.input_bounds = channel_model(scenario)
+        self._deviation_basis(a_mat, b_mat)
+
+    # ---------------------------------------------------------------- model between steps
+    def _deviation_basis(self, a_mat: np.ndarray, b_mat: np.ndarray) -> None:
+        """Coefficients of the deviation polynomial on a hold interval.
+
+        For a nilpotent ``A`` (``A^n = 0``: the chains of integrators of eq. (1)),
+        ``d(t_k + s) = sum_m s^m / m! (A^m x_k)_0 + u_k sum_m s^(m+1) / (m+1)! (A^m B)_0``,
+        exactly, for ``m < n``.
+        """
+        n = a_mat.shape[0]
+        if np.any(np.linalg.matrix_power(a_mat, n)):
+            raise ValueError("scenario: the channel matrix is not nilpotent; no polynomial ZOH response")
+        self._x_coef = np.zeros((n, n + 1))  # d-coefficient of s^m from state entry j: [j, m]
+        self._u_coef = np.zeros(n + 1)
+        power = np.eye(n)
+        for m in range(n):
+            self._x_coef[:, m] = power[0, :] / math.factorial(m)
+            self._u_coef[m + 1] = float((power @ b_mat)[0, 0]) / math.factorial(m + 1)
+            power = power @ a_mat
+
+    def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """States ``(N + 1, n)`` and inputs ``(N,)`` in SI units from a scaled ``z``."""
+        x = z[: self.nx].reshape(self.n_steps + 1, self.n) * self.qp.s[None, :]
+        return x, z[self.nx :] * self.qp.u_scale
+
+    def cost(self, z: np.ndarray) -> float:
+        """Exact cost (SI) of the ZOH control in ``z``: the continuous cost of that input."""
+        return self.qp.cost(z)
+
+    def deviation_polynomials(self, z: np.ndarray) -> np.ndarray:
+        """Per step ``k`` the coefficients (ascending powers of ``s = t - t_k``) of ``d``, ``(N, n + 1)``."""
+        x, u = self.unpack(z)
+        return x[:-1] @ self._x_coef + u[:, None] * self._u_coef[None, :]
+
+    def min_separation(self, encounter: Scenario, z: np.ndarray) -> tuple[float, float]:
+        """Smallest distance (m) to any intruder over continuous time, and when (s).
+
+        Exact for the ZOH response: per step and intruder the squared distance
+        ``|q(t) - d(t) e|^2`` is a polynomial in ``s`` (``q``: intruder minus planned route);
+        it is sampled on 9 points per step, and on every step whose samples come within 5 % of
+        ``r^2`` (or holds the smallest sample) it is minimized exactly from the real roots of
+        its derivative.
+        """
+        dev = self.deviation_polynomials(z)
+        h = np.diff(self.t)
+        t0 = self.t[:-1]
+        e = self.direction
+        best, when = math.inf, math.nan
+        s_samples = np.linspace(0.0, 1.0, 9)[None, :] * h[:, None]
+        for i in range(len(encounter.intruders)):
+            q0, w = _relative(encounter, i)
+            qk = q0[None, :] + t0[:, None] * w[None, :]
+            # |q|^2 = |qk|^2 + 2 (qk.w) s + |w|^2 s^2 ;  q.e = qk.e + (w.e) s
+            qq = np.stack([np.einsum("ij,ij->i", qk, qk), 2.0 * qk @ w, np.full(len(h), w @ w)], axis=1)
+            qe = np.stack([qk @ e, np.full(len(h), w @ e)], axis=1)
+            f = _padd(_padd(qq, -2.0 * _pmul(dev, qe)), _pmul(dev, dev))
+            samples = _peval(f, s_samples)
+            kmin = samples.min(axis=1)
+            near = np.flatnonzero(kmin <= 1.05 * self.radius**2)
+            near = np.union1d(near, [int(np.argmin(kmin))])
+            for k in near:
+                coef = f[k]
+                # every value taken is one of f on [0, h]: real parts of complex roots are
+                # harmless extra samples, and no real critical point is missed
+                crit = np.roots(np.polynomial.polynomial.polyder(coef)[::-1]).real
+                cand = np.concatenate([s_samples[k], crit[(crit > 0.0) & (crit < h[k])]])
+                vals = np.polynomial.polynomial.polyval(cand, coef)
+                j = int(np.argmin(vals))
+                if vals[j] < best:
+                    best, when = float(vals[j]), float(t0[k] + cand[j])
+        return math.sqrt(max(best, 0.0)), when
+
+    # ---------------------------------------------------------------- keep-out data
+    def conflicts(self, encounter: Scenario) -> list[int]:
+        """Intruders whose keep-out window in ``[0, T]`` is not empty."""
+        return [i for i in range(len(encounter.intruders)) if keepout_window(encounter, i) is not None]
+
+    def side_bounds(self, encounter: Scenario, signs: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """Scaled deviation bounds at the grid times for passing sides ``signs``
+        (intruder -> +1 left/up, -1 right/down); ``-inf`` / ``inf`` where no bound applies."""
+        lower = np.full(self.n_steps + 1, -np.inf)
+        upper = np.full(self.n_steps + 1, np.inf)
+        for i, sign in signs.items():
+            active, lo, hi = keepout_bounds(encounter, i, self.t)
+            if sign > 0:
+                lower[active] = np.maximum(lower[active], lo[active])
+            else:
+                upper[active] = np.minimum(upper[active], hi[active])
+        return lower / self.qp.s[0], upper / self.qp.s[0]
+
+    def geometry(self, encounter: Scenario) -> tuple[np.ndarray, np.ndarray]:
+        """Per intruder, at the grid times, the centre ``c = q . e`` and the squared distance
+        ``s2 = |q|^2 - c^2`` perpendicular to ``e``, both scaled by ``r`` (``c / r``,
+        ``s2 / r^2``), shapes ``(n_intruders, N + 1)``."""
+        cs, s2s = [], []
+        for i in range(len(encounter.intruders)):
+            q0, w = _relative(encounter, i)
+            q = q0[None, :] + self.t[:, None] * w[None, :]
+            c = q @ self.direction
+            cs.append(c / self.radius)
+            s2s.append((np.einsum("ij,ij->i", q, q) - c * c) / self.radius**2)
+        return np.array(cs), np.array(s2s)
+
+    def combinations(self, encounter: Scenario) -> list[dict[int, int]]:
+        """Every passing-side assignment of the intruders in conflict (``2^k``)."""
+        conf = self.conflicts(encounter)
+        return [dict(zip(conf, signs, strict=True)) for signs in itertools.product((1, -1), repeat=len(conf))]
+
+
+def _pmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise product of polynomials (ascending coefficients), ``(K, p) x (K, q) -> (K, p + q - 1)``."""
+    out = np.zeros((a.shape[0], a.shape[1] + b.shape[1] - 1))
+    for j in range(b.shape[1]):
+        out[:, j : j + a.shape[1]] += a * b[:, j : j + 1]
+    return out
+
+
+def _padd(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise sum of polynomials of possibly different degrees."""
+    out = np.zeros((a.shape[0], max(a.shape[1], b.shape[1])))
+    out[:, : a.shape[1]] += a
+    out[:, : b.shape[1]] += b
+    return out
+
+
+def _peval(coef: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Row-wise Horner evaluation: ``coef (K, p)`` at ``s (K, M)``."""
+    out = np.zeros_like(s)
+    for j in range(coef.shape[1] - 1, -1, -1):
+        out = out * s + coef[:, j : j + 1]
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Baselines
+# --------------------------------------------------------------------------------------------
+@dataclass
+class Outcome:
+    """One baseline's answer for one encounter.
+
+    Attributes
+    ----------
+    status : str
+        ``'optimal'`` (every side solved or was proved infeasible, best side returned; for IPOPT:
+        IPOPT reported success), ``'infeasible'`` or a failure (the solver's status).
+    cost : float
+        Exact ZOH cost (SI) of the answer, ``nan`` without one.
+    z : numpy.ndarray or None
+        The scaled solution.
+    signs : dict
+        Intruder -> passing side sign of the answer (+1 left/up, -1 right/down).
+    wall : float
+        Wall-clock time (s) of the whole call (geometry, every side, choice).
+    solver_time : float
+        The solver's own reported time (s), summed over the sides.
+    solves : int
+        Solver calls.
+    """
+
+    status: str
+    cost: float
+    z: np.ndarray | None
+    signs: dict
+    wall: float
+    solver_time: float
+    solves: int
+
+
+class _Baseline:
+    """Built once per grid (outside the timing); :meth:`solve` plans one encounter."""
+
+    name = ""
+
+    def __init__(self, grid: ZOHGrid) -> None:
+        self.grid = grid
+
+    def solve(self, encounter: Scenario) -> Outcome:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+class _SideQP(_Baseline):
+    """A convex QP per passing side, minimum over the sides (``_solve_side`` per subclass)."""
+
+    def solve(self, encounter: Scenario) -> Outcome:
+        t0 = time.perf_counter()
+        best: tuple[float, np.ndarray, dict] | None = None
+        failed, own, solves = [], 0.0, 0
+        for signs in self.grid.combinations(encounter):
+            lo, hi = self.grid.side_bounds(encounter, signs)
+            status, z, t_own = self._solve_side(lo, hi)
+            own += t_own
+            solves += 1
+            if status == "optimal":
+                cost = self.grid.cost(z)
+                if best is None or cost < best[0]:
+                    best = (cost, z, signs)
+            elif status != "infeasible":
+                failed.append(status)
+        wall = time.perf_counter() - t0
+        if failed:
+            status = "failed: " + ", ".join(sorted(set(failed)))
+        else:
+            status = "optimal" if best is not None else "infeasible"
+        if best is None:
+            return Outcome(status, math.nan, None, {}, wall, own, solves)
+        return Outcome(status, best[0], best[1], best[2], wall, own, solves)
+
+    def _solve_side(self, lower: np.ndarray, upper: np.ndarray) -> tuple[str, np.ndarray | None, float]:
+        raise NotImplementedError  # pragma: no cover - interface
+
+
+class CvxpyQP(_SideQP):
+    """Parametrized CVXPY QP on the ZOH grid: keep-out bounds are Parameters (DPP), the problem
+    is canonicalized once and re-solved per side with the solver's CVXPY defaults."""
+
+    def __init__(self, grid: ZOHGrid, solver: str) -> None:
+        import cvxpy as cp
+
+        super().__init__(grid)
+        self.solver = solver
+        self.name = f"cvxpy-{solver.lower()}"
+        qp = grid.qp
+        n, nx = grid.n, grid.nx
+        z = cp.Variable(grid.nz)
+        self._lo = cp.Parameter(grid.n_steps + 1)
+        self._hi = cp.Parameter(grid.n_steps + 1)
+        d = z[0:nx:n]
+        lo_u, hi_u = qp.bounds
+        cons = [qp.a_eq @ z == 0, d >= self._lo, d <= self._hi]
+        if math.isfinite(lo_u):
+            cons.append(z[nx:] >= lo_u / qp.u_scale)
+        if math.isfinite(hi_u):
+            cons.append(z[nx:] <= hi_u / qp.u_scale)
+        self._z = z
+        self.problem = cp.Problem(cp.Minimize(0.5 * cp.quad_form(z, qp.p_mat, assume_PSD=True)), cons)
+        self._cp = cp
+
+    def _solve_side(self, lower: np.ndarray, upper: np.ndarray) -> tuple[str, np.ndarray | None, float]:
+        cp = self._cp
+        self._lo.value = np.maximum(lower, -_BIG)
+        self._hi.value = np.minimum(upper, _BIG)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                self.problem.solve(solver=self.solver)
+        except cp.error.SolverError as exc:
+            return f"solver error ({str(exc)[:40]})", None, 0.0
+        own = self.problem.solver_stats.solve_time or 0.0
+        status = self.problem.status
+        if status == cp.OPTIMAL and self._z.value is not None:
+            return "optimal", np.asarray(self._z.value, dtype=float), own
+        return ("infeasible" if status == cp.INFEASIBLE else str(status)), None, own
+
+
+class PiqpQP(_SideQP):
+    """The ZOH QP through PIQP's sparse API: set up once; per side only the box bounds of the
+    deviation variables change (``update``), with PIQP's default tolerances."""
+
+    name = "piqp"
+
+    def __init__(self, grid: ZOHGrid) -> None:
+        import piqp
+
+        super().__init__(grid)
+        qp = grid.qp
+        self._piqp = piqp
+        self._xl = np.full(grid.nz, -np.inf)
+        self._xu = np.full(grid.nz, np.inf)
+        lo_u, hi_u = qp.bounds
+        self._xl[grid.nx :] = lo_u / qp.u_scale
+        self._xu[grid.nx :] = hi_u / qp.u_scale
+        self._d = np.arange(0, grid.nx, grid.n)
+        self.solver = piqp.SparseSolver()
+        self.solver.settings.compute_timings = True
+        a_eq = qp.a_eq.tocsc()
+        self.solver.setup(qp.p_mat.tocsc(), np.zeros(grid.nz), a_eq, np.zeros(a_eq.shape[0]),
+                          None, None, None, self._xl, self._xu)
+
+    def _solve_side(self, lower: np.ndarray, upper: np.ndarray) -> tuple[str, np.ndarray | None, float]:
+        xl, xu = self._xl.copy(), self._xu.copy()
+        xl[self._d], xu[self._d] = lower, upper
+        self.solver.update(x_l=xl, x_u=xu)
+        status = self.solver.solve()
+        own = float(self.solver.result.info.run_time)
+        if status == self._piqp.PIQP_SOLVED:
+            return "optimal", np.array(self.solver.result.x, dtype=float), own
+        if status == self._piqp.PIQP_PRIMAL_INFEASIBLE:
+            return "infeasible", None, own
+        return str(status).split(".")[-1], None, own
+
+
+class IpoptNLP(_Baseline):
+    """CasADi + IPOPT on the ZOH grid with the nonconvex keep-out at every grid time.
+
+    ``(d_k - c_k)^2 + s2_k >= 1`` (scaled by ``r``) per intruder and step, i.e.
+    ``|p(t_k) - p_int(t_k)|^2 >= r^2``; the geometry ``c, s2`` enters as NLP parameters, so
+    the solver is built once per grid and called per encounter from the planned route
+    (``z = 0``) with IPOPT's defaults.
+    """
+
+    name = "ipopt"
+
+    def __init__(self, grid: ZOHGrid, n_intruders: int) -> None:
+        import casadi as ca
+
+        super().__init__(grid)
+        qp = grid.qp
+        nz, n, k1 = grid.nz, grid.n, grid.n_steps + 1
+        self.n_intruders = n_intruders
+        z = ca.SX.sym("z", nz)
+        p = ca.SX.sym("p", 2 * n_intruders * k1)
+        p_mat = qp.p_mat.tocoo()
+        a_eq = qp.a_eq.tocoo()
+        p_dm = ca.DM(ca.Sparsity.triplet(nz, nz, p_mat.row.tolist(), p_mat.col.tolist()), p_mat.data)
+        a_dm = ca.DM(ca.Sparsity.triplet(a_eq.shape[0], nz, a_eq.row.tolist(), a_eq.col.tolist()), a_eq.data)
+        d = z[0 : grid.nx : n]
+        g = [ca.mtimes(a_dm, z)]
+        for i in range(n_intruders):
+            c = p[2 * i * k1 : (2 * i + 1) * k1]
+            s2 = p[(2 * i + 1) * k1 : (2 * i + 2) * k1]
+            g.append((d - c) ** 2 + s2)
+        nlp = {"x": z, "p": p, "f": 0.5 * ca.dot(z, ca.mtimes(p_dm, z)), "g": ca.vertcat(*g)}
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"}
+        self.solver = ca.nlpsol("zoh", "ipopt", nlp, opts)
+        n_eq = a_eq.shape[0]
+        self._lbg = np.concatenate([np.zeros(n_eq), np.ones(n_intruders * k1)])
+        self._ubg = np.concatenate([np.zeros(n_eq), np.full(n_intruders * k1, np.inf)])
+        self._lbx = np.full(nz, -np.inf)
+        self._ubx = np.full(nz, np.inf)
+        lo_u, hi_u = qp.bounds
+        self._lbx[grid.nx :] = lo_u / qp.u_scale
+        self._ubx[grid.nx :] = hi_u / qp.u_scale
+
+    def solve(self, encounter: Scenario) -> Outcome:
+        t0 = time.perf_counter()
+        c, s2 = self.grid.geometry(encounter)
+        p = np.concatenate([np.concatenate([c[i], s2[i]]) for i in range(self.n_intruders)])
+        t_call = time.perf_counter()
+        sol = self.solver(x0=np.zeros(self.grid.nz), p=p, lbx=self._lbx, ubx=self._ubx,
+                          lbg=self._lbg, ubg=self._ubg)
+        own = time.perf_counter() - t_call  # CasADi reports no total: the nlpsol call's wall time
+        stats = self.solver.stats()
+        z = np.asarray(sol["x"], dtype=float).ravel()
+        wall = time.perf_counter() - t0
+        if not stats.get("success", False):
+            return Outcome(str(stats.get("return_status")), math.nan, None, {}, wall, own, 1)
+        d = z[0 : self.grid.nx : self.grid.n]
+        signs = {}
+        for i in self.grid.conflicts(encounter):
+            k = int(np.argmin(s2[i]))
+            signs[i] = 1 if d[k] >= c[i][k] else -1
+        return Outcome("optimal", self.grid.cost(z), z, signs, wall, own, 1)
+
+
+def build_baseline(name: str, grid: ZOHGrid, n_intruders: int) -> _Baseline:
+    """A baseline of :data:`BASELINES` on ``grid`` (for encounters with ``n_intruders``)."""
+    if name == "ipopt":
+        return IpoptNLP(grid, n_intruders)
+    if name == "cvxpy-clarabel":
+        return CvxpyQP(grid, "CLARABEL")
+    if name == "cvxpy-osqp":
+        return CvxpyQP(grid, "OSQP")
+    if name == "piqp":
+        return PiqpQP(grid)
+    raise ValueError(f"baseline: unknown baseline {name!r}; expected one of {BASELINES}")
+
+
+# --------------------------------------------------------------------------------------------
+# Measurement
+# --------------------------------------------------------------------------------------------
+def _spread(xs: Sequence[float]) -> dict:
+    """Median, p10, p90, min, max of the finite values (``None`` if there are none)."""
+    xs = [float(x) for x in xs if x is not None and math.isfinite(x)]
+    if not xs:
+        return {"median": None, "p10": None, "p90": None, "min": None, "max": None, "n": 0}
+    p10, p90 = np.percentile(xs, [10, 90])
+    return {"median": statistics.median(xs), "p10": float(p10), "p90": float(p90),
+            "min": min(xs), "max": max(xs), "n": len(xs)}
+
+
+def _accuracy(costs: Sequence[float], seps: Sequence[float], refs: Sequence[float | None],
+              radius: float) -> dict:
+    """Cost errors against the references and the (a) + (b) verdict over all encounters."""
+    errs = [c / r - 1.0 if r and math.isfinite(c) else math.nan for c, r in zip(costs, refs, strict=True)]
+    finite = [e for e in errs if math.isfinite(e)]
+    seps_f = [s for s in seps if s is not None and math.isfinite(s)]
+    worst_err = max((abs(e) for e in finite), default=None)
+    min_sep = min(seps_f, default=None)
+    complete = len(finite) == len(costs) and len(seps_f) == len(seps) and len(costs) > 0
+    meets_a = complete and worst_err is not None and worst_err <= COST_RTOL
+    meets_b = complete and min_sep is not None and min_sep >= radius * (1.0 - SEPARATION_RTOL)
+    return {
+        "cost_errors": errs,
+        "cost_error_max_abs": worst_err,
+        "cost_error_median": statistics.median(finite) if finite else None,
+        "min_separation": min_sep,
+        "meets_cost": bool(meets_a),
+        "meets_separation": bool(meets_b),
+        "qualifies": bool(meets_a and meets_b),
+    }
+
+
+def _planner_record(planner, encounters: list[Scenario], refs: list[float | None], radius: float,
+                    label: str) -> dict:
+    """Whole ``Planner.solve`` calls on the encounters, their parts and their accuracy."""
+    planner.solve()  # the base encounter once (JIT, first-call caches), outside the timing
+    rows = [planner.solve(enc) for enc in encounters]
+    total = [r.timings["total"] for r in rows]
+    solver = [r.timings.get("solver") for r in rows]
+    ok = [r.status == "optimal" and r.verification is not None and r.verification.ok
+          and bool(r.certificate.get("certified", True)) for r in rows]
+    outside = [1.0 - s / t for s, t in zip(solver, total, strict=True) if s is not None and t > 0]
+    rec = {
+        "method": label,
+        "kind": "planner",
+        "mesh": planner.disc.describe(),
+        "variables": int(planner.transcription.n_vars),
+        "build_s": planner.build_time,
+        "wall": _spread(total),
+        "search": _spread([r.timings.get("search") for r in rows]),
+        "verify": _spread([r.timings.get("verify") for r in rows]),
+        "solver_time": _spread(solver),
+        "qp_solves": _spread([r.timings.get("qp_solves") for r in rows]),
+        "outside_solver_fraction": _spread(outside),
+        "statuses": [r.status for r in rows],
+        "failures": int(sum(not o for o in ok)),
+        "costs": [r.cost for r in rows],
+        "separations": [r.min_separation for r in rows],
+        "sides": [r.side for r in rows],
+    }
+    rec.update(_accuracy(rec["costs"], rec["separations"], refs, radius))
+    return rec
+
+
+def _baseline_row(name: str, grid: ZOHGrid, encounters: list[Scenario], refs: list[float | None],
+                  base: Scenario) -> tuple[dict, list[Outcome]]:
+    """One baseline at one resolution: build (untimed), the base encounter once, the encounters."""
+    t0 = time.perf_counter()
+    solver = build_baseline(name, grid, len(base.intruders))
+    solver.solve(base)  # compiles / canonicalizes on first use, outside the timing
+    build = time.perf_counter() - t0
+    outs = [solver.solve(enc) for enc in encounters]
+    seps = [grid.min_separation(enc, o.z)[0] if o.z is not None else math.nan
+            for enc, o in zip(encounters, outs, strict=True)]
+    rec = {
+        "method": name,
+        "kind": "baseline",
+        "n_steps": grid.n_steps,
+        "variables": int(grid.nz),
+        "build_s": build,
+        "wall": _spread([o.wall for o in outs]),
+        "solver_time": _spread([o.solver_time for o in outs]),
+        "outside_solver_fraction": _spread([1.0 - o.solver_time / o.wall for o in outs if o.wall > 0]),
+        "solves": _spread([o.solves for o in outs]),
+        "statuses": [o.status for o in outs],
+        "failures": int(sum(o.status != "optimal" for o in outs)),
+        "costs": [o.cost for o in outs],
+        "separations": seps,
+        "sides": [o.signs for o in outs],
+    }
+    rec.update(_accuracy(rec["costs"], seps, refs, float(base.safety_distance)))
+    if rec["failures"]:
+        rec["qualifies"] = False
+    return rec, outs
+
+
+def _nlp_check(rows: list[dict]) -> None:
+    """IPOPT against the certified same-grid optimum (``cvxpy-clarabel``, else ``piqp``), in place."""
+    by_n: dict[int, dict[str, dict]] = {}
+    for r in rows:
+        by_n.setdefault(r["n_steps"], {})[r["method"]] = r
+    for recs in by_n.values():
+        nlp = recs.get("ipopt")
+        cert = recs.get("cvxpy-clarabel") or recs.get("piqp")
+        if nlp is None or cert is None:
+            continue
+        worse = below = compared = 0
+        for c, q, sq in zip(nlp["costs"], cert["costs"], cert["statuses"], strict=True):
+            if not (math.isfinite(c) and math.isfinite(q) and q > 0 and sq == "optimal"):
+                continue
+            compared += 1
+            worse += c > q * (1.0 + WORSE_RTOL)
+            below += c < q * (1.0 - BELOW_RTOL)
+        nlp.update(certified_by=cert["method"], compared=compared, worse_local=worse, below_certified=below)
+
+
+def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], baselines: Sequence[str],
+                     extend: bool, budget_s: float, log: Callable[[str], None]) -> dict:
+    from cvxavoid.convex.planner import Planner
+
+    base = load_scenario(name)
+    t0 = time.perf_counter()
+    fast = Planner(base, fast=True)
+    encounters = perturbed_encounters(base, count, seed, fast)
+    log(f"  {name}: {len(encounters)} encounters; references")
+    t_ref = time.perf_counter()
+    refs = []
+    for enc in encounters:
+        ref = reference_solve(enc)
+        refs.append(ref.cost if ref.status == "optimal" else None)
+    ref_time = time.perf_counter() - t_ref
+    radius = float(base.safety_distance)
+    log(f"  {name}: planner (fast, plain)")
+    planners = [_planner_record(fast, encounters, refs, radius, "planner fast"),
+                _planner_record(Planner(base), encounters, refs, radius, "planner plain")]
+    rows: list[dict] = []
+    active = list(baselines)
+    steps = list(n_steps)
+    i = 0
+    while i < len(steps) and active:
+        n = steps[i]
+        grid = ZOHGrid(base, n)
+        for b in list(active):
+            log(f"  {name}: {b} N={n}")
+            try:
+                rec, _ = _baseline_row(b, grid, encounters, refs, base)
+            except Exception as exc:  # noqa: BLE001 - a baseline that fails is a row, not a crash
+                rec = {"method": b, "kind": "baseline", "n_steps": n, "variables": int(grid.nz),
+                       "error": f"{type(exc).__name__}: {exc}"[:200], "qualifies": False,
+                       "failures": len(encounters), "wall": _spread([]), "costs": [], "statuses": []}
+            rows.append(rec)
+            if rec["wall"]["median"] is not None and rec["wall"]["median"] > budget_s:
+                rec["note"] = f"median above {budget_s:g} s: finer grids not tried"
+                active.remove(b)
+        i += 1
+        if i == len(steps) and extend:
+            missing = [b for b in active if not any(r["qualifies"] for r in rows if r["method"] == b)]
+            active = missing
+            if missing and 2 * n <= MAX_STEPS:
+                steps.append(2 * n)
+    _nlp_check(rows)
+    chosen = {}
+    for b in baselines:
+        mine = sorted((r for r in rows if r["method"] == b), key=lambda r: r["n_steps"])
+        ok = [r for r in mine if r["qualifies"]]
+        chosen[b] = ok[0]["n_steps"] if ok else None
+    return {
+        "scenario": name,
+        "maneuver": base.maneuver,
+        "safety_distance": radius,
+        "separation_floor": radius * (1.0 - SEPARATION_RTOL),
+        "encounters": len(encounters),
+        "references": refs,
+        "reference_time_s": ref_time,
+        "planners": planners,
+        "baselines": rows,
+        "chosen": chosen,
+        "elapsed_s": time.perf_counter() - t0,
+    }
+
+
+def _loadavg() -> list[str] | None:
+    try:
+        with open("/proc/loadavg") as fh:
+            return fh.read().split()[:3]
+    except OSError:
+        return None
+
+
+def run(
+    quick: bool = False,
+    encounters: int | None = None,
+    seed: int = 0,
+    scenarios: Sequence[str] | None = None,
+    n_steps: Sequence[int] | None = None,
+    baselines: Sequence[str] = BASELINES,
+    budget_s: float = 2.0,
+    log: Callable[[str], None] | None = None,
+) -> dict:
+    """Run the comparison and return the report.
+
+    Parameters
+    ----------
+    quick : bool
+        Vertical crossing only, 2 encounters, ``N`` in (25, 100), no extension (for tests).
+    encounters : int, optional
+        Perturbed encounters per scenario (default 21; 2 quick), from
+        :func:`cvxavoid.bench.perturbed_encounters` (seeded; those the fast planner's mesh covers).
+    seed : int
+        Seed of the perturbations.
+    scenarios : sequence of str, optional
+        Bundled scenario names (default :data:`SCENARIOS`).
+    n_steps : sequence of int, optional
+        Step counts searched (default :data:`N_STEPS`).
+    baselines : sequence of str
+        Which of :data:`BASELINES`.
+    budget_s : float
+        A baseline whose median call exceeds this is not tried on finer grids.
+    log : callable, optional
+        Progress messages (default: stderr).
+
+    Returns
+    -------
+    dict
+        ``machine``, ``options``, ``scenarios`` (one report each), ``summary`` (rows of the
+        side-by-side table), ``elapsed_s``.
+    """
+    from cvxavoid.convex import fastpath
+
+    log = log or (lambda s: print(s, file=sys.stderr, flush=True))
+    unknown = [b for b in baselines if b not in BASELINES]
+    if unknown:
+        raise ValueError(f"baselines: unknown {unknown}; expected some of {BASELINES}")
+    t_start = time.perf_counter()
+    info = machine()
+    compiled = fastpath.warm_up()
+    count = encounters if encounters is not None else (2 if quick else 21)
+    names = list(scenarios or (("vertical_crossing",) if quick else SCENARIOS))
+    steps = list(n_steps or ((25, 100) if quick else N_STEPS))
+    reports = []
+    for name in names:
+        log(f"[{time.perf_counter() - t_start:6.1f} s] {name}")
+        reports.append(_scenario_report(name, count, seed, steps, baselines, not quick, budget_s, log))
+    info["loadavg_at_end"] = _loadavg()
+    report = {
+        "machine": info,
+        "options": {"quick": quick, "encounters": count, "seed": seed, "n_steps": steps,
+                    "baselines": list(baselines), "budget_s": budget_s, "cost_rtol": COST_RTOL,
+                    "separation_rtol": SEPARATION_RTOL, "fast_path_compiled": compiled,
+                    "peers_tried": PEERS_TRIED},
+        "scenarios": reports,
+        "elapsed_s": time.perf_counter() - t_start,
+    }
+    report["summary"] = summary_rows(report)
+    return jsonable(report)
+
+
+def summary_rows(report: dict) -> list[dict]:
+    """The side-by-side rows: per scenario both planners and each baseline at its chosen ``N``."""
+    out = []
+    for sc in report["scenarios"]:
+        fast = sc["planners"][0]["wall"]["median"]
+        recs = list(sc["planners"])
+        for b, n in sc["chosen"].items():
+            if n is None:
+                mine = [r for r in sc["baselines"] if r["method"] == b and r["wall"]["median"] is not None]
+                if mine:  # none qualifies: show the finest tried, marked
+                    recs.append(dict(max(mine, key=lambda r: r["n_steps"]), unqualified=True))
+                continue
+            recs.append(next(r for r in sc["baselines"] if r["method"] == b and r["n_steps"] == n))
+        for r in recs:
+            med = r["wall"]["median"]
+            out.append({
+                "scenario": sc["scenario"],
+                "method": r["method"],
+                "resolution": (f"N = {r['n_steps']}" if r["kind"] == "baseline" else
+                               f"{r['mesh'].get('points', '?')} LG points"),
+                "variables": r.get("variables"),
+                "qualifies": r.get("qualifies"),
+                "unqualified": bool(r.get("unqualified")),
+                "wall": r["wall"],
+                "solver_time_median": r.get("solver_time", {}).get("median"),
+                "outside_solver_fraction_median": r.get("outside_solver_fraction", {}).get("median"),
+                "verify_median": r.get("verify", {}).get("median"),
+                "search_median": r.get("search", {}).get("median"),
+                "cost_error_max_abs": r.get("cost_error_max_abs"),
+                "min_separation": r.get("min_separation"),
+                "failures": r.get("failures"),
+                "worse_local": r.get("worse_local"),
+                "below_certified": r.get("below_certified"),
+                "ratio_to_fast": (med / fast) if med and fast else None,
+            })  # fmt: skip
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Output
+# --------------------------------------------------------------------------------------------
+def _ms(x: float | None) -> str:
+    if x is None:
+        return "-"
+    return f"{1e3 * x:.3g} ms" if x < 1 else f"{x:.3g} s"
+
+
+def _spread_ms(s: dict) -> str:
+    if s.get("median") is None:
+        return "-"
+    return f"{_ms(s['median'])} [{_ms(s['p10'])}, {_ms(s['p90'])}]"
+
+
+def _pct(x: float | None, fmt: str = "+.3f") -> str:
+    return "-" if x is None else f"{100 * x:{fmt}} %"
+
+
+def _sep(x: float | None, r: float) -> str:
+    return "-" if x is None else f"{x:.4f} m ({x / r:.6f} r)"
+
+
+def render_markdown(report: dict) -> str:
+    """Side-by-side table, the N searches and the run's machine and load as markdown."""
+    opts = report["options"]
+    lines = [
+        "# Against what a user would pick instead",
+        "",
+        f"{opts['encounters']} perturbed encounters per scenario (seed {opts['seed']}), one run. "
+        f"(a) cost within {100 * opts['cost_rtol']:g} % of the continuous optimum (fine-grid "
+        f"reference), (b) continuous-time separation >= r (1 - {opts['separation_rtol']:g}), "
+        "between steps on the exact ZOH response. Times: the whole call per encounter, median "
+        "[p10, p90]. *ratio* = median / the fast planner's median whole call.",
+        "",
+        "## Side by side",
+        "",
+        "| scenario | method | resolution | vars | whole call | solver's own | outside solver "
+        "| max cost error | min separation | failures | worse local | ratio |",
+        "|" + "---|" * 12,
+    ]
+    radius = {sc["scenario"]: sc["safety_distance"] for sc in report["scenarios"]}
+    for r in report["summary"]:
+        tag = " (meets neither (a)+(b) at any N tried: finest shown)" if r["unqualified"] else ""
+        worse = "-" if r["worse_local"] is None else str(r["worse_local"])
+        ratio = "-" if r["ratio_to_fast"] is None else f"{r['ratio_to_fast']:.2f}x"
+        lines.append(
+            f"| {r['scenario']} | {r['method']}{tag} | {r['resolution']} | {r['variables']} "
+            f"| {_spread_ms(r['wall'])} | {_ms(r['solver_time_median'])} "
+            f"| {_pct(r['outside_solver_fraction_median'], '.0f')} | {_pct(r['cost_error_max_abs'])} "
+            f"| {_sep(r['min_separation'], radius[r['scenario']])} | {r['failures']} | {worse} "
+            f"| {ratio} |"
+        )
+    for sc in report["scenarios"]:
+        r = sc["safety_distance"]
+        lines += [
+            "",
+            f"## {sc['scenario']} ({sc['maneuver']}, r = {r:g} m): search over N",
+            "",
+            f"Planner parts (fast path, medians): side search {_ms(sc['planners'][0]['search']['median'])}, "
+            f"verification {_ms(sc['planners'][0]['verify']['median'])}, QP solver "
+            f"{_ms(sc['planners'][0]['solver_time']['median'])}. References: "
+            f"{sc['reference_time_s']:.1f} s for {sc['encounters']} encounters.",
+            "",
+            "| baseline | N | max cost error | median cost error | min separation | median call | "
+            "failures | worse local / below | (a) | (b) |",
+            "|" + "---|" * 10,
+        ]
+        for row in sorted(sc["baselines"], key=lambda x: (BASELINES.index(x["method"]), x["n_steps"])):
+            if "error" in row:
+                lines.append(f"| {row['method']} | {row['n_steps']} | error: {row['error']} |||||||| ")
+                continue
+            wl = ("-" if row.get("worse_local") is None
+                  else f"{row['worse_local']} / {row['below_certified']}")
+            note = f" ({row['note']})" if row.get("note") else ""
+            lines.append(
+                f"| {row['method']} | {row['n_steps']} | {_pct(row['cost_error_max_abs'])} "
+                f"| {_pct(row['cost_error_median'])} | {_sep(row['min_separation'], r)} "
+                f"| {_spread_ms(row['wall'])}{note} | {row['failures']} | {wl} "
+                f"| {'yes' if row['meets_cost'] else 'no'} | {'yes' if row['meets_separation'] else 'no'} |"
+            )
+        lines.append("")
+        lines.append("Chosen (coarsest N meeting (a) and (b) on every encounter, all solved): "
+                     + ", ".join(f"{b}: {'none' if n is None else n}" for b, n in sc["chosen"].items()))
+    m = report["machine"]
+    lines += ["", "## Machine and load", "",
+              f"load average at start {m.get('loadavg_at_start')}, at end {m.get('loadavg_at_end')}; "
+              f"run took {report['elapsed_s']:.0f} s.", "", "```", json.dumps(m, indent=1), "```", "",
+              "Peers considered: " + "; ".join(f"{k}: {v}" for k, v in opts["peers_tried"].items()), ""]
+    return "\n".join(lines)
+
+
+def write_outputs(report: dict, json_path: str | None = None, markdown: str | None = None) -> list[str]:
+    """Write the report as JSON and / or markdown (atomically). Returns the paths written."""
+    written = []
+    if json_path:
+        atomic_write(json_path, lambda fh: json.dump(report, fh, indent=1))
+        written.append(json_path)
+    if markdown:
+        atomic_write(markdown, lambda fh: fh.write(render_markdown(report)))
+        written.append(markdown)
+    return written
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command line: ``[--quick] [--encounters K] [--seed S] [--scenario NAME] [--steps N ...]
+    [--baseline NAME] [--json PATH] [--markdown PATH]``."""
+    ap = argparse.ArgumentParser(
+        prog="python -m benchmarks.run baselines",
+        description="The planner's whole call against practitioners' baselines on exact ZOH grids.",
+    )
+    ap.add_argument("--quick", action="store_true", help="vertical crossing, 2 encounters, N in (25, 100)")
+    ap.add_argument("--encounters", type=int, help="perturbed encounters per scenario (default 21)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--scenario", action="append", help="bundled scenario (repeatable)")
+    ap.add_argument("--steps", type=int, nargs="+", help=f"step counts to search (default {N_STEPS})")
+    ap.add_argument("--baseline", action="append", choices=BASELINES, help="only this baseline (repeatable)")
+    ap.add_argument("--json", metavar="PATH", help="write the report as JSON")
+    ap.add_argument("--markdown", metavar="PATH", help="write the tables as markdown")
+    ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    args = ap.parse_args(argv)
+    report = run(args.quick, args.encounters, args.seed, args.scenario, args.steps,
+                 tuple(args.baseline or BASELINES), log=(lambda s: None) if args.quiet else None)
+    print(render_markdown(report))
+    write_outputs(report, args.json, args.markdown)
+    return 0

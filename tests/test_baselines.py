@@ -1,0 +1,168 @@
+"""Practitioners' baselines on exact ZOH grids (cvxavoid.baselines): structure and agreement.
+
+Timings are not asserted (they depend on the machine and its load); the benchmark reports them.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from cvxavoid import baselines
+from cvxavoid.baselines import ZOHGrid, build_baseline
+from cvxavoid.evidence.reference import channel_model
+from cvxavoid.exceptions import ProblemError
+from cvxavoid.scenario import load_scenario
+
+pytest.importorskip("piqp")
+
+
+@pytest.fixture(scope="module")
+def sim1_solution():
+    """Simulation I on a coarse uniform ZOH grid, solved by the PIQP baseline."""
+    sc = load_scenario("simulation1")
+    grid = ZOHGrid(sc, 60)
+    out = build_baseline("piqp", grid, 1).solve(sc)
+    assert out.status == "optimal"
+    return sc, grid, out
+
+
+def _propagate(sc, x0, u, s):
+    """State after holding ``u`` for ``s`` seconds from ``x0`` (SI), by scipy's expm."""
+    a, b, _ = channel_model(sc)
+    n = a.shape[0]
+    big = np.zeros((n + 1, n + 1))
+    big[:n, :n], big[:n, n:] = a, b
+    ex = scipy.linalg.expm(big * s)
+    return ex[:n, :n] @ x0 + ex[:n, n] * u
+
+
+def test_deviation_polynomial_is_the_exact_zoh_response(sim1_solution):
+    sc, grid, out = sim1_solution
+    x, u = grid.unpack(out.z)
+    poly = grid.deviation_polynomials(out.z)
+    h = grid.t[1] - grid.t[0]
+    scale = np.max(np.abs(x[:, 0]))
+    assert scale > 1.0  # a real maneuver
+    # at the end of every step the polynomial lands on the next grid state
+    np.testing.assert_allclose(np.polynomial.polynomial.polyval(h, poly.T), x[1:, 0], atol=1e-9 * scale)
+    # and between steps it is the matrix-exponential response
+    for k in (0, 17, 29, 30, 45):
+        for frac in (0.25, 0.5, 0.8):
+            want = _propagate(sc, x[k], u[k], frac * h)[0]
+            got = np.polynomial.polynomial.polyval(frac * h, poly[k])
+            assert got == pytest.approx(want, abs=1e-9 * scale)
+
+
+def test_min_separation_is_taken_between_steps(sim1_solution):
+    sc, grid, out = sim1_solution
+    sep, when = grid.min_separation(sc, out.z)
+    x, u = grid.unpack(out.z)
+    # independent: distance on a dense expm-propagated sampling of the steps near the minimum
+    e = np.array([-1.0, 0.0, 0.0])  # left of a northbound route
+    intr, own = sc.intruders[0], sc.own
+    h = grid.t[1] - grid.t[0]
+    s = np.linspace(0.0, h, 201)
+    a, b, _ = channel_model(sc)
+    n = a.shape[0]
+    big = np.zeros((n + 1, n + 1))
+    big[:n, :n], big[:n, n:] = a, b
+    ex = np.array([scipy.linalg.expm(big * si)[0] for si in s])  # first row: d at s
+    k0 = int(when // h)
+    ks = np.arange(max(k0 - 3, 0), min(k0 + 4, grid.n_steps))
+    d = np.concatenate([ex[:, :n] @ x[k] + ex[:, n] * u[k] for k in ks])  # (len(ks) * 201,)
+    t = np.concatenate([grid.t[k] + s for k in ks])
+    p_own = np.asarray(own.position) + t[:, None] * np.asarray(own.velocity) + d[:, None] * e
+    p_int = np.asarray(intr.position) + t[:, None] * np.asarray(intr.velocity)
+    dense = np.linalg.norm(p_int - p_own, axis=1)
+    at_steps = min(
+        np.linalg.norm(np.asarray(intr.position) + t * np.asarray(intr.velocity)
+                       - np.asarray(own.position) - t * np.asarray(own.velocity) - d * e)
+        for t, d in zip(grid.t, x[:, 0], strict=True)
+    )
+    assert sep <= min(dense) + 1e-9
+    assert sep == pytest.approx(min(dense), abs=1e-5)  # 201 samples per 1 s step: ~2e-6 m apart
+    assert sep < at_steps - 1e-3  # on this coarse grid the path cuts in between the steps
+    assert sep < sc.safety_distance
+
+
+@pytest.mark.parametrize(
+    ("call", "exc", "match"),
+    [
+        (lambda: build_baseline("gurobi", ZOHGrid(load_scenario("simulation1"), 10), 1), ValueError,
+         "baseline: unknown"),
+        (lambda: ZOHGrid(load_scenario("simulation1"), 1), ValueError, "n_steps: must be at least 2"),
+        (lambda: ZOHGrid(load_scenario("simulation1").replace(maneuver="free"), 10), ProblemError,
+         "only 'lateral' and 'vertical'"),
+        (lambda: baselines.run(quick=True, baselines=("nope",), log=lambda s: None), ValueError,
+         "baselines: unknown"),
+    ],
+)
+def test_errors(call, exc, match):
+    with pytest.raises(exc, match=match):
+        call()
+
+
+@pytest.fixture(scope="module")
+def quick():
+    pytest.importorskip("casadi")
+    return baselines.run(quick=True, log=lambda s: None)
+
+
+@pytest.mark.slow
+def test_quick_report_structure_and_outputs(quick, tmp_path):
+    json.dumps(quick, allow_nan=False)  # strict JSON
+    assert quick["options"]["quick"] is True
+    (sc,) = quick["scenarios"]
+    assert sc["scenario"] == "vertical_crossing" and sc["encounters"] == 2
+    assert all(r is not None and r > 0 for r in sc["references"])
+    assert [p["method"] for p in sc["planners"]] == ["planner fast", "planner plain"]
+    seen = {(r["method"], r["n_steps"]) for r in sc["baselines"]}
+    assert seen == {(b, n) for b in baselines.BASELINES for n in (25, 100)}
+    rows = {r["method"] for r in quick["summary"]}
+    assert rows == {"planner fast", "planner plain", *baselines.BASELINES}
+    for p in sc["planners"]:
+        assert p["failures"] == 0
+        assert 0.0 < p["outside_solver_fraction"]["median"] < 1.0
+    paths = baselines.write_outputs(quick, str(tmp_path / "b.json"), str(tmp_path / "b.md"))
+    assert json.loads((tmp_path / "b.json").read_text())["summary"] == quick["summary"]
+    md = (tmp_path / "b.md").read_text()
+    assert len(paths) == 2 and "## Side by side" in md and "vertical_crossing" in md
+
+
+@pytest.mark.slow
+def test_quick_agreement(quick):
+    (sc,) = quick["scenarios"]
+    floor = sc["separation_floor"]
+    rows = {(r["method"], r["n_steps"]): r for r in sc["baselines"]}
+    # the ZOH QP's cost converges to the fine-grid reference as N grows
+    coarse, fine = rows["cvxpy-clarabel", 25], rows["cvxpy-clarabel", 100]
+    assert fine["cost_error_max_abs"] < coarse["cost_error_max_abs"]
+    assert fine["cost_error_max_abs"] < baselines.COST_RTOL
+    for n in (25, 100):
+        cert = rows["cvxpy-clarabel", n]
+        # the same QP through PIQP's own API: the same optimum
+        for a, b in zip(cert["costs"], rows["piqp", n]["costs"], strict=True):
+            assert b == pytest.approx(a, rel=1e-5)
+        # IPOPT on the nonconvex ZOH problem never below the certified same-grid optimum
+        nlp = rows["ipopt", n]
+        assert nlp["compared"] == sc["encounters"] and nlp["below_certified"] == 0
+        for r in (cert, nlp):  # the verdicts say what the numbers say
+            assert r["meets_separation"] == (r["min_separation"] >= floor)
+            assert r["meets_cost"] == (r["cost_error_max_abs"] <= baselines.COST_RTOL)
+            assert r["qualifies"] == (r["meets_cost"] and r["meets_separation"] and r["failures"] == 0)
+    for b, n in sc["chosen"].items():
+        mine = [r for r in sc["baselines"] if r["method"] == b]
+        assert n == min((r["n_steps"] for r in mine if r["qualifies"]), default=None)
+    assert all(math.isfinite(c) for c in rows["piqp", 100]["costs"])
+
+
+def test_benchmarks_run_dispatches_baselines(monkeypatch):
+    from benchmarks import run as runner
+
+    seen = []
+    monkeypatch.setattr(baselines, "main", lambda argv: seen.append(list(argv)) or 0)
+    assert runner.main(["baselines", "--quick"]) == 0
+    assert seen == [["--quick"]]
