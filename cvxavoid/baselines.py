@@ -60,12 +60,14 @@ import numpy as np
 
 from cvxavoid.bench import machine, perturbed_encounters
 from cvxavoid.evidence.reference import (
+    DEFAULT_MARGIN,
     _direction,
     _relative,
     _Transcription,
     channel_model,
     keepout_bounds,
     keepout_window,
+    reference_grid,
     reference_solve,
 )
 from cvxavoid.files import atomic_write
@@ -76,6 +78,7 @@ __all__ = [
     "BASELINES",
     "BELOW_RTOL",
     "COST_RTOL",
+    "DT_FINE",
     "N_STEPS",
     "Outcome",
     "PEERS_TRIED",
@@ -84,6 +87,7 @@ __all__ = [
     "WORSE_RTOL",
     "ZOHGrid",
     "build_baseline",
+    "graded_grid",
     "main",
     "render_markdown",
     "run",
@@ -100,8 +104,11 @@ N_STEPS = (50, 100, 200, 400, 800)
 MAX_STEPS = 3200
 #: The bundled scenarios of the comparison.
 SCENARIOS = ("simulation1", "near_head_on", "vertical_crossing")
-#: The baselines, in the order they run.
-BASELINES = ("ipopt", "cvxpy-clarabel", "cvxpy-osqp", "piqp")
+#: The baselines, in the order they run (``piqp-graded``: PIQP on :func:`graded_grid`).
+BASELINES = ("ipopt", "cvxpy-clarabel", "cvxpy-osqp", "piqp", "piqp-graded")
+#: Fine steps (s) searched for ``piqp-graded``, coarsest first (halved beyond the last if none
+#: qualifies).
+DT_FINE = (0.4, 0.2, 0.1, 0.05, 0.025)
 #: An NLP cost above the certified same-grid optimum by more than this is a worse local optimum.
 WORSE_RTOL = 1e-4
 #: An NLP cost below the certified same-grid optimum by more than this is flagged (IPOPT's
@@ -122,7 +129,8 @@ PEERS_TRIED = {
 # The shared exact-ZOH discretization
 # --------------------------------------------------------------------------------------------
 class ZOHGrid:
-    """One maneuver channel on ``n_steps`` uniform zero-order-hold steps over ``[0, T]``.
+    """One maneuver channel on zero-order-hold steps over ``[0, T]``: ``n_steps`` uniform ones,
+    or the grid ``t``.
 
     The QP data (exact ZOH dynamics, Van Loan cost, scaling) are
     :mod:`cvxavoid.evidence.reference`'s, on a uniform grid. The stacked scaled variable is
@@ -133,16 +141,25 @@ class ZOHGrid:
     scenario : Scenario
         Fixes vehicle, limits, weights, maneuver (``'lateral'`` or ``'vertical'``), horizon and
         safety distance; any encounter with the same values can be solved on the grid.
-    n_steps : int
-        Number of hold intervals ``N``.
+    n_steps : int, optional
+        Number of uniform hold intervals ``N``.
+    t : numpy.ndarray, optional
+        Grid times instead (increasing, from 0 to T), e.g. :func:`graded_grid`.
     """
 
-    def __init__(self, scenario: Scenario, n_steps: int) -> None:
-        if int(n_steps) < 2:
-            raise ValueError(f"n_steps: must be at least 2, got {n_steps}")
+    def __init__(
+        self, scenario: Scenario, n_steps: int | None = None, *, t: np.ndarray | None = None
+    ) -> None:
+        if t is None:
+            if n_steps is None or int(n_steps) < 2:
+                raise ValueError(f"n_steps: must be at least 2, got {n_steps}")
+            t = np.linspace(0.0, float(scenario.horizon), int(n_steps) + 1)
+        t = np.asarray(t, dtype=float)
+        if t.ndim != 1 or t.size < 3 or np.any(np.diff(t) <= 0.0):
+            raise ValueError("t: must be increasing with at least 2 steps")
         self.scenario = scenario
-        self.n_steps = int(n_steps)
-        self.t = np.linspace(0.0, float(scenario.horizon), self.n_steps + 1)
+        self.n_steps = t.size - 1
+        self.t = t
         self.qp = _Transcription(scenario, self.t)
         self.n, self.nx, self.nz = self.qp.n, self.qp.nx, self.qp.nz
         self.radius = float(scenario.safety_distance)
@@ -256,6 +273,15 @@ class ZOHGrid:
         """Every passing-side assignment of the intruders in conflict (``2^k``)."""
         conf = self.conflicts(encounter)
         return [dict(zip(conf, signs, strict=True)) for signs in itertools.product((1, -1), repeat=len(conf))]
+
+
+def graded_grid(scenario: Scenario, dt_fine: float) -> np.ndarray:
+    """A nonuniform grid a careful practitioner would use: steps of ``dt_fine`` over the keep-out
+    windows of ``scenario`` widened by the reference's default margin (4 s lateral, 8 s
+    vertical: wide enough for the perturbed encounters), growing by 10 % per step up to 0.5 s
+    outside (:func:`cvxavoid.evidence.reference.reference_grid`)."""
+    windows = [w for w in (keepout_window(scenario, i) for i in range(len(scenario.intruders))) if w]
+    return reference_grid(float(scenario.horizon), windows, float(dt_fine), DEFAULT_MARGIN[scenario.maneuver])
 
 
 def _pmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -511,7 +537,7 @@ def build_baseline(name: str, grid: ZOHGrid, n_intruders: int) -> _Baseline:
         return CvxpyQP(grid, "CLARABEL")
     if name == "cvxpy-osqp":
         return CvxpyQP(grid, "OSQP")
-    if name == "piqp":
+    if name in ("piqp", "piqp-graded"):
         return PiqpQP(grid)
     raise ValueError(f"baseline: unknown baseline {name!r}; expected one of {BASELINES}")
 
@@ -619,6 +645,8 @@ def _nlp_check(rows: list[dict]) -> None:
     """IPOPT against the certified same-grid optimum (``cvxpy-clarabel``, else ``piqp``), in place."""
     by_n: dict[int, dict[str, dict]] = {}
     for r in rows:
+        if r.get("grid") != "uniform":
+            continue
         by_n.setdefault(r["n_steps"], {})[r["method"]] = r
     for recs in by_n.values():
         nlp = recs.get("ipopt")
@@ -635,8 +663,9 @@ def _nlp_check(rows: list[dict]) -> None:
         nlp.update(certified_by=cert["method"], compared=compared, worse_local=worse, below_certified=below)
 
 
-def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], baselines: Sequence[str],
-                     extend: bool, budget_s: float, log: Callable[[str], None]) -> dict:
+def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], dt_fine: Sequence[float],
+                     baselines: Sequence[str], extend: bool, budget_s: float,
+                     log: Callable[[str], None]) -> dict:
     from cvxavoid.convex.planner import Planner
 
     base = load_scenario(name)
@@ -655,30 +684,36 @@ def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], b
     planners = [_planner_record(fast, encounters, refs, radius, "planner fast"),
                 _planner_record(Planner(base), encounters, refs, radius, "planner plain")]
     rows: list[dict] = []
-    active = list(baselines)
-    steps = list(n_steps)
-    i = 0
-    while i < len(steps) and active:
-        n = steps[i]
-        grid = ZOHGrid(base, n)
-        for b in list(active):
-            log(f"  {name}: {b} N={n}")
+    grids: dict[tuple[str, float], ZOHGrid] = {}
+    for b in baselines:
+        graded = b == "piqp-graded"
+        levels = list(dt_fine if graded else n_steps)
+        i = 0
+        while i < len(levels):
+            level = levels[i]
+            key = ("graded" if graded else "uniform", level)
+            if key not in grids:
+                grids[key] = (ZOHGrid(base, t=graded_grid(base, level)) if graded
+                              else ZOHGrid(base, int(level)))
+            grid = grids[key]
+            log(f"  {name}: {b} N={grid.n_steps}" + (f" (dt_fine {level:g} s)" if graded else ""))
             try:
                 rec, _ = _baseline_row(b, grid, encounters, refs, base)
             except Exception as exc:  # noqa: BLE001 - a baseline that fails is a row, not a crash
-                rec = {"method": b, "kind": "baseline", "n_steps": n, "variables": int(grid.nz),
+                rec = {"method": b, "kind": "baseline", "n_steps": grid.n_steps, "variables": int(grid.nz),
                        "error": f"{type(exc).__name__}: {exc}"[:200], "qualifies": False,
                        "failures": len(encounters), "wall": _spread([]), "costs": [], "statuses": []}
+            rec["grid"] = f"graded, dt_fine = {level:g} s" if graded else "uniform"
+            rec["dt_fine"] = level if graded else None
             rows.append(rec)
+            i += 1
             if rec["wall"]["median"] is not None and rec["wall"]["median"] > budget_s:
                 rec["note"] = f"median above {budget_s:g} s: finer grids not tried"
-                active.remove(b)
-        i += 1
-        if i == len(steps) and extend:
-            missing = [b for b in active if not any(r["qualifies"] for r in rows if r["method"] == b)]
-            active = missing
-            if missing and 2 * n <= MAX_STEPS:
-                steps.append(2 * n)
+                break
+            qualified = any(r["qualifies"] for r in rows if r["method"] == b)
+            room = len(levels) < len(dt_fine if graded else n_steps) + 3 and grid.n_steps < MAX_STEPS
+            if i == len(levels) and extend and room and not qualified:
+                levels.append(level / 2 if graded else 2 * level)
     _nlp_check(rows)
     chosen = {}
     for b in baselines:
@@ -714,6 +749,7 @@ def run(
     seed: int = 0,
     scenarios: Sequence[str] | None = None,
     n_steps: Sequence[int] | None = None,
+    dt_fine: Sequence[float] | None = None,
     baselines: Sequence[str] = BASELINES,
     budget_s: float = 2.0,
     log: Callable[[str], None] | None = None,
@@ -723,7 +759,8 @@ def run(
     Parameters
     ----------
     quick : bool
-        Vertical crossing only, 2 encounters, ``N`` in (25, 100), no extension (for tests).
+        Vertical crossing only, 2 encounters, ``N`` in (25, 100), ``dt_fine`` 0.1 s, no
+        extension (for tests).
     encounters : int, optional
         Perturbed encounters per scenario (default 21; 2 quick), from
         :func:`cvxavoid.bench.perturbed_encounters` (seeded; those the fast planner's mesh covers).
@@ -732,7 +769,9 @@ def run(
     scenarios : sequence of str, optional
         Bundled scenario names (default :data:`SCENARIOS`).
     n_steps : sequence of int, optional
-        Step counts searched (default :data:`N_STEPS`).
+        Uniform step counts searched (default :data:`N_STEPS`).
+    dt_fine : sequence of float, optional
+        Fine steps searched for ``piqp-graded`` (default :data:`DT_FINE`).
     baselines : sequence of str
         Which of :data:`BASELINES`.
     budget_s : float
@@ -758,14 +797,15 @@ def run(
     count = encounters if encounters is not None else (2 if quick else 21)
     names = list(scenarios or (("vertical_crossing",) if quick else SCENARIOS))
     steps = list(n_steps or ((25, 100) if quick else N_STEPS))
+    dts = list(dt_fine or ((0.1,) if quick else DT_FINE))
     reports = []
     for name in names:
         log(f"[{time.perf_counter() - t_start:6.1f} s] {name}")
-        reports.append(_scenario_report(name, count, seed, steps, baselines, not quick, budget_s, log))
+        reports.append(_scenario_report(name, count, seed, steps, dts, baselines, not quick, budget_s, log))
     info["loadavg_at_end"] = _loadavg()
     report = {
         "machine": info,
-        "options": {"quick": quick, "encounters": count, "seed": seed, "n_steps": steps,
+        "options": {"quick": quick, "encounters": count, "seed": seed, "n_steps": steps, "dt_fine": dts,
                     "baselines": list(baselines), "budget_s": budget_s, "cost_rtol": COST_RTOL,
                     "separation_rtol": SEPARATION_RTOL, "fast_path_compiled": compiled,
                     "peers_tried": PEERS_TRIED},
@@ -794,8 +834,7 @@ def summary_rows(report: dict) -> list[dict]:
             out.append({
                 "scenario": sc["scenario"],
                 "method": r["method"],
-                "resolution": (f"N = {r['n_steps']}" if r["kind"] == "baseline" else
-                               f"{r['mesh'].get('points', '?')} LG points"),
+                "resolution": _resolution(r),
                 "variables": r.get("variables"),
                 "qualifies": r.get("qualifies"),
                 "unqualified": bool(r.get("unqualified")),
@@ -821,6 +860,14 @@ def _ms(x: float | None) -> str:
     if x is None:
         return "-"
     return f"{1e3 * x:.3g} ms" if x < 1 else f"{x:.3g} s"
+
+
+def _resolution(r: dict) -> str:
+    if r["kind"] != "baseline":
+        return f"{r['mesh'].get('points', '?')} LG points"
+    if r.get("dt_fine") is not None:
+        return f"N = {r['n_steps']} graded (fine {r['dt_fine']:g} s)"
+    return f"N = {r['n_steps']}"
 
 
 def _spread_ms(s: dict) -> str:
@@ -878,19 +925,19 @@ def render_markdown(report: dict) -> str:
             f"{_ms(sc['planners'][0]['solver_time']['median'])}. References: "
             f"{sc['reference_time_s']:.1f} s for {sc['encounters']} encounters.",
             "",
-            "| baseline | N | max cost error | median cost error | min separation | median call | "
+            "| baseline | grid | max cost error | median cost error | min separation | median call | "
             "failures | worse local / below | (a) | (b) |",
             "|" + "---|" * 10,
         ]
         for row in sorted(sc["baselines"], key=lambda x: (BASELINES.index(x["method"]), x["n_steps"])):
             if "error" in row:
-                lines.append(f"| {row['method']} | {row['n_steps']} | error: {row['error']} |||||||| ")
+                lines.append(f"| {row['method']} | {_resolution(row)} | error: {row['error']} |||||||| ")
                 continue
             wl = ("-" if row.get("worse_local") is None
                   else f"{row['worse_local']} / {row['below_certified']}")
             note = f" ({row['note']})" if row.get("note") else ""
             lines.append(
-                f"| {row['method']} | {row['n_steps']} | {_pct(row['cost_error_max_abs'])} "
+                f"| {row['method']} | {_resolution(row)} | {_pct(row['cost_error_max_abs'])} "
                 f"| {_pct(row['cost_error_median'])} | {_sep(row['min_separation'], r)} "
                 f"| {_spread_ms(row['wall'])}{note} | {row['failures']} | {wl} "
                 f"| {'yes' if row['meets_cost'] else 'no'} | {'yes' if row['meets_separation'] else 'no'} |"
@@ -929,13 +976,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--encounters", type=int, help="perturbed encounters per scenario (default 21)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--scenario", action="append", help="bundled scenario (repeatable)")
-    ap.add_argument("--steps", type=int, nargs="+", help=f"step counts to search (default {N_STEPS})")
+    ap.add_argument("--steps", type=int, nargs="+", help=f"uniform step counts to search (default {N_STEPS})")
+    ap.add_argument("--dt-fine", type=float, nargs="+", help=f"piqp-graded fine steps (default {DT_FINE})")
     ap.add_argument("--baseline", action="append", choices=BASELINES, help="only this baseline (repeatable)")
     ap.add_argument("--json", metavar="PATH", help="write the report as JSON")
     ap.add_argument("--markdown", metavar="PATH", help="write the tables as markdown")
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     args = ap.parse_args(argv)
-    report = run(args.quick, args.encounters, args.seed, args.scenario, args.steps,
+    report = run(args.quick, args.encounters, args.seed, args.scenario, args.steps, args.dt_fine,
                  tuple(args.baseline or BASELINES), log=(lambda s: None) if args.quiet else None)
     print(render_markdown(report))
     write_outputs(report, args.json, args.markdown)

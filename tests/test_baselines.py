@@ -94,6 +94,8 @@ def test_min_separation_is_taken_between_steps(sim1_solution):
         (lambda: build_baseline("gurobi", ZOHGrid(load_scenario("simulation1"), 10), 1), ValueError,
          "baseline: unknown"),
         (lambda: ZOHGrid(load_scenario("simulation1"), 1), ValueError, "n_steps: must be at least 2"),
+        (lambda: ZOHGrid(load_scenario("simulation1"), t=np.array([0.0, 2.0, 1.0, 60.0])), ValueError,
+         "t: must be increasing"),
         (lambda: ZOHGrid(load_scenario("simulation1").replace(maneuver="free"), 10), ProblemError,
          "only 'lateral' and 'vertical'"),
         (lambda: baselines.run(quick=True, baselines=("nope",), log=lambda s: None), ValueError,
@@ -120,7 +122,9 @@ def test_quick_report_structure_and_outputs(quick, tmp_path):
     assert all(r is not None and r > 0 for r in sc["references"])
     assert [p["method"] for p in sc["planners"]] == ["planner fast", "planner plain"]
     seen = {(r["method"], r["n_steps"]) for r in sc["baselines"]}
-    assert seen == {(b, n) for b in baselines.BASELINES for n in (25, 100)}
+    uniform = [b for b in baselines.BASELINES if b != "piqp-graded"]
+    assert {(m, n) for m, n in seen if m != "piqp-graded"} == {(b, n) for b in uniform for n in (25, 100)}
+    assert [r["dt_fine"] for r in sc["baselines"] if r["method"] == "piqp-graded"] == [0.1]
     rows = {r["method"] for r in quick["summary"]}
     assert rows == {"planner fast", "planner plain", *baselines.BASELINES}
     for p in sc["planners"]:
@@ -157,6 +161,9 @@ def test_quick_agreement(quick):
         mine = [r for r in sc["baselines"] if r["method"] == b]
         assert n == min((r["n_steps"] for r in mine if r["qualifies"]), default=None)
     assert all(math.isfinite(c) for c in rows["piqp", 100]["costs"])
+    (graded,) = [r for r in sc["baselines"] if r["method"] == "piqp-graded"]
+    assert graded["grid"] == "graded, dt_fine = 0.1 s" and graded["failures"] == 0
+    assert graded["cost_error_max_abs"] < baselines.COST_RTOL
 
 
 def test_benchmarks_run_dispatches_baselines(monkeypatch):
