@@ -15,8 +15,13 @@ verification + result; fast and plain path) against what a practitioner would wr
     every passing side, minimum over the sides; solver defaults as CVXPY sets them.
 ``piqp``
     The same QP through PIQP's own sparse API (a proximal interior-point solver written for
-    MPC-type QPs): the keep-out bounds are box bounds on the deviation variables, updated in
-    place per side; the strongest installable peer found here (see :data:`PEERS_TRIED`).
+    MPC-type QPs; one thread, like every method here): the keep-out bounds are box bounds on
+    the deviation variables, updated in place per side; the strongest installable peer found
+    here (see :data:`PEERS_TRIED`).
+``piqp-graded``
+    PIQP on a graded ZOH grid (:func:`graded_grid`: fine steps over the base encounter's
+    keep-out windows and a margin, growing steps outside), searched over the fine step
+    (:data:`DT_FINE`) instead of ``N``: what a careful practitioner would do.
 
 Every baseline shares one discretization, :class:`ZOHGrid`, which builds nothing of its own:
 the channel model, the exact ZOH step and the Van Loan cost (the running cost integrated exactly
@@ -37,8 +42,10 @@ and met (a) and (b).
 
 Timings are wall-clock times of the call a user makes per encounter: for the baselines the
 keep-out geometry, every side's solve and the choice of the best; for the planner the whole
-``Planner.solve`` (``res.timings["total"]``), with its parts. Medians and p10 / p90 over the
-encounters; failures (no optimal answer) and, for IPOPT, worse local optima (cost above the
+``Planner.solve`` (``res.timings["total"]``), with its parts. Every method makes ``passes``
+(default 3) passes over the encounters in order, so warm starts come from the previous encounter
+as in use; each encounter's time is its fastest pass (the machine is shared), its answer the first
+pass's. Medians and p10 / p90 over the encounters; failures (no optimal answer) and, for IPOPT, worse local optima (cost above the
 certified same-grid optimum of ``cvxpy-clarabel`` by more than :data:`WORSE_RTOL`) and costs
 below it (more than :data:`BELOW_RTOL`) are counted.
 """
@@ -449,6 +456,7 @@ class PiqpQP(_SideQP):
         self._d = np.arange(0, grid.nx, grid.n)
         self.solver = piqp.SparseSolver()
         self.solver.settings.compute_timings = True
+        self.solver.settings.num_threads = 1  # like every other method here: one core
         a_eq = qp.a_eq.tocsc()
         self.solver.setup(qp.p_mat.tocsc(), np.zeros(grid.nz), a_eq, np.zeros(a_eq.shape[0]),
                           None, None, None, self._xl, self._xu)
@@ -577,13 +585,23 @@ def _accuracy(costs: Sequence[float], seps: Sequence[float], refs: Sequence[floa
     }
 
 
+def _passes(solve: Callable, encounters: list[Scenario], passes: int, wall: Callable) -> tuple[list, list]:
+    """``passes`` passes over the encounters in order (so a warm start always comes from the
+    previous encounter, never from the same one). Returns the first pass's answers and, per
+    encounter, the answer of the pass with the smallest ``wall`` (the time least disturbed by
+    the other load on a shared machine)."""
+    runs = [[solve(enc) for enc in encounters] for _ in range(max(passes, 1))]
+    fastest = [min(col, key=wall) for col in zip(*runs, strict=True)]
+    return runs[0], fastest
+
+
 def _planner_record(planner, encounters: list[Scenario], refs: list[float | None], radius: float,
-                    label: str) -> dict:
+                    label: str, passes: int) -> dict:
     """Whole ``Planner.solve`` calls on the encounters, their parts and their accuracy."""
     planner.solve()  # the base encounter once (JIT, first-call caches), outside the timing
-    rows = [planner.solve(enc) for enc in encounters]
-    total = [r.timings["total"] for r in rows]
-    solver = [r.timings.get("solver") for r in rows]
+    rows, timed = _passes(planner.solve, encounters, passes, lambda r: r.timings["total"])
+    total = [r.timings["total"] for r in timed]
+    solver = [r.timings.get("solver") for r in timed]
     ok = [r.status == "optimal" and r.verification is not None and r.verification.ok
           and bool(r.certificate.get("certified", True)) for r in rows]
     outside = [1.0 - s / t for s, t in zip(solver, total, strict=True) if s is not None and t > 0]
@@ -594,10 +612,11 @@ def _planner_record(planner, encounters: list[Scenario], refs: list[float | None
         "variables": int(planner.transcription.n_vars),
         "build_s": planner.build_time,
         "wall": _spread(total),
-        "search": _spread([r.timings.get("search") for r in rows]),
-        "verify": _spread([r.timings.get("verify") for r in rows]),
+        "search": _spread([r.timings.get("search") for r in timed]),
+        "verify": _spread([r.timings.get("verify") for r in timed]),
         "solver_time": _spread(solver),
-        "qp_solves": _spread([r.timings.get("qp_solves") for r in rows]),
+        "qp_solves": _spread([r.timings.get("qp_solves") for r in timed]),
+        "wall_first_pass": _spread([r.timings["total"] for r in rows]),
         "outside_solver_fraction": _spread(outside),
         "statuses": [r.status for r in rows],
         "failures": int(sum(not o for o in ok)),
@@ -610,13 +629,13 @@ def _planner_record(planner, encounters: list[Scenario], refs: list[float | None
 
 
 def _baseline_row(name: str, grid: ZOHGrid, encounters: list[Scenario], refs: list[float | None],
-                  base: Scenario) -> tuple[dict, list[Outcome]]:
+                  base: Scenario, passes: int) -> tuple[dict, list[Outcome]]:
     """One baseline at one resolution: build (untimed), the base encounter once, the encounters."""
     t0 = time.perf_counter()
     solver = build_baseline(name, grid, len(base.intruders))
     solver.solve(base)  # compiles / canonicalizes on first use, outside the timing
     build = time.perf_counter() - t0
-    outs = [solver.solve(enc) for enc in encounters]
+    outs, timed = _passes(solver.solve, encounters, passes, lambda o: o.wall)
     seps = [grid.min_separation(enc, o.z)[0] if o.z is not None else math.nan
             for enc, o in zip(encounters, outs, strict=True)]
     rec = {
@@ -625,9 +644,10 @@ def _baseline_row(name: str, grid: ZOHGrid, encounters: list[Scenario], refs: li
         "n_steps": grid.n_steps,
         "variables": int(grid.nz),
         "build_s": build,
-        "wall": _spread([o.wall for o in outs]),
-        "solver_time": _spread([o.solver_time for o in outs]),
-        "outside_solver_fraction": _spread([1.0 - o.solver_time / o.wall for o in outs if o.wall > 0]),
+        "wall": _spread([o.wall for o in timed]),
+        "solver_time": _spread([o.solver_time for o in timed]),
+        "outside_solver_fraction": _spread([1.0 - o.solver_time / o.wall for o in timed if o.wall > 0]),
+        "wall_first_pass": _spread([o.wall for o in outs]),
         "solves": _spread([o.solves for o in outs]),
         "statuses": [o.status for o in outs],
         "failures": int(sum(o.status != "optimal" for o in outs)),
@@ -664,7 +684,7 @@ def _nlp_check(rows: list[dict]) -> None:
 
 
 def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], dt_fine: Sequence[float],
-                     baselines: Sequence[str], extend: bool, budget_s: float,
+                     baselines: Sequence[str], extend: bool, budget_s: float, passes: int,
                      log: Callable[[str], None]) -> dict:
     from cvxavoid.convex.planner import Planner
 
@@ -681,8 +701,8 @@ def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], d
     ref_time = time.perf_counter() - t_ref
     radius = float(base.safety_distance)
     log(f"  {name}: planner (fast, plain)")
-    planners = [_planner_record(fast, encounters, refs, radius, "planner fast"),
-                _planner_record(Planner(base), encounters, refs, radius, "planner plain")]
+    planners = [_planner_record(fast, encounters, refs, radius, "planner fast", passes),
+                _planner_record(Planner(base), encounters, refs, radius, "planner plain", passes)]
     rows: list[dict] = []
     grids: dict[tuple[str, float], ZOHGrid] = {}
     for b in baselines:
@@ -698,7 +718,7 @@ def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], d
             grid = grids[key]
             log(f"  {name}: {b} N={grid.n_steps}" + (f" (dt_fine {level:g} s)" if graded else ""))
             try:
-                rec, _ = _baseline_row(b, grid, encounters, refs, base)
+                rec, _ = _baseline_row(b, grid, encounters, refs, base, passes)
             except Exception as exc:  # noqa: BLE001 - a baseline that fails is a row, not a crash
                 rec = {"method": b, "kind": "baseline", "n_steps": grid.n_steps, "variables": int(grid.nz),
                        "error": f"{type(exc).__name__}: {exc}"[:200], "qualifies": False,
@@ -752,6 +772,7 @@ def run(
     dt_fine: Sequence[float] | None = None,
     baselines: Sequence[str] = BASELINES,
     budget_s: float = 2.0,
+    passes: int | None = None,
     log: Callable[[str], None] | None = None,
 ) -> dict:
     """Run the comparison and return the report.
@@ -776,6 +797,9 @@ def run(
         Which of :data:`BASELINES`.
     budget_s : float
         A baseline whose median call exceeds this is not tried on finer grids.
+    passes : int, optional
+        Passes over the encounters per method and grid (default 3; 1 quick); each encounter's
+        time is its fastest pass, the answers are the first pass's.
     log : callable, optional
         Progress messages (default: stderr).
 
@@ -795,18 +819,21 @@ def run(
     info = machine()
     compiled = fastpath.warm_up()
     count = encounters if encounters is not None else (2 if quick else 21)
+    passes = passes if passes is not None else (1 if quick else 3)
     names = list(scenarios or (("vertical_crossing",) if quick else SCENARIOS))
     steps = list(n_steps or ((25, 100) if quick else N_STEPS))
     dts = list(dt_fine or ((0.1,) if quick else DT_FINE))
     reports = []
     for name in names:
         log(f"[{time.perf_counter() - t_start:6.1f} s] {name}")
-        reports.append(_scenario_report(name, count, seed, steps, dts, baselines, not quick, budget_s, log))
+        reports.append(_scenario_report(name, count, seed, steps, dts, baselines, not quick, budget_s,
+                                        passes, log))
     info["loadavg_at_end"] = _loadavg()
     report = {
         "machine": info,
         "options": {"quick": quick, "encounters": count, "seed": seed, "n_steps": steps, "dt_fine": dts,
-                    "baselines": list(baselines), "budget_s": budget_s, "cost_rtol": COST_RTOL,
+                    "baselines": list(baselines), "budget_s": budget_s, "passes": passes,
+                    "cost_rtol": COST_RTOL,
                     "separation_rtol": SEPARATION_RTOL, "fast_path_compiled": compiled,
                     "peers_tried": PEERS_TRIED},
         "scenarios": reports,
@@ -893,7 +920,8 @@ def render_markdown(report: dict) -> str:
         f"{opts['encounters']} perturbed encounters per scenario (seed {opts['seed']}), one run. "
         f"(a) cost within {100 * opts['cost_rtol']:g} % of the continuous optimum (fine-grid "
         f"reference), (b) continuous-time separation >= r (1 - {opts['separation_rtol']:g}), "
-        "between steps on the exact ZOH response. Times: the whole call per encounter, median "
+        f"between steps on the exact ZOH response. Times: the whole call per encounter (the fastest of "
+        f"{opts['passes']} passes over the encounters in order), median "
         "[p10, p90]. *ratio* = median / the fast planner's median whole call.",
         "",
         "## Side by side",
@@ -979,12 +1007,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, nargs="+", help=f"uniform step counts to search (default {N_STEPS})")
     ap.add_argument("--dt-fine", type=float, nargs="+", help=f"piqp-graded fine steps (default {DT_FINE})")
     ap.add_argument("--baseline", action="append", choices=BASELINES, help="only this baseline (repeatable)")
+    ap.add_argument("--passes", type=int, help="passes over the encounters (default 3; fastest counts)")
     ap.add_argument("--json", metavar="PATH", help="write the report as JSON")
     ap.add_argument("--markdown", metavar="PATH", help="write the tables as markdown")
     ap.add_argument("--quiet", action="store_true", help="no progress on stderr")
     args = ap.parse_args(argv)
     report = run(args.quick, args.encounters, args.seed, args.scenario, args.steps, args.dt_fine,
-                 tuple(args.baseline or BASELINES), log=(lambda s: None) if args.quiet else None)
+                 tuple(args.baseline or BASELINES), passes=args.passes,
+                 log=(lambda s: None) if args.quiet else None)
     print(render_markdown(report))
     write_outputs(report, args.json, args.markdown)
     return 0
