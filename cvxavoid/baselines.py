@@ -45,9 +45,9 @@ keep-out geometry, every side's solve and the choice of the best; for the planne
 ``Planner.solve`` (``res.timings["total"]``), with its parts. Every method makes ``passes``
 (default 3) passes over the encounters in order, so warm starts come from the previous encounter
 as in use; each encounter's time is its fastest pass (the machine is shared), its answer the first
-pass's. Medians and p10 / p90 over the encounters; failures (no optimal answer) and, for IPOPT, worse local optima (cost above the
-certified same-grid optimum of ``cvxpy-clarabel`` by more than :data:`WORSE_RTOL`) and costs
-below it (more than :data:`BELOW_RTOL`) are counted.
+pass's. Medians and p10 / p90 over the encounters; failures (no optimal answer) and, for
+IPOPT, worse local optima (cost above the certified same-grid optimum of ``cvxpy-clarabel`` by
+more than :data:`WORSE_RTOL`) and costs below it (more than :data:`BELOW_RTOL`) are counted.
 """
 
 from __future__ import annotations
