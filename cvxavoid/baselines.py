@@ -585,12 +585,15 @@ def _accuracy(costs: Sequence[float], seps: Sequence[float], refs: Sequence[floa
     }
 
 
-def _passes(solve: Callable, encounters: list[Scenario], passes: int, wall: Callable) -> tuple[list, list]:
+def _passes(solve: Callable, encounters: list[Scenario], passes: int, wall: Callable,
+            budget_s: float = math.inf) -> tuple[list, list]:
     """``passes`` passes over the encounters in order (so a warm start always comes from the
-    previous encounter, never from the same one). Returns the first pass's answers and, per
-    encounter, the answer of the pass with the smallest ``wall`` (the time least disturbed by
-    the other load on a shared machine)."""
-    runs = [[solve(enc) for enc in encounters] for _ in range(max(passes, 1))]
+    previous encounter, never from the same one); only one if the first pass's median ``wall``
+    exceeds ``budget_s``. Returns the first pass's answers and, per encounter, the answer of the
+    pass with the smallest ``wall`` (the time least disturbed by other load on a shared machine)."""
+    runs = [[solve(enc) for enc in encounters]]
+    if runs[0] and statistics.median(wall(r) for r in runs[0]) <= budget_s:
+        runs += [[solve(enc) for enc in encounters] for _ in range(passes - 1)]
     fastest = [min(col, key=wall) for col in zip(*runs, strict=True)]
     return runs[0], fastest
 
@@ -629,13 +632,13 @@ def _planner_record(planner, encounters: list[Scenario], refs: list[float | None
 
 
 def _baseline_row(name: str, grid: ZOHGrid, encounters: list[Scenario], refs: list[float | None],
-                  base: Scenario, passes: int) -> tuple[dict, list[Outcome]]:
+                  base: Scenario, passes: int, budget_s: float) -> tuple[dict, list[Outcome]]:
     """One baseline at one resolution: build (untimed), the base encounter once, the encounters."""
     t0 = time.perf_counter()
     solver = build_baseline(name, grid, len(base.intruders))
     solver.solve(base)  # compiles / canonicalizes on first use, outside the timing
     build = time.perf_counter() - t0
-    outs, timed = _passes(solver.solve, encounters, passes, lambda o: o.wall)
+    outs, timed = _passes(solver.solve, encounters, passes, lambda o: o.wall, budget_s)
     seps = [grid.min_separation(enc, o.z)[0] if o.z is not None else math.nan
             for enc, o in zip(encounters, outs, strict=True)]
     rec = {
@@ -718,7 +721,7 @@ def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], d
             grid = grids[key]
             log(f"  {name}: {b} N={grid.n_steps}" + (f" (dt_fine {level:g} s)" if graded else ""))
             try:
-                rec, _ = _baseline_row(b, grid, encounters, refs, base, passes)
+                rec, _ = _baseline_row(b, grid, encounters, refs, base, passes, budget_s)
             except Exception as exc:  # noqa: BLE001 - a baseline that fails is a row, not a crash
                 rec = {"method": b, "kind": "baseline", "n_steps": grid.n_steps, "variables": int(grid.nz),
                        "error": f"{type(exc).__name__}: {exc}"[:200], "qualifies": False,
@@ -728,7 +731,7 @@ def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], d
             rows.append(rec)
             i += 1
             if rec["wall"]["median"] is not None and rec["wall"]["median"] > budget_s:
-                rec["note"] = f"median above {budget_s:g} s: finer grids not tried"
+                rec["note"] = f"median above {budget_s:g} s: one pass, finer grids not tried"
                 break
             qualified = any(r["qualifies"] for r in rows if r["method"] == b)
             room = len(levels) < len(dt_fine if graded else n_steps) + 3 and grid.n_steps < MAX_STEPS
@@ -771,7 +774,7 @@ def run(
     n_steps: Sequence[int] | None = None,
     dt_fine: Sequence[float] | None = None,
     baselines: Sequence[str] = BASELINES,
-    budget_s: float = 2.0,
+    budget_s: float = 0.5,
     passes: int | None = None,
     log: Callable[[str], None] | None = None,
 ) -> dict:
@@ -796,7 +799,8 @@ def run(
     baselines : sequence of str
         Which of :data:`BASELINES`.
     budget_s : float
-        A baseline whose median call exceeds this is not tried on finer grids.
+        A baseline whose median call exceeds this (s) makes one pass only and is not tried on
+        finer grids.
     passes : int, optional
         Passes over the encounters per method and grid (default 3; 1 quick); each encounter's
         time is its fastest pass, the answers are the first pass's.
