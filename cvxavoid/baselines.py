@@ -45,9 +45,12 @@ keep-out geometry, every side's solve and the choice of the best; for the planne
 ``Planner.solve`` (``res.timings["total"]``), with its parts. Every method makes ``passes``
 (default 3) passes over the encounters in order, so warm starts come from the previous encounter
 as in use; each encounter's time is its fastest pass (the machine is shared), its answer the first
-pass's. Medians and p10 / p90 over the encounters; failures (no optimal answer) and, for
-IPOPT, worse local optima (cost above the certified same-grid optimum of ``cvxpy-clarabel`` by
-more than :data:`WORSE_RTOL`) and costs below it (more than :data:`BELOW_RTOL`) are counted.
+pass's (one pass for a method slower than :data:`ONE_PASS_S`). Medians and p10 / p90 over the
+encounters; failures (no optimal answer) are counted and disqualify a grid. For IPOPT, worse
+local optima (cost above the certified optimum of the same grid, every side's QP solved by
+PIQP, by more than :data:`WORSE_RTOL`) and costs below it (more than :data:`BELOW_RTOL`) are
+counted; its (a) + (b) verdict is taken over the other encounters (a worse local optimum is
+not a resolution error), with the accuracy over all encounters kept beside it.
 """
 
 from __future__ import annotations
@@ -107,6 +110,9 @@ COST_RTOL = 5e-3
 SEPARATION_RTOL = 1e-4
 #: Uniform step counts searched, coarsest first (doubled beyond the last if none qualifies).
 N_STEPS = (50, 100, 200, 400, 800)
+#: A method whose first pass over the encounters has a median call above this (s) makes no
+#: further passes (the load's noise is small against it).
+ONE_PASS_S = 0.25
 #: Largest step count tried when extending :data:`N_STEPS`.
 MAX_STEPS = 3200
 #: The bundled scenarios of the comparison.
@@ -585,14 +591,13 @@ def _accuracy(costs: Sequence[float], seps: Sequence[float], refs: Sequence[floa
     }
 
 
-def _passes(solve: Callable, encounters: list[Scenario], passes: int, wall: Callable,
-            budget_s: float = math.inf) -> tuple[list, list]:
+def _passes(solve: Callable, encounters: list[Scenario], passes: int, wall: Callable) -> tuple[list, list]:
     """``passes`` passes over the encounters in order (so a warm start always comes from the
     previous encounter, never from the same one); only one if the first pass's median ``wall``
-    exceeds ``budget_s``. Returns the first pass's answers and, per encounter, the answer of the
+    exceeds :data:`ONE_PASS_S`. Returns the first pass's answers and, per encounter, the answer of the
     pass with the smallest ``wall`` (the time least disturbed by other load on a shared machine)."""
     runs = [[solve(enc) for enc in encounters]]
-    if runs[0] and statistics.median(wall(r) for r in runs[0]) <= budget_s:
+    if runs[0] and statistics.median(wall(r) for r in runs[0]) <= ONE_PASS_S:
         runs += [[solve(enc) for enc in encounters] for _ in range(passes - 1)]
     fastest = [min(col, key=wall) for col in zip(*runs, strict=True)]
     return runs[0], fastest
@@ -632,13 +637,13 @@ def _planner_record(planner, encounters: list[Scenario], refs: list[float | None
 
 
 def _baseline_row(name: str, grid: ZOHGrid, encounters: list[Scenario], refs: list[float | None],
-                  base: Scenario, passes: int, budget_s: float) -> tuple[dict, list[Outcome]]:
+                  base: Scenario, passes: int) -> tuple[dict, list[Outcome]]:
     """One baseline at one resolution: build (untimed), the base encounter once, the encounters."""
     t0 = time.perf_counter()
     solver = build_baseline(name, grid, len(base.intruders))
     solver.solve(base)  # compiles / canonicalizes on first use, outside the timing
     build = time.perf_counter() - t0
-    outs, timed = _passes(solver.solve, encounters, passes, lambda o: o.wall, budget_s)
+    outs, timed = _passes(solver.solve, encounters, passes, lambda o: o.wall)
     seps = [grid.min_separation(enc, o.z)[0] if o.z is not None else math.nan
             for enc, o in zip(encounters, outs, strict=True)]
     rec = {
@@ -658,32 +663,41 @@ def _baseline_row(name: str, grid: ZOHGrid, encounters: list[Scenario], refs: li
         "separations": seps,
         "sides": [o.signs for o in outs],
     }
-    rec.update(_accuracy(rec["costs"], seps, refs, float(base.safety_distance)))
+    radius = float(base.safety_distance)
+    rec.update(_accuracy(rec["costs"], seps, refs, radius))
+    if name == "ipopt":
+        _nlp_check(rec, grid, encounters, base, refs, radius)
     if rec["failures"]:
         rec["qualifies"] = False
     return rec, outs
 
 
-def _nlp_check(rows: list[dict]) -> None:
-    """IPOPT against the certified same-grid optimum (``cvxpy-clarabel``, else ``piqp``), in place."""
-    by_n: dict[int, dict[str, dict]] = {}
-    for r in rows:
-        if r.get("grid") != "uniform":
-            continue
-        by_n.setdefault(r["n_steps"], {})[r["method"]] = r
-    for recs in by_n.values():
-        nlp = recs.get("ipopt")
-        cert = recs.get("cvxpy-clarabel") or recs.get("piqp")
-        if nlp is None or cert is None:
-            continue
-        worse = below = compared = 0
-        for c, q, sq in zip(nlp["costs"], cert["costs"], cert["statuses"], strict=True):
-            if not (math.isfinite(c) and math.isfinite(q) and q > 0 and sq == "optimal"):
-                continue
-            compared += 1
-            worse += c > q * (1.0 + WORSE_RTOL)
-            below += c < q * (1.0 - BELOW_RTOL)
-        nlp.update(certified_by=cert["method"], compared=compared, worse_local=worse, below_certified=below)
+def _nlp_check(rec: dict, grid: ZOHGrid, encounters: list[Scenario], base: Scenario,
+               refs: list[float | None], radius: float) -> None:
+    """IPOPT against the certified optimum of the same grid (every side's convex QP solved by
+    PIQP, untimed), in place: ``worse_local`` (above it by more than :data:`WORSE_RTOL`),
+    ``below_certified`` (below by more than :data:`BELOW_RTOL`). The resolution verdict (a) +
+    (b) is then taken over the encounters where IPOPT found that optimum (a worse local
+    optimum is not a resolution error; it is counted, and the accuracy over all encounters is
+    kept as ``*_all``)."""
+    cert = PiqpQP(grid)
+    certified = [cert.solve(enc) for enc in encounters]
+    worse, below, compared, keep = 0, 0, 0, []
+    for c, q in zip(rec["costs"], certified, strict=True):
+        ok = q.status == "optimal" and math.isfinite(c) and q.cost > 0
+        compared += ok
+        is_worse = ok and c > q.cost * (1.0 + WORSE_RTOL)
+        worse += is_worse
+        below += ok and c < q.cost * (1.0 - BELOW_RTOL)
+        keep.append(not is_worse)
+    rec.update(certified_by="piqp", certified_costs=[q.cost for q in certified], compared=compared,
+               worse_local=worse, below_certified=below,
+               cost_error_max_abs_all=rec["cost_error_max_abs"], min_separation_all=rec["min_separation"])
+    sel = [i for i, k in enumerate(keep) if k]
+    acc = _accuracy([rec["costs"][i] for i in sel], [rec["separations"][i] for i in sel],
+                    [refs[i] for i in sel], radius)
+    acc.pop("cost_errors")
+    rec.update(acc)
 
 
 def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], dt_fine: Sequence[float],
@@ -721,7 +735,7 @@ def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], d
             grid = grids[key]
             log(f"  {name}: {b} N={grid.n_steps}" + (f" (dt_fine {level:g} s)" if graded else ""))
             try:
-                rec, _ = _baseline_row(b, grid, encounters, refs, base, passes, budget_s)
+                rec, _ = _baseline_row(b, grid, encounters, refs, base, passes)
             except Exception as exc:  # noqa: BLE001 - a baseline that fails is a row, not a crash
                 rec = {"method": b, "kind": "baseline", "n_steps": grid.n_steps, "variables": int(grid.nz),
                        "error": f"{type(exc).__name__}: {exc}"[:200], "qualifies": False,
@@ -731,13 +745,12 @@ def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], d
             rows.append(rec)
             i += 1
             if rec["wall"]["median"] is not None and rec["wall"]["median"] > budget_s:
-                rec["note"] = f"median above {budget_s:g} s: one pass, finer grids not tried"
+                rec["note"] = f"median above {budget_s:g} s: finer grids not tried"
                 break
             qualified = any(r["qualifies"] for r in rows if r["method"] == b)
             room = len(levels) < len(dt_fine if graded else n_steps) + 3 and grid.n_steps < MAX_STEPS
             if i == len(levels) and extend and room and not qualified:
                 levels.append(level / 2 if graded else 2 * level)
-    _nlp_check(rows)
     chosen = {}
     for b in baselines:
         mine = sorted((r for r in rows if r["method"] == b), key=lambda r: r["n_steps"])
@@ -774,7 +787,7 @@ def run(
     n_steps: Sequence[int] | None = None,
     dt_fine: Sequence[float] | None = None,
     baselines: Sequence[str] = BASELINES,
-    budget_s: float = 0.5,
+    budget_s: float = 2.0,
     passes: int | None = None,
     log: Callable[[str], None] | None = None,
 ) -> dict:
@@ -799,8 +812,8 @@ def run(
     baselines : sequence of str
         Which of :data:`BASELINES`.
     budget_s : float
-        A baseline whose median call exceeds this (s) makes one pass only and is not tried on
-        finer grids.
+        A baseline whose median call exceeds this (s) is not tried on finer grids (one whose
+        first pass has a median above :data:`ONE_PASS_S` makes no further passes).
     passes : int, optional
         Passes over the encounters per method and grid (default 3; 1 quick); each encounter's
         time is its fastest pass, the answers are the first pass's.
@@ -926,7 +939,10 @@ def render_markdown(report: dict) -> str:
         f"reference), (b) continuous-time separation >= r (1 - {opts['separation_rtol']:g}), "
         f"between steps on the exact ZOH response. Times: the whole call per encounter (the fastest of "
         f"{opts['passes']} passes over the encounters in order), median "
-        "[p10, p90]. *ratio* = median / the fast planner's median whole call.",
+        "[p10, p90]. *ratio* = median / the fast planner's median whole call. For ipopt, cost error "
+        "and separation are over the encounters where it found the certified optimum of its grid; "
+        "*worse local* counts the others (cost above that optimum by more than "
+        f"{100 * WORSE_RTOL:g} %).",
         "",
         "## Side by side",
         "",
@@ -967,6 +983,8 @@ def render_markdown(report: dict) -> str:
                 continue
             wl = ("-" if row.get("worse_local") is None
                   else f"{row['worse_local']} / {row['below_certified']}")
+            if row.get("worse_local"):
+                wl += f" (worst {_pct(row['cost_error_max_abs_all'], '+.0f')})"
             note = f" ({row['note']})" if row.get("note") else ""
             lines.append(
                 f"| {row['method']} | {_resolution(row)} | {_pct(row['cost_error_max_abs'])} "
