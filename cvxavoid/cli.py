@@ -1,10 +1,10 @@
-"""Command-line interface: ``cvxavoid solve | demo | scenarios``.
+"""Command-line interface: ``cvxavoid solve | demo | scenarios | bench | certify | simulate``.
 
 Usage::
 
     cvxavoid solve SCENARIO [--json] [--plot PNG] [--out FILE] [--solver {clarabel,osqp}]
                             [--maneuver {lateral,vertical,free}]
-                            [--side {auto,left,right,up,down}]
+                            [--side {auto,left,right,up,down}] [--max-iter N]
     cvxavoid demo [--plot PNG] [--json]
     cvxavoid scenarios [--verbose]
     cvxavoid bench [--quick] [--json PATH] [--csv PATH] [--plots DIR] [--markdown PATH]
@@ -14,6 +14,8 @@ Usage::
                                [--runs N] [--seed S] [--json] [--plot PNG] [--out FILE]
                                [--attitude-limit RAD|none] [--integrator {rk4,adaptive}]
                                [--dt DT] [--gain {finite,infinite}] [--solver {clarabel,osqp}]
+    cvxavoid encounter SCENARIO_OR_TRAFFIC [--time T] [--lookahead S] [--json] [--plot PNG]
+                       [--safety-distance R | --normalized-safety RN]
     cvxavoid --version
 
 SCENARIO is a ``.json`` / ``.yaml`` file or the name of a bundled scenario (``cvxavoid
@@ -35,7 +37,11 @@ Exit codes:
   error; one line ``cvxavoid: error: FIELD: REASON`` on stderr (outputs are checked before
   solving, so normally nothing reaches stdout);
 - 3 -- solver error: the QP solver failed (the result is still printed);
-- 4 -- solved but the independent verification failed (a warning on stderr names the check).
+- 4 -- solved but the independent verification failed (a warning on stderr names the check);
+- 5 -- not converged: the SCP of a free maneuver stopped (iteration limit, ``--max-iter``, or a
+  failed subproblem) before its convergence test held, or had no feasible start; the best
+  feasible plan found, if any, is printed (verified), but it is not a local optimum. A plan that
+  also fails the verification exits 4.
 
 Nothing else in the package imports this module.
 """
@@ -54,15 +60,17 @@ from pathlib import Path
 from cvxavoid._version import __version__
 from cvxavoid.exceptions import CvxAvoidError, ProblemError, ScenarioError, SolverError
 from cvxavoid.files import atomic_write
+from cvxavoid.status import INFEASIBLE, NOT_CONVERGED, OPTIMAL
 
 __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_INFEASIBLE", "EXIT_INPUT",
-           "EXIT_SOLVER", "EXIT_UNVERIFIED"]
+           "EXIT_SOLVER", "EXIT_UNVERIFIED", "EXIT_NOT_CONVERGED"]
 
 EXIT_OK = 0
 EXIT_INFEASIBLE = 1
 EXIT_INPUT = 2
 EXIT_SOLVER = 3
 EXIT_UNVERIFIED = 4
+EXIT_NOT_CONVERGED = 5
 
 DEMO_SCENARIO = "simulation1"
 DEMO_PLOT = "cvxavoid-demo.png"
@@ -74,6 +82,8 @@ exit codes:
   2  bad input: invalid scenario/option, file problem or usage error (one line on stderr)
   3  solver error (the result is still printed)
   4  solved, but the independent verification failed (warning on stderr)
+  5  not converged: the SCP (free maneuver) stopped before converging; the best
+     feasible plan found, if any, is printed, not a local optimum
 """
 
 
@@ -105,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--side", choices=("auto", "left", "right", "up", "down"), type=str.lower,
                    help="force the passing side for the conflicting intruders "
                         "(auto: certified best; left/right for lateral, up/down for vertical)")
+    p.add_argument("--max-iter", metavar="N", type=_positive_int("--max-iter"), default=None,
+                   help="free maneuvers only: most SCP iterations per start (default 30); a "
+                        "run cut short exits 5")
     p.set_defaults(func=_cmd_solve)
 
     p = sub.add_parser("demo", help=f"solve the paper's Simulation I ({DEMO_SCENARIO})",
@@ -181,6 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--solver", choices=("clarabel", "osqp"), default="clarabel",
                    type=str.lower, help="QP solver (default: clarabel)")
     p.set_defaults(func=_cmd_simulate)
+    _add_encounter_parser(sub, fmt)
     return parser
 
 
@@ -272,7 +286,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     _check_writable(args.out, "--out")
     _check_writable(args.plot, "--plot")
     scenario = load_scenario(args.scenario)
-    result = plan(scenario, solver=args.solver.upper(), maneuver=args.maneuver, side=args.side)
+    result = plan(scenario, solver=args.solver.upper(), maneuver=args.maneuver, side=args.side,
+                  max_iter=args.max_iter)
     return _report(result, args, out=args.out, plot=args.plot)
 
 
@@ -302,11 +317,9 @@ def _cmd_certify(args: argparse.Namespace) -> int:
     rep = certify(load_scenario(args.scenario), starts=args.starts, seed=args.seed,
                   solver=args.solver.upper(), method=args.method)
     print(json.dumps(rep, indent=2) if args.json else rep["summary"])
-    status = rep.get("convex_status", "optimal")
-    if status == "infeasible":
-        return EXIT_INFEASIBLE
-    if status != "optimal":
-        return EXIT_SOLVER
+    status = rep.get("convex_status", OPTIMAL)
+    if status != OPTIMAL:
+        return _status_code(status)
     return EXIT_OK if rep["certified"] else EXIT_UNVERIFIED
 
 
@@ -316,6 +329,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from cvxavoid.flight.montecarlo import run_study
     from cvxavoid.flight.simulation import DEFAULT_DT, flight_scenario
     from cvxavoid.scenario import Scenario, load_scenario
+    from cvxavoid.verification.verify import SEPARATION_RTOL
 
     _check_writable(args.out, "--out")
     _check_writable(args.plot, "--plot")
@@ -328,7 +342,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         scenario = Scenario.from_dict(scenario.to_dict() | {"attitude_limit": limit},
                                       name=scenario.name)
     result = plan(scenario, solver=args.solver.upper())
-    if result.status != "optimal":
+    if result.status != OPTIMAL:
         # nothing to fly: report the plan as ``solve`` does
         return _report(result, args, out=args.out, plot=None)
     dist = Disturbances(noise=StateSigma.scaled(args.noise) if args.noise > 0 else None,
@@ -351,7 +365,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             raise _InputError(f"--plot {args.plot}: cannot write: {e.strerror or e}") from e
         print(f"wrote plot to {args.plot}", file=note)
     r = scenario.safety_distance
-    if study.closed_loop.min_separation < r * (1 - 1e-4):
+    if study.closed_loop.min_separation < r * (1 - SEPARATION_RTOL):
         print(f"cvxavoid: warning: the closed-loop flight comes to "
               f"{study.closed_loop.min_separation:.4f} m of an intruder (r = {r:g} m)",
               file=sys.stderr)
@@ -391,6 +405,85 @@ def _description(name: str) -> str:
     return desc.strip() if isinstance(desc, str) else ""
 
 
+# ---------------------------------------------------------------------------------- encounter
+def _add_encounter_parser(sub, fmt) -> None:
+    """``cvxavoid encounter``: relative coordinates and DAIDALUS metrics per intruder."""
+    p = sub.add_parser(
+        "encounter", help="relative coordinates (D_n, alpha, eq. 17) and DAA metrics per intruder",
+        formatter_class=fmt,
+        description="Describe every own-intruder pair of a scenario or a DAIDALUS traffic file\n"
+                    "(.daa / .xyz): the paper's normalized relative coordinates (|v_r|, D_n, r_n,\n"
+                    "alpha, the eq. (17) limit and test) and DAIDALUS's metrics (separation,\n"
+                    "closure rates, tcpa, dcpa, hmd, vmd, tcoa, taumod) plus the exact\n"
+                    "loss-of-separation window of the sphere of radius r. SI units, angles in\n"
+                    "degrees. Exit 0, or 2 on bad input.")
+    p.add_argument("source", metavar="SCENARIO_OR_TRAFFIC",
+                   help="scenario file or bundled name, or a traffic file (.daa, .xyz)")
+    p.add_argument("--time", metavar="T", type=_finite("--time"), default=None,
+                   help="traffic file: its time step T (s; default the first); scenario: the "
+                        "states T s after t = 0 (straight lines)")
+    p.add_argument("--lookahead", metavar="S", type=_positive("--lookahead"), default=None,
+                   help="lookahead for hmd, vmd and [t_in, t_out] (s; default the scenario "
+                        "horizon, 180 s for a traffic file)")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--safety-distance", metavar="R", type=_positive("--safety-distance"),
+                       help="r (m); default the scenario's, 0.66 nmi (DMOD) for a traffic file")
+    group.add_argument("--normalized-safety", metavar="RN", type=_positive("--normalized-safety"),
+                       help="r_n (s): r = r_n |v_r| per intruder")
+    _output_options(p, plot_help="write the paper's Fig. 3 for each intruder to PNG")
+    p.set_defaults(func=_cmd_encounter)
+
+
+def _finite(option: str):
+    return _number_type(option, math.isfinite, "a finite number")
+
+
+def _cmd_encounter(args: argparse.Namespace) -> int:
+    from cvxavoid.encounter.daa import DMOD, LOOKAHEAD
+    from cvxavoid.encounter.report import encounter_report, report_table
+    from cvxavoid.scenario import Track, load_scenario, traffic_tracks
+    from cvxavoid.traffic import is_traffic_file, traffic_states
+
+    _check_writable(args.plot, "--plot")
+    if is_traffic_file(args.source):
+        states = traffic_states(args.source, args.time)
+        own, intruders = traffic_tracks(states)
+        names = list(states.names[1:])
+        lookahead, r = LOOKAHEAD, DMOD
+        where = f"{args.source} at t = {states.time:g} s"
+    else:
+        scenario = load_scenario(args.source)
+        t = 0.0 if args.time is None else args.time
+        own, *intruders = (Track(tuple(map(float, tr.at(t))), tr.velocity)
+                           for tr in (scenario.own, *scenario.intruders))
+        names = [f"intruder {i}" for i in range(len(intruders))]
+        lookahead, r = scenario.horizon, scenario.safety_distance
+        where = f"{scenario.name or args.source} at t = {t:g} s"
+    lookahead = args.lookahead if args.lookahead is not None else lookahead
+    if args.normalized_safety is not None:
+        report = encounter_report(own, intruders, lookahead=lookahead,
+                                  normalized_safety=args.normalized_safety)
+    else:
+        report = encounter_report(own, intruders, lookahead=lookahead,
+                                  safety_distance=args.safety_distance or r)
+    note = sys.stderr if args.json else sys.stdout
+    if args.json:
+        print(json.dumps({"intruders": report}, indent=2))
+    else:
+        print(f"{where}: {len(intruders)} intruder(s), lookahead {lookahead:g} s")
+        if report:
+            print(report_table(report))
+    if args.plot is not None:
+        from cvxavoid.plotting import plot_relative
+
+        try:
+            plot_relative(report, args.plot, names=names, title=f"{where}: relative coordinates")
+        except OSError as e:
+            raise _InputError(f"--plot {args.plot}: cannot write: {e.strerror or e}") from e
+        print(f"wrote plot to {args.plot}", file=note)
+    return EXIT_OK
+
+
 # ---------------------------------------------------------------------------------- output
 def _report(result, args: argparse.Namespace, *, out: Path | None, plot: Path | None) -> int:
     """Print the result, write the requested files, and map the status to the exit code."""
@@ -411,16 +504,20 @@ def _report(result, args: argparse.Namespace, *, out: Path | None, plot: Path | 
     return _exit_code(result)
 
 
+def _status_code(status: str) -> int:
+    """The exit code of a result status other than ``optimal`` (see the module docstring)."""
+    return {INFEASIBLE: EXIT_INFEASIBLE, NOT_CONVERGED: EXIT_NOT_CONVERGED}.get(status, EXIT_SOLVER)
+
+
 def _exit_code(result) -> int:
-    if result.status == "infeasible":
-        return EXIT_INFEASIBLE
-    if result.status != "optimal":
-        return EXIT_SOLVER
+    planned = result.status == OPTIMAL or (result.status == NOT_CONVERGED and math.isfinite(result.cost))
+    if not planned:
+        return _status_code(result.status)
     if result.verification is not None and not result.verification.ok:
         problems = "; ".join(result.verification.problems) or "unknown check"
         print(f"cvxavoid: warning: verification failed: {problems}", file=sys.stderr)
         return EXIT_UNVERIFIED
-    return EXIT_OK
+    return EXIT_OK if result.status == OPTIMAL else EXIT_NOT_CONVERGED
 
 
 def _check_writable(path: Path | None, option: str) -> None:
