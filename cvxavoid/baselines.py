@@ -88,6 +88,11 @@ __all__ = [
     "BASELINES",
     "BELOW_RTOL",
     "COST_RTOL",
+    "CvxpyQP",
+    "IpoptNLP",
+    "MAX_STEPS",
+    "ONE_PASS_S",
+    "PiqpQP",
     "DT_FINE",
     "N_STEPS",
     "Outcome",
@@ -101,6 +106,7 @@ __all__ = [
     "main",
     "render_markdown",
     "run",
+    "summary_rows",
     "write_outputs",
 ]
 
