@@ -138,9 +138,9 @@ _BIG = 1e3
 #: Peers considered for the "stronger peer" slot and what became of them.
 PEERS_TRIED = {
     "piqp": "pip wheel (0.7.0); sparse proximal interior point; used",
-    "acados": "no PyPI wheel",
+    "acados": "no official PyPI wheel (a third-party repackaging, comma-deps-acados, is); not tried",
     "hpipm": "no PyPI wheel of its own (CasADi ships a plugin); not tried",
-    "daqp, proxsuite, qpax, cvxpygen": "on PyPI; not tried in the time available",
+    "daqp, proxsuite, qpax, cvxpygen, tinympc": "on PyPI; not tried in the time available",
 }
 
 
