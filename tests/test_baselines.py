@@ -69,10 +69,18 @@ def test_min_separation_is_taken_between_steps(sim1_solution):
     n = a.shape[0]
     big = np.zeros((n + 1, n + 1))
     big[:n, :n], big[:n, n:] = a, b
-    ex = np.array([scipy.linalg.expm(big * si)[0] for si in s])  # first row: d at s
+    step = scipy.linalg.expm(big * (s[1] - s[0]))  # one sub-step of the held input, exactly
     k0 = int(when // h)
     ks = np.arange(max(k0 - 3, 0), min(k0 + 4, grid.n_steps))
-    d = np.concatenate([ex[:, :n] @ x[k] + ex[:, n] * u[k] for k in ks])  # (len(ks) * 201,)
+    d = []
+    for k in ks:
+        xa = np.r_[x[k], u[k]]
+        for j in range(len(s)):
+            d.append(xa[0])
+            if j + 1 < len(s):
+                xa = step @ xa
+        assert xa[:n] == pytest.approx(x[k + 1], rel=1e-8, abs=1e-9)  # lands on the next state
+    d = np.asarray(d)  # (len(ks) * 201,)
     t = np.concatenate([grid.t[k] + s for k in ks])
     p_own = np.asarray(own.position) + t[:, None] * np.asarray(own.velocity) + d[:, None] * e
     p_int = np.asarray(intr.position) + t[:, None] * np.asarray(intr.velocity)
