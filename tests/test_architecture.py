@@ -36,7 +36,7 @@ LAYERS = [
     ["flight"],
     ["evidence"],
     ["plotting"],
-    ["bench"],
+    ["bench", "baselines"],
     ["cli"],
     [""],  # the package __init__
 ]
