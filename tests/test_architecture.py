@@ -37,7 +37,7 @@ LAYERS = [
     ["fleet"],  # fleets: prioritized planning on top of the planners
     ["evidence"],
     ["plotting"],
-    ["bench"],
+    ["bench", "baselines"],
     ["cli"],
     [""],  # the package __init__
 ]
