@@ -10,7 +10,8 @@ in 5-15 m/s; departures uniform over ``max(120, 1.8 n)`` s (so the traffic densi
 same at every size); one safety distance r for the fleet (default 15 m; the issue's range is
 10-25 m); priorities in file order (random). Reported per run: wall time per phase (screening,
 planning, verification) and in total, the CPU time of the main process and of the worker
-processes (``getrusage(RUSAGE_CHILDREN)``), the sum of the planners' own wall times, UAVs with a verified plan (unchanged or optimal), pairs screened / neighbours /
+processes (``getrusage(RUSAGE_CHILDREN)``), the sum of the planners' own wall times, UAVs
+with a verified plan (unchanged or optimal), pairs screened / neighbours /
 conflicting on the routes / planned against / measured in the verification, maneuvered UAVs,
 the extra cost over the straight routes (sum of J), and ``uptime``'s load average.
 """
@@ -134,7 +135,8 @@ def main(argv: list[str] | None = None) -> None:
             rows.append(r)
             t, c = r["timings"], r["counts"]
             print(f"{n:5d} {w:2d} | {t['screening']:.2f} {t['planning']:.1f} {t['verification']:.2f} "
-                  f"{t['total']:.1f} | {r['cpu_main']:.1f} + {r['cpu_workers']:.1f} | {t['planners_wall_sum']:.1f} | "
+                  f"{t['total']:.1f} | {r['cpu_main']:.1f} + {r['cpu_workers']:.1f} | "
+                  f"{t['planners_wall_sum']:.1f} | "
                   f"{100 * r['verified_fraction']:.1f}% {r['unplanned'] or ''} | {c['pairs_screened']}/"
                   f"{c['pairs_neighbours']}/{c['pairs_conflicting_routes']}/{c['pairs_planned']}/"
                   f"{c['pairs_verified']} | {c['maneuvered']} | {c['extra_cost']:.4g} | "
