@@ -1,6 +1,7 @@
 """City-scale fleet deconfliction (issue 14): seeded random airspace, 10 / 100 / 1000 UAVs.
 
-Run ``python -m benchmarks.fleet`` from the repository root. Options: ``--sizes 10 100 1000``,
+Run ``python -m benchmarks.fleet`` from the repository root (``--simulation3``: the paper's
+Simulation III table of README's "Fleets" section instead). Options: ``--sizes 10 100 1000``,
 ``--workers 1 2`` (each size is run once per worker count), ``--seed S``, ``--radius R`` (m),
 ``--maneuver vertical|lateral``, ``--json PATH``, ``--plot PNG`` (time vs UAVs and conflicts).
 
@@ -93,6 +94,32 @@ def run(n: int, workers: int, seed: int, radius: float, maneuver: str) -> dict:
     }
 
 
+def simulation3() -> None:
+    """Print the bundled Simulation III's pairs: r, closest approach of the straight routes and
+    of the final trajectories (continuous time, the plans' polynomials), and each UAV's plan."""
+    from cvxavoid.fleet import load_fleet
+    from cvxavoid.fleet.plan import pair_minimum, trajectory_function
+
+    res = plan_fleet(load_fleet("simulation3"))
+    f = res.fleet
+    for u, p in zip(f.uavs, res.uavs, strict=True):
+        dz = (float(np.abs(p.result.deviation_at(np.linspace(0, u.duration, 4001))[:, 2]).max())
+              if p.maneuvered else 0.0)
+        side = p.result.side if p.result is not None else None
+        print(f"{u.name}: {p.status}, side {side}, J = {p.cost:.6g}, largest vertical deviation "
+              f"{dz:.2f} m, against {p.intruders}")
+    print("| pair | r (m) | routes: closest (m) | final: closest (m) | final / r |")
+    for i in range(len(f.uavs)):
+        for j in range(i + 1, len(f.uavs)):
+            a, b, r = f.uavs[i], f.uavs[j], f.pair_radius(i, j)
+            t1 = min(a.arrival, b.arrival)
+            s0, _ = pair_minimum(a.route_at, b.route_at, 0.0, t1, r)
+            s1, _ = pair_minimum(trajectory_function(a, res.uavs[i]), trajectory_function(b, res.uavs[j]),
+                                 0.0, t1, r)
+            print(f"| {a.name} & {b.name} | {r:.3f} | {s0:.3f} | {s1:.3f} | {s1 / r:.5f} |")
+    print(f"verified {res.verified}, min separation {res.min_separation:.6f} r")
+
+
 def _plot(rows: list[dict], path: str) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -124,7 +151,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--maneuver", default="vertical", choices=("vertical", "lateral"))
     ap.add_argument("--json", metavar="PATH")
     ap.add_argument("--plot", metavar="PNG")
+    ap.add_argument("--simulation3", action="store_true", help="print the Simulation III table only")
     args = ap.parse_args(argv)
+    if args.simulation3:
+        simulation3()
+        return
     rows = []
     print("uavs workers | screen plan verify total (s wall) | cpu main + workers | planners' wall sum | "
           "verified | "

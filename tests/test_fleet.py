@@ -281,6 +281,7 @@ def test_lower_priority_uav_avoids_the_maneuvered_trajectory():
     assert np.min(np.linalg.norm(pb - pcs, axis=1)) >= 20.0 * (1 - 1e-4)
 
 
+@pytest.mark.slow
 def test_fleet_figures_and_animation(sim3, tmp_path):
     """Figs. 13/15/16 in one figure and the GIF are written (atomically, valid file headers)."""
     from cvxavoid.plotting import animate_fleet, plot_fleet
@@ -290,3 +291,14 @@ def test_fleet_figures_and_animation(sim3, tmp_path):
     animate_fleet(sim3, tmp_path / "f.gif", frames=4)
     assert (tmp_path / "f.gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f.gif", "f.png"]  # no temporary left
+
+
+@pytest.mark.slow
+def test_worker_processes_give_the_same_plans(sim3):
+    """Jobs go to worker processes and back (pickled; the scenario restored): same statuses,
+    costs and verification as planning in this process."""
+    res = plan_fleet(sim3.fleet, workers=2)
+    assert res.executor == "processes x2"
+    assert [u.status for u in res.uavs] == [u.status for u in sim3.uavs]
+    assert [u.cost for u in res.uavs] == pytest.approx([u.cost for u in sim3.uavs], rel=1e-9)
+    assert res.verified and res.plan("UAV2").result.scenario is not None
