@@ -453,11 +453,11 @@ def plan_fleet(
                            notes, names, seconds, result)
             return finish(i, plan, path_of_result(result, u.departure))
         status = SOLVER_ERROR if result is None else result.status
+        msg = notes or (result.message if result is not None else "")
         if status == OPTIMAL:  # a plan that failed its own verification is not a plan
             status = SOLVER_ERROR
-        msg = notes or (result.message if result is not None else "")
-        if result is not None and result.verification is not None and not result.verification.ok:
-            msg += "; verification: " + "; ".join(result.verification.problems)
+            if result.verification is not None:
+                msg += "; verification: " + "; ".join(result.verification.problems)
         plan = UAVPlan(u.name, status, False, None, None, float("nan"), msg.strip("; "), names, seconds,
                        result)
         return finish(i, plan, _straight_path(u))  # it stays in the airspace on its route
