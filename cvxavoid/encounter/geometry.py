@@ -16,7 +16,7 @@ Maneuvering intruders (:class:`~cvxavoid.encounter.paths.SampledPath`, any known
 give a :class:`RelativePath` and a :class:`PathKeepOut`: the bound is still linear in the own
 deviation (so each side is still a QP), but ``c(t)`` is no longer linear and ``s2(t)`` no longer
 quadratic. Its window is the hull ``[first entry, last exit]`` of ``{s2 < r^2}``, found on a
-dense grid and refined by bisection; where ``s2 >= r^2`` inside the hull, ``rho = 0`` and the
+dense grid and refined by nested grids; where ``s2 >= r^2`` inside the hull, ``rho = 0`` and the
 bound is ``d >= c`` (resp. ``<=``): one side for the whole hull, which is a restriction (the
 certified optimum is over that set) but never unsafe.
 """
@@ -99,8 +99,10 @@ class RelativeTrack:
 #: Uniform grid points on [0, T] on which a path's keep-out window and closest approach are
 #: searched (the path's own sample times inside [0, T] are added).
 PATH_GRID = 4001
-#: Bisection steps that refine a path's window edges (to ~T 2^-40).
-PATH_BISECTIONS = 40
+#: Nested grids that refine a path's window edges: each round divides the bracket by
+#: PATH_EDGE_POINTS - 1 (5 rounds of 33 points: ~3e-8 of a grid step).
+PATH_EDGE_ROUNDS = 5
+PATH_EDGE_POINTS = 33
 
 
 @dataclass(frozen=True)
@@ -286,7 +288,7 @@ class PathKeepOut(KeepOut):
 
 def _path_keepout(track: RelativePath, index: int, axis: int, radius: float,
                   horizon: float) -> PathKeepOut | None:
-    """The hull window of ``{s2 < (r + margin)^2}`` on [0, T] (grid, then bisection)."""
+    """The hull window of ``{s2 < (r + margin)^2}`` on [0, T] (grid, then nested grids)."""
     radius = radius + track.path.margin
     probe = PathKeepOut(index, axis, radius, track, 0.0, horizon)
     t = track.grid(horizon)
@@ -295,13 +297,12 @@ def _path_keepout(track: RelativePath, index: int, axis: int, radius: float,
         return None
 
     def edge(a: float, b: float, entering: bool) -> float:
-        # a is outside (entering) / inside (leaving) and b the opposite
-        for _ in range(PATH_BISECTIONS):
-            m = 0.5 * (a + b)
-            if (probe.half_width(np.array([m]))[0] > 0.0) == entering:
-                b = m
-            else:
-                a = m
+        # a is outside (entering) / inside (leaving) and b the opposite: nested grids of
+        # EDGE_POINTS points, each round keeping the interval of the change
+        for _ in range(PATH_EDGE_ROUNDS):
+            g = np.linspace(a, b, PATH_EDGE_POINTS)
+            k = int(np.argmax((probe.half_width(g) > 0.0) == entering))
+            a, b = float(g[k - 1]), float(g[k])
         return b if entering else a
 
     j0, j1 = int(inside[0]), int(inside[-1])
