@@ -265,24 +265,29 @@ def _fail(message: str, code: int) -> int:
 
 
 # ---------------------------------------------------------------------------------- commands
+# Every command checks its input (options, output paths, the scenario) before it imports the
+# numerical stack, so that bad input is reported at once (benchmarks/cli_latency.py).
 def _cmd_solve(args: argparse.Namespace) -> int:
-    from cvxavoid.api import plan
     from cvxavoid.scenario import load_scenario
 
     _check_writable(args.out, "--out")
     _check_writable(args.plot, "--plot")
     scenario = load_scenario(args.scenario)
+    from cvxavoid.api import plan
+
     result = plan(scenario, solver=args.solver.upper(), maneuver=args.maneuver, side=args.side)
     return _report(result, args, out=args.out, plot=args.plot)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from cvxavoid.api import plan
     from cvxavoid.scenario import load_scenario
 
     plot = args.plot if args.plot is not None else Path(DEMO_PLOT).absolute()
     _check_writable(plot, "--plot")
-    result = plan(load_scenario(DEMO_SCENARIO))
+    scenario = load_scenario(DEMO_SCENARIO)
+    from cvxavoid.api import plan
+
+    result = plan(scenario)
     return _report(result, args, out=None, plot=plot)
 
 
@@ -296,10 +301,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_certify(args: argparse.Namespace) -> int:
-    from cvxavoid.evidence.certify import certify
     from cvxavoid.scenario import load_scenario
 
-    rep = certify(load_scenario(args.scenario), starts=args.starts, seed=args.seed,
+    scenario = load_scenario(args.scenario)
+    from cvxavoid.evidence.certify import certify
+
+    rep = certify(scenario, starts=args.starts, seed=args.seed,
                   solver=args.solver.upper(), method=args.method)
     print(json.dumps(rep, indent=2) if args.json else rep["summary"])
     status = rep.get("convex_status", "optimal")
@@ -311,15 +318,16 @@ def _cmd_certify(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from cvxavoid.api import plan
-    from cvxavoid.flight.disturbances import Disturbances, StateSigma, Wind
-    from cvxavoid.flight.montecarlo import run_study
-    from cvxavoid.flight.simulation import DEFAULT_DT, flight_scenario
     from cvxavoid.scenario import Scenario, load_scenario
 
     _check_writable(args.out, "--out")
     _check_writable(args.plot, "--plot")
     scenario = load_scenario(args.scenario)
+    from cvxavoid.api import plan
+    from cvxavoid.flight.disturbances import Disturbances, StateSigma, Wind
+    from cvxavoid.flight.montecarlo import run_study
+    from cvxavoid.flight.simulation import DEFAULT_DT, flight_scenario
+
     if args.attitude_limit is None:
         scenario = flight_scenario(scenario, args.plant)  # 0.3 rad for the nonlinear plant
     else:

@@ -17,12 +17,13 @@ data model.
 
 from __future__ import annotations
 
+import contextvars
 import json
 import math
 import numbers
 import os
-from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
@@ -46,6 +47,7 @@ __all__ = [
     "load_scenario",
     "bundled_scenarios",
     "bundled_path",
+    "has_heading",
 ]
 
 MANEUVERS = ("lateral", "vertical", "free")
@@ -91,6 +93,11 @@ class Track:
         return self.p0 + t[..., None] * self.v
 
 
+def has_heading(own: Track) -> bool:
+    """Whether the own UAV moves horizontally, so that the lateral channel is defined."""
+    return math.hypot(own.velocity[0], own.velocity[1]) > 1e-9
+
+
 @dataclass(frozen=True)
 class InputLimits:
     """Channel input bounds ``(lo, hi)`` in newtons."""
@@ -122,7 +129,28 @@ class Weights:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A complete encounter description (SI units, world frame, z up, t from 0)."""
+    """A complete encounter description (SI units, world frame, z up, t from 0).
+
+    The constructor and :meth:`replace` validate exactly as a scenario file is validated
+    (:meth:`from_dict`): they accept the file's plain forms too (``own`` and each intruder as
+    ``{"position": [...], "velocity": [...]}``, ``vehicle`` / ``input_limits`` / ``weights``
+    as mappings, lists for tuples), and an invalid value raises
+    :class:`~cvxavoid.exceptions.ScenarioError` naming the field. Omitted ``input_limits``
+    are the paper's defaults for the given vehicle.
+
+    Examples
+    --------
+    >>> from cvxavoid import Scenario, Track
+    >>> sc = Scenario(own=Track(position=(0, 0, 30), velocity=(5, 0, 0)),
+    ...               intruders=[{"position": [300, 0, 30], "velocity": [-5, 0, 0]}],
+    ...               safety_distance=25, horizon=60)
+    >>> sc.intruders[0]
+    Track(position=(300.0, 0.0, 30.0), velocity=(-5.0, 0.0, 0.0))
+    >>> sc.replace(horizon=0)
+    Traceback (most recent call last):
+    ...
+    cvxavoid.exceptions.ScenarioError: horizon: must be > 0, got 0
+    """
 
     own: Track
     intruders: tuple[Track, ...]
@@ -139,6 +167,12 @@ class Scenario:
     attitude_limit: float | None = None
 
     def __post_init__(self) -> None:
+        if not _VALIDATED.get():
+            # built by a user (constructor or replace): the loader's checks, on the file form
+            checked = _validate(_as_file_form(self), self.name)
+            for f in fields(self):
+                object.__setattr__(self, f.name, getattr(checked, f.name))
+            return
         if self.input_limits is None:
             object.__setattr__(self, "input_limits", InputLimits.default(self.vehicle))
         if not isinstance(self.discretization, MappingProxyType):
@@ -146,7 +180,27 @@ class Scenario:
         object.__setattr__(self, "intruders", tuple(self.intruders))
 
     def replace(self, **changes: Any) -> Scenario:
-        """A copy with some fields changed (``dataclasses.replace``)."""
+        """A copy with some fields changed, validated like a scenario file.
+
+        Parameters
+        ----------
+        **changes
+            New field values, in the constructor's or the file's form: e.g.
+            ``intruders=[Track(position=(300, 0, 30), velocity=(-5, 0, 0))]`` or
+            ``intruders=[{"position": [300, 0, 30], "velocity": [-5, 0, 0]}]``. Input limits
+            are kept as they are when ``vehicle`` changes; pass ``input_limits=None`` for the
+            new vehicle's defaults.
+
+        Returns
+        -------
+        Scenario
+
+        Raises
+        ------
+        ScenarioError
+            If a value is invalid; the error names the field (``"safety_distance"``,
+            ``"intruders[0].velocity"``, ...).
+        """
         return replace(self, **changes)
 
     @property
@@ -176,7 +230,7 @@ class Scenario:
         ScenarioError
             If any field is missing, unknown, of the wrong type or out of range.
         """
-        return _scenario_from_dict(data, name)
+        return _validate(data, name)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain, JSON-serializable mapping; ``Scenario.from_dict(s.to_dict()) == s``."""
@@ -404,7 +458,7 @@ def _scenario_from_dict(data: Any, name: str = "") -> Scenario:
     horizon = r["horizon"].number(positive=True)
     m = r.get("maneuver")
     maneuver = "lateral" if m is None else m.choice(MANEUVERS)
-    if maneuver == "lateral" and math.hypot(*own.velocity[:2]) <= 1e-9:
+    if maneuver == "lateral" and not has_heading(own):
         r["own"]["velocity"].fail(
             "zero horizontal speed: the lateral direction is undefined (use maneuver vertical/free)"
         )
@@ -428,6 +482,55 @@ def _scenario_from_dict(data: Any, name: str = "") -> Scenario:
         name=data.get("name") or name,
         attitude_limit=_attitude_limit(r.get("attitude_limit")),
     )
+
+
+#: True while :func:`_validate` builds a Scenario from values it has just checked.
+_VALIDATED: contextvars.ContextVar[bool] = contextvars.ContextVar("_VALIDATED", default=False)
+
+
+def _validate(data: Any, name: str = "") -> Scenario:
+    """The one validation of every scenario: file, :meth:`Scenario.from_dict`, constructor
+    and :meth:`Scenario.replace` all come here."""
+    token = _VALIDATED.set(True)
+    try:
+        return _scenario_from_dict(data, name)
+    finally:
+        _VALIDATED.reset(token)
+
+
+def _as_file_form(s: Scenario) -> dict[str, Any]:
+    """The fields of an unvalidated Scenario in the file's plain form (values not checked)."""
+
+    def track(t: Any) -> Any:
+        return {"position": t.position, "velocity": t.velocity} if isinstance(t, Track) else t
+
+    def listed(v: Any) -> Any:  # any iterable but a string or mapping, as a list
+        ok = isinstance(v, Iterable) and not isinstance(v, (str, bytes, Mapping, np.ndarray))
+        return list(v) if ok else v
+
+    intruders = listed(s.intruders)
+    data: dict[str, Any] = {
+        "name": s.name,
+        "own": track(s.own),
+        "intruders": [track(t) for t in intruders] if isinstance(intruders, list) else intruders,
+        "safety_distance": s.safety_distance,
+        "horizon": s.horizon,
+        "maneuver": s.maneuver,
+        "side": s.side if isinstance(s.side, str) else listed(s.side),
+        "discretization": s.discretization,
+        "attitude_limit": s.attitude_limit,
+    }
+    v, lim, w = s.vehicle, s.input_limits, s.weights
+    data["vehicle"] = (
+        {"mass": v.mass, "gravity": v.gravity, "arm_length": v.arm_length, "inertia": v.inertia}
+        if isinstance(v, Vehicle) else v
+    )
+    if lim is not None:  # None: the defaults of the given vehicle
+        data["input_limits"] = (
+            {k: lim.for_channel(k) for k in _LIMIT_KEYS} if isinstance(lim, InputLimits) else lim
+        )
+    data["weights"] = {"deviation": w.deviation, "input": w.input} if isinstance(w, Weights) else w
+    return data
 
 
 def _attitude_limit(r: _Reader | None) -> float | None:
@@ -530,7 +633,20 @@ def _parse(text: str, suffix: str, where: str) -> Any:
     except json.JSONDecodeError as e:
         raise ScenarioError(_FILE, f"{where}: invalid JSON: {e}") from e
     except yaml.YAMLError as e:
-        raise ScenarioError(_FILE, f"{where}: invalid YAML: {e}") from e
+        raise ScenarioError(_FILE, f"{where}: invalid YAML: {_yaml_problem(e)}") from e
+
+
+def _yaml_problem(e: Exception) -> str:
+    """A YAML parse error in one line: what is wrong, and where (1-based line, column)."""
+    mark = getattr(e, "problem_mark", None)
+    problem = getattr(e, "problem", None)
+    if mark is None or not problem:
+        return " ".join(str(e).split())
+    text = f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
+    context, cmark = getattr(e, "context", None), getattr(e, "context_mark", None)
+    if context and cmark is not None:
+        text += f" ({context} at line {cmark.line + 1}, column {cmark.column + 1})"
+    return " ".join(text.split())
 
 
 def load_scenario(source: str | os.PathLike[str]) -> Scenario:
@@ -599,6 +715,6 @@ def load_scenario(source: str | os.PathLike[str]) -> Scenario:
         )
     data = _parse(text, suffix, where)
     try:
-        return _scenario_from_dict(data, stem)
+        return _validate(data, stem)
     except ScenarioError as e:
         raise ScenarioError(e.field, f"{e.reason} (in {where})") from None

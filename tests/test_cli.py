@@ -159,6 +159,12 @@ def _invalid_json(tmp_path):
     return ["solve", str(path)], "invalid JSON"
 
 
+def _invalid_yaml(tmp_path):
+    path = tmp_path / "broken.yaml"
+    path.write_text("own: {position: [0, 0, 30], velocity: [5, 0, 0]\nhorizon: 60\n", encoding="utf-8")
+    return ["solve", str(path)], "invalid YAML"
+
+
 def _side_for_maneuver(tmp_path):
     return ["solve", "simulation1", "--side", "up"], "side"
 
@@ -178,7 +184,7 @@ def _unwritable_plot(tmp_path):
 
 @pytest.mark.parametrize("case", [
     _missing_horizon, _unknown_key, _bad_vector, _missing_file, _unknown_name, _invalid_json,
-    _side_for_maneuver, _free_maneuver, _unwritable_out, _unwritable_plot,
+    _invalid_yaml, _side_for_maneuver, _free_maneuver, _unwritable_out, _unwritable_plot,
 ], ids=lambda f: f.__name__.strip("_"))
 def test_bad_input_exits_2_with_one_line(capsys, tmp_path, case):
     argv, field = case(tmp_path)
@@ -216,6 +222,43 @@ def test_help_and_version(capsys):
     assert code == 0 and "exit codes:" in out and "verification failed" in out
     code, out, _ = run(capsys, "solve", "--help")
     assert code == 0 and "--maneuver" in out and "exit codes:" in out
+
+
+def test_yaml_error_says_where(capsys, tmp_path):
+    argv, _ = _invalid_yaml(tmp_path)
+    _, _, err = run(capsys, *argv)
+    # the flow mapping opened on line 1 is not closed before line 2 (PyYAML's own marks, 1-based)
+    assert "at line 2, column 1" in err and "line 1, column 6" in err
+
+
+#: Run in a fresh interpreter: the answers that must come at once, then the heavy modules loaded.
+_LIGHT_COMMANDS = """
+import contextlib, io, json, sys
+from cvxavoid import cli
+cli.build_parser()
+codes = []
+for argv in (["--help"], ["--version"], ["solve", "--help"], ["simulate", "--help"],
+             ["certify", "--help"], ["scenarios"], ["solve"], ["solve", "no_such_scenario"],
+             ["solve", "simulation1", "--runs", "x"], ["simulate", "simulation1", "--runs", "0"]):
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        codes.append(cli.main(argv))
+heavy = [m for m in ("cvxpy", "scipy", "matplotlib", "clarabel", "osqp", "numba", "casadi",
+                     "control") if m in sys.modules]
+print(json.dumps({"codes": codes, "heavy": heavy}))
+"""
+
+
+def test_light_commands_do_not_import_the_numerical_stack():
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "PYTHONPATH": str(Path(cli.__file__).resolve().parents[1])}
+    proc = subprocess.run([sys.executable, "-c", _LIGHT_COMMANDS], capture_output=True, text=True,
+                          check=True, env=env)
+    report = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert report["codes"] == [0, 0, 0, 0, 0, 0, 2, 2, 2, 2]
+    assert report["heavy"] == []
 
 
 # ---------------------------------------------------------------------------------- exit codes 3, 4

@@ -363,3 +363,75 @@ def test_bundled_values():
     b = load_scenario("blocked_end")
     assert b.intruders[0].velocity == (0.0, 0.0, 0.0)
     assert b.own.at(b.horizon) == pytest.approx(b.intruders[0].position)
+
+
+# -- the constructor and replace() validate like a file ----------------------------------------
+SIM1_INTRUDER = {"position": [-120.0, 0.0, 30.0], "velocity": [3.536, 0.0, 0.0]}
+
+API_ERROR_CASES = [
+    # (keyword changes, field, reason): each as replace(**changes) and as the constructor's
+    ({"safety_distance": -1}, "safety_distance", "> 0"),
+    ({"safety_distance": math.nan}, "safety_distance", "finite"),
+    ({"safety_distance": "25"}, "safety_distance", "expected a number, got str"),
+    ({"horizon": 0}, "horizon", "> 0"),
+    ({"horizon": math.inf}, "horizon", "finite"),
+    ({"intruders": [{"position": [0, 0, 0]}]}, "intruders[0].velocity", "required"),
+    ({"intruders": [{"position": [0, 0], "velocity": [1, 0, 0]}]}, "intruders[0].position",
+     "list of 3 numbers, got 2"),
+    ({"intruders": [SIM1_INTRUDER, "intruder"]}, "intruders[1]", "expected a mapping"),
+    ({"intruders": Track((300, 0, 30), (-5, 0, 0))}, "intruders", "expected a list"),
+    ({"intruders": [Track((0, -80, 30), (1, 0, 0))]}, "intruders[0].position", "inside the safety"),
+    ({"intruders": [Track((300, 0, 30), (math.nan, 0, 0))]}, "intruders[0].velocity[0]", "finite"),
+    ({"own": {"position": [0, -90, 30]}}, "own.velocity", "required"),
+    ({"own": Track((0, -90, 30), (0, 0, 1))}, "own.velocity", "zero horizontal speed"),
+    ({"own": None}, "own", "expected a mapping"),
+    ({"vehicle": Vehicle(mass=-1.0)}, "vehicle.mass", "> 0"),
+    ({"vehicle": {"mass": 1.0, "colour": "red"}}, "vehicle.colour", "unknown key"),
+    ({"input_limits": InputLimits((1, 2), (-1, 1), (-1, 1))}, "input_limits.lateral", "contain 0"),
+    ({"weights": {"input": 0}}, "weights.input", "> 0"),
+    ({"weights": Weights(deviation=math.nan)}, "weights.deviation", "finite"),
+    ({"maneuver": "sideways"}, "maneuver", "must be one of"),
+    ({"side": "up"}, "side", "maneuver lateral allows side"),
+    ({"side": ["left", "right"]}, "side", "one entry per intruder (1), got 2"),
+    ({"discretization": {"degree": 1}}, "discretization.degree", ">= 2"),
+    ({"attitude_limit": 2.0}, "attitude_limit", "pi/2"),
+    ({"name": 3}, "name", "expected a string"),
+]
+
+
+@pytest.mark.parametrize("how", ["replace", "constructor"])
+@pytest.mark.parametrize(
+    ("changes", "field", "reason"),
+    API_ERROR_CASES,
+    ids=[f"{i:02d}-{c[1]}" for i, c in enumerate(API_ERROR_CASES)],
+)
+def test_invalid_api_input(how, changes, field, reason):
+    sim1 = load_scenario("simulation1")
+    with pytest.raises(ScenarioError, match=f"^{re.escape(field)}: .*{re.escape(reason)}") as info:
+        if how == "replace":
+            sim1.replace(**changes)
+        else:
+            kw = {"own": sim1.own, "intruders": sim1.intruders, "safety_distance": 25.0,
+                  "horizon": 60.0}
+            Scenario(**{**kw, **changes})
+    assert info.value.field == field
+
+
+def test_api_accepts_the_file_forms():
+    sim1 = load_scenario("simulation1")
+    plain = sim1.replace(intruders=[SIM1_INTRUDER], own={"position": [0, -90, 30],
+                                                         "velocity": [0, 3.536, 0]})
+    assert plain == sim1
+    assert isinstance(plain.intruders, tuple) and isinstance(plain.intruders[0], Track)
+    # numpy arrays, tuples and generators where a file has lists; values become floats
+    import numpy as np
+
+    arrays = sim1.replace(intruders=(Track(np.array([-120, 0, 30]), np.array([3.536, 0, 0])),))
+    assert arrays == sim1 and arrays.intruders[0].position == (-120.0, 0.0, 30.0)
+    assert sim1.replace(intruders=(t for t in sim1.intruders)) == sim1
+    built = Scenario(own=Track((0, -90, 30), (0, 3.536, 0)), intruders=[SIM1_INTRUDER],
+                     safety_distance=25, horizon=60, vehicle={"mass": 2.0}, weights={"input": 2})
+    assert built.vehicle == Vehicle(mass=2.0) and built.weights == Weights(10.0, 2.0)
+    # omitted limits are the given vehicle's defaults, as in a file
+    assert built.input_limits == InputLimits.default(Vehicle(mass=2.0))
+    assert built.to_dict() == Scenario.from_dict(built.to_dict()).to_dict()

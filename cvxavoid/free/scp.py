@@ -84,7 +84,7 @@ from cvxavoid.encounter.geometry import KeepOut, RelativeTrack, keepout, relativ
 from cvxavoid.exceptions import ProblemError
 from cvxavoid.jsonable import jsonable as _clean
 from cvxavoid.result import PlanResult
-from cvxavoid.scenario import Scenario
+from cvxavoid.scenario import Scenario, has_heading
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
 from cvxavoid.transcription.collocation import Transcription
 from cvxavoid.transcription.mesh import Mesh, conflict_mesh, merge_intervals, single_interval
@@ -868,9 +868,11 @@ def one_sided_starts(scenario: Scenario, solver: str = "CLARABEL") -> list[tuple
     conflicts = analyze(scenario, 1).conflicts
     idx = [i for i, c in enumerate(conflicts) if c]
     out, seen = [], set()
-    base = scenario.replace(maneuver="lateral", side="auto")
-    for channel, names in (("lateral", ("left", "right")), ("vertical", ("up", "down"))):
-        sc = base.replace(maneuver=channel)
+    channels = (("lateral", ("left", "right")), ("vertical", ("up", "down")))
+    if not has_heading(scenario.own):  # hovering: no lateral direction (as a file says)
+        channels = channels[1:]
+    for channel, names in channels:
+        sc = scenario.replace(maneuver=channel, side="auto")
         if len(idx) <= MAX_COMBINATION_INTRUDERS:
             combos = list(itertools.product(names, repeat=len(idx)))
             options: list[str | tuple[str | None, ...]] = []
