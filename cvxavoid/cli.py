@@ -49,10 +49,11 @@ import os
 import shutil
 import sys
 import textwrap
+import warnings
 from pathlib import Path
 
 from cvxavoid._version import __version__
-from cvxavoid.exceptions import CvxAvoidError, ProblemError, ScenarioError, SolverError
+from cvxavoid.exceptions import CvxAvoidError, FallbackWarning, ProblemError, ScenarioError, SolverError
 from cvxavoid.files import atomic_write
 
 __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_INFEASIBLE", "EXIT_INPUT",
@@ -230,6 +231,21 @@ def _output_options(p: argparse.ArgumentParser, *, plot_help: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run the ``cvxavoid`` command; returns the exit code (see the module docstring)."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    with warnings.catch_warnings():
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None) -> None:
+            # a missing accelerator: one line on stderr (the message says how to get it)
+            if issubclass(category, FallbackWarning):
+                print(f"cvxavoid: note: {message}", file=sys.stderr)
+            else:
+                shown(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        return _main(argv)
+
+
+def _main(argv: list[str]) -> int:
     if argv[:1] == ["bench"]:  # the runner parses its own options
         return _cmd_bench(argparse.Namespace(bench_args=argv[1:]))
     parser = build_parser()

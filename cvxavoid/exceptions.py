@@ -7,12 +7,15 @@ Every error the toolkit raises on purpose derives from :class:`CvxAvoidError`:
   (for example a mesh option that does not fit the horizon).
 - :class:`SolverError` -- the numerical solver failed (its status is kept).
 
+:class:`FallbackWarning` (a warning, not an error) says that an accelerator of the default
+install (numba, CasADi) is missing and a slower path gives the answer instead.
+
 An infeasible encounter is *not* an exception: it is a result with status ``infeasible``.
 """
 
 from __future__ import annotations
 
-__all__ = ["CvxAvoidError", "ScenarioError", "ProblemError", "SolverError"]
+__all__ = ["CvxAvoidError", "ScenarioError", "ProblemError", "SolverError", "FallbackWarning"]
 
 
 class CvxAvoidError(Exception):
@@ -54,3 +57,11 @@ class SolverError(CvxAvoidError, RuntimeError):
     def __init__(self, message: str, status: str | None = None) -> None:
         self.status = status
         super().__init__(message if status is None else f"{message} (status: {status})")
+
+
+class FallbackWarning(UserWarning):
+    """A dependency of the default install is missing: a slower path is used (same answer).
+
+    Issued once per process and reason; the message says what is slower and how to install
+    the missing package.
+    """

@@ -127,7 +127,13 @@ class PlanResult:
             )
         if self.status == OPTIMAL:
             sides = ", ".join("-" if s is None else s for s in self.side) or "-"
-            lines.append(f"  {self.maneuver} maneuver, side(s): {sides}, cost J = {self.cost:.6g}")
+            if self.maneuver == "free":  # no side is chosen: it is where the plan went round
+                lines.append(f"  free maneuver (along-track, lateral and vertical at once), cost J = "
+                             f"{self.cost:.6g}; passes each intruder mostly on its: {sides} "
+                             "(at closest approach)")
+            else:
+                lines.append(f"  {self.maneuver} maneuver, passing side per intruder: {sides}, "
+                             f"cost J = {self.cost:.6g}")
             lines.append(
                 f"  min separation {self.min_separation:.4f} m at t = {self.min_separation_time:.3f} s"
                 " (continuous time)"

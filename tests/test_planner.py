@@ -95,3 +95,20 @@ def test_re_solve_on_the_built_mesh_matches_a_fresh_planner(sim1):
     assert again.status == fresh.status == OPTIMAL and again.side == fresh.side
     assert again.cost == pytest.approx(fresh.cost, rel=2e-3)
     assert again.verification.ok
+
+
+@pytest.mark.parametrize("side", ["auto", ("right", None)])
+def test_certificate_summary_accounts_for_every_combination(side):
+    # two intruders: 4 side combinations (2 with the first forced); the summary's counts must
+    # add up to them, and its QP count is the number of candidates that were solved
+    import re
+
+    res = Planner(load_scenario("two_intruders").replace(side=side)).solve()
+    cert, text = res.certificate, res.certificate["summary"]
+    n_comb = 4 if side == "auto" else 2
+    assert cert["combinations"] == n_comb and f"of {n_comb} side combinations, " in text
+    account = text.split(" side combinations, ", 1)[1].split(";")[0]  # "1 solved ..., 3 ruled out ..."
+    counts = [int(n) for n in re.findall(r"(?:, |^)(\d+) ", account)]
+    assert len(counts) >= 2 and sum(counts) == n_comb, text
+    solved = sum(c["status"] != "pruned" or c["cost"] is not None for c in res.candidates)
+    assert f"; {solved} QPs solved in all" in text and cert["qp_solves"] == solved

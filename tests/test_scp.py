@@ -166,6 +166,14 @@ def test_passing_side_definition():
     assert np.linalg.norm(dirs[0]) == pytest.approx(1.0)
 
 
+def test_summary_of_a_free_plan_names_where_it_passed():
+    res = free("near_head_on")  # the free plan goes round the intruder; no side was chosen
+    line = res.summary().splitlines()[2]
+    assert line.startswith("  free maneuver (along-track, lateral and vertical at once)")
+    assert line.endswith(f"passes each intruder mostly on its: {res.side[0]} (at closest approach)")
+    assert "side(s)" not in res.summary()
+
+
 def test_no_conflict_and_infeasible():
     res = solve_free(load_scenario("no_conflict"))
     assert res.status == OPTIMAL and res.cost == 0.0 and not res.conflict

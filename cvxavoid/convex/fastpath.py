@@ -34,6 +34,7 @@ that to an existing planner.
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -44,7 +45,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from cvxavoid.convex.problem import FREE, ChannelQP, QPSolution, solver_options
-from cvxavoid.exceptions import ProblemError
+from cvxavoid.exceptions import FallbackWarning, ProblemError
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
 
 __all__ = [
@@ -685,6 +686,9 @@ def _kernel():
             import numba
         except ImportError:
             _KERNEL.append(None)
+            warnings.warn(
+                "numba is not installed: the fast path runs its active-set loop in plain Python, "
+                "about 10x slower per re-solve (pip install numba)", FallbackWarning, stacklevel=3)
         else:
             _KERNEL.append(numba.njit(cache=True, nogil=True)(_gi_loops))
     return _KERNEL[0]

@@ -475,12 +475,41 @@ def _certificate(
         "scope": scope,
     }
     if cert["certified"]:
-        cert["summary"] = (
-            f"global optimum over {scope} ({n_comb} combination(s), {solved} QP(s) "
-            f"solved, {search.pruned_bound} pruned by bound)"
-        )
+        cert["summary"] = f"global optimum over {scope}: " + _search_account(search, choices, n_comb)
     elif search.errors:
         cert["summary"] = f"not certified: {search.errors} QP solve(s) failed"
     else:
-        cert["summary"] = f"every one of the {n_comb} side combination(s) is infeasible"
+        cert["summary"] = (f"infeasible: none of the {n_comb} side combination"
+                           f"{'' if n_comb == 1 else 's'} has a feasible plan")
     return cands, cert
+
+
+def _search_account(search: SideSearch, choices: list[tuple[int, ...]], n_comb: int) -> str:
+    """What happened to each side combination, in words that add up to ``n_comb``."""
+
+    def plural(n: int, word: str) -> str:
+        return f"{n} {word}" + ("" if n == 1 else "s")
+
+    def below(c) -> int:  # the combinations under a node: its keep-outs without a side yet
+        return int(np.prod([len(choices[j]) for j, s in enumerate(c.signs) if s == 0]))
+
+    cands = search.candidates
+    full = sum(c.complete for c in cands)
+    by_bound = sum(below(c) for c in cands if c.status == "pruned")
+    infeasible = sum(below(c) for c in cands if c.status == INFEASIBLE)
+    # completions of a relaxation whose solution already clears their keep-outs: none is cheaper
+    dominated = n_comb - full - by_bound - infeasible
+    parts = [f"{full} solved as a QP" + (" (the cheapest is the optimum)" if full > 1 else "")]
+    if by_bound:
+        parts.append(f"{by_bound} ruled out by a lower bound")
+    if infeasible:
+        parts.append(f"{infeasible} infeasible")
+    if dominated:
+        parts.append(f"{dominated} no cheaper than a relaxation whose plan already clears them")
+    qps = [c for c in cands if c.solution is not None]
+    partial = sum(not c.complete and 0 in c.signs for c in qps)
+    text = f"of {plural(n_comb, 'side combination')}, " + ", ".join(parts)
+    text += f"; {plural(len(qps), 'QP')} solved in all"
+    if partial:
+        text += f", {partial} of them with some keep-outs left out (a lower bound)"
+    return text

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import time
 
-from cvxavoid.evidence.nlp import FreeNLP, NLPProblem, NLPSolution, casadi_available, initial_guesses
+from cvxavoid.evidence.nlp import FreeNLP, NLPProblem, NLPSolution, auto_method, initial_guesses
 from cvxavoid.jsonable import jsonable as _clean
 from cvxavoid.scenario import Scenario
 from cvxavoid.status import OPTIMAL
@@ -44,7 +44,7 @@ _FAILED = ("failed", "infeasible", "worse_unconverged")
 def _resolve_method(method: str) -> str:
     method = method.lower()
     if method == "auto":
-        return "ipopt" if casadi_available() else "slsqp"
+        return auto_method()
     return method
 
 

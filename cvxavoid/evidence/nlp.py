@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import itertools
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -60,7 +61,7 @@ import scipy.sparse.linalg as spla
 
 from cvxavoid.convex.bounds import side_bounds
 from cvxavoid.convex.problem import FREE
-from cvxavoid.exceptions import ProblemError
+from cvxavoid.exceptions import FallbackWarning, ProblemError
 
 __all__ = [
     "FEASIBILITY_TOL",
@@ -69,6 +70,7 @@ __all__ = [
     "FreeNLP",
     "NLPSolution",
     "casadi_available",
+    "auto_method",
     "initial_guesses",
     "multistart",
     "NLP_METHODS",
@@ -89,6 +91,22 @@ def casadi_available() -> bool:
     except ImportError:
         return False
     return True
+
+
+def auto_method() -> str:
+    """The NLP method ``"auto"`` stands for: IPOPT (CasADi), or SciPy SLSQP without CasADi
+    (with a :class:`~cvxavoid.exceptions.FallbackWarning`, once per process)."""
+    if casadi_available():
+        return "ipopt"
+    if not _WARNED:
+        _WARNED.append(True)
+        warnings.warn(
+            "CasADi is not installed: the NLP uses SciPy SLSQP instead of IPOPT, about 20x slower "
+            "per start and with more failed starts (pip install casadi)", FallbackWarning, stacklevel=3)
+    return "slsqp"
+
+
+_WARNED: list[bool] = []  # the fallback is announced once per process
 
 
 @dataclass(frozen=True)
@@ -246,7 +264,7 @@ class KeepoutNLP:
         """
         method = method.lower()
         if method == "auto":
-            method = "ipopt" if casadi_available() else "slsqp"
+            method = auto_method()
         if method == "ipopt":
             return self.solve_ipopt(z0)
         if method in ("slsqp", "trust-constr"):
