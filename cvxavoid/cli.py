@@ -336,6 +336,9 @@ def _cmd_certify(args: argparse.Namespace) -> int:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from cvxavoid.scenario import Scenario, load_scenario
 
+    if args.runs > 1 and args.noise == 0 and args.wind == 0:
+        raise _InputError(f"--runs: without --noise or --wind the {args.runs} runs would be the same "
+                          "flight; add a disturbance, or drop --runs for the single flight")
     _check_writable(args.out, "--out")
     _check_writable(args.plot, "--plot")
     scenario = load_scenario(args.scenario)

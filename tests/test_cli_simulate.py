@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -58,6 +59,11 @@ def test_simulate_summary_and_plot(capsys, tmp_path):
     assert "open loop:" in out and "closed loop:" in out and "monte carlo: 3 runs" in out
     assert f"wrote plot to {png}" in out
     assert png.read_bytes()[:8] == PNG_MAGIC
+    # a loss of separation comes with why: the plan itself passes at r
+    loss = float(re.search(r"loss of separation in ([\d.]+) % of runs", out).group(1))
+    closed = float(re.search(r"closed loop: .* min separation ([\d.]+) m", out).group(1))
+    lost = loss > 0 or closed < 25.0 * (1 - 1e-4)  # simulation1: r = 25 m
+    assert ("note: the plan passes at r itself" in out) == lost
 
 
 def test_attitude_limit_option(capsys):
@@ -87,6 +93,14 @@ def test_bad_options_exit_2(capsys, args):
     assert code == cli.EXIT_INPUT
     assert out == ""
     assert err.strip()
+
+
+def test_runs_without_a_disturbance_are_refused(capsys):
+    # every run would be the same flight; refused before anything is planned
+    code, out, err = run(capsys, "simulate", "simulation1", "--runs", "5")
+    assert code == cli.EXIT_INPUT and out == ""
+    assert err.splitlines() == [err.strip()] and err.startswith("cvxavoid: error: --runs: ")
+    assert "same flight" in err
 
 
 def test_bad_scenario_and_unwritable_plot(capsys, tmp_path):

@@ -504,6 +504,12 @@ class Study:
                          f"loss of separation in {100 * s.loss_of_separation_fraction:.1f} % of runs")
             lines.append(f"  tracking error p50 {te['p50']:.3g} m, p95 {te['p95']:.3g} m, "
                          f"max {te['max']:.3g} m ({s.elapsed:.1f} s)")
+        lowest = min(cl.min_separation, self.stats.min_separation_min if self.stats else math.inf)
+        if lowest < r * (1.0 - SEPARATION_RTOL) and self.plan.min_separation <= r * (1.0 + 1e-3):
+            lines.append(f"  note: the plan passes at r itself ({self.plan.min_separation:.4f} m: a "
+                         "minimum-cost plan touches the keep-out), so any tracking error toward the "
+                         f"intruder is a loss of separation, here by up to {1e3 * (r - lowest):.3g} mm;"
+                         " plan_with_margin() inflates r to keep it in a chosen fraction of flights")
         return "\n".join(lines)
 
 
