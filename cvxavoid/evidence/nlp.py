@@ -101,8 +101,8 @@ def auto_method() -> str:
     if not _WARNED:
         _WARNED.append(True)
         warnings.warn(
-            "CasADi is not installed: the NLP uses SciPy SLSQP instead of IPOPT, about 20x slower "
-            "per start and with more failed starts (pip install casadi)", FallbackWarning, stacklevel=3)
+            "CasADi is not installed: the NLP uses SciPy SLSQP instead of IPOPT, several times "
+            "slower and with more failed starts (pip install casadi)", FallbackWarning, stacklevel=3)
     return "slsqp"
 
 
