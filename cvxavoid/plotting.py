@@ -44,6 +44,8 @@ _OWN = "C0"
 _ROUTE = "0.45"
 _INTRUDER_COLORS = ("C3", "C1", "C2", "C4", "C5", "C6", "C8", "C9")
 _AXIS = {"lateral": 1, "vertical": 2}
+#: Decimals of every separation the figure prints (callouts and subtitle agree).
+_SEP_DECIMALS = 4
 _CHANNEL_LABEL = {1: "lateral deviation (m, + = left)", 2: "vertical deviation (m, + = up)"}
 
 
@@ -217,13 +219,25 @@ def _panel_tracks(ax: Axes, result: PlanResult, data: _Data) -> None:
         ax.plot([a[0], b[0]], [a[1], b[1]], "-", color="k", lw=1.0, zorder=4)
         ax.plot(*a, "o", mfc="white", mec=_OWN, mew=1.8, ms=7, zorder=6)
         ax.plot(*b, "o", mfc="white", mec=c, mew=1.8, ms=7, zorder=6)
-        text = f"{dk:.3f} m\nt = {tk:.1f} s"
+        text = f"{dk:.{_SEP_DECIMALS}f} m\nt = {tk:.1f} s"
         if abs(off) > 1e-2 * r:
             text += f"\n({view.offset_name} {off:+.1f} m)"
-        side = _label_side(data, (a + b) / 2, -4)
-        side["xytext"] = (2 * side["xytext"][0], side["xytext"][1])
-        ax.annotate(text, tuple((a + b) / 2), fontsize=9 if n == 0 else 8, va="top", zorder=7,
-                    **side,
+        # outside the safety circle, on the side the own UAV passes, growing away from it, so
+        # that callouts of different intruders do not cover each other or their circles
+        u = a - b
+        u = u / (np.hypot(*u) or 1.0)
+        if np.hypot(*u) == 0.0:
+            u = np.array([0.0, -1.0])
+        at = b + 1.6 * r * u
+        ha = "left" if u[0] > 0.3 else "right" if u[0] < -0.3 else "center"
+        va = "bottom" if u[1] > 0.3 else "top" if u[1] < -0.3 else "center"
+        if data.aspect > 1.8:  # a wide, low panel: beside the circle, at the own UAV's height
+            toward = 1.0 if u[0] > 0 else -1.0
+            at = np.array([b[0] + 1.6 * r * toward, a[1]])
+            ha, va = ("left" if toward > 0 else "right"), "center"
+        ax.annotate(text, tuple((a + b) / 2), xytext=tuple(at), textcoords="data",
+                    fontsize=9 if n == 0 else 8, zorder=7, ha=ha, va=va,
+                    arrowprops={"arrowstyle": "-", "color": "0.45", "lw": 0.8},
                     bbox={"boxstyle": "round,pad=0.25", "fc": "white", "ec": "0.6", "alpha": 0.9})
 
     ax.set_aspect("equal", adjustable="datalim")
@@ -246,6 +260,7 @@ def _panel_deviation(ax: Axes, result: PlanResult, data: _Data) -> None:
     r, T = scenario.safety_distance, scenario.horizon
     _shade_windows(ax, data.windows, True)
     px, py = [data.t], [data.dev[:, axis]]
+    band = [0.0]  # the keep-out bands' extent, kept inside the axis limits
     for i, track in enumerate(relative_tracks(scenario, result.frame)):
         ko = keepout(track, i, axis, r, T)
         if ko is None:
@@ -253,6 +268,7 @@ def _panel_deviation(ax: Axes, result: PlanResult, data: _Data) -> None:
         tk = np.linspace(ko.t_in, ko.t_out, 400)
         c = _intruder_color(i)
         lower, upper = ko.bound(tk, -1), ko.bound(tk, 1)
+        band += [float(lower.min()), float(upper.max())]
         ax.fill_between(tk, lower, upper, color=c, alpha=0.2, lw=0,
                         label=f"keep-out, intruder {i + 1} ({result.maneuver} channel)")
         # the edges are the two sides' linear bounds (and let the legend avoid the band)
@@ -264,8 +280,8 @@ def _panel_deviation(ax: Axes, result: PlanResult, data: _Data) -> None:
     d = data.dev[:, axis]
     if result.status == "optimal":
         ax.plot(data.t, d, color=_OWN, lw=1.8, label="plan")
-    lo, hi = min(float(d.min()), 0.0), max(float(d.max()), 0.0)
-    pad = max(0.45 * (hi - lo), 0.4 * r if result.status == "optimal" else 1.3 * r)
+    lo, hi = min(float(d.min()), min(band)), max(float(d.max()), max(band))
+    pad = max(0.3 * (hi - lo), 0.4 * r if result.status == "optimal" else 1.3 * r)
     ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlim(0.0, T)
     if result.status == "optimal" and not result.conflict:
@@ -305,7 +321,7 @@ def _panel_separation(ax: Axes, result: PlanResult, data: _Data) -> None:
         # text above the point (inside the V of the encounter), stacked if several
         x_text = float(np.clip(tk, 0.15 * T, 0.85 * T))
         y_text = dk + (0.25 + 0.1 * n) * top
-        ax.annotate(f"min {dk:.3f} m at t = {tk:.1f} s" + (f" (intruder {k + 1})" if
+        ax.annotate(f"min {dk:.{_SEP_DECIMALS}f} m at t = {tk:.1f} s" + (f" (intruder {k + 1})" if
                                                              len(data.closest) > 1 else ""),
                     (tk, dk), xytext=(x_text, y_text), textcoords="data", fontsize=9, zorder=6,
                     ha="center", va="bottom",
@@ -342,7 +358,7 @@ def _titles(result: PlanResult, title: str | None) -> tuple[str, str]:
     parts = [f"r = {scenario.safety_distance:g} m", f"T = {scenario.horizon:g} s"]
     if math.isfinite(result.min_separation):
         what = "plan" if result.status == "optimal" else "planned route"
-        parts.append(f"min separation of the {what} {result.min_separation:.4f} m at "
+        parts.append(f"min separation of the {what} {result.min_separation:.{_SEP_DECIMALS}f} m at "
                      f"t = {result.min_separation_time:.2f} s")
     if result.status == "optimal" and result.verification is not None:
         parts.append("verified" if result.verification.ok else "VERIFICATION FAILED")

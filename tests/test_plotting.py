@@ -74,12 +74,49 @@ def test_title_and_annotations(results):
     assert title.startswith("simulation1: optimal") and "right" in title
     assert f"{res.cost:.6g}" in title
     texts = _texts(fig)
-    expected = f"min {res.min_separation:.3f} m at t = {res.min_separation_time:.1f} s"
+    expected = f"min {res.min_separation:.4f} m at t = {res.min_separation_time:.1f} s"
     assert expected in texts
-    assert any(re.fullmatch(r"min \d+\.\d{3} m at t = \d+\.\d s", t) for t in texts)
+    assert any(re.fullmatch(r"min \d+\.\d{4} m at t = \d+\.\d s", t) for t in texts)
+    # every separation printed has the subtitle's precision (24.9999 m is not "25.000 m")
+    subtitle = next(t for t in texts if t.startswith("r = ") and "T = " in t)
+    assert f"min separation of the plan {res.min_separation:.4f} m" in subtitle
+    callout = f"{res.min_separation:.4f} m\nt = {res.min_separation_time:.1f} s"
+    assert callout in _texts(fig.axes[0].figure) and not any("25.000 m" in t for t in texts)
     # the safety distance is drawn in panel (c)
     r = res.scenario.safety_distance
     assert any(np.allclose(line.get_ydata(), r) for line in fig.axes[2].get_lines())
+
+
+@pytest.mark.parametrize("name", ["simulation1", "two_intruders", "vertical_crossing"])
+def test_deviation_panel_shows_the_whole_keep_out(results, name):
+    from matplotlib.collections import PolyCollection
+
+    ax = plot_plan(results[name]).axes[1]
+    lo, hi = ax.get_ylim()
+    bands = [c for c in ax.collections if isinstance(c, PolyCollection)
+             and c.get_label().startswith("keep-out")]
+    assert bands
+    for band in bands:
+        y = np.concatenate([path.vertices[:, 1] for path in band.get_paths()])
+        assert lo < y.min() and y.max() < hi
+
+
+def _callout_boxes(fig):
+    """Window extents of panel (a)'s closest-approach callouts (the texts ending in 's')."""
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    ax = fig.axes[0]
+    return [t.get_bbox_patch().get_window_extent(renderer) for t in ax.texts
+            if re.search(r" m\nt = [\d.]+ s", t.get_text())], ax.get_window_extent(renderer)
+
+
+def test_plan_view_callouts_do_not_overlap_and_stay_inside(results):
+    for name in ("two_intruders", "vertical_crossing", "simulation1"):
+        boxes, panel = _callout_boxes(plot_plan(results[name]))
+        assert len(boxes) == len(results[name].scenario.intruders)
+        for i, a in enumerate(boxes):
+            assert panel.x0 <= a.x0 and a.x1 <= panel.x1 and panel.y0 <= a.y0 and a.y1 <= panel.y1, name
+            assert not any(a.overlaps(b) for b in boxes[i + 1:]), name
 
 
 def test_plan_curve_is_the_deviation(results):
