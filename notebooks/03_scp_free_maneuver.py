@@ -35,6 +35,7 @@ from cvxavoid.scenario import load_scenario  # noqa: E402
 from cvxavoid.verification.verify import SEPARATION_RTOL, deviation_function  # noqa: E402
 
 FIG_DIR = os.environ.get("CVXAVOID_FIGURES") or tempfile.mkdtemp(prefix="cvxavoid-nb03-")
+print("figures in", FIG_DIR)
 scenario = load_scenario("near_head_on").replace(maneuver="free", side="auto")
 r = scenario.safety_distance
 res = solve_free(scenario)
@@ -197,4 +198,4 @@ print(f"limited: J = {limited.cost:.1f} vs best one-sided {limited.certificate['
 assert limited.ok and limited.cost <= limited.certificate["best_one_sided_cost"]
 assert pitch_l <= 0.3 * 1.03
 plt.close("all")
-print("figures:", sorted(os.listdir(FIG_DIR)))
+print(f"figures in {FIG_DIR}:", sorted(os.listdir(FIG_DIR)))

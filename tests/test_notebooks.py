@@ -25,3 +25,4 @@ def test_notebook_runs(path, tmp_path):
     )
     assert proc.returncode == 0, f"{path.name} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
     assert list(tmp_path.glob("*.png")), "the notebook saved no figure"
+    assert f"figures in {tmp_path}" in proc.stdout, "the notebook does not say where its figures went"
