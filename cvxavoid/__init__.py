@@ -1,10 +1,16 @@
 """cvxavoid: collision-avoidance trajectory planning for quadrotor UAVs by convex optimization.
 
-The pipeline in one call::
+The pipeline in one call:
 
-    import cvxavoid
-    result = cvxavoid.plan(cvxavoid.load_scenario("simulation1"))
-    print(result.summary())
+>>> import cvxavoid
+>>> result = cvxavoid.plan(cvxavoid.load_scenario("simulation1"))
+>>> result.status, result.side, round(result.cost, 1)
+('optimal', ['right'], 414.7)
+>>> print(result.summary())
+simulation1: optimal
+  conflict: planned route comes to 21.213 m (r = 25 m)
+  lateral maneuver, passing side per intruder: right, cost J = 414.666
+...
 
 See :mod:`cvxavoid.api` for the stages and the folder each lives in. The names below are
 imported on first use, so ``import cvxavoid`` (and ``cvxavoid --help``) does not load the
