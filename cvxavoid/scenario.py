@@ -499,7 +499,13 @@ def _validate(data: Any, name: str = "") -> Scenario:
 
 
 def _as_file_form(s: Scenario) -> dict[str, Any]:
-    """The fields of an unvalidated Scenario in the file's plain form (values not checked)."""
+    """The fields of an unvalidated Scenario in the file's plain form (values not checked).
+
+    Every field goes under the file key of its name; the typed ones (tracks, vehicle, limits,
+    weights) become mappings, tuples lists. A field left at a default of None is left out (the
+    file's default), so a field added to Scenario and to the loader under the same name needs
+    nothing here.
+    """
 
     def track(t: Any) -> Any:
         return {"position": t.position, "velocity": t.velocity} if isinstance(t, Track) else t
@@ -508,28 +514,28 @@ def _as_file_form(s: Scenario) -> dict[str, Any]:
         ok = isinstance(v, Iterable) and not isinstance(v, (str, bytes, Mapping, np.ndarray))
         return list(v) if ok else v
 
-    intruders = listed(s.intruders)
-    data: dict[str, Any] = {
-        "name": s.name,
-        "own": track(s.own),
-        "intruders": [track(t) for t in intruders] if isinstance(intruders, list) else intruders,
-        "safety_distance": s.safety_distance,
-        "horizon": s.horizon,
-        "maneuver": s.maneuver,
-        "side": s.side if isinstance(s.side, str) else listed(s.side),
-        "discretization": s.discretization,
-        "attitude_limit": s.attitude_limit,
-    }
-    v, lim, w = s.vehicle, s.input_limits, s.weights
-    data["vehicle"] = (
-        {"mass": v.mass, "gravity": v.gravity, "arm_length": v.arm_length, "inertia": v.inertia}
-        if isinstance(v, Vehicle) else v
-    )
-    if lim is not None:  # None: the defaults of the given vehicle
-        data["input_limits"] = (
-            {k: lim.for_channel(k) for k in _LIMIT_KEYS} if isinstance(lim, InputLimits) else lim
-        )
-    data["weights"] = {"deviation": w.deviation, "input": w.input} if isinstance(w, Weights) else w
+    def intruders(v: Any) -> Any:
+        v = listed(v)
+        return [track(t) for t in v] if isinstance(v, list) else v
+
+    def vehicle(v: Any) -> Any:
+        if not isinstance(v, Vehicle):
+            return v
+        return {"mass": v.mass, "gravity": v.gravity, "arm_length": v.arm_length, "inertia": v.inertia}
+
+    def limits(v: Any) -> Any:  # None: the defaults of the given vehicle
+        return {k: v.for_channel(k) for k in _LIMIT_KEYS} if isinstance(v, InputLimits) else v
+
+    def weights(v: Any) -> Any:
+        return {"deviation": v.deviation, "input": v.input} if isinstance(v, Weights) else v
+
+    plain = {"own": track, "intruders": intruders, "vehicle": vehicle, "input_limits": limits,
+             "weights": weights, "side": lambda v: v if isinstance(v, str) else listed(v)}
+    data = {}
+    for f in fields(s):
+        value = getattr(s, f.name)
+        if not (value is None and f.default is None):
+            data[f.name] = plain.get(f.name, lambda v: v)(value)
     return data
 
 

@@ -435,3 +435,17 @@ def test_api_accepts_the_file_forms():
     # omitted limits are the given vehicle's defaults, as in a file
     assert built.input_limits == InputLimits.default(Vehicle(mass=2.0))
     assert built.to_dict() == Scenario.from_dict(built.to_dict()).to_dict()
+
+
+def test_replace_keeps_every_field():
+    # a scenario using every key, and every field changed one at a time: nothing is dropped or
+    # reset to a default on the way through the validation
+    import dataclasses
+
+    full = Scenario.from_dict(mutated({"attitude_limit": 0.3}))
+    assert full.replace() == full and Scenario(**{f.name: getattr(full, f.name)
+                                                   for f in dataclasses.fields(full)}) == full
+    assert full.replace(horizon=61.0).horizon == 61.0
+    assert full.replace(name="other").name == "other"
+    assert full.replace(attitude_limit=None).attitude_limit is None
+    assert full.replace(input_limits=None).input_limits == InputLimits.default(full.vehicle)
