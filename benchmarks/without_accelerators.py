@@ -5,7 +5,9 @@ default install; a platform without their wheels gets the fallbacks measured her
 
 - the fast path (``Planner(simulation1, fast=True)``): median certified re-solve (the side
   search, ``PlanResult.solve_time``) and the whole ``solve`` call over ``--encounters`` new
-  encounters (``benchmarks.bench_core.encounters``, seed 0), after a first solve (JIT compile);
+  encounters (``benchmarks.bench_core.encounters``, seed 0), after a first solve (JIT compile),
+  in wall time and in the process's CPU time (which other processes on the machine disturb
+  less; the load average is printed);
 - with ``--certify``: the wall time of ``cvxavoid certify simulation1 --starts 3`` (IPOPT, or
   SciPy SLSQP without CasADi), and its summary line.
 
@@ -28,7 +30,7 @@ __all__ = ["fast_path", "certify", "main"]
 ROOT = Path(__file__).resolve().parents[1]
 
 _FAST = """
-import json, statistics, sys
+import json, statistics, sys, time
 for name in {hidden}:
     sys.modules[name] = None
 from benchmarks.bench_core import encounters
@@ -39,12 +41,15 @@ planner = Planner(sc, fast=True)
 planner.solve()  # compiles the kernel (or loads numba's cache)
 rows = []
 for enc in encounters(sc, {n}):
+    cpu = time.process_time()
     res = planner.solve(enc)
+    cpu = time.process_time() - cpu
     assert res.ok and res.certificate["certified"], res.message
-    rows.append((res.solve_time, res.timings["total"]))
+    rows.append((res.solve_time, res.timings["total"], cpu))
 print(json.dumps({{"numba": numba_available(),
                    "resolve_ms": 1e3 * statistics.median(r[0] for r in rows),
-                   "solve_call_ms": 1e3 * statistics.median(r[1] for r in rows)}}))
+                   "solve_call_ms": 1e3 * statistics.median(r[1] for r in rows),
+                   "solve_call_cpu_ms": 1e3 * statistics.median(r[2] for r in rows)}}))
 """
 
 _CERTIFY = """
@@ -84,11 +89,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--certify", action="store_true", help="also time certify (about 2 min)")
     args = ap.parse_args(argv)
     print(f"Planner(simulation1, fast=True), {args.encounters} new encounters, medians\n")
-    print("| install | numba compiled | certified re-solve (ms) | whole solve call (ms) |")
-    print("|---|---|---|---|")
+    print(f"load average at the start: {os.getloadavg()[0]:.1f} ({os.cpu_count()} cores)\n")
+    print("| install | numba compiled | certified re-solve (ms) | whole solve call (ms) "
+          "| its CPU time (ms) |")
+    print("|---|---|---|---|---|")
     for label, hidden in (("default", []), ("without numba", ["numba"])):
         r = fast_path(hidden, args.encounters)
-        print(f"| {label} | {r['numba']} | {r['resolve_ms']:.2f} | {r['solve_call_ms']:.2f} |")
+        print(f"| {label} | {r['numba']} | {r['resolve_ms']:.2f} | {r['solve_call_ms']:.2f} "
+              f"| {r['solve_call_cpu_ms']:.2f} |")
     if args.certify:
         print("\n`cvxavoid certify simulation1 --starts 3`\n")
         print("| install | wall time (s) | summary |")

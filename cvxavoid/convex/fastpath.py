@@ -688,7 +688,7 @@ def _kernel():
             _KERNEL.append(None)
             warnings.warn(
                 "numba is not installed: the fast path runs its active-set loop in plain Python, "
-                "about 10x slower per re-solve (pip install numba)", FallbackWarning, stacklevel=3)
+                "up to about 2.5x slower per re-solve (pip install numba)", FallbackWarning, stacklevel=3)
         else:
             _KERNEL.append(numba.njit(cache=True, nogil=True)(_gi_loops))
     return _KERNEL[0]
