@@ -4,13 +4,15 @@ Run ``python -m benchmarks.cli_latency`` from the repository root (``--runs N``,
 Each command is started as a new process, as a user types it: the ``cvxavoid`` console script
 next to this interpreter (``python -m cvxavoid.cli`` if there is none). The table gives the
 median and the largest wall time over the runs, the exit code, and the bare interpreter's start
-(``python -c pass``) for comparison. The target is well under 0.5 s for ``--help``,
-``--version``, ``scenarios`` and argument errors.
+(``python -c pass``) for comparison, and the load average (other processes slow every row
+alike). The target is well under 0.5 s for ``--help``, ``--version``, ``scenarios`` and
+argument errors.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -59,7 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--limit", type=float, default=0.5, help="the target in s (default 0.5)")
     args = ap.parse_args(argv)
     prefix = command_prefix()
-    print(f"`{' '.join(prefix)}`, {args.runs} runs each, Python {sys.version.split()[0]}\n")
+    print(f"`{' '.join(prefix)}`, {args.runs} runs each, Python {sys.version.split()[0]}, "
+          f"load average at the start {os.getloadavg()[0]:.1f} ({os.cpu_count()} cores)\n")
     print("| command | what | exit | median (s) | max (s) |")
     print("|---|---|---|---|---|")
     base, _ = measure([sys.executable, "-c", "pass"], args.runs)
