@@ -30,6 +30,7 @@ import pytest
 from test_notebooks import NOTEBOOKS
 
 from cvxavoid import cli
+from cvxavoid.exceptions import ScenarioError
 from cvxavoid.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -71,6 +72,18 @@ def test_python_blocks_run(tmp_path, monkeypatch, capsys):
     res2, res3 = namespace["res2"], namespace["res3"]
     assert res2.ok and res3.ok and res3.certificate["certified"]
     assert res3.cost == pytest.approx(res2.cost, rel=1e-6)  # fast path: the same optimum
+
+
+def test_quoted_errors_are_the_real_ones():
+    # prose such as: `sc.replace(safety_distance=-1)` raises `ScenarioError: FIELD: REASON`
+    text = " ".join(README.read_text(encoding="utf-8").split())
+    claims = re.findall(r"`(sc\.[^`]+)` raises `ScenarioError: ([^`]+)`", text)
+    assert claims
+    sc = load_scenario("simulation1")
+    for expr, message in claims:
+        with pytest.raises(ScenarioError) as info:
+            eval(expr, {"sc": sc})  # noqa: S307
+        assert str(info.value) == message
 
 
 def _scenario_blocks() -> list[tuple[str, str]]:
