@@ -18,21 +18,46 @@ data model.
 from __future__ import annotations
 
 import contextvars
+import importlib
 import json
 import math
 import numbers
 import os
+import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
-import numpy as np
 import yaml
 
 from cvxavoid.exceptions import ScenarioError
+
+
+class _OnFirstUse:
+    """A module imported when one of its attributes is first used."""
+
+    def __init__(self, name: str) -> None:
+        self._name = name
+
+    def __getattr__(self, attr: str) -> Any:
+        return getattr(importlib.import_module(self._name), attr)
+
+
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+else:
+    # Loading and validating a scenario does not need numpy, so that the CLI's light commands
+    # (``scenarios``, a bad scenario file) answer at once; Track's array views import it.
+    np = _OnFirstUse("numpy")
+
+
+def _is_ndarray(value: Any) -> bool:
+    """Whether ``value`` is a numpy array (without importing numpy: none exists before)."""
+    numpy = sys.modules.get("numpy")
+    return numpy is not None and isinstance(value, numpy.ndarray)
 
 __all__ = [
     "MANEUVERS",
@@ -357,7 +382,7 @@ class _Reader:
 
     def vector(self, n: int = 3, *, positive: bool = False) -> tuple[float, ...]:
         """A list of exactly ``n`` finite numbers."""
-        if isinstance(self.value, np.ndarray):
+        if _is_ndarray(self.value):
             self.value = self.value.tolist()
         entries = self.items()
         if len(entries) != n:
@@ -463,7 +488,7 @@ def _scenario_from_dict(data: Any, name: str = "") -> Scenario:
             "zero horizontal speed: the lateral direction is undefined (use maneuver vertical/free)"
         )
     for i, intruder in enumerate(intruders):
-        gap = float(np.linalg.norm(own.p0 - intruder.p0))
+        gap = math.dist(own.position, intruder.position)
         if gap < safety_distance:
             r["intruders"].items()[i]["position"].fail(
                 f"already inside the safety distance at t = 0 ({gap:.6g} m < {safety_distance:g} m)"
@@ -511,7 +536,7 @@ def _as_file_form(s: Scenario) -> dict[str, Any]:
         return {"position": t.position, "velocity": t.velocity} if isinstance(t, Track) else t
 
     def listed(v: Any) -> Any:  # any iterable but a string or mapping, as a list
-        ok = isinstance(v, Iterable) and not isinstance(v, (str, bytes, Mapping, np.ndarray))
+        ok = isinstance(v, Iterable) and not isinstance(v, (str, bytes, Mapping)) and not _is_ndarray(v)
         return list(v) if ok else v
 
     def intruders(v: Any) -> Any:

@@ -239,25 +239,27 @@ cli.build_parser()
 codes = []
 for argv in (["--help"], ["--version"], ["solve", "--help"], ["simulate", "--help"],
              ["certify", "--help"], ["scenarios"], ["solve"], ["solve", "no_such_scenario"],
-             ["solve", "simulation1", "--runs", "x"], ["simulate", "simulation1", "--runs", "0"]):
+             ["solve", "simulation1", "--runs", "x"], ["simulate", "simulation1", "--runs", "0"],
+             ["solve", sys.argv[1]]):  # a scenario file with an invalid field
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
         codes.append(cli.main(argv))
-heavy = [m for m in ("cvxpy", "scipy", "matplotlib", "clarabel", "osqp", "numba", "casadi",
-                     "control") if m in sys.modules]
+heavy = [m for m in ("numpy", "cvxpy", "scipy", "matplotlib", "clarabel", "osqp", "numba",
+                     "casadi", "control") if m in sys.modules]
 print(json.dumps({"codes": codes, "heavy": heavy}))
 """
 
 
-def test_light_commands_do_not_import_the_numerical_stack():
+def test_light_commands_do_not_import_the_numerical_stack(tmp_path):
     import os
     import subprocess
     import sys
 
+    bad = _write(tmp_path, VALID | {"intruders": [{"position": [0, 50, 0], "velocity": [1, 2]}]})
     env = {**os.environ, "PYTHONPATH": str(Path(cli.__file__).resolve().parents[1])}
-    proc = subprocess.run([sys.executable, "-c", _LIGHT_COMMANDS], capture_output=True, text=True,
-                          check=True, env=env)
+    proc = subprocess.run([sys.executable, "-c", _LIGHT_COMMANDS, str(bad)], capture_output=True,
+                          text=True, check=True, env=env)
     report = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert report["codes"] == [0, 0, 0, 0, 0, 0, 2, 2, 2, 2]
+    assert report["codes"] == [0, 0, 0, 0, 0, 0, 2, 2, 2, 2, 2]
     assert report["heavy"] == []
 
 
