@@ -51,11 +51,12 @@ import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
-import numpy as np
-
+from cvxavoid._lazy import on_first_use
 from cvxavoid.files import atomic_write
 from cvxavoid.jsonable import jsonable
 from cvxavoid.scenario import Scenario, Track, load_scenario
+
+np = on_first_use("numpy")  # so that `cvxavoid bench --help` answers without it
 
 __all__ = [
     "Method",

@@ -18,12 +18,10 @@ data model.
 from __future__ import annotations
 
 import contextvars
-import importlib
 import json
 import math
 import numbers
 import os
-import sys
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, fields, replace
 from importlib import resources
@@ -33,20 +31,11 @@ from typing import TYPE_CHECKING, Any, NoReturn
 
 import yaml
 
+from cvxavoid._lazy import is_ndarray, on_first_use
 from cvxavoid.exceptions import ScenarioError
 
 if TYPE_CHECKING:  # pragma: no cover
     from cvxavoid.traffic import TrafficStates
-
-
-class _OnFirstUse:
-    """A module imported when one of its attributes is first used."""
-
-    def __init__(self, name: str) -> None:
-        self._name = name
-
-    def __getattr__(self, attr: str) -> Any:
-        return getattr(importlib.import_module(self._name), attr)
 
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -54,13 +43,7 @@ if TYPE_CHECKING:  # pragma: no cover
 else:
     # Loading and validating a scenario does not need numpy, so that the CLI's light commands
     # (``scenarios``, a bad scenario file) answer at once; Track's array views import it.
-    np = _OnFirstUse("numpy")
-
-
-def _is_ndarray(value: Any) -> bool:
-    """Whether ``value`` is a numpy array (without importing numpy: none exists before)."""
-    numpy = sys.modules.get("numpy")
-    return numpy is not None and isinstance(value, numpy.ndarray)
+    np = on_first_use("numpy")
 
 __all__ = [
     "MANEUVERS",
@@ -392,7 +375,7 @@ class _Reader:
 
     def vector(self, n: int = 3, *, positive: bool = False) -> tuple[float, ...]:
         """A list of exactly ``n`` finite numbers."""
-        if _is_ndarray(self.value):
+        if is_ndarray(self.value):
             self.value = self.value.tolist()
         entries = self.items()
         if len(entries) != n:
@@ -616,7 +599,7 @@ def _as_file_form(s: Scenario) -> dict[str, Any]:
         return {"position": t.position, "velocity": t.velocity} if isinstance(t, Track) else t
 
     def listed(v: Any) -> Any:  # any iterable but a string or mapping, as a list
-        ok = isinstance(v, Iterable) and not isinstance(v, (str, bytes, Mapping)) and not _is_ndarray(v)
+        ok = isinstance(v, Iterable) and not isinstance(v, (str, bytes, Mapping)) and not is_ndarray(v)
         return list(v) if ok else v
 
     def intruders(v: Any) -> Any:

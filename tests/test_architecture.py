@@ -23,7 +23,7 @@ PKG = Path(__file__).resolve().parents[1] / "cvxavoid"
 #: Lowest first. Each entry is a module or a folder of ``cvxavoid``; a module may import from its
 #: own entry and from the entries before it. ``cvxavoid`` (the package ``__init__``) is the top.
 LAYERS = [
-    ["_version", "exceptions", "status", "files", "jsonable"],  # foundation: no cvxavoid imports at all
+    ["_version", "_lazy", "exceptions", "status", "files", "jsonable"],  # foundation: no cvxavoid imports
     ["traffic"],  # DAIDALUS traffic files: below scenario, whose traffic key reads them
     ["scenario"],
     ["encounter"],
