@@ -347,8 +347,11 @@ def _titles(result: PlanResult, title: str | None) -> tuple[str, str]:
         if result.status == "optimal":
             if result.conflict:
                 sides = ", ".join("-" if s is None else s for s in result.side)
+                # a free maneuver chooses no side: say where it went round (as its summary does)
+                what = ("passes mostly on the" if result.maneuver == "free"
+                        else f"side{'s' if len(result.side) > 1 else ''}:")
                 title = (f"{name}: optimal, J = {result.cost:.6g}, {result.maneuver} maneuver, "
-                         f"side{'s' if len(result.side) > 1 else ''}: {sides}")
+                         f"{what} {sides}")
             else:
                 title = f"{name}: optimal, no conflict (planned route, J = 0)"
         else:

@@ -170,12 +170,16 @@ def test_passing_side_definition():
     assert np.linalg.norm(dirs[0]) == pytest.approx(1.0)
 
 
-def test_summary_of_a_free_plan_names_where_it_passed():
+def test_summary_of_a_free_plan_names_where_it_passed(tmp_path):
+    from cvxavoid.plotting import plot_plan
+
     res = free("near_head_on")  # the free plan goes round the intruder; no side was chosen
     line = res.summary().splitlines()[2]
     assert line.startswith("  free maneuver (along-track, lateral and vertical at once)")
     assert line.endswith(f"passes each intruder mostly on its: {res.side[0]} (at closest approach)")
     assert "side(s)" not in res.summary()
+    title = plot_plan(res, tmp_path / "free.png")._suptitle.get_text()
+    assert title.endswith(f"free maneuver, passes mostly on the {res.side[0]}") and "side:" not in title
 
 
 def test_no_conflict_and_infeasible():
