@@ -34,6 +34,7 @@ LAYERS = [
     ["api"],
     ["flight"],
     ["evidence"],
+    ["library"],
     ["plotting"],
     ["bench"],
     ["cli"],

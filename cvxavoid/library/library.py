@@ -1,0 +1,279 @@
+"""Online queries of a built library: :class:`Library` and its results.
+
+``Library.open(DIR).query(scenario)`` maps the encounter to library coordinates
+(:func:`cvxavoid.library.spec.library_coordinates`), interpolates the neighbouring grid
+trajectories, restores safety, places the maneuver about the closest approach with straight
+route around it, verifies the result against the actual intruder over continuous time
+(:mod:`cvxavoid.library.kernel`) and returns it -- or, outside the domain, with several
+intruders, or when the verification fails, solves the encounter online (``cvxavoid.plan``) and
+says why. Every result carries ``source`` (``library`` or ``solve``), ``reason`` and
+``query_time``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from cvxavoid.encounter.geometry import route_frame
+from cvxavoid.jsonable import jsonable
+from cvxavoid.library.kernel import CODES, compiled_kernel
+from cvxavoid.library.point import SIDES
+from cvxavoid.library.spec import LibraryCoordinates, LibrarySpec, library_coordinates
+from cvxavoid.library.store import LibraryError, read_library
+from cvxavoid.result import PlanResult
+from cvxavoid.scenario import Scenario
+from cvxavoid.status import OPTIMAL
+from cvxavoid.verification.verify import Verification
+
+__all__ = ["Library", "LibraryPlan", "OUTPUT_SAMPLES"]
+
+#: Output samples of a library plan's trajectory (as the planner's results).
+OUTPUT_SAMPLES = 1201
+
+
+@dataclass
+class LibraryPlan(PlanResult):
+    """A query's result: the fields of :class:`cvxavoid.result.PlanResult` plus
+
+    Attributes
+    ----------
+    source : {"library", "solve"}
+        Where the plan came from.
+    reason : str
+        Why: how the library plan was formed, or why the query fell back to an online solve.
+    query_time : float
+        Wall time (s) of the query up to a verified plan: mapping, interpolation, safety
+        restoration and verification (library), or the fallback's whole solve. Sampling the
+        output trajectory (``t``, ``position``, ``control``) is not included.
+    library : dict
+        Library coordinates and interpolation details (empty for a fallback).
+    """
+
+    source: str = "library"
+    reason: str = ""
+    query_time: float = 0.0
+    library: dict = field(default_factory=dict)
+    zoh: dict | None = field(default=None, repr=False)
+
+    def deviation_at(self, t: np.ndarray) -> np.ndarray:
+        """Deviation from the planned route in route axes (along, left, up), (len(t), 3)."""
+        if self.zoh is None:
+            return super().deviation_at(t)
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        out = np.zeros((len(t), 3))
+        out[:, 2] = zoh_deviation(self.zoh, t)
+        return out
+
+    def to_dict(self, trajectory: bool = True) -> dict:
+        """``PlanResult.to_dict`` plus ``source``, ``reason``, ``query_time``, ``library``."""
+        out = super().to_dict(trajectory)
+        out.update(jsonable({"source": self.source, "reason": self.reason,
+                             "query_time": self.query_time, "library": self.library}))
+        return out
+
+    def summary(self) -> str:
+        """``PlanResult.summary`` plus where the plan came from."""
+        return (super().summary() + f"\n  source: {self.source} ({self.reason}); "
+                f"query time {self.query_time * 1e6:.1f} us")
+
+
+def zoh_deviation(zoh: dict, t: np.ndarray) -> np.ndarray:
+    """The library plan's deviation at world times ``t``: piecewise quadratic in
+    ``|t - t_cpa|`` on the cells, zero (the planned route) beyond the maneuver."""
+    tau = np.abs(np.asarray(t, dtype=float) - zoh["t_cpa"])
+    h, n = zoh["cell"], len(zoh["u"])
+    q = np.minimum((tau / h).astype(int), n - 1)
+    x = tau - q * h
+    dev = zoh["d"][q] + zoh["v"][q] * x + 0.5 * zoh["u"][q] / zoh["mass"] * x * x
+    return np.where(tau <= n * h, dev, 0.0)
+
+
+def zoh_input(zoh: dict, t: np.ndarray) -> np.ndarray:
+    """The library plan's input (N) at world times ``t`` (constant on each cell)."""
+    tau = np.abs(np.asarray(t, dtype=float) - zoh["t_cpa"])
+    h, n = zoh["cell"], len(zoh["u"])
+    q = np.minimum((tau / h).astype(int), n - 1)
+    return np.where(tau < n * h, zoh["u"][q], 0.0)
+
+
+class Library:
+    """A complete library, loaded for queries.
+
+    Parameters
+    ----------
+    spec : LibrarySpec
+    arrays : dict
+        The grid arrays (see :mod:`cvxavoid.library.store`).
+    attrs : dict, optional
+        The file's attributes (content hash, versions).
+    """
+
+    def __init__(self, spec: LibrarySpec, arrays: dict[str, np.ndarray], attrs: dict | None = None,
+                 root: str = "") -> None:
+        self.spec = spec
+        self.root = root
+        self.attrs = attrs or {}
+        c = np.ascontiguousarray
+        self.D, self.V, self.U = c(arrays["d"]), c(arrays["v"]), c(arrays["u"])
+        self.STATUS = c(arrays["status"])
+        self.cost = arrays["cost"]
+        self.NC = np.array([spec.cells(i) for i in range(len(spec.half_windows))], dtype=np.int64)
+        self.speeds = np.asarray(spec.speeds, dtype=float)
+        self.wgrid = np.asarray(spec.half_windows, dtype=float)
+        n = spec.max_cells
+        self._out = [np.zeros(n + 1), np.zeros(n + 1), np.zeros(n)]
+        self._work = [np.zeros(n + 1), np.zeros(n + 1), np.zeros(n)]
+        self._info = np.zeros(17)
+        self._kernel = compiled_kernel()
+        self._lo, self._hi = map(float, spec.input_limits.vertical)
+
+    @classmethod
+    def open(cls, root: str | os.PathLike[str]) -> Library:
+        """Load the library in directory ``root``; a partial or damaged one raises
+        :class:`LibraryError`."""
+        spec, arrays, attrs = read_library(root)
+        return cls(spec, arrays, attrs, str(root))
+
+    # ------------------------------------------------------------------ checks
+    def check_compatible(self, scenario: Scenario) -> None:
+        """Refuse (``LibraryError``) a scenario for another vehicle, input limits or weights:
+        the library's trajectories would be wrong for it, so this is an error, not a fallback."""
+        sp = self.spec
+        for name in ("vehicle", "input_limits", "weights"):
+            if getattr(scenario, name) != getattr(sp, name):
+                raise LibraryError(
+                    name, f"differs from the one the library{' ' + self.root if self.root else ''} "
+                    f"was built for ({getattr(sp, name)}); build a library for it")
+
+    def _out_of_domain(self, scenario: Scenario, co: LibraryCoordinates | None) -> str:
+        if scenario.maneuver != "vertical":
+            return f"maneuver {scenario.maneuver}: the library spans vertical maneuvers"
+        if len(scenario.intruders) != 1:
+            return f"{len(scenario.intruders)} intruders: the library spans single-intruder encounters"
+        if scenario.side != "auto":
+            return "a forced side: the library chooses the side"
+        assert co is not None
+        sp = self.spec
+        if not co.speed > 0.0 or not math.isfinite(co.t_cpa):
+            return "no relative horizontal motion"
+        rn = sp.normalized_safety
+        if abs(co.normalized_safety - rn) > 1e-9 * rn:
+            return (f"r / |v_r| = {co.normalized_safety:.6g} s differs from the library's "
+                    f"r_n = {rn:g} s")
+        if abs(co.dz) > 1e-9 * scenario.safety_distance or abs(co.vz) > 1e-9 * co.speed:
+            return "the intruder is not at the own altitude (vertical offset or rate)"
+        return ""
+
+    # ------------------------------------------------------------------ query
+    def query(self, scenario: Scenario, *, fallback: bool = True) -> LibraryPlan:
+        """Plan ``scenario`` from the library, verified; else solve it online (see module doc).
+
+        Parameters
+        ----------
+        scenario : Scenario
+        fallback : bool
+            Solve online when the library cannot serve the encounter (default); with False,
+            raise :class:`LibraryError` with the reason instead.
+
+        Raises
+        ------
+        LibraryError
+            For another vehicle, input limits or weights (always), or when the library cannot
+            serve the encounter and ``fallback`` is False.
+        """
+        t0 = time.perf_counter()
+        self.check_compatible(scenario)
+        co = None
+        if scenario.maneuver == "vertical" and len(scenario.intruders) == 1:
+            intr = scenario.intruders[0]
+            co = library_coordinates(scenario.own.position, scenario.own.velocity, intr.position,
+                                     intr.velocity, scenario.safety_distance)
+        reason = self._out_of_domain(scenario, co)
+        code = -1
+        if not reason:
+            d, v, u = self._out
+            a2, a1, a0 = co.s2
+            code = self._kernel(
+                self.D, self.V, self.U, self.STATUS, self.NC, self.speeds, self.wgrid,
+                self.spec.cell, self.spec.vehicle.mass, self._lo, self._hi,
+                self.spec.weights.deviation, self.spec.weights.input, co.speed, co.half_window,
+                co.t_cpa, scenario.horizon, a2, a1, a0, co.dz, co.vz, scenario.safety_distance,
+                d, v, u, *self._work, self._info)
+            if code == 0:
+                qt = time.perf_counter() - t0
+                return self._library_result(scenario, co, qt)
+            reason = CODES[code]
+        if not fallback:
+            raise LibraryError("scenario", f"the library cannot serve this encounter: {reason}")
+        return self._fallback(scenario, reason, t0, co)
+
+    def _fallback(self, scenario: Scenario, reason: str, t0: float,
+                  co: LibraryCoordinates | None) -> LibraryPlan:
+        from cvxavoid.api import plan
+
+        res = plan(scenario)
+        qt = time.perf_counter() - t0
+        base = {f.name: getattr(res, f.name) for f in fields(PlanResult)}
+        lib = {} if co is None else _coordinates_dict(co)
+        return LibraryPlan(**base, source="solve", reason=reason, query_time=qt, library=lib)
+
+    def _library_result(self, scenario: Scenario, co: LibraryCoordinates, qt: float) -> LibraryPlan:
+        info = dict(zip(
+            ("code", "side", "cost", "scale", "retreat", "bound_separation", "node_separation",
+             "node_separation_time", "dynamics_residual", "boundary_error", "input_violation",
+             "cells", "mu", "lam", "k", "i", "other_cost"), self._info.tolist(), strict=True))
+        n = int(info["cells"])
+        zoh = {"t_cpa": co.t_cpa, "cell": self.spec.cell, "mass": self.spec.vehicle.mass,
+               "d": self._out[0][: n + 1].copy(), "v": self._out[1][: n + 1].copy(),
+               "u": self._out[2][:n].copy()}
+        side = SIDES[int(info["side"])]
+        r = scenario.safety_distance
+        sep = info["bound_separation"]
+        conflict = co.half_window > 0.0 and 0.0 < co.t_cpa < scenario.horizon
+        ver = Verification(
+            dynamics_residual=info["dynamics_residual"], continuity_residual=0.0,
+            boundary_error=info["boundary_error"], input_violation=max(info["input_violation"], 0.0),
+            input_overshoot=0.0, attitude_violation=0.0, min_separation=sep,
+            min_separation_time=info["node_separation_time"], separations=[sep],
+            separation_times=[info["node_separation_time"]], safe=sep >= r * (1 - 1e-12), ok=True)
+        frame = route_frame(scenario)
+        t_out = np.linspace(0.0, scenario.horizon, OUTPUT_SAMPLES)
+        dev = np.zeros((OUTPUT_SAMPLES, 3))
+        dev[:, 2] = zoh_deviation(zoh, t_out)
+        how = "interpolated"
+        if info["retreat"] > 0:
+            how += f", moved {info['retreat']:.3g} towards the safe neighbour"
+        elif info["scale"] > 1:
+            how += f", scaled by {info['scale']:.6g} to restore r"
+        lib = _coordinates_dict(co) | {
+            "scale": info["scale"], "retreat": info["retreat"], "speed_weight": info["mu"],
+            "window_weight": info["lam"], "speed_index": int(info["k"]),
+            "window_index": int(info["i"]), "cells": n, "node_separation": info["node_separation"],
+            "other_side_cost": info["other_cost"] if math.isfinite(info["other_cost"]) else None,
+        }
+        return LibraryPlan(
+            status=OPTIMAL, cost=info["cost"] if conflict else 0.0, side=[side if conflict else None],
+            conflict=conflict, min_separation=sep, min_separation_time=info["node_separation_time"],
+            solve_time=qt, solver="library", t=t_out, position=frame.to_world(t_out, dev),
+            control=zoh_input(zoh, t_out)[:, None], maneuver="vertical", control_names=["U1-mg"],
+            conflicts=[conflict], passing_sides=[side if conflict else None],
+            planned_min_separation=co.miss if 0.0 <= co.t_cpa <= scenario.horizon else float("nan"),
+            verification=ver,
+            certificate={"method": "library", "certified": False,
+                         "summary": "library interpolation: feasible and verified over continuous "
+                                    "time, not certified optimal"},
+            candidates=[], mesh={"cells": n, "cell": self.spec.cell}, timings={"query": qt},
+            message="", scenario=scenario, frame=frame, trajectories={},
+            source="library", reason=how, query_time=qt, library=lib, zoh=zoh)
+
+
+def _coordinates_dict(co: LibraryCoordinates) -> dict[str, Any]:
+    return {"speed": co.speed, "t_cpa": co.t_cpa, "miss": co.miss, "distance_n": co.distance_n,
+            "alpha_deg": math.degrees(co.alpha), "normalized_safety": co.normalized_safety,
+            "half_window": co.half_window}
