@@ -14,6 +14,9 @@ Usage::
                                [--runs N] [--seed S] [--json] [--plot PNG] [--out FILE]
                                [--attitude-limit RAD|none] [--integrator {rk4,adaptive}]
                                [--dt DT] [--gain {finite,infinite}] [--solver {clarabel,osqp}]
+    cvxavoid library build (SPEC | --preset NAME) --out DIR [--workers N] [--scheduler ADDRESS]
+    cvxavoid library info DIR [--json]
+    cvxavoid library query DIR SCENARIO [--json] [--no-fallback]
     cvxavoid --version
 
 SCENARIO is a ``.json`` / ``.yaml`` file or the name of a bundled scenario (``cvxavoid
@@ -181,6 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--solver", choices=("clarabel", "osqp"), default="clarabel",
                    type=str.lower, help="QP solver (default: clarabel)")
     p.set_defaults(func=_cmd_simulate)
+    _library_parsers(sub, fmt)
     return parser
 
 
@@ -443,6 +447,91 @@ def _write_text(path: Path, text: str, option: str) -> None:
         atomic_write(path, lambda fh: fh.write(text))
     except OSError as e:
         raise _InputError(f"{option} {path}: cannot write: {e.strerror or e}") from e
+
+
+# ---------------------------------------------------------------------------------- library
+def _library_parsers(sub, fmt) -> None:
+    """``cvxavoid library build | info | query`` (the offline trajectory library)."""
+    p = sub.add_parser("library", help="offline trajectory library: build, info, query",
+                       formatter_class=fmt, epilog=_EPILOG,
+                       description="Offline trajectory library (the paper's Simulation II).")
+    lsub = p.add_subparsers(dest="library_command", metavar="ACTION", required=True)
+    b = lsub.add_parser("build", help="build (or resume building) a library",
+                        description="Solve every grid point (certified) and store the library in "
+                                    "DIR; killed, the same command resumes.")
+    b.add_argument("spec", metavar="SPEC", nargs="?", help="library spec file (.json / .yaml)")
+    b.add_argument("--preset", metavar="NAME", help="a named spec instead (simulation2)")
+    b.add_argument("--out", metavar="DIR", type=Path, required=True, help="library directory")
+    b.add_argument("--workers", metavar="N", type=int, help="local worker processes (default: CPUs)")
+    b.add_argument("--scheduler", metavar="ADDRESS", help="Dask distributed scheduler address")
+    b.add_argument("--no-progress", action="store_true", help="no progress bar")
+    b.add_argument("--json", action="store_true", help="print the build report as JSON")
+    b.set_defaults(func=_cmd_library_build)
+    i = lsub.add_parser("info", help="describe a library directory (complete or partial)")
+    i.add_argument("dir", metavar="DIR", type=Path)
+    i.add_argument("--json", action="store_true", help="print JSON")
+    i.set_defaults(func=_cmd_library_info)
+    q = lsub.add_parser("query", help="plan an encounter from a library (verified)",
+                        epilog=_EPILOG, formatter_class=fmt)
+    q.add_argument("dir", metavar="DIR", type=Path)
+    q.add_argument("scenario", metavar="SCENARIO", help="scenario file or bundled name")
+    q.add_argument("--json", action="store_true", help="print the result as JSON")
+    q.add_argument("--no-fallback", action="store_true",
+                   help="fail (exit 2) instead of solving online when the library cannot serve it")
+    q.add_argument("--out", metavar="FILE", type=Path, help="write the JSON result to FILE")
+    q.add_argument("--plot", metavar="PNG", type=Path, help="write the figure to PNG")
+    q.set_defaults(func=_cmd_library_query)
+
+
+def _cmd_library_build(args: argparse.Namespace) -> int:
+    from cvxavoid.library.build import build_library
+    from cvxavoid.library.spec import load_spec, preset
+
+    if (args.spec is None) == (args.preset is None):
+        raise _InputError("SPEC: give a spec file or --preset NAME (one of them)")
+    if args.workers is not None and args.workers < 1:
+        raise _InputError(f"--workers: must be >= 1, got {args.workers}")
+    spec = preset(args.preset) if args.preset else load_spec(args.spec)
+    report = build_library(spec, args.out, workers=args.workers, scheduler=args.scheduler,
+                           progress=not args.no_progress)
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        print(f"library {args.out}: {report.points} points ({report.solved_now} solved now, "
+              f"{report.done_before} before) in {report.wall_time:.1f} s on {report.executor}; "
+              f"content hash {report.content_hash[:16]}")
+    return EXIT_OK
+
+
+def _cmd_library_info(args: argparse.Namespace) -> int:
+    from cvxavoid.library.store import library_info
+
+    info = library_info(args.dir)
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        spec = info["spec"]
+        print(f"{args.dir}: {'complete' if info['complete'] else 'INCOMPLETE'}, "
+              f"{info['points_done']} of {info['points']} grid points")
+        print(f"  spec {spec.get('name') or '-'}: r_n = {spec['normalized_safety']:g} s, "
+              f"|v_r| {spec['speeds'][0]:g}-{spec['speeds'][-1]:g} m/s ({len(spec['speeds'])}), "
+              f"w 0-{spec['half_windows'][-1]:g} s ({len(spec['half_windows'])}), "
+              f"cell {spec['cell']:g} s")
+        if info["complete"]:
+            print(f"  content hash {info['content_hash']}")
+    return EXIT_OK
+
+
+def _cmd_library_query(args: argparse.Namespace) -> int:
+    from cvxavoid.library.library import Library
+    from cvxavoid.scenario import load_scenario
+
+    _check_writable(args.out, "--out")
+    _check_writable(args.plot, "--plot")
+    lib = Library.open(args.dir)
+    scenario = load_scenario(args.scenario)
+    result = lib.query(scenario, fallback=not args.no_fallback)
+    return _report(result, args, out=args.out, plot=args.plot)
 
 
 if __name__ == "__main__":  # pragma: no cover

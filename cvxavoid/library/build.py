@@ -145,7 +145,10 @@ def build_library(spec: LibrarySpec, root: str | os.PathLike[str], *, workers: i
         finally:
             if bar is not None:
                 bar.close()
-            executor.shutdown(wait=True, cancel_futures=True)
+            try:
+                executor.shutdown(wait=True, cancel_futures=True)
+            except TypeError:  # Dask's ClientExecutor has no cancel_futures
+                executor.shutdown(wait=True)
             if client is not None:
                 client.close()
     arrays = consolidate(spec, root)

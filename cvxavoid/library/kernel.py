@@ -18,11 +18,12 @@
    being a convex combination, within the limits;
 3. verifies the result without the library's assumptions, against the *actual* intruder track:
    squared separation ``f(t) = a2 t^2 + a1 t + a0 + (d(t) - qz(t))^2 - r^2`` at every cell end
-   and a rigorous lower bound between them (``f'' >= 2 a2 + 2 (d - qz) d''`` with ``d''``
-   constant on a cell and the exact range of the quadratic ``d`` on it), the planned route
-   outside the maneuver (exact minimum of a quadratic), the input limits on every cell (the input
-   is constant there, so this is everywhere), the dynamics residual of the cell recurrences, the
-   boundary states, and that the maneuver fits in the horizon;
+   and a rigorous lower bound between them: with ``M`` an upper bound of
+   ``f'' = 2 a2 + 2 (d' - wz)^2 + 2 (d - qz) d''`` on the cell (``d''`` constant, ``d'`` linear,
+   the exact range of the quadratic ``d``), ``f >= chord - M x (h - x) / 2``, minimized exactly;
+   the planned route outside the maneuver (exact minimum of a quadratic), the input limits on
+   every cell (the input is constant there, so this is everywhere), the dynamics residual of the
+   cell recurrences, the boundary states, and that the maneuver fits in the horizon;
 4. keeps the cheaper side that verifies (the other is verified only if the cheaper fails).
 """
 
@@ -91,8 +92,8 @@ def _side_candidate(D, V, U, STATUS, NC, k, i, mu, lam, j, sgn, s, w, h, mass, l
             a = u[q] / mass
             # curvature allowance of the cell, at the scale reached so far (plus 1 %)
             lo_d, hi_d = _cell_range(d[q], v[q], d[q + 1], a, h)
-            m = min(lo_d * a, hi_d * a) * (scale * 1.01) ** 2
-            allow = h * h / 8.0 * max(0.0, -(2.0 + 2.0 * m))
+            curv = 2.0 * max(v[q] ** 2, v[q + 1] ** 2) + 2.0 * max(lo_d * a, hi_d * a)
+            allow = h * h / 8.0 * max(0.0, 2.0 + curv * (scale * 1.01) ** 2)
             for e in (q, q + 1):
                 tau = e * h
                 need = w2 - tau * tau + allow
@@ -134,8 +135,8 @@ def _side_candidate(D, V, U, STATUS, NC, k, i, mu, lam, j, sgn, s, w, h, mass, l
             if q < n:
                 a = u[q] / mass
                 lo_d, hi_d = _cell_range(d[q], v[q], d[q + 1], a, h)
-                m = min(lo_d * a, hi_d * a) * 1.5
-                allow = h * h / 8.0 * max(0.0, -(2.0 + 2.0 * m))
+                curv = 2.0 * max(v[q] ** 2, v[q + 1] ** 2) + 2.0 * max(lo_d * a, hi_d * a)
+                allow = h * h / 8.0 * max(0.0, 2.0 + 1.5 * curv)
             need = w2 - tau * tau + allow
             if need > 0.0:
                 g = math.sqrt(need) * (1.0 + 1e-12)
@@ -228,8 +229,16 @@ def _verify(d, v, u, n, h, mass, lo, hi, t_cpa, T, a2, a1, a0, qz0, wz, r, res):
             x2 = (hi_d - qlo) * a
             x3 = (lo_d - qlo) * a
             x4 = (hi_d - qhi) * a
-            fpp = 2.0 * a2 + 2.0 * min(min(x1, x2), min(x3, x4))
-            cell_lb = min(fa, fb) - h * h / 8.0 * max(0.0, -fpp)
+            ra = half * v[q] - wz
+            rb = half * v[q + 1] - wz
+            # upper bound of f'' = 2 a2 + 2 (d' - wz)^2 + 2 (d - qz) d'' on the cell (d' linear)
+            M = 2.0 * a2 + 2.0 * max(ra * ra, rb * rb) + 2.0 * max(max(x1, x2), max(x3, x4))
+            cell_lb = min(fa, fb)
+            if M > 0.0:
+                # f >= chord - M x (h - x) / 2; its exact minimum on the cell
+                xs = h / 2.0 - (fb - fa) / (M * h)
+                if 0.0 < xs < h:
+                    cell_lb = min(cell_lb, fa + (fb - fa) * xs / h - 0.5 * M * xs * (h - xs))
             lb = min(lb, cell_lb)
             if fa < node_min:
                 node_min = fa
