@@ -220,7 +220,7 @@ class Library:
         res = plan(scenario)
         qt = time.perf_counter() - t0
         base = {f.name: getattr(res, f.name) for f in fields(PlanResult)}
-        lib = {} if co is None else _coordinates_dict(co)
+        lib = {} if co is None else _coordinates_dict(co, scenario)
         return LibraryPlan(**base, source="solve", reason=reason, query_time=qt, library=lib)
 
     def _library_result(self, scenario: Scenario, co: LibraryCoordinates, qt: float) -> LibraryPlan:
@@ -251,7 +251,7 @@ class Library:
             how += f", moved {info['retreat']:.3g} towards the safe neighbour"
         elif info["scale"] > 1:
             how += f", scaled by {info['scale']:.6g} to restore r"
-        lib = _coordinates_dict(co) | {
+        lib = _coordinates_dict(co, scenario) | {
             "scale": info["scale"], "retreat": info["retreat"], "speed_weight": info["mu"],
             "window_weight": info["lam"], "speed_index": int(info["k"]),
             "window_index": int(info["i"]), "cells": n, "node_separation": info["node_separation"],
@@ -273,7 +273,10 @@ class Library:
             source="library", reason=how, query_time=qt, library=lib, zoh=zoh)
 
 
-def _coordinates_dict(co: LibraryCoordinates) -> dict[str, Any]:
-    return {"speed": co.speed, "t_cpa": co.t_cpa, "miss": co.miss, "distance_n": co.distance_n,
-            "alpha_deg": math.degrees(co.alpha), "normalized_safety": co.normalized_safety,
-            "half_window": co.half_window}
+def _coordinates_dict(co: LibraryCoordinates, scenario: Scenario) -> dict[str, Any]:
+    from cvxavoid.encounter.relative import scenario_relative
+
+    rel = scenario_relative(scenario)
+    return {"speed": co.speed, "t_cpa": co.t_cpa, "miss": co.miss,
+            "D_n": float(rel.D_n[0]), "alpha_deg": math.degrees(float(rel.alpha[0])),
+            "normalized_safety": co.normalized_safety, "half_window": co.half_window}

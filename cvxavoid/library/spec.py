@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 
 from cvxavoid.exceptions import ScenarioError
-from cvxavoid.scenario import InputLimits, Scenario, Vehicle, Weights
+from cvxavoid.scenario import InputLimits, Scenario, Track, Vehicle, Weights
 
 __all__ = [
     "LibrarySpec",
@@ -265,8 +265,7 @@ class LibraryCoordinates:
     """An encounter in library coordinates (one intruder, straight lines).
 
     ``speed`` |v_r| (m/s); ``t_cpa`` (s) and ``miss`` b (m) of the horizontal closest approach;
-    ``distance_n`` D_n = |p_i - p_o| / |v_r| (s) and ``alpha`` (rad, in [0, pi]) the paper's
-    coordinates at t = 0; ``normalized_safety`` r / |v_r| (s); ``half_window`` w (s, 0 if no
+    ``normalized_safety`` r / |v_r| (s); ``half_window`` w (s, 0 if no
     horizontal conflict); ``dz``, ``vz``: the intruder's vertical offset and vertical relative
     velocity (0 in the library's domain); ``s2``: coefficients ``(a2, a1, a0)`` of the squared
     horizontal distance ``a2 t^2 + a1 t + a0`` (world time).
@@ -275,8 +274,6 @@ class LibraryCoordinates:
     speed: float
     t_cpa: float
     miss: float
-    distance_n: float
-    alpha: float
     normalized_safety: float
     half_window: float
     dz: float
@@ -286,9 +283,9 @@ class LibraryCoordinates:
 
 def library_coordinates(own_p, own_v, intr_p, intr_v, safety_distance: float) -> LibraryCoordinates:
     """Map one own / intruder pair (world positions at t = 0 and velocities) to library
-    coordinates. Pure floats: this is on the query's hot path.
-
-    This is the one place the mapping lives (swap in ``cvxavoid.encounter.relative`` here).
+    coordinates. Pure floats: this is on the query's hot path. The paper's ``(D_n, alpha)`` of
+    an encounter are :func:`cvxavoid.encounter.relative.relative`'s; this adds what the library
+    needs: the time and distance of the horizontal closest approach and the half-window ``w``.
     """
     own_p = [float(x) for x in own_p]
     own_v = [float(x) for x in own_v]
@@ -305,20 +302,12 @@ def library_coordinates(own_p, own_v, intr_p, intr_v, safety_distance: float) ->
         miss2 = max(a0 - a1 * a1 / (4.0 * a2), 0.0)
     else:
         t_cpa, miss2 = math.inf, a0
-    dist = math.sqrt(a0 + dz * dz)
-    if speed > 0.0 and dist > 0.0:
-        # angle between the own UAV's relative velocity (-u) and its line of sight (+d)
-        c = -(dx * ux + dy * uy + dz * uz) / (speed * dist)
-        alpha = math.acos(min(1.0, max(-1.0, c)))
-    else:
-        alpha = 0.0
     rn = safety_distance / speed if speed > 0 else math.inf
     bn2 = miss2 / (speed * speed) if speed > 0 else math.inf
     w = math.sqrt(rn * rn - bn2) if bn2 < rn * rn else 0.0
     return LibraryCoordinates(
-        speed=speed, t_cpa=t_cpa, miss=math.sqrt(miss2),
-        distance_n=dist / speed if speed > 0 else math.inf, alpha=alpha,
-        normalized_safety=rn, half_window=w, dz=dz, vz=uz, s2=(a2, a1, a0),
+        speed=speed, t_cpa=t_cpa, miss=math.sqrt(miss2), normalized_safety=rn, half_window=w,
+        dz=dz, vz=uz, s2=(a2, a1, a0),
     )
 
 
@@ -334,8 +323,6 @@ def grid_scenario(spec: LibrarySpec, speed: float, half_window: float, half_hori
     own_v = np.asarray(own_velocity, dtype=float)
     rel_v = np.array([-speed, 0.0, 0.0])
     rel_p = np.array([speed * half_horizon, b, 0.0])
-    from cvxavoid.scenario import Track
-
     return Scenario(
         own=Track(_floats(own_p), _floats(own_v)),
         intruders=(Track(_floats(own_p + rel_p), _floats(own_v + rel_v)),),
@@ -354,27 +341,25 @@ def grid_scenario(spec: LibrarySpec, speed: float, half_window: float, half_hori
 def normalized_encounter(spec: LibrarySpec, speed: float, distance_n: float, alpha: float, *,
                          own_speed: float = 5.0, heading: float = 0.0, bearing: float = 0.0,
                          altitude: float = 50.0, horizon: float | None = None) -> Scenario:
-    """A world encounter with given paper coordinates: relative speed ``speed`` (m/s), initial
-    distance ``distance_n`` (s, the distance is ``distance_n * speed``), angle ``alpha`` (rad)
-    between the own relative velocity and the line of sight; own horizontal speed and
-    ``heading`` (rad from +x), line of sight at ``bearing`` (rad) from the heading, co-altitude
-    intruder, ``r = r_n speed``, horizon symmetric about the closest approach by default."""
-    c, s_ = math.cos(heading), math.sin(heading)
-    own_v = np.array([own_speed * c, own_speed * s_, 0.0])
-    los = heading + bearing
-    e = np.array([math.cos(los), math.sin(los), 0.0])
-    rel = np.array([math.cos(los + alpha), math.sin(los + alpha), 0.0])  # own relative velocity
-    own_p = np.array([0.0, 0.0, altitude])
-    intr_p = own_p + speed * distance_n * e
-    intr_v = own_v - speed * rel
+    """A world encounter with given paper coordinates (the inverse map
+    :func:`cvxavoid.encounter.relative.world_states`): relative speed ``speed`` (m/s), ``D_n =
+    distance_n`` (s), signed ``alpha`` (rad); the own UAV flies horizontally at ``own_speed`` with
+    ``heading`` (rad from +x), ``v_r`` points at ``heading + bearing``; co-altitude intruder at
+    ``altitude``, ``r = r_n speed``, horizon symmetric about the closest approach by default."""
+    from cvxavoid.encounter.relative import world_states
+
+    own_v = np.array([own_speed * math.cos(heading), own_speed * math.sin(heading), 0.0])
+    direction = heading + bearing
+    v_r = speed * np.array([math.cos(direction), math.sin(direction), 0.0])
+    own, intruder = world_states(distance_n, alpha, speed, direction, altitude=altitude,
+                                 intruder_velocity=tuple(own_v - v_r))
+    own = Track(own.position, _floats(own_v))  # exactly the requested own velocity
     if horizon is None:
         horizon = 2.0 * distance_n * math.cos(alpha)
-    from cvxavoid.scenario import Track
-
     return Scenario(
-        own=Track(_floats(own_p), _floats(own_v)), intruders=(Track(_floats(intr_p), _floats(intr_v)),),
-        safety_distance=spec.normalized_safety * speed, horizon=horizon, vehicle=spec.vehicle,
-        maneuver="vertical", input_limits=spec.input_limits, weights=spec.weights,
+        own=own, intruders=(intruder,), safety_distance=spec.normalized_safety * speed,
+        horizon=horizon, vehicle=spec.vehicle, maneuver="vertical",
+        input_limits=spec.input_limits, weights=spec.weights,
         name=f"v_r={speed:.4g} D_n={distance_n:.4g} alpha={math.degrees(alpha):.4g}deg",
     )
 
