@@ -185,6 +185,7 @@ def test_queries_are_safe_and_near_optimal(tiny_library):
     ("fixed_r", "r / |v_r|"),
     ("slow", "relative speed outside"),
     ("offset", "not at the own altitude"),
+    ("fixed_r_metres", "r fixed in metres"),
     ("short", "does not fit in the horizon"),
 ])
 def test_fallbacks_say_why(tiny_library, change, reason):
@@ -194,7 +195,7 @@ def test_fallbacks_say_why(tiny_library, change, reason):
         sc = sc.replace(intruders=sc.intruders * 2)
     elif change == "lateral":
         sc = sc.replace(maneuver="lateral")
-    elif change == "fixed_r":
+    elif change in ("fixed_r", "fixed_r_metres"):
         sc = sc.replace(safety_distance=20.0)
     elif change == "slow":
         sc = normalized_encounter(lib.spec, 2.0, 12.0, 0.1)

@@ -3,6 +3,7 @@
 :func:`query_kernel` is plain Python over NumPy arrays, compiled with Numba when it is installed
 (as the fast path's kernel is). For one encounter in library coordinates it
 
+0. maps the world states to library coordinates (:func:`coordinates`) and checks the domain;
 1. brackets the relative speed (linear in ``1 / |v_r|``) and the keep-out half-window ``w``
    (linear in ``w``) and forms, per side, the nonnegative combination of the four neighbouring
    normalized trajectories. Every stored trajectory is an exact trajectory of the double
@@ -33,7 +34,7 @@ import math
 
 import numpy as np
 
-__all__ = ["query_kernel", "compiled_kernel", "CODES", "INFO"]
+__all__ = ["query_kernel", "compiled_kernel", "coordinates", "CODES", "INFO", "PARAMS"]
 
 #: Return codes of :func:`query_kernel` and what they mean (``reason`` of a fallback).
 CODES = {
@@ -42,12 +43,15 @@ CODES = {
     2: "outside the library's domain: the maneuver does not fit in the horizon about the closest approach",
     3: "no neighbouring grid trajectory is available on either side (infeasible or failed grid point)",
     4: "the restored trajectory failed the independent verification on both sides",
+    5: "outside the library's domain: r / |v_r| differs from the library's r_n (r fixed in metres?)",
+    6: "outside the library's domain: the intruder is not at the own altitude (offset or rate)",
+    7: "outside the library's domain: no relative horizontal motion",
 }
 
 #: Fields of the ``info`` output array, by index.
 INFO = ("code", "side", "cost", "scale", "retreat", "bound_separation", "node_separation",
         "node_separation_time", "dynamics_residual", "boundary_error", "input_violation", "cells",
-        "mu", "lam", "k", "i", "other_cost")
+        "mu", "lam", "k", "i", "other_cost", "speed", "t_cpa", "miss2", "half_window")
 
 
 def _side_candidate(D, V, U, STATUS, NC, k, i, mu, lam, j, sgn, s, w, h, mass, lo, hi, wd, wi,
@@ -93,7 +97,9 @@ def _side_candidate(D, V, U, STATUS, NC, k, i, mu, lam, j, sgn, s, w, h, mass, l
             # curvature allowance of the cell, at the scale reached so far (plus 1 %)
             lo_d, hi_d = _cell_range(d[q], v[q], d[q + 1], a, h)
             curv = 2.0 * max(v[q] ** 2, v[q + 1] ** 2) + 2.0 * max(lo_d * a, hi_d * a)
-            allow = h * h / 8.0 * max(0.0, 2.0 + curv * (scale * 1.01) ** 2)
+            # f_n'' <= 2 + curv k^2 for the final k in [scale, 1.01 scale]: its largest value
+            kk = scale * 1.01 if curv > 0.0 else scale
+            allow = h * h / 8.0 * max(0.0, 2.0 + curv * kk * kk)
             for e in (q, q + 1):
                 tau = e * h
                 need = w2 - tau * tau + allow
@@ -114,55 +120,61 @@ def _side_candidate(D, V, U, STATUS, NC, k, i, mu, lam, j, sgn, s, w, h, mass, l
         x = s * scale * u[q]
         umax = max(umax, x - hi, lo - x)
     if umax > 1e-12 * (hi - lo) and lam < 1.0:
-        # move the combination towards the larger-w neighbour instead (within the limits)
+        # move the combination towards the larger-w neighbour instead (within the limits); the
+        # curvature allowance is that of the current combination, so iterate a few times (the
+        # verification below is the judge)
         scale = 1.0
         lam2 = lam
-        for q in range(nn):
-            tau = q * h
-            # d(lam') = A + lam' B, A and B from the stored columns
-            A = 0.0
-            B = 0.0
-            for c in range(4):
-                wm = (1.0 - mu) if c < 2 else mu
-                val = D[ks[c], iis[c], j, q]
-                if c % 2 == 0:
-                    A += wm * val
-                    B -= wm * val
-                else:
-                    B += wm * val
-            # allowance from the larger of the neighbours' curvature terms
-            allow = 0.0
-            if q < n:
-                a = u[q] / mass
-                lo_d, hi_d = _cell_range(d[q], v[q], d[q + 1], a, h)
-                curv = 2.0 * max(v[q] ** 2, v[q + 1] ** 2) + 2.0 * max(lo_d * a, hi_d * a)
-                allow = h * h / 8.0 * max(0.0, 2.0 + 1.5 * curv)
-            need = w2 - tau * tau + allow
-            if need > 0.0:
-                g = math.sqrt(need) * (1.0 + 1e-12)
-                if sgn * (A + lam2 * B) < g:
-                    if sgn * B <= 0.0:
-                        return False
-                    lam2 = min(1.0, (g - sgn * A) / (sgn * B))
-        retreat = lam2 - lam
-        wts2 = ((1.0 - mu) * (1.0 - lam2), (1.0 - mu) * lam2, mu * (1.0 - lam2), mu * lam2)
-        for q in range(nn):
-            d[q] = 0.0
-            v[q] = 0.0
-        for q in range(n):
-            u[q] = 0.0
-        for c in range(4):
-            wc = wts2[c]
-            if wc == 0.0:
-                continue
-            kk, ii = ks[c], iis[c]
-            if STATUS[kk, ii, j] != 1.0:
-                return False
+        for _ in range(4):
+            lam_prev = lam2
             for q in range(nn):
-                d[q] += wc * D[kk, ii, j, q]
-                v[q] += wc * V[kk, ii, j, q]
+                tau = q * h
+                # d(lam') = A + lam' B, A and B from the stored columns
+                A = 0.0
+                B = 0.0
+                for c in range(4):
+                    wm = (1.0 - mu) if c < 2 else mu
+                    val = D[ks[c], iis[c], j, q]
+                    if c % 2 == 0:
+                        A += wm * val
+                        B -= wm * val
+                    else:
+                        B += wm * val
+                allow = 0.0
+                for cq in (q - 1, q):
+                    if 0 <= cq < n:
+                        a = u[cq] / mass
+                        lo_d, hi_d = _cell_range(d[cq], v[cq], d[cq + 1], a, h)
+                        curv = 2.0 * max(v[cq] ** 2, v[cq + 1] ** 2) + 2.0 * max(lo_d * a, hi_d * a)
+                        allow = max(allow, h * h / 8.0 * max(0.0, 2.0 + curv))
+                need = w2 - tau * tau + allow
+                if need > 0.0:
+                    g = math.sqrt(need) * (1.0 + 1e-12)
+                    if sgn * (A + lam2 * B) < g:
+                        if sgn * B <= 0.0:
+                            return False
+                        lam2 = min(1.0, (g - sgn * A) / (sgn * B))
+            wts2 = ((1.0 - mu) * (1.0 - lam2), (1.0 - mu) * lam2, mu * (1.0 - lam2), mu * lam2)
+            for q in range(nn):
+                d[q] = 0.0
+                v[q] = 0.0
             for q in range(n):
-                u[q] += wc * U[kk, ii, j, q]
+                u[q] = 0.0
+            for c in range(4):
+                wc = wts2[c]
+                if wc == 0.0:
+                    continue
+                kk, ii = ks[c], iis[c]
+                if STATUS[kk, ii, j] != 1.0:
+                    return False
+                for q in range(nn):
+                    d[q] += wc * D[kk, ii, j, q]
+                    v[q] += wc * V[kk, ii, j, q]
+                for q in range(n):
+                    u[q] += wc * U[kk, ii, j, q]
+            if lam2 - lam_prev <= 1e-12:
+                break
+        retreat = lam2 - lam
     # --- world units
     f = s * scale
     for q in range(nn):
@@ -286,17 +298,64 @@ def _cell_range(d0, v0, d1, a, h):
     return lo_d, hi_d
 
 
-def query_kernel(D, V, U, STATUS, NC, speeds, wgrid, h, mass, lo, hi, wd, wi, s, w, t_cpa, T,
-                 a2, a1, a0, qz0, wz, r, out_d, out_v, out_u, work_d, work_v, work_u, info):
-    """Interpolate, restore and verify one encounter (see the module docstring).
+def coordinates(ox, oy, oz, ovx, ovy, ovz, ix, iy, iz, ivx, ivy, ivz, r):
+    """Library coordinates of an own / intruder pair (world states at t = 0, safety ``r``):
+    ``(speed, t_cpa, miss^2, r_n, w, dz, vz, a2, a1, a0)`` -- |v_r|, time and squared distance of
+    the horizontal closest approach, ``r / |v_r|``, the half-window ``w = sqrt(r_n^2 - b_n^2)``
+    (0 without a horizontal conflict), the intruder's vertical offset and vertical relative
+    velocity, and ``s2(t) = a2 t^2 + a1 t + a0`` (squared horizontal distance)."""
+    dx, dy, dz = ix - ox, iy - oy, iz - oz
+    ux, uy, uz = ivx - ovx, ivy - ovy, ivz - ovz
+    a2 = ux * ux + uy * uy
+    a1 = 2.0 * (dx * ux + dy * uy)
+    a0 = dx * dx + dy * dy
+    speed = math.sqrt(a2 + uz * uz)
+    if a2 > 0.0:
+        t_cpa = -a1 / (2.0 * a2)
+        miss2 = max(a0 - a1 * a1 / (4.0 * a2), 0.0)
+    else:
+        t_cpa = math.inf
+        miss2 = a0
+    rn = r / speed if speed > 0.0 else math.inf
+    bn2 = miss2 / (speed * speed) if speed > 0.0 else math.inf
+    w = math.sqrt(rn * rn - bn2) if bn2 < rn * rn else 0.0
+    return speed, t_cpa, miss2, rn, w, dz, uz, a2, a1, a0
+
+
+#: Layout of the kernel's parameter vector: library constants, then the encounter.
+PARAMS = ("cell", "mass", "lo", "hi", "w_dev", "w_in", "r_n", "own_x", "own_y", "own_z",
+          "own_vx", "own_vy", "own_vz", "intr_x", "intr_y", "intr_z", "intr_vx", "intr_vy",
+          "intr_vz", "r", "T")
+
+
+def query_kernel(D, V, U, STATUS, NC, speeds, wgrid, prm, out_d, out_v, out_u, work_d, work_v,
+                 work_u, info):
+    """Map, interpolate, restore and verify one encounter (see the module docstring).
 
     ``D, V`` (speeds, half-windows, 2, cells + 1) and ``U`` (..., cells): the normalized grid
     trajectories; ``STATUS`` (speeds, half-windows, 2): 1 where a side solved; ``NC``: cells per
-    half-window; ``s, w, t_cpa``: the encounter's library coordinates; ``T`` the horizon; ``a2,
-    a1, a0, qz0, wz, r``: the actual relative track and safety distance (verification).
-    Fills ``out_*`` (world units) with the chosen side and ``info`` (fields :data:`INFO`);
-    returns the code (:data:`CODES`).
+    half-window; ``prm``: the parameters (:data:`PARAMS`): library constants and the encounter's
+    world states, safety distance and horizon. Fills ``out_*`` (world units) with the chosen
+    side and ``info`` (fields :data:`INFO`); returns the code (:data:`CODES`).
     """
+    h, mass, lo, hi, wd, wi, rn_lib = prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6]
+    r, T = prm[19], prm[20]
+    s, t_cpa, miss2, rn, w, qz0, wz, a2, a1, a0 = coordinates(
+        prm[7], prm[8], prm[9], prm[10], prm[11], prm[12], prm[13], prm[14], prm[15], prm[16],
+        prm[17], prm[18], r)
+    info[17] = s
+    info[18] = t_cpa
+    info[19] = miss2
+    info[20] = w
+    if not (s > 0.0 and a2 > 0.0):
+        info[0] = 7.0
+        return 7
+    if abs(rn - rn_lib) > 1e-9 * rn_lib:
+        info[0] = 5.0
+        return 5
+    if abs(qz0) > 1e-9 * r or abs(wz) > 1e-9 * s:
+        info[0] = 6.0
+        return 6
     ns = speeds.shape[0]
     nw = wgrid.shape[0]
     info[0] = 0.0
@@ -383,5 +442,6 @@ def compiled_kernel():
             g["_cell_range"] = jit(_cell_range)
             g["_side_candidate"] = jit(_side_candidate)
             g["_verify"] = jit(_verify)
+            g["coordinates"] = jit(coordinates)
             _COMPILED.append(jit(query_kernel))
     return _COMPILED[0]

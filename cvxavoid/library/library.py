@@ -22,7 +22,7 @@ import numpy as np
 
 from cvxavoid.encounter.geometry import route_frame
 from cvxavoid.jsonable import jsonable
-from cvxavoid.library.kernel import CODES, compiled_kernel
+from cvxavoid.library.kernel import CODES, INFO, PARAMS, compiled_kernel
 from cvxavoid.library.point import SIDES
 from cvxavoid.library.spec import LibraryCoordinates, LibrarySpec, library_coordinates
 from cvxavoid.library.store import LibraryError, read_library
@@ -129,9 +129,12 @@ class Library:
         n = spec.max_cells
         self._out = [np.zeros(n + 1), np.zeros(n + 1), np.zeros(n)]
         self._work = [np.zeros(n + 1), np.zeros(n + 1), np.zeros(n)]
-        self._info = np.zeros(17)
+        self._info = np.zeros(len(INFO))
         self._kernel = compiled_kernel()
-        self._lo, self._hi = map(float, spec.input_limits.vertical)
+        lo, hi = map(float, spec.input_limits.vertical)
+        self._prm = np.zeros(len(PARAMS))
+        self._prm[:7] = (spec.cell, spec.vehicle.mass, lo, hi, spec.weights.deviation,
+                         spec.weights.input, spec.normalized_safety)
 
     @classmethod
     def open(cls, root: str | os.PathLike[str]) -> Library:
@@ -151,23 +154,14 @@ class Library:
                     name, f"differs from the one the library{' ' + self.root if self.root else ''} "
                     f"was built for ({getattr(sp, name)}); build a library for it")
 
-    def _out_of_domain(self, scenario: Scenario, co: LibraryCoordinates | None) -> str:
+    def _out_of_domain(self, scenario: Scenario) -> str:
+        """Reasons the kernel does not check (the geometric domain is checked there)."""
         if scenario.maneuver != "vertical":
             return f"maneuver {scenario.maneuver}: the library spans vertical maneuvers"
         if len(scenario.intruders) != 1:
             return f"{len(scenario.intruders)} intruders: the library spans single-intruder encounters"
         if scenario.side != "auto":
             return "a forced side: the library chooses the side"
-        assert co is not None
-        sp = self.spec
-        if not co.speed > 0.0 or not math.isfinite(co.t_cpa):
-            return "no relative horizontal motion"
-        rn = sp.normalized_safety
-        if abs(co.normalized_safety - rn) > 1e-9 * rn:
-            return (f"r / |v_r| = {co.normalized_safety:.6g} s differs from the library's "
-                    f"r_n = {rn:g} s")
-        if abs(co.dz) > 1e-9 * scenario.safety_distance or abs(co.vz) > 1e-9 * co.speed:
-            return "the intruder is not at the own altitude (vertical offset or rate)"
         return ""
 
     # ------------------------------------------------------------------ query
@@ -189,45 +183,40 @@ class Library:
         """
         t0 = time.perf_counter()
         self.check_compatible(scenario)
-        co = None
-        if scenario.maneuver == "vertical" and len(scenario.intruders) == 1:
-            intr = scenario.intruders[0]
-            co = library_coordinates(scenario.own.position, scenario.own.velocity, intr.position,
-                                     intr.velocity, scenario.safety_distance)
-        reason = self._out_of_domain(scenario, co)
-        code = -1
+        reason = self._out_of_domain(scenario)
         if not reason:
-            d, v, u = self._out
-            a2, a1, a0 = co.s2
-            code = self._kernel(
-                self.D, self.V, self.U, self.STATUS, self.NC, self.speeds, self.wgrid,
-                self.spec.cell, self.spec.vehicle.mass, self._lo, self._hi,
-                self.spec.weights.deviation, self.spec.weights.input, co.speed, co.half_window,
-                co.t_cpa, scenario.horizon, a2, a1, a0, co.dz, co.vz, scenario.safety_distance,
-                d, v, u, *self._work, self._info)
+            prm = self._prm
+            own, intr = scenario.own, scenario.intruders[0]
+            prm[7:10] = own.position
+            prm[10:13] = own.velocity
+            prm[13:16] = intr.position
+            prm[16:19] = intr.velocity
+            prm[19] = scenario.safety_distance
+            prm[20] = scenario.horizon
+            code = self._kernel(self.D, self.V, self.U, self.STATUS, self.NC, self.speeds,
+                                self.wgrid, prm, *self._out, *self._work, self._info)
             if code == 0:
                 qt = time.perf_counter() - t0
-                return self._library_result(scenario, co, qt)
+                return self._library_result(scenario, qt)
             reason = CODES[code]
         if not fallback:
             raise LibraryError("scenario", f"the library cannot serve this encounter: {reason}")
-        return self._fallback(scenario, reason, t0, co)
+        return self._fallback(scenario, reason, t0)
 
-    def _fallback(self, scenario: Scenario, reason: str, t0: float,
-                  co: LibraryCoordinates | None) -> LibraryPlan:
+    def _fallback(self, scenario: Scenario, reason: str, t0: float) -> LibraryPlan:
         from cvxavoid.api import plan
 
         res = plan(scenario)
         qt = time.perf_counter() - t0
         base = {f.name: getattr(res, f.name) for f in fields(PlanResult)}
-        lib = {} if co is None else _coordinates_dict(co, scenario)
+        lib = {}
+        if scenario.maneuver == "vertical" and len(scenario.intruders) == 1:
+            lib = _coordinates_dict(_coords(scenario), scenario)
         return LibraryPlan(**base, source="solve", reason=reason, query_time=qt, library=lib)
 
-    def _library_result(self, scenario: Scenario, co: LibraryCoordinates, qt: float) -> LibraryPlan:
-        info = dict(zip(
-            ("code", "side", "cost", "scale", "retreat", "bound_separation", "node_separation",
-             "node_separation_time", "dynamics_residual", "boundary_error", "input_violation",
-             "cells", "mu", "lam", "k", "i", "other_cost"), self._info.tolist(), strict=True))
+    def _library_result(self, scenario: Scenario, qt: float) -> LibraryPlan:
+        co = _coords(scenario)
+        info = dict(zip(INFO, self._info.tolist(), strict=True))
         n = int(info["cells"])
         zoh = {"t_cpa": co.t_cpa, "cell": self.spec.cell, "mass": self.spec.vehicle.mass,
                "d": self._out[0][: n + 1].copy(), "v": self._out[1][: n + 1].copy(),
@@ -271,6 +260,12 @@ class Library:
             candidates=[], mesh={"cells": n, "cell": self.spec.cell}, timings={"query": qt},
             message="", scenario=scenario, frame=frame, trajectories={},
             source="library", reason=how, query_time=qt, library=lib, zoh=zoh)
+
+
+def _coords(scenario: Scenario) -> LibraryCoordinates:
+    intr = scenario.intruders[0]
+    return library_coordinates(scenario.own.position, scenario.own.velocity, intr.position,
+                               intr.velocity, scenario.safety_distance)
 
 
 def _coordinates_dict(co: LibraryCoordinates, scenario: Scenario) -> dict[str, Any]:

@@ -101,7 +101,7 @@ class LibrarySpec:
     speeds: tuple[float, ...] = (3.0, 4.0, 5.0, 6.0, 7.0, 8.0)
     half_windows: tuple[float, ...] = tuple(np.round(np.linspace(0.0, 5.0, 21), 12))
     margin: float = 2.75
-    cell: float = 0.025
+    cell: float = 0.05
     discretization: Mapping[str, Any] = field(default_factory=dict)
     name: str = ""
 
@@ -283,28 +283,16 @@ class LibraryCoordinates:
 
 def library_coordinates(own_p, own_v, intr_p, intr_v, safety_distance: float) -> LibraryCoordinates:
     """Map one own / intruder pair (world positions at t = 0 and velocities) to library
-    coordinates. Pure floats: this is on the query's hot path. The paper's ``(D_n, alpha)`` of
-    an encounter are :func:`cvxavoid.encounter.relative.relative`'s; this adds what the library
-    needs: the time and distance of the horizontal closest approach and the half-window ``w``.
+    coordinates (:func:`cvxavoid.library.kernel.coordinates`, which the query kernel runs).
+    The paper's ``(D_n, alpha)`` of an encounter are
+    :func:`cvxavoid.encounter.relative.relative`'s; this adds what the library needs: the time
+    and distance of the horizontal closest approach and the half-window ``w``.
     """
-    own_p = [float(x) for x in own_p]
-    own_v = [float(x) for x in own_v]
-    intr_p = [float(x) for x in intr_p]
-    intr_v = [float(x) for x in intr_v]
-    dx, dy, dz = intr_p[0] - own_p[0], intr_p[1] - own_p[1], intr_p[2] - own_p[2]
-    ux, uy, uz = intr_v[0] - own_v[0], intr_v[1] - own_v[1], intr_v[2] - own_v[2]
-    a2 = ux * ux + uy * uy
-    a1 = 2.0 * (dx * ux + dy * uy)
-    a0 = dx * dx + dy * dy
-    speed = math.sqrt(a2 + uz * uz)
-    if a2 > 0.0:
-        t_cpa = -a1 / (2.0 * a2)
-        miss2 = max(a0 - a1 * a1 / (4.0 * a2), 0.0)
-    else:
-        t_cpa, miss2 = math.inf, a0
-    rn = safety_distance / speed if speed > 0 else math.inf
-    bn2 = miss2 / (speed * speed) if speed > 0 else math.inf
-    w = math.sqrt(rn * rn - bn2) if bn2 < rn * rn else 0.0
+    from cvxavoid.library.kernel import coordinates
+
+    speed, t_cpa, miss2, rn, w, dz, uz, a2, a1, a0 = coordinates(
+        *map(float, own_p), *map(float, own_v), *map(float, intr_p), *map(float, intr_v),
+        float(safety_distance))
     return LibraryCoordinates(
         speed=speed, t_cpa=t_cpa, miss=math.sqrt(miss2), normalized_safety=rn, half_window=w,
         dz=dz, vz=uz, s2=(a2, a1, a0),
