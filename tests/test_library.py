@@ -351,3 +351,18 @@ def test_dask_local_cluster_build(tiny_library, tmp_path):
                                progress=False)
     assert report.executor.startswith("dask") and report.solved_now == 10
     assert report.content_hash == read_library(tiny_library)[2]["content_hash"]
+
+
+def test_slightly_smaller_safety_distance_is_planned_for_the_library_r_n(tiny_library):
+    """r / |v_r| up to RN_TOLERANCE below r_n (Simulation I: 25 m at 5.00066 m/s) is planned
+    with the library's larger keep-out and verified against the actual r; above r_n it is not
+    served (the library's plans would be unsafe)."""
+    from cvxavoid.library.kernel import RN_TOLERANCE
+
+    lib = Library.open(tiny_library)
+    sc = normalized_encounter(lib.spec, 5.0, 12.0, 0.1)
+    r = sc.safety_distance
+    smaller = sc.replace(safety_distance=r * (1 - 0.5 * RN_TOLERANCE))
+    res = lib.query(smaller)
+    assert res.source == "library" and _dense_separation(res, sc) >= 1 - 1e-9
+    assert lib.query(sc.replace(safety_distance=r * (1 + 1e-9))).source == "solve"

@@ -12,9 +12,10 @@ import pytest
 NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("[0-9][0-9]_*.py"))
 
 
-def test_the_three_notebooks_exist():
+def test_the_notebooks_exist():
     names = [p.name for p in NOTEBOOKS]
-    assert names[:3] == ["01_one_sided_convexity.py", "02_global_optimality.py", "03_scp_free_maneuver.py"]
+    assert names[:4] == ["01_one_sided_convexity.py", "02_global_optimality.py", "03_scp_free_maneuver.py",
+                         "04_library.py"]
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])

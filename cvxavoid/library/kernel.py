@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-__all__ = ["query_kernel", "compiled_kernel", "coordinates", "CODES", "INFO", "PARAMS"]
+__all__ = ["query_kernel", "compiled_kernel", "coordinates", "CODES", "INFO", "PARAMS", "RN_TOLERANCE"]
 
 #: Return codes of :func:`query_kernel` and what they mean (``reason`` of a fallback).
 CODES = {
@@ -322,6 +322,11 @@ def coordinates(ox, oy, oz, ovx, ovy, ovz, ix, iy, iz, ivx, ivy, ivz, r):
     return speed, t_cpa, miss2, rn, w, dz, uz, a2, a1, a0
 
 
+#: A query whose r / |v_r| is at most this fraction below the library's r_n is planned with the
+#: library's r_n (a slightly larger keep-out: safe, and the verification uses the actual r), e.g.
+#: Simulation I's r = 25 m at |v_r| = 5.00066 m/s (r_n = 4.99934 s).
+RN_TOLERANCE = 1e-3
+
 #: Layout of the kernel's parameter vector: library constants, then the encounter.
 PARAMS = ("cell", "mass", "lo", "hi", "w_dev", "w_in", "r_n", "own_x", "own_y", "own_z",
           "own_vx", "own_vy", "own_vz", "intr_x", "intr_y", "intr_z", "intr_vx", "intr_vy",
@@ -350,9 +355,14 @@ def query_kernel(D, V, U, STATUS, NC, speeds, wgrid, prm, out_d, out_v, out_u, w
     if not (s > 0.0 and a2 > 0.0):
         info[0] = 7.0
         return 7
-    if abs(rn - rn_lib) > 1e-9 * rn_lib:
+    if rn > rn_lib * (1.0 + 1e-12) or rn < rn_lib * (1.0 - RN_TOLERANCE):
         info[0] = 5.0
         return 5
+    # a slightly smaller safety distance (r_n within RN_TOLERANCE below the library's): plan for
+    # the library's r_n -- a larger keep-out, so still safe -- and verify against the actual r
+    bn2 = miss2 / (s * s)
+    w = math.sqrt(rn_lib * rn_lib - bn2) if bn2 < rn_lib * rn_lib else 0.0
+    info[20] = w
     if abs(qz0) > 1e-9 * r or abs(wz) > 1e-9 * s:
         info[0] = 6.0
         return 6

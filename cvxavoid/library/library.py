@@ -243,7 +243,8 @@ class Library:
         lib = _coordinates_dict(co, scenario) | {
             "scale": info["scale"], "retreat": info["retreat"], "speed_weight": info["mu"],
             "window_weight": info["lam"], "speed_index": int(info["k"]),
-            "window_index": int(info["i"]), "cells": n, "node_separation": info["node_separation"],
+            "window_index": int(info["i"]), "cells": n,
+            "library_half_window": info["half_window"], "node_separation": info["node_separation"],
             "other_side_cost": info["other_cost"] if math.isfinite(info["other_cost"]) else None,
         }
         return LibraryPlan(
