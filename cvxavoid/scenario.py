@@ -468,9 +468,10 @@ def _scenario_from_dict(data: Any, name: str = "", base: Path | None = None) -> 
         own = _track(r["own"])
         intruders = tuple(_track(c) for c in r["intruders"].items())
     if ("safety_distance" in r.value) == ("normalized_safety" in r.value):
-        raise ScenarioError("safety_distance",
-            "give exactly one of safety_distance (m) and normalized_safety (r_n in s: r = r_n |v_r|)"
-            if "safety_distance" in r.value else "required key is missing (or give normalized_safety)")
+        reason = ("give exactly one of safety_distance (m) and normalized_safety (r_n in s: "
+                  "r = r_n |v_r|)" if "safety_distance" in r.value
+                  else "required key is missing (or give normalized_safety)")
+        raise ScenarioError("safety_distance", reason)
     if "safety_distance" in r.value:
         safety_distance = r["safety_distance"].number(positive=True)
     else:
@@ -644,7 +645,8 @@ def load_scenario(source: str | os.PathLike[str]) -> Scenario:
         input_limits: {lateral: [lo, hi], vertical: [lo, hi], along_track: [lo, hi]}  # N
         weights: {deviation: 10, input: 1}
         discretization: {mesh: auto|single, degree: int >= 2, segment_duration: s > 0,
-                         keepout: dense|nodes, samples_per_segment: int >= 1}
+                         keepout: dense|nodes, samples_per_segment: int >= 1,
+                         inputs: nodes|dense}   # cvxavoid.transcription.discretization
         attitude_limit: rad in (0, pi/2)   # optional bound on roll/pitch; default none (paper)
         normalized_safety: r_n       # s, > 0: instead of safety_distance, r = r_n |v_r| (paper)
         traffic: {file: PATH, time: s}   # instead of own and intruders: a DAIDALUS .daa/.xyz file
