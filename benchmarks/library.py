@@ -19,6 +19,9 @@ closest approach). For each it
 - solves the same encounter with a built fast-path ``Planner(sc, fast=True)``: the certified
   cost, and the time of a certified re-solve (a second ``solve`` on the built planner).
 
+Before that, a warm-start study (:func:`warm_start_study`): the fast path's solve of the library
+plan's side from a cold start against a start from the rows active at the library plan.
+
 Writes ``benchmarks/results/library.json`` (atomically) and prints a Markdown summary.
 """
 
@@ -108,6 +111,83 @@ def evaluate(lib: Library, n: int, seed: int) -> dict:
     return _summary(rows) | {"rows": rows}
 
 
+def _library_z(planner, res) -> np.ndarray:
+    """The library plan's node values on the planner's mesh, scaled: the transcription's
+    variable vector at the library trajectory (states at the support points, input at the LG
+    points)."""
+    from cvxavoid.library.library import zoh_input
+    from cvxavoid.transcription.lg import support_points
+
+    tr, sc = planner.transcription, planner.scaling
+    z = np.zeros(tr.n_vars)
+    zoh = res.zoh
+    h, n = zoh["cell"], len(zoh["u"])
+    for k, N in enumerate(tr.mesh.degrees):
+        a, b = tr.mesh.breaks[k], tr.mesh.breaks[k + 1]
+        t = a + (support_points(N) + 1) * (b - a) / 2
+        tau = t - zoh["t_cpa"]
+        q = np.minimum((np.abs(tau) / h).astype(int), n - 1)
+        x = np.abs(tau) - q * h
+        inside = np.abs(tau) <= n * h
+        acc = zoh["u"][q] / zoh["mass"]
+        d = np.where(inside, zoh["d"][q] + zoh["v"][q] * x + 0.5 * acc * x * x, 0.0)
+        v = np.where(inside, np.sign(tau) * (zoh["v"][q] + acc * x), 0.0)
+        z[tr.x_offset[k]: tr.x_offset[k] + (N + 1) * 2] = (np.column_stack([d, v])
+                                                          / sc.state_scale).ravel()
+        z[tr.u_offset[k]: tr.u_offset[k] + N] = zoh_input(zoh, t[1:]) / sc.input_scale
+    return z
+
+
+def warm_start_study(lib: Library, n: int, seed: int, tol: float = 1e-3) -> dict:
+    """The fast path's solve of the library plan's side: cold (a fresh planner) against warm
+    (the same fresh planner, its active-set solver started from the rows active at the library
+    plan: ``|G z - bound| <= tol`` in scaled units). Same optimum required."""
+    from cvxavoid.convex.fastpath import warm_up
+    from cvxavoid.convex.planner import Planner
+    from cvxavoid.encounter.analysis import analyze
+
+    warm_up()
+    rng = np.random.default_rng(seed)
+    rows = []
+    while len(rows) < n:
+        sc = random_encounter(lib.spec, rng)
+        res = lib.query(sc)
+        if res.source != "library":
+            continue
+        sign = 1 if res.side[0] == "up" else -1
+        out = {}
+        for mode in ("cold", "warm"):
+            planner = Planner(sc, fast=True)
+            enc = analyze(sc, 2)
+            lo, hi = planner._bounds(enc, {0: sign})
+            fq = planner.qp
+            if mode == "warm":
+                data, eng = fq.data, fq.engine
+                b = data.b([lo, hi])
+                rlo, rhi = eng.row_bounds(b[data.n_zero:])
+                x = np.zeros(data.A.shape[1])
+                x[data.var_offset: data.var_offset + data.var_size] = _library_z(planner, res)
+                g = eng.G @ x
+                up = np.flatnonzero(np.isfinite(rhi) & (g >= rhi - tol))
+                dn = np.flatnonzero(np.isfinite(rlo) & (g <= rlo + tol))
+                fq._warm[fq._key(lo, hi)] = (np.concatenate([up, dn]),
+                                             np.concatenate([np.ones(len(up)), -np.ones(len(dn))]))
+            t = time.perf_counter()
+            sol = fq.solve(lo, hi)
+            out[mode] = {"time": time.perf_counter() - t, "solver_time": sol.solver_time,
+                         "iterations": fq.stats.last_iterations, "objective": sol.objective,
+                         "fallbacks": fq.stats.fallbacks}
+        rows.append(out)
+    def med(mode, key):
+        return float(np.median([r[mode][key] for r in rows]))
+
+    agree = max(abs(r["warm"]["objective"] / r["cold"]["objective"] - 1) for r in rows)
+    return {"encounters": n, "active_tolerance": tol, "max_objective_difference": agree,
+            "cold": {"median_time": med("cold", "time"), "median_iterations": med("cold", "iterations")},
+            "warm": {"median_time": med("warm", "time"), "median_iterations": med("warm", "iterations")},
+            "fallbacks": sum(r["warm"]["fallbacks"] + r["cold"]["fallbacks"] for r in rows)}
+
+
 def _q(x, p):
     return float(np.quantile(np.asarray(x), p)) if len(x) else float("nan")
 
@@ -142,6 +222,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--warm", type=int, default=50, help="encounters of the warm-start study")
     ap.add_argument("--skip-builds", action="store_true")
     ap.add_argument("--library", help="an existing preset library directory")
     ap.add_argument("--out", type=Path, default=RESULTS / "library.json")
@@ -156,12 +237,16 @@ def main(argv=None) -> int:
         root = tempfile.mkdtemp(prefix="cvxavoid-lib-")
         build_library(spec, root, progress=False)
     lib = Library.open(root)
+    report["warm_start"] = [warm_start_study(lib, args.warm, args.seed + 1, tol)
+                            for tol in (1e-2, 1e-4, 1e-6)]
+    print(json.dumps(report["warm_start"], indent=1), file=sys.stderr)
     report["evaluation"] = evaluate(lib, args.n, args.seed)
     text = json.dumps(report, indent=1, default=float)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write(args.out, lambda fh: fh.write(text + "\n"))
     ev = {k: v for k, v in report["evaluation"].items() if k != "rows"}
-    print(json.dumps({"builds": report.get("builds"), "evaluation": ev}, indent=1))
+    print(json.dumps({"builds": report.get("builds"), "warm_start": report["warm_start"],
+                      "evaluation": ev}, indent=1))
     return 0
 
 
