@@ -29,7 +29,6 @@ from cvxavoid.library.spec import LibrarySpec
 from cvxavoid.library.store import (
     POINT_ARRAYS,
     LibraryError,
-    library_path,
     points_dir,
     read_point,
     spec_path,
@@ -37,7 +36,7 @@ from cvxavoid.library.store import (
     write_point,
 )
 
-__all__ = ["BuildReport", "build_library", "solve_task"]
+__all__ = ["BuildReport", "build_library", "consolidate", "solve_task"]
 
 
 @dataclass
@@ -174,7 +173,3 @@ def consolidate(spec: LibrarySpec, root: Path) -> dict[str, np.ndarray]:
             out[name][k, i] = a
     return out
 
-
-def is_complete(root: str | os.PathLike[str]) -> bool:
-    """Whether ``root`` holds a consolidated library file."""
-    return library_path(Path(root)).is_file()
