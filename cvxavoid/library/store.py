@@ -8,9 +8,11 @@ Layout of a library directory ``DIR``::
                             presence (with ``complete = True`` and a matching content hash)
                             makes the directory a whole library
 
-``library.h5`` holds datasets ``d``, ``v`` (speeds, half-windows, 2 sides, cells + 1), ``u``
-(..., cells), chunked one grid point per chunk, plus ``status``, ``cost``, ``planner_cost``,
-``asymmetry``, ``min_separation``, ``solve_time`` (speeds, half-windows[, 2]) and the attributes
+``library.h5`` holds datasets ``d``, ``v`` (speeds, half-windows, 2 sides, cells + 1), ``u``,
+``dmin``, ``dmax`` (..., cells), chunked one grid point per chunk, plus ``status``, ``cost``,
+``planner_cost``, ``asymmetry``, ``min_separation`` (speeds, half-windows, 2), ``cells`` and
+``solve_time`` (speeds, half-windows) -- see :func:`cvxavoid.library.point.solve_point` -- and
+the attributes
 ``spec`` (JSON), ``versions`` (JSON: cvxavoid and the numerical packages), ``content_hash``
 (SHA-256 of the spec and the trajectory arrays), ``complete``, ``points``, ``points_done``.
 """
