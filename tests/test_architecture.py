@@ -37,7 +37,7 @@ LAYERS = [
     ["evidence"],
     ["library"],
     ["plotting"],
-    ["bench"],
+    ["bench", "baselines"],
     ["cli"],
     [""],  # the package __init__
 ]
