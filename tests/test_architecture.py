@@ -35,6 +35,7 @@ LAYERS = [
     ["api"],
     ["flight"],
     ["evidence"],
+    ["library"],
     ["plotting"],
     ["bench", "baselines"],
     ["cli"],

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import ast
 import contextlib
 import doctest
 import importlib
@@ -37,11 +38,20 @@ ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 NOTEBOOKS_README = ROOT / "notebooks" / "README.md"
 FENCE = re.compile(r"^```(\w*)\n(.*?)^```\s*$", re.S | re.M)
+#: Written on the line before a block that is too expensive to run here: names the test that does.
+MARK = r"<!-- readme-test: not run here \(([^)]*)\); (tests/test_\w+\.py) runs it -->"
+NOT_RUN = re.compile(MARK + r"\n$")
 
 
-def blocks(path: Path, lang: str) -> list[str]:
-    """The fenced code blocks of ``path`` in language ``lang``, in order."""
-    return [body for kind, body in FENCE.findall(path.read_text(encoding="utf-8")) if kind == lang]
+def blocks(path: Path, lang: str, *, skipped: bool = False) -> list[str]:
+    """The fenced code blocks of ``path`` in language ``lang``, in order: those to run, or
+    (``skipped``) those marked as not run here."""
+    text = path.read_text(encoding="utf-8")
+    out = []
+    for m in FENCE.finditer(text):
+        if m.group(1) == lang and bool(NOT_RUN.search(text[:m.start()])) == skipped:
+            out.append(m.group(2))
+    return out
 
 
 def commands(block: str) -> list[str]:
@@ -84,6 +94,20 @@ def test_quoted_errors_are_the_real_ones():
         with pytest.raises(ScenarioError) as info:
             eval(expr, {"sc": sc})  # noqa: S307
         assert str(info.value) == message
+
+
+def test_blocks_not_run_here_are_covered_and_import():
+    text = README.read_text(encoding="utf-8")
+    marks = re.findall(MARK, text)
+    skipped = blocks(README, "python", skipped=True)
+    assert len(marks) == len(skipped)  # every mark sits on the line before a python block
+    for reason, test_file in marks:
+        assert (ROOT / test_file).is_file() and reason.strip(), test_file
+    for code in skipped:
+        # the names it imports exist; the rest is the named test's work
+        imports = [node for node in ast.parse(code).body if isinstance(node, (ast.Import, ast.ImportFrom))]
+        assert imports
+        exec(compile(ast.Module(body=imports, type_ignores=[]), "README.md", "exec"), {})  # noqa: S102
 
 
 def _scenario_blocks() -> list[tuple[str, str]]:
