@@ -31,6 +31,8 @@ COMMANDS: list[tuple[str, list[str]]] = [
     ("help", ["simulate", "--help"]),
     ("help", ["certify", "--help"]),
     ("help", ["bench", "--help"]),
+    ("help", ["encounter", "--help"]),
+    ("help", ["library", "--help"]),
     ("usage error (no SCENARIO)", ["solve"]),
     ("bad option value", ["simulate", "simulation1", "--runs", "0"]),
     ("unknown scenario", ["solve", "no_such_scenario"]),

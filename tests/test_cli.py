@@ -238,7 +238,8 @@ from cvxavoid import cli
 cli.build_parser()
 codes = []
 for argv in (["--help"], ["--version"], ["solve", "--help"], ["simulate", "--help"],
-             ["certify", "--help"], ["bench", "--help"], ["scenarios"], ["solve"],
+             ["certify", "--help"], ["bench", "--help"], ["encounter", "--help"],
+             ["library", "--help"], ["scenarios"], ["solve"],
              ["solve", "no_such_scenario"],
              ["solve", "simulation1", "--runs", "x"], ["simulate", "simulation1", "--runs", "0"],
              ["solve", sys.argv[1]]):  # a scenario file with an invalid field
@@ -260,7 +261,7 @@ def test_light_commands_do_not_import_the_numerical_stack(tmp_path):
     proc = subprocess.run([sys.executable, "-c", _LIGHT_COMMANDS, str(bad)], capture_output=True,
                           text=True, check=True, env=env)
     report = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert report["codes"] == [0, 0, 0, 0, 0, 0, 0, 2, 2, 2, 2, 2]
+    assert report["codes"] == [0, 0, 0, 0, 0, 0, 0, 0, 0, 2, 2, 2, 2, 2]
     assert report["heavy"] == []
 
 
