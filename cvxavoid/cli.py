@@ -58,10 +58,11 @@ import os
 import shutil
 import sys
 import textwrap
+import warnings
 from pathlib import Path
 
 from cvxavoid._version import __version__
-from cvxavoid.exceptions import CvxAvoidError, ProblemError, ScenarioError, SolverError
+from cvxavoid.exceptions import CvxAvoidError, FallbackWarning, ProblemError, ScenarioError, SolverError
 from cvxavoid.files import atomic_write
 from cvxavoid.status import INFEASIBLE, NOT_CONVERGED, OPTIMAL
 
@@ -248,6 +249,21 @@ def _output_options(p: argparse.ArgumentParser, *, plot_help: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run the ``cvxavoid`` command; returns the exit code (see the module docstring)."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    with warnings.catch_warnings():
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None) -> None:
+            # a missing accelerator: one line on stderr (the message says how to get it)
+            if issubclass(category, FallbackWarning):
+                print(f"cvxavoid: note: {message}", file=sys.stderr)
+            else:
+                shown(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        return _main(argv)
+
+
+def _main(argv: list[str]) -> int:
     if argv[:1] == ["bench"]:  # the runner parses its own options
         return _cmd_bench(argparse.Namespace(bench_args=argv[1:]))
     parser = build_parser()
@@ -283,25 +299,30 @@ def _fail(message: str, code: int) -> int:
 
 
 # ---------------------------------------------------------------------------------- commands
+# Every command checks its input (options, output paths, the scenario) before it imports the
+# numerical stack, so that bad input is reported at once (benchmarks/cli_latency.py).
 def _cmd_solve(args: argparse.Namespace) -> int:
-    from cvxavoid.api import plan
     from cvxavoid.scenario import load_scenario
 
     _check_writable(args.out, "--out")
     _check_writable(args.plot, "--plot")
     scenario = load_scenario(args.scenario)
+    from cvxavoid.api import plan
+
     result = plan(scenario, solver=args.solver.upper(), maneuver=args.maneuver, side=args.side,
                   max_iter=args.max_iter)
     return _report(result, args, out=args.out, plot=args.plot)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from cvxavoid.api import plan
     from cvxavoid.scenario import load_scenario
 
     plot = args.plot if args.plot is not None else Path(DEMO_PLOT).absolute()
     _check_writable(plot, "--plot")
-    result = plan(load_scenario(DEMO_SCENARIO))
+    scenario = load_scenario(DEMO_SCENARIO)
+    from cvxavoid.api import plan
+
+    result = plan(scenario)
     return _report(result, args, out=None, plot=plot)
 
 
@@ -315,10 +336,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_certify(args: argparse.Namespace) -> int:
-    from cvxavoid.evidence.certify import certify
     from cvxavoid.scenario import load_scenario
 
-    rep = certify(load_scenario(args.scenario), starts=args.starts, seed=args.seed,
+    scenario = load_scenario(args.scenario)
+    from cvxavoid.evidence.certify import certify
+
+    rep = certify(scenario, starts=args.starts, seed=args.seed,
                   solver=args.solver.upper(), method=args.method)
     print(json.dumps(rep, indent=2) if args.json else rep["summary"])
     status = rep.get("convex_status", OPTIMAL)
@@ -328,16 +351,20 @@ def _cmd_certify(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from cvxavoid.scenario import Scenario, load_scenario
+
+    if args.runs > 1 and args.noise == 0 and args.wind == 0:
+        raise _InputError(f"--runs: without --noise or --wind the {args.runs} runs would be the same "
+                          "flight; add a disturbance, or drop --runs for the single flight")
+    _check_writable(args.out, "--out")
+    _check_writable(args.plot, "--plot")
+    scenario = load_scenario(args.scenario)
     from cvxavoid.api import plan
     from cvxavoid.flight.disturbances import Disturbances, StateSigma, Wind
     from cvxavoid.flight.montecarlo import run_study
     from cvxavoid.flight.simulation import DEFAULT_DT, flight_scenario
-    from cvxavoid.scenario import Scenario, load_scenario
     from cvxavoid.verification.verify import SEPARATION_RTOL
 
-    _check_writable(args.out, "--out")
-    _check_writable(args.plot, "--plot")
-    scenario = load_scenario(args.scenario)
     if args.attitude_limit is None:
         scenario = flight_scenario(scenario, args.plant)  # 0.3 rad for the nonlinear plant
     else:
