@@ -27,8 +27,9 @@ def _requirement_names(specs: list[str]) -> set[str]:
 def test_default_install_has_the_accelerators_and_extras_say_what_they_add():
     tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
     project = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
-    assert {"numba", "casadi"} <= _requirement_names(project["dependencies"])
+    assert {"numba", "casadi", "h5py", "tqdm"} <= _requirement_names(project["dependencies"])
     extras = project["optional-dependencies"]
+    assert "distributed" in _requirement_names(extras["cluster"])
     assert "jupytext" in _requirement_names(extras["notebooks"])
     assert "jupytext" in _requirement_names(extras["test"])  # tests/test_readme.py runs it
 

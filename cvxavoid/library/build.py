@@ -88,7 +88,7 @@ def _executor(workers: int | None, scheduler: str | None) -> tuple[Executor, Any
             from distributed import Client
         except ImportError:
             raise LibraryError("--scheduler", "needs the 'distributed' package "
-                               "(pip install distributed)") from None
+                               "(pip install 'cvxavoid[cluster]')") from None
         try:
             client = Client(scheduler, timeout=10)
         except (OSError, TimeoutError) as e:
