@@ -388,6 +388,24 @@ def _track(r: _Reader) -> Track:
     return Track(position=r["position"].vector(), velocity=r["velocity"].vector())
 
 
+def _is_path(value: Any) -> bool:
+    """An intruder on a known trajectory (``cvxavoid.encounter.paths.SampledPath``: ``at(t)``
+    and ``span``), which the Python API may give instead of a straight track."""
+    return callable(getattr(value, "at", None)) and hasattr(value, "span") and not isinstance(value, Track)
+
+
+def _intruder(r: _Reader) -> Any:
+    """A straight track (the file form), or an intruder path object passed through as it is."""
+    return r.value if _is_path(r.value) else _track(r)
+
+
+def _position_at_start(intruder: Any) -> tuple[float, ...]:
+    """Where the intruder is at t = 0 (inf for a path not yet, or no longer, in the air)."""
+    if isinstance(intruder, Track):
+        return intruder.position
+    return tuple(float(x) for x in np.asarray(intruder.at(0.0), dtype=float).reshape(3))
+
+
 def _vehicle(r: _Reader | None) -> Vehicle:
     if r is None:
         return Vehicle()
@@ -503,6 +521,8 @@ def _normalized_safety(r: _Reader, own: Track, intruders: tuple[Track, ...]) -> 
     r_n = r.number(positive=True)
     if not intruders:
         r.fail("needs an intruder (r = r_n |v_r| per intruder); with none give safety_distance")
+    if any(_is_path(t) for t in intruders):
+        r.fail("needs straight intruders (r = r_n |v_r|); with an intruder path give safety_distance")
     radii = [r_n * float(np.linalg.norm(own.v - t.v)) for t in intruders]
     for i, rad in enumerate(radii):
         if rad == 0.0:
@@ -532,7 +552,7 @@ def _scenario_from_dict(data: Any, name: str = "", base: Path | None = None) -> 
             if key not in r.value:
                 raise ScenarioError(key, "required key is missing (or give traffic: {file, time})")
         own = _track(r["own"])
-        intruders = tuple(_track(c) for c in r["intruders"].items())
+        intruders = tuple(_intruder(c) for c in r["intruders"].items())
     if ("safety_distance" in r.value) == ("normalized_safety" in r.value):
         reason = ("give exactly one of safety_distance (m) and normalized_safety (r_n in s: "
                   "r = r_n |v_r|)" if "safety_distance" in r.value
@@ -550,7 +570,7 @@ def _scenario_from_dict(data: Any, name: str = "", base: Path | None = None) -> 
             "zero horizontal speed: the lateral direction is undefined (use maneuver vertical/free)"
         )
     for i, intruder in enumerate(intruders):
-        gap = math.dist(own.position, intruder.position)
+        gap = math.dist(own.position, _position_at_start(intruder))
         if gap < safety_distance:
             r["intruders"].items()[i]["position"].fail(
                 f"already inside the safety distance at t = 0 ({gap:.6g} m < {safety_distance:g} m)"
