@@ -572,7 +572,8 @@ def _scenario_from_dict(data: Any, name: str = "", base: Path | None = None) -> 
     for i, intruder in enumerate(intruders):
         gap = math.dist(own.position, _position_at_start(intruder))
         if gap < safety_distance:
-            r["intruders"].items()[i]["position"].fail(
+            entry = r["intruders"].items()[i]
+            (entry if _is_path(intruder) else entry["position"]).fail(
                 f"already inside the safety distance at t = 0 ({gap:.6g} m < {safety_distance:g} m)"
             )
     return Scenario(

@@ -302,3 +302,24 @@ def test_worker_processes_give_the_same_plans(sim3):
     assert [u.status for u in res.uavs] == [u.status for u in sim3.uavs]
     assert [u.cost for u in res.uavs] == pytest.approx([u.cost for u in sim3.uavs], rel=1e-9)
     assert res.verified and res.plan("UAV2").result.scenario is not None
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        ({"normalized_safety": 5.0}, "needs straight intruders"),
+        ({"intruders": [SampledPath.straight((5.0, 0.0, 30.0), (0.0, 0.0, 0.0), 0.0, 10.0)]},
+         r"already inside the safety distance at t = 0 \(5 m"),
+    ],
+)
+def test_scenario_with_intruder_paths_refusals(change, match):
+    """A scenario takes intruder paths through the API; the loader's checks still apply."""
+    data = {"own": {"position": [0, 0, 30], "velocity": [10, 0, 0]}, "horizon": T,
+            "intruders": [weaving_path()]}
+    if "normalized_safety" not in change:
+        data["safety_distance"] = R
+    with pytest.raises(ScenarioError, match=match):
+        Scenario.from_dict(data | change)
+    # absent at t = 0 (departs later): no gap to check
+    late = SampledPath.straight((5.0, 0.0, 30.0), (0.0, 0.0, 0.0), 1.0, 10.0)
+    assert Scenario.from_dict(data | {"safety_distance": R, "intruders": [late]}).intruders[0] is late
