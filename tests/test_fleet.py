@@ -323,3 +323,18 @@ def test_scenario_with_intruder_paths_refusals(change, match):
     # absent at t = 0 (departs later): no gap to check
     late = SampledPath.straight((5.0, 0.0, 30.0), (0.0, 0.0, 0.0), 1.0, 10.0)
     assert Scenario.from_dict(data | {"safety_distance": R, "intruders": [late]}).intruders[0] is late
+
+
+def test_each_pair_keeps_its_own_radius_lateral_simulation3():
+    """Lateral Simulation III: UAV4 plans against UAV1, UAV2, UAV3 with three different r (the
+    scenario's r is the smallest, the others ride on the path margins); every pair keeps its
+    own r to the planner's re-sampling tolerance (1e-5), not just the verification's (1e-4).
+    (Before the per-pair re-plan, UAV3 & UAV4 came to 0.999916 r.)"""
+    import yaml
+
+    from cvxavoid.fleet.model import bundled_fleets
+
+    data = yaml.safe_load(bundled_fleets()["simulation3"].read_text()) | {"maneuver": "lateral"}
+    res = plan_fleet(Fleet.from_dict(data))
+    assert res.verified and [u.status for u in res.uavs] == ["unchanged", "optimal", "unchanged", "optimal"]
+    assert res.min_separation >= 1 - 1e-5

@@ -66,6 +66,11 @@ VERIFY_DT = 0.02
 VERIFY_SAMPLES = 2001
 #: Fine points around each candidate minimum.
 VERIFY_FINE = 201
+#: A plan keeps each intruder's own radius to this relative tolerance (the planner's re-sampling
+#: tolerance, a tenth of the verification's), else it is re-planned with a larger margin.
+PAIR_RTOL = SEPARATION_RTOL / 10
+#: Most such re-plans of one encounter.
+PAIR_ROUNDS = 2
 
 
 @dataclass
@@ -332,7 +337,7 @@ def _plan_job(scenario: Scenario, solver: str) -> tuple[PlanResult | None, str, 
         if maneuver == "lateral" and math.hypot(*scenario.own.velocity[:2]) <= 1e-9:
             continue
         try:
-            result = Planner(scenario.replace(maneuver=maneuver), solver=solver).solve()
+            result = _plan_pairs(scenario.replace(maneuver=maneuver), solver)
         except Exception as e:  # noqa: BLE001 - reported per UAV, never dropped
             notes.append(f"{maneuver}: {type(e).__name__}: {e}")
             result = None
@@ -343,6 +348,35 @@ def _plan_job(scenario: Scenario, solver: str) -> tuple[PlanResult | None, str, 
         if result.status != INFEASIBLE:
             break
     return result, "; ".join(notes), time.perf_counter() - t0
+
+
+def _plan_pairs(scenario: Scenario, solver: str) -> PlanResult:
+    """The one-sided plan, held to each intruder's own radius (r + its path's margin).
+
+    The planner's continuous-time check and its re-sampling hold the plan to the scenario's r
+    (the smallest pair's); a larger pair radius is imposed through the path's margin at the
+    sample times, and between samples only the bounds' compensation keeps it. Where the
+    planner's per-intruder continuous separation falls short of that radius by more than
+    :data:`PAIR_RTOL`, the shortfall (twice, plus 1e-6 r) is added to that path's margin and the
+    encounter re-planned, at most :data:`PAIR_ROUNDS` times.
+    """
+    result = Planner(scenario, solver=solver).solve()
+    for _ in range(PAIR_ROUNDS):
+        if not result.ok:
+            return result
+        r = scenario.safety_distance
+        paths = list(scenario.intruders)
+        short = False
+        for k, (p, sep) in enumerate(zip(paths, result.verification.separations, strict=True)):
+            need = r + p.margin if isinstance(p, SampledPath) else r
+            if sep < need * (1 - PAIR_RTOL):
+                paths[k] = SampledPath(p.t, p.position, p.velocity, p.margin + 2 * (need - sep) + 1e-6 * r)
+                short = True
+        if not short:
+            return result
+        scenario = scenario.replace(intruders=tuple(paths))
+        result = Planner(scenario, solver=solver).solve()
+    return result
 
 
 def _clear(u: FleetUAV, r: float, path: SampledPath) -> bool:
