@@ -2,20 +2,65 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
+from cvxavoid.api import plan as _real_plan  # bound at import: tests may patch cvxavoid.api.plan
+from cvxavoid.convex.planner import resolve_maneuver
 from cvxavoid.convex.problem import ChannelQP
-from cvxavoid.scenario import InputLimits, Vehicle, Weights
+from cvxavoid.scenario import InputLimits, Vehicle, Weights, load_scenario
 from cvxavoid.transcription.collocation import Transcription
 from cvxavoid.transcription.mesh import Mesh, single_interval
 from cvxavoid.transcription.model import ChannelModel, channel_model
 from cvxavoid.transcription.scaling import channel_scaling
 
-__all__ = ["lq_bvp", "solve_unconstrained", "wide_model", "run_cli", "strict_json"]
+__all__ = ["lq_bvp", "solve_unconstrained", "wide_model", "run_cli", "strict_json", "cached_plan",
+           "changed_cached_plans"]
+
+#: Results of :func:`cached_plan`: key -> (scenario, result, fingerprint of the result).
+_PLANS: dict[tuple[str, str], tuple] = {}
+
+
+def _fingerprint(result) -> str:
+    """Digest of everything a result reports (its JSON form, trajectory included)."""
+    text = json.dumps(result.to_dict(), sort_keys=True, default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def cached_plan(scenario, *, solver: str = "CLARABEL", maneuver: str | None = None,
+                side: str | None = None):
+    """:func:`cvxavoid.api.plan`, computed once per test session for each distinct input.
+
+    Planning is a deterministic function of the (resolved) scenario and the solver, so a test
+    that only reads a plan can share it with every other test that plans the same encounter.
+    The key is the scenario's full file form (``to_dict``, which round-trips exactly) after
+    the maneuver / side overrides, plus the solver; on a hit the stored scenario must compare
+    equal. Shared results must not be changed: ``conftest.py`` compares every cached result's
+    fingerprint at the end of the session (:func:`changed_cached_plans`). Never call this from
+    a test that patches the planner (a patched result would be served to the others).
+
+    ``scenario`` may be a bundled scenario's name.
+    """
+    if isinstance(scenario, str):
+        scenario = load_scenario(scenario)
+    resolved = resolve_maneuver(scenario, maneuver, side)
+    key = (json.dumps(resolved.to_dict(), sort_keys=True), solver)
+    if key not in _PLANS:
+        result = _real_plan(resolved, solver=solver)
+        _PLANS[key] = (resolved, result, _fingerprint(result))
+    stored, result, _ = _PLANS[key]
+    assert stored == resolved, "cache key collision"
+    return result
+
+
+def changed_cached_plans() -> list[str]:
+    """Names of the cached plans whose content changed since they were computed."""
+    return [f"{sc.name} ({key[1]})" for key, (sc, res, digest) in _PLANS.items()
+            if _fingerprint(res) != digest]
 
 
 def strict_json(text: str):

@@ -9,6 +9,7 @@ import re
 from pathlib import Path
 
 import pytest
+from helpers import cached_plan
 from helpers import run_cli as run
 from helpers import strict_json as _strict_json
 
@@ -29,6 +30,32 @@ VALID = {
     "horizon": 60.0,
 }
 
+#: The status and exit code each bundled scenario must give, from what it was built to be
+#: (``cvxavoid scenarios --verbose``), not from the output: blocked_end is infeasible by
+#: construction (a hovering intruder on the end point); every other one is a solvable encounter
+#: whose plan the independent verification accepts.
+BUNDLED_OUTCOME = {
+    "blocked_end": ("infeasible", cli.EXIT_INFEASIBLE),
+    "near_head_on": ("optimal", cli.EXIT_OK),
+    "no_conflict": ("optimal", cli.EXIT_OK),
+    "oblique_left": ("optimal", cli.EXIT_OK),
+    "oblique_right": ("optimal", cli.EXIT_OK),
+    "simulation1": ("optimal", cli.EXIT_OK),
+    "two_intruders": ("optimal", cli.EXIT_OK),
+    "vertical_crossing": ("optimal", cli.EXIT_OK),
+}
+
+
+@pytest.fixture(autouse=True)
+def _plan_once(monkeypatch):
+    """The CLI's planner call, memoized for the session (``helpers.cached_plan``).
+
+    These tests check the CLI's handling of a plan (parsing, overrides, JSON, files, exit
+    codes); the plans themselves are checked in test_accuracy / test_planner. The CLI still
+    builds the scenario and passes its overrides: the cache key is the resolved scenario and
+    the solver, so a wrong scenario or override gives a different plan.
+    """
+    monkeypatch.setattr(cvxavoid.api, "plan", cached_plan)
 
 
 
@@ -102,14 +129,18 @@ def test_no_conflict(capsys):
     assert d["side"] == [None]
 
 
+def test_outcome_table_covers_the_bundled_scenarios():
+    assert sorted(BUNDLED_OUTCOME) == bundled_scenarios()
+
+
 @pytest.mark.parametrize("name", bundled_scenarios())
 def test_every_bundled_scenario_gives_strict_json(capsys, name):
+    status, expected = BUNDLED_OUTCOME[name]
     code, out, _ = run(capsys, "solve", name, "--json")
     d = _strict_json(out)
-    expected = {"optimal": 0, "infeasible": 1, "solver_error": 3}[d["status"]]
-    if d["status"] == "optimal" and not d["verification"]["ok"]:
-        expected = 4
-    assert code == expected
+    assert (d["status"], code) == (status, expected)
+    if status == "optimal":
+        assert d["verification"]["ok"] is True
     assert len(d["side"]) == len(load_scenario(name).intruders)
 
 
