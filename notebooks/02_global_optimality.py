@@ -85,8 +85,10 @@ for run in report["nlp_runs"]:
     print(f"{run['start']:10s} {run['outcome']:17s} J = {run['cost']:14.1f}  sides {run['sides']}  "
           f"continuous-time separation {run['continuous_separation']}")
 
-# the certificate: no NLP start beats the convex optimum
+# the certificate: no NLP start beats the convex optimum ...
 assert report["certified"] and report["gap"] >= -1e-6
+# ... and the NLP is the same problem: some start reaches it
+assert report["convex_status"] == "optimal" and report["gap"] <= 1e-4
 feasible = [c for c in report["nlp_costs"] if c is not None]
 assert min(feasible) >= convex * (1 - 1e-6)
 # the local solver does not always find it

@@ -9,6 +9,7 @@ from functools import cache
 
 import numpy as np
 import pytest
+from helpers import cached_plan
 
 from cvxavoid.api import plan
 from cvxavoid.evidence.reference import reference_solve
@@ -30,9 +31,8 @@ def reference(name: str, sides: tuple | None = None):
     return reference_solve(load_scenario(name), sides=sides)
 
 
-@cache
 def planned(name: str, solver: str = "CLARABEL", side: str | None = None):
-    return plan(load_scenario(name), solver=solver, side=side)
+    return cached_plan(name, solver=solver, side=side)  # once per session, shared
 
 
 @pytest.mark.parametrize("name", ENCOUNTERS)
@@ -94,7 +94,14 @@ def test_paper_single_interval_node_only_cuts_the_sphere():
     assert dense.verification.safe
 
 
-@pytest.mark.parametrize("name", ENCOUNTERS + ["blocked_end", "no_conflict"])
+#: Every bundled encounter but oblique_right, the mirror image of oblique_left (y -> -y: the same
+#: QPs with the side reversed; the mirror test above checks that mirroring holds). OSQP takes
+#: ~17 s on two_intruders (three QPs), hence slow.
+SOLVER_AGREEMENT = [pytest.param(n, marks=pytest.mark.slow) if n == "two_intruders" else n
+                    for n in ENCOUNTERS + ["blocked_end", "no_conflict"] if n != "oblique_right"]
+
+
+@pytest.mark.parametrize("name", SOLVER_AGREEMENT)
 def test_clarabel_and_osqp_agree(name):
     a, b = planned(name), planned(name, solver="OSQP")
     assert a.status == b.status

@@ -23,9 +23,12 @@ HEADLINE = ("resolve_median_s", "solver_time_median_s", "ipopt_median_s", "speed
 
 @pytest.fixture(scope="module")
 def quick():
-    return bench.run(quick=True, log=lambda s: None)
+    """The quick benchmark (every family and quick method), with 2 instead of 5 re-solves of
+    the headline problem: the runner's structure does not need more (~25 s on 2 cores)."""
+    return bench.run(quick=True, encounters=2, log=lambda s: None)
 
 
+@pytest.mark.slow
 def test_quick_report_structure(quick):
     assert set(quick) >= {"machine", "options", "records", "agreement", "headline", "notes", "elapsed_s"}
     assert quick["options"]["quick"] is True
@@ -51,6 +54,7 @@ def test_quick_report_structure(quick):
             assert key in r
 
 
+@pytest.mark.slow
 def test_clarabel_and_osqp_agree(quick):
     by = {}
     for r in quick["records"]:
@@ -69,6 +73,7 @@ def test_clarabel_and_osqp_agree(quick):
     assert all(a["ok"] is not False for a in quick["agreement"])
 
 
+@pytest.mark.slow
 def test_fast_path_equals_plain_in_the_report(quick):
     for r in quick["records"]:
         if r["method"] != "fast":
@@ -81,6 +86,7 @@ def test_fast_path_equals_plain_in_the_report(quick):
             assert b == pytest.approx(a, rel=1e-5)
 
 
+@pytest.mark.slow
 def test_failures_are_rows(quick, tmp_path):
     sc = load_scenario("simulation1")
     prob = bench.Problem("sim1 bogus", "sim1-multi", sc, "bogus",

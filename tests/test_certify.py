@@ -14,18 +14,21 @@ from cvxavoid.scenario import load_scenario
 
 needs_ipopt = pytest.mark.skipif(not casadi_available(), reason="needs CasADi + IPOPT")
 
-#: Eight one-sided problems: (bundled encounter, maneuver). The lateral ones have side-switching
-#: NLP local optima and take ~13 s each with 20 starts; the vertical ones ~2 s.
-#: (two_intruders / lateral and oblique_right pass too, in 30 s and 14 s: notebooks/README.md.)
+#: One-sided problems: (bundled encounter, maneuver, NLP starts). The lateral ones have
+#: side-switching NLP local optima and cost ~1 s per IPOPT start; the vertical ones ~0.1 s. The
+#: lateral ones run 8 starts: the two side guesses and 6 random ones, which on both already end
+#: in all three kinds of outcome (the convex optimum, the other side's optimum, side-switching
+#: points). near_head_on / lateral with 20 starts is notebook 02 (tests/test_notebooks.py), which
+#: asserts the same certificate; two_intruders / lateral and oblique_right pass too, in 30 s and
+#: 14 s: notebooks/README.md.
 ONE_SIDED = [
-    ("near_head_on", "lateral"),
-    ("simulation1", "lateral"),
-    ("oblique_left", "lateral"),
-    ("vertical_crossing", "vertical"),
-    ("near_head_on", "vertical"),
-    ("simulation1", "vertical"),
-    ("oblique_left", "vertical"),
-    ("two_intruders", "vertical"),
+    pytest.param("simulation1", "lateral", 8, marks=pytest.mark.slow),
+    ("oblique_left", "lateral", 8),
+    ("vertical_crossing", "vertical", 20),
+    ("near_head_on", "vertical", 20),
+    ("simulation1", "vertical", 20),
+    ("oblique_left", "vertical", 20),
+    ("two_intruders", "vertical", 20),
 ]
 KEYS = {
     "convex_cost", "nlp_costs", "nlp_best", "gap", "certified", "worse_fraction", "starts", "seed",
@@ -34,13 +37,14 @@ KEYS = {
 
 
 @needs_ipopt
-@pytest.mark.parametrize(("name", "maneuver"), ONE_SIDED, ids=[f"{n}-{m}" for n, m in ONE_SIDED])
-def test_no_nlp_start_beats_the_certified_convex_optimum(name, maneuver, record_property):
+@pytest.mark.parametrize(("name", "maneuver", "starts"), ONE_SIDED,
+                         ids=lambda v: v if isinstance(v, str) else f"{v}starts")
+def test_no_nlp_start_beats_the_certified_convex_optimum(name, maneuver, starts, record_property):
     sc = load_scenario(name).replace(maneuver=maneuver, side="auto")
-    rep = certify(sc, starts=20, seed=0, method="ipopt")
+    rep = certify(sc, starts=starts, seed=0, method="ipopt")
     assert KEYS <= set(rep)
     json.dumps(rep)
-    assert rep["starts"] == 20 and len(rep["nlp_costs"]) == 20 and rep["method"] == "ipopt"
+    assert rep["starts"] == starts and len(rep["nlp_costs"]) == starts and rep["method"] == "ipopt"
     assert rep["convex_status"] == "optimal"
     feasible = [c for c in rep["nlp_costs"] if c is not None]
     assert feasible, "no NLP start ended feasible"

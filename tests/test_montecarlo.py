@@ -8,8 +8,8 @@ import math
 
 import numpy as np
 import pytest
+from helpers import cached_plan
 
-from cvxavoid.api import plan
 from cvxavoid.flight.disturbances import Disturbances, StateSigma, Wind
 from cvxavoid.flight.montecarlo import (
     MonteCarloStats,
@@ -29,7 +29,7 @@ DT = 0.01
 
 @pytest.fixture(scope="module")
 def sim1():
-    return plan(load_scenario("simulation1"))
+    return cached_plan("simulation1")  # shared with the other test files
 
 
 def test_statistics_and_reproducibility(sim1):

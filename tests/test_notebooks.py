@@ -17,7 +17,12 @@ def test_the_three_notebooks_exist():
     assert names[:3] == ["01_one_sided_convexity.py", "02_global_optimality.py", "03_scp_free_maneuver.py"]
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+#: Notebooks that take over ~5 s on 2 cores (notebooks/README.md: ~15 s and ~12 s).
+SLOW = {"02_global_optimality", "03_scp_free_maneuver"}
+
+
+@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW else p
+                                  for p in NOTEBOOKS], ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_runs(path, tmp_path):
     env = dict(os.environ, MPLBACKEND="Agg", CVXAVOID_FIGURES=str(tmp_path))
     proc = subprocess.run(

@@ -15,11 +15,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from helpers import cached_plan  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from cvxavoid.api import plan  # noqa: E402
 from cvxavoid.plotting import plot_plan, save_figure  # noqa: E402
-from cvxavoid.scenario import Scenario, load_scenario  # noqa: E402
+from cvxavoid.scenario import Scenario  # noqa: E402
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 NAMES = ("simulation1", "blocked_end", "no_conflict", "vertical_crossing", "two_intruders")
@@ -27,7 +28,7 @@ NAMES = ("simulation1", "blocked_end", "no_conflict", "vertical_crossing", "two_
 
 @pytest.fixture(scope="module")
 def results():
-    return {name: plan(load_scenario(name)) for name in NAMES}
+    return {name: cached_plan(name) for name in NAMES}  # shared with the other test files
 
 
 @pytest.fixture(autouse=True)

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers import cached_plan
 
 from cvxavoid.api import plan
 from cvxavoid.evidence.certify import certify
@@ -23,15 +24,13 @@ from cvxavoid.scenario import load_scenario
 from cvxavoid.status import INFEASIBLE, OPTIMAL
 from cvxavoid.verification.verify import SEPARATION_RTOL, deviation_function
 
-_CACHE: dict[str, FreePlanResult] = {}
 _REPORTS: dict[str, dict] = {}
 
 
 def free(name: str) -> FreePlanResult:
-    """solve_free of a bundled scenario as a free maneuver, computed once per session."""
-    if name not in _CACHE:
-        _CACHE[name] = solve_free(load_scenario(name).replace(maneuver="free", side="auto"))
-    return _CACHE[name]
+    """solve_free of a bundled scenario as a free maneuver, computed once per session (shared
+    with test_cli's ``solve --maneuver free``)."""
+    return cached_plan(name, maneuver="free", side="auto")
 
 
 def report(name: str) -> dict:

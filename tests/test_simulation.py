@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import cached_plan
 
 from cvxavoid.api import plan
 from cvxavoid.encounter.geometry import route_frame
@@ -32,7 +33,7 @@ from cvxavoid.scenario import Scenario, bundled_scenarios, load_scenario
 
 @pytest.fixture(scope="module")
 def sim1():
-    return plan(load_scenario("simulation1"))
+    return cached_plan("simulation1")  # shared with the other test files
 
 
 @pytest.fixture(scope="module")
