@@ -6,7 +6,7 @@ cost, the best feasible NLP cost from ``starts`` IPOPT starts on the same discre
 problem (:func:`cvxavoid.evidence.certify.certify`: the two side guesses, then seeded random
 ones), the relative gap, the share of starts ending in a worse local optimum or infeasible,
 whether the certificate holds, and the wall time. ``tests/test_certify.py`` checks the same
-certificate with fewer starts on the lateral problems (8) and notebook 02 runs near_head_on /
+certificate with fewer starts on the lateral problems (6) and notebook 02 runs near_head_on /
 lateral with 20; this is the full measurement, on ten problems.
 """
 

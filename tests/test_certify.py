@@ -15,15 +15,16 @@ from cvxavoid.scenario import load_scenario
 needs_ipopt = pytest.mark.skipif(not casadi_available(), reason="needs CasADi + IPOPT")
 
 #: One-sided problems: (bundled encounter, maneuver, NLP starts). The lateral ones have
-#: side-switching NLP local optima and cost ~1 s per IPOPT start; the vertical ones ~0.1 s. The
-#: lateral ones run 8 starts: the two side guesses and 6 random ones, which on both already end
-#: in all three kinds of outcome (the convex optimum, the other side's optimum, side-switching
-#: points). near_head_on / lateral with 20 starts is notebook 02 (tests/test_notebooks.py), which
-#: asserts the same certificate; two_intruders / lateral and oblique_right pass too, in 30 s and
-#: 14 s: notebooks/README.md.
+#: side-switching NLP local optima, and IPOPT takes 0.1-5 s per start on them (CPU time; ~26 s
+#: and ~18 s for 20 starts); the vertical ones ~0.1 s. The lateral ones run 6 starts: the two
+#: side guesses and 4 random ones (7 s and 3 s), which on both already end in all three kinds of
+#: outcome (the convex optimum, the other side's optimum, side-switching points).
+#: near_head_on / lateral with 20 starts is notebook 02 (tests/test_notebooks.py), which asserts
+#: the same certificate. All ten one-sided problems with 20 starts: ``python -m
+#: benchmarks.certify``.
 ONE_SIDED = [
-    pytest.param("simulation1", "lateral", 8, marks=pytest.mark.slow),
-    ("oblique_left", "lateral", 8),
+    pytest.param("simulation1", "lateral", 6, marks=pytest.mark.slow),
+    ("oblique_left", "lateral", 6),
     ("vertical_crossing", "vertical", 20),
     ("near_head_on", "vertical", 20),
     ("simulation1", "vertical", 20),
