@@ -5,7 +5,8 @@ CasADi + IPOPT). For each one-sided problem (bundled encounter, maneuver): the c
 cost, the best feasible NLP cost from ``starts`` IPOPT starts on the same discretized nonconvex
 problem (:func:`cvxavoid.evidence.certify.certify`: the two side guesses, then seeded random
 ones), the relative gap, the share of starts ending in a worse local optimum or infeasible,
-whether the certificate holds, and the wall time. ``tests/test_certify.py`` checks the same
+whether the certificate holds, and the CPU time of the process (user + system, which on a
+shared machine varies much less than the wall time). ``tests/test_certify.py`` checks the same
 certificate with fewer starts on the lateral problems (6) and notebook 02 runs near_head_on /
 lateral with 20; this is the full measurement, on ten problems.
 """
@@ -50,21 +51,21 @@ def main(argv: list[str] | None = None) -> int:
     if not casadi_available():
         print("needs CasADi + IPOPT (pip install 'cvxavoid[bench]')")
         return 2
-    print("| problem | starts | convex J | best NLP J | gap | worse | failed | certified | time |")
+    print("| problem | starts | convex J | best NLP J | gap | worse | failed | certified | CPU time |")
     print("|---|---|---|---|---|---|---|---|---|")
     reports, ok = [], True
     for name, maneuver in PROBLEMS:
         sc = load_scenario(name).replace(maneuver=maneuver, side="auto")
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         rep = certify(sc, starts=args.starts, seed=args.seed, method="ipopt")
-        wall = time.perf_counter() - t0
+        cpu = time.process_time() - t0
         ok &= bool(rep["certified"])
-        reports.append({"scenario": name, "maneuver": maneuver, "time_s": wall, **rep})
+        reports.append({"scenario": name, "maneuver": maneuver, "cpu_s": cpu, **rep})
         best = "-" if rep["nlp_best"] is None else f"{rep['nlp_best']:.6g}"
         gap = "-" if rep["gap"] is None else f"{rep['gap']:+.1e}"
         print(f"| {name} / {maneuver} | {rep['starts']} | {rep['convex_cost']:.6g} | {best} | "
               f"{gap} | {rep['worse_fraction']:.0%} | {rep['failed_fraction']:.0%} | "
-              f"{rep['certified']} | {wall:.1f} s |", flush=True)
+              f"{rep['certified']} | {cpu:.1f} s |", flush=True)
     if args.json:
         text = json.dumps(reports, indent=1, default=str)
         atomic_write(args.json, lambda fh: fh.write(text))

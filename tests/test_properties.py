@@ -7,6 +7,7 @@ solver-independent verification (cvxavoid.verification.verify), and its cost by 
 import math
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
@@ -46,6 +47,7 @@ def encounters(draw):
     )
 
 
+@pytest.mark.slow  # 40 plans, ~11 s on 2 cores
 @settings(
     max_examples=40,
     deadline=None,
