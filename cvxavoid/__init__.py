@@ -1,10 +1,16 @@
 """cvxavoid: collision-avoidance trajectory planning for quadrotor UAVs by convex optimization.
 
-The pipeline in one call::
+The pipeline in one call:
 
-    import cvxavoid
-    result = cvxavoid.plan(cvxavoid.load_scenario("simulation1"))
-    print(result.summary())
+>>> import cvxavoid
+>>> result = cvxavoid.plan(cvxavoid.load_scenario("simulation1"))
+>>> result.status, result.side, round(result.cost, 1)
+('optimal', ['right'], 414.7)
+>>> print(result.summary())
+simulation1: optimal
+  conflict: planned route comes to 21.213 m (r = 25 m)
+  lateral maneuver, passing side per intruder: right, cost J = 414.666
+...
 
 See :mod:`cvxavoid.api` for the stages and the folder each lives in. The names below are
 imported on first use, so ``import cvxavoid`` (and ``cvxavoid --help``) does not load the
@@ -24,7 +30,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from cvxavoid.exceptions import CvxAvoidError, ProblemError, ScenarioError, SolverError
     from cvxavoid.result import PlanResult
     from cvxavoid.scenario import Scenario, Track, bundled_scenarios, load_scenario
-    from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
+    from cvxavoid.status import INFEASIBLE, NOT_CONVERGED, OPTIMAL, SOLVER_ERROR
 
 #: Public name -> the module that defines it.
 _EXPORTS = {
@@ -42,12 +48,13 @@ _EXPORTS = {
     "OPTIMAL": "cvxavoid.status",
     "INFEASIBLE": "cvxavoid.status",
     "SOLVER_ERROR": "cvxavoid.status",
+    "NOT_CONVERGED": "cvxavoid.status",
 }
 
 __all__ = [
     "CvxAvoidError", "ProblemError", "ScenarioError", "SolverError",
     "Planner", "plan", "PlanResult", "Scenario", "Track", "bundled_scenarios", "load_scenario",
-    "OPTIMAL", "INFEASIBLE", "SOLVER_ERROR", "__version__",
+    "OPTIMAL", "INFEASIBLE", "SOLVER_ERROR", "NOT_CONVERGED", "__version__",
 ]
 
 

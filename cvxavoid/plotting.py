@@ -33,7 +33,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from cvxavoid.result import PlanResult
 
-__all__ = ["plot_plan", "plot_simulation", "save_figure"]
+__all__ = ["plot_plan", "plot_simulation", "plot_relative", "save_figure"]
 
 #: Samples of the dense time grid the curves are drawn on.
 PLOT_SAMPLES = 2401
@@ -44,6 +44,8 @@ _OWN = "C0"
 _ROUTE = "0.45"
 _INTRUDER_COLORS = ("C3", "C1", "C2", "C4", "C5", "C6", "C8", "C9")
 _AXIS = {"lateral": 1, "vertical": 2}
+#: Decimals of every separation the figure prints (callouts and subtitle agree).
+_SEP_DECIMALS = 4
 _CHANNEL_LABEL = {1: "lateral deviation (m, + = left)", 2: "vertical deviation (m, + = up)"}
 
 
@@ -217,13 +219,25 @@ def _panel_tracks(ax: Axes, result: PlanResult, data: _Data) -> None:
         ax.plot([a[0], b[0]], [a[1], b[1]], "-", color="k", lw=1.0, zorder=4)
         ax.plot(*a, "o", mfc="white", mec=_OWN, mew=1.8, ms=7, zorder=6)
         ax.plot(*b, "o", mfc="white", mec=c, mew=1.8, ms=7, zorder=6)
-        text = f"{dk:.3f} m\nt = {tk:.1f} s"
+        text = f"{dk:.{_SEP_DECIMALS}f} m\nt = {tk:.1f} s"
         if abs(off) > 1e-2 * r:
             text += f"\n({view.offset_name} {off:+.1f} m)"
-        side = _label_side(data, (a + b) / 2, -4)
-        side["xytext"] = (2 * side["xytext"][0], side["xytext"][1])
-        ax.annotate(text, tuple((a + b) / 2), fontsize=9 if n == 0 else 8, va="top", zorder=7,
-                    **side,
+        # outside the safety circle, on the side the own UAV passes, growing away from it, so
+        # that callouts of different intruders do not cover each other or their circles
+        u = a - b
+        u = u / (np.hypot(*u) or 1.0)
+        if np.hypot(*u) == 0.0:
+            u = np.array([0.0, -1.0])
+        at = b + 1.6 * r * u
+        ha = "left" if u[0] > 0.3 else "right" if u[0] < -0.3 else "center"
+        va = "bottom" if u[1] > 0.3 else "top" if u[1] < -0.3 else "center"
+        if data.aspect > 1.8:  # a wide, low panel: beside the circle, at the own UAV's height
+            toward = 1.0 if u[0] > 0 else -1.0
+            at = np.array([b[0] + 1.6 * r * toward, a[1]])
+            ha, va = ("left" if toward > 0 else "right"), "center"
+        ax.annotate(text, tuple((a + b) / 2), xytext=tuple(at), textcoords="data",
+                    fontsize=9 if n == 0 else 8, zorder=7, ha=ha, va=va,
+                    arrowprops={"arrowstyle": "-", "color": "0.45", "lw": 0.8},
                     bbox={"boxstyle": "round,pad=0.25", "fc": "white", "ec": "0.6", "alpha": 0.9})
 
     ax.set_aspect("equal", adjustable="datalim")
@@ -246,6 +260,7 @@ def _panel_deviation(ax: Axes, result: PlanResult, data: _Data) -> None:
     r, T = scenario.safety_distance, scenario.horizon
     _shade_windows(ax, data.windows, True)
     px, py = [data.t], [data.dev[:, axis]]
+    band = [0.0]  # the keep-out bands' extent, kept inside the axis limits
     for i, track in enumerate(relative_tracks(scenario, result.frame)):
         ko = keepout(track, i, axis, r, T)
         if ko is None:
@@ -253,6 +268,7 @@ def _panel_deviation(ax: Axes, result: PlanResult, data: _Data) -> None:
         tk = np.linspace(ko.t_in, ko.t_out, 400)
         c = _intruder_color(i)
         lower, upper = ko.bound(tk, -1), ko.bound(tk, 1)
+        band += [float(lower.min()), float(upper.max())]
         ax.fill_between(tk, lower, upper, color=c, alpha=0.2, lw=0,
                         label=f"keep-out, intruder {i + 1} ({result.maneuver} channel)")
         # the edges are the two sides' linear bounds (and let the legend avoid the band)
@@ -264,8 +280,8 @@ def _panel_deviation(ax: Axes, result: PlanResult, data: _Data) -> None:
     d = data.dev[:, axis]
     if result.status == "optimal":
         ax.plot(data.t, d, color=_OWN, lw=1.8, label="plan")
-    lo, hi = min(float(d.min()), 0.0), max(float(d.max()), 0.0)
-    pad = max(0.45 * (hi - lo), 0.4 * r if result.status == "optimal" else 1.3 * r)
+    lo, hi = min(float(d.min()), min(band)), max(float(d.max()), max(band))
+    pad = max(0.3 * (hi - lo), 0.4 * r if result.status == "optimal" else 1.3 * r)
     ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlim(0.0, T)
     if result.status == "optimal" and not result.conflict:
@@ -305,7 +321,7 @@ def _panel_separation(ax: Axes, result: PlanResult, data: _Data) -> None:
         # text above the point (inside the V of the encounter), stacked if several
         x_text = float(np.clip(tk, 0.15 * T, 0.85 * T))
         y_text = dk + (0.25 + 0.1 * n) * top
-        ax.annotate(f"min {dk:.3f} m at t = {tk:.1f} s" + (f" (intruder {k + 1})" if
+        ax.annotate(f"min {dk:.{_SEP_DECIMALS}f} m at t = {tk:.1f} s" + (f" (intruder {k + 1})" if
                                                              len(data.closest) > 1 else ""),
                     (tk, dk), xytext=(x_text, y_text), textcoords="data", fontsize=9, zorder=6,
                     ha="center", va="bottom",
@@ -331,8 +347,11 @@ def _titles(result: PlanResult, title: str | None) -> tuple[str, str]:
         if result.status == "optimal":
             if result.conflict:
                 sides = ", ".join("-" if s is None else s for s in result.side)
+                # a free maneuver chooses no side: say where it went round (as its summary does)
+                what = ("passes mostly on the" if result.maneuver == "free"
+                        else f"side{'s' if len(result.side) > 1 else ''}:")
                 title = (f"{name}: optimal, J = {result.cost:.6g}, {result.maneuver} maneuver, "
-                         f"side{'s' if len(result.side) > 1 else ''}: {sides}")
+                         f"{what} {sides}")
             else:
                 title = f"{name}: optimal, no conflict (planned route, J = 0)"
         else:
@@ -342,7 +361,7 @@ def _titles(result: PlanResult, title: str | None) -> tuple[str, str]:
     parts = [f"r = {scenario.safety_distance:g} m", f"T = {scenario.horizon:g} s"]
     if math.isfinite(result.min_separation):
         what = "plan" if result.status == "optimal" else "planned route"
-        parts.append(f"min separation of the {what} {result.min_separation:.4f} m at "
+        parts.append(f"min separation of the {what} {result.min_separation:.{_SEP_DECIMALS}f} m at "
                      f"t = {result.min_separation_time:.2f} s")
     if result.status == "optimal" and result.verification is not None:
         parts.append("verified" if result.verification.ok else "VERIFICATION FAILED")
@@ -620,3 +639,90 @@ def plot_simulation(study, path: str | os.PathLike[str] | None = None, *,
     if path is not None:
         save_figure(fig, path)
     return fig
+
+
+# ---------------------------------------------------------------------------------- encounters
+def plot_relative(report: list[dict], path: str | os.PathLike[str] | None = None, *,
+                  title: str | None = None, names: list[str] | None = None) -> Figure:
+    """The paper's Fig. 3 for each intruder: the normalized relative frame and collision cone.
+
+    Intruder at the origin, standing still, with its protected circle of radius ``r_n``; the own
+    UAV on the +x axis at ``D_n``, moving with the unit relative velocity at angle ``alpha`` to
+    the line of sight (the paper's sign: + into the upper half-plane); the cone
+    ``|alpha| < arcsin(r_n / D_n)`` of eq. (17) shaded. Lengths are normalized (s).
+
+    Parameters
+    ----------
+    report : list of dict
+        :func:`cvxavoid.encounter.report.encounter_report` (uses ``D_n``, ``r_n``, ``alpha``,
+        ``alpha_limit``, ``conflict``, ``relative_speed``); one panel per intruder.
+    path : str or os.PathLike, optional
+        Save the figure there (atomically, as :func:`plot_plan`).
+    title : str, optional
+        Figure title.
+    names : list of str, optional
+        Panel titles (default ``intruder 0``, ...).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    n = max(len(report), 1)
+    cols = min(n, 3)
+    rows = math.ceil(n / cols)
+    fig = _new_figure(path is None, figsize=(5.0 * cols, 3.6 * rows + 0.7))
+    for k in range(n):
+        ax = fig.add_subplot(rows, cols, k + 1)
+        ax.set_aspect("equal")
+        ax.grid(True, alpha=0.3)
+        if not report:
+            ax.set_title("no intruders")
+            continue
+        e = report[k]
+        label = names[k] if names else f"intruder {k}"
+        if e["D_n"] is None or e["alpha"] is None:
+            ax.set_title(f"{label}: no relative motion")
+            continue
+        d_n, r_n = float(e["D_n"]), float(e["r_n"])
+        a, lim = math.radians(e["alpha"]), math.radians(e["alpha_limit"])
+        ax.add_patch(_circle(r_n))
+        ax.plot([0], [0], "o", color="C3", label="intruder (origin, at rest)")
+        ax.plot([d_n], [0], "o", color="C2", label="own UAV")
+        # the cone: lines from the own UAV tangent to the circle, at +-limit from the los
+        far = 1.25 * d_n
+        for sgn in (1, -1):
+            ax.plot([d_n, d_n - far * math.cos(lim)], [0, sgn * far * math.sin(lim)], "--",
+                    color="0.4", lw=1)
+        tri_x = [d_n, d_n - far * math.cos(lim), d_n - far * math.cos(lim)]
+        tri_y = [0, far * math.sin(lim), -far * math.sin(lim)]
+        ax.fill(tri_x, tri_y, color="C1", alpha=0.12, lw=0, label="eq. (17) cone")
+        # relative path: direction (-cos a, sin a), drawn to the closest approach and beyond
+        length = max(2.0 * d_n * max(math.cos(a), 0.0), 0.6 * d_n)
+        ax.plot([d_n, d_n - length * math.cos(a)], [0, length * math.sin(a)], color="C0", lw=1.2,
+                label="relative path")
+        arrow = 0.25 * d_n
+        ax.annotate("", xy=(d_n - arrow * math.cos(a), arrow * math.sin(a)), xytext=(d_n, 0),
+                    arrowprops={"arrowstyle": "->", "color": "C0", "lw": 2})
+        ax.plot([0, d_n], [0, 0], color="0.6", lw=0.8)
+        verdict = "conflict" if e["conflict"] else "no conflict"
+        ax.set_title(f"{label}: D_n = {d_n:.3g} s, r_n = {r_n:.3g} s\n"
+                     f"\u03b1 = {e['alpha']:.2f}\u00b0, limit {e['alpha_limit']:.2f}\u00b0: {verdict}",
+                     fontsize=9.5)
+        span = 1.1 * max(d_n, r_n)
+        ax.set_xlim(-span, 1.15 * d_n + 0.1 * span)
+        ax.set_ylim(-0.6 * span, 0.6 * span)
+        ax.set_xlabel("x / |v_r| (s)")
+        ax.set_ylabel("y / |v_r| (s)")
+        if k == 0:
+            ax.legend(loc="lower left", fontsize=7.5, framealpha=0.9)
+    fig.suptitle(title or "Encounters in normalized relative coordinates (paper Fig. 3)", fontsize=12)
+    fig.tight_layout()
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def _circle(radius: float):
+    from matplotlib.patches import Circle
+
+    return Circle((0.0, 0.0), radius, facecolor="C3", alpha=0.15, edgecolor="C3", label="r_n")

@@ -17,21 +17,33 @@ data model.
 
 from __future__ import annotations
 
+import contextvars
 import json
 import math
 import numbers
 import os
-from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
-import numpy as np
 import yaml
 
+from cvxavoid._lazy import is_ndarray, on_first_use
 from cvxavoid.exceptions import ScenarioError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from cvxavoid.traffic import TrafficStates
+
+
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+else:
+    # Loading and validating a scenario does not need numpy, so that the CLI's light commands
+    # (``scenarios``, a bad scenario file) answer at once; Track's array views import it.
+    np = on_first_use("numpy")
 
 __all__ = [
     "MANEUVERS",
@@ -44,8 +56,10 @@ __all__ = [
     "Scenario",
     "DISCRETIZATION_OPTIONS",
     "load_scenario",
+    "traffic_tracks",
     "bundled_scenarios",
     "bundled_path",
+    "has_heading",
 ]
 
 MANEUVERS = ("lateral", "vertical", "free")
@@ -91,6 +105,11 @@ class Track:
         return self.p0 + t[..., None] * self.v
 
 
+def has_heading(own: Track) -> bool:
+    """Whether the own UAV moves horizontally, so that the lateral channel is defined."""
+    return math.hypot(own.velocity[0], own.velocity[1]) > 1e-9
+
+
 @dataclass(frozen=True)
 class InputLimits:
     """Channel input bounds ``(lo, hi)`` in newtons."""
@@ -122,7 +141,28 @@ class Weights:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A complete encounter description (SI units, world frame, z up, t from 0)."""
+    """A complete encounter description (SI units, world frame, z up, t from 0).
+
+    The constructor and :meth:`replace` validate exactly as a scenario file is validated
+    (:meth:`from_dict`): they accept the file's plain forms too (``own`` and each intruder as
+    ``{"position": [...], "velocity": [...]}``, ``vehicle`` / ``input_limits`` / ``weights``
+    as mappings, lists for tuples), and an invalid value raises
+    :class:`~cvxavoid.exceptions.ScenarioError` naming the field. Omitted ``input_limits``
+    are the paper's defaults for the given vehicle.
+
+    Examples
+    --------
+    >>> from cvxavoid import Scenario, Track
+    >>> sc = Scenario(own=Track(position=(0, 0, 30), velocity=(5, 0, 0)),
+    ...               intruders=[{"position": [300, 0, 30], "velocity": [-5, 0, 0]}],
+    ...               safety_distance=25, horizon=60)
+    >>> sc.intruders[0]
+    Track(position=(300.0, 0.0, 30.0), velocity=(-5.0, 0.0, 0.0))
+    >>> sc.replace(horizon=0)
+    Traceback (most recent call last):
+    ...
+    cvxavoid.exceptions.ScenarioError: horizon: must be > 0, got 0
+    """
 
     own: Track
     intruders: tuple[Track, ...]
@@ -139,6 +179,12 @@ class Scenario:
     attitude_limit: float | None = None
 
     def __post_init__(self) -> None:
+        if not _VALIDATED.get():
+            # built by a user (constructor or replace): the loader's checks, on the file form
+            checked = _validate(_as_file_form(self), self.name)
+            for f in fields(self):
+                object.__setattr__(self, f.name, getattr(checked, f.name))
+            return
         if self.input_limits is None:
             object.__setattr__(self, "input_limits", InputLimits.default(self.vehicle))
         if not isinstance(self.discretization, MappingProxyType):
@@ -146,7 +192,27 @@ class Scenario:
         object.__setattr__(self, "intruders", tuple(self.intruders))
 
     def replace(self, **changes: Any) -> Scenario:
-        """A copy with some fields changed (``dataclasses.replace``)."""
+        """A copy with some fields changed, validated like a scenario file.
+
+        Parameters
+        ----------
+        **changes
+            New field values, in the constructor's or the file's form: e.g.
+            ``intruders=[Track(position=(300, 0, 30), velocity=(-5, 0, 0))]`` or
+            ``intruders=[{"position": [300, 0, 30], "velocity": [-5, 0, 0]}]``. Input limits
+            are kept as they are when ``vehicle`` changes; pass ``input_limits=None`` for the
+            new vehicle's defaults.
+
+        Returns
+        -------
+        Scenario
+
+        Raises
+        ------
+        ScenarioError
+            If a value is invalid; the error names the field (``"safety_distance"``,
+            ``"intruders[0].velocity"``, ...).
+        """
         return replace(self, **changes)
 
     @property
@@ -157,7 +223,8 @@ class Scenario:
         return vh / n if n > 0 else np.array([1.0, 0.0, 0.0])
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], *, name: str = "") -> Scenario:
+    def from_dict(cls, data: Mapping[str, Any], *, name: str = "",
+                  base_dir: str | os.PathLike[str] | None = None) -> Scenario:
         """Build and validate a scenario from a plain mapping (the scenario file format).
 
         Parameters
@@ -166,6 +233,9 @@ class Scenario:
             Keys as in the scenario file format (see :func:`load_scenario`).
         name : str, optional
             Name used when ``data`` has no (or an empty) ``"name"`` key.
+        base_dir : str or os.PathLike, optional
+            Folder that a relative ``traffic.file`` is resolved against (default: the current
+            directory).
 
         Returns
         -------
@@ -176,7 +246,7 @@ class Scenario:
         ScenarioError
             If any field is missing, unknown, of the wrong type or out of range.
         """
-        return _scenario_from_dict(data, name)
+        return _validate(data, name, None if base_dir is None else Path(base_dir))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain, JSON-serializable mapping; ``Scenario.from_dict(s.to_dict()) == s``."""
@@ -200,7 +270,9 @@ DISCRETIZATION_OPTIONS = {
 _TOP_KEYS = (
     "name", "description", "vehicle", "own", "intruders", "safety_distance", "horizon",
     "maneuver", "side", "input_limits", "weights", "discretization", "attitude_limit",
+    "normalized_safety", "traffic",
 )  # fmt: skip
+_TRAFFIC_KEYS = ("file", "time")
 _TRACK_KEYS = ("position", "velocity")
 _VEHICLE_KEYS = ("mass", "gravity", "arm_length", "inertia")
 _LIMIT_KEYS = ("lateral", "vertical", "along_track")
@@ -303,7 +375,7 @@ class _Reader:
 
     def vector(self, n: int = 3, *, positive: bool = False) -> tuple[float, ...]:
         """A list of exactly ``n`` finite numbers."""
-        if isinstance(self.value, np.ndarray):
+        if is_ndarray(self.value):
             self.value = self.value.tolist()
         entries = self.items()
         if len(entries) != n:
@@ -390,26 +462,95 @@ def _discretization(r: _Reader | None) -> dict[str, Any]:
     return {k: readers[k](r[k]) for k in r.value}
 
 
-def _scenario_from_dict(data: Any, name: str = "") -> Scenario:
-    r = _Reader(data).mapping(
-        _TOP_KEYS, required=("own", "intruders", "safety_distance", "horizon")
-    )
+def _traffic(r: _Reader, base: Path | None) -> tuple[Track, tuple[Track, ...]]:
+    """Own track and intruders from ``traffic: {file, time}`` (a DAIDALUS .daa / .xyz file)."""
+    from cvxavoid.traffic import read_traffic  # here: it needs numpy, a scenario file does not
+
+    r.mapping(_TRAFFIC_KEYS, required=("file",))
+    f = r["file"]
+    path = Path(f.string())
+    if not path.is_absolute() and base is not None:
+        path = base / path
+    time = None if r.value.get("time") is None else r["time"].number()
+    try:
+        states = read_traffic(path).states(time)
+    except ScenarioError as e:
+        f.fail(e.reason)
+    return traffic_tracks(states)
+
+
+def traffic_tracks(states: TrafficStates) -> tuple[Track, tuple[Track, ...]]:
+    """The own track and the intruders' of a traffic file's time step (its t = 0 is that time).
+
+    Parameters
+    ----------
+    states : cvxavoid.traffic.TrafficStates
+        From :meth:`cvxavoid.traffic.TrafficFile.states`.
+
+    Returns
+    -------
+    own : Track
+    intruders : tuple of Track
+        In the file's order.
+    """
+    tracks = [Track(tuple(map(float, p)), tuple(map(float, v)))
+              for p, v in zip(states.positions, states.velocities, strict=True)]
+    return tracks[0], tuple(tracks[1:])
+
+
+def _normalized_safety(r: _Reader, own: Track, intruders: tuple[Track, ...]) -> float:
+    """``safety_distance = r_n |v_r|``: one value, so every intruder must give the same one."""
+    r_n = r.number(positive=True)
+    if not intruders:
+        r.fail("needs an intruder (r = r_n |v_r| per intruder); with none give safety_distance")
+    radii = [r_n * float(np.linalg.norm(own.v - t.v)) for t in intruders]
+    for i, rad in enumerate(radii):
+        if rad == 0.0:
+            r.fail(f"intruder {i} has zero relative speed, so r = r_n |v_r| = 0")
+    if max(radii) - min(radii) > 1e-9 * max(radii):
+        listed = ", ".join(f"{x:.6g}" for x in radii)
+        r.fail(f"r = r_n |v_r| differs between the intruders ({listed} m); the planners use one "
+               f"safety distance per scenario: give safety_distance, or intruders at one "
+               f"relative speed")
+    return max(radii)
+
+
+def _scenario_from_dict(data: Any, name: str = "", base: Path | None = None) -> Scenario:
+    r = _Reader(data).mapping(_TOP_KEYS, required=("horizon",))
     for key in ("name", "description"):
         if (c := r.get(key)) is not None:
             c.string()
     vehicle = _vehicle(r.get("vehicle"))
-    own = _track(r["own"])
-    intruders = tuple(_track(c) for c in r["intruders"].items())
-    safety_distance = r["safety_distance"].number(positive=True)
+    if (c := r.get("traffic")) is not None:
+        for key in ("own", "intruders"):
+            if key in r.value:
+                raise ScenarioError(key, "traffic supplies the own state and the intruders: "
+                                         "give one or the other")
+        own, intruders = _traffic(c, base)
+    else:
+        for key in ("own", "intruders"):
+            if key not in r.value:
+                raise ScenarioError(key, "required key is missing (or give traffic: {file, time})")
+        own = _track(r["own"])
+        intruders = tuple(_track(c) for c in r["intruders"].items())
+    if ("safety_distance" in r.value) == ("normalized_safety" in r.value):
+        reason = ("give exactly one of safety_distance (m) and normalized_safety (r_n in s: "
+                  "r = r_n |v_r|)" if "safety_distance" in r.value
+                  else "required key is missing (or give normalized_safety)")
+        raise ScenarioError("safety_distance", reason)
+    if "safety_distance" in r.value:
+        safety_distance = r["safety_distance"].number(positive=True)
+    else:
+        safety_distance = _normalized_safety(r["normalized_safety"], own, intruders)
     horizon = r["horizon"].number(positive=True)
     m = r.get("maneuver")
     maneuver = "lateral" if m is None else m.choice(MANEUVERS)
-    if maneuver == "lateral" and math.hypot(*own.velocity[:2]) <= 1e-9:
+    if maneuver == "lateral" and not has_heading(own):
         r["own"]["velocity"].fail(
             "zero horizontal speed: the lateral direction is undefined (use maneuver vertical/free)"
         )
     for i, intruder in enumerate(intruders):
-        gap = float(np.linalg.norm(own.p0 - intruder.p0))
+        gap = math.dist(own.position, intruder.position)
         if gap < safety_distance:
             r["intruders"].items()[i]["position"].fail(
                 f"already inside the safety distance at t = 0 ({gap:.6g} m < {safety_distance:g} m)"
@@ -428,6 +569,62 @@ def _scenario_from_dict(data: Any, name: str = "") -> Scenario:
         name=data.get("name") or name,
         attitude_limit=_attitude_limit(r.get("attitude_limit")),
     )
+
+
+#: True while :func:`_validate` builds a Scenario from values it has just checked.
+_VALIDATED: contextvars.ContextVar[bool] = contextvars.ContextVar("_VALIDATED", default=False)
+
+
+def _validate(data: Any, name: str = "", base: Path | None = None) -> Scenario:
+    """The one validation of every scenario: file, :meth:`Scenario.from_dict`, constructor
+    and :meth:`Scenario.replace` all come here (``base``: where a ``traffic`` file is looked
+    up)."""
+    token = _VALIDATED.set(True)
+    try:
+        return _scenario_from_dict(data, name, base)
+    finally:
+        _VALIDATED.reset(token)
+
+
+def _as_file_form(s: Scenario) -> dict[str, Any]:
+    """The fields of an unvalidated Scenario in the file's plain form (values not checked).
+
+    Every field goes under the file key of its name; the typed ones (tracks, vehicle, limits,
+    weights) become mappings, tuples lists. A field left at a default of None is left out (the
+    file's default), so a field added to Scenario and to the loader under the same name needs
+    nothing here.
+    """
+
+    def track(t: Any) -> Any:
+        return {"position": t.position, "velocity": t.velocity} if isinstance(t, Track) else t
+
+    def listed(v: Any) -> Any:  # any iterable but a string or mapping, as a list
+        ok = isinstance(v, Iterable) and not isinstance(v, (str, bytes, Mapping)) and not is_ndarray(v)
+        return list(v) if ok else v
+
+    def intruders(v: Any) -> Any:
+        v = listed(v)
+        return [track(t) for t in v] if isinstance(v, list) else v
+
+    def vehicle(v: Any) -> Any:
+        if not isinstance(v, Vehicle):
+            return v
+        return {"mass": v.mass, "gravity": v.gravity, "arm_length": v.arm_length, "inertia": v.inertia}
+
+    def limits(v: Any) -> Any:  # None: the defaults of the given vehicle
+        return {k: v.for_channel(k) for k in _LIMIT_KEYS} if isinstance(v, InputLimits) else v
+
+    def weights(v: Any) -> Any:
+        return {"deviation": v.deviation, "input": v.input} if isinstance(v, Weights) else v
+
+    plain = {"own": track, "intruders": intruders, "vehicle": vehicle, "input_limits": limits,
+             "weights": weights, "side": lambda v: v if isinstance(v, str) else listed(v)}
+    data = {}
+    for f in fields(s):
+        value = getattr(s, f.name)
+        if not (value is None and f.default is None):
+            data[f.name] = plain.get(f.name, lambda v: v)(value)
+    return data
 
 
 def _attitude_limit(r: _Reader | None) -> float | None:
@@ -530,7 +727,20 @@ def _parse(text: str, suffix: str, where: str) -> Any:
     except json.JSONDecodeError as e:
         raise ScenarioError(_FILE, f"{where}: invalid JSON: {e}") from e
     except yaml.YAMLError as e:
-        raise ScenarioError(_FILE, f"{where}: invalid YAML: {e}") from e
+        raise ScenarioError(_FILE, f"{where}: invalid YAML: {_yaml_problem(e)}") from e
+
+
+def _yaml_problem(e: Exception) -> str:
+    """A YAML parse error in one line: what is wrong, and where (1-based line, column)."""
+    mark = getattr(e, "problem_mark", None)
+    problem = getattr(e, "problem", None)
+    if mark is None or not problem:
+        return " ".join(str(e).split())
+    text = f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
+    context, cmark = getattr(e, "context", None), getattr(e, "context_mark", None)
+    if context and cmark is not None:
+        text += f" ({context} at line {cmark.line + 1}, column {cmark.column + 1})"
+    return " ".join(text.split())
 
 
 def load_scenario(source: str | os.PathLike[str]) -> Scenario:
@@ -570,8 +780,18 @@ def load_scenario(source: str | os.PathLike[str]) -> Scenario:
         input_limits: {lateral: [lo, hi], vertical: [lo, hi], along_track: [lo, hi]}  # N
         weights: {deviation: 10, input: 1}
         discretization: {mesh: auto|single, degree: int >= 2, segment_duration: s > 0,
-                         keepout: dense|nodes, samples_per_segment: int >= 1}
+                         keepout: dense|nodes, samples_per_segment: int >= 1,
+                         inputs: nodes|dense}   # cvxavoid.transcription.discretization
         attitude_limit: rad in (0, pi/2)   # optional bound on roll/pitch; default none (paper)
+        normalized_safety: r_n       # s, > 0: instead of safety_distance, r = r_n |v_r| (paper)
+        traffic: {file: PATH, time: s}   # instead of own and intruders: a DAIDALUS .daa/.xyz file
+
+    ``normalized_safety`` is resolved here, to ``safety_distance = r_n |v_r|``; as the planners
+    use one safety distance per scenario, every intruder must then have the same relative speed
+    (one intruder always does). ``traffic`` takes the own state (the file's first aircraft) and
+    the intruders present at time step ``time`` (default: the file's first), projected as
+    DAIDALUS does (:mod:`cvxavoid.traffic`); a relative ``file`` is resolved against the
+    scenario file's folder. The scenario's t = 0 is the file's ``time``.
     """
     path = Path(source)
     suffix = path.suffix.lower()
@@ -598,7 +818,8 @@ def load_scenario(source: str | os.PathLike[str]) -> Scenario:
             f"(bundled: {', '.join(bundled_scenarios())})",
         )
     data = _parse(text, suffix, where)
+    base = path.parent if path.is_file() else Path(str(_bundled_dir()))
     try:
-        return _scenario_from_dict(data, stem)
+        return _validate(data, stem, base)
     except ScenarioError as e:
         raise ScenarioError(e.field, f"{e.reason} (in {where})") from None

@@ -23,7 +23,8 @@ PKG = Path(__file__).resolve().parents[1] / "cvxavoid"
 #: Lowest first. Each entry is a module or a folder of ``cvxavoid``; a module may import from its
 #: own entry and from the entries before it. ``cvxavoid`` (the package ``__init__``) is the top.
 LAYERS = [
-    ["_version", "exceptions", "status", "files", "jsonable"],  # foundation: no cvxavoid imports at all
+    ["_version", "_lazy", "exceptions", "status", "files", "jsonable"],  # foundation: no cvxavoid imports
+    ["traffic"],  # DAIDALUS traffic files: below scenario, whose traffic key reads them
     ["scenario"],
     ["encounter"],
     ["transcription"],
@@ -34,8 +35,9 @@ LAYERS = [
     ["api"],
     ["flight"],
     ["evidence"],
+    ["library"],
     ["plotting"],
-    ["bench"],
+    ["bench", "baselines"],
     ["cli"],
     [""],  # the package __init__
 ]

@@ -80,6 +80,10 @@ def test_free_plan_improves_on_one_sided_and_is_safe(name):
     assert res.certificate["converged"] and len(res.history) <= 30
     assert res.stop_reason.startswith("converged")
     assert not res.certificate["certified"] and "local" in res.certificate["guarantee"]
+    # the guarantee is built from checks that were made, and here every one of them held
+    checks = res.certificate["checks"]
+    assert all(checks[k] for k in ("converged", "verified", "iterates_keep_samples",
+                                   "cost_non_increasing", "no_worse_than_one_sided")), checks
     # result shape: three channels, three control columns
     assert set(res.trajectories) == {0, 1, 2}
     assert res.control.shape == (len(res.t), 3) and res.control_names == ["U3", "U2", "U1-mg"]
@@ -163,6 +167,18 @@ def test_passing_side_definition():
     sides, dirs, times = passing_sides(dev([0, 3, 40]), [track], 20.0)
     assert sides == ["up"] and times[0] == pytest.approx(10.0, abs=1e-2)
     assert np.linalg.norm(dirs[0]) == pytest.approx(1.0)
+
+
+def test_summary_of_a_free_plan_names_where_it_passed(tmp_path):
+    from cvxavoid.plotting import plot_plan
+
+    res = free("near_head_on")  # the free plan goes round the intruder; no side was chosen
+    line = res.summary().splitlines()[2]
+    assert line.startswith("  free maneuver (along-track, lateral and vertical at once)")
+    assert line.endswith(f"passes each intruder mostly on its: {res.side[0]} (at closest approach)")
+    assert "side(s)" not in res.summary()
+    title = plot_plan(res, tmp_path / "free.png")._suptitle.get_text()
+    assert title.endswith(f"free maneuver, passes mostly on the {res.side[0]}") and "side:" not in title
 
 
 def test_no_conflict_and_infeasible():
