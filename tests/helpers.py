@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 
 import numpy as np
@@ -32,14 +33,16 @@ def _fingerprint(result) -> str:
 
 
 def cached_plan(scenario, *, solver: str = "CLARABEL", maneuver: str | None = None,
-                side: str | None = None):
+                side: str | None = None, **options):
     """:func:`cvxavoid.api.plan`, computed once per test session for each distinct input.
 
-    Planning is a deterministic function of the (resolved) scenario and the solver, so a test
-    that only reads a plan can share it with every other test that plans the same encounter.
-    The key is the scenario's full file form (``to_dict``, which round-trips exactly) after
-    the maneuver / side overrides, plus the solver; on a hit the stored scenario must compare
-    equal. Shared results must not be changed: ``conftest.py`` compares every cached result's
+    Planning is a deterministic function of the (resolved) scenario, the solver and the other
+    options of ``plan``, so a test that only reads a plan can share it with every other test
+    that plans the same encounter. The key is the scenario's full file form (``to_dict``, which
+    round-trips exactly) after the maneuver / side overrides, the solver and the options that
+    differ from ``plan``'s defaults; on a hit the stored scenario must compare equal.
+
+    Shared results must not be changed: ``conftest.py`` compares every cached result's
     fingerprint at the end of the session (:func:`changed_cached_plans`). Never call this from
     a test that patches the planner (a patched result would be served to the others).
 
@@ -48,9 +51,11 @@ def cached_plan(scenario, *, solver: str = "CLARABEL", maneuver: str | None = No
     if isinstance(scenario, str):
         scenario = load_scenario(scenario)
     resolved = resolve_maneuver(scenario, maneuver, side)
-    key = (json.dumps(resolved.to_dict(), sort_keys=True), solver)
+    defaults = {k: p.default for k, p in inspect.signature(_real_plan).parameters.items()}
+    options = {k: v for k, v in options.items() if k not in defaults or v != defaults[k]}
+    key = (json.dumps(resolved.to_dict(), sort_keys=True), solver, json.dumps(options, sort_keys=True))
     if key not in _PLANS:
-        result = _real_plan(resolved, solver=solver)
+        result = _real_plan(resolved, solver=solver, **options)
         _PLANS[key] = (resolved, result, _fingerprint(result))
     stored, result, _ = _PLANS[key]
     assert stored == resolved, "cache key collision"
