@@ -18,8 +18,8 @@ def test_the_notebooks_exist():
                          "04_library.py"]
 
 
-#: Notebooks that take over ~5 s on 2 cores (notebooks/README.md: ~15 s and ~12 s).
-SLOW = {"02_global_optimality", "03_scp_free_maneuver"}
+#: Notebooks that take over ~5 s on 2 cores (notebooks/README.md: ~15 s, ~12 s, ~15 s).
+SLOW = {"02_global_optimality", "03_scp_free_maneuver", "04_library"}
 
 
 @pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW else p
