@@ -18,7 +18,12 @@ def test_the_notebooks_exist():
                          "04_library.py"]
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+#: Notebooks that take over ~5 s on 2 cores (notebooks/README.md: ~15 s, ~12 s, ~15 s).
+SLOW = {"02_global_optimality", "03_scp_free_maneuver", "04_library"}
+
+
+@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.slow) if p.stem in SLOW else p
+                                  for p in NOTEBOOKS], ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_runs(path, tmp_path):
     env = dict(os.environ, MPLBACKEND="Agg", CVXAVOID_FIGURES=str(tmp_path))
     proc = subprocess.run(

@@ -9,6 +9,7 @@ trivial bounds: positive when the planned route is in conflict (a deviation is n
 import math
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
@@ -48,6 +49,7 @@ def encounters(draw):
     )
 
 
+@pytest.mark.slow  # 40 plans, ~11 s on 2 cores
 @settings(
     max_examples=40,
     deadline=None,
