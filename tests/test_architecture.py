@@ -24,6 +24,7 @@ PKG = Path(__file__).resolve().parents[1] / "cvxavoid"
 #: own entry and from the entries before it. ``cvxavoid`` (the package ``__init__``) is the top.
 LAYERS = [
     ["_version", "_lazy", "exceptions", "status", "files", "jsonable"],  # foundation: no cvxavoid imports
+    ["executors"],  # processes or Dask, for the library build and fleet planning
     ["traffic"],  # DAIDALUS traffic files: below scenario, whose traffic key reads them
     ["scenario"],
     ["encounter"],

@@ -15,7 +15,7 @@ Phases (each timed in :attr:`FleetResult.timings`):
    (:class:`cvxavoid.convex.planner.Planner`, several intruders, certified side search) in the
    fleet's channel, then in the other one-sided channel if both sides of the first are
    blocked. UAVs whose higher-priority neighbours are all planned are planned in parallel
-   through a ``concurrent.futures`` executor (:func:`cvxavoid.fleet.executor.make_executor`).
+   through a ``concurrent.futures`` executor (:func:`cvxavoid.executors.make_executor`).
 3. **Verification**, independent of the planners: every pair whose straight routes come within
    ``r + dev_i + dev_j`` (``dev`` the largest deviation of each final trajectory from its route;
    any other pair is at least r apart by the triangle inequality) is measured over continuous
@@ -421,7 +421,7 @@ def plan_fleet(
         Every UAV is in it, with its status; unplanned UAVs keep their straight route in the
         final verification, and the pairs left in conflict are listed.
     """
-    from cvxavoid.fleet.executor import make_executor
+    from cvxavoid.executors import make_executor
 
     timings: dict[str, float] = {}
     c0, w0 = time.process_time(), time.perf_counter()

@@ -17,13 +17,14 @@ import json
 import os
 import sys
 import time
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from cvxavoid.executors import make_executor
 from cvxavoid.files import atomic_write
 from cvxavoid.library.spec import LibrarySpec
 from cvxavoid.library.store import (
@@ -82,22 +83,6 @@ def _prepare(spec: LibrarySpec, root: Path) -> None:
         atomic_write(sp, lambda fh: fh.write(text))
 
 
-def _executor(workers: int | None, scheduler: str | None) -> tuple[Executor, Any, str]:
-    if scheduler:
-        try:
-            from distributed import Client
-        except ImportError:
-            raise LibraryError("--scheduler", "needs the 'distributed' package "
-                               "(pip install 'cvxavoid[cluster]')") from None
-        try:
-            client = Client(scheduler, timeout=10)
-        except (OSError, TimeoutError) as e:
-            raise LibraryError("--scheduler", f"cannot connect to {scheduler}: {e}") from None
-        return client.get_executor(), client, f"dask {scheduler}"
-    n = workers or os.cpu_count() or 1
-    return ProcessPoolExecutor(max_workers=n), None, f"processes x{n}"
-
-
 def build_library(spec: LibrarySpec, root: str | os.PathLike[str], *, workers: int | None = None,
                   scheduler: str | None = None, progress: bool = True) -> BuildReport:
     """Build (or resume building) the library of ``spec`` in directory ``root``.
@@ -126,7 +111,7 @@ def build_library(spec: LibrarySpec, root: str | os.PathLike[str], *, workers: i
     done_before = len(spec.points) - len(todo)
     label = "nothing to solve"
     if todo:
-        executor, client, label = _executor(workers, scheduler)
+        executor, release, label = make_executor(workers, scheduler, error=LibraryError)
         bar = None
         if progress:
             from tqdm import tqdm
@@ -144,12 +129,7 @@ def build_library(spec: LibrarySpec, root: str | os.PathLike[str], *, workers: i
         finally:
             if bar is not None:
                 bar.close()
-            try:
-                executor.shutdown(wait=True, cancel_futures=True)
-            except TypeError:  # Dask's ClientExecutor has no cancel_futures
-                executor.shutdown(wait=True)
-            if client is not None:
-                client.close()
+            release()
     arrays = consolidate(spec, root)
     build = {"wall_time": time.perf_counter() - t0, "executor": label,
              "solved_now": len(todo), "done_before": done_before}
