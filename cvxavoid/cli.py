@@ -105,6 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--side", choices=("auto", "left", "right", "up", "down"), type=str.lower,
                    help="force the passing side for the conflicting intruders "
                         "(auto: certified best; left/right for lateral, up/down for vertical)")
+    p.add_argument("--samples", metavar="N", type=_positive_int("--samples"), default=None,
+                   help="output samples of the trajectory in the JSON result (default 1201)")
     p.set_defaults(func=_cmd_solve)
 
     p = sub.add_parser("demo", help=f"solve the paper's Simulation I ({DEMO_SCENARIO})",
@@ -394,7 +396,7 @@ def _description(name: str) -> str:
 # ---------------------------------------------------------------------------------- output
 def _report(result, args: argparse.Namespace, *, out: Path | None, plot: Path | None) -> int:
     """Print the result, write the requested files, and map the status to the exit code."""
-    text = json.dumps(result.to_dict(), indent=2)
+    text = json.dumps(result.to_dict(samples=getattr(args, "samples", None)), indent=2)
     print(text if args.json else result.summary())
     note = sys.stderr if args.json else sys.stdout
     if out is not None:

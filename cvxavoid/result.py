@@ -40,6 +40,11 @@ class PlanResult:
         The QP solver.
     t, position, control : ndarray
         Output samples: times (K,), world positions (K, 3), channel inputs (K, m) in N.
+    state_names : list of str
+        Names of the route-frame deviation states of the maneuvering channel(s), in the order
+        of the columns of :meth:`states_at` (e.g. ``[d, d_dot, phi, phi_dot]`` for lateral,
+        ``[d, d_dot]`` for vertical; for a free maneuver one block per channel, each name
+        prefixed by its channel: ``along_track.d``, ...).
     """
 
     status: str
@@ -67,6 +72,7 @@ class PlanResult:
     scenario: Scenario | None = field(default=None, repr=False)
     frame: RouteFrame | None = field(default=None, repr=False)
     trajectories: dict[int, ChannelTrajectory] = field(default_factory=dict, repr=False)
+    state_names: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -82,8 +88,24 @@ class PlanResult:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         return self.frame.to_world(t, self.deviation_at(t))
 
-    def to_dict(self, trajectory: bool = True) -> dict:
-        """JSON-friendly dict with the fields of DESIGN.md ("Results") and diagnostics."""
+    def states_at(self, t: np.ndarray) -> np.ndarray:
+        """Route-frame deviation states of the maneuvering channel(s) at times ``t`` (s), in
+        the order of ``state_names``: shape (len(t), number of states)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        blocks = [self.trajectories[ax].states_at(t) for ax in sorted(self.trajectories)]
+        return np.hstack(blocks) if blocks else np.zeros((len(t), 0))
+
+    def controls_at(self, t: np.ndarray) -> np.ndarray:
+        """Channel inputs (N) at times ``t`` (s), in the order of ``control_names``."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return np.column_stack([self.trajectories[ax].inputs_at(t) for ax in sorted(self.trajectories)])
+
+    def to_dict(self, trajectory: bool = True, samples: int | None = None) -> dict:
+        """JSON-friendly dict with the fields of DESIGN.md ("Results") and diagnostics.
+
+        ``samples``: the number of uniform output samples over [0, T] of ``t``, ``position``,
+        ``control`` and ``state`` (default: the result's own ``t``, 1201 samples).
+        """
         out = {
             "scenario": self.scenario.name if self.scenario is not None else "",
             "status": self.status,
@@ -107,7 +129,13 @@ class PlanResult:
             "control_names": self.control_names,
         }
         if trajectory:
-            out.update(t=self.t, position=self.position, control=self.control)
+            if samples is None or self.scenario is None:
+                t, position, control = self.t, self.position, self.control
+            else:
+                t = np.linspace(0.0, self.scenario.horizon, int(samples))
+                position, control = self.position_at(t), self.controls_at(t)
+            out.update(t=t, position=position, control=control, state_names=self.state_names)
+            out["state"] = self.states_at(t) if self.trajectories else np.zeros((len(t), 0))
         return jsonable(out)
 
     def summary(self) -> str:

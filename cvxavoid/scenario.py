@@ -43,6 +43,8 @@ __all__ = [
     "Weights",
     "Scenario",
     "DISCRETIZATION_OPTIONS",
+    "MAX_HORIZON",
+    "horizon_too_long",
     "load_scenario",
     "bundled_scenarios",
     "bundled_path",
@@ -187,6 +189,20 @@ class Scenario:
 # Loading and validation
 # --------------------------------------------------------------------------------------------
 
+#: Longest horizon (s) a scenario may ask for: the mesh grows with the horizon (segments of at
+#: most ~27 s where the plan is the route), so 1 h is ~150 segments; measured to plan and verify.
+MAX_HORIZON = 3600.0
+
+
+
+def horizon_too_long(horizon: float) -> str:
+    """The reason a ``horizon`` above :data:`MAX_HORIZON` is rejected (files and planners)."""
+    return (
+        f"{horizon:g} s is longer than the {MAX_HORIZON:g} s this planner supports (a maneuver "
+        "needs only the conflict window and its decay: plan a horizon around the conflict)"
+    )
+
+
 #: Allowed ``discretization`` keys and what they accept (all optional).
 DISCRETIZATION_OPTIONS = {
     "mesh": ("auto", "single"),
@@ -194,7 +210,8 @@ DISCRETIZATION_OPTIONS = {
     "segment_duration": "number > 0 (s)",
     "keepout": ("dense", "nodes"),
     "samples_per_segment": "int >= 1",
-    "inputs": ("nodes", "dense"),
+    "inputs": ("bernstein", "dense", "nodes"),
+    "mesh_tolerance": "number > 0 (units of the safety distance)",
 }
 
 _TOP_KEYS = (
@@ -386,6 +403,7 @@ def _discretization(r: _Reader | None) -> dict[str, Any]:
         "keepout": lambda c: c.choice(DISCRETIZATION_OPTIONS["keepout"]),
         "samples_per_segment": lambda c: c.integer(1),
         "inputs": lambda c: c.choice(DISCRETIZATION_OPTIONS["inputs"]),
+        "mesh_tolerance": lambda c: c.number(positive=True),
     }
     return {k: readers[k](r[k]) for k in r.value}
 
@@ -402,6 +420,8 @@ def _scenario_from_dict(data: Any, name: str = "") -> Scenario:
     intruders = tuple(_track(c) for c in r["intruders"].items())
     safety_distance = r["safety_distance"].number(positive=True)
     horizon = r["horizon"].number(positive=True)
+    if horizon > MAX_HORIZON:
+        r["horizon"].fail(horizon_too_long(horizon))
     m = r.get("maneuver")
     maneuver = "lateral" if m is None else m.choice(MANEUVERS)
     if maneuver == "lateral" and math.hypot(*own.velocity[:2]) <= 1e-9:

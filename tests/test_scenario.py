@@ -143,7 +143,7 @@ ERROR_CASES = [
     ({"discretization.segment_duration": "2"}, "discretization.segment_duration", "number"),
     ({"discretization.keepout": "sparse"}, "discretization.keepout", "dense, nodes"),
     ({"discretization.samples_per_segment": 0}, "discretization.samples_per_segment", ">= 1"),
-    ({"discretization.inputs": "everywhere"}, "discretization.inputs", "nodes, dense"),
+    ({"discretization.inputs": "everywhere"}, "discretization.inputs", "bernstein, dense, nodes"),
     ({"attitude_limit": 0.0}, "attitude_limit", "> 0"),
     ({"attitude_limit": 2.0}, "attitude_limit", "pi/2"),
 ]

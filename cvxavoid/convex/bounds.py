@@ -21,7 +21,7 @@ import numpy as np
 
 from cvxavoid.encounter.geometry import KeepOut
 
-__all__ = ["side_bounds", "SampledKeepOuts", "SUBSAMPLES"]
+__all__ = ["side_bounds", "SampledKeepOuts", "SUBSAMPLES", "binding_gap"]
 
 #: Points per sample interval at which the chord error of the bound is evaluated.
 SUBSAMPLES = 24
@@ -56,6 +56,18 @@ def _sample(ko: KeepOut, t: np.ndarray, compensate: bool) -> tuple[np.ndarray, n
     e[1:] = np.maximum(e[1:], err)
     # a small relative cushion for the finite sub-sampling of the chord error
     return inside, ko.center(ts), rho + 1.05 * e
+
+
+def binding_gap(ko: KeepOut, t: np.ndarray, d: np.ndarray, sign: int, tol: float) -> float:
+    """The largest chord compensation (m) of ``ko`` sampled at the sorted times ``t`` among the
+    samples where the compensated bound of side ``sign`` binds the deviation ``d`` (at the
+    sample times, m) to within ``tol``: how much the sampling's conservatism costs the plan
+    there (0 when the window is sampled finely where the path touches it)."""
+    t = np.asarray(t, dtype=float)
+    inside, c, half = _sample(ko, t, True)
+    gap = half - ko.half_width(t[inside])
+    slack = sign * (np.asarray(d)[inside] - c) - half
+    return float(np.max(gap[slack <= tol], initial=0.0))
 
 
 class SampledKeepOuts:

@@ -22,11 +22,12 @@ result                    :mod:`cvxavoid.result`
 
 from __future__ import annotations
 
+import copy
 import time
 
 import numpy as np
 
-from cvxavoid.convex.bounds import SampledKeepOuts
+from cvxavoid.convex.bounds import SampledKeepOuts, binding_gap
 from cvxavoid.convex.problem import FREE, ChannelQP, QPSolution, constant_bounds
 from cvxavoid.convex.relaxation import PointRelaxation
 from cvxavoid.convex.sides import SideSearch, search_sides
@@ -38,10 +39,11 @@ from cvxavoid.scenario import Scenario
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
 from cvxavoid.transcription.collocation import Transcription
 from cvxavoid.transcription.discretization import Discretization, discretize
+from cvxavoid.transcription.error import refine_mesh
 from cvxavoid.transcription.model import CHANNEL_AXIS, ChannelModel, channel_model
 from cvxavoid.transcription.scaling import ChannelScaling, channel_scaling
 from cvxavoid.transcription.trajectory import ChannelTrajectory
-from cvxavoid.verification.verify import SEPARATION_RTOL, verify_plan
+from cvxavoid.verification.verify import SEPARATION_RTOL, dip_times, verify_plan
 
 __all__ = ["Planner", "resolve_maneuver"]
 
@@ -49,6 +51,16 @@ __all__ = ["Planner", "resolve_maneuver"]
 OUTPUT_SAMPLES = 1201
 #: Rounds of adding sample times where the continuous-time check finds a dip.
 MAX_REFINEMENTS = 3
+#: Rounds of hp mesh refinement (a posteriori error above the discretization's mesh_tolerance).
+MAX_MESH_ROUNDS = 4
+#: With Bernstein-bounded inputs, the relative tolerance of the input and attitude limits on
+#: the verification's dense grid.
+LIMIT_RTOL = 1e-3
+#: A re-solve adds a keep-out window's own sample times (and solves again) when the plan
+#: touches the window's bound where the planner's sampling of it adds a chord compensation
+#: (:func:`cvxavoid.convex.bounds.binding_gap`) above RESOLVE_GAP r and above 1.5 times a fresh
+#: discretization's: the bound is then conservative enough to cost more than a fresh plan.
+RESOLVE_GAP = 1e-5
 #: Solver that re-solves a side whose QP failed with another solver.
 FALLBACK_SOLVER = "CLARABEL"
 
@@ -146,7 +158,8 @@ class Planner:
 
     def _build_qp(self) -> None:
         self.sample_rows = rows = self.disc.sample_rows(self.transcription)
-        self.qp = ChannelQP(self.transcription, rows, self.solver, self.state_bounds())
+        self.qp = ChannelQP(self.transcription, rows, self.solver, self.state_bounds(),
+                            node_inputs=self.disc.options["inputs"] != "bernstein")
         if self.fast:
             from cvxavoid.convex.fastpath import FastQP  # builds on problem.py
 
@@ -157,11 +170,21 @@ class Planner:
 
     # ------------------------------------------------------------------ solve
     def solve(self, scenario: Scenario | None = None) -> PlanResult:
-        """Plan ``scenario`` (default: the one the planner was built for) on this mesh.
+        """Plan ``scenario`` (default: the one the planner was built for).
 
         The new encounter must share the vehicle, limits, weights, maneuver, horizon and safety
-        distance; its keep-out windows must lie in the mesh's fine region (else ProblemError:
-        build a new Planner).
+        distance. It is solved on the planner's mesh and QP when they resolve it; otherwise on
+        a copy, which the planner never keeps (a later solve does not depend on an earlier one):
+
+        - keep-out windows outside the sampled region: a copy on the discretization a fresh
+          ``Planner`` would build for this encounter;
+        - windows that the planner's sample times resolve more coarsely than a fresh
+          discretization would (their chord compensation, which makes the bound conservative,
+          above ``RESOLVE_GAP`` r): a copy with the fresh sample times of those windows added;
+        - a dip of the continuous-time separation below r: a copy with samples at the dip;
+        - a segment whose a posteriori error (:mod:`cvxavoid.transcription.error`) exceeds the
+          ``mesh_tolerance``: a copy on the hp-refined mesh, and the side search again (the
+          certificate speaks of the refined problem), at most ``MAX_MESH_ROUNDS`` times.
         """
         t_start = time.perf_counter()
         scenario = self.scenario if scenario is None else scenario
@@ -171,40 +194,139 @@ class Planner:
         base = {"build": self.build_time, "compile": self.qp.compile_time}
         if not any(enc.conflicts):
             return self._result(scenario, enc, choices, None, None, {}, t_start, base, 0.0, 0)
-        self.disc.check_covers(enc.keepouts)
-        t_search = time.perf_counter()
-        search = self._search(enc, choices)  # solve
-        search_time = time.perf_counter() - t_search
-        refinements = 0
-        best = search.best
-        trajs, ver = {}, None
+        t_check = time.perf_counter()
+        work = self._resolving(scenario, enc)  # the planner itself, or a copy that resolves enc
+        base["resolve"] = time.perf_counter() - t_check
+        resampled = work is not self  # a copy's samples are laid for this encounter
+        search_time = refinements = rounds = 0
         t_verify = time.perf_counter()
-        if best is not None:
-            trajs = {self.axis: self.transcription.unpack(best.solution.z)}  # postsolve
-            while True:
-                ver = verify_plan(
-                    trajs,
-                    {self.axis: self.model},
-                    enc.tracks,  # check
-                    scenario.safety_distance,
-                    scenario.horizon,
-                    attitude_limit=scenario.attitude_limit,
-                )
-                if ver.safe or self.disc.keepout_mode != "dense" or refinements == MAX_REFINEMENTS:
-                    break
-                # add sample times at the dips and re-solve the chosen sides
-                self.disc = self.disc.with_samples(_dip_times(trajs, enc, scenario))
-                self._build_qp()
-                refinements += 1
-                sol = self._solve_signs(enc, dict(enumerate(best.signs)))
-                if sol.status != OPTIMAL:
-                    break
-                best = type(best)(best.signs, OPTIMAL, sol.objective, sol, True)
-                trajs = {self.axis: self.transcription.unpack(sol.z)}
-        base["verify"] = time.perf_counter() - t_verify
-        return self._result(
+        tol = work.disc.options["mesh_tolerance"] * scenario.safety_distance
+        while True:
+            t_search = time.perf_counter()
+            search = work._search(enc, choices)  # solve
+            search_time += time.perf_counter() - t_search
+            work, best, trajs, ver, n_dip = work._verified(search, enc, scenario)
+            refinements += n_dip
+            if best is not None and not resampled:
+                resampled = True
+                t_check = time.perf_counter()
+                extra = work._binding_samples(scenario, enc, best.signs, trajs)
+                base["resolve"] += time.perf_counter() - t_check
+                if len(extra):  # the planner's samples make the bound binding-conservative
+                    work = work._with(work.disc.with_samples(extra))
+                    continue
+            if (best is None or ver.mesh_error <= tol or rounds == MAX_MESH_ROUNDS
+                    or work.disc.options["mesh"] != "auto"):
+                break
+            mesh = refine_mesh(work.disc.mesh, ver.segment_errors, tol)
+            work = work._on(discretize(scenario, self.model, enc.keepouts, mesh=mesh))
+            rounds += 1
+        base["rebuilds"] = int(work.qp is not self.qp)
+        base["verify"] = time.perf_counter() - t_verify - search_time
+        base["mesh_rounds"] = rounds
+        return work._result(
             scenario, enc, choices, search, best, trajs, t_start, base, search_time, refinements, ver
         )
+
+    def _verified(self, search: SideSearch, enc: Encounter, scenario: Scenario):
+        """Verify the search's best plan; where the separation dips below r between samples,
+        add samples there (on a copy) and re-solve the chosen sides. Returns the planner copy
+        used, the best candidate, its trajectories, verification and the dip rounds."""
+        best, work, trajs, ver, rounds = search.best, self, {}, None, 0
+        if best is None:
+            return work, best, trajs, ver, rounds
+        trajs = {self.axis: self.transcription.unpack(best.solution.z)}  # postsolve
+        while True:
+            ver = work._verify(trajs, enc, scenario)  # check
+            if ver.safe or work.disc.keepout_mode != "dense" or rounds == MAX_REFINEMENTS:
+                break
+            # add sample times at the dips and re-solve the chosen sides
+            work = work._with(work.disc.with_samples(_dip_times(trajs, enc, scenario)))
+            rounds += 1
+            sol = work._solve_signs(enc, dict(enumerate(best.signs)))
+            if sol.status != OPTIMAL:
+                break
+            best = type(best)(best.signs, OPTIMAL, sol.objective, sol, True)
+            trajs = {self.axis: work.transcription.unpack(sol.z)}
+        return work, best, trajs, ver, rounds
+
+    def _verify(self, trajs, enc: Encounter, scenario: Scenario):
+        """:func:`verify_plan` with this planner's limits and mesh tolerance."""
+        opts = self.disc.options
+        return verify_plan(
+            trajs,
+            {self.axis: self.model},
+            enc.tracks,
+            scenario.safety_distance,
+            scenario.horizon,
+            attitude_limit=scenario.attitude_limit,
+            limit_rtol=LIMIT_RTOL if opts["inputs"] == "bernstein" else None,
+            mesh_tolerance=opts["mesh_tolerance"] * scenario.safety_distance,
+        )
+
+    def _resolving(self, scenario: Scenario, enc: Encounter) -> Planner:
+        """This planner if its mesh resolves ``enc`` as a fresh discretization would (every
+        window in the sampled region, every fine segment of the fresh mesh also a fine segment
+        of this one: the fine segments lie on one global grid); else a copy on the fresh
+        discretization."""
+        fresh = discretize(scenario, self.model, enc.keepouts)
+        try:
+            self.disc.check_covers(enc.keepouts)
+        except ProblemError:
+            return self._on(fresh)
+        if fresh.options != self.disc.options or not all(
+            any(a - 1e-9 <= fa and fb <= b + 1e-9 for a, b in self.disc.fine) for fa, fb in fresh.fine
+        ):
+            return self._on(fresh)
+        return self
+
+    def _binding_samples(self, scenario: Scenario, enc: Encounter, signs, trajs) -> np.ndarray:
+        """Sample times to add, from a fresh discretization of ``enc`` on this mesh, for the
+        windows where the plan touches a bound made conservative by this planner's sampling of
+        them by more than ``RESOLVE_GAP`` r and by more than 1.5 times what a fresh
+        discretization's sampling would leave; empty if there is none."""
+        if self.disc.keepout_mode != "dense":
+            return np.zeros(0)
+        traj, r = trajs[self.axis], scenario.safety_distance
+        t = self.disc.sample_t
+        d = traj.deviation_at(t)
+        fresh = None
+        coarse = []
+        for ko, sign in zip(enc.keepouts, signs, strict=True):
+            if not sign:
+                continue
+            gap = binding_gap(ko, t, d, sign, 1e-6 * r)
+            if gap <= RESOLVE_GAP * r:
+                continue
+            if fresh is None:
+                fresh = discretize(scenario, self.model, enc.keepouts, mesh=self.disc.mesh)
+                d_fresh = traj.deviation_at(fresh.sample_t)
+            # as conservative as a fresh discretization's own sampling is no reason to re-sample
+            if gap > 1.5 * binding_gap(ko, fresh.sample_t, d_fresh, sign, 1e-6 * r):
+                coarse.append(ko)
+        if not coarse:
+            return np.zeros(0)
+        keep = np.zeros(len(fresh.sample_t), dtype=bool)
+        for ko in coarse:
+            keep |= (fresh.sample_t >= ko.t_in - fresh.pad) & (fresh.sample_t <= ko.t_out + fresh.pad)
+        return fresh.sample_t[keep]
+
+    def _with(self, disc: Discretization) -> Planner:
+        """A copy of this planner on ``disc`` (its own QP); ``self`` is unchanged, so a later
+        encounter never inherits an earlier one's extra samples or refined mesh."""
+        work = copy.copy(self)
+        # a per-instance wrapper of _build_qp (enable_fast_path) would rebuild the original's
+        # QP; the copy builds its own with the class's method
+        vars(work).pop("_build_qp", None)
+        work.disc = disc
+        work._build_qp()
+        return work
+
+    def _on(self, disc: Discretization) -> Planner:
+        """A copy of this planner on ``disc`` with a new mesh: its own transcription and QP."""
+        work = copy.copy(self)
+        work.transcription = Transcription(self.model, disc.mesh, self.scaling)
+        return work._with(disc)
 
     def _check_compatible(self, scenario: Scenario) -> None:
         ref = self.scenario
@@ -315,14 +437,7 @@ class Planner:
         side = [s if c else None for s, c in zip(passing, enc.conflicts, strict=False)]
         if ver is None:
             t_verify = time.perf_counter()
-            ver = verify_plan(
-                trajs,
-                {axis: self.model},
-                enc.tracks,
-                scenario.safety_distance,
-                scenario.horizon,
-                attitude_limit=scenario.attitude_limit,
-            )
+            ver = self._verify(trajs, enc, scenario)
             timings = dict(timings, verify=time.perf_counter() - t_verify)
         timings = dict(timings, search=search_time)
         candidates, certificate = _certificate(search, enc, axis, scenario, choices, self.scaling.cost_scale)
@@ -374,12 +489,17 @@ class Planner:
             verification=ver,
             certificate=certificate,
             candidates=candidates,
-            mesh=self.disc.describe(),
+            mesh=self.disc.describe() | {
+                "segment_errors": ver.segment_errors,
+                "mesh_error": ver.mesh_error,
+                "rounds": int(timings.get("mesh_rounds", 0)),
+            },
             timings=timings,
             message=message,
             scenario=scenario,
             frame=enc.frame,
             trajectories=trajs,
+            state_names=list(self.model.state_names),
         )
 
 
@@ -402,17 +522,8 @@ def _boundary_conflict(enc: Encounter, assignment: dict[int, int], horizon: floa
 
 def _dip_times(trajs, enc: Encounter, scenario: Scenario) -> np.ndarray:
     """Times of the continuous-time separation minima that fall below r."""
-    from cvxavoid.verification.verify import deviation_function, separation_profile
-
-    dev = deviation_function(trajs)
-    t = np.linspace(0.0, scenario.horizon, 40_001)
-    out = []
-    r = scenario.safety_distance
-    for track in enc.tracks:
-        sep = separation_profile(dev, [track], t)[0]
-        low = np.flatnonzero(sep < r * (1 - SEPARATION_RTOL / 10))
-        out.append(t[low])
-    return np.concatenate(out) if out else np.array([])
+    lows = dip_times(trajs, enc.tracks, scenario.safety_distance, scenario.horizon, SEPARATION_RTOL / 10)
+    return np.concatenate(lows) if lows else np.array([])
 
 
 def _certificate(

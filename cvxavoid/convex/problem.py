@@ -26,12 +26,16 @@ import scipy.sparse as sp
 from cvxavoid.exceptions import ProblemError
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
 from cvxavoid.transcription.collocation import Transcription
-from cvxavoid.transcription.lg import support_points
 
 __all__ = ["SOLVERS", "FREE", "QPSolution", "ChannelQP", "solver_options", "constant_bounds"]
 
 #: Solvers this problem is tested with (CVXPY names, lower case accepted).
 SOLVERS = ("CLARABEL", "OSQP")
+#: Equal pieces of every segment on which the Bernstein coefficients of the input (and attitude)
+#: polynomial are bounded; more pieces bound it less conservatively (quadratically).
+BERNSTEIN_PIECES = 4
+#: The attitude (roll / pitch) state of a 4-state channel.
+ATTITUDE_STATE = 2
 #: Bound magnitude (scaled units, i.e. safety distances) meaning "no constraint".
 FREE = 1.0e3
 
@@ -55,29 +59,25 @@ def constant_bounds(
     """The constant bounds ``(rows, lo, hi)`` (scaled) besides the input limits at the LG
     points, as every planner on a transcription imposes them.
 
+    - ``options["inputs"] == "bernstein"`` (the default): the Bernstein coefficients of the
+      input polynomial on ``BERNSTEIN_PIECES`` pieces of every segment, so the limits hold at
+      every time, not only at the LG points (convex-hull property; still linear: a QP);
     - ``options["inputs"] == "dense"``: the input polynomial at ``samples_per_segment + 1``
-      uniform points of every segment;
-    - ``attitude_limit`` (rad): roll / pitch (state 2 of a 4-state channel) at the support
-      points and the uniform points of every segment (the polynomial can still overshoot
-      slightly between them; the verification allows for it).
+      uniform points of every segment (it can overshoot between them);
+    - ``attitude_limit`` (rad): roll / pitch (state 2 of a 4-state channel) through the
+      Bernstein coefficients of its polynomial, likewise at every time.
     """
     out: list[tuple[sp.spmatrix, float, float]] = []
     per = options["samples_per_segment"]
-    if options["inputs"] == "dense":
-        lo_u, hi_u = tr.scaling.input(np.array(tr.model.input_bounds))
+    lo_u, hi_u = tr.scaling.input(np.array(tr.model.input_bounds))
+    if options["inputs"] == "bernstein":
+        out.append((tr.bernstein_rows(BERNSTEIN_PIECES), float(lo_u), float(hi_u)))
+    elif options["inputs"] == "dense":
         out.append((tr.input_rows(per), float(lo_u), float(hi_u)))
     if attitude_limit is None or tr.model.n_states < 4:
         return out
-    mesh = tr.mesh
-    edges = zip(mesh.breaks[:-1], mesh.breaks[1:], strict=True)
-    pts = [np.linspace(a, b, per + 1) for a, b in edges]
-    pts += [
-        a + (support_points(n) + 1) * (b - a) / 2
-        for a, b, n in zip(mesh.breaks[:-1], mesh.breaks[1:], mesh.degrees, strict=True)
-    ]
-    t, seg = mesh.sample_points(np.concatenate(pts))
-    bound = attitude_limit / tr.scaling.state_scale[2]
-    return out + [(tr.state_rows(t, state=2, segments=seg), -bound, bound)]
+    bound = attitude_limit / tr.scaling.state_scale[ATTITUDE_STATE]
+    return out + [(tr.bernstein_rows(BERNSTEIN_PIECES, state=ATTITUDE_STATE), -bound, bound)]
 
 
 @dataclass(frozen=True)
@@ -106,6 +106,10 @@ class ChannelQP:
         The QP solver.
     state_bounds : list of (rows, lo, hi), optional
         Constant bounds ``lo <= rows @ z <= hi`` (scaled), e.g. an attitude limit.
+    node_inputs : bool
+        Bound the inputs at the LG points. Leave it out (False) when ``state_bounds`` bound the
+        input polynomial at every time (Bernstein rows imply it): the redundant rows would be
+        active together with them at a saturation, which makes the multipliers non-unique.
     """
 
     def __init__(
@@ -114,6 +118,7 @@ class ChannelQP:
         sample_rows: sp.spmatrix,
         solver: str = "CLARABEL",
         state_bounds: list[tuple[sp.spmatrix, float, float]] | None = None,
+        node_inputs: bool = True,
     ) -> None:
         solver = solver.upper()
         if solver not in cp.installed_solvers():
@@ -128,7 +133,9 @@ class ChannelQP:
         lo_u, hi_u = tr.model.input_bounds
         S_u = tr.input_selector()
         self._eq = tr.A_eq @ z == tr.b_eq
-        cons = [self._eq, S_u @ z >= tr.scaling.input(lo_u), S_u @ z <= tr.scaling.input(hi_u)]
+        cons = [self._eq]
+        if node_inputs:
+            cons += [S_u @ z >= tr.scaling.input(lo_u), S_u @ z <= tr.scaling.input(hi_u)]
         if K:
             E = sp.csr_matrix(sample_rows)
             cons += [E @ z >= self.lo, E @ z <= self.hi]

@@ -8,7 +8,8 @@ nonconvex. :func:`solve_free` solves it by a sequence of convex QPs on one share
 The convex subproblem
 ---------------------
 The three channels are transcribed on the same multi-interval mesh (fine segments over the
-union of the lateral and vertical keep-out windows, :func:`cvxavoid.transcription.mesh.conflict_mesh`), each
+union of the lateral and vertical keep-out windows, the one-sided planner's
+:func:`cvxavoid.transcription.discretization.discretize` with every channel), each
 with its own nondimensionalization; the cost is the sum of the channel costs (DESIGN.md).
 The keep-out is imposed wherever the own UAV could come within reach of an intruder (the
 times at which the intruder is within ``2 r`` of the *planned* position, padded), in rows
@@ -87,17 +88,12 @@ from cvxavoid.result import PlanResult
 from cvxavoid.scenario import Scenario
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
 from cvxavoid.transcription.collocation import Transcription
-from cvxavoid.transcription.mesh import Mesh, conflict_mesh, merge_intervals, single_interval
-from cvxavoid.transcription.model import (
-    CHANNELS,
-    ChannelModel,
-    channel_model,
-    characteristic_frequency,
-    slowest_decay_rate,
-)
+from cvxavoid.transcription.discretization import Discretization, discretize, uniform_samples
+from cvxavoid.transcription.mesh import merge_intervals
+from cvxavoid.transcription.model import CHANNELS, ChannelModel, channel_model
 from cvxavoid.transcription.scaling import ChannelScaling, channel_scaling
 from cvxavoid.transcription.trajectory import ChannelTrajectory
-from cvxavoid.verification.verify import Verification, deviation_function, separation_profile, verify_plan
+from cvxavoid.verification.verify import Verification, deviation_function, dip_times, verify_plan
 
 __all__ = [
     "FreeProblem",
@@ -113,16 +109,6 @@ __all__ = [
 
 #: Output samples of the trajectory in a result (as the one-sided planner).
 OUTPUT_SAMPLES = 1201
-#: Degree (LG points per segment) of the shared mesh by default.
-DEFAULT_DEGREE = 6
-#: Fine-segment length in characteristic times of the fastest channel (as the core).
-SEGMENT_TIMES = 6.0
-#: The unconstrained optimum decays by this factor over the mesh margin (as the core).
-MARGIN_DECAY = 1e-5
-#: Largest spacing of the keep-out samples, in characteristic times of the fastest channel.
-SAMPLE_SPACING = 0.5
-#: Padding of each intruder's sampled region, in characteristic times of the slowest channel.
-PAD_TIMES = 2.0
 #: Initial and largest trust-region half-width on the deviation, in safety distances.
 TRUST_RADIUS = 0.5
 TRUST_RADIUS_MAX = 4.0
@@ -303,9 +289,9 @@ class FreePlanResult(PlanResult):
     stop_reason: str = ""
     problem: FreeProblem | None = field(default=None, repr=False)
 
-    def to_dict(self, trajectory: bool = True) -> dict:
+    def to_dict(self, trajectory: bool = True, samples: int | None = None) -> dict:
         """As :meth:`PlanResult.to_dict`, plus ``history`` and ``stop_reason``."""
-        out = super().to_dict(trajectory)
+        out = super().to_dict(trajectory, samples)
         out["history"] = [h.to_dict() for h in self.history]
         out["stop_reason"] = self.stop_reason
         return out
@@ -377,14 +363,14 @@ class FreeProblem:
         self.scalings: dict[int, ChannelScaling] = {
             ax: channel_scaling(m, scenario.weights, r) for ax, m in self.models.items()
         }
-        tcs = [1.0 / characteristic_frequency(m, scenario.weights) for m in self.models.values()]
-        self.tc_fast, self.tc_slow = min(tcs), max(tcs)
         self.keepouts: dict[int, list[KeepOut]] = {
             ax: [k for i, tr in enumerate(self.tracks) if (k := keepout(tr, i, ax, r, T)) is not None]
             for ax in (1, 2)
         }
         self.reach = r if reach is None else float(reach)
-        self.mesh, self.options = self._mesh()
+        self.disc = self._discretize()
+        self.mesh = self.disc.mesh
+        self.options = {k: v for k, v in self.disc.options.items() if k != "keepout"}
         self.transcriptions = {
             ax: Transcription(m, self.mesh, self.scalings[ax]) for ax, m in self.models.items()
         }
@@ -395,54 +381,16 @@ class FreeProblem:
         self.build_time = time.perf_counter() - t_build
 
     # ------------------------------------------------------------------ discretization
-    def _mesh(self) -> tuple[Mesh, dict]:
-        sc = self.scenario
-        opts = dict(sc.discretization)
-        mode = opts.get("mesh", "auto")
-        degree = int(opts.get("degree", DEFAULT_DEGREE if mode != "single" else 41))
-        per_seg = int(opts.get("samples_per_segment", 2 * degree + 2))
-        windows = [(k.t_in, k.t_out) for ax in (1, 2) for k in self.keepouts[ax]]
-        seg = None
-        if mode == "single":
-            mesh = single_interval(self.horizon, degree)
-        else:
-            seg = float(opts.get("segment_duration", SEGMENT_TIMES * self.tc_fast))
-            if seg > self.horizon:
-                raise ProblemError(f"discretization.segment_duration: {seg:g} s is longer than the horizon")
-            # the fine region follows the fast (4-state) channels; the slow vertical channel is
-            # resolved by the graded segments beyond it (2x, 4x the fine length, below its own
-            # default segment length 6 / omega_v) while it still decays
-            margin = max(
-                math.log(1.0 / MARGIN_DECAY) / slowest_decay_rate(m, sc.weights)
-                for m in self.models.values()
-                if m.n_states >= 4
-            ) + self._ramp_time()
-            mesh = conflict_mesh(self.horizon, windows, segment_duration=seg, margin=margin, degree=degree)
-        inputs = opts.get("inputs", "dense")
-        return mesh, {
-            "mesh": mode,
-            "degree": degree,
-            "samples_per_segment": per_seg,
-            "segment_duration": seg,
-            "inputs": inputs,
-        }
-
-    def _ramp_time(self) -> float:
-        """Extra margin when an attitude limit caps the acceleration (as the core's mesh)."""
-        lim = self.scenario.attitude_limit
+    def _discretize(self) -> Discretization:
+        """The shared mesh of the three channels (:func:`cvxavoid.transcription.discretization.discretize`,
+        as the one-sided planner's, with every channel model and the lateral and vertical
+        keep-outs)."""
         kos = self.keepouts[1] + self.keepouts[2]
-        if lim is None or not kos:
-            return 0.0
-        a_max = self.scenario.vehicle.gravity * math.tan(lim)
-        need = 0.0
-        for k in kos:
-            t = np.linspace(k.t_in, k.t_out, 64)
-            need = max(need, float(np.max(np.abs(k.center(t)) + k.half_width(t))))
-        return 2.0 * math.sqrt(need / a_max)
+        return discretize(self.scenario, [self.models[ax] for ax in sorted(self.models)], kos)
 
     def _regions(self, extra: dict[int, list[tuple[float, float]]]) -> list[list[tuple[float, float]]]:
         """Per intruder, the merged time regions on which its keep-out is imposed."""
-        pad = PAD_TIMES * self.tc_slow
+        pad = self.disc.pad
         out = []
         for i, tr in enumerate(self.tracks):
             parts = list(extra.get(i, []))
@@ -453,19 +401,9 @@ class FreeProblem:
         return out
 
     def _samples(self) -> None:
-        mesh, per_seg = self.mesh, self.options["samples_per_segment"]
-        spacing = SAMPLE_SPACING * self.tc_fast
+        mesh = self.mesh
         covered = merge_intervals([reg for regs in self.regions for reg in regs])
-        parts = []
-        for a, b in covered:
-            for s in range(mesh.n_segments):
-                lo, hi = mesh.breaks[s], mesh.breaks[s + 1]
-                if hi >= a and lo <= b:
-                    n_sub = max(per_seg, math.ceil((hi - lo) / spacing))
-                    parts.append(np.linspace(lo, hi, n_sub + 1))
-        t = np.unique(np.concatenate(parts)) if parts else np.zeros(0)
-        if len(t):
-            t = t[np.concatenate(([True], np.diff(t) > 1e-9 * self.horizon))]
+        t = uniform_samples(mesh, covered, self.options["samples_per_segment"], self.disc.spacing)
         self.sample_t, self.sample_seg = mesh.sample_points(t)
         # interval endpoints, per intruder, inside its regions; each interval lies in one segment
         t_l, t_r, seg, owner = [], [], [], []
@@ -942,13 +880,11 @@ def _dips(problem: FreeProblem, trajs) -> tuple[bool, dict[int, list[tuple[float
         Regions (padded) around dips outside the intruder's sampled regions: those need
         re-sampling; dips inside them are settled by more (plain) iterations.
     """
-    dev = deviation_function(trajs)
-    T, r = problem.horizon, problem.radius
-    t = np.linspace(0.0, T, 40_001)
-    pad = PAD_TIMES * problem.tc_slow
+    T = problem.horizon
+    pad = problem.disc.pad
     any_dip, uncovered = False, {}
-    for i, track in enumerate(problem.tracks):
-        low = t[separation_profile(dev, [track], t)[0] < r * (1 - DIP_RTOL)]
+    lows = dip_times(trajs, problem.tracks, problem.radius, T, DIP_RTOL)
+    for i, low in enumerate(lows):
         if not len(low):
             continue
         any_dip = True
@@ -1233,6 +1169,7 @@ def _result(
         scenario=scenario,
         frame=enc.frame,
         trajectories=trajs,
+        state_names=[f"{models[ax].name}.{n}" for ax in range(3) for n in models[ax].state_names],
         history=list(history),
         runs=runs,
         stop_reason=stop_reason,

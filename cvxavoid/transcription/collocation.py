@@ -19,7 +19,13 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from cvxavoid.transcription.lg import differentiation_matrix, interpolation_matrix, lg_nodes, support_points
+from cvxavoid.transcription.lg import (
+    bernstein_matrix,
+    differentiation_matrix,
+    interpolation_matrix,
+    lg_nodes,
+    support_points,
+)
 from cvxavoid.transcription.mesh import Mesh
 from cvxavoid.transcription.model import ChannelModel
 from cvxavoid.transcription.scaling import ChannelScaling
@@ -152,6 +158,27 @@ class Transcription:
             r.append(np.repeat(np.arange(row, row + k), N))
             c.append(np.tile(self.u_offset[s] + np.arange(N), k))
             v.append(L.ravel())
+            row += k
+        return sp.csr_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))),
+                             shape=(row, self.n_vars))
+
+    def bernstein_rows(self, pieces: int, state: int | None = None) -> sp.csr_matrix:
+        """Rows mapping ``z`` to the Bernstein coefficients (:func:`~cvxavoid.transcription.lg.
+        bernstein_matrix`) of the input polynomial (``state=None``) or of the polynomial of one
+        state on ``pieces`` equal sub-intervals of every segment (scaled): bounds on them bound
+        the polynomial at every time, and they are linear in the node values."""
+        r, c, v, row = [], [], [], 0
+        for s, N in enumerate(self.mesh.degrees):
+            if state is None:
+                C = bernstein_matrix(lg_nodes(N)[0], pieces)
+                cols = self.u_offset[s] + np.arange(N)
+            else:
+                C = bernstein_matrix(support_points(N), pieces)
+                cols = self.x_offset[s] + self.n * np.arange(N + 1) + state
+            k = C.shape[0]
+            r.append(np.repeat(np.arange(row, row + k), len(cols)))
+            c.append(np.tile(cols, k))
+            v.append(C.ravel())
             row += k
         return sp.csr_matrix((np.concatenate(v), (np.concatenate(r), np.concatenate(c))),
                              shape=(row, self.n_vars))

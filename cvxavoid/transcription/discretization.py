@@ -7,20 +7,30 @@ key                  meaning                                       default
 ==================== ============================================= ==========================
 mesh                 ``auto`` (conflict-resolved multi-interval)     ``auto``
                      or ``single`` (one global polynomial)
-degree               LG points per segment                         6 (auto), 41 (single)
-segment_duration     fine-segment length in s (auto mesh)          min(6 / omega, 3 s)
-                                                                   (0.84 s lateral, 3 s vert.)
+degree               LG points per segment                         7 (auto), 41 (single)
+segment_duration     fine-segment length in s (auto mesh, on a     min(6 / omega, 0.85 s)
+                     global grid of multiples of it)               (0.84 s lat., 0.85 s vert.)
 keepout              ``dense`` (sample times + compensation) or    ``dense``
                      ``nodes`` (collocation points only, as in
                      the paper; the path may cut the sphere)
 samples_per_segment  uniform keep-out samples per segment          2 * degree + 2
-inputs               input limits at the LG points (``nodes``) or  ``dense``
-                     also at samples_per_segment + 1 uniform
-                     points of every segment (``dense``)
+inputs               ``bernstein``: input (and attitude) limits on  ``bernstein``
+                     the Bernstein coefficients of the polynomial  (``dense`` for ``single``)
+                     on 4 pieces of every segment, so they hold
+                     at every time; ``dense``: at the LG points
+                     and samples_per_segment + 1 uniform points
+                     of every segment; ``nodes``: at the LG points
+mesh_tolerance       a posteriori mesh error tolerance (units of   1e-4
+                     r): every segment flown exactly with its own
+                     input from its own start state stays within
+                     it of the planned position; the planner
+                     refines (hp) the segments that do not
 ==================== ============================================= ==========================
 
 Defaults were chosen by the convergence study in ``tests/test_accuracy.py``: on every bundled
-encounter the default mesh is within 0.5 % (in fact ~1e-4) of the fine-grid reference.
+encounter the default mesh is within 0.5 % of the fine-grid reference. The mesh is a start:
+:class:`cvxavoid.convex.planner.Planner` refines it until the a posteriori error estimate
+(:mod:`cvxavoid.transcription.error`) meets ``mesh_tolerance``.
 """
 
 from __future__ import annotations
@@ -33,30 +43,41 @@ import numpy as np
 import scipy.sparse as sp
 
 from cvxavoid.encounter.geometry import KeepOut
-from cvxavoid.exceptions import ProblemError
-from cvxavoid.scenario import Scenario
+from cvxavoid.exceptions import ProblemError, ScenarioError
+from cvxavoid.scenario import MAX_HORIZON, Scenario, horizon_too_long
 from cvxavoid.transcription.collocation import Transcription
-from cvxavoid.transcription.mesh import Mesh, conflict_mesh, merge_intervals, single_interval
+from cvxavoid.transcription.mesh import Mesh, conflict_mesh, fine_region, merge_intervals, single_interval
 from cvxavoid.transcription.model import ChannelModel, characteristic_frequency, slowest_decay_rate
 
-__all__ = ["Discretization", "discretize", "DEFAULT_DEGREE", "SINGLE_DEGREE"]
+__all__ = ["Discretization", "discretize", "uniform_samples", "DEFAULT_DEGREE", "SINGLE_DEGREE"]
 
-DEFAULT_DEGREE = 6
+DEFAULT_DEGREE = 7
 #: where input limits are imposed: "nodes" (the LG points, standard for pseudospectral methods,
-#: but the input polynomial then overshoots between them by up to 1.6 N over a 1.2 N limit) or
-#: "dense" (also at uniform points of every segment: eq. (6) holds in continuous time to ~1 %)
-DEFAULT_INPUTS = "dense"
+#: but the input polynomial then overshoots between them by up to 1.6 N over a 1.2 N limit),
+#: "dense" (also at uniform points of every segment: it still overshoots between them, by up
+#: to 15 % on random encounters) or "bernstein" (the Bernstein coefficients of the input
+#: polynomial on pieces of every segment: eq. (6) holds at every time; the default, except on
+#: the single-interval mesh, whose degree-41 Bernstein basis is ill conditioned, where it is
+#: "dense")
+DEFAULT_INPUTS = "bernstein"
 SINGLE_DEGREE = 41
-#: fine segment length in characteristic times 1/omega, and at most MAX_SEGMENT seconds (so a
-#: window of a few seconds spans several segments: the vertical channel's 1/omega is 0.62 s)
+#: fine segment length in characteristic times 1/omega, and at most MAX_SEGMENT seconds: the
+#: lateral channel's 6 / omega is 0.84 s; the vertical channel's (3.7 s) is capped, because its
+#: bang-bang thrust switches inside a segment (3 s segments planned random vertical encounters
+#: 2 % above the fine-grid reference, 0.75 s ones 0.04 %)
 SEGMENT_TIMES = 6.0
-MAX_SEGMENT = 3.0
+MAX_SEGMENT = 0.85
 #: the unconstrained optimum decays by this factor over the mesh margin
 MARGIN_DECAY = 1e-5
 #: keep-out samples per window equally spaced in angle (clustered at the window edges)
 ANGLE_SAMPLES = 200
 #: padding of the sampled region around each window, in characteristic times
 PAD_TIMES = 8.0
+#: default a posteriori mesh tolerance (option ``mesh_tolerance``), in safety distances: every
+#: segment flown exactly with its own input stays this close to the planned position
+MESH_TOLERANCE = 1e-4
+#: largest spacing of the uniform keep-out samples, in characteristic times
+SAMPLE_SPACING = 0.5
 
 
 @dataclass(frozen=True)
@@ -69,6 +90,12 @@ class Discretization:
     sample_seg: np.ndarray
     covered: tuple[tuple[float, float], ...]
     options: dict
+    #: largest spacing of the uniform keep-out samples (s) and padding of the sampled region
+    #: around each window (s)
+    spacing: float = 0.0
+    pad: float = 0.0
+    #: the fine region of an ``auto`` mesh (:func:`cvxavoid.transcription.mesh.fine_region`)
+    fine: tuple[tuple[float, float], ...] = ()
 
     def sample_rows(self, tr: Transcription) -> sp.csr_matrix:
         """Rows mapping the scaled variables to the deviation at the sample times."""
@@ -99,14 +126,14 @@ class Discretization:
         }
 
 
-def _ramp_time(scenario: Scenario, model: ChannelModel, keepouts: Sequence[KeepOut]) -> float:
+def _ramp_time(scenario: Scenario, models: Sequence[ChannelModel], keepouts: Sequence[KeepOut]) -> float:
     """Extra mesh margin when an attitude limit caps the acceleration at ``g tan(limit)``.
 
     The maneuver then starts earlier: reaching the largest deviation D that either side of a
     window asks for, accelerating and decelerating at the cap, takes ``2 sqrt(D / a_max)``.
     """
     lim = scenario.attitude_limit
-    if lim is None or model.n_states < 4 or not keepouts:
+    if lim is None or not any(m.n_states >= 4 for m in models) or not keepouts:
         return 0.0
     a_max = scenario.vehicle.gravity * math.tan(lim)
     need = 0.0
@@ -116,27 +143,78 @@ def _ramp_time(scenario: Scenario, model: ChannelModel, keepouts: Sequence[KeepO
     return 2.0 * math.sqrt(need / a_max)
 
 
-def discretize(scenario: Scenario, model: ChannelModel, keepouts: Sequence[KeepOut]) -> Discretization:
-    """Resolve the discretization options of ``scenario`` for ``model`` and its keep-outs."""
+def uniform_samples(
+    mesh: Mesh, covered: Sequence[tuple[float, float]], per_segment: int, spacing: float
+) -> np.ndarray:
+    """Sorted sample times in the ``covered`` regions: every segment that overlaps a region gets
+    ``max(per_segment, ceil(length / spacing)) + 1`` uniform points (ends included), clipped to
+    the regions, whose ends are samples too."""
+    parts = [np.zeros(0)]
+    for a, b in covered:
+        parts.append(np.array([a, b]))
+        for s in range(mesh.n_segments):
+            lo, hi = mesh.breaks[s], mesh.breaks[s + 1]
+            if hi >= a and lo <= b:
+                parts.append(np.linspace(lo, hi, max(per_segment, math.ceil((hi - lo) / spacing)) + 1))
+    return _clip_unique(np.concatenate(parts), covered, mesh.breaks[-1])
+
+
+def _clip_unique(t: np.ndarray, covered: Sequence[tuple[float, float]], horizon: float) -> np.ndarray:
+    t = np.unique(t)
+    inside = np.zeros(len(t), dtype=bool)
+    for a, b in covered:
+        inside |= (t >= a) & (t <= b)
+    t = t[inside]
+    if len(t):
+        t = t[np.concatenate(([True], np.diff(t) > 1e-9 * horizon))]
+    return t
+
+
+def discretize(
+    scenario: Scenario,
+    models: ChannelModel | Sequence[ChannelModel],
+    keepouts: Sequence[KeepOut],
+    mesh: Mesh | None = None,
+) -> Discretization:
+    """Resolve the discretization options of ``scenario`` for one channel or several channels on
+    one shared mesh, and the keep-outs.
+
+    ``mesh`` replaces the built mesh (a refined one, :func:`cvxavoid.transcription.error.
+    refine_mesh`); the sample times are then laid on it.
+
+    Both planners take their mesh from here: the one-sided planner with its channel's model,
+    the free-maneuver SCP (:mod:`cvxavoid.free.scp`) with the three channel models and the
+    lateral and vertical keep-outs. With several channels the fine segments and the sample
+    spacing follow the fastest channel, and the margin the 4-state (attitude) channels, whose
+    decay sets how far the maneuver reaches beyond a window; the slower vertical channel is
+    resolved by the graded segments beyond it.
+    """
+    models = [models] if isinstance(models, ChannelModel) else list(models)
     opts = dict(scenario.discretization)
     T = scenario.horizon
-    tc = 1.0 / characteristic_frequency(model, scenario.weights)
+    if T > MAX_HORIZON:  # also for scenarios built in code (Scenario.replace)
+        raise ScenarioError("horizon", horizon_too_long(T))
+    tc = min(1.0 / characteristic_frequency(m, scenario.weights) for m in models)
     mode = opts.get("mesh", "auto")
     degree = int(opts.get("degree", SINGLE_DEGREE if mode == "single" else DEFAULT_DEGREE))
     keep = opts.get("keepout", "dense")
     per_seg = int(opts.get("samples_per_segment", 2 * degree + 2))
     windows = [(k.t_in, k.t_out) for k in keepouts]
-    if mode == "single":
+    fine: tuple[tuple[float, float], ...] = ()
+    if mesh is not None:
+        seg = opts.get("segment_duration")
+    elif mode == "single":
         mesh = single_interval(T, degree)
         seg = None
     else:
         seg = float(opts.get("segment_duration", min(SEGMENT_TIMES * tc, MAX_SEGMENT)))
         if seg > T:
             raise ProblemError(f"discretization.segment_duration: {seg:g} s is longer than the horizon")
-        margin = math.log(1.0 / MARGIN_DECAY) / slowest_decay_rate(model, scenario.weights) + _ramp_time(
-            scenario, model, keepouts
-        )
+        attitude = [m for m in models if m.n_states >= 4] or models
+        decay = min(slowest_decay_rate(m, scenario.weights) for m in attitude)
+        margin = math.log(1.0 / MARGIN_DECAY) / decay + _ramp_time(scenario, models, keepouts)
         mesh = conflict_mesh(T, windows, segment_duration=seg, margin=margin, degree=degree)
+        fine = tuple(fine_region(T, windows, segment_duration=seg, margin=margin))
     pad = PAD_TIMES * tc
     covered = tuple(merge_intervals([(max(0.0, a - pad), min(T, b + pad)) for a, b in windows]))
     resolved = {
@@ -145,8 +223,10 @@ def discretize(scenario: Scenario, model: ChannelModel, keepouts: Sequence[KeepO
         "keepout": keep,
         "samples_per_segment": per_seg,
         "segment_duration": seg,
-        "inputs": opts.get("inputs", DEFAULT_INPUTS),
+        "inputs": opts.get("inputs", DEFAULT_INPUTS if mode != "single" else "dense"),
+        "mesh_tolerance": float(opts.get("mesh_tolerance", MESH_TOLERANCE)),
     }
+    spacing = SAMPLE_SPACING * tc
     if keep == "nodes":
         tau_nodes = np.concatenate(
             [
@@ -154,22 +234,10 @@ def discretize(scenario: Scenario, model: ChannelModel, keepouts: Sequence[KeepO
                 for a, b, n in zip(mesh.breaks[:-1], mesh.breaks[1:], mesh.degrees, strict=False)
             ]
         )
-        return Discretization(mesh, keep, tau_nodes, mesh.segment_of(tau_nodes), covered, resolved)
-    parts = []
-    for a, b in covered:
-        for s in range(mesh.n_segments):
-            lo, hi = mesh.breaks[s], mesh.breaks[s + 1]
-            if hi >= a and lo <= b:
-                parts.append(np.linspace(lo, hi, per_seg + 1))
-        parts.append(np.linspace(a, b, max(2, math.ceil((b - a) / (0.5 * tc)) + 1)))
+        return Discretization(mesh, keep, tau_nodes, mesh.segment_of(tau_nodes), covered, resolved,
+                              spacing, pad, fine)
+    parts = [uniform_samples(mesh, covered, per_seg, spacing)]
     for k in keepouts:
         parts += [k.angle_samples(ANGLE_SAMPLES), np.array([k.t_in, k.t_out])]
-    t = np.unique(np.concatenate(parts)) if parts else np.array([])
-    inside = np.zeros(len(t), dtype=bool)
-    for a, b in covered:
-        inside |= (t >= a) & (t <= b)
-    t = t[inside]
-    if len(t):
-        t = t[np.concatenate(([True], np.diff(t) > 1e-9 * T))]
-    t, seg = mesh.sample_points(t)
-    return Discretization(mesh, keep, t, seg, covered, resolved)
+    t, seg_idx = mesh.sample_points(_clip_unique(np.concatenate(parts), covered, T))
+    return Discretization(mesh, keep, t, seg_idx, covered, resolved, spacing, pad, fine)

@@ -24,6 +24,7 @@ __all__ = [
     "barycentric_weights",
     "differentiation_matrix",
     "interpolation_matrix",
+    "bernstein_matrix",
 ]
 
 
@@ -133,3 +134,48 @@ def interpolation_matrix(x: np.ndarray, tau: np.ndarray) -> np.ndarray:
     terms = b[None, :] / diff[~hit]
     L[~hit] = terms / terms.sum(axis=1, keepdims=True)
     return L
+
+
+def bernstein_matrix(x: np.ndarray, pieces: int) -> np.ndarray:
+    """Bernstein coefficients of the interpolant through nodes ``x`` on equal pieces of [-1, 1].
+
+    The polynomial of degree ``d = len(x) - 1`` with values ``v`` at ``x`` is, on each of the
+    ``pieces`` equal sub-intervals ``[a, b]`` of [-1, 1], ``sum_j c_j B_j^d(s)`` with ``s = (tau
+    - a) / (b - a)`` and ``B_j^d`` the Bernstein basis; the coefficients are linear in ``v``, and
+    the polynomial lies in their range on the piece (convex-hull property), so bounds on the
+    coefficients bound the polynomial everywhere, and tighten quadratically with the pieces.
+
+    Parameters
+    ----------
+    x : ndarray, shape (d + 1,)
+        Distinct interpolation nodes in [-1, 1].
+    pieces : int
+        Number of equal sub-intervals (>= 1).
+
+    Returns
+    -------
+    C : ndarray, shape (pieces * d + 1, d + 1)
+        ``C @ v``: the coefficients, piece by piece; the first coefficient of every piece
+        after the first is left out (it is the previous piece's last: the polynomial's value
+        at the junction), so no two rows are equal.
+    """
+    return _bernstein_cached(np.asarray(x, dtype=float).tobytes(), int(pieces))
+
+
+@lru_cache(maxsize=64)
+def _bernstein_cached(x_bytes: bytes, pieces: int) -> np.ndarray:
+    from math import comb
+
+    x = np.frombuffer(x_bytes)
+    d = len(x) - 1
+    # d + 1 Chebyshev points of each piece determine the coefficients (well conditioned)
+    s = 0.5 - 0.5 * np.cos(np.pi * (np.arange(d + 1) + 0.5) / (d + 1))
+    j = np.arange(d + 1)
+    V = np.array([comb(d, k) for k in j])[None, :] * s[:, None] ** j * (1.0 - s[:, None]) ** (d - j)
+    Vinv = np.linalg.inv(V)
+    edges = np.linspace(-1.0, 1.0, pieces + 1)
+    blocks = [(Vinv @ interpolation_matrix(x, a + s * (b - a)))[0 if k == 0 else 1 :]
+              for k, (a, b) in enumerate(zip(edges[:-1], edges[1:], strict=True))]
+    C = np.vstack(blocks)
+    C.setflags(write=False)
+    return C

@@ -6,8 +6,9 @@ segment. Two builders:
 - :func:`single_interval` -- one global polynomial (the paper's N = 41 set-up, kept for
   reproduction; it cannot resolve a 0.14 s maneuver in a 60 s horizon).
 - :func:`conflict_mesh` -- the default: short segments of equal length over the keep-out
-  windows extended by a margin in which the unconstrained optimum decays to ~1e-5, then
-  segments growing geometrically towards the ends of the horizon, where the solution is ~0.
+  windows extended by a margin in which the unconstrained optimum decays to ~1e-5 (on a
+  global grid of that length, :func:`fine_region`), then segments growing geometrically
+  towards the ends of the horizon, where the solution is ~0.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 
 from cvxavoid.exceptions import ProblemError
 
-__all__ = ["Mesh", "single_interval", "conflict_mesh", "merge_intervals"]
+__all__ = ["Mesh", "single_interval", "conflict_mesh", "fine_region", "merge_intervals"]
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,7 @@ class Mesh:
             "min_segment_s": float(h.min()),
             "max_segment_s": float(h.max()),
             "degrees": sorted(set(self.degrees)),
+            "breaks": [float(x) for x in self.breaks],
         }
 
 
@@ -98,21 +100,48 @@ def single_interval(horizon: float, n: int) -> Mesh:
     return Mesh(np.array([0.0, horizon]), (n,))
 
 
-def _graded(length: float, h0: float, growth: float) -> list[float]:
-    """Segment lengths starting at ~h0, growing by ``growth``, summing exactly to ``length``."""
+#: Longest graded segment, in fine-segment lengths: beyond it the graded segments stop growing
+#: (a long horizon is then many segments on which the plan is the route, not a few segments of
+#: hundreds of seconds, whose exactly flown error and conditioning fail the verification).
+MAX_GRADED = 32
+
+
+def _graded(length: float, h0: float, growth: float, h_max: float = math.inf) -> list[float]:
+    """Segment lengths starting at ~h0, growing by ``growth`` up to ``h_max``, summing exactly
+    to ``length``."""
     if length <= 0:
         return []
     out, h, total = [], h0, 0.0
     while total + h < length:
         out.append(h)
         total += h
-        h *= growth
+        h = min(h * growth, h_max)
     rest = length - total
     if out and rest < 0.5 * out[-1]:
         out[-1] += rest
     else:
         out.append(rest)
     return out
+
+
+def fine_region(
+    horizon: float, windows: Sequence[tuple[float, float]], *, segment_duration: float, margin: float
+) -> list[tuple[float, float]]:
+    """The merged windows +- margin, widened to the grid ``k * segment_duration`` (k integer;
+    the horizon's end closes the last one): the fine segments of :func:`conflict_mesh`.
+
+    The grid is global, so the fine segments of two encounters coincide where their fine regions
+    overlap: a planner built on one encounter re-solves another on the same fine segments that a
+    fresh plan of that encounter would use.
+    """
+    out = []
+    for a, b in merge_intervals([(max(0.0, a - margin), min(horizon, b + margin)) for a, b in windows]):
+        a = segment_duration * math.floor(a / segment_duration + 1e-9)
+        b = min(horizon, segment_duration * math.ceil(b / segment_duration - 1e-9))
+        if horizon - b < 0.5 * segment_duration:
+            b = horizon
+        out.append((a, b))
+    return merge_intervals(out)
 
 
 def conflict_mesh(
@@ -143,7 +172,8 @@ def conflict_mesh(
     """
     if segment_duration <= 0:
         raise ProblemError("discretization.segment_duration: must be positive")
-    merged = merge_intervals([(max(0.0, a - margin), min(horizon, b + margin)) for a, b in windows])
+    merged = fine_region(horizon, windows, segment_duration=segment_duration, margin=margin)
+    h_max = MAX_GRADED * segment_duration
     breaks = [0.0]
     if not merged:
         lengths = _graded(horizon / 2, horizon / 16, growth)
@@ -154,16 +184,19 @@ def conflict_mesh(
         for k, (a, b) in enumerate(merged):
             gap = a - cursor
             if k == 0:
-                lengths = _graded(gap, segment_duration * growth, growth)[::-1]
+                lengths = _graded(gap, segment_duration * growth, growth, h_max)[::-1]
             else:
-                half = _graded(gap / 2, segment_duration * growth, growth)
+                half = _graded(gap / 2, segment_duration * growth, growth, h_max)
                 lengths = half + half[::-1]
             for h in lengths:
                 breaks.append(breaks[-1] + h)
-            m = max(1, math.ceil((b - a) / segment_duration - 1e-9))
-            breaks.extend(np.linspace(a, b, m + 1)[1:].tolist())
+            breaks[-1] = a  # exactly on the grid
+            m = max(1, round((b - a) / segment_duration))
+            fine = a + segment_duration * np.arange(1, m + 1)
+            fine[-1] = b
+            breaks.extend(fine.tolist())
             cursor = b
-        for h in _graded(horizon - cursor, segment_duration * growth, growth):
+        for h in _graded(horizon - cursor, segment_duration * growth, growth, h_max):
             breaks.append(breaks[-1] + h)
     breaks_arr = np.asarray(breaks)
     breaks_arr[-1] = horizon

@@ -5,7 +5,10 @@ models, not from the QP's matrices:
 
 - dynamics residual of the LG collocation equations and of the segment quadrature (continuity);
 - boundary conditions (equilibrium on the route at t = 0 and t = T);
-- input limits at the LG points (where the transcription imposes them);
+- input limits at the LG points, and the input polynomial between them on the dense grid
+  (a problem when the planner bounds it at every time, ``limit_rtol``);
+- the a posteriori mesh error: each segment flown exactly with its own input from its own start
+  state (:func:`cvxavoid.transcription.error.segment_errors`), against the planned position;
 - minimum separation from every intruder over *continuous* time: the state polynomials are
   evaluated on a dense grid (20 001 samples over the horizon, 3 ms apart for T = 60 s) and the
   global minimum and every near-critical local one are refined on a local grid 1/128 as fine
@@ -26,6 +29,7 @@ from functools import lru_cache
 import numpy as np
 
 from cvxavoid.encounter.geometry import RelativeTrack
+from cvxavoid.transcription.error import segment_errors
 from cvxavoid.transcription.lg import differentiation_matrix, lg_nodes
 from cvxavoid.transcription.model import ChannelModel
 from cvxavoid.transcription.trajectory import ChannelTrajectory
@@ -35,6 +39,7 @@ __all__ = [
     "verify_plan",
     "separation_profile",
     "deviation_function",
+    "dip_times",
     "SEPARATION_RTOL",
     "RESIDUAL_TOL",
 ]
@@ -47,6 +52,8 @@ RESIDUAL_TOL = 1e-6
 ATTITUDE_RTOL = 0.03
 #: Samples of the dense separation grid.
 DENSE_SAMPLES = 20_001
+#: Samples of the uniform grid on which :func:`dip_times` looks for separation dips.
+DIP_SAMPLES = 2 * DENSE_SAMPLES - 1
 #: Local minima refined per intruder, and the samples of each local refinement grid.
 REFINED_MINIMA = 8
 FINE_SAMPLES = 257
@@ -67,9 +74,10 @@ class Verification:
     input_violation : float
         Max excess of an input over its limits at the LG points (N), where they are imposed.
     input_overshoot : float
-        Max excess of the input *polynomial* over its limits between the LG points (N);
-        informational: the transcription imposes limits at the LG points only, and a tracking
-        controller with saturation in the loop (:mod:`cvxavoid.flight.simulation`) absorbs it.
+        Max excess of the input *polynomial* over its limits on the dense grid (N); a problem
+        when above ``limit_rtol`` of the limit (the default ``bernstein`` inputs bound it at
+        every time), otherwise informational (``inputs: nodes`` / ``dense`` impose the limits
+        at points only; a tracking controller with saturation in the loop absorbs it).
     attitude_violation : float
         Max excess of |roll| / |pitch| over ``attitude_limit`` on the dense grid (rad); 0 without
         a limit.
@@ -83,6 +91,13 @@ class Verification:
         Safe and all residuals within tolerance.
     problems : list of str
         What failed, in words.
+    segment_errors : list of float
+        Per segment of the mesh (of the first channel's, for a several-channel plan: one mesh
+        is shared), the largest difference (m) between the planned position and the exact
+        response to the planned input from the planned state at the segment's start (the
+        largest over the channels).
+    mesh_error : float
+        The largest of them (m); a problem when above ``mesh_tolerance``.
     """
 
     dynamics_residual: float
@@ -98,6 +113,8 @@ class Verification:
     safe: bool
     ok: bool
     problems: list[str] = field(default_factory=list)
+    segment_errors: list[float] = field(default_factory=list)
+    mesh_error: float = 0.0
 
     def to_dict(self) -> dict:
         """JSON-friendly dict."""
@@ -150,6 +167,22 @@ def separation_profile(dev, tracks: Sequence[RelativeTrack], t: np.ndarray) -> n
     """Separations (len(tracks), len(t)) of the deviated own UAV from each intruder (m)."""
     d = dev(t)
     return np.array([_norms(d - tr.at(t)) for tr in tracks]).reshape(len(tracks), len(t))
+
+
+def dip_times(
+    trajs: Mapping[int, ChannelTrajectory],
+    tracks: Sequence[RelativeTrack],
+    safety_distance: float,
+    horizon: float,
+    rtol: float,
+) -> list[np.ndarray]:
+    """Per intruder, the times of a uniform ``DIP_SAMPLES``-point grid over [0, T] at which the
+    separation is below ``r (1 - rtol)``: where a planner re-samples its keep-out (both the
+    one-sided planner and the free-maneuver SCP use it)."""
+    dev = deviation_function(trajs)
+    t = np.linspace(0.0, horizon, DIP_SAMPLES)
+    sep = separation_profile(dev, tracks, t)
+    return [t[row < safety_distance * (1 - rtol)] for row in sep]
 
 
 def _norms(v: np.ndarray) -> np.ndarray:
@@ -225,6 +258,9 @@ def verify_plan(
     safety_distance: float,
     horizon: float,
     attitude_limit: float | None = None,
+    *,
+    limit_rtol: float | None = None,
+    mesh_tolerance: float | None = None,
 ) -> Verification:
     """Verify a plan given per-axis channel trajectories and their models.
 
@@ -241,11 +277,22 @@ def verify_plan(
         ``ATTITUDE_RTOL``: the planner imposes it at the support points and uniform points of
         each segment, and the polynomial rings slightly between them at the bound's junctions
         (measured up to 2.5 % on the bundled encounters with a 0.3 rad limit).
+    limit_rtol : float, optional
+        When the planner bounds the input and attitude polynomials at every time (Bernstein
+        rows), the relative tolerance of both on the dense grid (instead of ``ATTITUDE_RTOL``;
+        the input overshoot is then a problem too).
+    mesh_tolerance : float, optional
+        Largest acceptable mesh error (m); None: the error is reported only.
     """
     dyn = cont = bc = viol = 0.0
     for axis, traj in trajs.items():
         d, c, b, v = _residuals(traj, models[axis])
         dyn, cont, bc, viol = max(dyn, d), max(cont, c), max(bc, b), max(viol, v)
+    seg_err = None
+    for axis, traj in trajs.items():
+        e = segment_errors(traj, models[axis])
+        seg_err = e if seg_err is None or len(seg_err) != len(e) else np.maximum(seg_err, e)
+    mesh_error = float(seg_err.max()) if seg_err is not None and len(seg_err) else 0.0
     dev = deviation_function(trajs)
     breaks = np.unique(np.concatenate([tr.breaks for tr in trajs.values()] or [np.array([0.0])]))
     grid = _dense_grid(horizon, breaks)
@@ -284,8 +331,16 @@ def verify_plan(
     bound_scale = max((max(abs(x) for x in models[a].input_bounds) for a in models), default=1.0)
     if viol > RESIDUAL_TOL * bound_scale:
         problems.append(f"input limits exceeded by {viol:.2e} N")
-    if attitude_limit is not None and att > ATTITUDE_RTOL * attitude_limit:
+    if limit_rtol is not None and overshoot > limit_rtol * bound_scale:
+        problems.append(f"input polynomial exceeds its limits by {overshoot:.2e} N between the LG points")
+    att_rtol = ATTITUDE_RTOL if limit_rtol is None else limit_rtol
+    if attitude_limit is not None and att > att_rtol * attitude_limit:
         problems.append(f"attitude limit exceeded by {att:.2e} rad")
+    if mesh_tolerance is not None and mesh_error > mesh_tolerance:
+        problems.append(
+            f"mesh error {mesh_error:.2e} m (a segment flown exactly with its own input) exceeds "
+            f"{mesh_tolerance:.2e} m"
+        )
     return Verification(
         dyn,
         cont,
@@ -300,4 +355,6 @@ def verify_plan(
         safe,
         not problems,
         problems,
+        [float(x) for x in (seg_err if seg_err is not None else [])],
+        mesh_error,
     )

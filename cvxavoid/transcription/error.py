@@ -1,0 +1,159 @@
+"""A posteriori mesh error estimate: each segment flown exactly with its own input.
+
+The channel model is linear, ``x' = A x + B u``, and on a segment the planned input is the
+polynomial through its N LG values (degree N - 1). Its exact response from the planned state at
+the segment's start is computed without quadrature: in the local time ``tau`` in [-1, 1] the
+input's derivatives ``w_k = d^k u / d tau^k`` obey ``w_k' = w_(k+1)``, ``w_(N-1)' = 0``, so the
+augmented state ``(x, w_0, ..., w_(N-1))`` follows the constant matrix
+
+    M = [[h/2 A, h/2 B e_0'], [0, J]]      (J the shift of the derivatives)
+
+and ``z(tau) = expm(M (tau + 1)) z(-1)``: exact up to rounding (``scipy.linalg.expm``). The
+error of a segment is the largest difference between this exact position and the planned
+position polynomial on ``ERROR_POINTS`` uniform points of the segment. It is the a posteriori
+estimate of Patterson, Hager and Rao (GPOPS-II, 2015) with the ODE integration made exact.
+
+:func:`refine_mesh` turns the estimates into a new mesh (hp: raise the degree where the
+segment's error suggests a few more points suffice, split where it does not).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from functools import lru_cache
+
+import numpy as np
+import scipy.linalg as sla
+
+from cvxavoid.transcription.lg import interpolation_matrix, lg_nodes, support_points
+from cvxavoid.transcription.mesh import Mesh
+from cvxavoid.transcription.model import ChannelModel
+from cvxavoid.transcription.trajectory import ChannelTrajectory
+
+__all__ = ["segment_errors", "refine_mesh", "ERROR_POINTS", "MAX_DEGREE", "MIN_DEGREE"]
+
+#: Uniform points per segment (ends included) at which exact and planned positions are compared.
+ERROR_POINTS = 33
+#: Highest degree (LG points per segment) that p refinement raises a segment to; beyond it the
+#: segment is split (h refinement).
+MAX_DEGREE = 12
+#: Degree of the pieces of a split segment.
+MIN_DEGREE = 6
+
+
+def segment_errors(
+    traj: ChannelTrajectory, model: ChannelModel, points: int = ERROR_POINTS, state: int = 0
+) -> np.ndarray:
+    """Per segment, the largest |exact - planned| of state ``state`` (default the position
+    deviation, m) over ``points`` uniform times of the segment (ends included), the exact
+    response flown from the planned state at the segment's start with the planned input
+    polynomial, the planned value from the segment's own state polynomial.
+
+    Parameters
+    ----------
+    traj : ChannelTrajectory
+        The plan of one channel (SI).
+    model : ChannelModel
+        Its linear model (SI).
+    points : int
+        Comparison points per segment (ends included).
+    state : int
+        Which state to compare (0: position deviation).
+
+    Returns
+    -------
+    ndarray, shape (segments,)
+    """
+    half_h = np.diff(traj.breaks) / 2
+    degree = np.array([len(u) for u in traj.inputs])
+    out = np.zeros(len(degree))
+    # segments of one degree and (nearly) one length share the propagator: batch them
+    keys = np.column_stack([degree, np.round(half_h, 9)])
+    for key in np.unique(keys, axis=0):
+        N, hh = int(key[0]), float(key[1])
+        segs = np.flatnonzero((keys == key).all(axis=1))
+        step = _propagator(model, hh, N, points)
+        U = np.array([traj.inputs[s] for s in segs])  # (segments, N)
+        X = np.array([traj.states[s] for s in segs])  # (segments, N + 1, n)
+        Z = np.hstack([X[:, 0, :], U @ _derivative_matrix(N).T]).T  # (m, segments)
+        exact = np.empty((points, len(segs)))
+        exact[0] = Z[state]
+        for j in range(1, points):
+            Z = step @ Z
+            exact[j] = Z[state]
+        planned = _planned_matrix(N, points) @ X[:, :, state].T
+        out[segs] = np.max(np.abs(exact - planned), axis=0)
+    return out
+
+
+@lru_cache(maxsize=32)
+def _planned_matrix(N: int, points: int) -> np.ndarray:
+    """Interpolation from the N + 1 support points to ``points`` uniform local times."""
+    L = interpolation_matrix(support_points(N), np.linspace(-1.0, 1.0, points))
+    L.setflags(write=False)
+    return L
+
+
+@lru_cache(maxsize=32)
+def _derivative_matrix(N: int) -> np.ndarray:
+    """``G`` (N x N) with ``G[k] @ u`` the k-th derivative at ``tau = -1`` of the polynomial
+    through the N LG points with values u (Legendre coefficients: well conditioned)."""
+    coef = np.polynomial.legendre.legfit(lg_nodes(N)[0], np.eye(N), N - 1)  # (N, N): per basis
+    G = np.zeros((N, N))
+    for k in range(N):
+        G[k] = np.polynomial.legendre.legval(-1.0, coef)
+        coef = np.polynomial.legendre.legder(coef) if coef.shape[0] > 1 else np.zeros_like(coef[:1])
+    G.setflags(write=False)
+    return G
+
+
+def _propagator(model: ChannelModel, half_h: float, n_inputs: int, points: int) -> np.ndarray:
+    """``expm(M * 2 / (points - 1))``: the exact step between comparison points of a segment of
+    half-length ``half_h`` whose input has ``n_inputs`` LG values (cached: a mesh's segments
+    and a planner's re-solves share them)."""
+    return _propagator_cached(model.A.tobytes(), model.B.tobytes(), model.n_states, half_h, n_inputs, points)
+
+
+@lru_cache(maxsize=512)
+def _propagator_cached(A_bytes: bytes, B_bytes: bytes, n: int, half_h: float, n_inputs: int, points: int):
+    A = np.frombuffer(A_bytes).reshape(n, n)
+    B = np.frombuffer(B_bytes).reshape(n, -1)
+    m = n + n_inputs
+    M = np.zeros((m, m))
+    M[:n, :n] = half_h * A
+    M[:n, n] = half_h * B[:, 0]
+    M[n:-1, n + 1 :] += np.eye(n_inputs - 1)
+    step = sla.expm(M * (2.0 / (points - 1)))
+    step.setflags(write=False)
+    return step
+
+
+def refine_mesh(mesh: Mesh, errors: Sequence[float], tol: float, max_degree: int = MAX_DEGREE) -> Mesh:
+    """hp refinement of the segments whose error exceeds ``tol``.
+
+    A segment of degree N with error e needs, if the error falls spectrally (about a factor N
+    per extra point, the rule of Patterson, Hager and Rao 2015), ``P = ceil(log(e / tol) /
+    log(N))`` more points: raise its degree to N + P when that stays within ``max_degree``;
+    otherwise split it into ``ceil((N + P) / MIN_DEGREE)`` equal pieces (at least 2) of degree
+    ``MIN_DEGREE`` (h refinement: the solution is not smooth there, e.g. an input limit
+    switching on or off).
+    """
+    errors = np.asarray(errors, dtype=float)
+    breaks, degrees = [mesh.breaks[0]], []
+    for s, N in enumerate(mesh.degrees):
+        a, b = mesh.breaks[s], mesh.breaks[s + 1]
+        e = errors[s]
+        if not e > tol:
+            breaks.append(b)
+            degrees.append(N)
+            continue
+        P = max(1, math.ceil(math.log(e / tol) / math.log(max(N, 2))))
+        if N + P <= max_degree:
+            breaks.append(b)
+            degrees.append(N + P)
+        else:
+            k = max(2, math.ceil((N + P) / MIN_DEGREE))
+            breaks.extend(np.linspace(a, b, k + 1)[1:].tolist())
+            degrees.extend([MIN_DEGREE] * k)
+    return Mesh(np.asarray(breaks), tuple(degrees))
