@@ -251,7 +251,7 @@ def _bases():
     return out
 
 
-def run(count: int, seed: int, reuse: bool = True, log=print) -> dict:
+def run(count: int, seed: int, reuse: bool = True, log=print, checkpoint=None) -> dict:
     from cvxavoid.api import plan
 
     encs = encounters(count, seed)
@@ -280,8 +280,11 @@ def run(count: int, seed: int, reuse: bool = True, log=print) -> dict:
                 entry["same_side"] = again.side == res.side or abs(again.cost - res.cost) < 1e-6
             row[name] = entry
         rows.append(row)
-        if log and (i + 1) % 25 == 0:
-            log(f"{i + 1}/{len(encs)} encounters")
+        if (i + 1) % 25 == 0:
+            if log:
+                log(f"{i + 1}/{len(encs)} encounters")
+            if checkpoint is not None:  # the report so far (a long run can be read before it ends)
+                checkpoint(summarize(rows, bases) | {"rows": rows, "count": i + 1, "seed": seed})
     return summarize(rows, bases) | {"rows": rows, "count": count, "seed": seed}
 
 
@@ -326,18 +329,19 @@ def main(argv=None) -> int:
     ap.add_argument("--json", metavar="FILE")
     ap.add_argument("--no-reuse", action="store_true", help="skip the re-solve comparison")
     args = ap.parse_args(argv)
+    from cvxavoid.files import atomic_write
     from cvxavoid.jsonable import jsonable
+
+    def save(report: dict) -> None:
+        if args.json:
+            atomic_write(args.json, lambda fh: fh.write(json.dumps(jsonable(report), indent=1)))
 
     t0 = time.perf_counter()
     report = run(args.count, args.seed, reuse=not args.no_reuse,
-                 log=lambda s: print(s, file=sys.stderr, flush=True))
+                 log=lambda s: print(s, file=sys.stderr, flush=True), checkpoint=save)
     report["wall_s"] = time.perf_counter() - t0
-    text = json.dumps(jsonable({k: v for k, v in report.items() if k != "rows"}), indent=1)
-    print(text)
-    if args.json:
-        from cvxavoid.files import atomic_write
-
-        atomic_write(args.json, lambda fh: fh.write(json.dumps(jsonable(report), indent=1)))
+    print(json.dumps(jsonable({k: v for k, v in report.items() if k != "rows"}), indent=1))
+    save(report)
     return 0
 
 

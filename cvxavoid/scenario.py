@@ -584,13 +584,14 @@ def load_scenario(source: str | os.PathLike[str]) -> Scenario:
         own: {position: [x, y, z], velocity: [vx, vy, vz]}
         intruders: [{position: [...], velocity: [...]}, ...]          # may be empty
         safety_distance: r           # m, > 0
-        horizon: T                   # s, > 0
+        horizon: T                   # s, > 0 and <= 3600 (MAX_HORIZON)
         maneuver: lateral | vertical | free                           # default lateral
         side: auto | left | right | up | down, or one entry per intruder (null = auto)
         input_limits: {lateral: [lo, hi], vertical: [lo, hi], along_track: [lo, hi]}  # N
         weights: {deviation: 10, input: 1}
         discretization: {mesh: auto|single, degree: int >= 2, segment_duration: s > 0,
-                         keepout: dense|nodes, samples_per_segment: int >= 1}
+                         keepout: dense|nodes, samples_per_segment: int >= 1,
+                         inputs: bernstein|dense|nodes, mesh_tolerance: r > 0 (1e-4)}
         attitude_limit: rad in (0, pi/2)   # optional bound on roll/pitch; default none (paper)
     """
     path = Path(source)

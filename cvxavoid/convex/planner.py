@@ -58,9 +58,15 @@ MAX_MESH_ROUNDS = 4
 LIMIT_RTOL = 1e-3
 #: A re-solve adds a keep-out window's own sample times (and solves again) when the plan
 #: touches the window's bound where the planner's sampling of it adds a chord compensation
-#: (:func:`cvxavoid.convex.bounds.binding_gap`) above RESOLVE_GAP r and above 1.5 times a fresh
-#: discretization's: the bound is then conservative enough to cost more than a fresh plan.
-RESOLVE_GAP = 1e-5
+#: (:func:`cvxavoid.convex.bounds.binding_gap`) above RESOLVE_GAP times the plan's largest
+#: deviation in the window and above 1.5 times a fresh discretization's: the bound is then
+#: conservative enough to cost noticeably more than a fresh plan (on a graze, where the cost
+#: is quadratic in the deviation, about 2 RESOLVE_GAP relative). 5e-3 let re-solves cost up to
+#: 1.2 % more than fresh plans on 272 random encounters (benchmarks/random_encounters.py).
+RESOLVE_GAP = 2e-4
+#: A re-solve keeps the planner's mesh when the fresh mesh's fine region exceeds the planner's
+#: by at most FINE_SLACK fine segments at either end.
+FINE_SLACK = 2
 #: Solver that re-solves a side whose QP failed with another solver.
 FALLBACK_SOLVER = "CLARABEL"
 
@@ -178,9 +184,12 @@ class Planner:
 
         - keep-out windows outside the sampled region: a copy on the discretization a fresh
           ``Planner`` would build for this encounter;
-        - windows that the planner's sample times resolve more coarsely than a fresh
-          discretization would (their chord compensation, which makes the bound conservative,
-          above ``RESOLVE_GAP`` r): a copy with the fresh sample times of those windows added;
+        - a fresh discretization's fine region beyond this mesh's by more than ``FINE_SLACK``
+          segments: likewise a copy on the fresh discretization;
+        - a plan touching a window's bound where the planner's sampling of that window makes
+          the bound conservative (chord compensation above ``RESOLVE_GAP`` times the plan's
+          deviation, and 1.5 times a fresh sampling's): a copy with the fresh sample times of
+          that window added, solved again;
         - a dip of the continuous-time separation below r: a copy with samples at the dip;
         - a segment whose a posteriori error (:mod:`cvxavoid.transcription.error`) exceeds the
           ``mesh_tolerance``: a copy on the hp-refined mesh, and the side search again (the
@@ -266,16 +275,20 @@ class Planner:
 
     def _resolving(self, scenario: Scenario, enc: Encounter) -> Planner:
         """This planner if its mesh resolves ``enc`` as a fresh discretization would (every
-        window in the sampled region, every fine segment of the fresh mesh also a fine segment
-        of this one: the fine segments lie on one global grid); else a copy on the fresh
-        discretization."""
+        window in the sampled region, the same options, every fine segment of the fresh mesh
+        also a fine segment of this one, the fine segments lying on one global grid, up to
+        ``FINE_SLACK`` segments at the ends); else a copy on the fresh discretization."""
         fresh = discretize(scenario, self.model, enc.keepouts)
         try:
             self.disc.check_covers(enc.keepouts)
         except ProblemError:
             return self._on(fresh)
+        # the fine regions may differ by a segment or two at their ends, where the plan has
+        # decayed to ~1e-5 of its peak and the mesh is the first graded segments; the error
+        # estimate checks the result
+        slack = FINE_SLACK * fresh.options["segment_duration"] if fresh.fine else 0.0
         if fresh.options != self.disc.options or not all(
-            any(a - 1e-9 <= fa and fb <= b + 1e-9 for a, b in self.disc.fine) for fa, fb in fresh.fine
+            any(a - slack <= fa and fb <= b + slack for a, b in self.disc.fine) for fa, fb in fresh.fine
         ):
             return self._on(fresh)
         return self
@@ -283,8 +296,8 @@ class Planner:
     def _binding_samples(self, scenario: Scenario, enc: Encounter, signs, trajs) -> np.ndarray:
         """Sample times to add, from a fresh discretization of ``enc`` on this mesh, for the
         windows where the plan touches a bound made conservative by this planner's sampling of
-        them by more than ``RESOLVE_GAP`` r and by more than 1.5 times what a fresh
-        discretization's sampling would leave; empty if there is none."""
+        them by more than ``RESOLVE_GAP`` times the plan's deviation there and by more than 1.5
+        times what a fresh discretization's sampling would leave; empty if there is none."""
         if self.disc.keepout_mode != "dense":
             return np.zeros(0)
         traj, r = trajs[self.axis], scenario.safety_distance
@@ -296,7 +309,8 @@ class Planner:
             if not sign:
                 continue
             gap = binding_gap(ko, t, d, sign, 1e-6 * r)
-            if gap <= RESOLVE_GAP * r:
+            near = (t >= ko.t_in) & (t <= ko.t_out)
+            if gap <= RESOLVE_GAP * max(float(np.max(np.abs(d[near]), initial=0.0)), 1e-6 * r):
                 continue
             if fresh is None:
                 fresh = discretize(scenario, self.model, enc.keepouts, mesh=self.disc.mesh)
