@@ -1,10 +1,10 @@
-"""Command-line interface: ``cvxavoid solve | demo | scenarios``.
+"""Command-line interface: ``cvxavoid solve | demo | scenarios | bench | certify | simulate``.
 
 Usage::
 
     cvxavoid solve SCENARIO [--json] [--plot PNG] [--out FILE] [--solver {clarabel,osqp}]
                             [--maneuver {lateral,vertical,free}]
-                            [--side {auto,left,right,up,down}]
+                            [--side {auto,left,right,up,down}] [--max-iter N]
     cvxavoid demo [--plot PNG] [--json]
     cvxavoid scenarios [--verbose]
     cvxavoid bench [--quick] [--json PATH] [--csv PATH] [--plots DIR] [--markdown PATH]
@@ -14,6 +14,11 @@ Usage::
                                [--runs N] [--seed S] [--json] [--plot PNG] [--out FILE]
                                [--attitude-limit RAD|none] [--integrator {rk4,adaptive}]
                                [--dt DT] [--gain {finite,infinite}] [--solver {clarabel,osqp}]
+    cvxavoid library build (SPEC | --preset NAME) --out DIR [--workers N] [--scheduler ADDRESS]
+    cvxavoid library info DIR [--json]
+    cvxavoid library query DIR SCENARIO [--json] [--no-fallback]
+    cvxavoid encounter SCENARIO_OR_TRAFFIC [--time T] [--lookahead S] [--json] [--plot PNG]
+                       [--safety-distance R | --normalized-safety RN]
     cvxavoid --version
 
 SCENARIO is a ``.json`` / ``.yaml`` file or the name of a bundled scenario (``cvxavoid
@@ -35,7 +40,11 @@ Exit codes:
   error; one line ``cvxavoid: error: FIELD: REASON`` on stderr (outputs are checked before
   solving, so normally nothing reaches stdout);
 - 3 -- solver error: the QP solver failed (the result is still printed);
-- 4 -- solved but the independent verification failed (a warning on stderr names the check).
+- 4 -- solved but the independent verification failed (a warning on stderr names the check);
+- 5 -- not converged: the SCP of a free maneuver stopped (iteration limit, ``--max-iter``, or a
+  failed subproblem) before its convergence test held, or had no feasible start; the best
+  feasible plan found, if any, is printed (verified), but it is not a local optimum. A plan that
+  also fails the verification exits 4.
 
 Nothing else in the package imports this module.
 """
@@ -54,15 +63,17 @@ from pathlib import Path
 from cvxavoid._version import __version__
 from cvxavoid.exceptions import CvxAvoidError, ProblemError, ScenarioError, SolverError
 from cvxavoid.files import atomic_write
+from cvxavoid.status import INFEASIBLE, NOT_CONVERGED, OPTIMAL
 
 __all__ = ["main", "build_parser", "EXIT_OK", "EXIT_INFEASIBLE", "EXIT_INPUT",
-           "EXIT_SOLVER", "EXIT_UNVERIFIED"]
+           "EXIT_SOLVER", "EXIT_UNVERIFIED", "EXIT_NOT_CONVERGED"]
 
 EXIT_OK = 0
 EXIT_INFEASIBLE = 1
 EXIT_INPUT = 2
 EXIT_SOLVER = 3
 EXIT_UNVERIFIED = 4
+EXIT_NOT_CONVERGED = 5
 
 DEMO_SCENARIO = "simulation1"
 DEMO_PLOT = "cvxavoid-demo.png"
@@ -74,6 +85,8 @@ exit codes:
   2  bad input: invalid scenario/option, file problem or usage error (one line on stderr)
   3  solver error (the result is still printed)
   4  solved, but the independent verification failed (warning on stderr)
+  5  not converged: the SCP (free maneuver) stopped before converging; the best
+     feasible plan found, if any, is printed, not a local optimum
 """
 
 
@@ -107,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(auto: certified best; left/right for lateral, up/down for vertical)")
     p.add_argument("--samples", metavar="N", type=_positive_int("--samples"), default=None,
                    help="output samples of the trajectory in the JSON result (default 1201)")
+    p.add_argument("--max-iter", metavar="N", type=_positive_int("--max-iter"), default=None,
+                   help="free maneuvers only: most SCP iterations per start (default 30); a "
+                        "run cut short exits 5")
     p.set_defaults(func=_cmd_solve)
 
     p = sub.add_parser("demo", help=f"solve the paper's Simulation I ({DEMO_SCENARIO})",
@@ -183,6 +199,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--solver", choices=("clarabel", "osqp"), default="clarabel",
                    type=str.lower, help="QP solver (default: clarabel)")
     p.set_defaults(func=_cmd_simulate)
+    _library_parsers(sub, fmt)
+    _add_encounter_parser(sub, fmt)
     return parser
 
 
@@ -274,7 +292,8 @@ def _cmd_solve(args: argparse.Namespace) -> int:
     _check_writable(args.out, "--out")
     _check_writable(args.plot, "--plot")
     scenario = load_scenario(args.scenario)
-    result = plan(scenario, solver=args.solver.upper(), maneuver=args.maneuver, side=args.side)
+    result = plan(scenario, solver=args.solver.upper(), maneuver=args.maneuver, side=args.side,
+                  max_iter=args.max_iter)
     return _report(result, args, out=args.out, plot=args.plot)
 
 
@@ -304,11 +323,9 @@ def _cmd_certify(args: argparse.Namespace) -> int:
     rep = certify(load_scenario(args.scenario), starts=args.starts, seed=args.seed,
                   solver=args.solver.upper(), method=args.method)
     print(json.dumps(rep, indent=2) if args.json else rep["summary"])
-    status = rep.get("convex_status", "optimal")
-    if status == "infeasible":
-        return EXIT_INFEASIBLE
-    if status != "optimal":
-        return EXIT_SOLVER
+    status = rep.get("convex_status", OPTIMAL)
+    if status != OPTIMAL:
+        return _status_code(status)
     return EXIT_OK if rep["certified"] else EXIT_UNVERIFIED
 
 
@@ -318,6 +335,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from cvxavoid.flight.montecarlo import run_study
     from cvxavoid.flight.simulation import DEFAULT_DT, flight_scenario
     from cvxavoid.scenario import Scenario, load_scenario
+    from cvxavoid.verification.verify import SEPARATION_RTOL
 
     _check_writable(args.out, "--out")
     _check_writable(args.plot, "--plot")
@@ -330,7 +348,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         scenario = Scenario.from_dict(scenario.to_dict() | {"attitude_limit": limit},
                                       name=scenario.name)
     result = plan(scenario, solver=args.solver.upper())
-    if result.status != "optimal":
+    if result.status != OPTIMAL:
         # nothing to fly: report the plan as ``solve`` does
         return _report(result, args, out=args.out, plot=None)
     dist = Disturbances(noise=StateSigma.scaled(args.noise) if args.noise > 0 else None,
@@ -353,7 +371,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             raise _InputError(f"--plot {args.plot}: cannot write: {e.strerror or e}") from e
         print(f"wrote plot to {args.plot}", file=note)
     r = scenario.safety_distance
-    if study.closed_loop.min_separation < r * (1 - 1e-4):
+    if study.closed_loop.min_separation < r * (1 - SEPARATION_RTOL):
         print(f"cvxavoid: warning: the closed-loop flight comes to "
               f"{study.closed_loop.min_separation:.4f} m of an intruder (r = {r:g} m)",
               file=sys.stderr)
@@ -393,6 +411,85 @@ def _description(name: str) -> str:
     return desc.strip() if isinstance(desc, str) else ""
 
 
+# ---------------------------------------------------------------------------------- encounter
+def _add_encounter_parser(sub, fmt) -> None:
+    """``cvxavoid encounter``: relative coordinates and DAIDALUS metrics per intruder."""
+    p = sub.add_parser(
+        "encounter", help="relative coordinates (D_n, alpha, eq. 17) and DAA metrics per intruder",
+        formatter_class=fmt,
+        description="Describe every own-intruder pair of a scenario or a DAIDALUS traffic file\n"
+                    "(.daa / .xyz): the paper's normalized relative coordinates (|v_r|, D_n, r_n,\n"
+                    "alpha, the eq. (17) limit and test) and DAIDALUS's metrics (separation,\n"
+                    "closure rates, tcpa, dcpa, hmd, vmd, tcoa, taumod) plus the exact\n"
+                    "loss-of-separation window of the sphere of radius r. SI units, angles in\n"
+                    "degrees. Exit 0, or 2 on bad input.")
+    p.add_argument("source", metavar="SCENARIO_OR_TRAFFIC",
+                   help="scenario file or bundled name, or a traffic file (.daa, .xyz)")
+    p.add_argument("--time", metavar="T", type=_finite("--time"), default=None,
+                   help="traffic file: its time step T (s; default the first); scenario: the "
+                        "states T s after t = 0 (straight lines)")
+    p.add_argument("--lookahead", metavar="S", type=_positive("--lookahead"), default=None,
+                   help="lookahead for hmd, vmd and [t_in, t_out] (s; default the scenario "
+                        "horizon, 180 s for a traffic file)")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--safety-distance", metavar="R", type=_positive("--safety-distance"),
+                       help="r (m); default the scenario's, 0.66 nmi (DMOD) for a traffic file")
+    group.add_argument("--normalized-safety", metavar="RN", type=_positive("--normalized-safety"),
+                       help="r_n (s): r = r_n |v_r| per intruder")
+    _output_options(p, plot_help="write the paper's Fig. 3 for each intruder to PNG")
+    p.set_defaults(func=_cmd_encounter)
+
+
+def _finite(option: str):
+    return _number_type(option, math.isfinite, "a finite number")
+
+
+def _cmd_encounter(args: argparse.Namespace) -> int:
+    from cvxavoid.encounter.daa import DMOD, LOOKAHEAD
+    from cvxavoid.encounter.report import encounter_report, report_table
+    from cvxavoid.scenario import Track, load_scenario, traffic_tracks
+    from cvxavoid.traffic import is_traffic_file, traffic_states
+
+    _check_writable(args.plot, "--plot")
+    if is_traffic_file(args.source):
+        states = traffic_states(args.source, args.time)
+        own, intruders = traffic_tracks(states)
+        names = list(states.names[1:])
+        lookahead, r = LOOKAHEAD, DMOD
+        where = f"{args.source} at t = {states.time:g} s"
+    else:
+        scenario = load_scenario(args.source)
+        t = 0.0 if args.time is None else args.time
+        own, *intruders = (Track(tuple(map(float, tr.at(t))), tr.velocity)
+                           for tr in (scenario.own, *scenario.intruders))
+        names = [f"intruder {i}" for i in range(len(intruders))]
+        lookahead, r = scenario.horizon, scenario.safety_distance
+        where = f"{scenario.name or args.source} at t = {t:g} s"
+    lookahead = args.lookahead if args.lookahead is not None else lookahead
+    if args.normalized_safety is not None:
+        report = encounter_report(own, intruders, lookahead=lookahead,
+                                  normalized_safety=args.normalized_safety)
+    else:
+        report = encounter_report(own, intruders, lookahead=lookahead,
+                                  safety_distance=args.safety_distance or r)
+    note = sys.stderr if args.json else sys.stdout
+    if args.json:
+        print(json.dumps({"intruders": report}, indent=2))
+    else:
+        print(f"{where}: {len(intruders)} intruder(s), lookahead {lookahead:g} s")
+        if report:
+            print(report_table(report))
+    if args.plot is not None:
+        from cvxavoid.plotting import plot_relative
+
+        try:
+            plot_relative(report, args.plot, names=names, title=f"{where}: relative coordinates")
+        except OSError as e:
+            raise _InputError(f"--plot {args.plot}: cannot write: {e.strerror or e}") from e
+        print(f"wrote plot to {args.plot}", file=note)
+    return EXIT_OK
+
+
 # ---------------------------------------------------------------------------------- output
 def _report(result, args: argparse.Namespace, *, out: Path | None, plot: Path | None) -> int:
     """Print the result, write the requested files, and map the status to the exit code."""
@@ -413,16 +510,20 @@ def _report(result, args: argparse.Namespace, *, out: Path | None, plot: Path | 
     return _exit_code(result)
 
 
+def _status_code(status: str) -> int:
+    """The exit code of a result status other than ``optimal`` (see the module docstring)."""
+    return {INFEASIBLE: EXIT_INFEASIBLE, NOT_CONVERGED: EXIT_NOT_CONVERGED}.get(status, EXIT_SOLVER)
+
+
 def _exit_code(result) -> int:
-    if result.status == "infeasible":
-        return EXIT_INFEASIBLE
-    if result.status != "optimal":
-        return EXIT_SOLVER
+    planned = result.status == OPTIMAL or (result.status == NOT_CONVERGED and math.isfinite(result.cost))
+    if not planned:
+        return _status_code(result.status)
     if result.verification is not None and not result.verification.ok:
         problems = "; ".join(result.verification.problems) or "unknown check"
         print(f"cvxavoid: warning: verification failed: {problems}", file=sys.stderr)
         return EXIT_UNVERIFIED
-    return EXIT_OK
+    return EXIT_OK if result.status == OPTIMAL else EXIT_NOT_CONVERGED
 
 
 def _check_writable(path: Path | None, option: str) -> None:
@@ -445,6 +546,91 @@ def _write_text(path: Path, text: str, option: str) -> None:
         atomic_write(path, lambda fh: fh.write(text))
     except OSError as e:
         raise _InputError(f"{option} {path}: cannot write: {e.strerror or e}") from e
+
+
+# ---------------------------------------------------------------------------------- library
+def _library_parsers(sub, fmt) -> None:
+    """``cvxavoid library build | info | query`` (the offline trajectory library)."""
+    p = sub.add_parser("library", help="offline trajectory library: build, info, query",
+                       formatter_class=fmt, epilog=_EPILOG,
+                       description="Offline trajectory library (the paper's Simulation II).")
+    lsub = p.add_subparsers(dest="library_command", metavar="ACTION", required=True)
+    b = lsub.add_parser("build", help="build (or resume building) a library",
+                        description="Solve every grid point (certified) and store the library in "
+                                    "DIR; killed, the same command resumes.")
+    b.add_argument("spec", metavar="SPEC", nargs="?", help="library spec file (.json / .yaml)")
+    b.add_argument("--preset", metavar="NAME", help="a named spec instead (simulation2)")
+    b.add_argument("--out", metavar="DIR", type=Path, required=True, help="library directory")
+    b.add_argument("--workers", metavar="N", type=int, help="local worker processes (default: CPUs)")
+    b.add_argument("--scheduler", metavar="ADDRESS", help="Dask distributed scheduler address")
+    b.add_argument("--no-progress", action="store_true", help="no progress bar")
+    b.add_argument("--json", action="store_true", help="print the build report as JSON")
+    b.set_defaults(func=_cmd_library_build)
+    i = lsub.add_parser("info", help="describe a library directory (complete or partial)")
+    i.add_argument("dir", metavar="DIR", type=Path)
+    i.add_argument("--json", action="store_true", help="print JSON")
+    i.set_defaults(func=_cmd_library_info)
+    q = lsub.add_parser("query", help="plan an encounter from a library (verified)",
+                        epilog=_EPILOG, formatter_class=fmt)
+    q.add_argument("dir", metavar="DIR", type=Path)
+    q.add_argument("scenario", metavar="SCENARIO", help="scenario file or bundled name")
+    q.add_argument("--json", action="store_true", help="print the result as JSON")
+    q.add_argument("--no-fallback", action="store_true",
+                   help="fail (exit 2) instead of solving online when the library cannot serve it")
+    q.add_argument("--out", metavar="FILE", type=Path, help="write the JSON result to FILE")
+    q.add_argument("--plot", metavar="PNG", type=Path, help="write the figure to PNG")
+    q.set_defaults(func=_cmd_library_query)
+
+
+def _cmd_library_build(args: argparse.Namespace) -> int:
+    from cvxavoid.library.build import build_library
+    from cvxavoid.library.spec import load_spec, preset
+
+    if (args.spec is None) == (args.preset is None):
+        raise _InputError("SPEC: give a spec file or --preset NAME (one of them)")
+    if args.workers is not None and args.workers < 1:
+        raise _InputError(f"--workers: must be >= 1, got {args.workers}")
+    spec = preset(args.preset) if args.preset else load_spec(args.spec)
+    report = build_library(spec, args.out, workers=args.workers, scheduler=args.scheduler,
+                           progress=not args.no_progress)
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        print(f"library {args.out}: {report.points} points ({report.solved_now} solved now, "
+              f"{report.done_before} before) in {report.wall_time:.1f} s on {report.executor}; "
+              f"content hash {report.content_hash[:16]}")
+    return EXIT_OK
+
+
+def _cmd_library_info(args: argparse.Namespace) -> int:
+    from cvxavoid.library.store import library_info
+
+    info = library_info(args.dir)
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        spec = info["spec"]
+        print(f"{args.dir}: {'complete' if info['complete'] else 'INCOMPLETE'}, "
+              f"{info['points_done']} of {info['points']} grid points")
+        print(f"  spec {spec.get('name') or '-'}: r_n = {spec['normalized_safety']:g} s, "
+              f"|v_r| {spec['speeds'][0]:g}-{spec['speeds'][-1]:g} m/s ({len(spec['speeds'])}), "
+              f"w 0-{spec['half_windows'][-1]:g} s ({len(spec['half_windows'])}), "
+              f"cell {spec['cell']:g} s")
+        if info["complete"]:
+            print(f"  content hash {info['content_hash']}")
+    return EXIT_OK
+
+
+def _cmd_library_query(args: argparse.Namespace) -> int:
+    from cvxavoid.library.library import Library
+    from cvxavoid.scenario import load_scenario
+
+    _check_writable(args.out, "--out")
+    _check_writable(args.plot, "--plot")
+    lib = Library.open(args.dir)
+    scenario = load_scenario(args.scenario)
+    result = lib.query(scenario, fallback=not args.no_fallback)
+    return _report(result, args, out=args.out, plot=args.plot)
 
 
 if __name__ == "__main__":  # pragma: no cover

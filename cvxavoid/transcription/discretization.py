@@ -133,7 +133,7 @@ def _ramp_time(scenario: Scenario, models: Sequence[ChannelModel], keepouts: Seq
     window asks for, accelerating and decelerating at the cap, takes ``2 sqrt(D / a_max)``.
     """
     lim = scenario.attitude_limit
-    if lim is None or not any(m.n_states >= 4 for m in models) or not keepouts:
+    if lim is None or all(m.attitude_state is None for m in models) or not keepouts:
         return 0.0
     a_max = scenario.vehicle.gravity * math.tan(lim)
     need = 0.0
@@ -210,7 +210,7 @@ def discretize(
         seg = float(opts.get("segment_duration", min(SEGMENT_TIMES * tc, MAX_SEGMENT)))
         if seg > T:
             raise ProblemError(f"discretization.segment_duration: {seg:g} s is longer than the horizon")
-        attitude = [m for m in models if m.n_states >= 4] or models
+        attitude = [m for m in models if m.attitude_state is not None] or models
         decay = min(slowest_decay_rate(m, scenario.weights) for m in attitude)
         margin = math.log(1.0 / MARGIN_DECAY) / decay + _ramp_time(scenario, models, keepouts)
         mesh = conflict_mesh(T, windows, segment_duration=seg, margin=margin, degree=degree)

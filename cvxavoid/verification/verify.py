@@ -305,8 +305,9 @@ def verify_plan(
         overshoot = max(overshoot, float(np.max(np.maximum(lo - u, u - hi), initial=0.0)))
         X = traj.node_values("states")
         dev_grid[:, axis] = L_x @ X[:, 0]
-        if attitude_limit is not None and models[axis].n_states >= 4:
-            att = max(att, float(np.max(np.abs(L_x @ X[:, 2]))) - attitude_limit)
+        state = models[axis].attitude_state  # roll / pitch, by name
+        if attitude_limit is not None and state is not None:
+            att = max(att, float(np.max(np.abs(L_x @ X[:, state]))) - attitude_limit)
     att = max(att, 0.0)
     seps, times = [], []
     for track in tracks:
