@@ -493,7 +493,8 @@ def _cmd_encounter(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------------- output
 def _report(result, args: argparse.Namespace, *, out: Path | None, plot: Path | None) -> int:
     """Print the result, write the requested files, and map the status to the exit code."""
-    text = json.dumps(result.to_dict(samples=getattr(args, "samples", None)), indent=2)
+    samples = getattr(args, "samples", None)  # solve --samples N (planner results only)
+    text = json.dumps(result.to_dict(samples=samples) if samples else result.to_dict(), indent=2)
     print(text if args.json else result.summary())
     note = sys.stderr if args.json else sys.stdout
     if out is not None:

@@ -124,21 +124,35 @@ def _graded(length: float, h0: float, growth: float, h_max: float = math.inf) ->
     return out
 
 
+def _grid_breaks(a: float, b: float, h: float, origin: float) -> list[float]:
+    """Breaks from a to b on the grid ``origin + k h``; an end off the grid (clipped at 0 or T)
+    joins the neighbouring grid segment unless that leaves at least half a segment."""
+    k0, k1 = math.ceil((a - origin) / h - 1e-9), math.floor((b - origin) / h + 1e-9)
+    inner = [origin + k * h for k in range(k0, k1 + 1)]
+    inner = [x for x in inner if a + 0.5 * h <= x <= b - 0.5 * h]
+    return [a] + inner + [b]
+
+
 def fine_region(
     horizon: float, windows: Sequence[tuple[float, float]], *, segment_duration: float, margin: float
 ) -> list[tuple[float, float]]:
-    """The merged windows +- margin, widened to the grid ``k * segment_duration`` (k integer;
-    the horizon's end closes the last one): the fine segments of :func:`conflict_mesh`.
+    """The merged windows +- margin, widened to the grid ``T / 2 + k * segment_duration`` (k
+    integer; within half a segment of 0 or T a region extends to it): the fine segments of
+    :func:`conflict_mesh`.
 
-    The grid is global, so the fine segments of two encounters coincide where their fine regions
-    overlap: a planner built on one encounter re-solves another on the same fine segments that a
-    fresh plan of that encounter would use.
+    The grid is global for a horizon, so the fine segments of two encounters coincide where
+    their fine regions overlap: a planner built on one encounter re-solves another on the same
+    fine segments that a fresh plan of that encounter would use. It is centred on the horizon,
+    so that an encounter symmetric in time gets a mesh symmetric in time.
     """
+    mid, h = horizon / 2, segment_duration
     out = []
     for a, b in merge_intervals([(max(0.0, a - margin), min(horizon, b + margin)) for a, b in windows]):
-        a = segment_duration * math.floor(a / segment_duration + 1e-9)
-        b = min(horizon, segment_duration * math.ceil(b / segment_duration - 1e-9))
-        if horizon - b < 0.5 * segment_duration:
+        a = max(0.0, mid + h * math.floor((a - mid) / h + 1e-9))
+        b = min(horizon, mid + h * math.ceil((b - mid) / h - 1e-9))
+        if a < 0.5 * h:
+            a = 0.0
+        if horizon - b < 0.5 * h:
             b = horizon
         out.append((a, b))
     return merge_intervals(out)
@@ -191,10 +205,7 @@ def conflict_mesh(
             for h in lengths:
                 breaks.append(breaks[-1] + h)
             breaks[-1] = a  # exactly on the grid
-            m = max(1, round((b - a) / segment_duration))
-            fine = a + segment_duration * np.arange(1, m + 1)
-            fine[-1] = b
-            breaks.extend(fine.tolist())
+            breaks.extend(_grid_breaks(a, b, segment_duration, horizon / 2)[1:])
             cursor = b
         for h in _graded(horizon - cursor, segment_duration * growth, growth, h_max):
             breaks.append(breaks[-1] + h)
