@@ -200,8 +200,9 @@ def test_a_long_horizon_plans_the_same_maneuver():
     sc = load_scenario("simulation1")
     short, long_ = plan(sc), plan(sc.replace(horizon=2000.0))
     assert long_.status == "optimal" and long_.verification.ok, long_.verification.problems
-    # the maneuver needs only the conflict window and its decay: the same cost
-    assert long_.cost == pytest.approx(short.cost, rel=1e-6)
+    # the maneuver needs only the conflict window and its decay: the same cost, up to the
+    # discretization (the fine grid is centred on the horizon, so its segments fall elsewhere)
+    assert long_.cost == pytest.approx(short.cost, rel=1e-4)
     assert long_.mesh["max_segment_s"] <= 40.0
 
 

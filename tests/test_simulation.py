@@ -209,17 +209,20 @@ def test_fig7_closed_loop_tracks_simulation1(sim1_linear):
 
 def test_fig7_exact_open_loop_does_not_drift_on_the_converged_mesh(sim1_linear):
     """Measured and explained (see cvxavoid.flight.simulation): the input polynomial integrated
-    exactly leaves the state polynomial only inside the segments (1.83 mm) and is back on it
-    at every segment end (Gauss quadrature), so the exact open loop does not drift; RK4 at the
-    default step drifts by its truncation error only."""
+    exactly leaves the state polynomial only inside the segments (1.6 mm: within the planner's
+    a posteriori mesh tolerance, 1e-4 r) and is back on it at every segment end (Gauss
+    quadrature), so the exact open loop does not drift; RK4 at the default step drifts by its
+    truncation error only (3.8 mm here: its steps straddle the segment breaks, where the
+    input polynomial jumps)."""
     r = sim1_linear.scenario.safety_distance
     exact = sim1_linear.run(1, closed_loop=False, integrator="adaptive", rtol=1e-10,
                             atol=1e-12).flights[0]
-    assert 1e-5 * r < exact.max_deviation < 1e-3 * r
+    assert 1e-5 * r < exact.max_deviation < 1e-4 * r
     assert exact.deviation[-1] < 1e-2 * exact.max_deviation  # 3e-6 m at t = T (tolerance)
     rk = sim1_linear.fly(closed_loop=False)
-    assert rk.max_deviation == pytest.approx(exact.max_deviation, rel=0.01)
-    assert rk.deviation[-1] < 2e-3  # truncation drift of RK4 at dt = 5 ms (0.85 mm)
+    assert exact.max_deviation <= rk.max_deviation < 1e-3 * r
+    assert rk.deviation[-1] < 5e-3  # truncation drift of RK4 at dt = 5 ms (3.8 mm; 0.85 mm on
+    # the degree-6 mesh before issue 10: more breaks and input jumps inside its steps now)
 
 
 def test_fig7_open_loop_diverges_with_the_papers_transcription():
@@ -346,15 +349,15 @@ def test_adaptive_closed_loop_agrees_with_rk4(sim1_linear):
 
 def test_saturation_of_the_overshooting_input_polynomial():
     """near_head_on with the paper's unbounded attitude. With input limits at the LG points only
-    (``inputs: nodes``) the planned input polynomial exceeds the 1.18 N limit between them by
-    > 1 N; without saturation the closed loop tracks it. The default (``inputs: dense``) keeps
-    the polynomial within ~1 % of the limit, and the saturated closed loop tracks; so does a
-    plan with the attitude limit."""
+    (``inputs: nodes``) the planned input polynomial exceeds the 1.18 N limit between them
+    (by 0.39 N on the default degree-7 mesh); without saturation the closed loop tracks it. The
+    default (``inputs: bernstein``) keeps the polynomial within the limit at every time, and
+    the saturated closed loop tracks; so does a plan with the attitude limit."""
     s = load_scenario("near_head_on")
     r = s.safety_distance
     free = Simulator(plan(s.replace(discretization={"inputs": "nodes"})), "linear", dt=0.01,
                      saturate=False)
-    assert free.reference_input_excess > 1.0
+    assert free.reference_input_excess > 0.2
     assert free.fly().max_deviation < 1e-3 * r
     dense = Simulator(plan(s), "linear", dt=0.01)
     assert dense.reference_input_excess < 0.02
