@@ -19,6 +19,8 @@ Usage::
     cvxavoid library query DIR SCENARIO [--json] [--no-fallback]
     cvxavoid encounter SCENARIO_OR_TRAFFIC [--time T] [--lookahead S] [--json] [--plot PNG]
                        [--safety-distance R | --normalized-safety RN]
+    cvxavoid fleet FLEET [--json] [--out DIR] [--dt DT] [--workers N] [--scheduler ADDRESS]
+                         [--plot PNG] [--animate GIF]
     cvxavoid --version
 
 SCENARIO is a ``.json`` / ``.yaml`` file or the name of a bundled scenario (``cvxavoid
@@ -58,10 +60,11 @@ import os
 import shutil
 import sys
 import textwrap
+import warnings
 from pathlib import Path
 
 from cvxavoid._version import __version__
-from cvxavoid.exceptions import CvxAvoidError, ProblemError, ScenarioError, SolverError
+from cvxavoid.exceptions import CvxAvoidError, FallbackWarning, ProblemError, ScenarioError, SolverError
 from cvxavoid.files import atomic_write
 from cvxavoid.status import INFEASIBLE, NOT_CONVERGED, OPTIMAL
 
@@ -201,6 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_simulate)
     _library_parsers(sub, fmt)
     _add_encounter_parser(sub, fmt)
+    _add_fleet_parser(sub, fmt)
     return parser
 
 
@@ -250,6 +254,21 @@ def _output_options(p: argparse.ArgumentParser, *, plot_help: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     """Run the ``cvxavoid`` command; returns the exit code (see the module docstring)."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    with warnings.catch_warnings():
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None) -> None:
+            # a missing accelerator: one line on stderr (the message says how to get it)
+            if issubclass(category, FallbackWarning):
+                print(f"cvxavoid: note: {message}", file=sys.stderr)
+            else:
+                shown(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        return _main(argv)
+
+
+def _main(argv: list[str]) -> int:
     if argv[:1] == ["bench"]:  # the runner parses its own options
         return _cmd_bench(argparse.Namespace(bench_args=argv[1:]))
     parser = build_parser()
@@ -285,25 +304,30 @@ def _fail(message: str, code: int) -> int:
 
 
 # ---------------------------------------------------------------------------------- commands
+# Every command checks its input (options, output paths, the scenario) before it imports the
+# numerical stack, so that bad input is reported at once (benchmarks/cli_latency.py).
 def _cmd_solve(args: argparse.Namespace) -> int:
-    from cvxavoid.api import plan
     from cvxavoid.scenario import load_scenario
 
     _check_writable(args.out, "--out")
     _check_writable(args.plot, "--plot")
     scenario = load_scenario(args.scenario)
+    from cvxavoid.api import plan
+
     result = plan(scenario, solver=args.solver.upper(), maneuver=args.maneuver, side=args.side,
                   max_iter=args.max_iter)
     return _report(result, args, out=args.out, plot=args.plot)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from cvxavoid.api import plan
     from cvxavoid.scenario import load_scenario
 
     plot = args.plot if args.plot is not None else Path(DEMO_PLOT).absolute()
     _check_writable(plot, "--plot")
-    result = plan(load_scenario(DEMO_SCENARIO))
+    scenario = load_scenario(DEMO_SCENARIO)
+    from cvxavoid.api import plan
+
+    result = plan(scenario)
     return _report(result, args, out=None, plot=plot)
 
 
@@ -317,10 +341,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_certify(args: argparse.Namespace) -> int:
-    from cvxavoid.evidence.certify import certify
     from cvxavoid.scenario import load_scenario
 
-    rep = certify(load_scenario(args.scenario), starts=args.starts, seed=args.seed,
+    scenario = load_scenario(args.scenario)
+    from cvxavoid.evidence.certify import certify
+
+    rep = certify(scenario, starts=args.starts, seed=args.seed,
                   solver=args.solver.upper(), method=args.method)
     print(json.dumps(rep, indent=2) if args.json else rep["summary"])
     status = rep.get("convex_status", OPTIMAL)
@@ -330,16 +356,20 @@ def _cmd_certify(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from cvxavoid.scenario import Scenario, load_scenario
+
+    if args.runs > 1 and args.noise == 0 and args.wind == 0:
+        raise _InputError(f"--runs: without --noise or --wind the {args.runs} runs would be the same "
+                          "flight; add a disturbance, or drop --runs for the single flight")
+    _check_writable(args.out, "--out")
+    _check_writable(args.plot, "--plot")
+    scenario = load_scenario(args.scenario)
     from cvxavoid.api import plan
     from cvxavoid.flight.disturbances import Disturbances, StateSigma, Wind
     from cvxavoid.flight.montecarlo import run_study
     from cvxavoid.flight.simulation import DEFAULT_DT, flight_scenario
-    from cvxavoid.scenario import Scenario, load_scenario
     from cvxavoid.verification.verify import SEPARATION_RTOL
 
-    _check_writable(args.out, "--out")
-    _check_writable(args.plot, "--plot")
-    scenario = load_scenario(args.scenario)
     if args.attitude_limit is None:
         scenario = flight_scenario(scenario, args.plant)  # 0.3 rad for the nonlinear plant
     else:
@@ -488,6 +518,83 @@ def _cmd_encounter(args: argparse.Namespace) -> int:
             raise _InputError(f"--plot {args.plot}: cannot write: {e.strerror or e}") from e
         print(f"wrote plot to {args.plot}", file=note)
     return EXIT_OK
+
+
+# ---------------------------------------------------------------------------------- fleet
+def _add_fleet_parser(sub, fmt) -> None:
+    """``cvxavoid fleet``: prioritized deconfliction of a fleet file (issue 14)."""
+    p = sub.add_parser(
+        "fleet", help="deconflict a fleet of UAVs by priority (the paper's Simulation III)",
+        formatter_class=fmt,
+        description="Plan every UAV of a fleet file against the final trajectories of the\n"
+                    "higher-priority UAVs it can meet, then verify every pair over continuous\n"
+                    "time. Exit 0 when every UAV is unchanged or has a verified maneuver and no\n"
+                    "pair is below its r; 1 if a UAV is infeasible, 3 on a solver error, 4 if\n"
+                    "pairs remain in conflict otherwise; 2 on bad input.")
+    p.add_argument("fleet", metavar="FLEET", help="fleet file (.json / .yaml) or bundled name "
+                                                  "(simulation3)")
+    p.add_argument("--json", action="store_true", help="print the fleet summary as JSON")
+    p.add_argument("--out", metavar="DIR", type=Path,
+                   help="write DIR/<name>.csv, DIR/<name>.poly.csv (Crazyswarm) and DIR/fleet.json")
+    p.add_argument("--dt", metavar="DT", type=_positive("--dt"), default=0.1,
+                   help="CSV sample spacing (s, default 0.1)")
+    p.add_argument("--workers", metavar="N", type=_positive_int("--workers"), default=1,
+                   help="worker processes (default 1: plan in this process)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="Dask distributed scheduler address")
+    p.add_argument("--plot", metavar="PNG", type=Path, help="plan view, altitudes, pair distances")
+    p.add_argument("--animate", metavar="GIF", type=Path, help="animated plan view (GIF)")
+    p.set_defaults(func=_cmd_fleet)
+
+
+def _cmd_fleet(args: argparse.Namespace) -> int:
+    from cvxavoid.fleet import load_fleet, plan_fleet
+    from cvxavoid.status import SOLVER_ERROR
+
+    _check_writable(args.plot, "--plot")
+    _check_writable(args.animate, "--animate")
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        raise _InputError(f"--out {args.out}: is not a directory")
+    fleet = load_fleet(args.fleet)
+    result = plan_fleet(fleet, workers=args.workers, scheduler=args.scheduler)
+    note = sys.stderr if args.json else sys.stdout
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2, allow_nan=False))
+    else:
+        print(f"{fleet.name or args.fleet}: {len(fleet.uavs)} UAVs, "
+              f"{'verified' if result.verified else 'NOT verified'}, min separation "
+              f"{result.min_separation:.4f} r ({' & '.join(result.min_separation_pair or ('-',))})")
+        for u in result.uavs:
+            how = f" {u.maneuver} ({u.source}), cost {u.cost:.6g}" if u.maneuvered else ""
+            why = f" - {u.message}" if u.message and not u.maneuvered else ""
+            print(f"  {u.name}: {u.status}{how}{why}")
+        for a, b, sep, r, t in result.conflicts:
+            print(f"  conflict {a} & {b}: {sep:.4f} m < r = {r:.4g} m at t = {t:.3f} s")
+    if args.out is not None:
+        from cvxavoid.fleet.export import write_fleet
+
+        try:
+            write_fleet(args.out, result, dt=args.dt)
+        except OSError as e:
+            raise _InputError(f"--out {args.out}: cannot write: {e.strerror or e}") from e
+        print(f"wrote {len(fleet.uavs)} trajectories and fleet.json to {args.out}", file=note)
+    for option, target in (("--plot", args.plot), ("--animate", args.animate)):
+        if target is None:
+            continue
+        from cvxavoid.plotting import animate_fleet, plot_fleet
+
+        try:
+            (plot_fleet if option == "--plot" else animate_fleet)(result, target)
+        except OSError as e:
+            raise _InputError(f"{option} {target}: cannot write: {e.strerror or e}") from e
+        print(f"wrote {option[2:]} to {target}", file=note)
+    if result.verified:
+        return EXIT_OK
+    statuses = {u.status for u in result.uavs}
+    if INFEASIBLE in statuses:
+        return EXIT_INFEASIBLE
+    if SOLVER_ERROR in statuses:
+        return EXIT_SOLVER
+    return EXIT_UNVERIFIED
 
 
 # ---------------------------------------------------------------------------------- output

@@ -33,7 +33,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from cvxavoid.result import PlanResult
 
-__all__ = ["plot_plan", "plot_simulation", "plot_relative", "save_figure"]
+__all__ = ["plot_plan", "plot_simulation", "plot_relative", "plot_fleet", "animate_fleet", "save_figure"]
 
 #: Samples of the dense time grid the curves are drawn on.
 PLOT_SAMPLES = 2401
@@ -44,6 +44,8 @@ _OWN = "C0"
 _ROUTE = "0.45"
 _INTRUDER_COLORS = ("C3", "C1", "C2", "C4", "C5", "C6", "C8", "C9")
 _AXIS = {"lateral": 1, "vertical": 2}
+#: Decimals of every separation the figure prints (callouts and subtitle agree).
+_SEP_DECIMALS = 4
 _CHANNEL_LABEL = {1: "lateral deviation (m, + = left)", 2: "vertical deviation (m, + = up)"}
 
 
@@ -217,13 +219,25 @@ def _panel_tracks(ax: Axes, result: PlanResult, data: _Data) -> None:
         ax.plot([a[0], b[0]], [a[1], b[1]], "-", color="k", lw=1.0, zorder=4)
         ax.plot(*a, "o", mfc="white", mec=_OWN, mew=1.8, ms=7, zorder=6)
         ax.plot(*b, "o", mfc="white", mec=c, mew=1.8, ms=7, zorder=6)
-        text = f"{dk:.3f} m\nt = {tk:.1f} s"
+        text = f"{dk:.{_SEP_DECIMALS}f} m\nt = {tk:.1f} s"
         if abs(off) > 1e-2 * r:
             text += f"\n({view.offset_name} {off:+.1f} m)"
-        side = _label_side(data, (a + b) / 2, -4)
-        side["xytext"] = (2 * side["xytext"][0], side["xytext"][1])
-        ax.annotate(text, tuple((a + b) / 2), fontsize=9 if n == 0 else 8, va="top", zorder=7,
-                    **side,
+        # outside the safety circle, on the side the own UAV passes, growing away from it, so
+        # that callouts of different intruders do not cover each other or their circles
+        u = a - b
+        u = u / (np.hypot(*u) or 1.0)
+        if np.hypot(*u) == 0.0:
+            u = np.array([0.0, -1.0])
+        at = b + 1.6 * r * u
+        ha = "left" if u[0] > 0.3 else "right" if u[0] < -0.3 else "center"
+        va = "bottom" if u[1] > 0.3 else "top" if u[1] < -0.3 else "center"
+        if data.aspect > 1.8:  # a wide, low panel: beside the circle, at the own UAV's height
+            toward = 1.0 if u[0] > 0 else -1.0
+            at = np.array([b[0] + 1.6 * r * toward, a[1]])
+            ha, va = ("left" if toward > 0 else "right"), "center"
+        ax.annotate(text, tuple((a + b) / 2), xytext=tuple(at), textcoords="data",
+                    fontsize=9 if n == 0 else 8, zorder=7, ha=ha, va=va,
+                    arrowprops={"arrowstyle": "-", "color": "0.45", "lw": 0.8},
                     bbox={"boxstyle": "round,pad=0.25", "fc": "white", "ec": "0.6", "alpha": 0.9})
 
     ax.set_aspect("equal", adjustable="datalim")
@@ -246,6 +260,7 @@ def _panel_deviation(ax: Axes, result: PlanResult, data: _Data) -> None:
     r, T = scenario.safety_distance, scenario.horizon
     _shade_windows(ax, data.windows, True)
     px, py = [data.t], [data.dev[:, axis]]
+    band = [0.0]  # the keep-out bands' extent, kept inside the axis limits
     for i, track in enumerate(relative_tracks(scenario, result.frame)):
         ko = keepout(track, i, axis, r, T)
         if ko is None:
@@ -253,6 +268,7 @@ def _panel_deviation(ax: Axes, result: PlanResult, data: _Data) -> None:
         tk = np.linspace(ko.t_in, ko.t_out, 400)
         c = _intruder_color(i)
         lower, upper = ko.bound(tk, -1), ko.bound(tk, 1)
+        band += [float(lower.min()), float(upper.max())]
         ax.fill_between(tk, lower, upper, color=c, alpha=0.2, lw=0,
                         label=f"keep-out, intruder {i + 1} ({result.maneuver} channel)")
         # the edges are the two sides' linear bounds (and let the legend avoid the band)
@@ -264,8 +280,8 @@ def _panel_deviation(ax: Axes, result: PlanResult, data: _Data) -> None:
     d = data.dev[:, axis]
     if result.status == "optimal":
         ax.plot(data.t, d, color=_OWN, lw=1.8, label="plan")
-    lo, hi = min(float(d.min()), 0.0), max(float(d.max()), 0.0)
-    pad = max(0.45 * (hi - lo), 0.4 * r if result.status == "optimal" else 1.3 * r)
+    lo, hi = min(float(d.min()), min(band)), max(float(d.max()), max(band))
+    pad = max(0.3 * (hi - lo), 0.4 * r if result.status == "optimal" else 1.3 * r)
     ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlim(0.0, T)
     if result.status == "optimal" and not result.conflict:
@@ -305,7 +321,7 @@ def _panel_separation(ax: Axes, result: PlanResult, data: _Data) -> None:
         # text above the point (inside the V of the encounter), stacked if several
         x_text = float(np.clip(tk, 0.15 * T, 0.85 * T))
         y_text = dk + (0.25 + 0.1 * n) * top
-        ax.annotate(f"min {dk:.3f} m at t = {tk:.1f} s" + (f" (intruder {k + 1})" if
+        ax.annotate(f"min {dk:.{_SEP_DECIMALS}f} m at t = {tk:.1f} s" + (f" (intruder {k + 1})" if
                                                              len(data.closest) > 1 else ""),
                     (tk, dk), xytext=(x_text, y_text), textcoords="data", fontsize=9, zorder=6,
                     ha="center", va="bottom",
@@ -331,8 +347,11 @@ def _titles(result: PlanResult, title: str | None) -> tuple[str, str]:
         if result.status == "optimal":
             if result.conflict:
                 sides = ", ".join("-" if s is None else s for s in result.side)
+                # a free maneuver chooses no side: say where it went round (as its summary does)
+                what = ("passes mostly on the" if result.maneuver == "free"
+                        else f"side{'s' if len(result.side) > 1 else ''}:")
                 title = (f"{name}: optimal, J = {result.cost:.6g}, {result.maneuver} maneuver, "
-                         f"side{'s' if len(result.side) > 1 else ''}: {sides}")
+                         f"{what} {sides}")
             else:
                 title = f"{name}: optimal, no conflict (planned route, J = 0)"
         else:
@@ -342,7 +361,7 @@ def _titles(result: PlanResult, title: str | None) -> tuple[str, str]:
     parts = [f"r = {scenario.safety_distance:g} m", f"T = {scenario.horizon:g} s"]
     if math.isfinite(result.min_separation):
         what = "plan" if result.status == "optimal" else "planned route"
-        parts.append(f"min separation of the {what} {result.min_separation:.4f} m at "
+        parts.append(f"min separation of the {what} {result.min_separation:.{_SEP_DECIMALS}f} m at "
                      f"t = {result.min_separation_time:.2f} s")
     if result.status == "optimal" and result.verification is not None:
         parts.append("verified" if result.verification.ok else "VERIFICATION FAILED")
@@ -707,3 +726,109 @@ def _circle(radius: float):
     from matplotlib.patches import Circle
 
     return Circle((0.0, 0.0), radius, facecolor="C3", alpha=0.15, edgecolor="C3", label="r_n")
+
+
+# ---------------------------------------------------------------------------------- fleets
+def _fleet_samples(result, samples: int = 1201):
+    """Fleet times and every UAV's final positions there (nan where not in the air)."""
+    from cvxavoid.fleet.plan import trajectory_function
+
+    uavs = result.fleet.uavs
+    t = np.linspace(min(u.departure for u in uavs), max(u.arrival for u in uavs), samples)
+    pos = np.array([trajectory_function(u, p)(t) for u, p in zip(uavs, result.uavs, strict=True)])
+    pos[~np.isfinite(pos)] = np.nan
+    return t, pos
+
+
+def plot_fleet(result, path: str | os.PathLike[str] | None = None, *, max_pairs: int = 12,
+               pyplot: bool = False) -> Figure:
+    """The paper's Figs. 13, 15 and 16 for a :class:`~cvxavoid.fleet.plan.FleetResult`.
+
+    (a) plan view: straight routes dashed, final trajectories solid, maneuvering UAVs marked;
+    (b) altitude vs time of every UAV; (c) the distance of each pair (the ``max_pairs`` closest
+    ones) divided by its r, vs time, with the line 1 (= r).
+    """
+    t, pos = _fleet_samples(result)
+    uavs = result.fleet.uavs
+    fig = _new_figure(pyplot, figsize=(15, 4.6), layout="constrained")
+    ax1, ax2, ax3 = fig.subplots(1, 3)
+    for k, (u, p) in enumerate(zip(uavs, result.uavs, strict=True)):
+        c = f"C{k % 10}"
+        ax1.plot([u.start[0], u.end[0]], [u.start[1], u.end[1]], "--", color=c, lw=0.8, alpha=0.6)
+        ax1.plot(pos[k, :, 0], pos[k, :, 1], "-", color=c, lw=1.4,
+                 label=f"{u.name} ({p.status})" if len(uavs) <= 12 else None)
+        ax1.plot(*u.start[:2], "o", color=c, ms=4)
+        ax2.plot(t, pos[k, :, 2], color=c, lw=1.2 if p.maneuvered else 0.8)
+    ax1.set_aspect("equal", adjustable="datalim")
+    ax1.set(xlabel="x (m)", ylabel="y (m)", title="plan view (routes dashed)")
+    if len(uavs) <= 12:
+        ax1.legend(fontsize=7, loc="best")
+    ax2.set(xlabel="t (s)", ylabel="z (m)", title="altitudes")
+    R = result.fleet.radii()
+    ratios = []
+    for i in range(len(uavs)):
+        for j in range(i + 1, len(uavs)):
+            d = np.linalg.norm(pos[i] - pos[j], axis=1) / R[i, j]
+            if np.isfinite(d).any():
+                ratios.append((float(np.nanmin(d)), i, j, d))
+    ratios.sort(key=lambda x: x[0])
+    for m, i, j, d in ratios[:max_pairs]:
+        ax3.plot(t, d, lw=1.0, label=f"{uavs[i].name}-{uavs[j].name} (min {m:.3f})")
+    ax3.axhline(1.0, color="k", lw=1.0, ls=":", label="r")
+    top = min(6.0, max([np.nanmax(d) for *_, d in ratios[:max_pairs]], default=2.0))
+    ax3.set(xlabel="t (s)", ylabel="distance / r", title="pair distances (units of each pair's r)",
+            ylim=(0.0, top))
+    ax3.legend(fontsize=7, loc="upper right")
+    fig.suptitle(f"{result.fleet.name or 'fleet'}: {len(uavs)} UAVs, "
+                 f"{sum(p.maneuvered for p in result.uavs)} maneuvered, min separation "
+                 f"{result.min_separation:.4f} r, {'verified' if result.verified else 'NOT verified'}")
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def animate_fleet(result, path: str | os.PathLike[str], *, frames: int = 120, fps: int = 15) -> Path:
+    """An animated GIF of the fleet in plan view (matplotlib ``FuncAnimation``, Pillow writer),
+    each UAV with its safety circle of radius min r / 2 (two circles touch at r); written
+    atomically."""
+    import tempfile
+
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    t, pos = _fleet_samples(result, frames)
+    uavs = result.fleet.uavs
+    R = result.fleet.radii()
+    r_half = 0.5 * float(np.min(R[R > 0])) if len(uavs) > 1 else 1.0
+    fig = _new_figure(False, figsize=(6, 6), layout="constrained")
+    ax = fig.subplots()
+    for k, u in enumerate(uavs):
+        ax.plot([u.start[0], u.end[0]], [u.start[1], u.end[1]], "--", color=f"C{k % 10}", lw=0.6, alpha=0.5)
+    dots = ax.scatter(pos[:, 0, 0], pos[:, 0, 1], s=12, c=[f"C{k % 10}" for k in range(len(uavs))])
+    circles = [ax.add_patch(_mpl_circle((0, 0), r_half, f"C{k % 10}")) for k in range(len(uavs))]
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set(xlabel="x (m)", ylabel="y (m)")
+    title = ax.set_title("")
+
+    def update(n):
+        xy = pos[:, n, :2]
+        dots.set_offsets(np.nan_to_num(xy, nan=1e12))
+        for c, p in zip(circles, xy, strict=True):
+            c.set_visible(bool(np.all(np.isfinite(p))))
+            if c.get_visible():
+                c.center = tuple(p)
+        title.set_text(f"t = {t[n]:.1f} s")
+        return [dots, title, *circles]
+
+    anim = FuncAnimation(fig, update, frames=len(t), blit=False)
+    path = Path(path)
+    with tempfile.TemporaryDirectory(dir=path.parent if str(path.parent) else ".") as tmp:
+        out = Path(tmp) / "anim.gif"
+        anim.save(out, writer=PillowWriter(fps=fps))
+        data = out.read_bytes()
+    return atomic_write(path, lambda fh: fh.write(data), binary=True)
+
+
+def _mpl_circle(center, radius: float, color: str):
+    from matplotlib.patches import Circle
+
+    return Circle(center, radius, fill=False, color=color, lw=0.8)

@@ -17,22 +17,33 @@ data model.
 
 from __future__ import annotations
 
+import contextvars
 import json
 import math
 import numbers
 import os
-from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
-import numpy as np
 import yaml
 
+from cvxavoid._lazy import is_ndarray, on_first_use
 from cvxavoid.exceptions import ScenarioError
-from cvxavoid.traffic import TrafficStates, read_traffic
+
+if TYPE_CHECKING:  # pragma: no cover
+    from cvxavoid.traffic import TrafficStates
+
+
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+else:
+    # Loading and validating a scenario does not need numpy, so that the CLI's light commands
+    # (``scenarios``, a bad scenario file) answer at once; Track's array views import it.
+    np = on_first_use("numpy")
 
 __all__ = [
     "MANEUVERS",
@@ -50,6 +61,7 @@ __all__ = [
     "traffic_tracks",
     "bundled_scenarios",
     "bundled_path",
+    "has_heading",
 ]
 
 MANEUVERS = ("lateral", "vertical", "free")
@@ -95,6 +107,11 @@ class Track:
         return self.p0 + t[..., None] * self.v
 
 
+def has_heading(own: Track) -> bool:
+    """Whether the own UAV moves horizontally, so that the lateral channel is defined."""
+    return math.hypot(own.velocity[0], own.velocity[1]) > 1e-9
+
+
 @dataclass(frozen=True)
 class InputLimits:
     """Channel input bounds ``(lo, hi)`` in newtons."""
@@ -126,7 +143,28 @@ class Weights:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A complete encounter description (SI units, world frame, z up, t from 0)."""
+    """A complete encounter description (SI units, world frame, z up, t from 0).
+
+    The constructor and :meth:`replace` validate exactly as a scenario file is validated
+    (:meth:`from_dict`): they accept the file's plain forms too (``own`` and each intruder as
+    ``{"position": [...], "velocity": [...]}``, ``vehicle`` / ``input_limits`` / ``weights``
+    as mappings, lists for tuples), and an invalid value raises
+    :class:`~cvxavoid.exceptions.ScenarioError` naming the field. Omitted ``input_limits``
+    are the paper's defaults for the given vehicle.
+
+    Examples
+    --------
+    >>> from cvxavoid import Scenario, Track
+    >>> sc = Scenario(own=Track(position=(0, 0, 30), velocity=(5, 0, 0)),
+    ...               intruders=[{"position": [300, 0, 30], "velocity": [-5, 0, 0]}],
+    ...               safety_distance=25, horizon=60)
+    >>> sc.intruders[0]
+    Track(position=(300.0, 0.0, 30.0), velocity=(-5.0, 0.0, 0.0))
+    >>> sc.replace(horizon=0)
+    Traceback (most recent call last):
+    ...
+    cvxavoid.exceptions.ScenarioError: horizon: must be > 0, got 0
+    """
 
     own: Track
     intruders: tuple[Track, ...]
@@ -143,6 +181,12 @@ class Scenario:
     attitude_limit: float | None = None
 
     def __post_init__(self) -> None:
+        if not _VALIDATED.get():
+            # built by a user (constructor or replace): the loader's checks, on the file form
+            checked = _validate(_as_file_form(self), self.name)
+            for f in fields(self):
+                object.__setattr__(self, f.name, getattr(checked, f.name))
+            return
         if self.input_limits is None:
             object.__setattr__(self, "input_limits", InputLimits.default(self.vehicle))
         if not isinstance(self.discretization, MappingProxyType):
@@ -150,7 +194,27 @@ class Scenario:
         object.__setattr__(self, "intruders", tuple(self.intruders))
 
     def replace(self, **changes: Any) -> Scenario:
-        """A copy with some fields changed (``dataclasses.replace``)."""
+        """A copy with some fields changed, validated like a scenario file.
+
+        Parameters
+        ----------
+        **changes
+            New field values, in the constructor's or the file's form: e.g.
+            ``intruders=[Track(position=(300, 0, 30), velocity=(-5, 0, 0))]`` or
+            ``intruders=[{"position": [300, 0, 30], "velocity": [-5, 0, 0]}]``. Input limits
+            are kept as they are when ``vehicle`` changes; pass ``input_limits=None`` for the
+            new vehicle's defaults.
+
+        Returns
+        -------
+        Scenario
+
+        Raises
+        ------
+        ScenarioError
+            If a value is invalid; the error names the field (``"safety_distance"``,
+            ``"intruders[0].velocity"``, ...).
+        """
         return replace(self, **changes)
 
     @property
@@ -184,7 +248,7 @@ class Scenario:
         ScenarioError
             If any field is missing, unknown, of the wrong type or out of range.
         """
-        return _scenario_from_dict(data, name, None if base_dir is None else Path(base_dir))
+        return _validate(data, name, None if base_dir is None else Path(base_dir))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain, JSON-serializable mapping; ``Scenario.from_dict(s.to_dict()) == s``."""
@@ -328,7 +392,7 @@ class _Reader:
 
     def vector(self, n: int = 3, *, positive: bool = False) -> tuple[float, ...]:
         """A list of exactly ``n`` finite numbers."""
-        if isinstance(self.value, np.ndarray):
+        if is_ndarray(self.value):
             self.value = self.value.tolist()
         entries = self.items()
         if len(entries) != n:
@@ -339,6 +403,24 @@ class _Reader:
 def _track(r: _Reader) -> Track:
     r.mapping(_TRACK_KEYS, required=_TRACK_KEYS)
     return Track(position=r["position"].vector(), velocity=r["velocity"].vector())
+
+
+def _is_path(value: Any) -> bool:
+    """An intruder on a known trajectory (``cvxavoid.encounter.paths.SampledPath``: ``at(t)``
+    and ``span``), which the Python API may give instead of a straight track."""
+    return callable(getattr(value, "at", None)) and hasattr(value, "span") and not isinstance(value, Track)
+
+
+def _intruder(r: _Reader) -> Any:
+    """A straight track (the file form), or an intruder path object passed through as it is."""
+    return r.value if _is_path(r.value) else _track(r)
+
+
+def _position_at_start(intruder: Any) -> tuple[float, ...]:
+    """Where the intruder is at t = 0 (inf for a path not yet, or no longer, in the air)."""
+    if isinstance(intruder, Track):
+        return intruder.position
+    return tuple(float(x) for x in np.asarray(intruder.at(0.0), dtype=float).reshape(3))
 
 
 def _vehicle(r: _Reader | None) -> Vehicle:
@@ -418,6 +500,8 @@ def _discretization(r: _Reader | None) -> dict[str, Any]:
 
 def _traffic(r: _Reader, base: Path | None) -> tuple[Track, tuple[Track, ...]]:
     """Own track and intruders from ``traffic: {file, time}`` (a DAIDALUS .daa / .xyz file)."""
+    from cvxavoid.traffic import read_traffic  # here: it needs numpy, a scenario file does not
+
     r.mapping(_TRAFFIC_KEYS, required=("file",))
     f = r["file"]
     path = Path(f.string())
@@ -455,6 +539,8 @@ def _normalized_safety(r: _Reader, own: Track, intruders: tuple[Track, ...]) -> 
     r_n = r.number(positive=True)
     if not intruders:
         r.fail("needs an intruder (r = r_n |v_r| per intruder); with none give safety_distance")
+    if any(_is_path(t) for t in intruders):
+        r.fail("needs straight intruders (r = r_n |v_r|); with an intruder path give safety_distance")
     radii = [r_n * float(np.linalg.norm(own.v - t.v)) for t in intruders]
     for i, rad in enumerate(radii):
         if rad == 0.0:
@@ -484,7 +570,7 @@ def _scenario_from_dict(data: Any, name: str = "", base: Path | None = None) -> 
             if key not in r.value:
                 raise ScenarioError(key, "required key is missing (or give traffic: {file, time})")
         own = _track(r["own"])
-        intruders = tuple(_track(c) for c in r["intruders"].items())
+        intruders = tuple(_intruder(c) for c in r["intruders"].items())
     if ("safety_distance" in r.value) == ("normalized_safety" in r.value):
         reason = ("give exactly one of safety_distance (m) and normalized_safety (r_n in s: "
                   "r = r_n |v_r|)" if "safety_distance" in r.value
@@ -499,14 +585,15 @@ def _scenario_from_dict(data: Any, name: str = "", base: Path | None = None) -> 
         r["horizon"].fail(horizon_too_long(horizon))
     m = r.get("maneuver")
     maneuver = "lateral" if m is None else m.choice(MANEUVERS)
-    if maneuver == "lateral" and math.hypot(*own.velocity[:2]) <= 1e-9:
+    if maneuver == "lateral" and not has_heading(own):
         r["own"]["velocity"].fail(
             "zero horizontal speed: the lateral direction is undefined (use maneuver vertical/free)"
         )
     for i, intruder in enumerate(intruders):
-        gap = float(np.linalg.norm(own.p0 - intruder.p0))
+        gap = math.dist(own.position, _position_at_start(intruder))
         if gap < safety_distance:
-            r["intruders"].items()[i]["position"].fail(
+            entry = r["intruders"].items()[i]
+            (entry if _is_path(intruder) else entry["position"]).fail(
                 f"already inside the safety distance at t = 0 ({gap:.6g} m < {safety_distance:g} m)"
             )
     return Scenario(
@@ -523,6 +610,62 @@ def _scenario_from_dict(data: Any, name: str = "", base: Path | None = None) -> 
         name=data.get("name") or name,
         attitude_limit=_attitude_limit(r.get("attitude_limit")),
     )
+
+
+#: True while :func:`_validate` builds a Scenario from values it has just checked.
+_VALIDATED: contextvars.ContextVar[bool] = contextvars.ContextVar("_VALIDATED", default=False)
+
+
+def _validate(data: Any, name: str = "", base: Path | None = None) -> Scenario:
+    """The one validation of every scenario: file, :meth:`Scenario.from_dict`, constructor
+    and :meth:`Scenario.replace` all come here (``base``: where a ``traffic`` file is looked
+    up)."""
+    token = _VALIDATED.set(True)
+    try:
+        return _scenario_from_dict(data, name, base)
+    finally:
+        _VALIDATED.reset(token)
+
+
+def _as_file_form(s: Scenario) -> dict[str, Any]:
+    """The fields of an unvalidated Scenario in the file's plain form (values not checked).
+
+    Every field goes under the file key of its name; the typed ones (tracks, vehicle, limits,
+    weights) become mappings, tuples lists. A field left at a default of None is left out (the
+    file's default), so a field added to Scenario and to the loader under the same name needs
+    nothing here.
+    """
+
+    def track(t: Any) -> Any:
+        return {"position": t.position, "velocity": t.velocity} if isinstance(t, Track) else t
+
+    def listed(v: Any) -> Any:  # any iterable but a string or mapping, as a list
+        ok = isinstance(v, Iterable) and not isinstance(v, (str, bytes, Mapping)) and not is_ndarray(v)
+        return list(v) if ok else v
+
+    def intruders(v: Any) -> Any:
+        v = listed(v)
+        return [track(t) for t in v] if isinstance(v, list) else v
+
+    def vehicle(v: Any) -> Any:
+        if not isinstance(v, Vehicle):
+            return v
+        return {"mass": v.mass, "gravity": v.gravity, "arm_length": v.arm_length, "inertia": v.inertia}
+
+    def limits(v: Any) -> Any:  # None: the defaults of the given vehicle
+        return {k: v.for_channel(k) for k in _LIMIT_KEYS} if isinstance(v, InputLimits) else v
+
+    def weights(v: Any) -> Any:
+        return {"deviation": v.deviation, "input": v.input} if isinstance(v, Weights) else v
+
+    plain = {"own": track, "intruders": intruders, "vehicle": vehicle, "input_limits": limits,
+             "weights": weights, "side": lambda v: v if isinstance(v, str) else listed(v)}
+    data = {}
+    for f in fields(s):
+        value = getattr(s, f.name)
+        if not (value is None and f.default is None):
+            data[f.name] = plain.get(f.name, lambda v: v)(value)
+    return data
 
 
 def _attitude_limit(r: _Reader | None) -> float | None:
@@ -625,7 +768,20 @@ def _parse(text: str, suffix: str, where: str) -> Any:
     except json.JSONDecodeError as e:
         raise ScenarioError(_FILE, f"{where}: invalid JSON: {e}") from e
     except yaml.YAMLError as e:
-        raise ScenarioError(_FILE, f"{where}: invalid YAML: {e}") from e
+        raise ScenarioError(_FILE, f"{where}: invalid YAML: {_yaml_problem(e)}") from e
+
+
+def _yaml_problem(e: Exception) -> str:
+    """A YAML parse error in one line: what is wrong, and where (1-based line, column)."""
+    mark = getattr(e, "problem_mark", None)
+    problem = getattr(e, "problem", None)
+    if mark is None or not problem:
+        return " ".join(str(e).split())
+    text = f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
+    context, cmark = getattr(e, "context", None), getattr(e, "context_mark", None)
+    if context and cmark is not None:
+        text += f" ({context} at line {cmark.line + 1}, column {cmark.column + 1})"
+    return " ".join(text.split())
 
 
 def load_scenario(source: str | os.PathLike[str]) -> Scenario:
@@ -706,6 +862,6 @@ def load_scenario(source: str | os.PathLike[str]) -> Scenario:
     data = _parse(text, suffix, where)
     base = path.parent if path.is_file() else Path(str(_bundled_dir()))
     try:
-        return _scenario_from_dict(data, stem, base)
+        return _validate(data, stem, base)
     except ScenarioError as e:
         raise ScenarioError(e.field, f"{e.reason} (in {where})") from None

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers import cached_plan
 
 from cvxavoid.api import plan
 from cvxavoid.evidence.certify import certify
@@ -23,15 +24,13 @@ from cvxavoid.scenario import load_scenario
 from cvxavoid.status import INFEASIBLE, OPTIMAL
 from cvxavoid.verification.verify import SEPARATION_RTOL, deviation_function
 
-_CACHE: dict[str, FreePlanResult] = {}
 _REPORTS: dict[str, dict] = {}
 
 
 def free(name: str) -> FreePlanResult:
-    """solve_free of a bundled scenario as a free maneuver, computed once per session."""
-    if name not in _CACHE:
-        _CACHE[name] = solve_free(load_scenario(name).replace(maneuver="free", side="auto"))
-    return _CACHE[name]
+    """solve_free of a bundled scenario as a free maneuver, computed once per session (shared
+    with test_cli's ``solve --maneuver free``)."""
+    return cached_plan(name, maneuver="free", side="auto")
 
 
 def report(name: str) -> dict:
@@ -168,6 +167,18 @@ def test_passing_side_definition():
     sides, dirs, times = passing_sides(dev([0, 3, 40]), [track], 20.0)
     assert sides == ["up"] and times[0] == pytest.approx(10.0, abs=1e-2)
     assert np.linalg.norm(dirs[0]) == pytest.approx(1.0)
+
+
+def test_summary_of_a_free_plan_names_where_it_passed(tmp_path):
+    from cvxavoid.plotting import plot_plan
+
+    res = free("near_head_on")  # the free plan goes round the intruder; no side was chosen
+    line = res.summary().splitlines()[2]
+    assert line.startswith("  free maneuver (along-track, lateral and vertical at once)")
+    assert line.endswith(f"passes each intruder mostly on its: {res.side[0]} (at closest approach)")
+    assert "side(s)" not in res.summary()
+    title = plot_plan(res, tmp_path / "free.png")._suptitle.get_text()
+    assert title.endswith(f"free maneuver, passes mostly on the {res.side[0]}") and "side:" not in title
 
 
 def test_no_conflict_and_infeasible():
