@@ -67,6 +67,13 @@ def test_readme_has_the_blocks_a_user_needs():
     assert "docs/demo.png" in README.read_text(encoding="utf-8") and (ROOT / "docs" / "demo.png").is_file()
 
 
+def _promised(call: str) -> str:
+    """The value README's comment promises for the line ``call`` (the comment up to a comma)."""
+    lines = README.read_text(encoding="utf-8").splitlines()
+    line = next(ln for ln in lines if ln.lstrip().startswith(call))
+    return line.split("# ", 1)[1].split(", over")[0].strip()
+
+
 def test_python_blocks_run(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     namespace: dict = {"__name__": "__readme__"}
@@ -76,8 +83,10 @@ def test_python_blocks_run(tmp_path, monkeypatch, capsys):
     # the API block: its printed values are those its comments promise
     res = namespace["res"]
     assert out.startswith(res.summary())
-    assert f"{res.status} {round(res.cost, 2)} {res.side}" in out and "optimal 414.67 ['right']" in out
-    assert f"{res.min_separation:.4f} m" in out and "24.9999 m" in out
+    printed = f"{res.status} {round(res.cost, 2)} {res.side}"
+    assert printed in out and printed == _promised("print(res.status, round(res.cost, 2), res.side)")
+    printed = f"{res.min_separation:.4f} m"
+    assert printed in out and printed == _promised('print(f"{res.min_separation:.4f} m")')
     assert (tmp_path / "sim1.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     res2, res3 = namespace["res2"], namespace["res3"]
     assert res2.ok and res3.ok and res3.certificate["certified"]
