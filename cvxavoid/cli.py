@@ -121,6 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--side", choices=("auto", "left", "right", "up", "down"), type=str.lower,
                    help="force the passing side for the conflicting intruders "
                         "(auto: certified best; left/right for lateral, up/down for vertical)")
+    p.add_argument("--samples", metavar="N", type=_positive_int("--samples"), default=None,
+                   help="output samples of the trajectory in the JSON result (default 1201)")
     p.add_argument("--max-iter", metavar="N", type=_positive_int("--max-iter"), default=None,
                    help="free maneuvers only: most SCP iterations per start (default 30); a "
                         "run cut short exits 5")
@@ -598,7 +600,8 @@ def _cmd_fleet(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------------- output
 def _report(result, args: argparse.Namespace, *, out: Path | None, plot: Path | None) -> int:
     """Print the result, write the requested files, and map the status to the exit code."""
-    text = json.dumps(result.to_dict(), indent=2)
+    samples = getattr(args, "samples", None)  # solve --samples N (planner results only)
+    text = json.dumps(result.to_dict(samples=samples) if samples else result.to_dict(), indent=2)
     print(text if args.json else result.summary())
     note = sys.stderr if args.json else sys.stdout
     if out is not None:

@@ -55,6 +55,8 @@ __all__ = [
     "Weights",
     "Scenario",
     "DISCRETIZATION_OPTIONS",
+    "MAX_HORIZON",
+    "horizon_too_long",
     "load_scenario",
     "traffic_tracks",
     "bundled_scenarios",
@@ -257,6 +259,20 @@ class Scenario:
 # Loading and validation
 # --------------------------------------------------------------------------------------------
 
+#: Longest horizon (s) a scenario may ask for: the mesh grows with the horizon (segments of at
+#: most ~27 s where the plan is the route), so 1 h is ~150 segments; measured to plan and verify.
+MAX_HORIZON = 3600.0
+
+
+
+def horizon_too_long(horizon: float) -> str:
+    """The reason a ``horizon`` above :data:`MAX_HORIZON` is rejected (files and planners)."""
+    return (
+        f"{horizon:g} s is longer than the {MAX_HORIZON:g} s this planner supports (a maneuver "
+        "needs only the conflict window and its decay: plan a horizon around the conflict)"
+    )
+
+
 #: Allowed ``discretization`` keys and what they accept (all optional).
 DISCRETIZATION_OPTIONS = {
     "mesh": ("auto", "single"),
@@ -264,7 +280,8 @@ DISCRETIZATION_OPTIONS = {
     "segment_duration": "number > 0 (s)",
     "keepout": ("dense", "nodes"),
     "samples_per_segment": "int >= 1",
-    "inputs": ("nodes", "dense"),
+    "inputs": ("bernstein", "dense", "nodes"),
+    "mesh_tolerance": "number > 0 (units of the safety distance)",
 }
 
 _TOP_KEYS = (
@@ -476,6 +493,7 @@ def _discretization(r: _Reader | None) -> dict[str, Any]:
         "keepout": lambda c: c.choice(DISCRETIZATION_OPTIONS["keepout"]),
         "samples_per_segment": lambda c: c.integer(1),
         "inputs": lambda c: c.choice(DISCRETIZATION_OPTIONS["inputs"]),
+        "mesh_tolerance": lambda c: c.number(positive=True),
     }
     return {k: readers[k](r[k]) for k in r.value}
 
@@ -563,6 +581,8 @@ def _scenario_from_dict(data: Any, name: str = "", base: Path | None = None) -> 
     else:
         safety_distance = _normalized_safety(r["normalized_safety"], own, intruders)
     horizon = r["horizon"].number(positive=True)
+    if horizon > MAX_HORIZON:
+        r["horizon"].fail(horizon_too_long(horizon))
     m = r.get("maneuver")
     maneuver = "lateral" if m is None else m.choice(MANEUVERS)
     if maneuver == "lateral" and not has_heading(own):
@@ -795,14 +815,15 @@ def load_scenario(source: str | os.PathLike[str]) -> Scenario:
         own: {position: [x, y, z], velocity: [vx, vy, vz]}
         intruders: [{position: [...], velocity: [...]}, ...]          # may be empty
         safety_distance: r           # m, > 0
-        horizon: T                   # s, > 0
+        horizon: T                   # s, > 0 and <= 3600 (MAX_HORIZON)
         maneuver: lateral | vertical | free                           # default lateral
         side: auto | left | right | up | down, or one entry per intruder (null = auto)
         input_limits: {lateral: [lo, hi], vertical: [lo, hi], along_track: [lo, hi]}  # N
         weights: {deviation: 10, input: 1}
         discretization: {mesh: auto|single, degree: int >= 2, segment_duration: s > 0,
                          keepout: dense|nodes, samples_per_segment: int >= 1,
-                         inputs: nodes|dense}   # cvxavoid.transcription.discretization
+                         inputs: bernstein|dense|nodes,
+                         mesh_tolerance: r > 0 (1e-4)}   # cvxavoid.transcription.discretization
         attitude_limit: rad in (0, pi/2)   # optional bound on roll/pitch; default none (paper)
         normalized_safety: r_n       # s, > 0: instead of safety_distance, r = r_n |v_r| (paper)
         traffic: {file: PATH, time: s}   # instead of own and intruders: a DAIDALUS .daa/.xyz file

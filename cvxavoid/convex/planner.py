@@ -22,12 +22,13 @@ result                    :mod:`cvxavoid.result`
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Mapping
 
 import numpy as np
 
-from cvxavoid.convex.bounds import SampledKeepOuts
+from cvxavoid.convex.bounds import SampledKeepOuts, binding_gap
 from cvxavoid.convex.problem import UNBOUNDED, ChannelQP, QPSolution, constant_bounds
 from cvxavoid.convex.relaxation import PointRelaxation
 from cvxavoid.convex.sides import SideSearch, search_sides
@@ -39,10 +40,11 @@ from cvxavoid.scenario import Scenario
 from cvxavoid.status import INFEASIBLE, INFEASIBLE_INACCURATE, OPTIMAL, SOLVER_ERROR
 from cvxavoid.transcription.collocation import Transcription
 from cvxavoid.transcription.discretization import Discretization, discretize
+from cvxavoid.transcription.error import refine_mesh
 from cvxavoid.transcription.model import CHANNEL_AXIS, ChannelModel, channel_model
 from cvxavoid.transcription.scaling import ChannelScaling, channel_scaling
 from cvxavoid.transcription.trajectory import ChannelTrajectory
-from cvxavoid.verification.verify import DENSE_SAMPLES, SEPARATION_RTOL, verify_plan
+from cvxavoid.verification.verify import SEPARATION_RTOL, dip_times, verify_plan
 
 __all__ = ["Planner", "resolve_maneuver"]
 
@@ -50,6 +52,22 @@ __all__ = ["Planner", "resolve_maneuver"]
 OUTPUT_SAMPLES = 1201
 #: Rounds of adding sample times where the continuous-time check finds a dip.
 MAX_REFINEMENTS = 3
+#: Rounds of hp mesh refinement (a posteriori error above the discretization's mesh_tolerance).
+MAX_MESH_ROUNDS = 4
+#: With Bernstein-bounded inputs, the relative tolerance of the input and attitude limits on
+#: the verification's dense grid.
+LIMIT_RTOL = 1e-3
+#: A re-solve adds a keep-out window's own sample times (and solves again) when the plan
+#: touches the window's bound where the planner's sampling of it adds a chord compensation
+#: (:func:`cvxavoid.convex.bounds.binding_gap`) above RESOLVE_GAP times the plan's largest
+#: deviation in the window and above 1.5 times a fresh discretization's: the bound is then
+#: conservative enough to cost noticeably more than a fresh plan (on a graze, where the cost
+#: is quadratic in the deviation, about 2 RESOLVE_GAP relative). 5e-3 let re-solves cost up to
+#: 1.2 % more than fresh plans on 272 random encounters (benchmarks/random_encounters.py).
+RESOLVE_GAP = 2e-4
+#: A re-solve keeps the planner's mesh when the fresh mesh's fine region exceeds the planner's
+#: by at most FINE_SLACK fine segments at either end.
+FINE_SLACK = 2
 #: Solver that re-solves a side whose QP failed with another solver.
 FALLBACK_SOLVER = "CLARABEL"
 #: A solution keeps clear of a keep-out it was not asked to when it is outside the keep-out
@@ -172,7 +190,8 @@ class Planner:
 
     def _build_qp(self) -> None:
         self.sample_rows = rows = self.disc.sample_rows(self.transcription)
-        self.qp = ChannelQP(self.transcription, rows, self.solver, self.state_bounds(), self.qp_options)
+        self.qp = ChannelQP(self.transcription, rows, self.solver, self.state_bounds(), self.qp_options,
+                            node_inputs=self.disc.options["inputs"] != "bernstein")
         if self.fast is not False:
             from cvxavoid.convex.fastpath import FastQP  # builds on problem.py
 
@@ -183,11 +202,24 @@ class Planner:
 
     # ------------------------------------------------------------------ solve
     def solve(self, scenario: Scenario | None = None) -> PlanResult:
-        """Plan ``scenario`` (default: the one the planner was built for) on this mesh.
+        """Plan ``scenario`` (default: the one the planner was built for).
 
         The new encounter must share the vehicle, limits, weights, maneuver, horizon and safety
-        distance; its keep-out windows must lie in the mesh's fine region (else ProblemError:
-        build a new Planner).
+        distance. It is solved on the planner's mesh and QP when they resolve it; otherwise on
+        a copy, which the planner never keeps (a later solve does not depend on an earlier one):
+
+        - keep-out windows outside the sampled region: a copy on the discretization a fresh
+          ``Planner`` would build for this encounter;
+        - a fresh discretization's fine region beyond this mesh's by more than ``FINE_SLACK``
+          segments: likewise a copy on the fresh discretization;
+        - a plan touching a window's bound where the planner's sampling of that window makes
+          the bound conservative (chord compensation above ``RESOLVE_GAP`` times the plan's
+          deviation, and 1.5 times a fresh sampling's): a copy with the fresh sample times of
+          that window added, solved again;
+        - a dip of the continuous-time separation below r: a copy with samples at the dip;
+        - a segment whose a posteriori error (:mod:`cvxavoid.transcription.error`) exceeds the
+          ``mesh_tolerance``: a copy on the hp-refined mesh, and the side search again (the
+          certificate speaks of the refined problem), at most ``MAX_MESH_ROUNDS`` times.
         """
         t_start = time.perf_counter()
         scenario = self.scenario if scenario is None else scenario
@@ -197,40 +229,144 @@ class Planner:
         base = {"build": self.build_time, "compile": self.qp.compile_time}
         if not any(enc.conflicts):
             return self._result(scenario, enc, choices, None, None, {}, t_start, base, 0.0, 0)
-        self.disc.check_covers(enc.keepouts)
-        t_search = time.perf_counter()
-        search = self._search(enc, choices)  # solve
-        search_time = time.perf_counter() - t_search
-        refinements = 0
-        best = search.best
-        trajs, ver = {}, None
+        t_check = time.perf_counter()
+        work = self._resolving(scenario, enc)  # the planner itself, or a copy that resolves enc
+        base["resolve"] = time.perf_counter() - t_check
+        resampled = work is not self  # a copy's samples are laid for this encounter
+        search_time = refinements = rounds = 0
         t_verify = time.perf_counter()
-        if best is not None:
-            trajs = {self.axis: self.transcription.unpack(best.solution.z)}  # postsolve
-            while True:
-                ver = verify_plan(
-                    trajs,
-                    {self.axis: self.model},
-                    enc.tracks,  # check
-                    scenario.safety_distance,
-                    scenario.horizon,
-                    attitude_limit=scenario.attitude_limit,
-                )
-                if ver.safe or self.disc.keepout_mode != "dense" or refinements == MAX_REFINEMENTS:
-                    break
-                # add sample times at the dips and re-solve the chosen sides
-                self.disc = self.disc.with_samples(_dip_times(trajs, enc, scenario))
-                self._build_qp()
-                refinements += 1
-                sol = self._solve_signs(enc, dict(enumerate(best.signs)))
-                if sol.status != OPTIMAL:
-                    break
-                best = type(best)(best.signs, OPTIMAL, sol.objective, sol, True)
-                trajs = {self.axis: self.transcription.unpack(sol.z)}
-        base["verify"] = time.perf_counter() - t_verify
-        return self._result(
+        tol = work.disc.options["mesh_tolerance"] * scenario.safety_distance
+        while True:
+            t_search = time.perf_counter()
+            search = work._search(enc, choices)  # solve
+            search_time += time.perf_counter() - t_search
+            work, best, trajs, ver, n_dip = work._verified(search, enc, scenario)
+            refinements += n_dip
+            if best is not None and not resampled:
+                resampled = True
+                t_check = time.perf_counter()
+                extra = work._binding_samples(scenario, enc, best.signs, trajs)
+                base["resolve"] += time.perf_counter() - t_check
+                if len(extra):  # the planner's samples make the bound binding-conservative
+                    work = work._with(work.disc.with_samples(extra))
+                    continue
+            if (best is None or ver.mesh_error <= tol or rounds == MAX_MESH_ROUNDS
+                    or work.disc.options["mesh"] != "auto"):
+                break
+            mesh = refine_mesh(work.disc.mesh, ver.segment_errors, tol)
+            work = work._on(discretize(scenario, self.model, enc.keepouts, mesh=mesh))
+            rounds += 1
+        base["rebuilds"] = int(work.qp is not self.qp)
+        base["verify"] = time.perf_counter() - t_verify - search_time
+        base["mesh_rounds"] = rounds
+        return work._result(
             scenario, enc, choices, search, best, trajs, t_start, base, search_time, refinements, ver
         )
+
+    def _verified(self, search: SideSearch, enc: Encounter, scenario: Scenario):
+        """Verify the search's best plan; where the separation dips below r between samples,
+        add samples there (on a copy) and re-solve the chosen sides. Returns the planner copy
+        used, the best candidate, its trajectories, verification and the dip rounds."""
+        best, work, trajs, ver, rounds = search.best, self, {}, None, 0
+        if best is None:
+            return work, best, trajs, ver, rounds
+        trajs = {self.axis: self.transcription.unpack(best.solution.z)}  # postsolve
+        while True:
+            ver = work._verify(trajs, enc, scenario)  # check
+            if ver.safe or work.disc.keepout_mode != "dense" or rounds == MAX_REFINEMENTS:
+                break
+            # add sample times at the dips and re-solve the chosen sides
+            work = work._with(work.disc.with_samples(_dip_times(trajs, enc, scenario)))
+            rounds += 1
+            sol = work._solve_signs(enc, dict(enumerate(best.signs)))
+            if sol.status != OPTIMAL:
+                break
+            best = type(best)(best.signs, OPTIMAL, sol.objective, sol, True)
+            trajs = {self.axis: work.transcription.unpack(sol.z)}
+        return work, best, trajs, ver, rounds
+
+    def _verify(self, trajs, enc: Encounter, scenario: Scenario):
+        """:func:`verify_plan` with this planner's limits and mesh tolerance."""
+        opts = self.disc.options
+        return verify_plan(
+            trajs,
+            {self.axis: self.model},
+            enc.tracks,
+            scenario.safety_distance,
+            scenario.horizon,
+            attitude_limit=scenario.attitude_limit,
+            limit_rtol=LIMIT_RTOL if opts["inputs"] == "bernstein" else None,
+            mesh_tolerance=opts["mesh_tolerance"] * scenario.safety_distance,
+        )
+
+    def _resolving(self, scenario: Scenario, enc: Encounter) -> Planner:
+        """This planner if its mesh resolves ``enc`` as a fresh discretization would (every
+        window in the sampled region, the same options, every fine segment of the fresh mesh
+        also a fine segment of this one, the fine segments lying on one global grid, up to
+        ``FINE_SLACK`` segments at the ends); else a copy on the fresh discretization."""
+        fresh = discretize(scenario, self.model, enc.keepouts)
+        try:
+            self.disc.check_covers(enc.keepouts)
+        except ProblemError:
+            return self._on(fresh)
+        # the fine regions may differ by a segment or two at their ends, where the plan has
+        # decayed to ~1e-5 of its peak and the mesh is the first graded segments; the error
+        # estimate checks the result
+        slack = FINE_SLACK * fresh.options["segment_duration"] if fresh.fine else 0.0
+        if fresh.options != self.disc.options or not all(
+            any(a - slack <= fa and fb <= b + slack for a, b in self.disc.fine) for fa, fb in fresh.fine
+        ):
+            return self._on(fresh)
+        return self
+
+    def _binding_samples(self, scenario: Scenario, enc: Encounter, signs, trajs) -> np.ndarray:
+        """Sample times to add, from a fresh discretization of ``enc`` on this mesh, for the
+        windows where the plan touches a bound made conservative by this planner's sampling of
+        them by more than ``RESOLVE_GAP`` times the plan's deviation there and by more than 1.5
+        times what a fresh discretization's sampling would leave; empty if there is none."""
+        if self.disc.keepout_mode != "dense":
+            return np.zeros(0)
+        traj, r = trajs[self.axis], scenario.safety_distance
+        t = self.disc.sample_t
+        d = traj.deviation_at(t)
+        fresh = None
+        coarse = []
+        for ko, sign in zip(enc.keepouts, signs, strict=True):
+            if not sign:
+                continue
+            gap = binding_gap(ko, t, d, sign, 1e-6 * r)
+            near = (t >= ko.t_in) & (t <= ko.t_out)
+            if gap <= RESOLVE_GAP * max(float(np.max(np.abs(d[near]), initial=0.0)), 1e-6 * r):
+                continue
+            if fresh is None:
+                fresh = discretize(scenario, self.model, enc.keepouts, mesh=self.disc.mesh)
+                d_fresh = traj.deviation_at(fresh.sample_t)
+            # as conservative as a fresh discretization's own sampling is no reason to re-sample
+            if gap > 1.5 * binding_gap(ko, fresh.sample_t, d_fresh, sign, 1e-6 * r):
+                coarse.append(ko)
+        if not coarse:
+            return np.zeros(0)
+        keep = np.zeros(len(fresh.sample_t), dtype=bool)
+        for ko in coarse:
+            keep |= (fresh.sample_t >= ko.t_in - fresh.pad) & (fresh.sample_t <= ko.t_out + fresh.pad)
+        return fresh.sample_t[keep]
+
+    def _with(self, disc: Discretization) -> Planner:
+        """A copy of this planner on ``disc`` (its own QP); ``self`` is unchanged, so a later
+        encounter never inherits an earlier one's extra samples or refined mesh."""
+        work = copy.copy(self)
+        # a per-instance wrapper of _build_qp (enable_fast_path) would rebuild the original's
+        # QP; the copy builds its own with the class's method
+        vars(work).pop("_build_qp", None)
+        work.disc = disc
+        work._build_qp()
+        return work
+
+    def _on(self, disc: Discretization) -> Planner:
+        """A copy of this planner on ``disc`` with a new mesh: its own transcription and QP."""
+        work = copy.copy(self)
+        work.transcription = Transcription(self.model, disc.mesh, self.scaling)
+        return work._with(disc)
 
     def _check_compatible(self, scenario: Scenario) -> None:
         ref = self.scenario
@@ -344,14 +480,7 @@ class Planner:
         side = [s if c else None for s, c in zip(passing, enc.conflicts, strict=False)]
         if ver is None:
             t_verify = time.perf_counter()
-            ver = verify_plan(
-                trajs,
-                {axis: self.model},
-                enc.tracks,
-                scenario.safety_distance,
-                scenario.horizon,
-                attitude_limit=scenario.attitude_limit,
-            )
+            ver = self._verify(trajs, enc, scenario)
             timings = dict(timings, verify=time.perf_counter() - t_verify)
         timings = dict(timings, search=search_time)
         candidates, certificate = _certificate(search, enc, axis, scenario, choices, self.scaling.cost_scale)
@@ -403,12 +532,17 @@ class Planner:
             verification=ver,
             certificate=certificate,
             candidates=candidates,
-            mesh=self.disc.describe(),
+            mesh=self.disc.describe() | {
+                "segment_errors": ver.segment_errors,
+                "mesh_error": ver.mesh_error,
+                "rounds": int(timings.get("mesh_rounds", 0)),
+            },
             timings=timings,
             message=message,
             scenario=scenario,
             frame=enc.frame,
             trajectories=trajs,
+            state_names=list(self.model.state_names),
         )
 
 
@@ -431,17 +565,8 @@ def _boundary_conflict(enc: Encounter, assignment: dict[int, int], horizon: floa
 
 def _dip_times(trajs, enc: Encounter, scenario: Scenario) -> np.ndarray:
     """Times of the continuous-time separation minima that fall below r."""
-    from cvxavoid.verification.verify import deviation_function, separation_profile
-
-    dev = deviation_function(trajs)
-    t = np.linspace(0.0, scenario.horizon, 2 * DENSE_SAMPLES - 1)  # twice the verification's
-    out = []
-    r = scenario.safety_distance
-    for track in enc.tracks:
-        sep = separation_profile(dev, [track], t)[0]
-        low = np.flatnonzero(sep < r * (1 - DIP_RTOL))
-        out.append(t[low])
-    return np.concatenate(out) if out else np.array([])
+    lows = dip_times(trajs, enc.tracks, scenario.safety_distance, scenario.horizon, DIP_RTOL)
+    return np.concatenate(lows) if lows else np.array([])
 
 
 def _certificate(

@@ -31,7 +31,6 @@ import scipy.sparse as sp
 from cvxavoid.exceptions import ProblemError
 from cvxavoid.status import INFEASIBLE, INFEASIBLE_INACCURATE, OPTIMAL, SOLVER_ERROR
 from cvxavoid.transcription.collocation import Transcription
-from cvxavoid.transcription.lg import support_points
 
 __all__ = [
     "UNBOUNDED",
@@ -44,6 +43,9 @@ __all__ = [
 
 #: Bound magnitude (scaled units, i.e. safety distances) meaning "no constraint".
 UNBOUNDED = 1.0e3
+#: Equal pieces of every segment on which the Bernstein coefficients of the input (and attitude)
+#: polynomial are bounded; more pieces bound it less conservatively (quadratically).
+BERNSTEIN_PIECES = 4
 #: Keep-out violation (scaled units: safety distances) above which the phase-1 LP
 #: (:meth:`ChannelQP.min_violation`) confirms an inaccurate infeasibility; at or below it the
 #: side is within solver tolerances of feasible, and the failed QP counts as a failure.
@@ -69,31 +71,27 @@ def constant_bounds(
     """The constant bounds ``(rows, lo, hi)`` (scaled) besides the input limits at the LG
     points, as every planner on a transcription imposes them.
 
+    - ``options["inputs"] == "bernstein"`` (the default): the Bernstein coefficients of the
+      input polynomial on ``BERNSTEIN_PIECES`` pieces of every segment, so the limits hold at
+      every time, not only at the LG points (convex-hull property; still linear: a QP);
     - ``options["inputs"] == "dense"``: the input polynomial at ``samples_per_segment + 1``
-      uniform points of every segment;
+      uniform points of every segment (it can overshoot between them);
     - ``attitude_limit`` (rad): roll / pitch (the state named in
-      :data:`~cvxavoid.transcription.model.ATTITUDE_STATES`) at the support points and the
-      uniform points of every segment (the polynomial can still overshoot slightly between
-      them; the verification allows for it).
+      :data:`~cvxavoid.transcription.model.ATTITUDE_STATES`) through the Bernstein
+      coefficients of its polynomial, likewise at every time.
     """
     out: list[tuple[sp.spmatrix, float, float]] = []
     per = options["samples_per_segment"]
-    if options["inputs"] == "dense":
-        lo_u, hi_u = tr.scaling.input(np.array(tr.model.input_bounds))
+    lo_u, hi_u = tr.scaling.input(np.array(tr.model.input_bounds))
+    if options["inputs"] == "bernstein":
+        out.append((tr.bernstein_rows(BERNSTEIN_PIECES), float(lo_u), float(hi_u)))
+    elif options["inputs"] == "dense":
         out.append((tr.input_rows(per), float(lo_u), float(hi_u)))
     state = tr.model.attitude_state
     if attitude_limit is None or state is None:
         return out
-    mesh = tr.mesh
-    edges = zip(mesh.breaks[:-1], mesh.breaks[1:], strict=True)
-    pts = [np.linspace(a, b, per + 1) for a, b in edges]
-    pts += [
-        a + (support_points(n) + 1) * (b - a) / 2
-        for a, b, n in zip(mesh.breaks[:-1], mesh.breaks[1:], mesh.degrees, strict=True)
-    ]
-    t, seg = mesh.sample_points(np.concatenate(pts))
     bound = attitude_limit / tr.scaling.state_scale[state]
-    return out + [(tr.state_rows(t, state=state, segments=seg), -bound, bound)]
+    return out + [(tr.bernstein_rows(BERNSTEIN_PIECES, state=state), -bound, bound)]
 
 
 @dataclass(frozen=True)
@@ -122,6 +120,10 @@ class ChannelQP:
         The QP solver.
     state_bounds : list of (rows, lo, hi), optional
         Constant bounds ``lo <= rows @ z <= hi`` (scaled), e.g. an attitude limit.
+    node_inputs : bool
+        Bound the inputs at the LG points. Leave it out (False) when ``state_bounds`` bound the
+        input polynomial at every time (Bernstein rows imply it): the redundant rows would be
+        active together with them at a saturation, which makes the multipliers non-unique.
     options : mapping, optional
         Extra solver options for every solve (over :func:`solver_options`; a solve's own
         options override both).
@@ -134,6 +136,8 @@ class ChannelQP:
         solver: str = "CLARABEL",
         state_bounds: list[tuple[sp.spmatrix, float, float]] | None = None,
         options: Mapping | None = None,
+        *,
+        node_inputs: bool = True,
     ) -> None:
         solver = solver.upper()
         if solver not in cp.installed_solvers():
@@ -153,7 +157,9 @@ class ChannelQP:
         self._fixed = [(sp.csr_matrix(S_u), tr.scaling.input(lo_u), tr.scaling.input(hi_u))]
         self._fixed += [(sp.csr_matrix(rows), lo_s, hi_s) for rows, lo_s, hi_s in state_bounds or []]
         self._eq = tr.A_eq @ z == tr.b_eq
-        cons = [self._eq, S_u @ z >= tr.scaling.input(lo_u), S_u @ z <= tr.scaling.input(hi_u)]
+        cons = [self._eq]
+        if node_inputs:
+            cons += [S_u @ z >= tr.scaling.input(lo_u), S_u @ z <= tr.scaling.input(hi_u)]
         if K:
             E = sp.csr_matrix(sample_rows)
             cons += [E @ z >= self.lo, E @ z <= self.hi]

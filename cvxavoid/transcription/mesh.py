@@ -6,8 +6,9 @@ segment. Two builders:
 - :func:`single_interval` -- one global polynomial (the paper's N = 41 set-up, kept for
   reproduction; it cannot resolve a 0.14 s maneuver in a 60 s horizon).
 - :func:`conflict_mesh` -- the default: short segments of equal length over the keep-out
-  windows extended by a margin in which the unconstrained optimum decays to ~1e-5, then
-  segments growing geometrically towards the ends of the horizon, where the solution is ~0.
+  windows extended by a margin in which the unconstrained optimum decays to ~1e-5 (on a
+  global grid of that length, :func:`fine_region`), then segments growing geometrically
+  towards the ends of the horizon, where the solution is ~0.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import numpy as np
 
 from cvxavoid.exceptions import ProblemError
 
-__all__ = ["Mesh", "single_interval", "conflict_mesh", "merge_intervals"]
+__all__ = ["Mesh", "single_interval", "conflict_mesh", "fine_region", "merge_intervals"]
 
 
 @dataclass(frozen=True)
@@ -79,6 +80,7 @@ class Mesh:
             "min_segment_s": float(h.min()),
             "max_segment_s": float(h.max()),
             "degrees": sorted(set(self.degrees)),
+            "breaks": [float(x) for x in self.breaks],
         }
 
 
@@ -98,21 +100,62 @@ def single_interval(horizon: float, n: int) -> Mesh:
     return Mesh(np.array([0.0, horizon]), (n,))
 
 
-def _graded(length: float, h0: float, growth: float) -> list[float]:
-    """Segment lengths starting at ~h0, growing by ``growth``, summing exactly to ``length``."""
+#: Longest graded segment, in fine-segment lengths: beyond it the graded segments stop growing
+#: (a long horizon is then many segments on which the plan is the route, not a few segments of
+#: hundreds of seconds, whose exactly flown error and conditioning fail the verification).
+MAX_GRADED = 32
+
+
+def _graded(length: float, h0: float, growth: float, h_max: float = math.inf) -> list[float]:
+    """Segment lengths starting at ~h0, growing by ``growth`` up to ``h_max``, summing exactly
+    to ``length``."""
     if length <= 0:
         return []
     out, h, total = [], h0, 0.0
     while total + h < length:
         out.append(h)
         total += h
-        h *= growth
+        h = min(h * growth, h_max)
     rest = length - total
     if out and rest < 0.5 * out[-1]:
         out[-1] += rest
     else:
         out.append(rest)
     return out
+
+
+def _grid_breaks(a: float, b: float, h: float, origin: float) -> list[float]:
+    """Breaks from a to b on the grid ``origin + k h``; an end off the grid (clipped at 0 or T)
+    joins the neighbouring grid segment unless that leaves at least half a segment."""
+    k0, k1 = math.ceil((a - origin) / h - 1e-9), math.floor((b - origin) / h + 1e-9)
+    inner = [origin + k * h for k in range(k0, k1 + 1)]
+    inner = [x for x in inner if a + 0.5 * h <= x <= b - 0.5 * h]
+    return [a] + inner + [b]
+
+
+def fine_region(
+    horizon: float, windows: Sequence[tuple[float, float]], *, segment_duration: float, margin: float
+) -> list[tuple[float, float]]:
+    """The merged windows +- margin, widened to the grid ``T / 2 + k * segment_duration`` (k
+    integer; within half a segment of 0 or T a region extends to it): the fine segments of
+    :func:`conflict_mesh`.
+
+    The grid is global for a horizon, so the fine segments of two encounters coincide where
+    their fine regions overlap: a planner built on one encounter re-solves another on the same
+    fine segments that a fresh plan of that encounter would use. It is centred on the horizon,
+    so that an encounter symmetric in time gets a mesh symmetric in time.
+    """
+    mid, h = horizon / 2, segment_duration
+    out = []
+    for a, b in merge_intervals([(max(0.0, a - margin), min(horizon, b + margin)) for a, b in windows]):
+        a = max(0.0, mid + h * math.floor((a - mid) / h + 1e-9))
+        b = min(horizon, mid + h * math.ceil((b - mid) / h - 1e-9))
+        if a < 0.5 * h:
+            a = 0.0
+        if horizon - b < 0.5 * h:
+            b = horizon
+        out.append((a, b))
+    return merge_intervals(out)
 
 
 def conflict_mesh(
@@ -143,7 +186,8 @@ def conflict_mesh(
     """
     if segment_duration <= 0:
         raise ProblemError("discretization.segment_duration: must be positive")
-    merged = merge_intervals([(max(0.0, a - margin), min(horizon, b + margin)) for a, b in windows])
+    merged = fine_region(horizon, windows, segment_duration=segment_duration, margin=margin)
+    h_max = MAX_GRADED * segment_duration
     breaks = [0.0]
     if not merged:
         lengths = _graded(horizon / 2, horizon / 16, growth)
@@ -154,16 +198,16 @@ def conflict_mesh(
         for k, (a, b) in enumerate(merged):
             gap = a - cursor
             if k == 0:
-                lengths = _graded(gap, segment_duration * growth, growth)[::-1]
+                lengths = _graded(gap, segment_duration * growth, growth, h_max)[::-1]
             else:
-                half = _graded(gap / 2, segment_duration * growth, growth)
+                half = _graded(gap / 2, segment_duration * growth, growth, h_max)
                 lengths = half + half[::-1]
             for h in lengths:
                 breaks.append(breaks[-1] + h)
-            m = max(1, math.ceil((b - a) / segment_duration - 1e-9))
-            breaks.extend(np.linspace(a, b, m + 1)[1:].tolist())
+            breaks[-1] = a  # exactly on the grid
+            breaks.extend(_grid_breaks(a, b, segment_duration, horizon / 2)[1:])
             cursor = b
-        for h in _graded(horizon - cursor, segment_duration * growth, growth):
+        for h in _graded(horizon - cursor, segment_duration * growth, growth, h_max):
             breaks.append(breaks[-1] + h)
     breaks_arr = np.asarray(breaks)
     breaks_arr[-1] = horizon
