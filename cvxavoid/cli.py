@@ -98,10 +98,19 @@ class _InputError(Exception):
 
 
 # ---------------------------------------------------------------------------------- parser
+class _Parser(argparse.ArgumentParser):
+    """argparse with usage errors on one line, ``cvxavoid: error: FIELD: REASON``, like every
+    other input error (the usage itself is one ``--help`` away). Sub-parsers inherit the class."""
+
+    def error(self, message: str):  # noqa: D102 - argparse's hook
+        hint = f" (see '{self.prog} --help')"
+        self.exit(EXIT_INPUT, f"cvxavoid: error: {' '.join(message.split())}{hint}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``cvxavoid`` command."""
     fmt = argparse.RawDescriptionHelpFormatter
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="cvxavoid", formatter_class=fmt, epilog=_EPILOG,
         description="Collision-avoidance trajectory planning for quadrotor UAVs by convex "
                     "optimization (Legendre-Gauss collocation, certified side search).")

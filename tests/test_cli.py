@@ -243,7 +243,9 @@ def test_usage_errors_exit_2(capsys, argv):
     code, out, err = run(capsys, *argv)
     assert code == 2
     assert out == ""
-    assert "usage:" in err
+    # one line, like every other input error, pointing to the command's help
+    assert len(err.strip().splitlines()) == 1, err
+    assert err.startswith("cvxavoid: error: ") and "--help')" in err
 
 
 def test_help_and_version(capsys):

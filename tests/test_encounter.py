@@ -407,7 +407,8 @@ def test_cli_encounter_bad_input(capsys, argv, match):
     argv = [a.format(h1=DAIDALUS / "Scenarios/H1.daa") for a in argv]
     code, out, err = run_cli(capsys, *argv)
     assert code == 2 and out == ""
-    last = err.strip().splitlines()[-1]  # argparse prints its usage first
+    assert len(err.strip().splitlines()) == 1, err  # one line, usage errors included
+    last = err.strip()
     assert re.match(r"cvxavoid( encounter)?: error: ", last) and re.search(match, last)
 
 

@@ -236,13 +236,14 @@ def test_cli_fleet_json_and_outputs(capsys, tmp_path):
     [
         (["fleet", "nonexistent_fleet.yaml"], "cvxavoid: error: nonexistent_fleet.yaml: no such file"),
         (["fleet", "simulation3", "--out", __file__], "cvxavoid: error: --out"),
-        (["fleet", "simulation3", "--dt", "0"], "--dt: expected a number > 0"),  # argparse's usage line
+        (["fleet", "simulation3", "--dt", "0"], "--dt: expected a number > 0"),
         (["fleet", "simulation3", "--workers", "0"], "--workers: expected an integer >= 1"),
     ],
 )
 def test_cli_fleet_errors_exit_2(capsys, args, match):
     code, out, err = run_cli(capsys, *args)
     assert code == 2 and match in err and not out
+    assert len(err.strip().splitlines()) == 1, err
 
 
 def test_cli_bad_fleet_names_the_uav(capsys, tmp_path):
