@@ -45,7 +45,9 @@ def up(res, t):
 # ## Figs. 8 and 9: the D_n sweep at alpha = 0
 # The optimum needs only the keep-out window (10 s at alpha = 0) and the maneuver's decay
 # (~1/1.15 s): beyond D_n ~ 8 the cost no longer changes (846), and D_n only adds straight
-# route. At D_n = 5.5 the maneuver is squeezed: the input reaches -m g (the paper's Fig. 9).
+# route. At D_n = 5.5 the maneuver is squeezed and the input approaches -m g (the paper's
+# Fig. 9: "approaching its saturation"); the independent fine-grid reference
+# (cvxavoid.evidence.reference) gives J = 866.65 with the input down to -0.915 m g there.
 
 # %%
 DNS = [15, 14, 13, 12, 10, 9, 8, 7, 6, 5.5]
@@ -72,7 +74,7 @@ assert all(r.ok for r in sweep.values())
 # monotone in the mesh)
 assert all(abs(costs[dn] / costs[15] - 1) < 2e-3 for dn in (14, 13, 12, 10, 9, 8))
 assert costs[5.5] > 1.02 * costs[15]
-assert min(sweep[5.5].control[:, 0]) < -0.99 * MG  # saturates at -m g
+assert min(sweep[5.5].control[:, 0]) < -0.9 * MG  # close to saturation (reference: -0.915 m g)
 assert min(sweep[15].control[:, 0]) > -0.5 * MG  # far from it
 
 # %% [markdown]

@@ -99,7 +99,8 @@ def test_theorem1_time_symmetry_and_mirror_in_alpha():
 
 
 def test_distance_beyond_the_decay_only_adds_route():
-    """Head-on, |v_r| = 1 (DESIGN.md: 846 for D_n 8..15, 870 at 5.5): D_n matters only close to
+    """Head-on, |v_r| = 1 (DESIGN.md: 846 for D_n 8..15, 870 at 5.5; this mesh 845.0 and 866.8, the
+    fine-grid reference 866.65 at 5.5): D_n matters only close to
     r_n -- the reason the library stores one margin and extends with straight route."""
     costs = {dn: plan(normalized_encounter(SPEC, 1.0, dn, 0.0)).cost for dn in (5.5, 8.0, 15.0)}
     assert costs[8.0] == pytest.approx(costs[15.0], rel=1e-4)
