@@ -152,7 +152,7 @@ def test_bash_blocks(tmp_path, monkeypatch, capsys):
                 # the two commands: install this package (plain or with the test extra), then
                 # run the demo or the test suite
                 assert re.search(r'pip install (\.|-e "\.\[test\]")( |$)', line), line
-                assert line.endswith(("cvxavoid demo", "python -m pytest")), line
+                assert line.endswith(("cvxavoid demo", "python -m pytest -n 2")), line
                 continue
             argv = shlex.split(line)
             assert argv[0] == "cvxavoid", f"README command not covered by this test: {line}"
