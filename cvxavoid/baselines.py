@@ -26,7 +26,7 @@ verification + result; fast and plain path) against what a practitioner would wr
 Every baseline shares one discretization, :class:`ZOHGrid`, which builds nothing of its own:
 the channel model, the exact ZOH step and the Van Loan cost (the running cost integrated exactly
 over each hold interval), the scaling and the sparse QP matrices come from
-:mod:`cvxavoid.evidence.reference` (its ``_Transcription`` on a uniform grid), so the fine-grid
+:mod:`cvxavoid.evidence.reference` (its public ``ZOHTranscription`` on a uniform grid), so the fine-grid
 reference stays the one implementation of that machinery and stays independent of the planner.
 
 Accuracy and safety, per baseline and grid: (a) cost within :data:`COST_RTOL` (0.5 %) of the
@@ -71,14 +71,14 @@ import numpy as np
 from cvxavoid.bench import machine, perturbed_encounters
 from cvxavoid.evidence.reference import (
     DEFAULT_MARGIN,
-    _direction,
-    _relative,
-    _Transcription,
+    ZOHTranscription,
     channel_model,
+    deviation_direction,
     keepout_bounds,
     keepout_window,
     reference_grid,
     reference_solve,
+    relative_track,
 )
 from cvxavoid.files import atomic_write
 from cvxavoid.jsonable import jsonable
@@ -179,10 +179,10 @@ class ZOHGrid:
         self.scenario = scenario
         self.n_steps = t.size - 1
         self.t = t
-        self.qp = _Transcription(scenario, self.t)
+        self.qp = ZOHTranscription(scenario, self.t)
         self.n, self.nx, self.nz = self.qp.n, self.qp.nx, self.qp.nz
         self.radius = float(scenario.safety_distance)
-        self.direction = _direction(scenario)
+        self.direction = deviation_direction(scenario)
         a_mat, b_mat, self.input_bounds = channel_model(scenario)
         self._deviation_basis(a_mat, b_mat)
 
@@ -235,7 +235,7 @@ class ZOHGrid:
         best, when = math.inf, math.nan
         s_samples = np.linspace(0.0, 1.0, 9)[None, :] * h[:, None]
         for i in range(len(encounter.intruders)):
-            q0, w = _relative(encounter, i)
+            q0, w = relative_track(encounter, i)
             qk = q0[None, :] + t0[:, None] * w[None, :]
             # |q|^2 = |qk|^2 + 2 (qk.w) s + |w|^2 s^2 ;  q.e = qk.e + (w.e) s
             qq = np.stack([np.einsum("ij,ij->i", qk, qk), 2.0 * qk @ w, np.full(len(h), w @ w)], axis=1)
@@ -281,7 +281,7 @@ class ZOHGrid:
         ``s2 / r^2``), shapes ``(n_intruders, N + 1)``."""
         cs, s2s = [], []
         for i in range(len(encounter.intruders)):
-            q0, w = _relative(encounter, i)
+            q0, w = relative_track(encounter, i)
             q = q0[None, :] + self.t[:, None] * w[None, :]
             c = q @ self.direction
             cs.append(c / self.radius)

@@ -51,6 +51,9 @@ __all__ = [
     "reference_grid",
     "channel_model",
     "zoh_discretize",
+    "ZOHTranscription",
+    "deviation_direction",
+    "relative_track",
     "DEFAULT_DT_FINE",
     "DEFAULT_MARGIN",
 ]
@@ -114,7 +117,7 @@ class ReferenceSolution:
 # --------------------------------------------------------------------------------------------
 
 
-def _direction(scenario: Scenario) -> np.ndarray:
+def deviation_direction(scenario: Scenario) -> np.ndarray:
     """Unit deviation direction ``e`` of the scenario's maneuver channel."""
     if scenario.maneuver == "lateral":
         a = np.asarray(scenario.heading, dtype=float)
@@ -127,7 +130,7 @@ def _direction(scenario: Scenario) -> np.ndarray:
     )
 
 
-def _relative(scenario: Scenario, index: int) -> tuple[np.ndarray, np.ndarray]:
+def relative_track(scenario: Scenario, index: int) -> tuple[np.ndarray, np.ndarray]:
     """``q(t) = q0 + w t``: intruder position minus the own *planned-route* position."""
     intr = scenario.intruders[index]
     q0 = np.asarray(intr.position, dtype=float) - np.asarray(scenario.own.position, dtype=float)
@@ -154,8 +157,8 @@ def keepout_window(scenario: Scenario, index: int) -> tuple[float, float] | None
     tuple of float or None
         ``(t_lo, t_hi)`` with ``0 <= t_lo < t_hi <= T``, or ``None`` if the window is empty.
     """
-    e = _direction(scenario)
-    q0, w = _relative(scenario, index)
+    e = deviation_direction(scenario)
+    q0, w = relative_track(scenario, index)
     r2 = float(scenario.safety_distance) ** 2
     horizon = float(scenario.horizon)
     q0p = q0 - (q0 @ e) * e
@@ -210,8 +213,8 @@ def keepout_bounds(
         ``c(t) - rho(t)``: the deviation must be at most this on the - side (right / down).
         Both are ``nan`` where not active.
     """
-    e = _direction(scenario)
-    q0, w = _relative(scenario, index)
+    e = deviation_direction(scenario)
+    q0, w = relative_track(scenario, index)
     t = np.asarray(t, dtype=float)
     q = q0[None, :] + t[:, None] * w[None, :]
     c = q @ e
@@ -268,7 +271,7 @@ def channel_model(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, tuple[flo
         b_mat = np.array([[0.0], [1.0 / float(veh.mass)]])
         lo, hi = lim.vertical
     else:
-        _direction(scenario)  # raises ProblemError
+        deviation_direction(scenario)  # raises ProblemError
         raise AssertionError("unreachable")
     return a_mat, b_mat, (float(lo), float(hi))
 
@@ -459,7 +462,7 @@ def _scales(
 # --------------------------------------------------------------------------------------------
 
 
-class _Transcription:
+class ZOHTranscription:
     """Sparse QP data for one scenario on one grid (shared by all side combinations)."""
 
     def __init__(self, scenario: Scenario, t: np.ndarray) -> None:
@@ -759,7 +762,7 @@ def reference_solve(
     Simulation I (about 4600 steps) takes about 0.4 s on two cores.
     """
     t_start = time.perf_counter()
-    _direction(scenario)  # validates the maneuver
+    deviation_direction(scenario)  # validates the maneuver
     maneuver = scenario.maneuver
     omega_max, sigma_min = _lq_rates(scenario)
     if dt_fine is None:
@@ -821,7 +824,7 @@ def reference_solve(
         )
 
     bounds = {i: keepout_bounds(scenario, i, t) for i in conflict}
-    tr = _Transcription(scenario, t)
+    tr = ZOHTranscription(scenario, t)
     candidates: list[tuple[tuple[str | None, ...], str, float]] = []
     best: tuple[float, tuple[str | None, ...], np.ndarray] | None = None
     for combo in combos:
