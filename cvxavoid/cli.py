@@ -54,6 +54,7 @@ Nothing else in the package imports this module.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -61,6 +62,7 @@ import shutil
 import sys
 import textwrap
 import warnings
+from collections.abc import Iterator
 from pathlib import Path
 
 from cvxavoid._version import __version__
@@ -404,10 +406,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.plot is not None:
         from cvxavoid.plotting import plot_simulation
 
-        try:
+        with _writing("--plot", args.plot):
             plot_simulation(study, args.plot)
-        except OSError as e:
-            raise _InputError(f"--plot {args.plot}: cannot write: {e.strerror or e}") from e
         print(f"wrote plot to {args.plot}", file=note)
     r = scenario.safety_distance
     if study.closed_loop.min_separation < r * (1 - SEPARATION_RTOL):
@@ -521,10 +521,8 @@ def _cmd_encounter(args: argparse.Namespace) -> int:
     if args.plot is not None:
         from cvxavoid.plotting import plot_relative
 
-        try:
+        with _writing("--plot", args.plot):
             plot_relative(report, args.plot, names=names, title=f"{where}: relative coordinates")
-        except OSError as e:
-            raise _InputError(f"--plot {args.plot}: cannot write: {e.strerror or e}") from e
         print(f"wrote plot to {args.plot}", file=note)
     return EXIT_OK
 
@@ -581,20 +579,16 @@ def _cmd_fleet(args: argparse.Namespace) -> int:
     if args.out is not None:
         from cvxavoid.fleet.export import write_fleet
 
-        try:
+        with _writing("--out", args.out):
             write_fleet(args.out, result, dt=args.dt)
-        except OSError as e:
-            raise _InputError(f"--out {args.out}: cannot write: {e.strerror or e}") from e
         print(f"wrote {len(fleet.uavs)} trajectories and fleet.json to {args.out}", file=note)
     for option, target in (("--plot", args.plot), ("--animate", args.animate)):
         if target is None:
             continue
         from cvxavoid.plotting import animate_fleet, plot_fleet
 
-        try:
+        with _writing(option, target):
             (plot_fleet if option == "--plot" else animate_fleet)(result, target)
-        except OSError as e:
-            raise _InputError(f"{option} {target}: cannot write: {e.strerror or e}") from e
         print(f"wrote {option[2:]} to {target}", file=note)
     if result.verified:
         return EXIT_OK
@@ -619,10 +613,8 @@ def _report(result, args: argparse.Namespace, *, out: Path | None, plot: Path | 
     if plot is not None:
         from cvxavoid.plotting import plot_plan
 
-        try:
+        with _writing("--plot", plot):
             plot_plan(result, plot)
-        except OSError as e:
-            raise _InputError(f"--plot {plot}: cannot write: {e.strerror or e}") from e
         print(f"wrote plot to {plot}", file=note)
     return _exit_code(result)
 
@@ -656,13 +648,20 @@ def _check_writable(path: Path | None, option: str) -> None:
         raise _InputError(f"{option} {path}: directory {parent} is not writable")
 
 
+@contextlib.contextmanager
+def _writing(option: str, path: object) -> Iterator[None]:
+    """Writes inside the block that fail are bad output (exit 2), named by their option."""
+    try:
+        yield
+    except OSError as e:
+        raise _InputError(f"{option} {path}: cannot write: {e.strerror or e}") from e
+
+
 def _write_text(path: Path, text: str, option: str) -> None:
     """Write ``text`` atomically (:func:`cvxavoid.files.atomic_write`); a failure is bad
     output, named by its option."""
-    try:
+    with _writing(option, path):
         atomic_write(path, lambda fh: fh.write(text))
-    except OSError as e:
-        raise _InputError(f"{option} {path}: cannot write: {e.strerror or e}") from e
 
 
 # ---------------------------------------------------------------------------------- library
