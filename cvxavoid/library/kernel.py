@@ -54,6 +54,29 @@ INFO = ("code", "side", "cost", "scale", "retreat", "bound_separation", "node_se
         "mu", "lam", "k", "i", "other_cost", "speed", "t_cpa", "miss2", "half_window")
 
 
+def _combine(D, V, U, STATUS, ks, iis, j, wts, n, d, v, u):
+    """d, v (n + 1 values) and u (n) := the weighted sum of the four grid points ``(ks[c],
+    iis[c])`` at cell ``j``; False (and d, v, u incomplete) if a weighted point is not solved."""
+    for q in range(n + 1):
+        d[q] = 0.0
+        v[q] = 0.0
+    for q in range(n):
+        u[q] = 0.0
+    for c in range(4):
+        wc = wts[c]
+        if wc == 0.0:
+            continue
+        kk, ii = ks[c], iis[c]
+        if STATUS[kk, ii, j] != 1.0:
+            return False
+        for q in range(n + 1):
+            d[q] += wc * D[kk, ii, j, q]
+            v[q] += wc * V[kk, ii, j, q]
+        for q in range(n):
+            u[q] += wc * U[kk, ii, j, q]
+    return True
+
+
 def _side_candidate(D, V, U, STATUS, NC, k, i, mu, lam, j, sgn, s, w, h, mass, lo, hi, wd, wi,
                     d, v, u, res):
     """Build and restore one side: fills d, v, u (world units), res[0] the cost, res[1] the
@@ -70,21 +93,7 @@ def _side_candidate(D, V, U, STATUS, NC, k, i, mu, lam, j, sgn, s, w, h, mass, l
                 n = NC[iis[c]]
     nn = n + 1
     # combination in normalized units; A: the i-column part, B: the i+1-column part
-    for q in range(nn):
-        d[q] = 0.0
-        v[q] = 0.0
-    for q in range(n):
-        u[q] = 0.0
-    for c in range(4):
-        wc = wts[c]
-        if wc == 0.0:
-            continue
-        kk, ii = ks[c], iis[c]
-        for q in range(nn):
-            d[q] += wc * D[kk, ii, j, q]
-            v[q] += wc * V[kk, ii, j, q]
-        for q in range(n):
-            u[q] += wc * U[kk, ii, j, q]
+    _combine(D, V, U, STATUS, ks, iis, j, wts, n, d, v, u)
     # --- restore safety: smallest scale k >= 1 (normalized geometry: f_n = tau^2 + d^2 - w^2)
     w2 = w * w
     scale = 1.0
@@ -155,23 +164,8 @@ def _side_candidate(D, V, U, STATUS, NC, k, i, mu, lam, j, sgn, s, w, h, mass, l
                             return False
                         lam2 = min(1.0, (g - sgn * A) / (sgn * B))
             wts2 = ((1.0 - mu) * (1.0 - lam2), (1.0 - mu) * lam2, mu * (1.0 - lam2), mu * lam2)
-            for q in range(nn):
-                d[q] = 0.0
-                v[q] = 0.0
-            for q in range(n):
-                u[q] = 0.0
-            for c in range(4):
-                wc = wts2[c]
-                if wc == 0.0:
-                    continue
-                kk, ii = ks[c], iis[c]
-                if STATUS[kk, ii, j] != 1.0:
-                    return False
-                for q in range(nn):
-                    d[q] += wc * D[kk, ii, j, q]
-                    v[q] += wc * V[kk, ii, j, q]
-                for q in range(n):
-                    u[q] += wc * U[kk, ii, j, q]
+            if not _combine(D, V, U, STATUS, ks, iis, j, wts2, n, d, v, u):
+                return False
             if lam2 - lam_prev <= 1e-12:
                 break
         retreat = lam2 - lam
@@ -450,6 +444,7 @@ def compiled_kernel():
             jit = numba.njit(cache=True, nogil=True)
             g = globals()
             g["_cell_range"] = jit(_cell_range)
+            g["_combine"] = jit(_combine)
             g["_side_candidate"] = jit(_side_candidate)
             g["_verify"] = jit(_verify)
             g["coordinates"] = jit(coordinates)
