@@ -68,7 +68,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cvxavoid.bench import machine, perturbed_encounters
+from cvxavoid.bench import CALL_PARTS, call_parts, machine, perturbed_encounters
 from cvxavoid.evidence.reference import (
     DEFAULT_MARGIN,
     ZOHTranscription,
@@ -90,6 +90,7 @@ __all__ = [
     "COST_RTOL",
     "CvxpyQP",
     "IpoptNLP",
+    "LIBRARY_SCENARIOS",
     "MAX_STEPS",
     "ONE_PASS_S",
     "PiqpQP",
@@ -99,10 +100,13 @@ __all__ = [
     "PEERS_TRIED",
     "SCENARIOS",
     "SEPARATION_RTOL",
+    "STOP_FAILURES",
     "WORSE_RTOL",
     "ZOHGrid",
     "build_baseline",
     "graded_grid",
+    "library_plan_check",
+    "library_scenario",
     "main",
     "render_markdown",
     "run",
@@ -119,10 +123,16 @@ N_STEPS = (50, 100, 200, 400, 800)
 #: A method whose first pass over the encounters has a median call above this (s) makes no
 #: further passes (the load's noise is small against it).
 ONE_PASS_S = 0.25
+#: A baseline's first pass over the encounters stops at this many failed answers (the resolution
+#: is disqualified by one; OSQP at its CVXPY defaults fails at 1-4 s a call).
+STOP_FAILURES = 3
 #: Largest step count tried when extending :data:`N_STEPS`.
 MAX_STEPS = 3200
 #: The bundled scenarios of the comparison.
 SCENARIOS = ("simulation1", "near_head_on", "vertical_crossing")
+#: The encounters of the library's table (:func:`library_scenario`), in the ``simulation2``
+#: preset's domain.
+LIBRARY_SCENARIOS = ("simulation1-vertical", "library-v4", "library-v7")
 #: The baselines, in the order they run (``piqp-graded``: PIQP on :func:`graded_grid`).
 BASELINES = ("ipopt", "cvxpy-clarabel", "cvxpy-osqp", "piqp", "piqp-graded")
 #: Fine steps (s) searched for ``piqp-graded``, coarsest first (halved beyond the last if none
@@ -597,41 +607,75 @@ def _accuracy(costs: Sequence[float], seps: Sequence[float], refs: Sequence[floa
     }
 
 
-def _passes(solve: Callable, encounters: list[Scenario], passes: int, wall: Callable) -> tuple[list, list]:
+def _passes(solve: Callable, encounters: list[Scenario], passes: int, wall: Callable,
+            failed: Callable | None = None) -> tuple[list, list]:
     """``passes`` passes over the encounters in order (so a warm start always comes from the
     previous encounter, never from the same one); only one if the first pass's median ``wall``
-    exceeds :data:`ONE_PASS_S`. Returns the first pass's answers and, per encounter, the answer of the
-    pass with the smallest ``wall`` (the time least disturbed by other load on a shared machine)."""
-    runs = [[solve(enc) for enc in encounters]]
-    if runs[0] and statistics.median(wall(r) for r in runs[0]) <= ONE_PASS_S:
+    exceeds :data:`ONE_PASS_S`. With ``failed``, the first pass stops at the
+    :data:`STOP_FAILURES`-th failed answer (the resolution is then disqualified whatever the
+    rest do) and makes no further passes. Returns the first pass's answers (fewer than the
+    encounters if it stopped) and, per encounter answered, the answer of the pass with the
+    smallest ``wall`` (the time least disturbed by other load on a shared machine)."""
+    first, n_failed = [], 0
+    for enc in encounters:
+        first.append(solve(enc))
+        n_failed += bool(failed and failed(first[-1]))
+        if n_failed >= STOP_FAILURES:
+            break
+    runs = [first]
+    if len(first) == len(encounters) and first and statistics.median(wall(r) for r in first) <= ONE_PASS_S:
         runs += [[solve(enc) for enc in encounters] for _ in range(passes - 1)]
     fastest = [min(col, key=wall) for col in zip(*runs, strict=True)]
     return runs[0], fastest
 
 
+@dataclass
+class _Timed:
+    """One whole call (planner or library): its result, wall time and parts."""
+
+    res: object
+    wall: float
+    parts: dict
+
+
 def _planner_record(planner, encounters: list[Scenario], refs: list[float | None], radius: float,
                     label: str, passes: int) -> dict:
-    """Whole ``Planner.solve`` calls on the encounters, their parts and their accuracy."""
+    """Whole ``Planner.solve`` calls on the encounters (wall time around the call, as a user
+    times it), their parts (:func:`cvxavoid.bench.call_parts`) and their accuracy."""
     planner.solve()  # the base encounter once (JIT, first-call caches), outside the timing
-    rows, timed = _passes(planner.solve, encounters, passes, lambda r: r.timings["total"])
-    total = [r.timings["total"] for r in timed]
-    solver = [r.timings.get("solver") for r in timed]
+    stats = getattr(planner.qp, "stats", None)
+    fallbacks0 = stats.fallbacks if stats is not None else 0
+    with call_parts() as parts:
+
+        def solve(enc: Scenario) -> _Timed:
+            parts.take(0.0)
+            t0 = time.perf_counter()
+            res = planner.solve(enc)
+            wall = time.perf_counter() - t0
+            return _Timed(res, wall, parts.take(wall))
+
+        first, timed = _passes(solve, encounters, passes, lambda r: r.wall)
+    rows = [r.res for r in first]
     ok = [r.status == "optimal" and r.verification is not None and r.verification.ok
           and bool(r.certificate.get("certified", True)) for r in rows]
-    outside = [1.0 - s / t for s, t in zip(solver, total, strict=True) if s is not None and t > 0]
     rec = {
         "method": label,
         "kind": "planner",
         "mesh": planner.disc.describe(),
         "variables": int(planner.transcription.n_vars),
         "build_s": planner.build_time,
-        "wall": _spread(total),
-        "search": _spread([r.timings.get("search") for r in timed]),
-        "verify": _spread([r.timings.get("verify") for r in timed]),
-        "solver_time": _spread(solver),
-        "qp_solves": _spread([r.timings.get("qp_solves") for r in timed]),
-        "wall_first_pass": _spread([r.timings["total"] for r in rows]),
-        "outside_solver_fraction": _spread(outside),
+        "wall": _spread([r.wall for r in timed]),
+        "timings_total": _spread([r.res.timings["total"] for r in timed]),
+        "search": _spread([r.res.timings.get("search") for r in timed]),
+        "verify": _spread([r.parts["verify"] for r in timed]),
+        "solver_time": _spread([r.parts["solver"] for r in timed]),
+        "parts": {k: _spread([r.parts[k] for r in timed]) for k in CALL_PARTS},
+        "parts_mean": {k: statistics.fmean(r.parts[k] for r in timed) for k in CALL_PARTS},
+        "qp_solves": _spread([r.res.timings.get("qp_solves") for r in timed]),
+        "rebuilds": int(sum(bool(r.res.timings.get("rebuilds")) for r in first)),
+        "fast_fallbacks": (stats.fallbacks - fallbacks0) if stats is not None else None,
+        "wall_first_pass": _spread([r.wall for r in first]),
+        "outside_solver_fraction": _spread([1.0 - r.parts["solver"] / r.wall for r in timed if r.wall > 0]),
         "statuses": [r.status for r in rows],
         "failures": int(sum(not o for o in ok)),
         "costs": [r.cost for r in rows],
@@ -642,6 +686,112 @@ def _planner_record(planner, encounters: list[Scenario], refs: list[float | None
     return rec
 
 
+def library_plan_check(res, scenario: Scenario) -> tuple[float, float, float]:
+    """Independent check of a library-sourced plan (``res.source == 'library'``): its exact cost,
+    its exact continuous-time separation and its largest input-limit excess.
+
+    Computed here from the plan itself (the piecewise-quadratic deviation and the input constant
+    on each cell, :func:`cvxavoid.library.library.zoh_deviation` / ``zoh_input``) and the actual
+    intruder track, not from the query's own numbers: the horizon is cut at the cell ends (and at
+    ``t_cpa``, where ``|t - t_cpa|`` bends), on each piece the deviation is a quadratic, so the cost
+    integrand and the squared distance to the intruder are polynomials of degree 4. The cost is
+    integrated by 3-point Gauss-Legendre (exact to degree 5) and the distance is fitted exactly on
+    5 points per piece and minimized from the real roots of its derivative.
+
+    Returns
+    -------
+    cost : float
+        ``1/2 int_0^T w_dev d^2 + w_in u^2 dt`` (SI).
+    min_separation : float
+        Smallest distance (m) to the intruder over ``[0, T]``.
+    input_excess : float
+        Largest amount (N) by which the input leaves the vertical limits (0 if it does not).
+    """
+    from cvxavoid.library.library import zoh_deviation, zoh_input
+
+    z = res.zoh
+    horizon = float(scenario.horizon)
+    h, n = float(z["cell"]), len(z["u"])
+    cuts = z["t_cpa"] + h * np.arange(-n, n + 1)
+    t = np.unique(np.clip(np.concatenate([[0.0, horizon], cuts]), 0.0, horizon))
+    a, b = t[:-1], t[1:]
+    span = b - a
+    gl_x, gl_w = np.polynomial.legendre.leggauss(3)
+    tq = a[:, None] + 0.5 * (gl_x[None, :] + 1.0) * span[:, None]
+    d = zoh_deviation(z, tq.ravel()).reshape(tq.shape)
+    u = zoh_input(z, tq.ravel()).reshape(tq.shape)
+    w = scenario.weights
+    cost = 0.5 * float(np.sum((w.deviation * d**2 + w.input * u**2) * gl_w[None, :] * 0.5 * span[:, None]))
+    s = np.linspace(0.0, 1.0, 5)
+    ts = a[:, None] + s[None, :] * span[:, None]
+    rel = res.position_at(ts.ravel()) - scenario.intruders[0].at(ts.ravel())
+    f = np.einsum("ij,ij->i", rel, rel).reshape(ts.shape)
+    coef = np.linalg.solve(np.vander(s, 5, increasing=True), f.T).T  # ascending powers of s
+    best = float(f.min())
+    for k in range(len(a)):
+        crit = np.roots(np.polynomial.polynomial.polyder(coef[k])[::-1])
+        crit = crit.real[(np.abs(crit.imag) < 1e-9) & (crit.real > 0.0) & (crit.real < 1.0)]
+        if len(crit):
+            best = min(best, float(np.min(np.polynomial.polynomial.polyval(crit, coef[k]))))
+    lo, hi = scenario.input_limits.vertical
+    excess = float(max(np.max(z["u"]) - hi, lo - np.min(z["u"]), 0.0))
+    return cost, math.sqrt(max(best, 0.0)), excess
+
+
+def _library_record(lib, encounters: list[Scenario], refs: list[float | None], radius: float,
+                    passes: int) -> dict:
+    """Whole ``Library.query`` calls (wall time around the call) on the encounters, their
+    kernel time (``query_time``: map, interpolate, restore, verify) and their accuracy, measured
+    by :func:`library_plan_check` for library-sourced plans (a fallback's online solve is
+    taken at its own word, as the planner's)."""
+    lib.query(encounters[0])  # the compiled kernel's first call, outside the timing
+
+    def query(enc: Scenario) -> _Timed:
+        t0 = time.perf_counter()
+        res = lib.query(enc)
+        wall = time.perf_counter() - t0
+        return _Timed(res, wall, {"query": res.query_time, "result": wall - res.query_time})
+
+    first, timed = _passes(query, encounters, passes, lambda r: r.wall)
+    costs, seps, excess, sources = [], [], [], []
+    for enc, r in zip(encounters, first, strict=True):
+        res = r.res
+        sources.append(res.source)
+        if res.source == "library":
+            c, sep, ex = library_plan_check(res, enc)
+        else:
+            c, sep, ex = res.cost, res.min_separation, 0.0
+        costs.append(c if res.ok else math.nan)
+        seps.append(sep)
+        excess.append(ex)
+    rec = {
+        "method": "library query",
+        "kind": "library",
+        "mesh": {"cell": lib.spec.cell, "points": len(lib.spec.points)},
+        "variables": None,
+        "wall": _spread([r.wall for r in timed]),
+        "query_time": _spread([r.parts["query"] for r in timed]),
+        "result_time": _spread([r.parts["result"] for r in timed]),
+        "solver_time": _spread([]),
+        "outside_solver_fraction": _spread([]),
+        "wall_first_pass": _spread([r.wall for r in first]),
+        "statuses": [r.res.status for r in first],
+        "sources": sources,
+        "fallbacks": int(sum(src != "library" for src in sources)),
+        "failures": int(sum(not r.res.ok for r in first)),
+        "costs": costs,
+        "query_costs": [r.res.cost for r in first],
+        "separations": seps,
+        "input_excess_max": max(excess, default=None),
+        "sides": [r.res.side for r in first],
+    }
+    rec.update(_accuracy(costs, seps, refs, radius))
+    finite = [e for e in rec["cost_errors"] if math.isfinite(e)]
+    rec["within_cost_rtol"] = int(sum(abs(e) <= COST_RTOL for e in finite))
+    rec["cost_error_spread"] = _spread(finite)
+    return rec
+
+
 def _baseline_row(name: str, grid: ZOHGrid, encounters: list[Scenario], refs: list[float | None],
                   base: Scenario, passes: int) -> tuple[dict, list[Outcome]]:
     """One baseline at one resolution: build (untimed), the base encounter once, the encounters."""
@@ -649,7 +799,10 @@ def _baseline_row(name: str, grid: ZOHGrid, encounters: list[Scenario], refs: li
     solver = build_baseline(name, grid, len(base.intruders))
     solver.solve(base)  # compiles / canonicalizes on first use, outside the timing
     build = time.perf_counter() - t0
-    outs, timed = _passes(solver.solve, encounters, passes, lambda o: o.wall)
+    outs, timed = _passes(solver.solve, encounters, passes, lambda o: o.wall,
+                          failed=lambda o: o.status != "optimal")
+    stopped = len(outs) < len(encounters)
+    encounters, refs = encounters[: len(outs)], refs[: len(outs)]
     seps = [grid.min_separation(enc, o.z)[0] if o.z is not None else math.nan
             for enc, o in zip(encounters, outs, strict=True)]
     rec = {
@@ -675,6 +828,9 @@ def _baseline_row(name: str, grid: ZOHGrid, encounters: list[Scenario], refs: li
         _nlp_check(rec, grid, encounters, base, refs, radius)
     if rec["failures"]:
         rec["qualifies"] = False
+    if stopped:
+        rec["stopped_after"] = len(outs)
+        rec["note"] = f"stopped after {len(outs)} encounters at {STOP_FAILURES} failures"
     return rec, outs
 
 
@@ -706,15 +862,44 @@ def _nlp_check(rec: dict, grid: ZOHGrid, encounters: list[Scenario], base: Scena
     rec.update(acc)
 
 
+def library_scenario(name: str) -> Scenario:
+    """A base encounter of :data:`LIBRARY_SCENARIOS` (in the domain of the ``simulation2``
+    preset library: vertical maneuver, one co-altitude intruder, ``r / |v_r|`` = r_n = 5 s, the
+    preset's vehicle, limits and weights, which are the defaults).
+
+    ``simulation1-vertical``: Simulation I with a vertical maneuver (r = 25 m at |v_r| = 5.00066
+    m/s, r_n = 4.99934 s: within the library's 1e-3 of r_n). ``library-v4`` / ``library-v7``:
+    |v_r| = 4 / 7 m/s, alpha = 5 / 2 degrees, D_n = 30 s / cos(alpha) (closest approach at
+    30 s), 60 s horizon, own UAV east at 5 m/s, ``v_r`` from the north-east
+    (:func:`cvxavoid.library.spec.normalized_encounter`).
+    """
+    from cvxavoid.library import preset
+    from cvxavoid.library.spec import normalized_encounter
+
+    if name == "simulation1-vertical":
+        return load_scenario("simulation1").replace(maneuver="vertical", name=name)
+    params = {"library-v4": (4.0, 5.0), "library-v7": (7.0, 2.0)}
+    if name not in params:
+        raise ValueError(f"scenario: unknown library scenario {name!r}; expected one of {LIBRARY_SCENARIOS}")
+    speed, alpha_deg = params[name]
+    alpha = math.radians(alpha_deg)
+    sc = normalized_encounter(preset("simulation2"), speed, 30.0 / math.cos(alpha), alpha,
+                              own_speed=5.0, heading=0.0, bearing=math.radians(225.0), horizon=60.0)
+    return sc.replace(name=name)
+
+
 def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], dt_fine: Sequence[float],
                      baselines: Sequence[str], extend: bool, budget_s: float, passes: int,
-                     log: Callable[[str], None]) -> dict:
+                     log: Callable[[str], None], library=None) -> dict:
+    """One scenario's comparison; with ``library`` (a :class:`cvxavoid.library.Library`), a
+    scenario of :data:`LIBRARY_SCENARIOS`, its encounters perturbed in position only (so that
+    ``r / |v_r|`` stays the library's) and the library's query timed beside the planners."""
     from cvxavoid.convex.planner import Planner
 
-    base = load_scenario(name)
+    base = load_scenario(name) if library is None else library_scenario(name)
     t0 = time.perf_counter()
     fast = Planner(base, fast=True)
-    encounters = perturbed_encounters(base, count, seed, fast)
+    encounters = perturbed_encounters(base, count, seed, fast, speed_rtol=0.02 if library is None else 0.0)
     log(f"  {name}: {len(encounters)} encounters; references")
     t_ref = time.perf_counter()
     refs = []
@@ -726,6 +911,9 @@ def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], d
     log(f"  {name}: planner (fast, plain)")
     planners = [_planner_record(fast, encounters, refs, radius, "planner fast", passes),
                 _planner_record(Planner(base), encounters, refs, radius, "planner plain", passes)]
+    if library is not None:
+        log(f"  {name}: library query")
+        planners.append(_library_record(library, encounters, refs, radius, passes))
     rows: list[dict] = []
     grids: dict[tuple[str, float], ZOHGrid] = {}
     for b in baselines:
@@ -751,7 +939,8 @@ def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], d
             rows.append(rec)
             i += 1
             if rec["wall"]["median"] is not None and rec["wall"]["median"] > budget_s:
-                rec["note"] = f"median above {budget_s:g} s: finer grids not tried"
+                rec["note"] = "; ".join(filter(None, [rec.get("note"),
+                                                      f"median above {budget_s:g} s: finer grids not tried"]))
                 break
             qualified = any(r["qualifies"] for r in rows if r["method"] == b)
             room = len(levels) < len(dt_fine if graded else n_steps) + 3 and grid.n_steps < MAX_STEPS
@@ -764,6 +953,7 @@ def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], d
         chosen[b] = ok[0]["n_steps"] if ok else None
     return {
         "scenario": name,
+        "library": library is not None,
         "maneuver": base.maneuver,
         "safety_distance": radius,
         "separation_floor": radius * (1.0 - SEPARATION_RTOL),
@@ -785,6 +975,26 @@ def _loadavg() -> list[str] | None:
         return None
 
 
+def _open_library(root: str | None, log: Callable[[str], None]):
+    """The ``simulation2`` preset library at ``root``, or built into a temporary directory."""
+    import tempfile
+
+    from cvxavoid.library import Library, build_library, preset
+
+    info: dict = {"preset": "simulation2", "directory": root}
+    if root is None:
+        root = tempfile.mkdtemp(prefix="cvxavoid-baselines-lib-")
+        log(f"  building the simulation2 preset library in {root}")
+        t0 = time.perf_counter()
+        build_library(preset("simulation2"), root, progress=False)
+        info["build_s"] = time.perf_counter() - t0
+    lib = Library.open(root)
+    if lib.spec != preset("simulation2"):
+        raise ValueError(f"library: {root} is not the simulation2 preset library")
+    info["content_hash"] = lib.attrs.get("content_hash")
+    return lib, info
+
+
 def run(
     quick: bool = False,
     encounters: int | None = None,
@@ -796,6 +1006,7 @@ def run(
     budget_s: float = 2.0,
     passes: int | None = None,
     log: Callable[[str], None] | None = None,
+    library: str | None = None,
 ) -> dict:
     """Run the comparison and return the report.
 
@@ -810,7 +1021,7 @@ def run(
     seed : int
         Seed of the perturbations.
     scenarios : sequence of str, optional
-        Bundled scenario names (default :data:`SCENARIOS`).
+        Bundled scenario names and names of :data:`LIBRARY_SCENARIOS` (default: both lists).
     n_steps : sequence of int, optional
         Uniform step counts searched (default :data:`N_STEPS`).
     dt_fine : sequence of float, optional
@@ -825,6 +1036,9 @@ def run(
         time is its fastest pass, the answers are the first pass's.
     log : callable, optional
         Progress messages (default: stderr).
+    library : str, optional
+        Directory of a built ``simulation2`` preset library for the library scenarios (default:
+        built into a temporary directory, ~15 s, untimed).
 
     Returns
     -------
@@ -843,14 +1057,17 @@ def run(
     compiled = fastpath.warm_up()
     count = encounters if encounters is not None else (2 if quick else 21)
     passes = passes if passes is not None else (1 if quick else 3)
-    names = list(scenarios or (("vertical_crossing",) if quick else SCENARIOS))
+    names = list(scenarios or (("vertical_crossing",) if quick else SCENARIOS + LIBRARY_SCENARIOS))
     steps = list(n_steps or ((25, 100) if quick else N_STEPS))
     dts = list(dt_fine or ((0.1,) if quick else DT_FINE))
+    lib, lib_info = None, None
+    if any(n in LIBRARY_SCENARIOS for n in names):
+        lib, lib_info = _open_library(library, log)
     reports = []
     for name in names:
         log(f"[{time.perf_counter() - t_start:6.1f} s] {name}")
         reports.append(_scenario_report(name, count, seed, steps, dts, baselines, not quick, budget_s,
-                                        passes, log))
+                                        passes, log, lib if name in LIBRARY_SCENARIOS else None))
     info["loadavg_at_end"] = _loadavg()
     report = {
         "machine": info,
@@ -858,7 +1075,8 @@ def run(
                     "baselines": list(baselines), "budget_s": budget_s, "passes": passes,
                     "cost_rtol": COST_RTOL,
                     "separation_rtol": SEPARATION_RTOL, "fast_path_compiled": compiled,
-                    "peers_tried": PEERS_TRIED},
+                    "peers_tried": PEERS_TRIED, "library": lib_info},
+        "call_parts": CALL_PARTS,
         "scenarios": reports,
         "elapsed_s": time.perf_counter() - t_start,
     }
@@ -867,10 +1085,13 @@ def run(
 
 
 def summary_rows(report: dict) -> list[dict]:
-    """The side-by-side rows: per scenario both planners and each baseline at its chosen ``N``."""
+    """The side-by-side rows: per scenario the planners (and the library query on a library
+    scenario) and each baseline at its chosen ``N``; ``ratio_to_fast`` and, on a library
+    scenario, ``ratio_to_library`` are medians over the fast planner's / the query's median."""
     out = []
     for sc in report["scenarios"]:
         fast = sc["planners"][0]["wall"]["median"]
+        lib = next((r["wall"]["median"] for r in sc["planners"] if r["kind"] == "library"), None)
         recs = list(sc["planners"])
         for b, n in sc["chosen"].items():
             if n is None:
@@ -883,7 +1104,9 @@ def summary_rows(report: dict) -> list[dict]:
             med = r["wall"]["median"]
             out.append({
                 "scenario": sc["scenario"],
+                "library_scenario": bool(sc.get("library")),
                 "method": r["method"],
+                "kind": r["kind"],
                 "resolution": _resolution(r),
                 "variables": r.get("variables"),
                 "qualifies": r.get("qualifies"),
@@ -891,14 +1114,22 @@ def summary_rows(report: dict) -> list[dict]:
                 "wall": r["wall"],
                 "solver_time_median": r.get("solver_time", {}).get("median"),
                 "outside_solver_fraction_median": r.get("outside_solver_fraction", {}).get("median"),
-                "verify_median": r.get("verify", {}).get("median"),
-                "search_median": r.get("search", {}).get("median"),
+                "parts_median": {k: v["median"] for k, v in r["parts"].items()} if "parts" in r else None,
+                "parts_mean": r.get("parts_mean"),
+                "query_time_median": r.get("query_time", {}).get("median"),
+                "rebuilds": r.get("rebuilds"),
+                "fast_fallbacks": r.get("fast_fallbacks"),
                 "cost_error_max_abs": r.get("cost_error_max_abs"),
+                "cost_error_median": r.get("cost_error_median"),
+                "within_cost_rtol": r.get("within_cost_rtol"),
                 "min_separation": r.get("min_separation"),
                 "failures": r.get("failures"),
+                "stopped_after": r.get("stopped_after"),
+                "library_fallbacks": r.get("fallbacks") if r["kind"] == "library" else None,
                 "worse_local": r.get("worse_local"),
                 "below_certified": r.get("below_certified"),
                 "ratio_to_fast": (med / fast) if med and fast else None,
+                "ratio_to_library": (med / lib) if med and lib else None,
             })  # fmt: skip
     return out
 
@@ -909,10 +1140,14 @@ def summary_rows(report: dict) -> list[dict]:
 def _ms(x: float | None) -> str:
     if x is None:
         return "-"
+    if x < 1e-3:
+        return f"{1e6 * x:.3g} us"
     return f"{1e3 * x:.3g} ms" if x < 1 else f"{x:.3g} s"
 
 
 def _resolution(r: dict) -> str:
+    if r["kind"] == "library":
+        return f"{r['mesh']['points']} grid points, {r['mesh']['cell']:g} s cells"
     if r["kind"] != "baseline":
         return f"{r['mesh'].get('points', '?')} LG points"
     if r.get("dt_fine") is not None:
@@ -934,8 +1169,65 @@ def _sep(x: float | None, r: float) -> str:
     return "-" if x is None else f"{x:.4f} m ({x / r:.6f} r)"
 
 
+def _ratio(x: float | None) -> str:
+    return "-" if x is None else f"{x:.2f}x"
+
+
+def _failures(r: dict) -> str:
+    out = str(r["failures"])
+    if r.get("stopped_after") is not None:
+        out += f" (stopped after {r['stopped_after']})"
+    if r.get("library_fallbacks"):
+        out += f"; {r['library_fallbacks']} solved online"
+    return out
+
+
+def _side_by_side(report: dict, library: bool) -> list[str]:
+    """The summary table of the bundled scenarios, or of the library scenarios."""
+    radius = {sc["scenario"]: sc["safety_distance"] for sc in report["scenarios"]}
+    head = ("| scenario | method | resolution | vars | whole call, median [p10, p90] | solver's own "
+            "| outside solver | max cost error | min separation | failures | worse local | / fast planner")
+    head += " | / library query |" if library else " |"
+    lines = [head, "|" + "---|" * (13 if library else 12)]
+    for r in report["summary"]:
+        if r["library_scenario"] != library:
+            continue
+        tag = " (meets neither (a)+(b) at any N tried: finest shown)" if r["unqualified"] else ""
+        if r["kind"] == "library" and r["within_cost_rtol"] is not None:
+            tag = f" ({r['within_cost_rtol']} within (a))"
+        worse = "-" if r["worse_local"] is None else str(r["worse_local"])
+        line = (f"| {r['scenario']} | {r['method']}{tag} | {r['resolution']} | {r['variables'] or '-'} "
+                f"| {_spread_ms(r['wall'])} | {_ms(r['solver_time_median'])} "
+                f"| {_pct(r['outside_solver_fraction_median'], '.0f')} | {_pct(r['cost_error_max_abs'])} "
+                f"| {_sep(r['min_separation'], radius[r['scenario']])} | {_failures(r)} | {worse} "
+                f"| {_ratio(r['ratio_to_fast'])} |")
+        if library:
+            line += f" {_ratio(r['ratio_to_library'])} |"
+        lines.append(line)
+    return lines
+
+
+def _parts_table(report: dict) -> list[str]:
+    """Per scenario and planner path: the median of each part of the whole call and its share
+    of the summed wall time (the mean part over the mean call)."""
+    parts = list(report.get("call_parts") or CALL_PARTS)
+    lines = ["| scenario | path | whole call | " + " | ".join(parts) + " | outside solver | rebuilds |",
+             "|" + "---|" * (len(parts) + 5)]
+    for r in report["summary"]:
+        if r["parts_median"] is None:
+            continue
+        mean_total = sum(r["parts_mean"].values())
+        cells = [f"{_ms(r['parts_median'][k])} ({100 * r['parts_mean'][k] / mean_total:.0f} %)"
+                 for k in parts]
+        fb = f"; {r['fast_fallbacks']} active-set fallbacks" if r.get("fast_fallbacks") else ""
+        lines.append(f"| {r['scenario']} | {r['method']} | {_ms(r['wall']['median'])} | " + " | ".join(cells)
+                     + f" | {_pct(r['outside_solver_fraction_median'], '.0f')} | {r['rebuilds']}{fb} |")
+    return lines
+
+
 def render_markdown(report: dict) -> str:
-    """Side-by-side table, the N searches and the run's machine and load as markdown."""
+    """Side-by-side tables (bundled and library scenarios), the planner's parts, the N searches
+    and the run's machine and load as markdown."""
     opts = report["options"]
     lines = [
         "# Against what a user would pick instead",
@@ -943,40 +1235,65 @@ def render_markdown(report: dict) -> str:
         f"{opts['encounters']} perturbed encounters per scenario (seed {opts['seed']}), one run. "
         f"(a) cost within {100 * opts['cost_rtol']:g} % of the continuous optimum (fine-grid "
         f"reference), (b) continuous-time separation >= r (1 - {opts['separation_rtol']:g}), "
-        f"between steps on the exact ZOH response. Times: the whole call per encounter (the fastest of "
-        f"{opts['passes']} passes over the encounters in order), median "
-        "[p10, p90]. *ratio* = median / the fast planner's median whole call. For ipopt, cost error "
-        "and separation are over the encounters where it found the certified optimum of its grid; "
-        "*worse local* counts the others (cost above that optimum by more than "
-        f"{100 * WORSE_RTOL:g} %).",
+        "between steps on the exact ZOH response. Times: the wall time of the whole call per "
+        f"encounter (the fastest of {opts['passes']} passes over the encounters in order), median "
+        "[p10, p90]. *solver's own*: the QP solver's reported time over every QP of the call; "
+        "*outside solver*: median of 1 - solver's own / whole call. */ fast planner*: median / the "
+        "fast planner's median whole call. For ipopt, cost error and separation are over the "
+        "encounters where it found the certified optimum of its grid; *worse local* counts the "
+        f"others (cost above that optimum by more than {100 * WORSE_RTOL:g} %).",
         "",
         "## Side by side",
         "",
-        "| scenario | method | resolution | vars | whole call | solver's own | outside solver "
-        "| max cost error | min separation | failures | worse local | ratio |",
-        "|" + "---|" * 12,
+        *_side_by_side(report, library=False),
     ]
-    radius = {sc["scenario"]: sc["safety_distance"] for sc in report["scenarios"]}
-    for r in report["summary"]:
-        tag = " (meets neither (a)+(b) at any N tried: finest shown)" if r["unqualified"] else ""
-        worse = "-" if r["worse_local"] is None else str(r["worse_local"])
-        ratio = "-" if r["ratio_to_fast"] is None else f"{r['ratio_to_fast']:.2f}x"
-        lines.append(
-            f"| {r['scenario']} | {r['method']}{tag} | {r['resolution']} | {r['variables']} "
-            f"| {_spread_ms(r['wall'])} | {_ms(r['solver_time_median'])} "
-            f"| {_pct(r['outside_solver_fraction_median'], '.0f')} | {_pct(r['cost_error_max_abs'])} "
-            f"| {_sep(r['min_separation'], radius[r['scenario']])} | {r['failures']} | {worse} "
-            f"| {ratio} |"
-        )
+    if any(sc.get("library") for sc in report["scenarios"]):
+        lines += [
+            "",
+            "## The library's query path",
+            "",
+            "Encounters in the `simulation2` preset library's domain (vertical maneuver, one "
+            "co-altitude intruder, r / |v_r| = 5 s), perturbed in position only. *library query*: "
+            "the whole `Library.query` call (map, interpolate, restore safety, verify, result); its "
+            "cost and separation are computed independently of the query "
+            "(`library_plan_check`: exact cost of the plan, exact continuous-time distance to the "
+            "intruder track). The library is verified, not certified optimal. */ library query*: "
+            "median / the query's median.",
+            "",
+            *_side_by_side(report, library=True),
+        ]
+        for sc in report["scenarios"]:
+            q = next((r for r in sc["planners"] if r["kind"] == "library"), None)
+            if q is not None:
+                lines.append("")
+                lines.append(
+                    f"{sc['scenario']}: query kernel {_ms(q['query_time']['median'])} median, result "
+                    f"assembly {_ms(q['result_time']['median'])}; cost error vs the reference median "
+                    f"{_pct(q['cost_error_median'])}, max {_pct(q['cost_error_max_abs'])}, "
+                    f"{q['within_cost_rtol']} of {sc['encounters']} within (a); largest input excess "
+                    f"{q['input_excess_max']:.2g} N; {q['fallbacks']} solved online.")
+    lines += [
+        "",
+        "## Where the planner's whole call goes",
+        "",
+        "Median of each part over the encounters (share of the summed wall time in brackets), "
+        "timed by `cvxavoid.bench.call_parts` around the planner's own methods; the parts are "
+        "exclusive and add up to the whole call:",
+        "",
+        *(f"- *{k}*: {v}" for k, v in (report.get("call_parts") or CALL_PARTS).items()),
+        "",
+        *_parts_table(report),
+    ]
     for sc in report["scenarios"]:
         r = sc["safety_distance"]
+        fast = sc["planners"][0]
         lines += [
             "",
             f"## {sc['scenario']} ({sc['maneuver']}, r = {r:g} m): search over N",
             "",
-            f"Planner parts (fast path, medians): side search {_ms(sc['planners'][0]['search']['median'])}, "
-            f"verification {_ms(sc['planners'][0]['verify']['median'])}, QP solver "
-            f"{_ms(sc['planners'][0]['solver_time']['median'])}. References: "
+            f"Planner parts (fast path, medians): side search {_ms(fast['search']['median'])}, "
+            f"verification {_ms(fast['verify']['median'])}, QP solver "
+            f"{_ms(fast['solver_time']['median'])}. References: "
             f"{sc['reference_time_s']:.1f} s for {sc['encounters']} encounters.",
             "",
             "| baseline | grid | max cost error | median cost error | min separation | median call | "
@@ -1031,7 +1348,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="vertical crossing, 2 encounters, N in (25, 100)")
     ap.add_argument("--encounters", type=int, help="perturbed encounters per scenario (default 21)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--scenario", action="append", help="bundled scenario (repeatable)")
+    ap.add_argument("--scenario", action="append",
+                    help=f"bundled scenario or one of {LIBRARY_SCENARIOS} (repeatable; default: "
+                         f"{SCENARIOS} and those)")
+    ap.add_argument("--library", metavar="DIR",
+                    help="a built simulation2 preset library (default: built for the run, ~15 s)")
     ap.add_argument("--steps", type=int, nargs="+", help=f"uniform step counts to search (default {N_STEPS})")
     ap.add_argument("--dt-fine", type=float, nargs="+", help=f"piqp-graded fine steps (default {DT_FINE})")
     ap.add_argument("--baseline", action="append", choices=BASELINES, help="only this baseline (repeatable)")
@@ -1042,7 +1363,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     report = run(args.quick, args.encounters, args.seed, args.scenario, args.steps, args.dt_fine,
                  tuple(args.baseline or BASELINES), passes=args.passes,
-                 log=(lambda s: None) if args.quiet else None)
+                 log=(lambda s: None) if args.quiet else None, library=args.library)
     print(render_markdown(report))
     write_outputs(report, args.json, args.markdown)
     return 0

@@ -39,7 +39,9 @@ problem), ``random`` (seeded random encounters, as in ``tests/test_properties.py
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
+import functools
 import json
 import math
 import os
@@ -63,6 +65,9 @@ __all__ = [
     "Problem",
     "METHODS",
     "AGREEMENT_RTOL",
+    "CALL_PARTS",
+    "CallParts",
+    "call_parts",
     "machine",
     "perturbed_encounters",
     "random_scenarios",
@@ -185,12 +190,15 @@ def machine() -> dict:
 # ---------------------------------------------------------------------------------------------
 # Problem generators
 # ---------------------------------------------------------------------------------------------
-def perturbed_encounters(base: Scenario, count: int, seed: int = 0, planner=None) -> list[Scenario]:
+def perturbed_encounters(base: Scenario, count: int, seed: int = 0, planner=None, *,
+                         speed_rtol: float = 0.02) -> list[Scenario]:
     """New conflicting encounters near ``base`` for re-solves on ``base``'s mesh.
 
-    Every intruder's start moves by N(0, 2 m) horizontally and its speed by +-2 %; draws whose
-    planned route keeps separation, or (with ``planner``) whose keep-out windows leave the
-    mesh's resolved region, are skipped. At most ``50 * count`` draws.
+    Every intruder's start moves by N(0, 2 m) horizontally and its speed by up to
+    ``speed_rtol`` (+-2 %; 0 keeps every relative velocity, hence ``r / |v_r|``: the library's
+    encounters); draws whose planned route keeps separation, or (with ``planner``) whose
+    keep-out windows leave the mesh's resolved region, are skipped. At most ``50 * count``
+    draws.
     """
     from cvxavoid.encounter.analysis import analyze
     from cvxavoid.exceptions import ProblemError
@@ -204,7 +212,7 @@ def perturbed_encounters(base: Scenario, count: int, seed: int = 0, planner=None
         intruders = []
         for tr in base.intruders:
             dp = np.r_[rng.normal(0.0, 2.0, 2), 0.0]
-            dv = 1.0 + rng.uniform(-0.02, 0.02)
+            dv = 1.0 + speed_rtol * rng.uniform(-1.0, 1.0)  # drawn even at 0: the same positions
             intruders.append(Track(tuple(tr.p0 + dp), tuple(tr.v * dv)))
         enc = base.replace(intruders=tuple(intruders))
         info = analyze(enc, axis)
@@ -326,6 +334,120 @@ def _size(planner) -> dict:
         "constraint_rows": int(rows),
         "samples": int(len(planner.disc.sample_t)),
     }
+
+
+#: The parts of one whole :meth:`~cvxavoid.convex.planner.Planner.solve` call that
+#: :func:`call_parts` times, in the order of the call, and what each one times. They are
+#: exclusive (a part's time excludes the parts it calls) and add up to the wall time of the call.
+CALL_PARTS = {
+    "analysis": "the encounter analysis: keep-out windows, conflicts (encounter.analysis.analyze)",
+    "resolve_check": "whether the planner's mesh and samples resolve the encounter "
+                     "(Planner._resolving, Planner._binding_samples)",
+    "rebuild": "copies of the planner on a fresh discretization or with samples added, their QP "
+               "set-up included (Planner._on, Planner._with)",
+    "bounds": "the keep-out bounds at the sample times per side assignment (Planner._bounds)",
+    "lower_bounds": "the dual lower bounds of the side search (PointRelaxation.bound)",
+    "search": "the rest of the side search: branch and bound over the sides, clearance checks "
+              "(Planner._search)",
+    "qp_wrapper": "the QP calls outside the solver's own time: parameter update, CVXPY's or "
+                  "FastQP's work per solve, the active set's KKT check, fallbacks (ChannelQP.solve, "
+                  "FastQP.solve)",
+    "solver": "the QP solver's own reported time, over every QP of the call (Clarabel's "
+              "solve_time; the fast path's active-set iterations)",
+    "verify": "the independent continuous-time verification (Planner._verify: verify_plan)",
+    "result": "the result: certificate, output sampling, PlanResult (Planner._result)",
+    "other": "the rest of the wall time of the call: compatibility check, side choices, the "
+             "solve loop's bookkeeping, mesh refinement decisions",
+}
+
+
+class CallParts:
+    """Exclusive wall times of the parts of planner calls (:data:`CALL_PARTS`), accumulated
+    while :func:`call_parts` is active; :meth:`take` returns and resets them."""
+
+    def __init__(self) -> None:
+        self._acc: dict[str, float] = {}
+        self._stack: list[float] = []
+        self._qp_depth = 0
+        self.calls = 0
+
+    def wrap(self, part: str, fn: Callable, qp: bool = False) -> Callable:
+        """``fn`` timed as ``part`` (exclusive of the wrapped calls it makes); for a QP call
+        (``qp``) the outermost call's reported ``solver_time`` is booked as ``solver``."""
+
+        @functools.wraps(fn)
+        def timed(*args, **kwargs):
+            self._stack.append(0.0)
+            self._qp_depth += qp
+            out = None
+            t0 = time.perf_counter()
+            try:
+                out = fn(*args, **kwargs)
+            finally:
+                elapsed = time.perf_counter() - t0
+                inner = self._stack.pop()
+                self._qp_depth -= qp
+                own = elapsed - inner
+                if qp and self._qp_depth == 0:
+                    # the outermost QP call's report covers a fallback's inner call (booked
+                    # as qp_wrapper), so the subtraction is over the part, not this frame
+                    solver = min(float(getattr(out, "solver_time", None) or 0.0), elapsed)
+                    self._acc["solver"] = self._acc.get("solver", 0.0) + solver
+                    own -= solver
+                self._acc[part] = self._acc.get(part, 0.0) + own
+                if self._stack:
+                    self._stack[-1] += elapsed
+            return out
+
+        return timed
+
+    def take(self, wall: float) -> dict[str, float]:
+        """The parts since the last call, in :data:`CALL_PARTS` order, with ``other`` = ``wall``
+        (the whole call's wall time) minus the rest; resets the accumulators."""
+        acc, self._acc = self._acc, {}
+        out = {k: acc.get(k, 0.0) for k in CALL_PARTS if k != "other"}
+        out["other"] = wall - sum(out.values())
+        return out
+
+
+@contextlib.contextmanager
+def call_parts():
+    """Time the parts of every planner call made inside the ``with`` block.
+
+    Wraps, for the duration of the block only, the methods named in :data:`CALL_PARTS` on their
+    classes (a method a refactoring removed is skipped: its time then shows as ``other``).
+    The wrappers add about a microsecond per wrapped call. Yields the :class:`CallParts`.
+    """
+    from cvxavoid.convex import fastpath, planner, problem, relaxation
+
+    parts = CallParts()
+    targets = [
+        (planner, "analyze", "analysis", False),
+        (planner.Planner, "_resolving", "resolve_check", False),
+        (planner.Planner, "_binding_samples", "resolve_check", False),
+        (planner.Planner, "_on", "rebuild", False),
+        (planner.Planner, "_with", "rebuild", False),
+        (planner.Planner, "_bounds", "bounds", False),
+        (relaxation.PointRelaxation, "bound", "lower_bounds", False),
+        (planner.Planner, "_search", "search", False),
+        (problem.ChannelQP, "solve", "qp_wrapper", True),
+        (problem.ChannelQP, "confirm_infeasible", "qp_wrapper", True),
+        (fastpath.FastQP, "solve", "qp_wrapper", True),
+        (planner.Planner, "_verify", "verify", False),
+        (planner.Planner, "_result", "result", False),
+    ]
+    saved = []
+    for owner, attr, part, qp in targets:
+        fn = owner.__dict__.get(attr)
+        if fn is None:
+            continue
+        saved.append((owner, attr, fn))
+        setattr(owner, attr, parts.wrap(part, fn, qp))
+    try:
+        yield parts
+    finally:
+        for owner, attr, fn in reversed(saved):
+            setattr(owner, attr, fn)
 
 
 def _record(problem: Problem, method: Method, **kw) -> dict:

@@ -138,6 +138,8 @@ def test_quick_report_structure_and_outputs(quick, tmp_path):
     for p in sc["planners"]:
         assert p["failures"] == 0
         assert 0.0 < p["outside_solver_fraction"]["median"] < 1.0
+        assert list(p["parts"]) == list(quick["call_parts"])
+        assert p["parts_mean"]["other"] >= 0.0  # the parts do not exceed the whole call
     paths = baselines.write_outputs(quick, str(tmp_path / "b.json"), str(tmp_path / "b.md"))
     assert json.loads((tmp_path / "b.json").read_text())["summary"] == quick["summary"]
     md = (tmp_path / "b.md").read_text()
@@ -181,3 +183,62 @@ def test_benchmarks_run_dispatches_baselines(monkeypatch):
     monkeypatch.setattr(baselines, "main", lambda argv: seen.append(list(argv)) or 0)
     assert runner.main(["baselines", "--quick"]) == 0
     assert seen == [["--quick"]]
+
+
+@pytest.mark.slow
+def test_library_plan_check_is_exact_against_dense_sampling(tmp_path):
+    """The library query's cost and separation, recomputed independently: equal to the query's
+    own cost (its kernel integrates the same plan another way) and to a dense distance, and the
+    separation at least the query's verified lower bound."""
+    from cvxavoid.library import Library, LibrarySpec, build_library
+    from cvxavoid.library.spec import random_encounter
+
+    spec = LibrarySpec.from_dict({"name": "tiny", "speeds": [3.0, 8.0],
+                                  "half_windows": [0.0, 1.25, 2.5, 3.75, 5.0]})
+    build_library(spec, tmp_path / "lib", workers=1, progress=False)
+    lib = Library.open(tmp_path / "lib")
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        sc = random_encounter(spec, rng)
+        res = lib.query(sc)
+        assert res.source == "library"
+        cost, sep, excess = baselines.library_plan_check(res, sc)
+        assert cost == pytest.approx(res.cost, rel=1e-7)
+        t = np.linspace(0.0, sc.horizon, 200_001)
+        dense = np.linalg.norm(res.position_at(t) - sc.intruders[0].at(t), axis=1).min()
+        assert sep <= dense + 1e-9 and sep == pytest.approx(dense, abs=1e-6)
+        assert sep >= res.min_separation - 1e-9  # the query's bound is a lower bound
+        assert excess == 0.0
+    # exact against any track, not only the one planned for: the same plan, intruder 3 m lower
+    intr = sc.intruders[0]
+    low = sc.replace(intruders=(type(intr)(tuple(intr.p0 - [0.0, 0.0, 3.0]), intr.velocity),))
+    dense_low = np.linalg.norm(res.position_at(t) - low.intruders[0].at(t), axis=1).min()
+    assert baselines.library_plan_check(res, low)[1] == pytest.approx(dense_low, abs=1e-6)
+    assert abs(dense_low - dense) > 0.1
+
+
+def test_call_parts_are_exclusive_and_restored():
+    """The parts of a whole planner call add up to its wall time without counting a nested call
+    twice (``other`` >= 0), the solver part is the QP solver's own time, and the wrapped methods
+    are the originals again after the block."""
+    import time
+
+    from cvxavoid.bench import CALL_PARTS, call_parts
+    from cvxavoid.convex.planner import Planner
+
+    originals = (Planner._search, Planner._verify, Planner.__dict__["_result"])
+    planner = Planner(load_scenario("vertical_crossing"))
+    with call_parts() as parts:
+        assert Planner._search is not originals[0]
+        t0 = time.perf_counter()
+        res = planner.solve()
+        wall = time.perf_counter() - t0
+        got = parts.take(wall)
+        assert parts.take(0.0)["solver"] == 0.0  # take() resets
+    assert (Planner._search, Planner._verify, Planner.__dict__["_result"]) == originals
+    assert list(got) == list(CALL_PARTS)
+    assert all(v >= 0.0 for v in got.values()), got
+    assert sum(got.values()) == pytest.approx(wall)
+    assert res.timings["rebuilds"] == 0 and res.timings["refinements"] == 0
+    assert got["solver"] == pytest.approx(res.timings["solver"])  # one search: the same QPs
+    assert got["solver"] > 0.0 and got["verify"] > 0.0 and got["result"] > 0.0
