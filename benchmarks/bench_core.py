@@ -10,7 +10,10 @@ path (``Planner(sc)``) and the fast path (``Planner(sc, fast=True)``). Beside th
 solver's own reported time for the same solves, and IPOPT (via CasADi) on the *same*
 discretized nonconvex problem (same mesh, samples and compensation, true keep-out
 ``(d - m)^2 >= w^2``) started from the planned route. Medians over the encounters; all
-methods measured in the same run.
+methods measured in the same run. The whole call is the wall time around ``Planner.solve``;
+its parts (:data:`cvxavoid.bench.CALL_PARTS`, exclusive, adding up to the call) are timed by
+:func:`cvxavoid.bench.call_parts`, and the solver's own time is summed over every QP of the
+call (``res.timings["solver"]`` counts the last side search's QPs only).
 """
 
 from __future__ import annotations
@@ -20,47 +23,38 @@ import json
 import statistics
 import time
 
-import numpy as np
-
-from cvxavoid.bench import machine
+from cvxavoid.bench import CALL_PARTS, call_parts, machine, perturbed_encounters
 from cvxavoid.convex.planner import Planner
-from cvxavoid.encounter.analysis import analyze
 from cvxavoid.evidence.nlp import NLPProblem, casadi_available
 from cvxavoid.files import atomic_write
-from cvxavoid.scenario import Track, load_scenario
-
-
-def encounters(base, count: int, seed: int = 0):
-    """New conflicting encounters near ``base``: intruder start moved by N(0, 2 m) horizontally,
-    speed +-2 %; draws whose planned route keeps separation are skipped."""
-    rng = np.random.default_rng(seed)
-    out = []
-    intr = base.intruders[0]
-    while len(out) < count:
-        dp = np.r_[rng.normal(0.0, 2.0, 2), 0.0]
-        dv = 1.0 + rng.uniform(-0.02, 0.02)
-        enc = base.replace(intruders=(Track(tuple(intr.p0 + dp), tuple(intr.v * dv)),))
-        if any(analyze(enc, 1).conflicts):
-            out.append(enc)
-    return out
+from cvxavoid.scenario import load_scenario
 
 
 def _path(planner: Planner, encs) -> dict:
-    """Medians over the certified re-solves of ``encs`` on ``planner``."""
-    rows = []
-    for enc in encs:
-        res = planner.solve(enc)
-        if not (res.ok and res.certificate["certified"]):  # a timing of a wrong answer is no timing
-            raise RuntimeError(f"re-solve not certified and verified: {res.status}: {res.message}")
-        rows.append((res.timings["total"], res.solve_time, res.timings["solver"], res.timings["verify"],
-                     res.timings["qp_solves"], res.cost))
+    """Medians over the certified re-solves of ``encs`` on ``planner``: the whole call (wall time
+    around ``solve``), its side search, and its parts (:func:`cvxavoid.bench.call_parts`)."""
+    rows, parts = [], []
+    with call_parts() as timer:
+        for enc in encs:
+            timer.take(0.0)
+            t0 = time.perf_counter()
+            res = planner.solve(enc)
+            wall = time.perf_counter() - t0
+            parts.append(timer.take(wall))
+            if not (res.ok and res.certificate["certified"]):  # a timing of a wrong answer is no timing
+                raise RuntimeError(f"re-solve not certified and verified: {res.status}: {res.message}")
+            rows.append((wall, res.solve_time, parts[-1]["solver"], parts[-1]["verify"],
+                         res.timings["qp_solves"], res.cost, bool(res.timings.get("rebuilds"))))
     med = statistics.median
     out = {
         "resolve_median_s": med(r[1] for r in rows),
         "verified_median_s": med(r[0] for r in rows),
         "verify_median_s": med(r[3] for r in rows),
         "solver_time_median_s": med(r[2] for r in rows),
+        "outside_solver_median": med(1.0 - r[2] / r[0] for r in rows),
+        "parts_median_s": {k: med(p[k] for p in parts) for k in CALL_PARTS},
         "qp_solves_median": med(r[4] for r in rows),
+        "rebuilds": sum(r[6] for r in rows),
         "costs": [r[5] for r in rows],
     }
     out["overhead_ratio"] = out["resolve_median_s"] / out["solver_time_median_s"]
@@ -83,7 +77,7 @@ def run(n_encounters: int = 21, builds: int = 5) -> dict:
     t0 = time.perf_counter()
     fast.solve()
     fast_first = time.perf_counter() - t0
-    encs = encounters(sc, n_encounters)
+    encs = perturbed_encounters(sc, n_encounters)
     plain_stats = _path(planner, encs)
     fast_stats = _path(fast, encs)
     ipopt_wall, ipopt_own, ipopt_ok = [], [], []
@@ -150,7 +144,12 @@ def table(r: dict) -> str:
         f"| {ms(f['verified_median_s'])} |",
         f"| speed-up vs IPOPT, verified result | {x_(p['speedup_vs_ipopt_verified'])} "
         f"| {x_(f['speedup_vs_ipopt_verified'])} |",
+        f"| outside the QP solver (1 - solver's own / whole call) | {100 * p['outside_solver_median']:.0f} % "
+        f"| {100 * f['outside_solver_median']:.0f} % |",
+        f"| encounters solved on a rebuilt copy (fresh samples or mesh) | {p['rebuilds']} "
+        f"| {f['rebuilds']} |",
     ]
+    lines += [f"|   {k} | {ms(p['parts_median_s'][k])} | {ms(f['parts_median_s'][k])} |" for k in CALL_PARTS]
     return "\n".join(lines)
 
 
