@@ -148,9 +148,15 @@ _BIG = 1e3
 #: Peers considered for the "stronger peer" slot and what became of them.
 PEERS_TRIED = {
     "piqp": "pip wheel (0.7.0); sparse proximal interior point; used",
+    "hpipm": "CasADi 3.8's conic plugin on the stage-ordered ZOH QP (Riccati interior point, the "
+             "acados QP solver); tried: 17-25 ms per side on vertical_crossing at N = 800 against "
+             "PIQP's 15-19 ms for both sides, and max iterations on Simulation I at N = 1600 (mode "
+             "speed; robust failed too); not stronger, not kept",
+    "daqp": "pip wheel (0.11.0); dense dual active set on the QP condensed onto the inputs; tried on "
+            "vertical_crossing's graded grid (311 steps): 19-44 ms per encounter cold against PIQP's "
+            "2.5-7 ms (same costs to 1e-8); not stronger, not kept",
     "acados": "no official PyPI wheel (a third-party repackaging, comma-deps-acados, is); not tried",
-    "hpipm": "no PyPI wheel of its own (CasADi ships a plugin); not tried",
-    "daqp, proxsuite, qpax, cvxpygen, tinympc": "on PyPI; not tried in the time available",
+    "proxsuite, qpax, cvxpygen, tinympc": "on PyPI, not installed here; not tried",
 }
 
 
