@@ -17,10 +17,14 @@ Every *problem* is a base encounter with a discretization (the mesh). On it, eve
   methods a re-solve is :meth:`cvxavoid.convex.planner.Planner.solve`: keep-out bounds, certified
   two-sided side search with lower-bound pruning, QP(s), then the independent continuous-time
   verification and the result. ``search`` is the certified solve (no verification),
-  ``resolve`` the whole call; ``solver`` is the QP solver's own reported time for the same
-  solves. For IPOPT a re-solve is one IPOPT call on the same discretized nonconvex problem
-  (:class:`cvxavoid.evidence.nlp.NLPProblem`: same mesh, samples, compensation, input and state rows)
-  from the planned route; the NLP is built per encounter, outside the timing.
+  ``resolve`` the whole call (the wall time around it); ``solver`` is the QP solver's own
+  reported time over every QP of the call, ``outside_solver`` is 1 - solver / resolve, and
+  ``parts`` splits the call into the exclusive parts of :data:`CALL_PARTS`
+  (:func:`call_parts`); ``rebuilds`` counts the re-solves done on a copy of the planner
+  (fresh discretization or samples). For IPOPT a re-solve is one IPOPT call on the same
+  discretized nonconvex problem (:class:`cvxavoid.evidence.nlp.NLPProblem`: same mesh, samples,
+  compensation, input and state rows) from the planned route; the NLP is built per encounter,
+  outside the timing.
 
 Methods: ``clarabel``, ``osqp``, ``scs``, ``highs`` (the project's parametric CVXPY path with
 that solver; the last two in full mode only where they are slow), ``fast`` (the same planner
@@ -501,10 +505,15 @@ def _run_qp(problem: Problem, method: Method, encs: list[Scenario], repeats: int
     first_time = time.perf_counter() - t0
     if compile_s is None:
         compile_s = planner.qp.compile_time
-    rows = []
-    for enc in encs[:repeats]:
-        res = planner.solve(enc)
-        rows.append(res)
+    rows, walls, parts = [], [], []
+    with call_parts() as timer:  # the whole call's wall time and its parts, solver over every QP
+        for enc in encs[:repeats]:
+            timer.take(0.0)
+            t0 = time.perf_counter()
+            res = planner.solve(enc)
+            walls.append(time.perf_counter() - t0)
+            parts.append(timer.take(walls[-1]))
+            rows.append(res)
     rec = _record(
         problem, method,
         status=_status(first),
@@ -512,10 +521,13 @@ def _run_qp(problem: Problem, method: Method, encs: list[Scenario], repeats: int
         compile_s=compile_s,
         first_solve_s=first_time,
         repeats=len(rows),
-        resolve=_stats([r.timings["total"] for r in rows]),
+        resolve=_stats(walls),
         search=_stats([r.solve_time for r in rows]),
-        verify=_stats([r.timings.get("verify") for r in rows]),
-        solver_time=_stats([r.timings.get("solver") for r in rows]),
+        verify=_stats([p["verify"] for p in parts]),
+        solver_time=_stats([p["solver"] for p in parts]),
+        outside_solver=_stats([1.0 - p["solver"] / w for p, w in zip(parts, walls, strict=True) if w > 0]),
+        parts={k: _stats([p[k] for p in parts]) for k in CALL_PARTS},
+        rebuilds=int(sum(bool(r.timings.get("rebuilds")) for r in rows)),
         qp_solves_median=statistics.median(r.timings.get("qp_solves", 0) for r in rows) if rows else None,
         cost=first.cost,
         min_separation=first.min_separation,
@@ -847,6 +859,8 @@ def _headline(records: list[dict]) -> dict:
         overhead_ratio=(search / solver) if search and solver else None,
         resolve_verified_median_s=e2e,
         verify_median_s=fast["verify"]["median"],
+        outside_solver_median=fast.get("outside_solver", {}).get("median"),
+        rebuilds=fast.get("rebuilds"),
         speedup_vs_ipopt_verified=(ip / e2e) if ip and e2e else None,
         plain_resolve_median_s=clar["search"]["median"] if clar else None,
         plain_resolve_verified_median_s=clar["resolve"]["median"] if clar else None,
@@ -1000,6 +1014,8 @@ def headline_table(report: dict) -> str:
         ("  overhead ratio (re-solve / solver)", _num(h.get("overhead_ratio"), ".2f")),
         ("fast path incl. verification and result", _ms(h.get("resolve_verified_median_s"))),
         ("  of which verification", _ms(h.get("verify_median_s"))),
+        ("  outside the QP solver (1 - solver / whole call)", _num(h.get("outside_solver_median"), ".0%")),
+        ("  re-solves on a rebuilt copy (fresh samples or mesh)", str(h.get("rebuilds"))),
         ("plain CVXPY + Clarabel: certified re-solve", _ms(h.get("plain_resolve_median_s"))),
         ("  Clarabel's own time", _ms(h.get("clarabel_solver_time_median_s"))),
         ("CasADi + IPOPT, same discretized nonconvex problem", _ms(h.get("ipopt_median_s"))),
