@@ -111,6 +111,9 @@ __all__ = [
     "render_markdown",
     "run",
     "summary_rows",
+    "targets",
+    "TARGETS",
+    "OUTSIDE_TARGET",
     "write_outputs",
 ]
 
@@ -1231,6 +1234,34 @@ def _parts_table(report: dict) -> list[str]:
     return lines
 
 
+#: Issue 15's targets: (baseline, least ratio of its median call to the fast planner's).
+TARGETS = (("ipopt", 20.0), ("cvxpy-clarabel", 5.0))
+#: Issue 15's target for the fast planner's median fraction of the call outside the QP solver.
+OUTSIDE_TARGET = 0.5
+
+
+def targets(report: dict) -> list[dict]:
+    """Issue 15's targets per bundled scenario, from the summary: each :data:`TARGETS` ratio
+    (a baseline that qualified at no resolution tried is shown with its finest, which favours it)
+    and the fast planner's fraction outside the solver against :data:`OUTSIDE_TARGET`."""
+    out = []
+    for sc in report["scenarios"]:
+        if sc.get("library"):
+            continue
+        rows = {r["method"]: r for r in report["summary"] if r["scenario"] == sc["scenario"]}
+        for b, least in TARGETS:
+            r = rows.get(b)
+            ratio = r["ratio_to_fast"] if r else None
+            out.append({"scenario": sc["scenario"], "target": f"whole call >= {least:g}x faster than {b}",
+                        "measured": None if ratio is None else f"{ratio:.1f}x",
+                        "met": None if ratio is None else bool(ratio >= least)})
+        frac = rows.get("planner fast", {}).get("outside_solver_fraction_median")
+        out.append({"scenario": sc["scenario"], "target": f"<= {OUTSIDE_TARGET:.0%} outside the QP solver",
+                    "measured": None if frac is None else f"{frac:.0%}",
+                    "met": None if frac is None else bool(frac <= OUTSIDE_TARGET)})
+    return out
+
+
 def render_markdown(report: dict) -> str:
     """Side-by-side tables (bundled and library scenarios), the planner's parts, the N searches
     and the run's machine and load as markdown."""
@@ -1252,6 +1283,13 @@ def render_markdown(report: dict) -> str:
         "## Side by side",
         "",
         *_side_by_side(report, library=False),
+        "",
+        "## Issue 15's targets (fast planner, whole call)",
+        "",
+        "| scenario | target | measured | met |",
+        "|---|---|---|---|",
+        *(f"| {t['scenario']} | {t['target']} | {t['measured'] or '-'} | "
+          f"{'-' if t['met'] is None else ('yes' if t['met'] else '**no**')} |" for t in targets(report)),
     ]
     if any(sc.get("library") for sc in report["scenarios"]):
         lines += [

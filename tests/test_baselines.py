@@ -140,6 +140,15 @@ def test_quick_report_structure_and_outputs(quick, tmp_path):
         assert 0.0 < p["outside_solver_fraction"]["median"] < 1.0
         assert list(p["parts"]) == list(quick["call_parts"])
         assert p["parts_mean"]["other"] >= 0.0  # the parts do not exceed the whole call
+    # issue 15's targets say what the summary says
+    by_method = {r["method"]: r for r in quick["summary"]}
+    got = {t["target"]: t["met"] for t in baselines.targets(quick)}
+    for b, least in baselines.TARGETS:
+        ratio = by_method[b]["ratio_to_fast"]
+        assert got[f"whole call >= {least:g}x faster than {b}"] == (ratio >= least)
+    frac = by_method["planner fast"]["outside_solver_fraction_median"]
+    limit = baselines.OUTSIDE_TARGET
+    assert got[f"<= {limit:.0%} outside the QP solver"] == (frac <= limit)
     paths = baselines.write_outputs(quick, str(tmp_path / "b.json"), str(tmp_path / "b.md"))
     assert json.loads((tmp_path / "b.json").read_text())["summary"] == quick["summary"]
     md = (tmp_path / "b.md").read_text()
