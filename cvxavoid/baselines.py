@@ -682,6 +682,7 @@ def _planner_record(planner, encounters: list[Scenario], refs: list[float | None
         "parts_mean": {k: statistics.fmean(r.parts[k] for r in timed) for k in CALL_PARTS},
         "qp_solves": _spread([r.res.timings.get("qp_solves") for r in timed]),
         "rebuilds": int(sum(bool(r.res.timings.get("rebuilds")) for r in first)),
+        "calls": [dict(r.parts, wall=r.wall, rebuilt=bool(r.res.timings.get("rebuilds"))) for r in timed],
         "fast_fallbacks": (stats.fallbacks - fallbacks0) if stats is not None else None,
         "wall_first_pass": _spread([r.wall for r in first]),
         "outside_solver_fraction": _spread([1.0 - r.parts["solver"] / r.wall for r in timed if r.wall > 0]),
