@@ -986,7 +986,9 @@ def _loadavg() -> list[str] | None:
 
 
 def _open_library(root: str | None, log: Callable[[str], None]):
-    """The ``simulation2`` preset library at ``root``, or built into a temporary directory."""
+    """The library at ``root`` (one for the scenarios of :data:`LIBRARY_SCENARIOS`: their
+    vehicle, limits and weights, r_n = 5 s), or the ``simulation2`` preset built into a
+    temporary directory."""
     import tempfile
 
     from cvxavoid.library import Library, build_library, preset
@@ -999,9 +1001,11 @@ def _open_library(root: str | None, log: Callable[[str], None]):
         build_library(preset("simulation2"), root, progress=False)
         info["build_s"] = time.perf_counter() - t0
     lib = Library.open(root)
-    if lib.spec != preset("simulation2"):
-        raise ValueError(f"library: {root} is not the simulation2 preset library")
-    info["content_hash"] = lib.attrs.get("content_hash")
+    lib.check_compatible(library_scenario(LIBRARY_SCENARIOS[0]))  # vehicle, limits, weights
+    if lib.spec.normalized_safety != preset("simulation2").normalized_safety:
+        raise ValueError(f"library: {root} has r_n = {lib.spec.normalized_safety:g} s; the library "
+                         f"scenarios need {preset('simulation2').normalized_safety:g} s")
+    info.update(name=lib.spec.name, points=len(lib.spec.points), content_hash=lib.attrs.get("content_hash"))
     return lib, info
 
 

@@ -194,18 +194,28 @@ def test_benchmarks_run_dispatches_baselines(monkeypatch):
     assert seen == [["--quick"]]
 
 
-@pytest.mark.slow
-def test_library_plan_check_is_exact_against_dense_sampling(tmp_path):
-    """The library query's cost and separation, recomputed independently: equal to the query's
-    own cost (its kernel integrates the same plan another way) and to a dense distance, and the
-    separation at least the query's verified lower bound."""
-    from cvxavoid.library import Library, LibrarySpec, build_library
-    from cvxavoid.library.spec import random_encounter
+@pytest.fixture(scope="module")
+def tiny_library(tmp_path_factory):
+    """A tiny library (2 speeds x 5 half-windows, the preset's vehicle and r_n): its directory."""
+    from cvxavoid.library import LibrarySpec, build_library
 
     spec = LibrarySpec.from_dict({"name": "tiny", "speeds": [3.0, 8.0],
                                   "half_windows": [0.0, 1.25, 2.5, 3.75, 5.0]})
-    build_library(spec, tmp_path / "lib", workers=1, progress=False)
-    lib = Library.open(tmp_path / "lib")
+    root = tmp_path_factory.mktemp("lib") / "tiny"
+    build_library(spec, root, workers=1, progress=False)
+    return root
+
+
+@pytest.mark.slow
+def test_library_plan_check_is_exact_against_dense_sampling(tiny_library):
+    """The library query's cost and separation, recomputed independently: equal to the query's
+    own cost (its kernel integrates the same plan another way) and to a dense distance, and the
+    separation at least the query's verified lower bound."""
+    from cvxavoid.library import Library
+    from cvxavoid.library.spec import random_encounter
+
+    lib = Library.open(tiny_library)
+    spec = lib.spec
     rng = np.random.default_rng(3)
     for _ in range(3):
         sc = random_encounter(spec, rng)
@@ -224,6 +234,32 @@ def test_library_plan_check_is_exact_against_dense_sampling(tmp_path):
     dense_low = np.linalg.norm(res.position_at(t) - low.intruders[0].at(t), axis=1).min()
     assert baselines.library_plan_check(res, low)[1] == pytest.approx(dense_low, abs=1e-6)
     assert abs(dense_low - dense) > 0.1
+
+
+@pytest.mark.slow
+def test_library_scenarios_are_served_and_reported(tiny_library):
+    """The library's table: its scenarios are in the library's domain (the query serves them and
+    their perturbed encounters), and the report's library row says what its numbers say."""
+    from cvxavoid.library import Library
+
+    lib = Library.open(tiny_library)
+    for name in baselines.LIBRARY_SCENARIOS:
+        assert lib.query(baselines.library_scenario(name)).source == "library", name
+    rep = baselines.run(encounters=2, scenarios=["library-v4"], n_steps=(100,), dt_fine=(0.1,),
+                        baselines=("piqp",), passes=1, log=lambda s: None, library=str(tiny_library))
+    (sc,) = rep["scenarios"]
+    assert sc["library"] and [p["method"] for p in sc["planners"]] == [
+        "planner fast", "planner plain", "library query"]
+    q = sc["planners"][2]
+    assert q["sources"] == ["library", "library"] and q["fallbacks"] == 0
+    assert q["within_cost_rtol"] == sum(abs(e) <= baselines.COST_RTOL for e in q["cost_errors"])
+    assert q["min_separation"] >= sc["separation_floor"]
+    # the independent cost is the plan's: a hair from what the query reports for it
+    for c, qc in zip(q["costs"], q["query_costs"], strict=True):
+        assert c == pytest.approx(qc, rel=1e-7)
+    row = next(r for r in rep["summary"] if r["method"] == "library query")
+    assert row["ratio_to_library"] == pytest.approx(1.0) and row["library_scenario"]
+    assert "## The library's query path" in baselines.render_markdown(rep)
 
 
 def test_call_parts_are_exclusive_and_restored():
