@@ -2,18 +2,24 @@
 
 References: the trajectory's polynomials evaluated segment by segment with
 ``lg.interpolation_matrix`` (the plain Lagrange formula, not the vectorized evaluator the
-verification uses), and the separation on a grid 25x finer than the verification's.
+verification uses) on dense grids, refined by scipy's scalar minimization; the verification
+itself samples nothing (Bernstein bounds and roots of the derivative per piece).
 """
 
 import dataclasses
 
 import numpy as np
 import pytest
+from scipy.optimize import minimize_scalar
 
 from cvxavoid.convex.planner import Planner
 from cvxavoid.encounter.analysis import analyze
-from cvxavoid.scenario import load_scenario
-from cvxavoid.transcription.lg import interpolation_matrix
+from cvxavoid.encounter.geometry import RelativePath, RelativeTrack, route_frame
+from cvxavoid.encounter.paths import SampledPath
+from cvxavoid.scenario import Scenario, Track, load_scenario
+from cvxavoid.transcription.lg import interpolation_matrix, support_points
+from cvxavoid.transcription.trajectory import ChannelTrajectory
+from cvxavoid.verification.polynomial import minimize
 from cvxavoid.verification.verify import DENSE_SAMPLES, RESIDUAL_TOL, verify_plan
 
 
@@ -41,6 +47,22 @@ def brute_force(traj, t):
     return X, U
 
 
+def fine_minimum(separation, t_grid, refine=10):
+    """Separation minimum: the dense grid, then scipy's bounded scalar minimization between the
+    neighbours of the grid's ``refine`` lowest local minima."""
+    s = separation(t_grid)
+    best = int(np.argmin(s))
+    local = np.flatnonzero((s[1:-1] <= s[:-2]) & (s[1:-1] <= s[2:])) + 1
+    value, where = float(s[best]), float(t_grid[best])
+    for j in np.r_[best, local[np.argsort(s[local])[:refine]]]:
+        lo, hi = t_grid[max(j - 1, 0)], t_grid[min(j + 1, len(t_grid) - 1)]
+        r = minimize_scalar(lambda x: float(separation(np.array([x]))[0]), bounds=(lo, hi),
+                            method="bounded", options={"xatol": 1e-13})
+        if r.fun < value:
+            value, where = float(r.fun), float(r.x)
+    return value, where, float(s.min())
+
+
 def test_evaluation_and_operators_match_brute_force(solved):
     _, p, res, _ = solved
     traj = res.trajectories[p.axis]
@@ -56,18 +78,28 @@ def test_evaluation_and_operators_match_brute_force(solved):
     assert np.abs(traj.operator(t, "inputs") @ traj.node_values("inputs") - U).max() <= 1e-12 * scale_u
 
 
-def test_continuous_separation_matches_a_finer_brute_force(solved):
+def _plan_separation(traj, axis, track):
+    """Separation from ``track`` of the plan's own polynomials (brute-force evaluation)."""
+
+    def sep(t):
+        dev = np.zeros((len(t), 3))
+        dev[:, axis] = brute_force(traj, t)[0][:, 0]
+        return np.linalg.norm(dev - track.at(t), axis=1)
+
+    return sep
+
+
+def test_continuous_separation_matches_a_fine_minimization(solved):
     sc, p, res, enc = solved
     traj = res.trajectories[p.axis]
-    t = np.linspace(0.0, sc.horizon, 25 * DENSE_SAMPLES)
-    X, _ = brute_force(traj, t)
-    dev = np.zeros((len(t), 3))
-    dev[:, p.axis] = X[:, 0]
-    brute = [np.linalg.norm(dev - tr.at(t), axis=1).min() for tr in enc.tracks]
+    t = np.linspace(0.0, sc.horizon, 5 * DENSE_SAMPLES)
     ver = res.verification
-    # the verification refines locally, so it finds the minimum at least as well as brute force
-    for got, ref in zip(ver.separations, brute, strict=True):
-        assert got <= ref + 1e-9 and got == pytest.approx(ref, abs=1e-6)
+    for got, when, tr in zip(ver.separations, ver.separation_times, enc.tracks, strict=True):
+        ref, _, sampled = fine_minimum(_plan_separation(traj, p.axis, tr), t)
+        # exact over continuous time: at or below any sample, and the scalar minimum to 1e-9 r
+        assert got <= sampled + 1e-12 * sc.safety_distance
+        assert got == pytest.approx(ref, abs=1e-9 * sc.safety_distance)
+        assert _plan_separation(traj, p.axis, tr)(np.array([when]))[0] == pytest.approx(got, abs=1e-12)
 
 
 def test_a_dip_between_samples_is_found(solved):
@@ -106,8 +138,9 @@ def test_input_limit_and_boundary_violations_are_reported(solved):
     assert ver.boundary_error > RESIDUAL_TOL and any("boundary" in s for s in ver.problems)
 
 
-def test_cached_operators_are_per_mesh():
-    # plans on two different meshes verified alternately give the same answers as fresh ones
+def test_plans_on_alternating_meshes_verify_as_fresh_ones():
+    # the mesh error operators are cached per mesh: plans on two meshes verified alternately
+    # give the answers of a fine minimization, and the same as their own first verification
     plans = []
     for name in ("simulation1", "oblique_left"):
         sc = load_scenario(name)
@@ -117,10 +150,188 @@ def test_cached_operators_are_per_mesh():
         enc = analyze(sc, p.axis)
         traj = res.trajectories[p.axis]
         ver = verify_plan({p.axis: traj}, {p.axis: p.model}, enc.tracks, sc.safety_distance, sc.horizon)
-        t = np.linspace(0.0, sc.horizon, 200_001)
-        X, _ = brute_force(traj, t)
-        dev = np.zeros((len(t), 3))
-        dev[:, p.axis] = X[:, 0]
-        brute = min(np.linalg.norm(dev - tr.at(t), axis=1).min() for tr in enc.tracks)
-        assert ver.min_separation == pytest.approx(brute, abs=1e-6)
+        t = np.linspace(0.0, sc.horizon, 2 * DENSE_SAMPLES)
+        ref = min(fine_minimum(_plan_separation(traj, p.axis, tr), t)[0] for tr in enc.tracks)
+        assert ver.min_separation == pytest.approx(ref, abs=1e-9 * sc.safety_distance)
         assert ver.min_separation == res.verification.min_separation
+        assert ver.segment_errors == res.verification.segment_errors
+
+
+# --- synthetic plans: random continuous piecewise polynomials against random intruders -------
+
+
+def synthetic_trajectory(rng, breaks, degrees, scale, n_states=2):
+    """A continuous piecewise-polynomial plan with random node values (no dynamics): each
+    segment starts where the previous one's polynomial ends."""
+    support_t, states, colloc_t, inputs = [], [], [], []
+    start = None
+    for a, b, N in zip(breaks[:-1], breaks[1:], degrees, strict=True):
+        tau = support_points(N)
+        x = rng.normal(scale=scale, size=(N + 1, n_states))
+        if start is not None:
+            x[0] = start
+        start = interpolation_matrix(tau, np.array([1.0])) @ x
+        support_t.append(a + (tau + 1) / 2 * (b - a))
+        colloc_t.append(support_t[-1][1:])
+        states.append(x)
+        inputs.append(rng.normal(size=N))
+    return ChannelTrajectory(np.asarray(breaks, float), support_t, states, colloc_t, inputs, start[0])
+
+
+def random_case(rng, curved=False):
+    T = 10.0
+    S = int(rng.integers(1, 6))
+    breaks = np.r_[0.0, np.sort(rng.uniform(0.0, T, S - 1)), T]
+    axes = [1, 2] if rng.random() < 0.3 else [int(rng.choice([1, 2]))]
+    trajs = {ax: synthetic_trajectory(rng, breaks, [int(rng.integers(2, 13)) for _ in range(S)], 3.0)
+             for ax in axes}
+    tc = rng.uniform(2.0, 8.0)  # closest approach near the middle, a few metres off
+    w = rng.normal(scale=rng.choice([2.0, 20.0]), size=3)
+    q0 = rng.normal(scale=4.0, size=3) - tc * w
+    if not curved:
+        return trajs, RelativeTrack(q0, w), T
+    own = Scenario(own=Track((0, 0, 0), (10.0, 0, 0)), intruders=(), safety_distance=1.0, horizon=T)
+    frame = route_frame(own)
+    t = np.sort(rng.uniform(-2.0, T + 2.0, int(rng.integers(2, 8))))
+    pos = frame.route(t) + (q0 + t[:, None] * w + rng.normal(scale=3.0, size=(len(t), 3))) @ frame.axes
+    vel = frame.v + (w + rng.normal(scale=3.0, size=(len(t), 3))) @ frame.axes
+    return trajs, RelativePath(SampledPath(t, pos, vel), frame), T
+
+
+def _brute_separation(trajs, track):
+    def sep(t):
+        dev = np.zeros((len(t), 3))
+        for ax, tr in trajs.items():
+            dev[:, ax] = brute_force(tr, t)[0][:, 0]
+        return np.linalg.norm(dev - track.at(t), axis=1)  # inf where a path is absent
+
+    return sep
+
+
+@pytest.mark.parametrize("curved", [False, True])
+def test_separation_against_a_fine_minimization_on_random_cases(curved):
+    rng = np.random.default_rng(7 + curved)
+    models = {1: None, 2: None}
+    worst = 0.0
+    for _ in range(120 if not curved else 80):
+        trajs, track, T = random_case(rng, curved)
+        got_sep, got_t = _separation_only(trajs, models, track, T)
+        # the reference grid: 2001 points per piece (random node values make steep polynomials),
+        # over the time a curved intruder is present
+        cuts = np.unique(np.concatenate([tr.breaks for tr in trajs.values()]
+                                        + ([track.path.t, track.path.span] if curved else [])))
+        lo, hi = (max(track.path.span[0], 0.0), min(track.path.span[1], T)) if curved else (0.0, T)
+        cuts = np.unique(np.clip(cuts, lo, hi))
+        if len(cuts) < 2:  # a path never present
+            assert got_sep == np.inf
+            continue
+        grid = np.unique(np.concatenate([np.linspace(x, y, 2001)
+                                         for x, y in zip(cuts[:-1], cuts[1:], strict=True)]))
+        ref, _, sampled = fine_minimum(_brute_separation(trajs, track), grid, refine=4)
+        assert got_sep <= sampled + 1e-12 * max(1.0, sampled)
+        assert got_sep == pytest.approx(ref, abs=1e-9 * max(1.0, ref))
+        assert _brute_separation(trajs, track)(np.array([got_t]))[0] == pytest.approx(got_sep, abs=1e-9)
+        worst = max(worst, ref - got_sep)
+    assert worst >= 0.0
+
+
+def _separation_only(trajs, models, track, T):
+    """The verification's separation of one intruder (its other checks need a model)."""
+    from cvxavoid.verification.verify import _Pieces
+
+    value, t = minimize(*_Pieces(trajs, T).squared_distance(track))
+    return float(np.sqrt(value)), t
+
+
+def test_minimize_against_dense_evaluation_of_random_bernstein_polynomials():
+    from math import comb
+
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        q, K = int(rng.integers(1, 25)), int(rng.integers(1, 6))
+        a = 3.0 * np.arange(K) + rng.uniform(-1.0, 0.0, K)  # disjoint pieces
+        b = a + rng.uniform(0.1, 2.0, K)
+        c = rng.normal(size=(K, q + 1)) * rng.choice([1e-3, 1.0, 1e3])
+        j = np.arange(q + 1)
+        binom = np.array([comb(q, i) for i in j])
+
+        def value(t, c=c, a=a, b=b, q=q, j=j, binom=binom):
+            k = np.clip(np.searchsorted(b, t, side="left"), 0, len(a) - 1)  # pieces are disjoint
+            s = np.clip((t - a[k]) / (b[k] - a[k]), 0.0, 1.0)
+            return np.einsum("ij,ij->i", binom * s[:, None] ** j * (1 - s[:, None]) ** (q - j), c[k])
+
+        got, where = minimize([(c, a, b)], value)
+        dense = min(value(np.linspace(a[k], b[k], 5001)).min() for k in range(K))
+        assert got <= dense + 1e-12 * np.abs(c).max()
+        assert value(np.array([where]))[0] == pytest.approx(got, abs=1e-12 * np.abs(c).max())
+        # a floor below every coefficient is certified without a search
+        assert minimize([(c, a, b)], value, floor=float(c.min()) - 1.0) is None
+
+
+def test_a_dip_shorter_than_a_dense_grid_step_is_caught():
+    # the own UAV swerves towards a stationary intruder on a 2 ms segment that sits between two
+    # points of a 20 001-point grid: every sample (grid and breaks) keeps r, the polynomial does not
+    T, r = 60.0, 25.0
+    step = T / (DENSE_SAMPLES - 1)
+    a = 30.0 + 0.2 * step
+    b = a + 0.6 * step
+    breaks = [0.0, a, b, T]
+    N = 6
+    support_t, states, colloc_t, inputs = [], [], [], []
+    for s0, s1 in zip(breaks[:-1], breaks[1:], strict=True):
+        tau = support_points(N)
+        x = np.zeros((N + 1, 4))
+        if s0 == a:
+            x[:, 0] = 0.5 * (1 - tau**2)  # a 0.5 m bump, zero at both ends
+        support_t.append(s0 + (tau + 1) / 2 * (s1 - s0))
+        colloc_t.append(support_t[-1][1:])
+        states.append(x)
+        inputs.append(np.zeros(N))
+    traj = ChannelTrajectory(np.array(breaks), support_t, states, colloc_t, inputs, np.zeros(4))
+    track = RelativeTrack(np.array([0.0, r + 0.2, 0.0]), np.zeros(3))  # beside the route, at rest
+    model = Planner(load_scenario("simulation1")).model
+    grid = np.union1d(np.linspace(0.0, T, DENSE_SAMPLES), breaks)
+    sampled = _brute_separation({1: traj}, track)(grid).min()
+    assert sampled >= r + 0.2 - 1e-12
+    ver = verify_plan({1: traj}, {1: model}, [track], r, T)
+    assert not ver.safe and any("separation" in s for s in ver.problems)
+    assert ver.min_separation == pytest.approx(r + 0.2 - 0.5, abs=1e-9)
+    assert ver.min_separation_time == pytest.approx((a + b) / 2, abs=1e-9)
+
+
+@pytest.mark.parametrize("kind", ["inputs", "attitude"])
+def test_an_overshoot_between_lg_points_is_caught(solved, kind):
+    # values within the limits at every node, the polynomial beyond them between the nodes
+    sc, p, res, enc = solved
+    traj = res.trajectories[p.axis]
+    lo, hi = p.model.input_bounds
+    k = len(traj.inputs) // 2
+    N = len(traj.inputs[k])
+    if kind == "inputs":
+        inputs = [u.copy() for u in traj.inputs]
+        inputs[k] = hi * 0.99 * (-1.0) ** np.arange(N)  # alternating: rings between the LG points
+        bad = dataclasses.replace(traj, inputs=inputs)
+        limit = None
+    else:
+        state = p.model.attitude_state
+        states = [x.copy() for x in traj.states]
+        states[k][:, state] = 0.099 * (-1.0) ** np.arange(N + 1)
+        bad = dataclasses.replace(traj, states=states)
+        limit = 0.1
+    t = np.union1d(np.linspace(traj.breaks[k], traj.breaks[k + 1], 200_001),
+                   np.linspace(0.0, sc.horizon, 400_001))
+
+    def minus_excess(x):
+        X, U = brute_force(bad, x)
+        phi = X[:, p.model.attitude_state]
+        over = np.maximum(U - hi, lo - U) if kind == "inputs" else np.abs(phi) - limit
+        return -over
+
+    ref = -fine_minimum(minus_excess, t)[0]
+    assert ref > 0.1 * (hi if kind == "inputs" else limit)  # far beyond: a real overshoot
+    ver = verify_plan({p.axis: bad}, {p.axis: p.model}, enc.tracks, sc.safety_distance, sc.horizon,
+                      limit, limit_rtol=1e-3)
+    got = ver.input_overshoot if kind == "inputs" else ver.attitude_violation
+    assert got >= ref - 1e-12 and got == pytest.approx(ref, rel=1e-8)
+    assert ver.input_violation <= (0.0 if kind == "inputs" else 1.0)  # the nodes are within
+    assert any(("input polynomial" if kind == "inputs" else "attitude") in s for s in ver.problems)

@@ -20,6 +20,7 @@ segment's error suggests a few more points suffice, split where it does not).
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from collections.abc import Sequence
 from functools import lru_cache
 
@@ -50,6 +51,10 @@ def segment_errors(
     response flown from the planned state at the segment's start with the planned input
     polynomial, the planned value from the segment's own state polynomial.
 
+    Both are linear in the segment's node values, through matrices that depend only on the
+    mesh (segment lengths and degrees) and the model: they are built once per mesh
+    (:func:`_error_operators`) and a re-solve on the same mesh pays only their products.
+
     Parameters
     ----------
     traj : ChannelTrajectory
@@ -65,26 +70,59 @@ def segment_errors(
     -------
     ndarray, shape (segments,)
     """
-    half_h = np.diff(traj.breaks) / 2
-    degree = np.array([len(u) for u in traj.inputs])
+    degree = tuple(len(u) for u in traj.inputs)
     out = np.zeros(len(degree))
-    # segments of one degree and (nearly) one length share the propagator: batch them
-    keys = np.column_stack([degree, np.round(half_h, 9)])
-    for key in np.unique(keys, axis=0):
-        N, hh = int(key[0]), float(key[1])
-        segs = np.flatnonzero((keys == key).all(axis=1))
-        step = _propagator(model, hh, N, points)
+    ops = _error_operators(model, np.diff(traj.breaks) / 2, degree, points, state)
+    for _, segs, E, P, G in ops:
         U = np.array([traj.inputs[s] for s in segs])  # (segments, N)
         X = np.array([traj.states[s] for s in segs])  # (segments, N + 1, n)
-        Z = np.hstack([X[:, 0, :], U @ _derivative_matrix(N).T]).T  # (m, segments)
-        exact = np.empty((points, len(segs)))
-        exact[0] = Z[state]
-        for j in range(1, points):
-            Z = step @ Z
-            exact[j] = Z[state]
-        planned = _planned_matrix(N, points) @ X[:, :, state].T
-        out[segs] = np.max(np.abs(exact - planned), axis=0)
+        Z = np.hstack([X[:, 0, :], U @ G.T])  # (segments, m): the augmented start state
+        exact = np.einsum("spm,sm->sp", E, Z)
+        out[segs] = np.max(np.abs(exact - X[:, :, state] @ P.T), axis=1)
     return out
+
+
+#: Error operators of recent meshes (a planner's re-solves share one).
+_OPERATORS: OrderedDict = OrderedDict()
+_OPERATOR_CACHE = 16
+
+
+def _error_operators(
+    model: ChannelModel, half_h: np.ndarray, degree: tuple[int, ...], points: int, state: int
+):
+    """Per degree N: ``(N, segments, E, P, G)`` with ``E[s, j] @ z`` state ``state`` of the exact
+    flight of segment ``s`` at its j-th comparison point from the augmented start ``z``
+    (``E[s, j] = e' step_s^j``, the powers of the exact step between comparison points),
+    ``P`` the interpolation from the support points to the comparison points and ``G`` the
+    input's derivatives at the segment's start (cached per mesh)."""
+    key = (model.A.tobytes(), model.B.tobytes(), half_h.tobytes(), degree, points, state)
+    ops = _OPERATORS.get(key)
+    if ops is not None:
+        _OPERATORS.move_to_end(key)
+        return ops
+    degree_arr = np.array(degree)
+    # segments of one degree and (nearly) one length share the propagator
+    rounded = np.round(half_h, 9)
+    ops = []
+    for N in np.unique(degree_arr):
+        segs = np.flatnonzero(degree_arr == N)
+        m = model.n_states + int(N)
+        E = np.empty((len(segs), points, m))
+        for hh in np.unique(rounded[segs]):
+            step = _propagator(model, float(hh), int(N), points)
+            rows = np.empty((points, m))
+            row = np.zeros(m)
+            row[state] = 1.0
+            for j in range(points):  # e' step^j, j = 0 .. points - 1
+                rows[j] = row
+                row = row @ step
+            E[rounded[segs] == hh] = rows
+        E.setflags(write=False)
+        ops.append((int(N), segs, E, _planned_matrix(int(N), points), _derivative_matrix(int(N))))
+    _OPERATORS[key] = ops
+    if len(_OPERATORS) > _OPERATOR_CACHE:
+        _OPERATORS.popitem(last=False)
+    return ops
 
 
 @lru_cache(maxsize=32)

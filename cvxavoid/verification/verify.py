@@ -1,38 +1,48 @@
 """Independent checks of a planned trajectory (never trust the solver's status).
 
-Everything is recomputed from the SI node values with :mod:`cvxavoid.transcription.lg` and the channel
-models, not from the QP's matrices:
+Everything is recomputed from the SI node values with :mod:`cvxavoid.transcription.lg` and the
+channel models, never from the QP's matrices, constraints or duals:
 
 - dynamics residual of the LG collocation equations and of the segment quadrature (continuity);
 - boundary conditions (equilibrium on the route at t = 0 and t = T);
-- input limits at the LG points, and the input polynomial between them on the dense grid
-  (a problem when the planner bounds it at every time, ``limit_rtol``);
+- input limits at the LG points, and the input and attitude polynomials between them over
+  *continuous* time (a problem when the planner bounds them at every time, ``limit_rtol``);
 - the a posteriori mesh error: each segment flown exactly with its own input from its own start
   state (:func:`cvxavoid.transcription.error.segment_errors`), against the planned position;
-- minimum separation from every intruder over *continuous* time: the state polynomials are
-  evaluated on a dense grid (20 001 samples over the horizon, 3 ms apart for T = 60 s) and the
-  global minimum and every near-critical local one are refined on a local grid 1/128 as fine
-  (the separation error is then second order in 12 microseconds).
+- minimum separation from every intruder over *continuous* time.
 
-The dense-grid interpolation matrices depend only on the mesh's node times, so they are built
-once per mesh and reused by the next plans on it (a Planner's re-solves); they are checked
-against the plain Lagrange formula in tests/test_verify.py.
+No check uses a dense grid: each is a polynomial per piece, bounded through its Bernstein
+coefficients and minimized exactly where the bound does not clear it
+(:mod:`cvxavoid.verification.polynomial`). On a piece where the own deviation (route frame) and
+the intruder's relative position are polynomials of degree p -- an LG segment against a straight
+intruder (p = the segment's degree), or a segment cut at the knots of a curved intruder's cubic
+Hermite pieces (:class:`~cvxavoid.encounter.paths.SampledPath`, p >= 3) -- the squared distance
+is a polynomial of degree 2p; segments whose coefficients all stay above the smallest end value
+are cleared, and on the others the minimum is at an end or at a real root of the derivative
+(colleague-matrix eigenvalues), evaluated exactly. The input (degree N - 1) and the attitude
+(degree N) of each segment are within their limits when their Bernstein coefficients are; where
+a coefficient is not, the polynomial's extremum is computed the same way.
 """
 
 from __future__ import annotations
 
-from collections import OrderedDict
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
 
-from cvxavoid.encounter.geometry import RelativeTrack
+from cvxavoid.encounter.geometry import RelativePath, RelativeTrack
 from cvxavoid.transcription.error import segment_errors
-from cvxavoid.transcription.lg import differentiation_matrix, lg_nodes
+from cvxavoid.transcription.lg import bernstein_matrix, differentiation_matrix, lg_nodes, support_points
 from cvxavoid.transcription.model import ChannelModel
 from cvxavoid.transcription.trajectory import ChannelTrajectory
+from cvxavoid.verification.polynomial import (
+    chebyshev_s,
+    minimize,
+    squared_norm_coefficients,
+    subdivide,
+    values_to_bernstein,
+)
 
 __all__ = [
     "Verification",
@@ -42,6 +52,7 @@ __all__ = [
     "dip_times",
     "SEPARATION_RTOL",
     "RESIDUAL_TOL",
+    "DENSE_SAMPLES",
 ]
 
 #: A plan is safe when its continuous-time separation is at least r (1 - SEPARATION_RTOL).
@@ -50,13 +61,14 @@ SEPARATION_RTOL = 1e-4
 RESIDUAL_TOL = 1e-6
 #: Relative tolerance of the attitude-limit check (see verify_plan).
 ATTITUDE_RTOL = 0.03
-#: Samples of the dense separation grid.
+#: An input or attitude polynomial whose Bernstein coefficients exceed a limit by at most this
+#: fraction of it is reported with that excess (an upper bound), not searched for its extremum.
+BOUND_RTOL = 1e-6
+#: Samples of a uniform grid over the horizon where a planner wants separations sampled (the
+#: SCP's side detection); the verification itself uses no grid.
 DENSE_SAMPLES = 20_001
 #: Samples of the uniform grid on which :func:`dip_times` looks for separation dips.
 DIP_SAMPLES = 2 * DENSE_SAMPLES - 1
-#: Local minima refined per intruder, and the samples of each local refinement grid.
-REFINED_MINIMA = 8
-FINE_SAMPLES = 257
 
 
 @dataclass(frozen=True)
@@ -74,13 +86,13 @@ class Verification:
     input_violation : float
         Max excess of an input over its limits at the LG points (N), where they are imposed.
     input_overshoot : float
-        Max excess of the input *polynomial* over its limits on the dense grid (N); a problem
+        Max excess of the input *polynomial* over its limits over continuous time (N); a problem
         when above ``limit_rtol`` of the limit (the default ``bernstein`` inputs bound it at
         every time), otherwise informational (``inputs: nodes`` / ``dense`` impose the limits
         at points only; a tracking controller with saturation in the loop absorbs it).
     attitude_violation : float
-        Max excess of |roll| / |pitch| over ``attitude_limit`` on the dense grid (rad); 0 without
-        a limit.
+        Max excess of the |roll| / |pitch| polynomial over ``attitude_limit`` over continuous
+        time (rad); 0 without a limit.
     min_separation, min_separation_time : float
         Over continuous time and all intruders (m, s); inf / nan without intruders.
     separations, separation_times : list of float
@@ -190,65 +202,106 @@ def _norms(v: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("ij,ij->i", v, v))
 
 
-def _continuous_minimum(
-    dev, track: RelativeTrack, grid: np.ndarray, dev_grid: np.ndarray, radius: float
-) -> tuple[float, float]:
-    """Minimum separation over continuous time: dense grid (deviation ``dev_grid`` at
-    ``grid``), then a local fine grid at each candidate minimum (the global one and every local
-    one within 0.1 % of r)."""
-    sep = _norms(dev_grid - track.at(grid))
-    interior = np.flatnonzero((sep[1:-1] <= sep[:-2]) & (sep[1:-1] <= sep[2:])) + 1
-    near = interior[sep[interior] <= radius * (1 + 1e-3)]
-    cand = np.unique(np.r_[np.argmin(sep), near[np.argsort(sep[near])[:REFINED_MINIMA]]])
-    best, best_t = float(sep[cand[0]]), float(grid[cand[0]])
-    # every candidate's local grid [t_{j-1}, t_{j+1}], evaluated in one batch
-    a, b = grid[np.maximum(cand - 1, 0)], grid[np.minimum(cand + 1, len(grid) - 1)]
-    fine = (a[:, None] + np.linspace(0.0, 1.0, FINE_SAMPLES)[None, :] * (b - a)[:, None]).ravel()
-    s = separation_profile(dev, [track], fine)[0]
-    k = int(np.argmin(s))
-    if s[k] < best:
-        best, best_t = float(s[k]), float(fine[k])
-    return best, best_t
+def _channel_groups(traj: ChannelTrajectory, kind: str, column: int = 0):
+    """Per degree, the Bernstein coefficients on each whole segment of the input polynomial
+    (``kind="inputs"``) or of state ``column``'s polynomial (``"states"``), from the node
+    values: ``[(coef (segments, q + 1), starts, ends), ...]``."""
+    count = np.array([len(u) for u in traj.inputs])
+    out = []
+    for N in np.unique(count):
+        segs = np.flatnonzero(count == N)
+        if kind == "inputs":
+            C = bernstein_matrix(lg_nodes(int(N))[0], 1)
+            V = np.array([traj.inputs[s] for s in segs])
+        else:
+            C = bernstein_matrix(support_points(int(N)), 1)
+            V = np.array([traj.states[s][:, column] for s in segs])
+        out.append((V @ C.T, traj.breaks[segs], traj.breaks[segs + 1]))
+    return out
 
 
-#: Dense-grid interpolation operators of recent meshes (a re-solve on one mesh reuses them).
-_OPERATORS: OrderedDict = OrderedDict()
-_OPERATOR_CACHE = 8
+def _excess(groups, evaluate: Callable[[np.ndarray], np.ndarray], lo: float, hi: float) -> float:
+    """Largest excess (>= 0) of a piecewise polynomial over ``[lo, hi]`` over continuous time.
 
-
-def _dense_operators(traj: ChannelTrajectory, horizon: float, grid: np.ndarray):
-    """Sparse state and input interpolation matrices of ``traj``'s mesh at the dense ``grid``.
-
-    They depend only on the node times (and the grid, fixed by the horizon and the breaks),
-    never on the solution, so they are computed once per mesh and kept for the next plans.
+    Where the Bernstein coefficients exceed the limits by at most ``BOUND_RTOL`` of the limit,
+    that excess of the coefficients is returned (a rigorous upper bound, e.g. a solver's
+    tolerance on a saturated input); otherwise the polynomial's exact extremum.
     """
-    # the grid is the uniform one merged with the breaks of every channel: for a given
-    # trajectory (its own breaks included) its length determines it
-    key = (traj.layout(), horizon, len(grid))
-    ops = _OPERATORS.get(key)
-    if ops is None:
-        ops = (traj.operator(grid, "states"), traj.operator(grid, "inputs"))
-        _OPERATORS[key] = ops
-        if len(_OPERATORS) > _OPERATOR_CACHE:
-            _OPERATORS.popitem(last=False)
-    else:
-        _OPERATORS.move_to_end(key)
-    return ops
+    out = 0.0
+    for sign, bound in ((1.0, hi), (-1.0, lo)):  # sign (bound - P) >= 0 is the limit
+        margin = [(sign * (bound - c), a, b) for c, a, b in groups]
+        worst = max(float(-m.min()) for m, _, _ in margin)
+        if worst > BOUND_RTOL * abs(bound):  # tighter coefficients: on quarters of the segments
+            margin = [subdivide(*m, 4) for m in margin]
+            worst = max(float(-m.min()) for m, _, _ in margin)
+        if worst <= BOUND_RTOL * abs(bound):
+            out = max(out, worst)
+            continue
+        low = minimize(margin, lambda t, s=sign, x=bound: s * (x - evaluate(t)), floor=0.0)
+        if low is not None:
+            out = max(out, -low[0])
+    return out
 
 
-def _dense_grid(horizon: float, breaks: np.ndarray) -> np.ndarray:
-    """``DENSE_SAMPLES`` uniform times on [0, T] merged with the segment breaks (sorted, unique)."""
-    return _dense_grid_cached(float(horizon), np.asarray(breaks, dtype=float).tobytes())
+class _Pieces:
+    """The pieces on which the own deviation and an intruder's relative position are both
+    polynomials, with the Bernstein coefficients of the squared distance on each.
 
+    For a straight intruder the pieces are the segments of the union of the channels' meshes
+    (degree: the largest segment degree there); a curved one
+    (:class:`~cvxavoid.encounter.geometry.RelativePath`) cuts them at its cubic Hermite knots,
+    restricted to the time it is in the airspace (degree at least 3). The own deviation is
+    evaluated once per set of pieces and shared by the intruders that use it.
+    """
 
-@lru_cache(maxsize=_OPERATOR_CACHE)
-def _dense_grid_cached(horizon: float, breaks_bytes: bytes) -> np.ndarray:
-    breaks = np.frombuffer(breaks_bytes)
-    grid = np.linspace(0.0, horizon, DENSE_SAMPLES)
-    extra = np.setdiff1d(breaks[(breaks > 0.0) & (breaks < horizon)], grid)
-    grid = np.insert(grid, np.searchsorted(grid, extra), extra) if extra.size else grid
-    grid.setflags(write=False)
-    return grid
+    def __init__(self, trajs: Mapping[int, ChannelTrajectory], horizon: float) -> None:
+        self.trajs = trajs
+        self.dev = deviation_function(trajs)
+        self.breaks = np.unique(np.concatenate([tr.breaks for tr in trajs.values()] or [[0.0, horizon]]))
+        self.horizon = horizon
+        self._straight = None
+
+    def _layout(self, cuts: np.ndarray, min_degree: int):
+        a, b = cuts[:-1], cuts[1:]
+        mid = 0.5 * (a + b)
+        degree = np.full(len(a), min_degree)
+        for tr in self.trajs.values():
+            seg = np.clip(np.searchsorted(tr.breaks, mid, side="right") - 1, 0, len(tr.inputs) - 1)
+            degree = np.maximum(degree, np.array([len(u) for u in tr.inputs])[seg])
+        groups = []
+        for p in np.unique(degree):
+            sel = np.flatnonzero(degree == p)
+            t = a[sel, None] + chebyshev_s(int(p))[None, :] * (b - a)[sel, None]
+            groups.append((a[sel], b[sel], t, self.dev(t.ravel()).reshape(*t.shape, 3)))
+        return groups
+
+    def squared_distance(self, track) -> tuple[list, Callable[[np.ndarray], np.ndarray]]:
+        """``(groups, f)`` for :func:`~cvxavoid.verification.polynomial.minimize`: the pieces'
+        Bernstein coefficients of the squared distance to ``track``, and the squared distance
+        itself (exact evaluation)."""
+        if isinstance(track, RelativePath):
+            lo, hi = max(track.path.span[0], 0.0), min(track.path.span[1], self.horizon)
+            if lo > hi:
+                return [], track.held
+            knots = track.path.t[(track.path.t > lo) & (track.path.t < hi)]
+            inner = self.breaks[(self.breaks > lo) & (self.breaks < hi)]
+            cuts = np.unique(np.concatenate([[lo, hi], inner, knots]))
+            layout = self._layout(cuts, 3) if len(cuts) > 1 else []
+            rel = track.held
+        else:
+            if self._straight is None:
+                self._straight = self._layout(self.breaks, 1)
+            layout, rel = self._straight, track.at
+        groups = []
+        for a, b, t, dev in layout:
+            G = values_to_bernstein(dev - rel(t))
+            groups.append((squared_norm_coefficients(G), a, b))
+
+        def f(t: np.ndarray) -> np.ndarray:
+            g = self.dev(t) - rel(t)
+            return np.einsum("ij,ij->i", g, g)
+
+        return groups, f
 
 
 def verify_plan(
@@ -273,14 +326,14 @@ def verify_plan(
     safety_distance, horizon : float
         r (m) and T (s).
     attitude_limit : float, optional
-        Bound on roll / pitch (rad), checked on the dense grid with relative tolerance
-        ``ATTITUDE_RTOL``: the planner imposes it at the support points and uniform points of
-        each segment, and the polynomial rings slightly between them at the bound's junctions
-        (measured up to 2.5 % on the bundled encounters with a 0.3 rad limit).
+        Bound on roll / pitch (rad), checked over continuous time with relative tolerance
+        ``ATTITUDE_RTOL``: a planner that imposes it at points only (the support points and
+        uniform points of each segment) lets the polynomial ring slightly between them at the
+        bound's junctions (measured up to 2.5 % on the bundled encounters with a 0.3 rad limit).
     limit_rtol : float, optional
         When the planner bounds the input and attitude polynomials at every time (Bernstein
-        rows), the relative tolerance of both on the dense grid (instead of ``ATTITUDE_RTOL``;
-        the input overshoot is then a problem too).
+        rows), the relative tolerance of both over continuous time (instead of
+        ``ATTITUDE_RTOL``; the input overshoot is then a problem too).
     mesh_tolerance : float, optional
         Largest acceptable mesh error (m); None: the error is reported only.
     """
@@ -293,26 +346,20 @@ def verify_plan(
         e = segment_errors(traj, models[axis])
         seg_err = e if seg_err is None or len(seg_err) != len(e) else np.maximum(seg_err, e)
     mesh_error = float(seg_err.max()) if seg_err is not None and len(seg_err) else 0.0
-    dev = deviation_function(trajs)
-    breaks = np.unique(np.concatenate([tr.breaks for tr in trajs.values()] or [np.array([0.0])]))
-    grid = _dense_grid(horizon, breaks)
     overshoot = att = 0.0
-    dev_grid = np.zeros((len(grid), 3))
     for axis, traj in trajs.items():
         lo, hi = models[axis].input_bounds
-        L_x, L_u = _dense_operators(traj, horizon, grid)
-        u = L_u @ traj.node_values("inputs")
-        overshoot = max(overshoot, float(np.max(np.maximum(lo - u, u - hi), initial=0.0)))
-        X = traj.node_values("states")
-        dev_grid[:, axis] = L_x @ X[:, 0]
+        overshoot = max(overshoot, _excess(_channel_groups(traj, "inputs"), traj.inputs_at, lo, hi))
         state = models[axis].attitude_state  # roll / pitch, by name
         if attitude_limit is not None and state is not None:
-            att = max(att, float(np.max(np.abs(L_x @ X[:, state]))) - attitude_limit)
-    att = max(att, 0.0)
+            att = max(att, _excess(_channel_groups(traj, "states", state),
+                                   lambda t, tr=traj, k=state: tr.states_at(t, state=k),
+                                   -attitude_limit, attitude_limit))
+    pieces = _Pieces(trajs, horizon)
     seps, times = [], []
     for track in tracks:
-        m, tm = _continuous_minimum(dev, track, grid, dev_grid, safety_distance)
-        seps.append(m)
+        value, tm = minimize(*pieces.squared_distance(track))
+        seps.append(float(np.sqrt(value)))
         times.append(tm)
     if seps:
         k = int(np.argmin(seps))

@@ -1,0 +1,267 @@
+"""Rigorous extrema of piecewise polynomials, without a dense grid.
+
+Everything the verification bounds over continuous time is, piece by piece, a polynomial: the
+input and the attitude (one LG segment each), and the squared distance to an intruder (degree
+2p when the own deviation and the intruder's relative position are polynomials of degree p on
+the piece). On a piece ``[a, b]`` a polynomial of degree q is written in Bernstein form,
+``P(t) = sum_j c_j B_j^q(s)``, ``s = (t - a) / (b - a)``; then
+
+- ``min_j c_j <= P(t) <= max_j c_j`` on the piece (convex-hull property), and ``c_0 = P(a)``,
+  ``c_q = P(b)``;
+- the minimum over all pieces is at an end of a piece or at an interior root of ``P'``.
+
+:func:`minimize` uses both: the smallest end value is an upper bound ``U`` of the minimum;
+pieces whose lowest coefficient is at least ``U`` cannot hold anything lower and are skipped
+(most of them); on the few others, the real roots of ``P'`` in the piece are the eigenvalues of
+the colleague matrix of ``P'`` in Chebyshev form (batched per degree, LAPACK with balancing).
+The caller's exact evaluator gives the values at the ends and the roots, so the reported
+minimum is a value the polynomial attains, and no lower value exists elsewhere: it is exact up
+to rounding and root accuracy (the value error is second order in the root's).
+
+The Bernstein coefficients come from :func:`cvxavoid.transcription.lg.bernstein_matrix` (one
+implementation of the basis change, shared with the planner's bounds).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from functools import lru_cache
+from math import comb
+
+import numpy as np
+
+from cvxavoid.transcription.lg import bernstein_matrix
+
+__all__ = [
+    "chebyshev_s",
+    "values_to_bernstein",
+    "squared_norm_coefficients",
+    "subdivide",
+    "minimize",
+]
+
+#: Relative size below which a leading Chebyshev coefficient of a derivative is dropped (the
+#: polynomial's degree is lower than its piece's: e.g. a segment on which the plan is the route).
+TRIM_RTOL = 1e-12
+#: Largest imaginary part of an eigenvalue still taken as a (double or near-double) real root;
+#: a spurious candidate only costs one evaluation, a missed one would be an error.
+IMAG_TOL = 1e-4
+
+
+@lru_cache(maxsize=64)
+def chebyshev_s(q: int) -> np.ndarray:
+    """The q + 1 Chebyshev points (first kind) of [0, 1], increasing: where values are taken to
+    get a degree-q polynomial's Bernstein coefficients (the points :func:`values_to_bernstein`
+    expects)."""
+    s = 0.5 - 0.5 * np.cos(np.pi * (np.arange(q + 1) + 0.5) / (q + 1))
+    s.setflags(write=False)
+    return s
+
+
+@lru_cache(maxsize=64)
+def _values_matrix(q: int) -> np.ndarray:
+    return bernstein_matrix(2.0 * chebyshev_s(q) - 1.0, 1)
+
+
+def values_to_bernstein(values: np.ndarray) -> np.ndarray:
+    """Bernstein coefficients from values at the :func:`chebyshev_s` points of each piece.
+
+    ``values`` has shape ``(pieces, q + 1, ...)``; the result has the same shape.
+    """
+    q = values.shape[1] - 1
+    return np.einsum("jk,pk...->pj...", _values_matrix(q), values)
+
+
+@lru_cache(maxsize=64)
+def _product_matrix(p: int) -> np.ndarray:
+    """``W`` ((p + 1)^2, 2p + 1): the Bernstein coefficients of the product of two degree-p
+    Bernstein polynomials with coefficients ``x``, ``y`` are ``outer(x, y).ravel() @ W``."""
+    W = np.zeros((p + 1, p + 1, 2 * p + 1))
+    for i in range(p + 1):
+        for j in range(p + 1):
+            W[i, j, i + j] = comb(p, i) * comb(p, j) / comb(2 * p, i + j)
+    W = W.reshape(-1, 2 * p + 1)
+    W.setflags(write=False)
+    return W
+
+
+def squared_norm_coefficients(G: np.ndarray) -> np.ndarray:
+    """Bernstein coefficients (pieces, 2p + 1) of ``|g(t)|^2`` from those of the vector
+    polynomial ``g``, ``G`` of shape (pieces, p + 1, components) (exact product formula)."""
+    p = G.shape[1] - 1
+    gram = np.einsum("kic,kjc->kij", G, G).reshape(len(G), -1)
+    return gram @ _product_matrix(p)
+
+
+@lru_cache(maxsize=64)
+def _derivative_chebyshev(q: int) -> np.ndarray:
+    """``M`` (q, q + 1): the Chebyshev coefficients (on x = 2 s - 1 in [-1, 1]) of ``dP/dx`` of a
+    degree-q Bernstein polynomial with coefficients c are ``M @ c``."""
+    d = q - 1
+    # derivative in Bernstein form (degree d, in s): q (c_{j+1} - c_j); d/dx = d/ds / 2
+    D = q * (np.eye(q, q + 1, 1) - np.eye(q, q + 1)) / 2.0
+    # its values at the d + 1 Chebyshev points, then their Chebyshev coefficients
+    s = chebyshev_s(d)
+    j = np.arange(d + 1)
+    B = np.array([comb(d, k) for k in j])[None, :] * s[:, None] ** j * (1.0 - s[:, None]) ** (d - j)
+    x = 2.0 * s - 1.0
+    T = np.polynomial.chebyshev.chebvander(x, d)
+    M = np.linalg.solve(T, B @ D)
+    M.setflags(write=False)
+    return M
+
+
+@lru_cache(maxsize=64)
+def _colleague_base(m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The fixed part of numpy's scaled colleague matrix of degree m, and its column scale."""
+    mat = np.zeros((m, m))
+    scl = np.array([1.0] + [np.sqrt(0.5)] * (m - 1))
+    top = mat.reshape(-1)[1 :: m + 1]
+    bot = mat.reshape(-1)[m :: m + 1]
+    top[0] = np.sqrt(0.5)
+    top[1:] = 0.5
+    bot[...] = top
+    return mat, 0.5 * scl / scl[-1]
+
+
+def _chebyshev_roots(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Real roots in [-1, 1] of the Chebyshev series in the rows of ``C``: ``(row, x)`` arrays.
+
+    Trailing coefficients below ``TRIM_RTOL`` of a row's largest are dropped (its true degree),
+    rows grouped by degree, each group's colleague matrices solved in one batched call.
+    """
+    n = C.shape[1]
+    big = np.abs(C).max(axis=1, keepdims=True)
+    keep = np.abs(C) > TRIM_RTOL * np.where(big > 0, big, 1.0)
+    degree = np.where(keep.any(axis=1), n - 1 - np.argmax(keep[:, ::-1], axis=1), 0)
+    rows, xs = [], []
+    for m in np.unique(degree):
+        if m == 0:
+            continue
+        sel = np.flatnonzero(degree == m)
+        c = C[sel, : m + 1]
+        if m == 1:
+            x = (-c[:, 0] / c[:, 1])[:, None]
+        else:
+            base, scale = _colleague_base(int(m))
+            mats = np.broadcast_to(base, (len(sel), m, m)).copy()
+            mats[:, :, -1] -= (c[:, :-1] / c[:, -1:]) * scale
+            ev = np.linalg.eigvals(mats)
+            x = np.where(np.abs(ev.imag) <= IMAG_TOL, ev.real, np.nan)
+        ok = np.abs(x) <= 1.0 + 1e-12
+        r, k = np.nonzero(ok)
+        rows.append(sel[r])
+        xs.append(np.clip(x[r, k], -1.0, 1.0))
+    if not rows:
+        return np.zeros(0, dtype=int), np.zeros(0)
+    return np.concatenate(rows), np.concatenate(xs)
+
+
+@lru_cache(maxsize=64)
+def _split_matrix(q: int, parts: int) -> np.ndarray:
+    """``S`` (parts, q + 1, q + 1): the Bernstein coefficients of a degree-q polynomial on the
+    ``parts`` equal sub-intervals of its piece are ``S[i] @ c``."""
+    j = np.arange(q + 1)
+    binom = np.array([comb(q, k) for k in j])[None, :]
+    out = []
+    for i in range(parts):
+        s = (i + chebyshev_s(q)) / parts
+        basis = binom * s[:, None] ** j * (1.0 - s[:, None]) ** (q - j)
+        out.append(_values_matrix(q) @ basis)
+    S = np.array(out)
+    S.setflags(write=False)
+    return S
+
+
+def subdivide(c: np.ndarray, a: np.ndarray, b: np.ndarray, parts: int):
+    """The Bernstein coefficients ``c`` (pieces, q + 1) on ``[a, b]`` re-expressed on ``parts``
+    equal sub-intervals of each piece: ``(coef, starts, ends)`` with ``parts`` times the pieces
+    (in order)."""
+    q = c.shape[1] - 1
+    cs = np.einsum("ijk,pk->pij", _split_matrix(q, parts), c).reshape(-1, q + 1)
+    edges = a[:, None] + (b - a)[:, None] * (np.arange(parts + 1) / parts)
+    edges[:, -1] = b  # the pieces' own ends, exactly
+    return cs, edges[:, :-1].ravel(), edges[:, 1:].ravel()
+
+
+#: Candidate pieces are split this many times into SPLIT_PARTS equal parts (their bounds tighten
+#: quadratically, and the parts' end values lower the upper bound) before the roots are computed
+#: on the parts that are still candidates.
+SPLIT_LEVELS = 3
+SPLIT_PARTS = 4
+
+
+def minimize(
+    groups: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    evaluate: Callable[[np.ndarray], np.ndarray],
+    floor: float | None = None,
+) -> tuple[float, float] | None:
+    """Minimum over continuous time of a piecewise polynomial given in Bernstein form.
+
+    Parameters
+    ----------
+    groups : sequence of (coef, a, b)
+        Pieces of one degree q each: ``coef`` (pieces, q + 1) Bernstein coefficients on
+        ``[a_k, b_k]`` (arrays of piece starts and ends, s). Together they cover the domain.
+    evaluate : callable
+        ``evaluate(t) -> values``: the polynomial itself at times ``t`` (the exact evaluation;
+        the coefficients only bound it).
+    floor : float, optional
+        Only a minimum below ``floor`` is wanted: None is returned when every piece's lowest
+        coefficient is at least ``floor`` (the polynomial is certified ``>= floor``).
+
+    Returns
+    -------
+    (value, time) or None
+        The minimum and where it is attained; ``(inf, nan)`` without pieces.
+    """
+    groups = [(c, a, b) for c, a, b in groups if len(c)]
+    if not groups:
+        return None if floor is not None else (float("inf"), float("nan"))
+    best, best_t = np.inf, np.nan
+
+    def lower(c, a, b):
+        # the smallest end value of the pieces lowers the upper bound of the minimum
+        nonlocal best, best_t
+        ends = np.where(c[:, 0] <= c[:, -1], c[:, 0], c[:, -1])
+        k = int(np.argmin(ends))
+        if ends[k] < best:
+            best, best_t = float(ends[k]), float(a[k] if c[k, 0] <= c[k, -1] else b[k])
+
+    def candidates(c, a, b):
+        # pieces whose lowest coefficient is below the upper bound (and the floor), with a
+        # slack for the rounding of the coefficients (relative to each piece's magnitude)
+        cut = best if floor is None else min(best, floor)
+        keep = c.min(axis=1) < cut + 1e-10 * (np.abs(c).max(axis=1) + 1e-300)
+        return c[keep], a[keep], b[keep]
+
+    for g in groups:
+        lower(*g)
+    groups = [candidates(*g) for g in groups]
+    for _ in range(SPLIT_LEVELS):
+        split = [subdivide(c, a, b, SPLIT_PARTS) for c, a, b in groups if len(c)]
+        for g in split:
+            lower(*g)
+        groups = [candidates(*g) for g in split]
+    groups = [g for g in groups if len(g[0])]
+    if floor is not None and not groups and best >= floor:
+        return None
+    times = [np.array([best_t])]
+    for c, a, b in groups:
+        times.extend([a, b])
+        q = c.shape[1] - 1
+        if q < 2:
+            continue
+        # the derivative's Bernstein coefficients change sign at least once where it has a root
+        # in the piece (Descartes' rule for the Bernstein basis): the others are monotone
+        d = np.diff(c, axis=1)
+        turn = np.flatnonzero((d.min(axis=1) < 0) & (d.max(axis=1) > 0))
+        if not len(turn):
+            continue
+        c, a, b = c[turn], a[turn], b[turn]
+        rows, x = _chebyshev_roots(c @ _derivative_chebyshev(q).T)
+        times.append(a[rows] + 0.5 * (x + 1.0) * (b[rows] - a[rows]))
+    t = np.concatenate(times)
+    v = evaluate(t)
+    j = int(np.argmin(v))
+    return float(v[j]), float(t[j])
