@@ -20,7 +20,7 @@ from cvxavoid.scenario import Scenario, Track, load_scenario
 from cvxavoid.transcription.lg import interpolation_matrix, support_points
 from cvxavoid.transcription.trajectory import ChannelTrajectory
 from cvxavoid.verification.polynomial import minimize
-from cvxavoid.verification.verify import DENSE_SAMPLES, RESIDUAL_TOL, verify_plan
+from cvxavoid.verification.verify import DENSE_SAMPLES, DIP_SAMPLES, RESIDUAL_TOL, dip_times, verify_plan
 
 
 @pytest.fixture(scope="module")
@@ -116,6 +116,13 @@ def test_a_dip_between_samples_is_found(solved):
         states.append(np.column_stack([x[:, 0] + side * bump, x[:, 1:]]))
     bad = dataclasses.replace(traj, states=states)
     ver = verify_plan({p.axis: bad}, {p.axis: p.model}, enc.tracks, sc.safety_distance, sc.horizon)
+    # the planner's re-sampling times: the grid points of the dips, as sampling finds them
+    grid = np.linspace(0.0, sc.horizon, DIP_SAMPLES)
+    dips = dip_times({p.axis: bad}, enc.tracks, sc.safety_distance, sc.horizon, 1e-5)
+    for got, tr in zip(dips, enc.tracks, strict=True):
+        sampled = grid[_plan_separation(bad, p.axis, tr)(grid) < sc.safety_distance * (1 - 1e-5)]
+        assert np.array_equal(got, sampled)
+    assert len(dips[k]) > 100
     assert not ver.safe and not ver.ok
     assert ver.min_separation < sc.safety_distance - 0.3
     assert any("separation" in s for s in ver.problems)
@@ -297,6 +304,9 @@ def test_a_dip_shorter_than_a_dense_grid_step_is_caught():
     assert not ver.safe and any("separation" in s for s in ver.problems)
     assert ver.min_separation == pytest.approx(r + 0.2 - 0.5, abs=1e-9)
     assert ver.min_separation_time == pytest.approx((a + b) / 2, abs=1e-9)
+    # the planner's re-sampling finds it too (times inside the dip)
+    (dip,) = dip_times({1: traj}, [track], r, T, 1e-5)
+    assert len(dip) and np.all(_brute_separation({1: traj}, track)(dip) < r)
 
 
 @pytest.mark.parametrize("kind", ["inputs", "attitude"])

@@ -38,6 +38,7 @@ __all__ = [
     "squared_norm_coefficients",
     "subdivide",
     "minimize",
+    "below",
 ]
 
 #: Relative size below which a leading Chebyshev coefficient of a derivative is dropped (the
@@ -265,3 +266,53 @@ def minimize(
     v = evaluate(t)
     j = int(np.argmin(v))
     return float(v[j]), float(t[j])
+
+
+@lru_cache(maxsize=64)
+def _to_chebyshev(q: int) -> np.ndarray:
+    """``M`` (q + 1, q + 1): Chebyshev coefficients (on x = 2 s - 1) of a degree-q Bernstein
+    polynomial with coefficients c are ``M @ c``."""
+    s = chebyshev_s(q)
+    j = np.arange(q + 1)
+    B = np.array([comb(q, k) for k in j])[None, :] * s[:, None] ** j * (1.0 - s[:, None]) ** (q - j)
+    M = np.linalg.solve(np.polynomial.chebyshev.chebvander(2.0 * s - 1.0, q), B)
+    M.setflags(write=False)
+    return M
+
+
+def below(
+    groups: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    level: float,
+    evaluate: Callable[[np.ndarray], np.ndarray],
+) -> list[tuple[float, float]]:
+    """The time intervals on which a piecewise polynomial (Bernstein form, as in
+    :func:`minimize`) is below ``level``: sorted, disjoint ``(start, end)`` pairs.
+
+    Pieces whose coefficients are all at least ``level`` are skipped, those whose coefficients
+    are all below it are wholly in; the others are cut at the real roots of ``P - level``
+    (colleague matrices) and each part is kept where ``evaluate`` at its midpoint is below.
+    """
+    parts = []
+    for c, a, b in groups:
+        if not len(c):
+            continue
+        lo, hi = c.min(axis=1), c.max(axis=1)
+        inside = hi < level
+        parts.extend(zip(a[inside], b[inside], strict=True))
+        cross = np.flatnonzero((lo < level) & ~inside)
+        if not len(cross):
+            continue
+        rows, x = _chebyshev_roots((c[cross] - level) @ _to_chebyshev(c.shape[1] - 1).T)
+        for i, k in enumerate(cross):
+            s = a[k] + 0.5 * (np.sort(x[rows == i]) + 1.0) * (b[k] - a[k])
+            cuts = np.unique(np.r_[a[k], s, b[k]])
+            mid = 0.5 * (cuts[:-1] + cuts[1:])
+            keep = evaluate(mid) < level
+            parts.extend(zip(cuts[:-1][keep], cuts[1:][keep], strict=True))
+    out: list[list[float]] = []
+    for s0, s1 in sorted(parts):
+        if out and s0 <= out[-1][1]:
+            out[-1][1] = max(out[-1][1], float(s1))
+        else:
+            out.append([float(s0), float(s1)])
+    return [(s0, s1) for s0, s1 in out]

@@ -37,6 +37,7 @@ from cvxavoid.transcription.lg import bernstein_matrix, differentiation_matrix, 
 from cvxavoid.transcription.model import ChannelModel
 from cvxavoid.transcription.trajectory import ChannelTrajectory
 from cvxavoid.verification.polynomial import (
+    below,
     chebyshev_s,
     minimize,
     squared_norm_coefficients,
@@ -47,7 +48,6 @@ from cvxavoid.verification.polynomial import (
 __all__ = [
     "Verification",
     "verify_plan",
-    "separation_profile",
     "deviation_function",
     "dip_times",
     "SEPARATION_RTOL",
@@ -175,31 +175,30 @@ def deviation_function(trajs: Mapping[int, ChannelTrajectory]):
     return dev
 
 
-def separation_profile(dev, tracks: Sequence[RelativeTrack], t: np.ndarray) -> np.ndarray:
-    """Separations (len(tracks), len(t)) of the deviated own UAV from each intruder (m)."""
-    d = dev(t)
-    return np.array([_norms(d - tr.at(t)) for tr in tracks]).reshape(len(tracks), len(t))
-
-
 def dip_times(
     trajs: Mapping[int, ChannelTrajectory],
-    tracks: Sequence[RelativeTrack],
+    tracks: Sequence[RelativeTrack | RelativePath],
     safety_distance: float,
     horizon: float,
     rtol: float,
 ) -> list[np.ndarray]:
     """Per intruder, the times of a uniform ``DIP_SAMPLES``-point grid over [0, T] at which the
-    separation is below ``r (1 - rtol)``: where a planner re-samples its keep-out (both the
-    one-sided planner and the free-maneuver SCP use it)."""
-    dev = deviation_function(trajs)
-    t = np.linspace(0.0, horizon, DIP_SAMPLES)
-    sep = separation_profile(dev, tracks, t)
-    return [t[row < safety_distance * (1 - rtol)] for row in sep]
-
-
-def _norms(v: np.ndarray) -> np.ndarray:
-    """Row norms of an (n, 3) array (einsum: much faster than ``norm(axis=1)`` here)."""
-    return np.sqrt(np.einsum("ij,ij->i", v, v))
+    separation is below ``r (1 - rtol)`` (and the middle of every dip too short to hold one of
+    them): where a planner re-samples its keep-out (both the one-sided planner and the
+    free-maneuver SCP use it). The dips are found exactly, per piece, as in the verification
+    (:func:`cvxavoid.verification.polynomial.below`); only the grid is sampled."""
+    pieces = _Pieces(trajs, horizon)
+    grid = np.linspace(0.0, horizon, DIP_SAMPLES)
+    level = (safety_distance * (1 - rtol)) ** 2
+    out = []
+    for track in tracks:
+        times = []
+        groups, f = pieces.squared_distance(track)
+        for s0, s1 in below(groups, level, f):
+            inside = grid[np.searchsorted(grid, s0, side="right"):np.searchsorted(grid, s1, side="left")]
+            times.append(inside if len(inside) else np.array([0.5 * (s0 + s1)]))
+        out.append(np.concatenate(times) if times else np.zeros(0))
+    return out
 
 
 def _channel_groups(traj: ChannelTrajectory, kind: str, column: int = 0):
