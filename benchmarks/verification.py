@@ -9,7 +9,9 @@ For each scenario (Simulation I, ``two_intruders``, ``vertical_crossing``) a fas
 (``Planner(sc, fast=True)``) is built and solved once; then, alternating the two
 implementations so that both see the same machine load:
 
-- ``verify_plan`` alone on the plan's trajectories (``--repeats`` calls each, wall time);
+- ``verify_plan`` alone on the plan's trajectories (``--repeats`` calls each, wall time; in a
+  loop of its own: right after a solve, OpenBLAS's threads still spinning from the solver's
+  factorization slow the next numpy calls on a loaded 2-core machine, by up to 15 ms);
 - the whole re-solve ``planner.solve(sc)`` with the planner's verification swapped for each
   implementation (``--repeats`` calls each): ``timings["total"]``, ``timings["solver"]`` and
   ``timings["verify"]`` (the verification and its re-sampling, outside the side search).
@@ -79,13 +81,16 @@ def measure(name: str, before, repeats: int) -> dict:
     whole = {k: [] for k in impls}
     seps = {}
     try:
-        for _ in range(repeats):
+        for _ in range(repeats):  # verification alone (not right after a solve: see the docstring)
             for key, fn in impls.items():
                 planner_mod.verify_plan = fn
                 t0 = time.perf_counter()
                 ver = p._verify(res.trajectories, enc, sc)
                 verify[key].append(time.perf_counter() - t0)
                 seps[key] = ver.separations
+        for _ in range(repeats):
+            for key, fn in impls.items():
+                planner_mod.verify_plan = fn
                 r = p.solve(sc)
                 whole[key].append((r.timings["total"], r.timings["solver"], r.timings["verify"]))
     finally:

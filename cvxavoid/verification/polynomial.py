@@ -12,11 +12,15 @@ the piece). On a piece ``[a, b]`` a polynomial of degree q is written in Bernste
 
 :func:`minimize` uses both: the smallest end value is an upper bound ``U`` of the minimum;
 pieces whose lowest coefficient is at least ``U`` cannot hold anything lower and are skipped
-(most of them); on the few others, the real roots of ``P'`` in the piece are the eigenvalues of
-the colleague matrix of ``P'`` in Chebyshev form (batched per degree, LAPACK with balancing).
-The caller's exact evaluator gives the values at the ends and the roots, so the reported
-minimum is a value the polynomial attains, and no lower value exists elsewhere: it is exact up
-to rounding and root accuracy (the value error is second order in the root's).
+(most of them). The others are split in ``SPLIT_PARTS`` equal parts ``SPLIT_LEVELS`` times
+(the coefficients converge to the polynomial quadratically in the part's length, and the parts'
+end values lower ``U``), pruning again after each split. On the few parts left whose
+derivative's coefficients change sign (Descartes' rule of signs holds for the Bernstein basis:
+the others are monotone), the derivative's rising roots are bracketed on ``ROOT_POINTS``
+uniform values, located by the bracket's secant and one Newton step. The caller's exact
+evaluator gives the values at the ends and the roots, so the reported minimum is a value the
+polynomial attains, and none lower exists in the pruned pieces: it is exact up to rounding and
+the root's accuracy (the value's error is second order in the root's).
 
 The Bernstein coefficients come from :func:`cvxavoid.transcription.lg.bernstein_matrix` (one
 implementation of the basis change, shared with the planner's bounds).
@@ -41,12 +45,11 @@ __all__ = [
     "below",
 ]
 
-#: Relative size below which a leading Chebyshev coefficient of a derivative is dropped (the
-#: polynomial's degree is lower than its piece's: e.g. a segment on which the plan is the route).
-TRIM_RTOL = 1e-12
-#: Largest imaginary part of an eigenvalue still taken as a (double or near-double) real root;
-#: a spurious candidate only costs one evaluation, a missed one would be an error.
-IMAG_TOL = 1e-4
+#: Uniform values per candidate piece that bracket the roots of its derivative (the pieces are
+#: then 1/64 of a segment: a bracket is 1/2048 of it).
+ROOT_POINTS = 33
+#: The same for :func:`below`, on whole segments.
+BELOW_POINTS = 257
 
 
 @lru_cache(maxsize=64)
@@ -94,68 +97,54 @@ def squared_norm_coefficients(G: np.ndarray) -> np.ndarray:
     return gram @ _product_matrix(p)
 
 
-@lru_cache(maxsize=64)
-def _derivative_chebyshev(q: int) -> np.ndarray:
-    """``M`` (q, q + 1): the Chebyshev coefficients (on x = 2 s - 1 in [-1, 1]) of ``dP/dx`` of a
-    degree-q Bernstein polynomial with coefficients c are ``M @ c``."""
-    d = q - 1
-    # derivative in Bernstein form (degree d, in s): q (c_{j+1} - c_j); d/dx = d/ds / 2
-    D = q * (np.eye(q, q + 1, 1) - np.eye(q, q + 1)) / 2.0
-    # its values at the d + 1 Chebyshev points, then their Chebyshev coefficients
-    s = chebyshev_s(d)
-    j = np.arange(d + 1)
-    B = np.array([comb(d, k) for k in j])[None, :] * s[:, None] ** j * (1.0 - s[:, None]) ** (d - j)
-    x = 2.0 * s - 1.0
-    T = np.polynomial.chebyshev.chebvander(x, d)
-    M = np.linalg.solve(T, B @ D)
-    M.setflags(write=False)
-    return M
+def _basis(q: int, s: np.ndarray) -> np.ndarray:
+    """Bernstein basis of degree q at ``s`` in [0, 1]: shape (len(s), q + 1)."""
+    j = np.arange(q + 1)
+    return _binomials(q)[None, :] * s[:, None] ** j * (1.0 - s[:, None]) ** (q - j)
 
 
 @lru_cache(maxsize=64)
-def _colleague_base(m: int) -> tuple[np.ndarray, np.ndarray]:
-    """The fixed part of numpy's scaled colleague matrix of degree m, and its column scale."""
-    mat = np.zeros((m, m))
-    scl = np.array([1.0] + [np.sqrt(0.5)] * (m - 1))
-    top = mat.reshape(-1)[1 :: m + 1]
-    bot = mat.reshape(-1)[m :: m + 1]
-    top[0] = np.sqrt(0.5)
-    top[1:] = 0.5
-    bot[...] = top
-    return mat, 0.5 * scl / scl[-1]
+def _binomials(q: int) -> np.ndarray:
+    b = np.array([comb(q, k) for k in range(q + 1)], dtype=float)
+    b.setflags(write=False)
+    return b
 
 
-def _chebyshev_roots(C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Real roots in [-1, 1] of the Chebyshev series in the rows of ``C``: ``(row, x)`` arrays.
+@lru_cache(maxsize=64)
+def _grid_basis(q: int, points: int) -> np.ndarray:
+    B = _basis(q, np.linspace(0.0, 1.0, points)).T.copy()
+    B.setflags(write=False)
+    return B
 
-    Trailing coefficients below ``TRIM_RTOL`` of a row's largest are dropped (its true degree),
-    rows grouped by degree, each group's colleague matrices solved in one batched call.
+
+def _roots(c: np.ndarray, points: int, rising_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Roots in [0, 1] of the Bernstein polynomials in the rows of ``c``: ``(row, s)`` arrays.
+
+    Sign changes on ``points`` uniform values of each row bracket them; the secant of the
+    bracket and one Newton step (kept inside the bracket) locate each root to second order in
+    the bracket's width. ``rising_only``: only the roots where the polynomial goes from
+    negative to positive (the minima, for a derivative). Two roots closer than a bracket are
+    not resolved (the polynomial's excursion between them is third order in the bracket's
+    width: ~1e-10 m on the verification's pieces).
     """
-    n = C.shape[1]
-    big = np.abs(C).max(axis=1, keepdims=True)
-    keep = np.abs(C) > TRIM_RTOL * np.where(big > 0, big, 1.0)
-    degree = np.where(keep.any(axis=1), n - 1 - np.argmax(keep[:, ::-1], axis=1), 0)
-    rows, xs = [], []
-    for m in np.unique(degree):
-        if m == 0:
-            continue
-        sel = np.flatnonzero(degree == m)
-        c = C[sel, : m + 1]
-        if m == 1:
-            x = (-c[:, 0] / c[:, 1])[:, None]
-        else:
-            base, scale = _colleague_base(int(m))
-            mats = np.broadcast_to(base, (len(sel), m, m)).copy()
-            mats[:, :, -1] -= (c[:, :-1] / c[:, -1:]) * scale
-            ev = np.linalg.eigvals(mats)
-            x = np.where(np.abs(ev.imag) <= IMAG_TOL, ev.real, np.nan)
-        ok = np.abs(x) <= 1.0 + 1e-12
-        r, k = np.nonzero(ok)
-        rows.append(sel[r])
-        xs.append(np.clip(x[r, k], -1.0, 1.0))
-    if not rows:
-        return np.zeros(0, dtype=int), np.zeros(0)
-    return np.concatenate(rows), np.concatenate(xs)
+    q = c.shape[1] - 1
+    grid = np.linspace(0.0, 1.0, points)
+    V = c @ _grid_basis(q, points)
+    cross = (V[:, :-1] <= 0) & (V[:, 1:] > 0)
+    if not rising_only:
+        cross |= (V[:, :-1] >= 0) & (V[:, 1:] < 0)
+    k, i = np.nonzero(cross)
+    if not len(k):
+        return k, np.zeros(0)
+    s0, s1, v0, v1 = grid[i], grid[i + 1], V[k, i], V[k, i + 1]
+    s = np.where(v1 != v0, s0 - v0 * (s1 - s0) / np.where(v1 != v0, v1 - v0, 1.0), s0)
+    if q >= 1:
+        d = q * np.diff(c[k], axis=1)
+        value = np.einsum("ij,ij->i", _basis(q, s), c[k])
+        slope = np.einsum("ij,ij->i", _basis(q - 1, s), d)
+        step = np.where(slope != 0, value / np.where(slope != 0, slope, 1.0), 0.0)
+        s = np.clip(s - step, s0, s1)
+    return k, s
 
 
 @lru_cache(maxsize=64)
@@ -260,24 +249,12 @@ def minimize(
         if not len(turn):
             continue
         c, a, b = c[turn], a[turn], b[turn]
-        rows, x = _chebyshev_roots(c @ _derivative_chebyshev(q).T)
-        times.append(a[rows] + 0.5 * (x + 1.0) * (b[rows] - a[rows]))
+        rows, s = _roots(np.diff(c, axis=1), ROOT_POINTS, rising_only=True)
+        times.append(a[rows] + s * (b[rows] - a[rows]))
     t = np.concatenate(times)
     v = evaluate(t)
     j = int(np.argmin(v))
     return float(v[j]), float(t[j])
-
-
-@lru_cache(maxsize=64)
-def _to_chebyshev(q: int) -> np.ndarray:
-    """``M`` (q + 1, q + 1): Chebyshev coefficients (on x = 2 s - 1) of a degree-q Bernstein
-    polynomial with coefficients c are ``M @ c``."""
-    s = chebyshev_s(q)
-    j = np.arange(q + 1)
-    B = np.array([comb(q, k) for k in j])[None, :] * s[:, None] ** j * (1.0 - s[:, None]) ** (q - j)
-    M = np.linalg.solve(np.polynomial.chebyshev.chebvander(2.0 * s - 1.0, q), B)
-    M.setflags(write=False)
-    return M
 
 
 def below(
@@ -289,8 +266,9 @@ def below(
     :func:`minimize`) is below ``level``: sorted, disjoint ``(start, end)`` pairs.
 
     Pieces whose coefficients are all at least ``level`` are skipped, those whose coefficients
-    are all below it are wholly in; the others are cut at the real roots of ``P - level``
-    (colleague matrices) and each part is kept where ``evaluate`` at its midpoint is below.
+    are all below it are wholly in; the others are cut at the roots of ``P - level``
+    (bracketed on ``BELOW_POINTS`` values per piece) and each part is kept where ``evaluate``
+    at its midpoint is below.
     """
     parts = []
     for c, a, b in groups:
@@ -302,9 +280,9 @@ def below(
         cross = np.flatnonzero((lo < level) & ~inside)
         if not len(cross):
             continue
-        rows, x = _chebyshev_roots((c[cross] - level) @ _to_chebyshev(c.shape[1] - 1).T)
+        rows, x = _roots(c[cross] - level, BELOW_POINTS)
         for i, k in enumerate(cross):
-            s = a[k] + 0.5 * (np.sort(x[rows == i]) + 1.0) * (b[k] - a[k])
+            s = a[k] + np.sort(x[rows == i]) * (b[k] - a[k])
             cuts = np.unique(np.r_[a[k], s, b[k]])
             mid = 0.5 * (cuts[:-1] + cuts[1:])
             keep = evaluate(mid) < level
