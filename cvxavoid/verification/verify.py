@@ -19,9 +19,10 @@ intruder (p = the segment's degree), or a segment cut at the knots of a curved i
 Hermite pieces (:class:`~cvxavoid.encounter.paths.SampledPath`, p >= 3) -- the squared distance
 is a polynomial of degree 2p; segments whose coefficients all stay above the smallest end value
 are cleared, the others split and cleared again, and on the few left the minimum is at an end
-or at a root of the derivative (bracketed, then secant and Newton), evaluated exactly. The input (degree N - 1) and the attitude
-(degree N) of each segment are within their limits when their Bernstein coefficients are; where
-a coefficient is not, the polynomial's extremum is computed the same way.
+or at a root of the derivative (bracketed, then secant and Newton), evaluated exactly. The
+input (degree N - 1) and the attitude (degree N) of each segment are within their limits when
+their Bernstein coefficients are; where a coefficient is not, the polynomial's extremum is
+computed the same way.
 """
 
 from __future__ import annotations
