@@ -90,10 +90,12 @@ class Verification:
         Max excess of the input *polynomial* over its limits over continuous time (N); a problem
         when above ``limit_rtol`` of the limit (the default ``bernstein`` inputs bound it at
         every time), otherwise informational (``inputs: nodes`` / ``dense`` impose the limits
-        at points only; a tracking controller with saturation in the loop absorbs it).
+        at points only; a tracking controller with saturation in the loop absorbs it). Below
+        ``BOUND_RTOL`` of the limit it is the excess of the Bernstein coefficients (an upper
+        bound), above it the polynomial's extremum.
     attitude_violation : float
         Max excess of the |roll| / |pitch| polynomial over ``attitude_limit`` over continuous
-        time (rad); 0 without a limit.
+        time (rad), in the same way; 0 without a limit.
     min_separation, min_separation_time : float
         Over continuous time and all intruders (m, s); inf / nan without intruders.
     separations, separation_times : list of float
