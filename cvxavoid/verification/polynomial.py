@@ -70,10 +70,10 @@ def _values_matrix(q: int) -> np.ndarray:
 def values_to_bernstein(values: np.ndarray) -> np.ndarray:
     """Bernstein coefficients from values at the :func:`chebyshev_s` points of each piece.
 
-    ``values`` has shape ``(pieces, q + 1, ...)``; the result has the same shape.
+    ``values`` has shape ``(pieces, q + 1, components)``; the result has the same shape.
     """
     q = values.shape[1] - 1
-    return np.einsum("jk,pk...->pj...", _values_matrix(q), values)
+    return np.matmul(_values_matrix(q), values)
 
 
 @lru_cache(maxsize=64)
@@ -93,7 +93,7 @@ def squared_norm_coefficients(G: np.ndarray) -> np.ndarray:
     """Bernstein coefficients (pieces, 2p + 1) of ``|g(t)|^2`` from those of the vector
     polynomial ``g``, ``G`` of shape (pieces, p + 1, components) (exact product formula)."""
     p = G.shape[1] - 1
-    gram = np.einsum("kic,kjc->kij", G, G).reshape(len(G), -1)
+    gram = np.matmul(G, G.transpose(0, 2, 1)).reshape(len(G), -1)
     return gram @ _product_matrix(p)
 
 
@@ -149,8 +149,8 @@ def _roots(c: np.ndarray, points: int, rising_only: bool = False) -> tuple[np.nd
 
 @lru_cache(maxsize=64)
 def _split_matrix(q: int, parts: int) -> np.ndarray:
-    """``S`` (parts, q + 1, q + 1): the Bernstein coefficients of a degree-q polynomial on the
-    ``parts`` equal sub-intervals of its piece are ``S[i] @ c``."""
+    """``S`` (q + 1, parts (q + 1)): the Bernstein coefficients of a degree-q polynomial on the
+    ``parts`` equal sub-intervals of its piece are ``(c @ S).reshape(parts, q + 1)``."""
     j = np.arange(q + 1)
     binom = np.array([comb(q, k) for k in j])[None, :]
     out = []
@@ -158,7 +158,7 @@ def _split_matrix(q: int, parts: int) -> np.ndarray:
         s = (i + chebyshev_s(q)) / parts
         basis = binom * s[:, None] ** j * (1.0 - s[:, None]) ** (q - j)
         out.append(_values_matrix(q) @ basis)
-    S = np.array(out)
+    S = np.array(out).reshape(parts * (q + 1), q + 1).T.copy()
     S.setflags(write=False)
     return S
 
@@ -168,7 +168,7 @@ def subdivide(c: np.ndarray, a: np.ndarray, b: np.ndarray, parts: int):
     equal sub-intervals of each piece: ``(coef, starts, ends)`` with ``parts`` times the pieces
     (in order)."""
     q = c.shape[1] - 1
-    cs = np.einsum("ijk,pk->pij", _split_matrix(q, parts), c).reshape(-1, q + 1)
+    cs = (c @ _split_matrix(q, parts)).reshape(-1, q + 1)
     edges = a[:, None] + (b - a)[:, None] * (np.arange(parts + 1) / parts)
     edges[:, -1] = b  # the pieces' own ends, exactly
     return cs, edges[:, :-1].ravel(), edges[:, 1:].ravel()
