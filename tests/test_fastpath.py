@@ -57,12 +57,10 @@ def test_active_set_equals_plain_qp(sim1, compiled):
             # Bernstein rows of the input polynomial (more rows than its LG values)
             scale = np.abs(a.eq_duals).max()
             assert np.abs(a.eq_duals - b.eq_duals).max() < 5e-2 * scale
-    # every solve is the plain QP's optimum (above); with the Bernstein input rows and degree 7
-    # of issue 10 the active set does not certify some solves (its Schur updates lose accuracy
-    # on the many dependent rows of saturated segments) and hands them to the plain path
-    # (FastStats.fallbacks): at most half of them here. Known regression, see the accuracy
-    # branch's report.
-    assert fast.stats.fallbacks <= len(encs) and fast.stats.warm_starts >= len(encs) - 1
+    # every solve is certified by the active set itself (no fallback to the plain path), also
+    # the expensive side, whose saturated segments make many Bernstein input rows dependent
+    assert fast.stats.fallbacks == 0, fast.stats.fallback_reasons
+    assert fast.stats.warm_starts >= 2 * len(encs) - 2
 
 
 def test_planner_with_fast_path_equals_plain(sim1):

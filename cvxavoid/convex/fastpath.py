@@ -40,7 +40,6 @@ from dataclasses import dataclass, field
 
 import cvxpy as cp
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -71,7 +70,7 @@ MAX_ACTIVE = 512
 #: Right-hand sides per SuperLU solve when the Schur complement is formed.
 _BLOCK = 16
 #: A constraint whose Schur complement is below this fraction of its diagonal is dependent.
-DEPENDENT_RTOL = 1e-11
+DEPENDENT_RTOL = 1e-8
 #: KKT certificate of an active-set answer (on the sparse data of the cone program): largest
 #: equality residual (scaled units), and most negative multiplier relative to the largest one.
 EQ_TOL = 1e-8
@@ -79,6 +78,12 @@ DUAL_RTOL = 1e-9
 #: The certificate's primal feasibility tolerance, in multiples of the solve's ``feas_tol``
 #: (the recomputed multipliers move the point by round-off beyond the iterations' tolerance).
 PRIMAL_FACTOR = 10.0
+#: Largest duality gap ``lam' (b_n - A_n x)`` of a certified answer, relative to the objective
+#: (at least 1): its objective is within that much of the optimum.
+GAP_RTOL = 1e-9
+#: Restarts from a fresh factorization of the active set when the iterations' own updates end
+#: at a point that a fresh factorization finds violated or with a negative multiplier.
+MAX_RESTARTS = 4
 #: Backend statuses that are an inaccurate infeasibility (Clarabel's and OSQP's own names).
 _INACCURATE = ("AlmostPrimalInfeasible", "primal infeasible inaccurate")
 
@@ -380,79 +385,78 @@ class CondensedQP:
         if np.any(lo > hi + feas_tol):
             return ActiveSetResult(INFEASIBLE, None, None, None, _EMPTY, 0)
         max_iter = 4 * self.m + 50 if max_iter is None else max_iter
-        status, act, sgn, iters = self._iterate(lo, hi, warm, max_iter, feas_tol)
+        status, act, sgn, lam_a, iters = self._iterate(lo, hi, warm, max_iter, feas_tol)
         if status != OPTIMAL:
             return ActiveSetResult(status, None, None, None, _EMPTY, iters)
-        return self._finish(act, sgn, lo, hi, b_n, iters, feas_tol)
+        return self._finish(act, sgn, lam_a, b_n, iters, feas_tol)
 
     def _iterate(self, lo, hi, warm, max_iter, feas_tol):
-        """Goldfarb-Idnani iterations; returns (status, active rows, signs, iterations).
+        """Goldfarb-Idnani iterations with restarts; returns (status, active rows, signs,
+        multipliers, iterations).
 
         Work arrays: ``SA[:k]`` holds the signed rows ``s_i S[a_i]`` of the active set,
         ``Minv[:k, :k]`` the inverse of ``M = diag(s) S_AA diag(s)``, ``lam[:k]`` the
         multipliers (all >= 0), ``g`` the row values ``G x`` at the current point.
+
+        A warm start (:func:`_restart_loops`) factorizes the previous active set afresh,
+        leaving out rows that are dependent on the others or now unbounded and then the rows
+        with negative multipliers, which makes it a valid Goldfarb-Idnani start; its other rows
+        may enter first. When the iterations stop with no violated row, the same restart
+        recomputes the factorization, the multipliers and ``G x`` from scratch: if a multiplier
+        is negative or a row violated there (round-off of the updates on nearly dependent rows,
+        e.g. the Bernstein rows of a saturated segment), the iterations continue from that
+        point, at most ``MAX_RESTARTS`` times.
         """
         if self._work is None:
             cap = min(self.m, self.n, MAX_ACTIVE) + 1
             self._work = (np.empty((cap, self.m)), np.empty((cap, cap)), np.empty(cap),
-                          np.empty(cap, dtype=np.int64), np.empty(cap))
-        SA, Minv, lam, act, sgn = self._work
-        g = self.g0.copy()
-        prio = np.zeros(self.m, dtype=np.bool_)
-        k = 0
+                          np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(self.m),
+                          np.zeros(self.m, dtype=np.bool_))
+        SA, Minv, lam, act, sgn, g, prio = self._work
+        prio[:] = False
+        kernels = _kernels() if self.compiled else None
+        gi, restart = kernels if kernels is not None else (_gi_numpy, _restart_numpy)
+        args = (self.S, self.diag, lo, hi, self.g0)
+        work = (SA, Minv, lam, act, sgn, g)
+        k, iters, fresh = 0, 0, False
+        g[:] = self.g0
         if warm is not None and len(warm[0]):
-            k, g = self._warm(warm, lo, hi, SA, Minv, lam, act, sgn)
-            if not k:
-                prio[np.asarray(warm[0], dtype=np.int64)] = True
-        kernel = _kernel() if self.compiled else None
-        run = kernel if kernel is not None else _gi_numpy
-        code, k, iters = run(self.S, self.diag, lo, hi, g, SA, Minv, lam, act, sgn, k, 0, max_iter,
-                             feas_tol, DEPENDENT_RTOL, prio)
-        if code == 0:
-            return OPTIMAL, act[:k].copy(), sgn[:k].copy(), iters
-        return (INFEASIBLE if code == 1 else "max_iter"), None, None, iters
+            rows = np.asarray(warm[0], dtype=np.int64)
+            k, _ = restart(*args, rows, np.asarray(warm[1], dtype=float), *work, DEPENDENT_RTOL, self.free)
+            prio[rows] = True
+            fresh = True
+        for _ in range(MAX_RESTARTS + 1):
+            before = iters
+            code, k, iters = gi(self.S, self.diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters,
+                                max_iter, feas_tol, DEPENDENT_RTOL, prio)
+            if code:
+                return (INFEASIBLE if code == 1 else "max_iter"), None, None, None, iters
+            if not (fresh and iters == before):
+                k, dropped = restart(*args, act[:k].copy(), sgn[:k].copy(), *work, DEPENDENT_RTOL, self.free)
+                viol = max(float(np.max(g - hi, initial=-np.inf)), float(np.max(lo - g, initial=-np.inf)))
+                if dropped or viol > feas_tol:
+                    prio[:] = False
+                    fresh = True
+                    continue
+            return OPTIMAL, act[:k].copy(), sgn[:k].copy(), lam[:k].copy(), iters
+        return "max_iter", None, None, None, iters
 
-    def _warm(self, warm, lo, hi, SA, Minv, lam, act, sgn):
-        """Start at the previous active set if its multipliers for the new bounds are all
-        nonnegative (then it is a valid Goldfarb-Idnani start); returns (k, g), k = 0 if not.
-        Otherwise the caller lets the previous rows enter first, one at a time."""
-        rows, signs = np.asarray(warm[0], dtype=np.int64), np.asarray(warm[1], dtype=float)
-        bound = np.where(signs > 0, hi[rows], lo[rows])
-        ok = np.isfinite(bound) & (np.abs(bound) < self.free)
-        rows, signs, bound = rows[ok], signs[ok], bound[ok]
-        if not 0 < rows.size < len(lam):
-            return 0, self.g0.copy()
-        M = self.S[np.ix_(rows, rows)] * np.outer(signs, signs)
-        try:
-            cf = sla.cho_factor(M)
-        except np.linalg.LinAlgError:
-            return 0, self.g0.copy()
-        mult = sla.cho_solve(cf, signs * (self.g0[rows] - bound))
-        if mult.min() < 0:
-            return 0, self.g0.copy()
-        k = len(rows)
-        Minv[:k, :k] = sla.cho_solve(cf, np.eye(k))
-        SA[:k] = signs[:, None] * self.S[rows]
-        lam[:k], act[:k], sgn[:k] = mult, rows, signs
-        return k, self.g0 - mult @ SA[:k]
+    def _finish(self, act, sgn, lam_a, b_n, iters, feas_tol) -> ActiveSetResult:
+        """The primal and dual point of the active set, and its KKT certificate.
 
-    def _finish(self, act, sgn, lo, hi, b_n, iters, feas_tol) -> ActiveSetResult:
-        """Recompute the multipliers from scratch and certify the KKT conditions."""
+        ``x`` and ``nu`` come from the sparse LU of the equality KKT matrix for the active
+        multipliers; the conditions are then measured on the sparse data of the cone program,
+        independently of the active-set bookkeeping: equalities, primal feasibility of every
+        row, dual sign, stationarity and the duality gap ``lam' (b_n - A_n x)``.
+        """
         ia = np.asarray(act, dtype=int)
         sa = np.asarray(sgn, dtype=float)
         if ia.size:
-            M = self.S[np.ix_(ia, ia)] * np.outer(sa, sa)
-            bnd = np.where(sa > 0, hi[ia], lo[ia])
-            try:
-                lam_a = sla.cho_solve(sla.cho_factor(M), sa * (self.g0[ia] - bnd))
-            except np.linalg.LinAlgError:
-                lam_a = np.linalg.lstsq(M, sa * (self.g0[ia] - bnd), rcond=None)[0]
             mu = np.zeros(self.m)
             mu[ia] = sa * lam_a
             sol = self._lu.solve(np.concatenate([-self.c - self._GT @ mu, self.b_z]))
             x, nu = sol[: self.n], sol[self.n :]
         else:
-            lam_a = np.zeros(0)
             x, nu = self.x0.copy(), self.nu0.copy()
         # multipliers of the original rows: the tightest row of each (distinct row, sign) pair
         lam = np.zeros(self.A_n.shape[0])
@@ -463,25 +467,179 @@ class CondensedQP:
             else:
                 orig = np.where(sa > 0, self._orig_up[ia], self._orig_dn[ia])
             lam[orig] = lam_a
-        res = {
-            "eq": float(np.abs(self.A_z @ x - self.b_z).max(initial=0.0)),
-            "primal": float(np.max(self.A_n @ x - b_n, initial=-np.inf)),
-            "dual": float(lam.min(initial=0.0)),
-        }
+        slack = b_n - self.A_n @ x
         grad = self.P @ x + self.c
         ineq = self.A_n_T @ lam
         stat = grad + self._AzT @ nu + ineq
         scale = max(1.0, float(np.abs(grad).max(initial=0.0)), float(np.abs(ineq).max(initial=0.0)))
-        res["stationarity"] = float(np.abs(stat).max(initial=0.0)) / scale
+        objective = 0.5 * float(x @ (grad + self.c))
+        res = {
+            "eq": float(np.abs(self.A_z @ x - self.b_z).max(initial=0.0)),
+            "primal": float(-slack.min(initial=np.inf)),
+            "dual": float(lam.min(initial=0.0)),
+            "stationarity": float(np.abs(stat).max(initial=0.0)) / scale,
+            "gap": abs(float(lam @ slack)) / max(1.0, abs(objective)),
+        }
         lam_scale = max(1.0, float(lam.max(initial=0.0)))
         ok = (
             res["eq"] <= EQ_TOL
             and res["primal"] <= PRIMAL_FACTOR * feas_tol
             and res["dual"] >= -DUAL_RTOL * lam_scale
             and res["stationarity"] <= STAT_TOL
+            and res["gap"] <= GAP_RTOL
         )
         status = OPTIMAL if ok else "not_certified"
         return ActiveSetResult(status, x, nu, lam, (ia, sa), iters, res)
+
+
+def _restart_numpy(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g, dep_rtol, free):
+    """Factorize the active set ``rows`` (signs ``signs``) afresh, in NumPy (see
+    :func:`_restart_loops` for the compiled twin, the same steps up to round-off).
+
+    Rows whose bound is unbounded (``|bound| >= free``) or whose Schur complement on the rows
+    before them is below ``dep_rtol`` of its diagonal (dependent) are left out; then the rows
+    with negative multipliers, the most negative first, one at a time. Fills the work arrays
+    (``Minv`` by bordering, the multipliers with one step of iterative refinement, ``g = G x``
+    from ``g0``) and returns ``(k, left_out)``.
+    """
+    cap = SA.shape[0]
+    k = 0
+    left = 0
+    bnd = np.empty(cap)
+    for p, s in zip(rows.tolist(), signs.tolist(), strict=True):
+        b = hi[p] if s > 0 else lo[p]
+        if not abs(b) < free or k == cap - 1:
+            left += 1
+            continue
+        r = SA[:k, p] * s
+        h = Minv[:k, :k] @ r
+        schur = diag[p] - r @ h
+        if not schur > dep_rtol * diag[p]:
+            left += 1
+            continue
+        Minv[:k, :k] += np.outer(h, h) / schur
+        Minv[:k, k] = Minv[k, :k] = -h / schur
+        Minv[k, k] = 1.0 / schur
+        SA[k] = s * S[p]
+        act[k], sgn[k], bnd[k] = p, s, b
+        k += 1
+    while k:
+        rhs = sgn[:k] * (g0[act[:k]] - bnd[:k])
+        mult = Minv[:k, :k] @ rhs
+        mult += Minv[:k, :k] @ (rhs - (SA[:k, act[:k]] * sgn[:k]) @ mult)
+        lam[:k] = mult
+        j = int(mult.argmin())
+        if mult[j] >= 0.0:
+            break
+        left += 1
+        last = k - 1
+        if j != last:
+            SA[j] = SA[last]
+            act[j], sgn[j], bnd[j] = act[last], sgn[last], bnd[last]
+            Minv[[j, last], :k] = Minv[[last, j], :k]
+            Minv[:k, [j, last]] = Minv[:k, [last, j]]
+        b = Minv[:last, last].copy()
+        Minv[:last, :last] -= np.outer(b, b) / Minv[last, last]
+        k = last
+    g[:] = g0 - lam[:k] @ SA[:k] if k else g0
+    return k, left
+
+
+def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g, dep_rtol, free):
+    """The same steps as :func:`_restart_numpy` written as loops, for Numba."""
+    m = S.shape[0]
+    cap = SA.shape[0]
+    h = np.empty(cap)
+    r = np.empty(cap)
+    rhs = np.empty(cap)
+    res = np.empty(cap)
+    bnd = np.empty(cap)
+    k = 0
+    left = 0
+    for q in range(rows.shape[0]):
+        p = rows[q]
+        s = signs[q]
+        b = hi[p] if s > 0 else lo[p]
+        if not abs(b) < free or k == cap - 1:
+            left += 1
+            continue
+        for i in range(k):
+            r[i] = SA[i, p] * s
+        schur = diag[p]
+        for i in range(k):
+            acc = 0.0
+            for j in range(k):
+                acc += Minv[i, j] * r[j]
+            h[i] = acc
+            schur -= r[i] * acc
+        if not schur > dep_rtol * diag[p]:
+            left += 1
+            continue
+        inv_s = 1.0 / schur
+        for i in range(k):
+            for j in range(k):
+                Minv[i, j] += h[i] * h[j] * inv_s
+            Minv[i, k] = -h[i] * inv_s
+            Minv[k, i] = -h[i] * inv_s
+        Minv[k, k] = inv_s
+        for c in range(m):
+            SA[k, c] = s * S[p, c]
+        act[k] = p
+        sgn[k] = s
+        bnd[k] = b
+        k += 1
+    while k:
+        for i in range(k):
+            rhs[i] = sgn[i] * (g0[act[i]] - bnd[i])
+        for i in range(k):
+            acc = 0.0
+            for j in range(k):
+                acc += Minv[i, j] * rhs[j]
+            lam[i] = acc
+        for i in range(k):  # residual of M lam = rhs, M[i, j] = SA[i, act[j]] sgn[j]
+            acc = rhs[i]
+            for j in range(k):
+                acc -= SA[i, act[j]] * sgn[j] * lam[j]
+            res[i] = acc
+        jmin = 0
+        for i in range(k):
+            acc = 0.0
+            for j in range(k):
+                acc += Minv[i, j] * res[j]
+            lam[i] += acc
+        for i in range(k):
+            if lam[i] < lam[jmin]:
+                jmin = i
+        if lam[jmin] >= 0.0:
+            break
+        left += 1
+        last = k - 1
+        if jmin != last:
+            for c in range(m):
+                SA[jmin, c] = SA[last, c]
+            act[jmin] = act[last]
+            sgn[jmin] = sgn[last]
+            bnd[jmin] = bnd[last]
+            for c in range(k):
+                tmp = Minv[jmin, c]
+                Minv[jmin, c] = Minv[last, c]
+                Minv[last, c] = tmp
+            for c in range(k):
+                tmp = Minv[c, jmin]
+                Minv[c, jmin] = Minv[c, last]
+                Minv[c, last] = tmp
+        piv = Minv[last, last]
+        for i in range(last):
+            bi = Minv[i, last] / piv
+            for j in range(last):
+                Minv[i, j] -= bi * Minv[j, last]
+        k = last
+    for c in range(m):
+        acc = g0[c]
+        for i in range(k):
+            acc -= lam[i] * SA[i, c]
+        g[c] = acc
+    return k, left
 
 
 def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, feas_tol, dep_rtol, prio):
@@ -683,41 +841,41 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                 return 2, k, iters
 
 
-_KERNEL: list = []
+_KERNELS: list = []
 
 
-def _kernel():
-    """The Numba-compiled :func:`_gi_loops` (compiled on first use, cached on disk), or None
-    when Numba is not installed."""
-    if not _KERNEL:
+def _kernels():
+    """The Numba-compiled ``(_gi_loops, _restart_loops)`` (compiled on first use, cached on
+    disk), or None when Numba is not installed."""
+    if not _KERNELS:
         try:
             import numba
         except ImportError:
-            _KERNEL.append(None)
+            _KERNELS.append(None)
             warnings.warn(
                 "numba is not installed: the fast path runs its active-set loop in plain Python, "
                 "up to about 2.5x slower per re-solve (pip install numba)", FallbackWarning, stacklevel=3)
         else:
-            _KERNEL.append(numba.njit(cache=True, nogil=True)(_gi_loops))
-    return _KERNEL[0]
+            jit = numba.njit(cache=True, nogil=True)
+            _KERNELS.append((jit(_gi_loops), jit(_restart_loops)))
+    return _KERNELS[0]
 
 
 def numba_available() -> bool:
     """Whether the active-set iterations run compiled (Numba installed)."""
-    return _kernel() is not None
+    return _kernels() is not None
 
 
 def warm_up() -> bool:
-    """Compile (or load from Numba's cache) the active-set kernel on a tiny problem, so that
-    the first real solve is not charged for it. Returns whether the kernel is compiled."""
-    kernel = _kernel()
-    if kernel is None:
+    """Compile (or load from Numba's cache) the active-set kernels on a tiny problem, so that
+    the first real solve is not charged for it. Returns whether the kernels are compiled."""
+    kernels = _kernels()
+    if kernels is None:
         return False
-    S = np.array([[2.0, 1.0], [1.0, 2.0]])
-    cap = 3
-    kernel(S, np.diag(S).copy(), np.array([1.0, -np.inf]), np.array([np.inf, np.inf]), np.zeros(2),
-           np.empty((cap, 2)), np.empty((cap, cap)), np.empty(cap), np.empty(cap, dtype=np.int64),
-           np.empty(cap), 0, 0, 10, FEAS_TOL, DEPENDENT_RTOL, np.zeros(2, dtype=np.bool_))
+    qp = CondensedQP(sp.eye(2, format="csr"), np.zeros(2), sp.csr_matrix((0, 2)), np.zeros(0),
+                     sp.csr_matrix(np.array([[-1.0, 0.0], [0.0, 1.0]])))
+    first = qp.solve(np.array([-1.0, 1.0]))
+    qp.solve(np.array([-1.0, 1.0]), warm=first.active)
     return True
 
 
