@@ -154,3 +154,58 @@ def test_condensed_qp_on_a_generic_problem():
         assert np.abs(res.x - x.value).max() < 1e-5
     # warm start from the optimal active set: nothing to change
     assert cold.iterations > 0 and warm.iterations == 0
+
+
+def test_condensed_qp_with_many_dependent_rows():
+    """Blocks of 25 rows spanning 7 dimensions each (the Bernstein rows of a degree-6 input on 4
+    pieces), saturated by a pull far outside the box: most active candidates are dependent."""
+    import cvxpy as cp
+
+    rng = np.random.default_rng(1)
+    blocks, d, rows = 4, 7, 25
+    n = blocks * d
+    L = rng.normal(size=(n, n))
+    P = 0.1 * L @ L.T / n + np.eye(n)  # diagonally dominant: a pull on every value saturates it
+    target = np.r_[np.zeros(d), np.full(n - d, 5.0)]
+    c = -P @ target  # optimum without bounds far outside the box on blocks 2-4
+    C = np.vstack([np.eye(d), rng.uniform(0.0, 1.0, size=(rows - d, d))])
+    C /= C.sum(axis=1, keepdims=True)  # convex combinations of the values, like Bernstein rows
+    A = sp.block_diag([C] * blocks, format="csr")
+    A_n = sp.vstack([A, -A], format="csr")
+    b_n = np.ones(2 * A.shape[0])
+    A_z = sp.csr_matrix(np.r_[np.ones(d), np.zeros(n - d)][None, :])
+    x = cp.Variable(n)
+    prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(x, P) + c @ x), [A_z @ x == 0.5, A_n @ x <= b_n])
+    prob.solve(solver="CLARABEL", tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11)
+    qp = CondensedQP(sp.csr_matrix(P), c, A_z, np.array([0.5]), A_n)
+    res = qp.solve(b_n)
+    assert res.status == OPTIMAL, res.residuals
+    assert len(res.active[0]) <= n  # independent rows only
+    assert int((np.abs(A @ x.value) > 1 - 1e-6).sum()) > n  # more rows at their bound than that
+    obj = 0.5 * res.x @ P @ res.x + c @ res.x
+    assert obj == pytest.approx(prob.value, rel=1e-8)
+    warm = qp.solve(b_n * 0.9, warm=res.active)
+    assert warm.status == OPTIMAL and np.max(A_n @ warm.x - 0.9 * b_n) <= 1e-8
+
+
+def test_certificate_rejects_a_wrong_point(sim1):
+    """The KKT check is independent of the active-set bookkeeping: the right active set with
+    wrong multipliers, or a wrong active set, is not certified."""
+    _, planner, encs = sim1
+    lo, hi = _bounds(planner, encs[0], -1)
+    fq = FastQP(planner.qp)
+    eng = fq.engine
+    b_n = fq.data.b([lo, hi])[fq.data.n_zero :]
+    bounds = eng.row_bounds(b_n)
+    status, rows, signs, lam_a, _ = eng._iterate(*bounds, None, 4 * eng.m + 50, fastpath.FEAS_TOL)
+    assert status == OPTIMAL and rows.size >= 2
+    good = eng._finish(rows, signs, lam_a, b_n, 0, fastpath.FEAS_TOL)
+    assert good.status == OPTIMAL and good.residuals["gap"] <= fastpath.GAP_RTOL
+    for bad in (1.3 * lam_a, 0.7 * lam_a):  # the point moves off the bounds: gap or infeasible
+        res = eng._finish(rows, signs, bad, b_n, 0, fastpath.FEAS_TOL)
+        assert res.status == "not_certified"
+        assert res.residuals["gap"] > fastpath.GAP_RTOL or res.residuals["primal"] > 1e-8
+    # the row with the largest multiplier left out: the bound it held is violated
+    keep = np.arange(rows.size) != int(np.argmax(lam_a))
+    res = eng._finish(rows[keep], signs[keep], lam_a[keep], b_n, 0, fastpath.FEAS_TOL)
+    assert res.status == "not_certified" and res.residuals["primal"] > 1e-6

@@ -422,7 +422,8 @@ class CondensedQP:
         g[:] = self.g0
         if warm is not None and len(warm[0]):
             rows = np.asarray(warm[0], dtype=np.int64)
-            k, _ = restart(*args, rows, np.asarray(warm[1], dtype=float), *work, DEPENDENT_RTOL, self.free)
+            k, _ = restart(*args, rows, np.asarray(warm[1], dtype=float), *work, DEPENDENT_RTOL, self.free,
+                           DUAL_RTOL)
             prio[rows] = True
             fresh = True
         for _ in range(MAX_RESTARTS + 1):
@@ -432,9 +433,10 @@ class CondensedQP:
             if code:
                 return (INFEASIBLE if code == 1 else "max_iter"), None, None, None, iters
             if not (fresh and iters == before):
-                k, dropped = restart(*args, act[:k].copy(), sgn[:k].copy(), *work, DEPENDENT_RTOL, self.free)
+                k, dropped = restart(*args, act[:k].copy(), sgn[:k].copy(), *work, DEPENDENT_RTOL, self.free,
+                                     DUAL_RTOL)
                 viol = max(float(np.max(g - hi, initial=-np.inf)), float(np.max(lo - g, initial=-np.inf)))
-                if dropped or viol > feas_tol:
+                if dropped or viol > 0.5 * PRIMAL_FACTOR * feas_tol:
                     prio[:] = False
                     fresh = True
                     continue
@@ -492,15 +494,17 @@ class CondensedQP:
         return ActiveSetResult(status, x, nu, lam, (ia, sa), iters, res)
 
 
-def _restart_numpy(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g, dep_rtol, free):
+def _restart_numpy(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g, dep_rtol, free, neg_rtol):
     """Factorize the active set ``rows`` (signs ``signs``) afresh, in NumPy (see
     :func:`_restart_loops` for the compiled twin, the same steps up to round-off).
 
     Rows whose bound is unbounded (``|bound| >= free``) or whose Schur complement on the rows
     before them is below ``dep_rtol`` of its diagonal (dependent) are left out; then the rows
-    with negative multipliers, the most negative first, one at a time. Fills the work arrays
-    (``Minv`` by bordering, the multipliers with one step of iterative refinement, ``g = G x``
-    from ``g0``) and returns ``(k, left_out)``.
+    with multipliers below ``-neg_rtol`` (relative to the largest, at least 1), the most negative
+    first, one at a time. Fills the work arrays (``Minv`` by bordering, the multipliers with one
+    step of iterative refinement, ``g = G x`` from ``g0``) and returns ``(k, dropped)``, the
+    number of rows left out for their multiplier (a dependent row left out is not an error: the
+    caller checks every row's feasibility at the new point).
     """
     cap = SA.shape[0]
     k = 0
@@ -509,13 +513,11 @@ def _restart_numpy(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g,
     for p, s in zip(rows.tolist(), signs.tolist(), strict=True):
         b = hi[p] if s > 0 else lo[p]
         if not abs(b) < free or k == cap - 1:
-            left += 1
             continue
         r = SA[:k, p] * s
         h = Minv[:k, :k] @ r
         schur = diag[p] - r @ h
         if not schur > dep_rtol * diag[p]:
-            left += 1
             continue
         Minv[:k, :k] += np.outer(h, h) / schur
         Minv[:k, k] = Minv[k, :k] = -h / schur
@@ -529,7 +531,7 @@ def _restart_numpy(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g,
         mult += Minv[:k, :k] @ (rhs - (SA[:k, act[:k]] * sgn[:k]) @ mult)
         lam[:k] = mult
         j = int(mult.argmin())
-        if mult[j] >= 0.0:
+        if mult[j] >= -neg_rtol * max(1.0, float(mult.max())):
             break
         left += 1
         last = k - 1
@@ -545,7 +547,7 @@ def _restart_numpy(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g,
     return k, left
 
 
-def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g, dep_rtol, free):
+def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g, dep_rtol, free, neg_rtol):
     """The same steps as :func:`_restart_numpy` written as loops, for Numba."""
     m = S.shape[0]
     cap = SA.shape[0]
@@ -561,7 +563,6 @@ def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g,
         s = signs[q]
         b = hi[p] if s > 0 else lo[p]
         if not abs(b) < free or k == cap - 1:
-            left += 1
             continue
         for i in range(k):
             r[i] = SA[i, p] * s
@@ -573,7 +574,6 @@ def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g,
             h[i] = acc
             schur -= r[i] * acc
         if not schur > dep_rtol * diag[p]:
-            left += 1
             continue
         inv_s = 1.0 / schur
         for i in range(k):
@@ -610,7 +610,10 @@ def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g,
         for i in range(k):
             if lam[i] < lam[jmin]:
                 jmin = i
-        if lam[jmin] >= 0.0:
+        top = 1.0
+        for i in range(k):
+            top = max(top, lam[i])
+        if lam[jmin] >= -neg_rtol * top:
             break
         left += 1
         last = k - 1
@@ -646,25 +649,29 @@ def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
     """Goldfarb-Idnani iterations in NumPy (see :func:`_gi_loops` for the compiled twin).
 
     Any violated row may enter in Goldfarb-Idnani; rows flagged in ``prio`` (the previous
-    active set: the warm start) are taken first, most violated first, then the most violated
-    of all. Returns ``(code, k, iterations)``: code 0 optimal, 1 infeasible, 2 iteration
-    limit; the work arrays hold the active set ``act[:k]``, ``sgn[:k]`` on return.
+    active set: the warm start) are taken first, then any; among them the most violated in the
+    metric of the inverse Hessian (violation / sqrt(S_pp): the primal step it needs), which
+    treats the Bernstein and the keep-out rows alike. Returns ``(code, k, iterations)``: code 0
+    optimal, 1 infeasible, 2 iteration limit; the work arrays hold the active set ``act[:k]``,
+    ``sgn[:k]`` on return.
     """
     cap = SA.shape[0]
     warm = bool(prio.any())
+    w = 1.0 / np.sqrt(np.maximum(diag, 1e-300))  # a row that cannot move comes first
     while True:
         vu = g - hi
         vl = lo - g
         v = np.maximum(vu, vl)
+        v = np.where(v > feas_tol, v * w, -np.inf)  # violations in the H metric (step lengths)
         p = -1
         if warm:
             vw = np.where(prio, v, -np.inf)
             p = int(vw.argmax())
-            if vw[p] <= feas_tol:
+            if vw[p] == -np.inf:
                 warm, p = False, -1
         if p < 0:
             p = int(v.argmax())
-            if v[p] <= feas_tol:
+            if v[p] == -np.inf:
                 return 0, k, iters
         if iters >= max_iter:
             return 2, k, iters
@@ -691,7 +698,7 @@ def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
             if k:
                 pos = h > 0
                 if pos.any():
-                    ratios = np.where(pos, lam[:k] / np.where(pos, h, 1.0), np.inf)
+                    ratios = np.where(pos, np.maximum(lam[:k], 0.0) / np.where(pos, h, 1.0), np.inf)
                     j = int(ratios.argmin())
                     t_part = float(ratios[j])
             if t_full == np.inf and t_part == np.inf:
@@ -734,15 +741,17 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
     r = np.empty(cap)
     dg = np.empty(m)
     inf = np.inf
+    w = np.empty(m)
     warm = False
     for i in range(m):
+        w[i] = 1.0 / np.sqrt(max(diag[i], 1e-300))  # a row that cannot move comes first
         if prio[i]:
             warm = True
     while True:
         p = -1
-        vmax = feas_tol
+        vmax = 0.0
         sign_p = 0.0
-        # most violated row: among the warm-start rows first, then among all once they hold
+        # most violated row in the H metric: among the warm-start rows first, then among all
         for scan in range(2):
             only_prio = warm and scan == 0
             for i in range(m):
@@ -750,10 +759,10 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                     continue
                 a = g[i] - hi[i]
                 b = lo[i] - g[i]
-                if a > vmax:
-                    vmax, p, sign_p = a, i, 1.0
-                if b > vmax:
-                    vmax, p, sign_p = b, i, -1.0
+                if a > feas_tol and a * w[i] > vmax:
+                    vmax, p, sign_p = a * w[i], i, 1.0
+                if b > feas_tol and b * w[i] > vmax:
+                    vmax, p, sign_p = b * w[i], i, -1.0
             if p >= 0:
                 break
             if not only_prio:
@@ -790,7 +799,7 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
             jb = -1
             for i in range(k):
                 if h[i] > 0.0:
-                    q = lam[i] / h[i]
+                    q = max(lam[i], 0.0) / h[i]
                     if q < t_part:
                         t_part, jb = q, i
             if t_full == inf and t_part == inf:
