@@ -196,11 +196,13 @@ def test_certificate_rejects_a_wrong_point(sim1):
     fq = FastQP(planner.qp)
     eng = fq.engine
     b_n = fq.data.b([lo, hi])[fq.data.n_zero :]
-    bounds = eng.row_bounds(b_n)
-    status, rows, signs, lam_a, _ = eng._iterate(*bounds, None, 4 * eng.m + 50, fastpath.FEAS_TOL)
-    assert status == OPTIMAL and rows.size >= 2
+    first = eng.solve(b_n)
+    rows, signs = first.active
+    assert first.status == OPTIMAL and rows.size >= 2 and not eng._dup
+    lam_a = first.lam[np.where(signs > 0, eng._orig_up[rows], eng._orig_dn[rows])]  # active order
     good = eng._finish(rows, signs, lam_a, b_n, 0, fastpath.FEAS_TOL)
     assert good.status == OPTIMAL and good.residuals["gap"] <= fastpath.GAP_RTOL
+    assert np.array_equal(good.x, first.x)
     for bad in (1.3 * lam_a, 0.7 * lam_a):  # the point moves off the bounds: gap or infeasible
         res = eng._finish(rows, signs, bad, b_n, 0, fastpath.FEAS_TOL)
         assert res.status == "not_certified"

@@ -379,69 +379,65 @@ class CondensedQP:
             Limit on constraint additions and deletions (default ``4 * len(G) + 50``).
         feas_tol : float
             Primal feasibility tolerance on every row.
+
+        Notes
+        -----
+        A warm start (:func:`_restart_loops`) factorizes the previous active set afresh,
+        leaving out rows that are dependent on the others or now unbounded and then the rows
+        with negative multipliers, which makes it a valid Goldfarb-Idnani start; its other rows
+        may enter first. When the iterations stop with no violated row, the point is certified
+        (:meth:`_finish`). If the certificate fails (round-off of the updates on nearly
+        dependent rows, e.g. the Bernstein rows of a saturated segment), the same restart
+        factorizes the active set afresh and the iterations continue from there, at most
+        ``MAX_RESTARTS`` times; then the answer is ``not_certified``.
         """
         b_n = np.asarray(b_n, dtype=float)
         lo, hi = self.row_bounds(b_n)
         if np.any(lo > hi + feas_tol):
             return ActiveSetResult(INFEASIBLE, None, None, None, _EMPTY, 0)
         max_iter = 4 * self.m + 50 if max_iter is None else max_iter
-        status, act, sgn, lam_a, iters = self._iterate(lo, hi, warm, max_iter, feas_tol)
-        if status != OPTIMAL:
-            return ActiveSetResult(status, None, None, None, _EMPTY, iters)
-        return self._finish(act, sgn, lam_a, b_n, iters, feas_tol)
+        kernels = _kernels() if self.compiled else None
+        gi, restart = kernels if kernels is not None else (_gi_numpy, _restart_numpy)
+        SA, Minv, lam, act, sgn, g, prio = work = self._work_arrays()
+        fresh = (self.S, self.diag, lo, hi, self.g0)
+        k = iters = 0
+        g[:] = self.g0
+        prio[:] = False
+        if warm is not None and len(warm[0]):
+            rows = np.asarray(warm[0], dtype=np.int64)
+            k, _ = restart(*fresh, rows, np.asarray(warm[1], dtype=float), *work[:6], DEPENDENT_RTOL,
+                           self.free, DUAL_RTOL)
+            prio[rows] = True
+        restarted = False
+        for _ in range(MAX_RESTARTS + 1):
+            before = iters
+            code, k, iters = gi(self.S, self.diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters,
+                                max_iter, feas_tol, DEPENDENT_RTOL, prio)
+            if code:
+                status = INFEASIBLE if code == 1 else "max_iter"
+                return ActiveSetResult(status, None, None, None, _EMPTY, iters)
+            res = self._finish(act[:k].copy(), sgn[:k].copy(), lam[:k].copy(), b_n, iters, feas_tol)
+            if res.status == OPTIMAL or (restarted and iters == before):
+                break  # certified, or a fresh factorization of the same set failed too
+            k, _ = restart(*fresh, act[:k].copy(), sgn[:k].copy(), *work[:6], DEPENDENT_RTOL, self.free,
+                           DUAL_RTOL)
+            prio[:] = False
+            restarted = True
+        return res
 
-    def _iterate(self, lo, hi, warm, max_iter, feas_tol):
-        """Goldfarb-Idnani iterations with restarts; returns (status, active rows, signs,
-        multipliers, iterations).
+    def _work_arrays(self):
+        """The work arrays of the iterations (allocated on the first solve, then reused).
 
-        Work arrays: ``SA[:k]`` holds the signed rows ``s_i S[a_i]`` of the active set,
-        ``Minv[:k, :k]`` the inverse of ``M = diag(s) S_AA diag(s)``, ``lam[:k]`` the
-        multipliers (all >= 0), ``g`` the row values ``G x`` at the current point.
-
-        A warm start (:func:`_restart_loops`) factorizes the previous active set afresh,
-        leaving out rows that are dependent on the others or now unbounded and then the rows
-        with negative multipliers, which makes it a valid Goldfarb-Idnani start; its other rows
-        may enter first. When the iterations stop with no violated row, the same restart
-        recomputes the factorization, the multipliers and ``G x`` from scratch: if a multiplier
-        is negative or a row violated there (round-off of the updates on nearly dependent rows,
-        e.g. the Bernstein rows of a saturated segment), the iterations continue from that
-        point, at most ``MAX_RESTARTS`` times.
+        ``SA[:k]`` holds the signed rows ``s_i S[a_i]`` of the active set, ``Minv[:k, :k]`` the
+        inverse of ``M = diag(s) S_AA diag(s)``, ``lam[:k]`` the multipliers (all >= 0), ``g``
+        the row values ``G x`` at the current point, ``prio`` the rows that may enter first.
         """
         if self._work is None:
             cap = min(self.m, self.n, MAX_ACTIVE) + 1
             self._work = (np.empty((cap, self.m)), np.empty((cap, cap)), np.empty(cap),
                           np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(self.m),
                           np.zeros(self.m, dtype=np.bool_))
-        SA, Minv, lam, act, sgn, g, prio = self._work
-        prio[:] = False
-        kernels = _kernels() if self.compiled else None
-        gi, restart = kernels if kernels is not None else (_gi_numpy, _restart_numpy)
-        args = (self.S, self.diag, lo, hi, self.g0)
-        work = (SA, Minv, lam, act, sgn, g)
-        k, iters, fresh = 0, 0, False
-        g[:] = self.g0
-        if warm is not None and len(warm[0]):
-            rows = np.asarray(warm[0], dtype=np.int64)
-            k, _ = restart(*args, rows, np.asarray(warm[1], dtype=float), *work, DEPENDENT_RTOL, self.free,
-                           DUAL_RTOL)
-            prio[rows] = True
-            fresh = True
-        for _ in range(MAX_RESTARTS + 1):
-            before = iters
-            code, k, iters = gi(self.S, self.diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters,
-                                max_iter, feas_tol, DEPENDENT_RTOL, prio)
-            if code:
-                return (INFEASIBLE if code == 1 else "max_iter"), None, None, None, iters
-            if not (fresh and iters == before):
-                k, dropped = restart(*args, act[:k].copy(), sgn[:k].copy(), *work, DEPENDENT_RTOL, self.free,
-                                     DUAL_RTOL)
-                viol = max(float(np.max(g - hi, initial=-np.inf)), float(np.max(lo - g, initial=-np.inf)))
-                if dropped or viol > 0.5 * PRIMAL_FACTOR * feas_tol:
-                    prio[:] = False
-                    fresh = True
-                    continue
-            return OPTIMAL, act[:k].copy(), sgn[:k].copy(), lam[:k].copy(), iters
-        return "max_iter", None, None, None, iters
+        return self._work
 
     def _finish(self, act, sgn, lam_a, b_n, iters, feas_tol) -> ActiveSetResult:
         """The primal and dual point of the active set, and its KKT certificate.
