@@ -68,7 +68,7 @@ STAT_TOL = 1e-7
 #: Largest active set the work arrays hold (beyond it the solve is handed to the fallback).
 MAX_ACTIVE = 512
 #: Right-hand sides per SuperLU solve when the Schur complement is formed.
-_BLOCK = 16
+_BLOCK = 32
 #: A constraint whose Schur complement is below this fraction of its diagonal is dependent.
 DEPENDENT_RTOL = 1e-8
 #: KKT certificate of an active-set answer (on the sparse data of the cone program): largest
@@ -275,10 +275,10 @@ class CondensedQP:
     -----
     The build factorizes the KKT matrix ``[[P, A_z'], [A_z, 0]]`` once (sparse LU) and forms
     ``S = G H G'`` for the distinct rows ``G`` (``H`` the reduced inverse Hessian), so it
-    costs one LU and ``len(G)`` back-substitutions, and keeps a dense ``len(G)``-square matrix.
-    A solve is then dense arithmetic on vectors of length ``len(G)`` and an ``|active|``-sized
-    inverse, updated in O(|active|^2) per step; at the end the multipliers are recomputed from
-    scratch and the KKT conditions checked on the sparse data.
+    costs one LU and one back-substitution per column that ``G`` touches, and keeps a dense
+    ``len(G)``-square matrix. A solve is then dense arithmetic on vectors of length ``len(G)``
+    and an ``|active|``-sized inverse, updated in O(|active|^2) per step; the answer's point
+    comes from the sparse LU and its KKT conditions are checked on the sparse data.
     """
 
     def __init__(
@@ -331,15 +331,18 @@ class CondensedQP:
         self._lu = lu
         sol0 = lu.solve(np.concatenate([-self.c, self.b_z]))
         self.x0, self.nu0 = sol0[:n], sol0[n:]
-        # S = G H G' from W = K^-1 [G'; 0] in column blocks (SuperLU is slow on very wide
-        # right-hand sides); W itself is not kept: a solution is one more LU solve
-        self.S = np.empty((self.m, self.m))
-        GT = sp.csc_matrix(G.T)
-        for j in range(0, self.m, _BLOCK):
-            cols = slice(j, min(j + _BLOCK, self.m))
-            rhs = np.zeros((n + m_z, cols.stop - cols.start), order="F")
-            rhs[:n] = GT[:, cols].toarray()
-            self.S[:, cols] = G @ lu.solve(rhs)[:n]
+        # S = G H G' = G_J H_JJ G_J' on the columns J that G touches (the inputs and the
+        # deviation states: about a third of the rows of G on the default mesh), H_JJ from
+        # K^-1 [E_J'; 0] in column blocks (SuperLU is slow on very wide right-hand sides)
+        J = np.unique(G.indices)
+        H_JJ = np.empty((J.size, J.size))
+        for j in range(0, J.size, _BLOCK):
+            cols = np.arange(j, min(j + _BLOCK, J.size))
+            rhs = np.zeros((n + m_z, cols.size), order="F")
+            rhs[J[cols], np.arange(cols.size)] = 1.0
+            H_JJ[:, cols] = lu.solve(rhs)[J]
+        G_J = sp.csr_matrix(G[:, J])
+        self.S = np.ascontiguousarray((G_J @ (G_J @ H_JJ).T).T)
         self.S += self.S.T
         self.S *= 0.5
         self.diag = np.diag(self.S).copy()
