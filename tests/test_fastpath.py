@@ -211,3 +211,22 @@ def test_certificate_rejects_a_wrong_point(sim1):
     keep = np.arange(rows.size) != int(np.argmax(lam_a))
     res = eng._finish(rows[keep], signs[keep], lam_a[keep], b_n, 0, fastpath.FEAS_TOL)
     assert res.status == "not_certified" and res.residuals["primal"] > 1e-6
+
+
+def test_a_copy_with_more_samples_shares_the_factorization(sim1):
+    """A planner's copy with extra keep-out samples (what a re-solve that re-samples builds)
+    reuses the factorization and the reduced inverse Hessian's columns of its transcription."""
+    sc, planner, encs = sim1
+    fast = Planner(sc, fast=True)
+    ko = analyze(encs[1], fast.axis).keepouts[0]
+    extra = np.linspace(ko.t_in, ko.t_out, 7)[1:-1] + 1e-3
+    copy = fast._with(fast.disc.with_samples(extra))
+    shared = copy.qp.engine
+    assert shared.inverse is fast.qp.engine.inverse and shared.m > fast.qp.engine.m
+    own = CondensedQP(shared.P, shared.c, shared.A_z, shared.b_z, shared.A_n)  # a factorization of its own
+    assert own.inverse is not shared.inverse
+    assert np.abs(own.S - shared.S).max() <= 1e-12 * np.abs(own.S).max()
+    lo, hi = copy._bounds(analyze(encs[1], copy.axis), {0: -1})
+    a, b = copy.qp.plain.solve(lo, hi), copy.qp.solve(lo, hi)
+    assert a.status == b.status == OPTIMAL and copy.qp.stats.fallbacks == 0
+    assert b.objective == pytest.approx(a.objective, rel=1e-7)

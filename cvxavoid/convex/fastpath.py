@@ -33,8 +33,10 @@ builds, also after a refinement of the sample times.
 
 from __future__ import annotations
 
+import threading
 import time
 import warnings
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -52,6 +54,7 @@ __all__ = [
     "CanonicalData",
     "canonical_data",
     "CondensedQP",
+    "ReducedInverse",
     "ActiveSetResult",
     "FastQP",
     "FastStats",
@@ -248,6 +251,64 @@ def _distinct_rows(A: sp.csr_matrix) -> tuple[sp.csr_matrix, np.ndarray, np.ndar
     return sp.csr_matrix(G), index, sign
 
 
+class ReducedInverse:
+    """The sparse LU of the equality KKT matrix ``K = [[P, A_z'], [A_z, 0]]`` and the columns
+    of the reduced inverse Hessian ``H`` (the top-left block of ``K^-1``) computed so far.
+
+    One is shared by the :class:`CondensedQP` of every QP with the same ``P`` and ``A_z``
+    (:class:`FastQP` keeps one per transcription): a planner's copy with more keep-out samples
+    then needs no new factorization and back-substitutions only for the columns its new rows
+    touch that no earlier row did. Thread-safe.
+
+    Parameters
+    ----------
+    P, A_z : sparse
+        Objective matrix (full, symmetric) and equality rows.
+
+    Raises
+    ------
+    ProblemError
+        If ``K`` is singular.
+    """
+
+    def __init__(self, P: sp.spmatrix, A_z: sp.spmatrix) -> None:
+        self.P = sp.csr_matrix(P)
+        self.A_z = sp.csr_matrix(A_z)
+        self.n = n = self.P.shape[0]
+        kkt = sp.bmat([[self.P, self.A_z.T], [self.A_z, None]], format="csc")
+        try:
+            self.lu = spla.splu(kkt)
+        except RuntimeError as exc:
+            raise ProblemError(f"internal: equality KKT matrix is singular ({exc})") from exc
+        self._pos = np.full(n, -1, dtype=np.int64)  # column of H held in _H for each variable
+        self._H = np.empty((n, 0))
+        self._lock = threading.Lock()
+
+    def matches(self, P: sp.spmatrix, A_z: sp.spmatrix) -> bool:
+        """Whether ``P`` and ``A_z`` are exactly this inverse's matrices."""
+        return all(a.shape == b.shape and not (a != b).nnz
+                   for a, b in ((self.P, sp.csr_matrix(P)), (self.A_z, sp.csr_matrix(A_z))))
+
+    def block(self, J: np.ndarray) -> np.ndarray:
+        """``H[J][:, J]`` for the variable indices ``J``; missing columns are computed by
+        back-substitution in blocks of ``_BLOCK`` (SuperLU is slow on very wide right-hand
+        sides) and kept."""
+        J = np.asarray(J, dtype=np.int64)
+        with self._lock:
+            missing = J[self._pos[J] < 0]
+            if missing.size:
+                new = np.empty((self.n, missing.size))
+                rows = self.lu.shape[0]
+                for j in range(0, missing.size, _BLOCK):
+                    cols = np.arange(j, min(j + _BLOCK, missing.size))
+                    rhs = np.zeros((rows, cols.size), order="F")
+                    rhs[missing[cols], np.arange(cols.size)] = 1.0
+                    new[:, cols] = self.lu.solve(rhs)[: self.n]
+                self._pos[missing] = self._H.shape[1] + np.arange(missing.size)
+                self._H = np.hstack([self._H, new])
+            return self._H[np.ix_(J, self._pos[J])]
+
+
 class CondensedQP:
     """Exact dual active-set (Goldfarb-Idnani) solver for a QP whose ``b_n`` changes.
 
@@ -290,6 +351,7 @@ class CondensedQP:
         A_n: sp.spmatrix,
         free: float = np.inf,
         compiled: bool = True,
+        inverse: ReducedInverse | None = None,
     ) -> None:
         t0 = time.perf_counter()
         self.compiled = compiled
@@ -301,7 +363,7 @@ class CondensedQP:
         self.A_n = sp.csr_matrix(A_n)
         self.A_n_T = sp.csr_matrix(self.A_n.T)
         self.free = float(free)
-        n, m_z = self.P.shape[0], self.A_z.shape[0]
+        n = self.P.shape[0]
         self.n = n
         G, self.row_index, self.row_sign = _distinct_rows(self.A_n)
         self.G = G
@@ -323,26 +385,17 @@ class CondensedQP:
             for i, (j, sg) in enumerate(zip(self.row_index.tolist(), self.row_sign.tolist(), strict=True)):
                 self._rows_of.setdefault((j, sg), []).append(i)
             self._rows_of = {key: np.asarray(v) for key, v in self._rows_of.items()}
-        kkt = sp.bmat([[self.P, self.A_z.T], [self.A_z, None]], format="csc")
-        try:
-            lu = spla.splu(kkt)
-        except RuntimeError as exc:
-            raise ProblemError(f"internal: equality KKT matrix is singular ({exc})") from exc
-        self._lu = lu
+        if inverse is None or not inverse.matches(self.P, self.A_z):
+            inverse = ReducedInverse(self.P, self.A_z)
+        self.inverse = inverse
+        self._lu = lu = inverse.lu
         sol0 = lu.solve(np.concatenate([-self.c, self.b_z]))
         self.x0, self.nu0 = sol0[:n], sol0[n:]
         # S = G H G' = G_J H_JJ G_J' on the columns J that G touches (the inputs and the
-        # deviation states: about a third of the rows of G on the default mesh), H_JJ from
-        # K^-1 [E_J'; 0] in column blocks (SuperLU is slow on very wide right-hand sides)
+        # deviation states: about a third of the rows of G on the default mesh)
         J = np.unique(G.indices)
-        H_JJ = np.empty((J.size, J.size))
-        for j in range(0, J.size, _BLOCK):
-            cols = np.arange(j, min(j + _BLOCK, J.size))
-            rhs = np.zeros((n + m_z, cols.size), order="F")
-            rhs[J[cols], np.arange(cols.size)] = 1.0
-            H_JJ[:, cols] = lu.solve(rhs)[J]
         G_J = sp.csr_matrix(G[:, J])
-        self.S = np.ascontiguousarray((G_J @ (G_J @ H_JJ).T).T)
+        self.S = np.ascontiguousarray((G_J @ (G_J @ inverse.block(J)).T).T)
         self.S += self.S.T
         self.S *= 0.5
         self.diag = np.diag(self.S).copy()
@@ -888,6 +941,8 @@ def warm_up() -> bool:
 
 
 _EMPTY = (np.zeros(0, dtype=int), np.zeros(0))
+#: The :class:`ReducedInverse` of each transcription (held while the transcription lives).
+_INVERSES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 # ---------------------------------------------------------------------------------- FastQP
@@ -930,8 +985,10 @@ class FastQP:
     multipliers are not unique and can differ from Clarabel's by a few per cent).
 
     Costs: the build extracts the canonical data (about CVXPY's compile time) and forms the
-    dense Schur complement of all distinct inequality rows (``m`` rows: ``8 m^2`` bytes, 16 MB
-    and about 0.1 s on Simulation I's default mesh with ``m = 1425``). Not thread-safe (work
+    dense Schur complement of all distinct inequality rows (``m`` rows: ``8 m^2`` bytes, 15 MB
+    on Simulation I's default mesh with ``m = 1390``). The factorization and the columns of the
+    reduced inverse Hessian (:class:`ReducedInverse`) are shared by every ``FastQP`` on the same
+    transcription, e.g. a planner's copy with more keep-out samples. Not thread-safe (work
     arrays are reused between solves).
     """
 
@@ -959,7 +1016,10 @@ class FastQP:
         self._warm: dict = {}
         self._n_eq = qp.transcription.A_eq.shape[0]
         if method == "active_set":
-            self.engine = CondensedQP(data.P, data.c, self._A_z, self._b_z, self._A_n, free=0.5 * UNBOUNDED)
+            inverse = _INVERSES.get(qp.transcription)
+            self.engine = CondensedQP(data.P, data.c, self._A_z, self._b_z, self._A_n, free=0.5 * UNBOUNDED,
+                                      inverse=inverse)
+            _INVERSES[qp.transcription] = self.engine.inverse
         elif method == "clarabel":
             self.engine = self._setup_clarabel()
         else:
