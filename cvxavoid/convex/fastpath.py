@@ -82,8 +82,10 @@ DUAL_RTOL = 1e-9
 #: (the recomputed multipliers move the point by round-off beyond the iterations' tolerance).
 PRIMAL_FACTOR = 10.0
 #: Largest duality gap ``lam' (b_n - A_n x)`` of a certified answer, relative to the objective
-#: (at least 1): its objective is within that much of the optimum.
-GAP_RTOL = 1e-9
+#: (at least 1): its objective is within that much of the optimum. (The rows' own tolerance,
+#: ``PRIMAL_FACTOR * feas_tol``, times the multipliers of a saturated side gives gaps of a few
+#: 1e-9 there.)
+GAP_RTOL = 1e-8
 #: Restarts from a fresh factorization of the active set when the iterations' own updates end
 #: at a point that a fresh factorization finds violated or with a negative multiplier.
 MAX_RESTARTS = 4
