@@ -14,12 +14,16 @@ optimal active set changes by a few rows. This module exploits that:
        minimize 1/2 x' P x + c' x   s.t.  A_z x = b_z,  A_n x <= b_n(lo, hi)
 
 2. :class:`CondensedQP` is an exact dual active-set solver (Goldfarb-Idnani) for that
-   program. The equality-constrained KKT matrix is factorized once; the Schur complement
-   ``S = G H G'`` of all distinct inequality rows ``G`` is formed once, so an iteration only
-   touches dense vectors of the number of rows. It warm-starts from the active set of a
-   previous solve, and its answer is accepted only if the KKT conditions of the *original*
-   cone program hold (equalities, primal feasibility, dual signs, stationarity, measured with
-   the sparse data), which makes it the global optimum of the convex QP.
+   program. The equality-constrained KKT matrix is factorized once (:class:`ReducedInverse`,
+   shared by the QPs of one transcription); the Schur complement ``S = G H G'`` of all
+   distinct inequality rows ``G`` is formed once, so an iteration only touches dense vectors
+   of the number of rows. Many rows are dependent (the Bernstein rows of a saturated
+   segment: 25 rows for 7 input values): such a row enters only through a dual step, and a
+   fresh factorization of the active set restarts the iterations when their own updates have
+   lost accuracy. It warm-starts from the active set of a previous solve, and its answer is
+   accepted only if the KKT conditions of the *original* cone program hold (equalities,
+   primal feasibility of every row, dual signs, stationarity and the duality gap, measured
+   with the sparse data), which makes it the global optimum of the convex QP to that gap.
 3. :class:`FastQP` wraps a :class:`ChannelQP` with the same ``solve(lo, hi) -> QPSolution``
    signature, with three methods: ``"active_set"`` (default; falls back to the plain CVXPY
    solve whenever it cannot certify its answer, e.g. on an infeasible side), ``"clarabel"``
@@ -86,8 +90,8 @@ PRIMAL_FACTOR = 10.0
 #: ``PRIMAL_FACTOR * feas_tol``, times the multipliers of a saturated side gives gaps of a few
 #: 1e-9 there.)
 GAP_RTOL = 1e-8
-#: Restarts from a fresh factorization of the active set when the iterations' own updates end
-#: at a point that a fresh factorization finds violated or with a negative multiplier.
+#: Restarts from a fresh factorization of the active set when the certificate of the point
+#: the iterations' own updates end at fails.
 MAX_RESTARTS = 4
 #: Backend statuses that are an inaccurate infeasibility (Clarabel's and OSQP's own names).
 _INACCURATE = ("AlmostPrimalInfeasible", "primal infeasible inaccurate")
@@ -219,7 +223,7 @@ class ActiveSetResult:
         Constraint additions and deletions, including the warm start's deletions.
     residuals : dict
         ``eq``, ``primal`` (largest bound violation), ``dual`` (most negative multiplier),
-        ``stationarity`` (relative).
+        ``stationarity`` (relative), ``gap`` (duality gap relative to the objective).
     """
 
     status: str
