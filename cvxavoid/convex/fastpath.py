@@ -14,12 +14,16 @@ optimal active set changes by a few rows. This module exploits that:
        minimize 1/2 x' P x + c' x   s.t.  A_z x = b_z,  A_n x <= b_n(lo, hi)
 
 2. :class:`CondensedQP` is an exact dual active-set solver (Goldfarb-Idnani) for that
-   program. The equality-constrained KKT matrix is factorized once; the Schur complement
-   ``S = G H G'`` of all distinct inequality rows ``G`` is formed once, so an iteration only
-   touches dense vectors of the number of rows. It warm-starts from the active set of a
-   previous solve, and its answer is accepted only if the KKT conditions of the *original*
-   cone program hold (equalities, primal feasibility, dual signs, stationarity, measured with
-   the sparse data), which makes it the global optimum of the convex QP.
+   program. The equality-constrained KKT matrix is factorized once (:class:`ReducedInverse`,
+   shared by the QPs of one transcription); the Schur complement ``S = G H G'`` of all
+   distinct inequality rows ``G`` is formed once, so an iteration only touches dense vectors
+   of the number of rows. Many rows are dependent (the Bernstein rows of a saturated
+   segment: 25 rows for 7 input values): such a row enters only through a dual step, and a
+   fresh factorization of the active set restarts the iterations when their own updates have
+   lost accuracy. It warm-starts from the active set of a previous solve, and its answer is
+   accepted only if the KKT conditions of the *original* cone program hold (equalities,
+   primal feasibility of every row, dual signs, stationarity and the duality gap, measured
+   with the sparse data), which makes it the global optimum of the convex QP to that gap.
 3. :class:`FastQP` wraps a :class:`ChannelQP` with the same ``solve(lo, hi) -> QPSolution``
    signature, with three methods: ``"active_set"`` (default; falls back to the plain CVXPY
    solve whenever it cannot certify its answer, e.g. on an infeasible side), ``"clarabel"``
@@ -33,14 +37,15 @@ builds, also after a refinement of the sample times.
 
 from __future__ import annotations
 
+import threading
 import time
 import warnings
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import cvxpy as cp
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
@@ -53,6 +58,7 @@ __all__ = [
     "CanonicalData",
     "canonical_data",
     "CondensedQP",
+    "ReducedInverse",
     "ActiveSetResult",
     "FastQP",
     "FastStats",
@@ -69,9 +75,9 @@ STAT_TOL = 1e-7
 #: Largest active set the work arrays hold (beyond it the solve is handed to the fallback).
 MAX_ACTIVE = 512
 #: Right-hand sides per SuperLU solve when the Schur complement is formed.
-_BLOCK = 16
+_BLOCK = 32
 #: A constraint whose Schur complement is below this fraction of its diagonal is dependent.
-DEPENDENT_RTOL = 1e-11
+DEPENDENT_RTOL = 1e-8
 #: KKT certificate of an active-set answer (on the sparse data of the cone program): largest
 #: equality residual (scaled units), and most negative multiplier relative to the largest one.
 EQ_TOL = 1e-8
@@ -79,6 +85,14 @@ DUAL_RTOL = 1e-9
 #: The certificate's primal feasibility tolerance, in multiples of the solve's ``feas_tol``
 #: (the recomputed multipliers move the point by round-off beyond the iterations' tolerance).
 PRIMAL_FACTOR = 10.0
+#: Largest duality gap ``lam' (b_n - A_n x)`` of a certified answer, relative to the objective
+#: (at least 1): its objective is within that much of the optimum. (The rows' own tolerance,
+#: ``PRIMAL_FACTOR * feas_tol``, times the multipliers of a saturated side gives gaps of a few
+#: 1e-9 there.)
+GAP_RTOL = 1e-8
+#: Restarts from a fresh factorization of the active set when the certificate of the point
+#: the iterations' own updates end at fails.
+MAX_RESTARTS = 4
 #: Backend statuses that are an inaccurate infeasibility (Clarabel's and OSQP's own names).
 _INACCURATE = ("AlmostPrimalInfeasible", "primal infeasible inaccurate")
 
@@ -209,7 +223,7 @@ class ActiveSetResult:
         Constraint additions and deletions, including the warm start's deletions.
     residuals : dict
         ``eq``, ``primal`` (largest bound violation), ``dual`` (most negative multiplier),
-        ``stationarity`` (relative).
+        ``stationarity`` (relative), ``gap`` (duality gap relative to the objective).
     """
 
     status: str
@@ -243,6 +257,64 @@ def _distinct_rows(A: sp.csr_matrix) -> tuple[sp.csr_matrix, np.ndarray, np.ndar
     return sp.csr_matrix(G), index, sign
 
 
+class ReducedInverse:
+    """The sparse LU of the equality KKT matrix ``K = [[P, A_z'], [A_z, 0]]`` and the columns
+    of the reduced inverse Hessian ``H`` (the top-left block of ``K^-1``) computed so far.
+
+    One is shared by the :class:`CondensedQP` of every QP with the same ``P`` and ``A_z``
+    (:class:`FastQP` keeps one per transcription): a planner's copy with more keep-out samples
+    then needs no new factorization and back-substitutions only for the columns its new rows
+    touch that no earlier row did. Thread-safe.
+
+    Parameters
+    ----------
+    P, A_z : sparse
+        Objective matrix (full, symmetric) and equality rows.
+
+    Raises
+    ------
+    ProblemError
+        If ``K`` is singular.
+    """
+
+    def __init__(self, P: sp.spmatrix, A_z: sp.spmatrix) -> None:
+        self.P = sp.csr_matrix(P)
+        self.A_z = sp.csr_matrix(A_z)
+        self.n = n = self.P.shape[0]
+        kkt = sp.bmat([[self.P, self.A_z.T], [self.A_z, None]], format="csc")
+        try:
+            self.lu = spla.splu(kkt)
+        except RuntimeError as exc:
+            raise ProblemError(f"internal: equality KKT matrix is singular ({exc})") from exc
+        self._pos = np.full(n, -1, dtype=np.int64)  # column of H held in _H for each variable
+        self._H = np.empty((n, 0))
+        self._lock = threading.Lock()
+
+    def matches(self, P: sp.spmatrix, A_z: sp.spmatrix) -> bool:
+        """Whether ``P`` and ``A_z`` are exactly this inverse's matrices."""
+        return all(a.shape == b.shape and not (a != b).nnz
+                   for a, b in ((self.P, sp.csr_matrix(P)), (self.A_z, sp.csr_matrix(A_z))))
+
+    def block(self, J: np.ndarray) -> np.ndarray:
+        """``H[J][:, J]`` for the variable indices ``J``; missing columns are computed by
+        back-substitution in blocks of ``_BLOCK`` (SuperLU is slow on very wide right-hand
+        sides) and kept."""
+        J = np.asarray(J, dtype=np.int64)
+        with self._lock:
+            missing = J[self._pos[J] < 0]
+            if missing.size:
+                new = np.empty((self.n, missing.size))
+                rows = self.lu.shape[0]
+                for j in range(0, missing.size, _BLOCK):
+                    cols = np.arange(j, min(j + _BLOCK, missing.size))
+                    rhs = np.zeros((rows, cols.size), order="F")
+                    rhs[missing[cols], np.arange(cols.size)] = 1.0
+                    new[:, cols] = self.lu.solve(rhs)[: self.n]
+                self._pos[missing] = self._H.shape[1] + np.arange(missing.size)
+                self._H = np.hstack([self._H, new])
+            return self._H[np.ix_(J, self._pos[J])]
+
+
 class CondensedQP:
     """Exact dual active-set (Goldfarb-Idnani) solver for a QP whose ``b_n`` changes.
 
@@ -270,10 +342,10 @@ class CondensedQP:
     -----
     The build factorizes the KKT matrix ``[[P, A_z'], [A_z, 0]]`` once (sparse LU) and forms
     ``S = G H G'`` for the distinct rows ``G`` (``H`` the reduced inverse Hessian), so it
-    costs one LU and ``len(G)`` back-substitutions, and keeps a dense ``len(G)``-square matrix.
-    A solve is then dense arithmetic on vectors of length ``len(G)`` and an ``|active|``-sized
-    inverse, updated in O(|active|^2) per step; at the end the multipliers are recomputed from
-    scratch and the KKT conditions checked on the sparse data.
+    costs one LU and one back-substitution per column that ``G`` touches, and keeps a dense
+    ``len(G)``-square matrix. A solve is then dense arithmetic on vectors of length ``len(G)``
+    and an ``|active|``-sized inverse, updated in O(|active|^2) per step; the answer's point
+    comes from the sparse LU and its KKT conditions are checked on the sparse data.
     """
 
     def __init__(
@@ -285,6 +357,7 @@ class CondensedQP:
         A_n: sp.spmatrix,
         free: float = np.inf,
         compiled: bool = True,
+        inverse: ReducedInverse | None = None,
     ) -> None:
         t0 = time.perf_counter()
         self.compiled = compiled
@@ -296,7 +369,7 @@ class CondensedQP:
         self.A_n = sp.csr_matrix(A_n)
         self.A_n_T = sp.csr_matrix(self.A_n.T)
         self.free = float(free)
-        n, m_z = self.P.shape[0], self.A_z.shape[0]
+        n = self.P.shape[0]
         self.n = n
         G, self.row_index, self.row_sign = _distinct_rows(self.A_n)
         self.G = G
@@ -318,23 +391,17 @@ class CondensedQP:
             for i, (j, sg) in enumerate(zip(self.row_index.tolist(), self.row_sign.tolist(), strict=True)):
                 self._rows_of.setdefault((j, sg), []).append(i)
             self._rows_of = {key: np.asarray(v) for key, v in self._rows_of.items()}
-        kkt = sp.bmat([[self.P, self.A_z.T], [self.A_z, None]], format="csc")
-        try:
-            lu = spla.splu(kkt)
-        except RuntimeError as exc:
-            raise ProblemError(f"internal: equality KKT matrix is singular ({exc})") from exc
-        self._lu = lu
+        if inverse is None or not inverse.matches(self.P, self.A_z):
+            inverse = ReducedInverse(self.P, self.A_z)
+        self.inverse = inverse
+        self._lu = lu = inverse.lu
         sol0 = lu.solve(np.concatenate([-self.c, self.b_z]))
         self.x0, self.nu0 = sol0[:n], sol0[n:]
-        # S = G H G' from W = K^-1 [G'; 0] in column blocks (SuperLU is slow on very wide
-        # right-hand sides); W itself is not kept: a solution is one more LU solve
-        self.S = np.empty((self.m, self.m))
-        GT = sp.csc_matrix(G.T)
-        for j in range(0, self.m, _BLOCK):
-            cols = slice(j, min(j + _BLOCK, self.m))
-            rhs = np.zeros((n + m_z, cols.stop - cols.start), order="F")
-            rhs[:n] = GT[:, cols].toarray()
-            self.S[:, cols] = G @ lu.solve(rhs)[:n]
+        # S = G H G' = G_J H_JJ G_J' on the columns J that G touches (the inputs and the
+        # deviation states: about a third of the rows of G on the default mesh)
+        J = np.unique(G.indices)
+        G_J = sp.csr_matrix(G[:, J])
+        self.S = np.ascontiguousarray((G_J @ (G_J @ inverse.block(J)).T).T)
         self.S += self.S.T
         self.S *= 0.5
         self.diag = np.diag(self.S).copy()
@@ -374,85 +441,82 @@ class CondensedQP:
             Limit on constraint additions and deletions (default ``4 * len(G) + 50``).
         feas_tol : float
             Primal feasibility tolerance on every row.
+
+        Notes
+        -----
+        A warm start (:func:`_restart_loops`) factorizes the previous active set afresh,
+        leaving out rows that are dependent on the others or now unbounded and then the rows
+        with negative multipliers, which makes it a valid Goldfarb-Idnani start; its other rows
+        may enter first. When the iterations stop with no violated row, the point is certified
+        (:meth:`_finish`). If the certificate fails (round-off of the updates on nearly
+        dependent rows, e.g. the Bernstein rows of a saturated segment), the same restart
+        factorizes the active set afresh and the iterations continue from there, at most
+        ``MAX_RESTARTS`` times; then the answer is ``not_certified``.
         """
         b_n = np.asarray(b_n, dtype=float)
         lo, hi = self.row_bounds(b_n)
         if np.any(lo > hi + feas_tol):
             return ActiveSetResult(INFEASIBLE, None, None, None, _EMPTY, 0)
         max_iter = 4 * self.m + 50 if max_iter is None else max_iter
-        status, act, sgn, iters = self._iterate(lo, hi, warm, max_iter, feas_tol)
-        if status != OPTIMAL:
-            return ActiveSetResult(status, None, None, None, _EMPTY, iters)
-        return self._finish(act, sgn, lo, hi, b_n, iters, feas_tol)
+        kernels = _kernels() if self.compiled else None
+        gi, restart = kernels if kernels is not None else (_gi_numpy, _restart_numpy)
+        SA, Minv, lam, act, sgn, g, prio = work = self._work_arrays()
+        fresh = (self.S, self.diag, lo, hi, self.g0)
+        k = iters = 0
+        g[:] = self.g0
+        prio[:] = False
+        if warm is not None and len(warm[0]):
+            rows = np.asarray(warm[0], dtype=np.int64)
+            k, _ = restart(*fresh, rows, np.asarray(warm[1], dtype=float), *work[:6], DEPENDENT_RTOL,
+                           self.free, DUAL_RTOL)
+            prio[rows] = True
+        restarted = False
+        for _ in range(MAX_RESTARTS + 1):
+            before = iters
+            code, k, iters = gi(self.S, self.diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters,
+                                max_iter, feas_tol, DEPENDENT_RTOL, prio)
+            if code:
+                status = INFEASIBLE if code == 1 else "max_iter"
+                return ActiveSetResult(status, None, None, None, _EMPTY, iters)
+            res = self._finish(act[:k].copy(), sgn[:k].copy(), lam[:k].copy(), b_n, iters, feas_tol)
+            if res.status == OPTIMAL or (restarted and iters == before):
+                break  # certified, or a fresh factorization of the same set failed too
+            k, _ = restart(*fresh, act[:k].copy(), sgn[:k].copy(), *work[:6], DEPENDENT_RTOL, self.free,
+                           DUAL_RTOL)
+            prio[:] = False
+            restarted = True
+        return res
 
-    def _iterate(self, lo, hi, warm, max_iter, feas_tol):
-        """Goldfarb-Idnani iterations; returns (status, active rows, signs, iterations).
+    def _work_arrays(self):
+        """The work arrays of the iterations (allocated on the first solve, then reused).
 
-        Work arrays: ``SA[:k]`` holds the signed rows ``s_i S[a_i]`` of the active set,
-        ``Minv[:k, :k]`` the inverse of ``M = diag(s) S_AA diag(s)``, ``lam[:k]`` the
-        multipliers (all >= 0), ``g`` the row values ``G x`` at the current point.
+        ``SA[:k]`` holds the signed rows ``s_i S[a_i]`` of the active set, ``Minv[:k, :k]`` the
+        inverse of ``M = diag(s) S_AA diag(s)``, ``lam[:k]`` the multipliers (all >= 0), ``g``
+        the row values ``G x`` at the current point, ``prio`` the rows that may enter first.
         """
         if self._work is None:
             cap = min(self.m, self.n, MAX_ACTIVE) + 1
             self._work = (np.empty((cap, self.m)), np.empty((cap, cap)), np.empty(cap),
-                          np.empty(cap, dtype=np.int64), np.empty(cap))
-        SA, Minv, lam, act, sgn = self._work
-        g = self.g0.copy()
-        prio = np.zeros(self.m, dtype=np.bool_)
-        k = 0
-        if warm is not None and len(warm[0]):
-            k, g = self._warm(warm, lo, hi, SA, Minv, lam, act, sgn)
-            if not k:
-                prio[np.asarray(warm[0], dtype=np.int64)] = True
-        kernel = _kernel() if self.compiled else None
-        run = kernel if kernel is not None else _gi_numpy
-        code, k, iters = run(self.S, self.diag, lo, hi, g, SA, Minv, lam, act, sgn, k, 0, max_iter,
-                             feas_tol, DEPENDENT_RTOL, prio)
-        if code == 0:
-            return OPTIMAL, act[:k].copy(), sgn[:k].copy(), iters
-        return (INFEASIBLE if code == 1 else "max_iter"), None, None, iters
+                          np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(self.m),
+                          np.zeros(self.m, dtype=np.bool_))
+        return self._work
 
-    def _warm(self, warm, lo, hi, SA, Minv, lam, act, sgn):
-        """Start at the previous active set if its multipliers for the new bounds are all
-        nonnegative (then it is a valid Goldfarb-Idnani start); returns (k, g), k = 0 if not.
-        Otherwise the caller lets the previous rows enter first, one at a time."""
-        rows, signs = np.asarray(warm[0], dtype=np.int64), np.asarray(warm[1], dtype=float)
-        bound = np.where(signs > 0, hi[rows], lo[rows])
-        ok = np.isfinite(bound) & (np.abs(bound) < self.free)
-        rows, signs, bound = rows[ok], signs[ok], bound[ok]
-        if not 0 < rows.size < len(lam):
-            return 0, self.g0.copy()
-        M = self.S[np.ix_(rows, rows)] * np.outer(signs, signs)
-        try:
-            cf = sla.cho_factor(M)
-        except np.linalg.LinAlgError:
-            return 0, self.g0.copy()
-        mult = sla.cho_solve(cf, signs * (self.g0[rows] - bound))
-        if mult.min() < 0:
-            return 0, self.g0.copy()
-        k = len(rows)
-        Minv[:k, :k] = sla.cho_solve(cf, np.eye(k))
-        SA[:k] = signs[:, None] * self.S[rows]
-        lam[:k], act[:k], sgn[:k] = mult, rows, signs
-        return k, self.g0 - mult @ SA[:k]
+    def _finish(self, act, sgn, lam_a, b_n, iters, feas_tol) -> ActiveSetResult:
+        """The primal and dual point of the active set, and its KKT certificate.
 
-    def _finish(self, act, sgn, lo, hi, b_n, iters, feas_tol) -> ActiveSetResult:
-        """Recompute the multipliers from scratch and certify the KKT conditions."""
+        ``x`` and ``nu`` come from the sparse LU of the equality KKT matrix for the active
+        multipliers; the conditions are then measured on the sparse data of the cone program,
+        independently of the active-set bookkeeping: equalities, primal feasibility of every
+        row, dual sign, stationarity and the duality gap ``lam' (b_n - A_n x)``.
+        """
         ia = np.asarray(act, dtype=int)
         sa = np.asarray(sgn, dtype=float)
         if ia.size:
-            M = self.S[np.ix_(ia, ia)] * np.outer(sa, sa)
-            bnd = np.where(sa > 0, hi[ia], lo[ia])
-            try:
-                lam_a = sla.cho_solve(sla.cho_factor(M), sa * (self.g0[ia] - bnd))
-            except np.linalg.LinAlgError:
-                lam_a = np.linalg.lstsq(M, sa * (self.g0[ia] - bnd), rcond=None)[0]
             mu = np.zeros(self.m)
             mu[ia] = sa * lam_a
             sol = self._lu.solve(np.concatenate([-self.c - self._GT @ mu, self.b_z]))
             x, nu = sol[: self.n], sol[self.n :]
         else:
-            lam_a = np.zeros(0)
             x, nu = self.x0.copy(), self.nu0.copy()
         # multipliers of the original rows: the tightest row of each (distinct row, sign) pair
         lam = np.zeros(self.A_n.shape[0])
@@ -463,50 +527,209 @@ class CondensedQP:
             else:
                 orig = np.where(sa > 0, self._orig_up[ia], self._orig_dn[ia])
             lam[orig] = lam_a
-        res = {
-            "eq": float(np.abs(self.A_z @ x - self.b_z).max(initial=0.0)),
-            "primal": float(np.max(self.A_n @ x - b_n, initial=-np.inf)),
-            "dual": float(lam.min(initial=0.0)),
-        }
+        slack = b_n - self.A_n @ x
         grad = self.P @ x + self.c
         ineq = self.A_n_T @ lam
         stat = grad + self._AzT @ nu + ineq
         scale = max(1.0, float(np.abs(grad).max(initial=0.0)), float(np.abs(ineq).max(initial=0.0)))
-        res["stationarity"] = float(np.abs(stat).max(initial=0.0)) / scale
+        objective = 0.5 * float(x @ (grad + self.c))
+        res = {
+            "eq": float(np.abs(self.A_z @ x - self.b_z).max(initial=0.0)),
+            "primal": float(-slack.min(initial=np.inf)),
+            "dual": float(lam.min(initial=0.0)),
+            "stationarity": float(np.abs(stat).max(initial=0.0)) / scale,
+            "gap": abs(float(lam @ slack)) / max(1.0, abs(objective)),
+        }
         lam_scale = max(1.0, float(lam.max(initial=0.0)))
         ok = (
             res["eq"] <= EQ_TOL
             and res["primal"] <= PRIMAL_FACTOR * feas_tol
             and res["dual"] >= -DUAL_RTOL * lam_scale
             and res["stationarity"] <= STAT_TOL
+            and res["gap"] <= GAP_RTOL
         )
         status = OPTIMAL if ok else "not_certified"
         return ActiveSetResult(status, x, nu, lam, (ia, sa), iters, res)
+
+
+def _restart_numpy(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g, dep_rtol, free, neg_rtol):
+    """Factorize the active set ``rows`` (signs ``signs``) afresh, in NumPy (see
+    :func:`_restart_loops` for the compiled twin, the same steps up to round-off).
+
+    Rows whose bound is unbounded (``|bound| >= free``) or whose Schur complement on the rows
+    before them is below ``dep_rtol`` of its diagonal (dependent) are left out; then the rows
+    with multipliers below ``-neg_rtol`` (relative to the largest, at least 1), the most negative
+    first, one at a time. Fills the work arrays (``Minv`` by bordering, the multipliers with one
+    step of iterative refinement, ``g = G x`` from ``g0``) and returns ``(k, dropped)``, the
+    number of rows left out for their multiplier (a dependent row left out is not an error: the
+    caller checks every row's feasibility at the new point).
+    """
+    cap = SA.shape[0]
+    k = 0
+    left = 0
+    bnd = np.empty(cap)
+    for p, s in zip(rows.tolist(), signs.tolist(), strict=True):
+        b = hi[p] if s > 0 else lo[p]
+        if not abs(b) < free or k == cap - 1:
+            continue
+        r = SA[:k, p] * s
+        h = Minv[:k, :k] @ r
+        schur = diag[p] - r @ h
+        if not schur > dep_rtol * diag[p]:
+            continue
+        Minv[:k, :k] += np.outer(h, h) / schur
+        Minv[:k, k] = Minv[k, :k] = -h / schur
+        Minv[k, k] = 1.0 / schur
+        SA[k] = s * S[p]
+        act[k], sgn[k], bnd[k] = p, s, b
+        k += 1
+    while k:
+        rhs = sgn[:k] * (g0[act[:k]] - bnd[:k])
+        mult = Minv[:k, :k] @ rhs
+        mult += Minv[:k, :k] @ (rhs - (SA[:k, act[:k]] * sgn[:k]) @ mult)
+        lam[:k] = mult
+        j = int(mult.argmin())
+        if mult[j] >= -neg_rtol * max(1.0, float(mult.max())):
+            break
+        left += 1
+        last = k - 1
+        if j != last:
+            SA[j] = SA[last]
+            act[j], sgn[j], bnd[j] = act[last], sgn[last], bnd[last]
+            Minv[[j, last], :k] = Minv[[last, j], :k]
+            Minv[:k, [j, last]] = Minv[:k, [last, j]]
+        b = Minv[:last, last].copy()
+        Minv[:last, :last] -= np.outer(b, b) / Minv[last, last]
+        k = last
+    g[:] = g0 - lam[:k] @ SA[:k] if k else g0
+    return k, left
+
+
+def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g, dep_rtol, free, neg_rtol):
+    """The same steps as :func:`_restart_numpy` written as loops, for Numba."""
+    m = S.shape[0]
+    cap = SA.shape[0]
+    h = np.empty(cap)
+    r = np.empty(cap)
+    rhs = np.empty(cap)
+    res = np.empty(cap)
+    bnd = np.empty(cap)
+    k = 0
+    left = 0
+    for q in range(rows.shape[0]):
+        p = rows[q]
+        s = signs[q]
+        b = hi[p] if s > 0 else lo[p]
+        if not abs(b) < free or k == cap - 1:
+            continue
+        for i in range(k):
+            r[i] = SA[i, p] * s
+        schur = diag[p]
+        for i in range(k):
+            acc = 0.0
+            for j in range(k):
+                acc += Minv[i, j] * r[j]
+            h[i] = acc
+            schur -= r[i] * acc
+        if not schur > dep_rtol * diag[p]:
+            continue
+        inv_s = 1.0 / schur
+        for i in range(k):
+            for j in range(k):
+                Minv[i, j] += h[i] * h[j] * inv_s
+            Minv[i, k] = -h[i] * inv_s
+            Minv[k, i] = -h[i] * inv_s
+        Minv[k, k] = inv_s
+        for c in range(m):
+            SA[k, c] = s * S[p, c]
+        act[k] = p
+        sgn[k] = s
+        bnd[k] = b
+        k += 1
+    while k:
+        for i in range(k):
+            rhs[i] = sgn[i] * (g0[act[i]] - bnd[i])
+        for i in range(k):
+            acc = 0.0
+            for j in range(k):
+                acc += Minv[i, j] * rhs[j]
+            lam[i] = acc
+        for i in range(k):  # residual of M lam = rhs, M[i, j] = SA[i, act[j]] sgn[j]
+            acc = rhs[i]
+            for j in range(k):
+                acc -= SA[i, act[j]] * sgn[j] * lam[j]
+            res[i] = acc
+        jmin = 0
+        for i in range(k):
+            acc = 0.0
+            for j in range(k):
+                acc += Minv[i, j] * res[j]
+            lam[i] += acc
+        for i in range(k):
+            if lam[i] < lam[jmin]:
+                jmin = i
+        top = 1.0
+        for i in range(k):
+            top = max(top, lam[i])
+        if lam[jmin] >= -neg_rtol * top:
+            break
+        left += 1
+        last = k - 1
+        if jmin != last:
+            for c in range(m):
+                SA[jmin, c] = SA[last, c]
+            act[jmin] = act[last]
+            sgn[jmin] = sgn[last]
+            bnd[jmin] = bnd[last]
+            for c in range(k):
+                tmp = Minv[jmin, c]
+                Minv[jmin, c] = Minv[last, c]
+                Minv[last, c] = tmp
+            for c in range(k):
+                tmp = Minv[c, jmin]
+                Minv[c, jmin] = Minv[c, last]
+                Minv[c, last] = tmp
+        piv = Minv[last, last]
+        for i in range(last):
+            bi = Minv[i, last] / piv
+            for j in range(last):
+                Minv[i, j] -= bi * Minv[j, last]
+        k = last
+    for c in range(m):
+        acc = g0[c]
+        for i in range(k):
+            acc -= lam[i] * SA[i, c]
+        g[c] = acc
+    return k, left
 
 
 def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, feas_tol, dep_rtol, prio):
     """Goldfarb-Idnani iterations in NumPy (see :func:`_gi_loops` for the compiled twin).
 
     Any violated row may enter in Goldfarb-Idnani; rows flagged in ``prio`` (the previous
-    active set: the warm start) are taken first, most violated first, then the most violated
-    of all. Returns ``(code, k, iterations)``: code 0 optimal, 1 infeasible, 2 iteration
-    limit; the work arrays hold the active set ``act[:k]``, ``sgn[:k]`` on return.
+    active set: the warm start) are taken first, then any; among them the most violated in the
+    metric of the inverse Hessian (violation / sqrt(S_pp): the primal step it needs), which
+    treats the Bernstein and the keep-out rows alike. Returns ``(code, k, iterations)``: code 0
+    optimal, 1 infeasible, 2 iteration limit; the work arrays hold the active set ``act[:k]``,
+    ``sgn[:k]`` on return.
     """
     cap = SA.shape[0]
     warm = bool(prio.any())
+    w = 1.0 / np.sqrt(np.maximum(diag, 1e-300))  # a row that cannot move comes first
     while True:
         vu = g - hi
         vl = lo - g
         v = np.maximum(vu, vl)
+        v = np.where(v > feas_tol, v * w, -np.inf)  # violations in the H metric (step lengths)
         p = -1
         if warm:
             vw = np.where(prio, v, -np.inf)
             p = int(vw.argmax())
-            if vw[p] <= feas_tol:
+            if vw[p] == -np.inf:
                 warm, p = False, -1
         if p < 0:
             p = int(v.argmax())
-            if v[p] <= feas_tol:
+            if v[p] == -np.inf:
                 return 0, k, iters
         if iters >= max_iter:
             return 2, k, iters
@@ -533,7 +756,7 @@ def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
             if k:
                 pos = h > 0
                 if pos.any():
-                    ratios = np.where(pos, lam[:k] / np.where(pos, h, 1.0), np.inf)
+                    ratios = np.where(pos, np.maximum(lam[:k], 0.0) / np.where(pos, h, 1.0), np.inf)
                     j = int(ratios.argmin())
                     t_part = float(ratios[j])
             if t_full == np.inf and t_part == np.inf:
@@ -576,15 +799,17 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
     r = np.empty(cap)
     dg = np.empty(m)
     inf = np.inf
+    w = np.empty(m)
     warm = False
     for i in range(m):
+        w[i] = 1.0 / np.sqrt(max(diag[i], 1e-300))  # a row that cannot move comes first
         if prio[i]:
             warm = True
     while True:
         p = -1
-        vmax = feas_tol
+        vmax = 0.0
         sign_p = 0.0
-        # most violated row: among the warm-start rows first, then among all once they hold
+        # most violated row in the H metric: among the warm-start rows first, then among all
         for scan in range(2):
             only_prio = warm and scan == 0
             for i in range(m):
@@ -592,10 +817,10 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                     continue
                 a = g[i] - hi[i]
                 b = lo[i] - g[i]
-                if a > vmax:
-                    vmax, p, sign_p = a, i, 1.0
-                if b > vmax:
-                    vmax, p, sign_p = b, i, -1.0
+                if a > feas_tol and a * w[i] > vmax:
+                    vmax, p, sign_p = a * w[i], i, 1.0
+                if b > feas_tol and b * w[i] > vmax:
+                    vmax, p, sign_p = b * w[i], i, -1.0
             if p >= 0:
                 break
             if not only_prio:
@@ -632,7 +857,7 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
             jb = -1
             for i in range(k):
                 if h[i] > 0.0:
-                    q = lam[i] / h[i]
+                    q = max(lam[i], 0.0) / h[i]
                     if q < t_part:
                         t_part, jb = q, i
             if t_full == inf and t_part == inf:
@@ -683,45 +908,47 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                 return 2, k, iters
 
 
-_KERNEL: list = []
+_KERNELS: list = []
 
 
-def _kernel():
-    """The Numba-compiled :func:`_gi_loops` (compiled on first use, cached on disk), or None
-    when Numba is not installed."""
-    if not _KERNEL:
+def _kernels():
+    """The Numba-compiled ``(_gi_loops, _restart_loops)`` (compiled on first use, cached on
+    disk), or None when Numba is not installed."""
+    if not _KERNELS:
         try:
             import numba
         except ImportError:
-            _KERNEL.append(None)
+            _KERNELS.append(None)
             warnings.warn(
                 "numba is not installed: the fast path runs its active-set loop in plain Python, "
                 "up to about 2.5x slower per re-solve (pip install numba)", FallbackWarning, stacklevel=3)
         else:
-            _KERNEL.append(numba.njit(cache=True, nogil=True)(_gi_loops))
-    return _KERNEL[0]
+            jit = numba.njit(cache=True, nogil=True)
+            _KERNELS.append((jit(_gi_loops), jit(_restart_loops)))
+    return _KERNELS[0]
 
 
 def numba_available() -> bool:
     """Whether the active-set iterations run compiled (Numba installed)."""
-    return _kernel() is not None
+    return _kernels() is not None
 
 
 def warm_up() -> bool:
-    """Compile (or load from Numba's cache) the active-set kernel on a tiny problem, so that
-    the first real solve is not charged for it. Returns whether the kernel is compiled."""
-    kernel = _kernel()
-    if kernel is None:
+    """Compile (or load from Numba's cache) the active-set kernels on a tiny problem, so that
+    the first real solve is not charged for it. Returns whether the kernels are compiled."""
+    kernels = _kernels()
+    if kernels is None:
         return False
-    S = np.array([[2.0, 1.0], [1.0, 2.0]])
-    cap = 3
-    kernel(S, np.diag(S).copy(), np.array([1.0, -np.inf]), np.array([np.inf, np.inf]), np.zeros(2),
-           np.empty((cap, 2)), np.empty((cap, cap)), np.empty(cap), np.empty(cap, dtype=np.int64),
-           np.empty(cap), 0, 0, 10, FEAS_TOL, DEPENDENT_RTOL, np.zeros(2, dtype=np.bool_))
+    qp = CondensedQP(sp.eye(2, format="csr"), np.zeros(2), sp.csr_matrix((0, 2)), np.zeros(0),
+                     sp.csr_matrix(np.array([[-1.0, 0.0], [0.0, 1.0]])))
+    first = qp.solve(np.array([-1.0, 1.0]))
+    qp.solve(np.array([-1.0, 1.0]), warm=first.active)
     return True
 
 
 _EMPTY = (np.zeros(0, dtype=int), np.zeros(0))
+#: The :class:`ReducedInverse` of each transcription (held while the transcription lives).
+_INVERSES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 # ---------------------------------------------------------------------------------- FastQP
@@ -764,8 +991,10 @@ class FastQP:
     multipliers are not unique and can differ from Clarabel's by a few per cent).
 
     Costs: the build extracts the canonical data (about CVXPY's compile time) and forms the
-    dense Schur complement of all distinct inequality rows (``m`` rows: ``8 m^2`` bytes, 16 MB
-    and about 0.1 s on Simulation I's default mesh with ``m = 1425``). Not thread-safe (work
+    dense Schur complement of all distinct inequality rows (``m`` rows: ``8 m^2`` bytes, 15 MB
+    on Simulation I's default mesh with ``m = 1390``). The factorization and the columns of the
+    reduced inverse Hessian (:class:`ReducedInverse`) are shared by every ``FastQP`` on the same
+    transcription, e.g. a planner's copy with more keep-out samples. Not thread-safe (work
     arrays are reused between solves).
     """
 
@@ -793,7 +1022,10 @@ class FastQP:
         self._warm: dict = {}
         self._n_eq = qp.transcription.A_eq.shape[0]
         if method == "active_set":
-            self.engine = CondensedQP(data.P, data.c, self._A_z, self._b_z, self._A_n, free=0.5 * UNBOUNDED)
+            inverse = _INVERSES.get(qp.transcription)
+            self.engine = CondensedQP(data.P, data.c, self._A_z, self._b_z, self._A_n, free=0.5 * UNBOUNDED,
+                                      inverse=inverse)
+            _INVERSES[qp.transcription] = self.engine.inverse
         elif method == "clarabel":
             self.engine = self._setup_clarabel()
         else:
