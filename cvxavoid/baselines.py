@@ -40,13 +40,22 @@ per step whose minimum is found from the real roots of its derivative
 :data:`N_STEPS` (doubled beyond its end if none qualifies) at which every encounter solved
 and met (a) and (b).
 
+The library's query path: on the encounters of :data:`LIBRARY_SCENARIOS` (in the domain of the
+``simulation2`` preset library, :func:`library_scenario`; perturbed in position only) the whole
+:meth:`cvxavoid.library.Library.query` call is timed beside the planners and the baselines, and
+its accuracy is measured by :func:`library_plan_check` (exact cost and continuous-time
+separation of the returned plan), not taken from the query.
+
 Timings are wall-clock times of the call a user makes per encounter: for the baselines the
-keep-out geometry, every side's solve and the choice of the best; for the planner the whole
-``Planner.solve`` (``res.timings["total"]``), with its parts. Every method makes ``passes``
-(default 3) passes over the encounters in order, so warm starts come from the previous encounter
-as in use; each encounter's time is its fastest pass (the machine is shared), its answer the first
-pass's (one pass for a method slower than :data:`ONE_PASS_S`). Medians and p10 / p90 over the
-encounters; failures (no optimal answer) are counted and disqualify a grid. For IPOPT, worse
+keep-out geometry, every side's solve and the choice of the best; for the planner the wall time
+around the whole ``Planner.solve``, split into the exclusive parts of
+:data:`cvxavoid.bench.CALL_PARTS` by :func:`cvxavoid.bench.call_parts` (the solver's own time
+summed over every QP of the call); for the library the wall time around ``Library.query``.
+Every method makes ``passes`` (default 3) passes over the encounters in order, so warm starts
+come from the previous encounter as in use; each encounter's time is its fastest pass (the
+machine is shared), its answer the first pass's (one pass for a method slower than
+:data:`ONE_PASS_S`). Medians and p10 / p90 over the encounters; failures (no optimal answer)
+are counted and disqualify a grid (a baseline's first pass stops at :data:`STOP_FAILURES`). For IPOPT, worse
 local optima (cost above the certified optimum of the same grid, every side's QP solved by
 PIQP, by more than :data:`WORSE_RTOL`) and costs below it (more than :data:`BELOW_RTOL`) are
 counted; its (a) + (b) verdict is taken over the other encounters (a worse local optimum is
