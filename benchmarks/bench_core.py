@@ -53,7 +53,7 @@ def _path(planner: Planner, encs) -> dict:
         if not (res.ok and res.certificate["certified"]):  # a timing of a wrong answer is no timing
             raise RuntimeError(f"re-solve not certified and verified: {res.status}: {res.message}")
         rows.append((res.timings["total"], res.solve_time, res.timings["solver"], res.timings["verify"],
-                     res.timings["qp_solves"], res.cost))
+                     res.timings["qp_solves"], res.cost, res.timings["resolve"], res.timings["rebuilds"]))
     med = statistics.median
     out = {
         "resolve_median_s": med(r[1] for r in rows),
@@ -61,6 +61,9 @@ def _path(planner: Planner, encs) -> dict:
         "verify_median_s": med(r[3] for r in rows),
         "solver_time_median_s": med(r[2] for r in rows),
         "qp_solves_median": med(r[4] for r in rows),
+        # the check that the planner's mesh and samples resolve the encounter (Planner.solve)
+        "resolve_check_median_s": med(r[6] for r in rows),
+        "rebuilds": sum(r[7] for r in rows),
         "costs": [r[5] for r in rows],
     }
     out["overhead_ratio"] = out["resolve_median_s"] / out["solver_time_median_s"]

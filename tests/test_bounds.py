@@ -72,3 +72,23 @@ def test_unassigned_keepouts_impose_nothing_and_two_sides_combine():
     _, hi1 = side_bounds(kos[1:], {0: -1}, t, free=1e6)
     np.testing.assert_array_equal(lo, lo0)
     np.testing.assert_array_equal(hi, hi1)
+
+
+@pytest.mark.parametrize("track", TRACKS[:3])
+def test_finer_bounds_relax_both_samplings(track):
+    # the bounds that the planner's rows get from a finer sampling (its own times plus a fresh
+    # window's angle samples and ends) are no tighter than either sampling's own bound at those
+    # times, and looser somewhere (the chord compensation shrinks where intervals are split)
+    from cvxavoid.convex.bounds import SampledKeepOuts
+    from cvxavoid.transcription.discretization import keepout_samples
+
+    ko = keepout(track, 0, 1, R, T)
+    t = np.linspace(0.0, T, 1201)
+    extra = keepout_samples([ko])
+    u = np.union1d(t, extra)
+    for sign in (1, -1):
+        own = side_bounds([ko], {0: sign}, t, 1e9)[0 if sign > 0 else 1]
+        fine = side_bounds([ko], {0: sign}, u, 1e9)[0 if sign > 0 else 1][np.isin(u, t)]
+        relaxed = SampledKeepOuts([ko], t, finer=extra).bounds({0: sign}, 1e9)[0 if sign > 0 else 1]
+        assert np.all(sign * relaxed <= sign * own + 1e-12) and np.all(sign * relaxed <= sign * fine + 1e-12)
+        assert np.any(sign * relaxed < sign * own - 1e-9)

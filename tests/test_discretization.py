@@ -217,3 +217,21 @@ def test_a_horizon_beyond_the_limit_is_rejected_naming_the_field(horizon):
         Scenario.from_dict(data)
     with pytest.raises(ScenarioError, match=r"horizon: .* longer than the 3600 s"):
         plan(load_scenario("simulation1").replace(horizon=horizon))
+
+
+def test_refine_mesh_uses_the_rate_a_raised_segment_showed():
+    # segments 1 and 2 had their degree raised last round: segment 1's error fell by 6x for
+    # 3 more points (a factor 1.8 per point, not 10), so it needs ceil(log(4) / log(1.8)) = 3
+    # points, beyond MAX_DEGREE = 12: split; segment 2's error did not fall: split. Segment
+    # 0 (not raised before) follows the spectral rule: 11 -> 12.
+    from cvxavoid.transcription.error import MIN_DEGREE, refine_mesh
+    from cvxavoid.transcription.mesh import Mesh
+
+    before = Mesh(np.array([0.0, 1.0, 2.0, 3.0]), (11, 7, 7))
+    mesh = Mesh(np.array([0.0, 1.0, 2.0, 3.0]), (11, 10, 9))
+    new = refine_mesh(mesh, [5e-4, 4e-4, 2e-4], tol=1e-4, previous=(before, [5e-4, 24e-4, 2e-4]))
+    assert new.degrees[0] == 12 and new.breaks[1] == 1.0
+    assert all(n == MIN_DEGREE for n in new.degrees[1:]) and len(new.degrees) >= 5
+    assert 2.0 in new.breaks.tolist() and new.breaks[-1] == 3.0
+    # without the history: the spectral rule raises both (log(4) / log(10) < 1)
+    assert refine_mesh(mesh, [5e-4, 4e-4, 2e-4], tol=1e-4).degrees == (12, 11, 10)

@@ -112,3 +112,72 @@ def test_certificate_summary_accounts_for_every_combination(side):
     assert len(counts) >= 2 and sum(counts) == n_comb, text
     solved = sum(c["status"] != "pruned" or c["cost"] is not None for c in res.candidates)
     assert f"; {solved} QPs solved in all" in text and cert["qp_solves"] == solved
+
+
+# ------------------------------------------------------------- issue 10: the re-solve check
+def _old_resolves(planner, scenario, enc) -> bool:
+    """The check as it was: a whole fresh discretization compared with the planner's."""
+    from cvxavoid.exceptions import ProblemError
+    from cvxavoid.transcription.discretization import discretize
+
+    fresh = discretize(scenario, planner.model, enc.keepouts)
+    try:
+        planner.disc.check_covers(enc.keepouts)
+    except ProblemError:
+        return False
+    slack = 2 * fresh.options["segment_duration"] if fresh.fine else 0.0
+    return fresh.options == planner.disc.options and all(
+        any(a - slack <= fa and fb <= b + slack for a, b in planner.disc.fine) for fa, fb in fresh.fine
+    )
+
+
+def test_closed_form_resolve_check_decides_as_a_fresh_discretization():
+    # on planners built on Simulation I and on a base whose fine region covers the horizon, the
+    # closed-form decision equals the old one (a fresh discretize()) on the bundled scenarios of
+    # the planner's maneuver and on seeded random encounters; both decisions occur
+    from benchmarks.random_encounters import _bases, encounters
+
+    from cvxavoid.encounter.analysis import analyze
+    from cvxavoid.exceptions import ProblemError
+    from cvxavoid.scenario import bundled_scenarios
+
+    cases = [sc for _, sc in encounters(40, seed=3)]
+    cases += [load_scenario(n) for n in bundled_scenarios()]
+    seen = set()
+    for name, (maneuver, planner, _) in _bases().items():
+        for sc in cases:
+            if sc.maneuver != maneuver:
+                continue
+            try:
+                planner._check_compatible(sc)
+            except ProblemError:  # another vehicle, horizon, r, ...: not a re-solve
+                continue
+            enc = analyze(sc, planner.axis)
+            if not any(enc.conflicts):
+                continue
+            decision = planner._resolves(sc, enc)
+            assert decision == _old_resolves(planner, sc, enc), (name, sc.name)
+            seen.add(decision)
+    assert seen == {True, False}
+
+
+@pytest.mark.slow
+def test_resolves_on_a_wide_planner_are_not_costlier_than_fresh_plans():
+    # the two re-solves of `python -m benchmarks.random_encounters --count 150 --seed 7` that
+    # cost more than a fresh plan() (a graze, +5.6e-3, whose plan touches the bound near the
+    # window's edge; two intruders, +2.1e-3, whose cost is set by reaching a window's edge with
+    # saturated inputs): the planner's samples of the new windows made the bound conservative
+    # where the plan touches it, and the old test (the compensation against 2e-4 of the
+    # deviation and 1.5 times a fresh sampling's) did not see it
+    from benchmarks.random_encounters import _bases, encounters
+
+    from cvxavoid.api import plan
+
+    encs = encounters(70, seed=7)
+    _, planner, _ = _bases()["wide_lateral"]
+    for i in (38, 69):
+        sc = encs[i][1]
+        fresh, again = plan(sc), planner.solve(sc)
+        assert again.status == fresh.status == OPTIMAL and again.side == fresh.side
+        assert again.cost <= fresh.cost * (1 + 1e-3), i
+        assert again.timings["rebuilds"] == 1  # re-sampled, on a copy

@@ -185,3 +185,25 @@ def test_no_feasible_one_sided_start_does_not_make_the_free_maneuver_infeasible(
     assert "feasibility is not established" in res.message
     assert cli._exit_code(res) == cli.EXIT_NOT_CONVERGED
     assert capsys.readouterr().err == ""  # no verification warning for a result without a plan
+
+
+def test_mesh_error_above_tolerance_after_the_last_round_is_not_optimal(sim1, monkeypatch):
+    # Simulation I at degree 5 needs a refinement round to meet 1e-4 r; with no rounds allowed
+    # the plan (the optimum on the first mesh, safe) fails the mesh tolerance: the old code
+    # still called it optimal and certified
+    from cvxavoid.convex import planner
+
+    monkeypatch.setattr(planner, "MAX_MESH_ROUNDS", 0)
+    sc = sim1.replace(discretization={"degree": 5})
+    res = plan(sc)
+    tol = 1e-4 * sc.safety_distance
+    assert res.mesh["rounds"] == 0 and res.mesh["mesh_error"] > tol
+    assert res.status == NOT_CONVERGED and not res.certificate["certified"]
+    assert f"mesh error {res.mesh['mesh_error']:.3g} m" in res.message and f"{tol:.3g} m" in res.message
+    assert "not certified: mesh refinement stopped" in res.certificate["summary"]
+    # the best plan is kept: finite cost, the passing side, a safe trajectory
+    assert math.isfinite(res.cost) and res.side in (["left"], ["right"])
+    assert res.min_separation >= sc.safety_distance * (1 - 1e-4)
+    # its verification fails on the mesh error only: exit 4 (verification failed)
+    assert not res.verification.ok and len(res.verification.problems) == 1
+    assert cli._exit_code(res) == cli.EXIT_UNVERIFIED

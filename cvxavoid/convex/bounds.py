@@ -29,7 +29,7 @@ import numpy as np
 
 from cvxavoid.encounter.geometry import KeepOut
 
-__all__ = ["side_bounds", "SampledKeepOuts", "SUBSAMPLES", "binding_gap"]
+__all__ = ["side_bounds", "SampledKeepOuts", "SUBSAMPLES"]
 
 #: Points per sample interval at which the chord error of the bound is evaluated.
 SUBSAMPLES = 24
@@ -67,18 +67,6 @@ def _sample(ko: KeepOut, t: np.ndarray, compensate: bool) -> tuple[np.ndarray, n
     return inside, ko.center(ts), rho + 1.05 * e + ko.center_chord_error(ts)
 
 
-def binding_gap(ko: KeepOut, t: np.ndarray, d: np.ndarray, sign: int, tol: float) -> float:
-    """The largest chord compensation (m) of ``ko`` sampled at the sorted times ``t`` among the
-    samples where the compensated bound of side ``sign`` binds the deviation ``d`` (at the
-    sample times, m) to within ``tol``: how much the sampling's conservatism costs the plan
-    there (0 when the window is sampled finely where the path touches it)."""
-    t = np.asarray(t, dtype=float)
-    inside, c, half = _sample(ko, t, True)
-    gap = half - ko.half_width(t[inside])
-    slack = sign * (np.asarray(d)[inside] - c) - half
-    return float(np.max(gap[slack <= tol], initial=0.0))
-
-
 class SampledKeepOuts:
     """Keep-outs sampled once at sorted times ``t``; bounds for any side assignment.
 
@@ -92,13 +80,40 @@ class SampledKeepOuts:
         Sorted sample times (s).
     compensate : bool
         See :func:`side_bounds`.
+    finer : ndarray, optional
+        More sample times: each keep-out gets the bounds that sampling ``t`` and ``finer``
+        together gives it, at the times of ``t`` only (a sample of ``t`` that the finer sampling
+        no longer bounds, e.g. one beside a window whose edge is in ``finer``, is left free).
+        Each row gets the smaller of its compensation in ``t`` and in the finer sampling, so these
+        bounds are a relaxation of both samplings' bounds on the rows of ``t``: a QP on the rows
+        of ``t`` with them gives a lower bound on the cost of the finer sampling, and tells what
+        sampling ``t`` alone costs a plan. Needs ``compensate``.
     """
 
-    def __init__(self, keepouts: Sequence[KeepOut], t: np.ndarray, compensate: bool = True) -> None:
+    def __init__(
+        self, keepouts: Sequence[KeepOut], t: np.ndarray, compensate: bool = True,
+        finer: np.ndarray | None = None,
+    ) -> None:
         self.keepouts = keepouts
         self.t = np.asarray(t, dtype=float)
         self.compensate = compensate
         self._sampled: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._union = None if finer is None else np.union1d(self.t, np.asarray(finer, dtype=float))
+
+    def _sample(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if self._union is None:
+            return _sample(self.keepouts[k], self.t, self.compensate)
+        ko = self.keepouts[k]
+        idx, c, half = _sample(ko, self._union, True)
+        tu = self._union[idx]
+        pos = np.clip(np.searchsorted(self.t, tu), 0, len(self.t) - 1)
+        own = self.t[pos] == tu
+        # splitting an interval at a window edge can raise the compensation beside it (the chord
+        # from rho = 0 at the edge is steeper): the smaller of the two keeps this a relaxation
+        mine, _, half_t = _sample(ko, self.t, True)
+        theirs = np.full(len(self.t), np.inf)
+        theirs[mine] = half_t
+        return pos[own], c[own], np.minimum(half[own], theirs[pos[own]])
 
     def bounds(self, assignment: Mapping[int, int], free: float) -> tuple[np.ndarray, np.ndarray]:
         """``lo, hi`` (m) at the sample times; see :func:`side_bounds`."""
@@ -106,7 +121,7 @@ class SampledKeepOuts:
         hi = np.full(len(self.t), free)
         for k, sign in assignment.items():
             if k not in self._sampled:
-                self._sampled[k] = _sample(self.keepouts[k], self.t, self.compensate)
+                self._sampled[k] = self._sample(k)
             idx, c, half = self._sampled[k]
             if sign > 0:
                 lo[idx] = np.maximum(lo[idx], c + half)

@@ -28,7 +28,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from cvxavoid.convex.bounds import SampledKeepOuts, binding_gap
+from cvxavoid.convex.bounds import SampledKeepOuts
 from cvxavoid.convex.problem import UNBOUNDED, ChannelQP, QPSolution, constant_bounds
 from cvxavoid.convex.relaxation import PointRelaxation
 from cvxavoid.convex.sides import SideSearch, search_sides
@@ -37,9 +37,9 @@ from cvxavoid.encounter.geometry import SIDE_NAMES, SIDE_SIGN
 from cvxavoid.exceptions import ProblemError
 from cvxavoid.result import PlanResult
 from cvxavoid.scenario import Scenario
-from cvxavoid.status import INFEASIBLE, INFEASIBLE_INACCURATE, OPTIMAL, SOLVER_ERROR
+from cvxavoid.status import INFEASIBLE, INFEASIBLE_INACCURATE, NOT_CONVERGED, OPTIMAL, SOLVER_ERROR
 from cvxavoid.transcription.collocation import Transcription
-from cvxavoid.transcription.discretization import Discretization, discretize
+from cvxavoid.transcription.discretization import Discretization, discretize, keepout_samples, resolution
 from cvxavoid.transcription.error import refine_mesh
 from cvxavoid.transcription.model import CHANNEL_AXIS, ChannelModel, channel_model
 from cvxavoid.transcription.scaling import ChannelScaling, channel_scaling
@@ -57,14 +57,16 @@ MAX_MESH_ROUNDS = 4
 #: With Bernstein-bounded inputs, the relative tolerance of the input and attitude limits on
 #: the verification's dense grid.
 LIMIT_RTOL = 1e-3
-#: A re-solve adds a keep-out window's own sample times (and solves again) when the plan
-#: touches the window's bound where the planner's sampling of it adds a chord compensation
-#: (:func:`cvxavoid.convex.bounds.binding_gap`) above RESOLVE_GAP times the plan's largest
-#: deviation in the window and above 1.5 times a fresh discretization's: the bound is then
-#: conservative enough to cost noticeably more than a fresh plan (on a graze, where the cost
-#: is quadratic in the deviation, about 2 RESOLVE_GAP relative). 5e-3 let re-solves cost up to
-#: 1.2 % more than fresh plans on 272 random encounters (benchmarks/random_encounters.py).
-RESOLVE_GAP = 2e-4
+#: A re-solve adds the windows' own sample times (and searches again) when the plan costs more
+#: than RESOLVE_RTOL relative above the relaxation that gives the planner's rows the bounds of
+#: the finer sampling (:meth:`Planner._binding_samples`), a lower bound on what re-sampling
+#: could reach: so a re-solve kept on the planner's samples costs at most RESOLVE_RTOL more
+#: than on a sampling at least as fine as a fresh plan's. (A test on the compensation alone,
+#: 2e-4 of the deviation, missed a plan whose cost is dominated by reaching a window's edge
+#: with saturated inputs: 2.1e-3 costlier than a fresh plan. The relaxation measured 3e-5 to
+#: 4.6e-4 on the 21 shifted Simulation I encounters of benchmarks/bench_core.py, and the
+#: re-sampled plans gained what it said.)
+RESOLVE_RTOL = 5e-4
 #: A re-solve keeps the planner's mesh when the fresh mesh's fine region exceeds the planner's
 #: by at most FINE_SLACK fine segments at either end.
 FINE_SLACK = 2
@@ -212,10 +214,10 @@ class Planner:
           ``Planner`` would build for this encounter;
         - a fresh discretization's fine region beyond this mesh's by more than ``FINE_SLACK``
           segments: likewise a copy on the fresh discretization;
-        - a plan touching a window's bound where the planner's sampling of that window makes
-          the bound conservative (chord compensation above ``RESOLVE_GAP`` times the plan's
-          deviation, and 1.5 times a fresh sampling's): a copy with the fresh sample times of
-          that window added, solved again;
+        - a plan touching a window's bound where a fresh sampling of that window would lower
+          the chord compensation, and costing more than ``RESOLVE_RTOL`` relative above the
+          relaxation with those lower bounds: a copy with the window's fresh sample times
+          added, and the side search again;
         - a dip of the continuous-time separation below r: a copy with samples at the dip;
         - a segment whose a posteriori error (:mod:`cvxavoid.transcription.error`) exceeds the
           ``mesh_tolerance``: a copy on the hp-refined mesh, and the side search again (the
@@ -236,6 +238,7 @@ class Planner:
         search_time = refinements = rounds = 0
         t_verify = time.perf_counter()
         tol = work.disc.options["mesh_tolerance"] * scenario.safety_distance
+        previous = None  # the mesh and errors of the round before (refine_mesh's observed rates)
         while True:
             t_search = time.perf_counter()
             search = work._search(enc, choices)  # solve
@@ -245,7 +248,7 @@ class Planner:
             if best is not None and not resampled:
                 resampled = True
                 t_check = time.perf_counter()
-                extra = work._binding_samples(scenario, enc, best.signs, trajs)
+                extra = work._binding_samples(enc, best)
                 base["resolve"] += time.perf_counter() - t_check
                 if len(extra):  # the planner's samples make the bound binding-conservative
                     work = work._with(work.disc.with_samples(extra))
@@ -253,14 +256,19 @@ class Planner:
             if (best is None or ver.mesh_error <= tol or rounds == MAX_MESH_ROUNDS
                     or work.disc.options["mesh"] != "auto"):
                 break
-            mesh = refine_mesh(work.disc.mesh, ver.segment_errors, tol)
+            mesh = refine_mesh(work.disc.mesh, ver.segment_errors, tol, previous=previous)
+            previous = (work.disc.mesh, ver.segment_errors)
             work = work._on(discretize(scenario, self.model, enc.keepouts, mesh=mesh))
             rounds += 1
         base["rebuilds"] = int(work.qp is not self.qp)
         base["verify"] = time.perf_counter() - t_verify - search_time
         base["mesh_rounds"] = rounds
+        # the refinement stopped with the error above the tolerance: the plan is the optimum of
+        # the last discretization, which does not meet the accuracy asked for
+        unconverged = best is not None and work.disc.options["mesh"] == "auto" and ver.mesh_error > tol
         return work._result(
-            scenario, enc, choices, search, best, trajs, t_start, base, search_time, refinements, ver
+            scenario, enc, choices, search, best, trajs, t_start, base, search_time, refinements, ver,
+            unconverged=unconverged,
         )
 
     def _verified(self, search: SideSearch, enc: Encounter, scenario: Scenario):
@@ -300,56 +308,66 @@ class Planner:
         )
 
     def _resolving(self, scenario: Scenario, enc: Encounter) -> Planner:
-        """This planner if its mesh resolves ``enc`` as a fresh discretization would (every
+        """This planner if its mesh resolves ``enc`` (:meth:`_resolves`); else a copy on the
+        fresh discretization, the only case that builds one."""
+        if self._resolves(scenario, enc):
+            return self
+        return self._on(discretize(scenario, self.model, enc.keepouts))
+
+    def _resolves(self, scenario: Scenario, enc: Encounter) -> bool:
+        """Whether this planner's mesh resolves ``enc`` as a fresh discretization would: every
         window in the sampled region, the same options, every fine segment of the fresh mesh
-        also a fine segment of this one, the fine segments lying on one global grid, up to
-        ``FINE_SLACK`` segments at the ends); else a copy on the fresh discretization."""
-        fresh = discretize(scenario, self.model, enc.keepouts)
-        try:
-            self.disc.check_covers(enc.keepouts)
-        except ProblemError:
-            return self._on(fresh)
+        also a fine segment of this one (the fine segments lie on one global grid), up to
+        ``FINE_SLACK`` segments at the ends.
+
+        Decided in closed form from the windows (:func:`~cvxavoid.transcription.
+        discretization.resolution`: the fresh options and fine region, no mesh or samples)."""
+        options, fine = resolution(scenario, self.model, enc.keepouts)
+        if options != self.disc.options or not all(self.disc.covers(ko) for ko in enc.keepouts):
+            return False
         # the fine regions may differ by a segment or two at their ends, where the plan has
         # decayed to ~1e-5 of its peak and the mesh is the first graded segments; the error
         # estimate checks the result
-        slack = FINE_SLACK * fresh.options["segment_duration"] if fresh.fine else 0.0
-        if fresh.options != self.disc.options or not all(
-            any(a - slack <= fa and fb <= b + slack for a, b in self.disc.fine) for fa, fb in fresh.fine
-        ):
-            return self._on(fresh)
-        return self
+        slack = FINE_SLACK * options["segment_duration"] if fine else 0.0
+        return all(any(a - slack <= fa and fb <= b + slack for a, b in self.disc.fine) for fa, fb in fine)
 
-    def _binding_samples(self, scenario: Scenario, enc: Encounter, signs, trajs) -> np.ndarray:
-        """Sample times to add, from a fresh discretization of ``enc`` on this mesh, for the
-        windows where the plan touches a bound made conservative by this planner's sampling of
-        them by more than ``RESOLVE_GAP`` times the plan's deviation there and by more than 1.5
-        times what a fresh discretization's sampling would leave; empty if there is none."""
+    def _binding_samples(self, enc: Encounter, best) -> np.ndarray:
+        """Sample times to add for the windows where this planner's sampling makes the bound
+        that the plan ``best`` touches conservative enough to cost it more than
+        ``RESOLVE_RTOL`` relative; empty if there is none.
+
+        A fresh discretization samples each window at its own angle samples and ends
+        (:func:`~cvxavoid.transcription.discretization.keepout_samples`); the planner's
+        samples were laid for its own windows, so its chord compensation of a new window can
+        be larger where the plan touches the bound. Where it is not (the compensation of every
+        row the plan binds is the same with those times added), the plan is also the optimum
+        of the relaxation below, and nothing is solved. Otherwise the side is solved again with
+        the bounds that sampling those times as well gives the planner's rows
+        (:class:`~cvxavoid.convex.bounds.SampledKeepOuts` ``finer``): a relaxation of the
+        finer sampling, so its cost is a lower bound on what re-sampling could reach. When the
+        plan costs more than that by over ``RESOLVE_RTOL``, every window gets those times (one
+        window's angle samples also split the sample intervals of another that overlaps it),
+        a sampling at least as fine as a fresh plan's in the windows."""
         if self.disc.keepout_mode != "dense":
             return np.zeros(0)
-        traj, r = trajs[self.axis], scenario.safety_distance
+        r = self.scenario.safety_distance
         t = self.disc.sample_t
-        d = traj.deviation_at(t)
-        fresh = None
-        coarse = []
-        for ko, sign in zip(enc.keepouts, signs, strict=True):
-            if not sign:
-                continue
-            gap = binding_gap(ko, t, d, sign, 1e-6 * r)
-            near = (t >= ko.t_in) & (t <= ko.t_out)
-            if gap <= RESOLVE_GAP * max(float(np.max(np.abs(d[near]), initial=0.0)), 1e-6 * r):
-                continue
-            if fresh is None:
-                fresh = discretize(scenario, self.model, enc.keepouts, mesh=self.disc.mesh)
-                d_fresh = traj.deviation_at(fresh.sample_t)
-            # as conservative as a fresh discretization's own sampling is no reason to re-sample
-            if gap > 1.5 * binding_gap(ko, fresh.sample_t, d_fresh, sign, 1e-6 * r):
-                coarse.append(ko)
-        if not coarse:
+        extra = keepout_samples(enc.keepouts)
+        planned = SampledKeepOuts(enc.keepouts, t)
+        finer = SampledKeepOuts(enc.keepouts, t, finer=extra)
+        d = self.sample_rows @ best.solution.z  # scaled deviation at the samples
+        tol = self.scaling.length(1e-6 * r)
+        assignment = {k: s for k, s in enumerate(best.signs) if s}
+        lo, hi = self._bounds(enc, assignment, planned)
+        lo_f, hi_f = self._bounds(enc, assignment, finer)
+        binding = (d - lo <= tol) | (hi - d <= tol)
+        gain = np.maximum(lo - lo_f, hi_f - hi)
+        if np.max(gain[binding], initial=0.0) <= self.scaling.length(CLEAR_RTOL * r):
+            return np.zeros(0)  # the plan is the relaxation's optimum too
+        relaxed = self._solve_signs(enc, assignment, (lo_f, hi_f))
+        if relaxed.status == OPTIMAL and best.objective - relaxed.objective <= RESOLVE_RTOL * best.objective:
             return np.zeros(0)
-        keep = np.zeros(len(fresh.sample_t), dtype=bool)
-        for ko in coarse:
-            keep |= (fresh.sample_t >= ko.t_in - fresh.pad) & (fresh.sample_t <= ko.t_out + fresh.pad)
-        return fresh.sample_t[keep]
+        return extra
 
     def _with(self, disc: Discretization) -> Planner:
         """A copy of this planner on ``disc`` (its own QP); ``self`` is unchanged, so a later
@@ -461,7 +479,7 @@ class Planner:
     # ------------------------------------------------------------------ result
     def _result(
         self, scenario, enc, choices, search, best, trajs, t_start, timings, search_time, refinements,
-        ver=None,
+        ver=None, *, unconverged: bool = False,
     ):
         axis = self.axis
         n_intr = len(scenario.intruders)
@@ -484,6 +502,18 @@ class Planner:
             timings = dict(timings, verify=time.perf_counter() - t_verify)
         timings = dict(timings, search=search_time)
         candidates, certificate = _certificate(search, enc, axis, scenario, choices, self.scaling.cost_scale)
+        if unconverged and status == OPTIMAL:
+            status = NOT_CONVERGED
+            tol = self.disc.options["mesh_tolerance"] * scenario.safety_distance
+            rounds = int(timings.get("mesh_rounds", 0))
+            unmet = (
+                f"mesh refinement stopped after {rounds} round{'' if rounds == 1 else 's'} "
+                f"(MAX_MESH_ROUNDS) with the mesh error {ver.mesh_error:.3g} m "
+                f"({ver.mesh_error / scenario.safety_distance:.3g} r) above the tolerance {tol:.3g} m "
+                f"(discretization.mesh_tolerance {self.disc.options['mesh_tolerance']:g} r)"
+            )
+            certificate = dict(certificate, certified=False,
+                               summary=f"not certified: {unmet}; on the last mesh, {certificate['summary']}")
         if search is not None:
             timings["solver"] = float(
                 sum(c.solution.solver_time or 0.0 for c in search.candidates if c.solution is not None)
@@ -509,6 +539,10 @@ class Planner:
                     "; the trajectory returned is the best of the sides that solved "
                     f"({'verified' if ver.ok else 'verification failed'}), not certified optimal"
                 )
+        elif status == NOT_CONVERGED:
+            checked = "verified" if ver.ok else "verification failed: " + "; ".join(ver.problems)
+            message = f"{unmet}; the plan returned is the optimum on the last mesh, not a converged one " \
+                      f"({checked})"
         elif not ver.ok:
             message = "verification failed: " + "; ".join(ver.problems)
         timings["total"] = time.perf_counter() - t_start

@@ -49,7 +49,10 @@ from cvxavoid.transcription.collocation import Transcription
 from cvxavoid.transcription.mesh import Mesh, conflict_mesh, fine_region, merge_intervals, single_interval
 from cvxavoid.transcription.model import ChannelModel, characteristic_frequency, slowest_decay_rate
 
-__all__ = ["Discretization", "discretize", "uniform_samples", "DEFAULT_DEGREE", "SINGLE_DEGREE"]
+__all__ = [
+    "Discretization", "discretize", "resolution", "keepout_samples", "uniform_samples", "DEFAULT_DEGREE",
+    "SINGLE_DEGREE",
+]
 
 DEFAULT_DEGREE = 7
 #: where input limits are imposed: "nodes" (the LG points, standard for pseudospectral methods,
@@ -108,10 +111,14 @@ class Discretization:
         t, seg = self.mesh.sample_points(np.concatenate([self.sample_t, np.asarray(times, dtype=float)]))
         return replace(self, sample_t=t, sample_seg=seg)
 
+    def covers(self, keepout: KeepOut) -> bool:
+        """Whether the window of ``keepout`` lies in the sampled region."""
+        return any(a - 1e-9 <= keepout.t_in and keepout.t_out <= b + 1e-9 for a, b in self.covered)
+
     def check_covers(self, keepouts: Sequence[KeepOut]) -> None:
         """Raise ProblemError unless every window lies in the sampled (fine) region."""
         for ko in keepouts:
-            if not any(a - 1e-9 <= ko.t_in and ko.t_out <= b + 1e-9 for a, b in self.covered):
+            if not self.covers(ko):
                 raise ProblemError(
                     f"intruders[{ko.intruder}]: keep-out window [{ko.t_in:.3f}, {ko.t_out:.3f}] s is "
                     "outside the region this mesh resolves; build a new Planner for this encounter"
@@ -170,6 +177,65 @@ def _clip_unique(t: np.ndarray, covered: Sequence[tuple[float, float]], horizon:
     return t
 
 
+def _characteristic_time(scenario: Scenario, models: Sequence[ChannelModel]) -> float:
+    """1 / omega of the fastest channel (s)."""
+    return min(1.0 / characteristic_frequency(m, scenario.weights) for m in models)
+
+
+def _options(scenario: Scenario, tc: float) -> dict:
+    """The resolved ``discretization`` options (defaults filled in) for a built mesh."""
+    opts = scenario.discretization
+    mode = opts.get("mesh", "auto")
+    degree = int(opts.get("degree", SINGLE_DEGREE if mode == "single" else DEFAULT_DEGREE))
+    seg = None
+    if mode != "single":
+        seg = float(opts.get("segment_duration", min(SEGMENT_TIMES * tc, MAX_SEGMENT)))
+    return {
+        "mesh": mode,
+        "degree": degree,
+        "keepout": opts.get("keepout", "dense"),
+        "samples_per_segment": int(opts.get("samples_per_segment", 2 * degree + 2)),
+        "segment_duration": seg,
+        "inputs": opts.get("inputs", DEFAULT_INPUTS if mode != "single" else "dense"),
+        "mesh_tolerance": float(opts.get("mesh_tolerance", MESH_TOLERANCE)),
+    }
+
+
+def _margin(scenario: Scenario, models: Sequence[ChannelModel], keepouts: Sequence[KeepOut]) -> float:
+    """How far the fine region of an ``auto`` mesh extends beyond the windows (s): the decay of
+    the slowest attitude channel's unconstrained optimum to MARGIN_DECAY, plus the ramp time."""
+    attitude = [m for m in models if m.attitude_state is not None] or list(models)
+    decay = min(slowest_decay_rate(m, scenario.weights) for m in attitude)
+    return math.log(1.0 / MARGIN_DECAY) / decay + _ramp_time(scenario, models, keepouts)
+
+
+def resolution(
+    scenario: Scenario, models: ChannelModel | Sequence[ChannelModel], keepouts: Sequence[KeepOut]
+) -> tuple[dict, tuple[tuple[float, float], ...]]:
+    """The resolved options and the fine region that :func:`discretize` would give these
+    keep-outs, in closed form (no mesh, no samples): what decides whether a built mesh
+    resolves another encounter (:meth:`cvxavoid.convex.planner.Planner.solve`)."""
+    models = [models] if isinstance(models, ChannelModel) else list(models)
+    resolved = _options(scenario, _characteristic_time(scenario, models))
+    if resolved["mesh"] == "single" or not keepouts:
+        return resolved, ()
+    seg = resolved["segment_duration"]
+    if seg <= 0:
+        raise ProblemError("discretization.segment_duration: must be positive")
+    windows = [(k.t_in, k.t_out) for k in keepouts]
+    margin = _margin(scenario, models, keepouts)
+    return resolved, tuple(fine_region(scenario.horizon, windows, segment_duration=seg, margin=margin))
+
+
+def keepout_samples(keepouts: Sequence[KeepOut]) -> np.ndarray:
+    """The sample times laid for the windows themselves (besides the uniform ones): per window
+    ANGLE_SAMPLES times equally spaced in angle, clustered at the edges where the half-width
+    is steep, and the window's ends (unsorted; :func:`discretize` clips them to the sampled
+    region)."""
+    return np.concatenate([np.zeros(0)] + [np.r_[k.angle_samples(ANGLE_SAMPLES), k.t_in, k.t_out]
+                                           for k in keepouts])
+
+
 def discretize(
     scenario: Scenario,
     models: ChannelModel | Sequence[ChannelModel],
@@ -190,42 +256,28 @@ def discretize(
     resolved by the graded segments beyond it.
     """
     models = [models] if isinstance(models, ChannelModel) else list(models)
-    opts = dict(scenario.discretization)
     T = scenario.horizon
     if T > MAX_HORIZON:  # also for scenarios built in code (Scenario.replace)
         raise ScenarioError("horizon", horizon_too_long(T))
-    tc = min(1.0 / characteristic_frequency(m, scenario.weights) for m in models)
-    mode = opts.get("mesh", "auto")
-    degree = int(opts.get("degree", SINGLE_DEGREE if mode == "single" else DEFAULT_DEGREE))
-    keep = opts.get("keepout", "dense")
-    per_seg = int(opts.get("samples_per_segment", 2 * degree + 2))
+    tc = _characteristic_time(scenario, models)
+    resolved = _options(scenario, tc)
+    mode, degree, seg = resolved["mesh"], resolved["degree"], resolved["segment_duration"]
+    keep = resolved["keepout"]
+    per_seg = resolved["samples_per_segment"]
     windows = [(k.t_in, k.t_out) for k in keepouts]
     fine: tuple[tuple[float, float], ...] = ()
     if mesh is not None:
-        seg = opts.get("segment_duration")
+        resolved["segment_duration"] = scenario.discretization.get("segment_duration")
     elif mode == "single":
         mesh = single_interval(T, degree)
-        seg = None
     else:
-        seg = float(opts.get("segment_duration", min(SEGMENT_TIMES * tc, MAX_SEGMENT)))
         if seg > T:
             raise ProblemError(f"discretization.segment_duration: {seg:g} s is longer than the horizon")
-        attitude = [m for m in models if m.attitude_state is not None] or models
-        decay = min(slowest_decay_rate(m, scenario.weights) for m in attitude)
-        margin = math.log(1.0 / MARGIN_DECAY) / decay + _ramp_time(scenario, models, keepouts)
+        margin = _margin(scenario, models, keepouts)
         mesh = conflict_mesh(T, windows, segment_duration=seg, margin=margin, degree=degree)
         fine = tuple(fine_region(T, windows, segment_duration=seg, margin=margin))
     pad = PAD_TIMES * tc
     covered = tuple(merge_intervals([(max(0.0, a - pad), min(T, b + pad)) for a, b in windows]))
-    resolved = {
-        "mesh": mode,
-        "degree": degree,
-        "keepout": keep,
-        "samples_per_segment": per_seg,
-        "segment_duration": seg,
-        "inputs": opts.get("inputs", DEFAULT_INPUTS if mode != "single" else "dense"),
-        "mesh_tolerance": float(opts.get("mesh_tolerance", MESH_TOLERANCE)),
-    }
     spacing = SAMPLE_SPACING * tc
     if keep == "nodes":
         tau_nodes = np.concatenate(
@@ -236,8 +288,6 @@ def discretize(
         )
         return Discretization(mesh, keep, tau_nodes, mesh.segment_of(tau_nodes), covered, resolved,
                               spacing, pad, fine)
-    parts = [uniform_samples(mesh, covered, per_seg, spacing)]
-    for k in keepouts:
-        parts += [k.angle_samples(ANGLE_SAMPLES), np.array([k.t_in, k.t_out])]
+    parts = [uniform_samples(mesh, covered, per_seg, spacing), keepout_samples(keepouts)]
     t, seg_idx = mesh.sample_points(_clip_unique(np.concatenate(parts), covered, T))
     return Discretization(mesh, keep, t, seg_idx, covered, resolved, spacing, pad, fine)

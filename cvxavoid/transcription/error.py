@@ -129,7 +129,13 @@ def _propagator_cached(A_bytes: bytes, B_bytes: bytes, n: int, half_h: float, n_
     return step
 
 
-def refine_mesh(mesh: Mesh, errors: Sequence[float], tol: float, max_degree: int = MAX_DEGREE) -> Mesh:
+def refine_mesh(
+    mesh: Mesh,
+    errors: Sequence[float],
+    tol: float,
+    max_degree: int = MAX_DEGREE,
+    previous: tuple[Mesh, Sequence[float]] | None = None,
+) -> Mesh:
     """hp refinement of the segments whose error exceeds ``tol``.
 
     A segment of degree N with error e needs, if the error falls spectrally (about a factor N
@@ -138,8 +144,21 @@ def refine_mesh(mesh: Mesh, errors: Sequence[float], tol: float, max_degree: int
     otherwise split it into ``ceil((N + P) / MIN_DEGREE)`` equal pieces (at least 2) of degree
     ``MIN_DEGREE`` (h refinement: the solution is not smooth there, e.g. an input limit
     switching on or off).
+
+    ``previous`` is the mesh and errors of the round before. A segment whose degree that round
+    raised (the same breaks) shows its own rate: its error fell by a factor f per added point.
+    Where f is below N the rule's assumption failed (the solution is less smooth than it
+    assumed), and f replaces N in P; a segment whose error did not fall (f <= 1) is split.
+    (A graded segment beside the fine region, carrying the end of an input-saturated maneuver,
+    fell from 6 to 4 to 2.4 times the tolerance over three single-point raises, and never met
+    it in the rounds allowed.)
     """
     errors = np.asarray(errors, dtype=float)
+    before: dict[tuple[float, float], tuple[int, float]] = {}
+    if previous is not None:
+        prev_mesh, prev_err = previous
+        for s, N0 in enumerate(prev_mesh.degrees):
+            before[(float(prev_mesh.breaks[s]), float(prev_mesh.breaks[s + 1]))] = (N0, float(prev_err[s]))
     breaks, degrees = [mesh.breaks[0]], []
     for s, N in enumerate(mesh.degrees):
         a, b = mesh.breaks[s], mesh.breaks[s + 1]
@@ -148,7 +167,14 @@ def refine_mesh(mesh: Mesh, errors: Sequence[float], tol: float, max_degree: int
             breaks.append(b)
             degrees.append(N)
             continue
-        P = max(1, math.ceil(math.log(e / tol) / math.log(max(N, 2))))
+        rate = float(max(N, 2))
+        N0, e0 = before.get((float(a), float(b)), (N, math.nan))
+        if N0 < N and e0 > 0:  # raised last round: its observed rate per added point
+            rate = min(rate, (e0 / e) ** (1.0 / (N - N0)))
+        if rate > 1.0 + 1e-9:
+            P = max(1, math.ceil(math.log(e / tol) / math.log(rate)))
+        else:  # raising the degree did not help: split
+            P = max_degree + 1 - N
         if N + P <= max_degree:
             breaks.append(b)
             degrees.append(N + P)
