@@ -51,7 +51,9 @@ def plan(
     Returns
     -------
     PlanResult
-        Infeasible encounters and solver failures are results with that status, not errors.
+        Infeasible encounters and solver failures are results with that status, not errors;
+        so is a plan whose mesh refinement stopped with the mesh error above
+        ``discretization.mesh_tolerance`` (``not_converged``, the optimum of the last mesh).
         For ``maneuver: free`` a :class:`cvxavoid.free.scp.FreePlanResult` (SCP; status
         ``optimal`` for a converged run, a local optimum, ``not_converged`` otherwise; never
         worse than the best one-sided plan).

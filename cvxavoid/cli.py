@@ -46,7 +46,9 @@ Exit codes:
 - 5 -- not converged: the SCP of a free maneuver stopped (iteration limit, ``--max-iter``, or a
   failed subproblem) before its convergence test held, or had no feasible start; the best
   feasible plan found, if any, is printed (verified), but it is not a local optimum. A plan that
-  also fails the verification exits 4.
+  also fails the verification exits 4: so does a one-sided plan whose mesh refinement stopped
+  at its round limit with the mesh error above ``discretization.mesh_tolerance`` (status
+  ``not_converged``, the verification's mesh check failed).
 
 Nothing else in the package imports this module.
 """
@@ -91,7 +93,9 @@ exit codes:
   3  solver error (the result is still printed)
   4  solved, but the independent verification failed (warning on stderr)
   5  not converged: the SCP (free maneuver) stopped before converging; the best
-     feasible plan found, if any, is printed, not a local optimum
+     feasible plan found, if any, is printed, not a local optimum (a not converged
+     plan that fails the verification, e.g. a mesh refinement stopped above its
+     tolerance, exits 4)
 """
 
 

@@ -24,8 +24,8 @@ class PlanResult:
     ----------
     status : {"optimal", "infeasible", "solver_error", "not_converged"}
         ``optimal`` also for an encounter without conflict (the planned route, cost 0);
-        ``not_converged`` only for a free maneuver whose SCP stopped before converging (see
-        :mod:`cvxavoid.status`).
+        ``not_converged`` for a free maneuver whose SCP stopped before converging, or a plan
+        whose mesh refinement stopped above its mesh tolerance (see :mod:`cvxavoid.status`).
     cost : float
         ``J = 1/2 int w_dev |delta|^2 + w_in |u|^2 dt`` of the plan returned; nan when no plan
         is returned (``infeasible``, or a ``solver_error`` where no side solved). A

@@ -14,10 +14,14 @@ A status says exactly what was established:
   an unconfirmed one becomes :data:`SOLVER_ERROR`; a result never carries it;
 - :data:`SOLVER_ERROR`: a solver failed where its answer mattered (the result may still carry
   the best plan found, not certified);
-- :data:`NOT_CONVERGED`: an iterative method (the SCP of a free maneuver) stopped before its
-  convergence test held (iteration limit, or a subproblem that failed), or could not start
+- :data:`NOT_CONVERGED`: an iterative method stopped before its convergence test held: the
+  SCP of a free maneuver (iteration limit, or a subproblem that failed), or could not start
   (no feasible one-sided start, while the free maneuver's infeasibility is not established);
-  the result carries the best feasible plan found, if any, which is not a local optimum.
+  or the mesh refinement of a one-sided plan, which stopped at its round limit
+  (:data:`cvxavoid.convex.planner.MAX_MESH_ROUNDS`) with the a posteriori mesh error above
+  ``discretization.mesh_tolerance``. The result carries the best feasible plan found, if
+  any, which is not a local optimum (SCP), or the optimum of the last mesh, which does not
+  meet the accuracy asked for (mesh; its verification fails on the mesh error).
 """
 
 from __future__ import annotations

@@ -57,11 +57,11 @@ MAX_MESH_ROUNDS = 4
 #: With Bernstein-bounded inputs, the relative tolerance of the input and attitude limits on
 #: the verification's dense grid.
 LIMIT_RTOL = 1e-3
-#: A re-solve adds the windows' own sample times (and searches again) when the plan costs more
-#: than RESOLVE_RTOL relative above the relaxation that gives the planner's rows the bounds of
-#: the finer sampling (:meth:`Planner._binding_samples`), a lower bound on what re-sampling
-#: could reach: so a re-solve kept on the planner's samples costs at most RESOLVE_RTOL more
-#: than on a sampling at least as fine as a fresh plan's. (A test on the compensation alone,
+#: A re-solve re-samples the windows as a fresh plan would (and searches again) when it costs
+#: more than RESOLVE_RTOL relative above the relaxation that gives the planner's rows the
+#: bounds of a finer sampling (:meth:`Planner._too_coarse`), a lower bound on what that
+#: sampling could reach: a re-solve kept on the planner's samples costs at most RESOLVE_RTOL
+#: more than on a sampling at least as fine as a fresh plan's. (A test on the compensation alone,
 #: 2e-4 of the deviation, missed a plan whose cost is dominated by reaching a window's edge
 #: with saturated inputs: 2.1e-3 costlier than a fresh plan. The relaxation measured 3e-5 to
 #: 4.6e-4 on the 21 shifted Simulation I encounters of benchmarks/bench_core.py, and the
@@ -216,8 +216,8 @@ class Planner:
           segments: likewise a copy on the fresh discretization;
         - a plan touching a window's bound where a fresh sampling of that window would lower
           the chord compensation, and costing more than ``RESOLVE_RTOL`` relative above the
-          relaxation with those lower bounds: a copy with the window's fresh sample times
-          added, and the side search again;
+          relaxation with those lower bounds: a copy on the samples a fresh discretization
+          lays on this mesh, and the side search again;
         - a dip of the continuous-time separation below r: a copy with samples at the dip;
         - a segment whose a posteriori error (:mod:`cvxavoid.transcription.error`) exceeds the
           ``mesh_tolerance``: a copy on the hp-refined mesh, and the side search again (the
@@ -248,10 +248,10 @@ class Planner:
             if best is not None and not resampled:
                 resampled = True
                 t_check = time.perf_counter()
-                extra = work._binding_samples(enc, best)
+                coarse = work._too_coarse(enc, best)
                 base["resolve"] += time.perf_counter() - t_check
-                if len(extra):  # the planner's samples make the bound binding-conservative
-                    work = work._with(work.disc.with_samples(extra))
+                if coarse:  # on the samples a fresh discretization lays on this mesh
+                    work = work._with(discretize(scenario, self.model, enc.keepouts, mesh=work.disc.mesh))
                     continue
             if (best is None or ver.mesh_error <= tol or rounds == MAX_MESH_ROUNDS
                     or work.disc.options["mesh"] != "auto"):
@@ -331,10 +331,9 @@ class Planner:
         slack = FINE_SLACK * options["segment_duration"] if fine else 0.0
         return all(any(a - slack <= fa and fb <= b + slack for a, b in self.disc.fine) for fa, fb in fine)
 
-    def _binding_samples(self, enc: Encounter, best) -> np.ndarray:
-        """Sample times to add for the windows where this planner's sampling makes the bound
-        that the plan ``best`` touches conservative enough to cost it more than
-        ``RESOLVE_RTOL`` relative; empty if there is none.
+    def _too_coarse(self, enc: Encounter, best) -> bool:
+        """Whether this planner's sampling of the windows makes the bounds that the plan
+        ``best`` touches conservative enough to cost it more than ``RESOLVE_RTOL`` relative.
 
         A fresh discretization samples each window at its own angle samples and ends
         (:func:`~cvxavoid.transcription.discretization.keepout_samples`); the planner's
@@ -344,12 +343,13 @@ class Planner:
         of the relaxation below, and nothing is solved. Otherwise the side is solved again with
         the bounds that sampling those times as well gives the planner's rows
         (:class:`~cvxavoid.convex.bounds.SampledKeepOuts` ``finer``): a relaxation of the
-        finer sampling, so its cost is a lower bound on what re-sampling could reach. When the
-        plan costs more than that by over ``RESOLVE_RTOL``, every window gets those times (one
-        window's angle samples also split the sample intervals of another that overlaps it),
-        a sampling at least as fine as a fresh plan's in the windows."""
+        finer sampling, so its cost is a lower bound on what re-sampling could reach. The
+        sampling is too coarse when the plan costs more than that by over ``RESOLVE_RTOL``;
+        the caller then solves on the samples a fresh discretization lays on this mesh (not
+        the union: the planner's own samples in a window add rows whose compensation, on a
+        graze, costs more than 1e-3)."""
         if self.disc.keepout_mode != "dense":
-            return np.zeros(0)
+            return False
         r = self.scenario.safety_distance
         t = self.disc.sample_t
         extra = keepout_samples(enc.keepouts)
@@ -363,11 +363,10 @@ class Planner:
         binding = (d - lo <= tol) | (hi - d <= tol)
         gain = np.maximum(lo - lo_f, hi_f - hi)
         if np.max(gain[binding], initial=0.0) <= self.scaling.length(CLEAR_RTOL * r):
-            return np.zeros(0)  # the plan is the relaxation's optimum too
+            return False  # the plan is the relaxation's optimum too
         relaxed = self._solve_signs(enc, assignment, (lo_f, hi_f))
-        if relaxed.status == OPTIMAL and best.objective - relaxed.objective <= RESOLVE_RTOL * best.objective:
-            return np.zeros(0)
-        return extra
+        gain = best.objective - relaxed.objective
+        return not (relaxed.status == OPTIMAL and gain <= RESOLVE_RTOL * best.objective)
 
     def _with(self, disc: Discretization) -> Planner:
         """A copy of this planner on ``disc`` (its own QP); ``self`` is unchanged, so a later
