@@ -136,7 +136,6 @@ def test_closed_form_resolve_check_decides_as_a_fresh_discretization():
     # closed-form decision equals the old one (a fresh discretize()) on the bundled scenarios of
     # the planner's maneuver and on seeded random encounters; both decisions occur
     from benchmarks.random_encounters import _bases, encounters
-
     from cvxavoid.encounter.analysis import analyze
     from cvxavoid.exceptions import ProblemError
     from cvxavoid.scenario import bundled_scenarios
@@ -170,7 +169,6 @@ def test_resolves_on_a_wide_planner_are_not_costlier_than_fresh_plans():
     # where the plan touches it, and the old test (the compensation against 2e-4 of the
     # deviation and 1.5 times a fresh sampling's) did not see it
     from benchmarks.random_encounters import _bases, encounters
-
     from cvxavoid.api import plan
 
     encs = encounters(70, seed=7)
