@@ -340,8 +340,11 @@ class Planner:
         samples were laid for its own windows, so its chord compensation of a new window can
         be larger where the plan touches the bound. Where it is not (the compensation of every
         row the plan binds is the same with those times added), the plan is also the optimum
-        of the relaxation below, and nothing is solved. Otherwise the side is solved again with
-        the bounds that sampling those times as well gives the planner's rows
+        of the relaxation below, and nothing is solved. With the keep-out rows' multipliers
+        (the plain path), the Lagrangian is linear in the bounds, so the relaxation costs at
+        least the plan's cost minus the multipliers times the bound changes (weak duality):
+        when that cannot reach ``RESOLVE_RTOL``, nothing is solved either. Otherwise the side
+        is solved again with the bounds that sampling those times as well gives the planner's rows
         (:class:`~cvxavoid.convex.bounds.SampledKeepOuts` ``finer``): a relaxation of the
         finer sampling, so its cost is a lower bound on what re-sampling could reach. The
         sampling is too coarse when the plan costs more than that by over ``RESOLVE_RTOL``;
@@ -364,6 +367,12 @@ class Planner:
         gain = np.maximum(lo - lo_f, hi_f - hi)
         if np.max(gain[binding], initial=0.0) <= self.scaling.length(CLEAR_RTOL * r):
             return False  # the plan is the relaxation's optimum too
+        duals = best.solution.bound_duals
+        if duals is not None:  # weak duality: the relaxation gains at most mu . (bound change)
+            changed = (lo != lo_f) | (hi != hi_f)
+            bound = float(duals[0][changed] @ (lo - lo_f)[changed] + duals[1][changed] @ (hi_f - hi)[changed])
+            if bound <= RESOLVE_RTOL * best.objective:
+                return False
         relaxed = self._solve_signs(enc, assignment, (lo_f, hi_f))
         gain = best.objective - relaxed.objective
         return not (relaxed.status == OPTIMAL and gain <= RESOLVE_RTOL * best.objective)

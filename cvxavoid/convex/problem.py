@@ -105,6 +105,10 @@ class QPSolution:
     solve_time: float
     solver_time: float | None
     solver_status: str
+    #: multipliers of the keep-out rows ``lo <= E z`` and ``E z <= hi`` (both >= 0), when the
+    #: solver gives them (the plain CVXPY path); what a change of the bounds can cost at most
+    #: (:meth:`cvxavoid.convex.planner.Planner._too_coarse`)
+    bound_duals: tuple[np.ndarray, np.ndarray] | None = None
 
 
 class ChannelQP:
@@ -160,9 +164,11 @@ class ChannelQP:
         cons = [self._eq]
         if node_inputs:
             cons += [S_u @ z >= tr.scaling.input(lo_u), S_u @ z <= tr.scaling.input(hi_u)]
+        self._bound_cons: tuple = ()
         if K:
             E = sp.csr_matrix(sample_rows)
-            cons += [E @ z >= self.lo, E @ z <= self.hi]
+            self._bound_cons = (E @ z >= self.lo, E @ z <= self.hi)
+            cons += list(self._bound_cons)
         for rows, lo_s, hi_s in state_bounds or []:
             cons += [rows @ z >= lo_s, rows @ z <= hi_s]
         self.P = tr.cost_matrix()
@@ -207,7 +213,11 @@ class ChannelQP:
         z = np.array(self.z.value)
         duals = None if self._eq.dual_value is None else np.asarray(self._eq.dual_value)
         objective = float(0.5 * z @ (self.P @ z))
-        return QPSolution(status, objective, z, duals, elapsed, solver_time, str(raw))
+        bound_duals = None
+        if self._bound_cons and all(c.dual_value is not None for c in self._bound_cons):
+            bound_duals = tuple(np.maximum(np.asarray(c.dual_value, dtype=float), 0.0)
+                                for c in self._bound_cons)
+        return QPSolution(status, objective, z, duals, elapsed, solver_time, str(raw), bound_duals)
 
     def min_violation(self, lo: np.ndarray, hi: np.ndarray) -> float:
         """Smallest uniform violation of the keep-out bounds that the other constraints force.
