@@ -171,7 +171,7 @@ def _bernstein_cached(x_bytes: bytes, pieces: int) -> np.ndarray:
     # d + 1 Chebyshev points of each piece determine the coefficients (well conditioned)
     s = 0.5 - 0.5 * np.cos(np.pi * (np.arange(d + 1) + 0.5) / (d + 1))
     j = np.arange(d + 1)
-    V = np.array([comb(d, k) for k in j])[None, :] * s[:, None] ** j * (1.0 - s[:, None]) ** (d - j)
+    V = np.array([float(comb(d, k)) for k in j])[None, :] * s[:, None] ** j * (1.0 - s[:, None]) ** (d - j)
     Vinv = np.linalg.inv(V)
     edges = np.linspace(-1.0, 1.0, pieces + 1)
     blocks = [(Vinv @ interpolation_matrix(x, a + s * (b - a)))[0 if k == 0 else 1 :]
