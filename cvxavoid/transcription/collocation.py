@@ -82,42 +82,49 @@ class Transcription:
 
     # ------------------------------------------------------------------ equations
     def _build_equalities(self) -> None:
-        n, A, B = self.n, sp.csr_matrix(self.A), sp.csr_matrix(self.B)
+        n, A, B = self.n, np.asarray(self.A, float), np.asarray(self.B, float).reshape(self.n, -1)
         rhs = []
         n_seg = self.mesh.n_segments
         coo_r, coo_c, coo_v = [], [], []
+        eye = np.eye(n)
 
-        def put(mat: sp.spmatrix, r0: int, c0: int) -> None:
-            m = sp.coo_matrix(mat)
-            coo_r.append(m.row + r0)
-            coo_c.append(m.col + c0)
-            coo_v.append(m.data)
+        def put(mat: np.ndarray, r0: int, c0: int) -> None:
+            # dense blocks are small (N n x (N + 1) n); their zeros are not stored
+            r, c = np.nonzero(mat)
+            coo_r.append(r + r0)
+            coo_c.append(c + c0)
+            coo_v.append(mat[r, c])
 
         # initial state
-        put(sp.eye(n), 0, self.x_offset[0])
+        put(eye, 0, self.x_offset[0])
         rhs.append(self.x0)
         rows = n
         self.defect_rows, self.quad_rows = [], []
+        blocks: dict[int, tuple[np.ndarray, ...]] = {}
         for s, N in enumerate(self.mesh.degrees):
-            D = differentiation_matrix(N)
-            _, w = lg_nodes(N)
+            if N not in blocks:  # the per-degree Kronecker products, once
+                D = differentiation_matrix(N)
+                _, w = lg_nodes(N)
+                E = np.hstack([np.zeros((N, 1)), np.eye(N)])  # picks nodes 1..N
+                w0 = np.concatenate(([0.0], w))[None, :]
+                blocks[N] = (np.kron(D, eye), np.kron(E, A), np.kron(np.eye(N), B),
+                             np.kron(w0, A), np.kron(w[None, :], B))
+            KD, KA, KB, QA, QB = blocks[N]
             half = self.h[s] / 2
             scale = 1.0 / max(1.0, half)
-            E = sp.hstack([sp.csr_matrix((N, 1)), sp.eye(N)])  # picks nodes 1..N
             xo, uo = self.x_offset[s], self.u_offset[s]
             # collocation defects
-            put(scale * (sp.kron(sp.csr_matrix(D), sp.eye(n)) - half * sp.kron(E, A)), rows, xo)
-            put(-scale * half * sp.kron(sp.eye(N), B), rows, uo)
+            put(scale * (KD - half * KA), rows, xo)
+            put(-scale * half * KB, rows, uo)
             self.defect_rows.append((rows, scale))
             rhs.append(np.zeros(N * n))
             rows += N * n
             # quadrature: next X_0 (or xf) = X_0 + half * sum_k w_k f_k
-            wq = sp.csr_matrix(w[None, :])
-            put(scale * sp.eye(n), rows, xo)  # + X_0 ...
-            put(scale * half * sp.kron(sp.hstack([sp.csr_matrix((1, 1)), wq]), A), rows, xo)
-            put(scale * half * sp.kron(wq, B), rows, uo)
+            put(scale * eye, rows, xo)  # + X_0 ...
+            put(scale * half * QA, rows, xo)
+            put(scale * half * QB, rows, uo)
             if s + 1 < n_seg:
-                put(-scale * sp.eye(n), rows, self.x_offset[s + 1])
+                put(-scale * eye, rows, self.x_offset[s + 1])
                 rhs.append(np.zeros(n))
             else:
                 rhs.append(scale * self.xf)
