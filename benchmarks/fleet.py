@@ -103,8 +103,10 @@ def simulation3() -> None:
     res = plan_fleet(load_fleet("simulation3"))
     f = res.fleet
     for u, p in zip(f.uavs, res.uavs, strict=True):
-        dz = (float(np.abs(p.result.deviation_at(np.linspace(0, u.duration, 4001))[:, 2]).max())
-              if p.maneuvered else 0.0)
+        dz = 0.0
+        if p.maneuvered:
+            t = np.linspace(0, p.result.scenario.horizon, 4001)
+            dz = float(np.abs(p.result.deviation_at(t)[:, 2]).max())
         side = p.result.side if p.result is not None else None
         print(f"{u.name}: {p.status}, side {side}, J = {p.cost:.6g}, largest vertical deviation "
               f"{dz:.2f} m, against {p.intruders}")

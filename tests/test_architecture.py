@@ -35,9 +35,9 @@ LAYERS = [
     ["free"],
     ["api"],
     ["flight"],
-    ["fleet"],  # fleets: prioritized planning on top of the planners
     ["evidence"],
     ["library"],
+    ["fleet"],  # fleets: prioritized planning on top of the planners and the library
     ["plotting"],
     ["bench", "baselines"],
     ["cli"],

@@ -47,6 +47,18 @@ def weaving_path() -> SampledPath:
     return SampledPath(t, pos, vel)
 
 
+def _flown(u, plan, t: np.ndarray) -> np.ndarray:
+    """World positions of a fleet UAV at fleet times ``t`` from the definition: its plan's own
+    polynomials on the plan's window ``[offset, offset + horizon]``, the straight route
+    elsewhere."""
+    p = np.asarray(u.start) + (t - u.departure)[:, None] * u.velocity
+    if plan.maneuvered:
+        s = t - plan.offset
+        m = (s >= 0) & (s <= plan.result.scenario.horizon)
+        p[m] = plan.result.position_at(s[m])
+    return p
+
+
 def _definition(path: SampledPath, axis: int, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Centre and half-width from the definition, on the path's interpolated positions."""
     sc = Scenario(own=OWN, intruders=(), safety_distance=R, horizon=T)
@@ -122,10 +134,7 @@ def test_simulation3_pairs_keep_r_and_only_lower_priority_uavs_maneuver(sim3):
     assert sim3.plan("UAV2").maneuver == "vertical" and sim3.plan("UAV2").result.ok
 
     def pos(k, t):
-        u, p = fleet.uavs[k], sim3.uavs[k]
-        if p.result is None:
-            return np.asarray(u.start) + (t - u.departure)[:, None] * u.velocity
-        return p.result.position_at(t - u.departure)
+        return _flown(fleet.uavs[k], sim3.uavs[k], t)
 
     worst = math.inf
     for i in range(4):
@@ -152,10 +161,13 @@ def test_csv_round_trip_and_polynomial_export(sim3, tmp_path):
     write_csv(tmp_path / "a.csv", u, plan, dt=0.25)
     rows = read_csv(tmp_path / "a.csv")
     assert rows[0, 0] == u.departure and rows[-1, 0] == pytest.approx(u.arrival, abs=1e-12)
-    ref = plan.result.position_at(rows[:, 0] - u.departure)
+    ref = _flown(u, plan, rows[:, 0])
     assert np.max(np.abs(rows[:, 1:4] - ref)) <= 1e-6
     # velocities: the route's plus the plan's vertical-rate state (d' of the vertical channel)
-    vz = plan.result.trajectories[2].states_at(rows[:, 0] - u.departure)[:, 1]
+    s = rows[:, 0] - plan.offset
+    inside = (s >= 0) & (s <= plan.result.scenario.horizon)
+    assert inside.sum() > 10
+    vz = np.where(inside, plan.result.trajectories[2].states_at(np.clip(s, 0, None))[:, 1], 0.0)
     np.testing.assert_allclose(rows[:, 4:7], np.c_[np.tile(u.velocity[:2], (len(rows), 1)), vz], atol=1e-9)
     tol = 1e-3
     err = write_polynomial(tmp_path / "a.poly.csv", u, plan, tol)
@@ -170,7 +182,7 @@ def test_csv_round_trip_and_polynomial_export(sim3, tmp_path):
         tau = s - starts[i]
         for a in range(3):
             out[m, a] = sum(pieces[i, 1 + 8 * a + p] * tau**p for p in range(8))
-    assert np.max(np.linalg.norm(out - plan.result.position_at(t), axis=1)) <= tol
+    assert np.max(np.linalg.norm(out - _flown(u, plan, u.departure + t), axis=1)) <= tol
     # a straight route is one exact piece
     err0 = write_polynomial(tmp_path / "b.poly.csv", fleet.uavs[0], sim3.uavs[0])
     p0 = read_polynomial(tmp_path / "b.poly.csv")
@@ -262,11 +274,11 @@ def test_lower_priority_uav_avoids_the_maneuvered_trajectory():
     first = plan_fleet(Fleet.from_dict(ab))
     b = first.plan("B")
     assert b.maneuvered and first.plan("A").status == "unchanged"
-    t = np.linspace(0.0, 20.0, 2001)
+    t = np.linspace(0.0, b.result.scenario.horizon, 2001)
     dev = b.result.deviation_at(t)
-    tm = float(t[np.argmax(np.abs(dev[:, 2]))])
+    tm = b.offset + float(t[np.argmax(np.abs(dev[:, 2]))])  # fleet time
     up = np.sign(dev[np.argmax(np.abs(dev[:, 2])), 2])
-    pm = b.result.position_at(np.array([tm]))[0] + np.array([0.0, 0.0, 5.0 * up])  # 5 m beyond B
+    pm = b.result.position_at(np.array([tm - b.offset]))[0] + np.array([0.0, 0.0, 5.0 * up])  # 5 m beyond B
     assert abs(pm[2] - 50.0) > 20.0  # C's route is more than r from B's (and A's) straight route
     vc = np.array([0.0, 8.0, 0.0])
     c = {"name": "C", "start": (pm - 12.0 * vc).tolist(), "end": (pm + 12.0 * vc).tolist(), "speed": 8.0,
@@ -277,8 +289,8 @@ def test_lower_priority_uav_avoids_the_maneuvered_trajectory():
     assert res.verified
     # independent check on the plans' own polynomials
     s = np.linspace(max(tm - 12.0, 0.0), min(tm + 12.0, 20.0), 20001)
-    pb = res.plan("B").result.position_at(s)
-    pcs = pc.result.position_at(s - (tm - 12.0))
+    pb = _flown(res.fleet.uavs[1], res.plan("B"), s)
+    pcs = _flown(res.fleet.uavs[2], pc, s)
     assert np.min(np.linalg.norm(pb - pcs, axis=1)) >= 20.0 * (1 - 1e-4)
 
 
@@ -339,3 +351,51 @@ def test_each_pair_keeps_its_own_radius_lateral_simulation3():
     res = plan_fleet(Fleet.from_dict(data))
     assert res.verified and [u.status for u in res.uavs] == ["unchanged", "optimal", "unchanged", "optimal"]
     assert res.min_separation >= 1 - 1e-5
+
+
+# ------------------------------------------------------------------------- library first
+@pytest.fixture(scope="module")
+def small_library(tmp_path_factory):
+    """A small Simulation II library (the fleet's default vehicle, limits and weights, r_n = 5):
+    2 relative speeds x 3 half-windows."""
+    from cvxavoid.library import LibrarySpec, build_library
+
+    root = tmp_path_factory.mktemp("lib") / "small"
+    build_library(LibrarySpec.from_dict({"name": "small", "speeds": [3.0, 8.0],
+                                         "half_windows": [0.0, 2.5, 5.0]}), root, progress=False)
+    return root
+
+
+@pytest.mark.slow
+def test_library_first_simulation3(sim3, small_library):
+    """With a library, UAV2 and UAV4 (each meeting only UAV1, on its route) take library plans;
+    every pair keeps its r over continuous time (checked here on the library's own ZOH
+    trajectories); a library plan costs no less than the certified QP optimum of the same
+    encounter (sim3's, over the same one-sided vertical maneuvers) and, on this coarse grid,
+    at most 10 % more."""
+    res = plan_fleet(sim3.fleet, library=small_library)
+    fleet = res.fleet
+    assert [u.source for u in res.uavs] == [None, "library", None, "library"]
+    assert res.verified and not res.conflicts
+    for name in ("UAV2", "UAV4"):
+        lib, qp = res.plan(name), sim3.plan(name)
+        assert lib.result.source == "library" and lib.message.startswith("library: interpolated")
+        assert qp.cost * (1 - 1e-6) <= lib.cost <= 1.10 * qp.cost
+    for i in range(4):
+        for j in range(i + 1, 4):
+            a, b = fleet.uavs[i], fleet.uavs[j]
+            t = np.linspace(max(a.departure, b.departure), min(a.arrival, b.arrival), 40001)
+            d = np.linalg.norm(_flown(a, res.uavs[i], t) - _flown(b, res.uavs[j], t), axis=1)
+            assert d.min() >= fleet.pair_radius(i, j) * (1 - 1e-4), (a.name, b.name)
+
+
+@pytest.mark.slow
+def test_library_refuses_a_fixed_radius_and_the_qp_plans(small_library):
+    """r fixed in metres is outside a library built for r = r_n |v_r|: the query is refused,
+    the reason is reported, and the UAV is planned by the QP."""
+    fleet = Fleet.from_dict({"safety_distance": 20.0, "maneuver": "vertical",
+                             "uavs": [_uav("A", (0, 0, 50), (200, 0, 50)) | {"speed": 10.0},
+                                      _uav("B", (200, 3, 50), (0, 3, 50)) | {"speed": 10.0}]})
+    b = plan_fleet(fleet, library=small_library).plan("B")
+    assert b.status == "optimal" and b.source == "qp"
+    assert "library:" in b.message and "r / |v_r| differs from the library's r_n" in b.message

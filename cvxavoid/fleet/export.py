@@ -25,7 +25,7 @@ import numpy as np
 
 from cvxavoid.files import atomic_write
 from cvxavoid.fleet.model import FleetUAV
-from cvxavoid.fleet.plan import FleetResult, UAVPlan, kinematics
+from cvxavoid.fleet.plan import FleetResult, UAVPlan, fleet_kinematics
 from cvxavoid.jsonable import jsonable
 
 __all__ = [
@@ -52,12 +52,7 @@ MAX_DEPTH = 12
 
 def sample(u: FleetUAV, plan: UAVPlan, t: np.ndarray) -> np.ndarray:
     """``(len(t), 9)`` position, velocity, acceleration at fleet times ``t`` (in the flight)."""
-    t = np.atleast_1d(np.asarray(t, dtype=float))
-    if plan.maneuvered:
-        p, v, a = kinematics(plan.result, t - u.departure)
-        return np.hstack([p, v, a])
-    p = np.asarray(u.start, float) + (t - u.departure)[:, None] * u.velocity
-    return np.hstack([p, np.broadcast_to(u.velocity, p.shape), np.zeros_like(p)])
+    return np.hstack(fleet_kinematics(u, plan, t))
 
 
 def _times(u: FleetUAV, dt: float) -> np.ndarray:

@@ -31,6 +31,7 @@ UAV blocked in both one-sided channels is reported ``infeasible`` with the reaso
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, wait
@@ -41,18 +42,26 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from cvxavoid.convex.planner import Planner
+from cvxavoid.encounter.analysis import analyze
 from cvxavoid.encounter.daa import sphere_window
 from cvxavoid.encounter.geometry import RelativePath, route_frame
 from cvxavoid.encounter.paths import SampledPath
+from cvxavoid.exceptions import ScenarioError
 from cvxavoid.fleet.model import Fleet, FleetUAV, own_track
 from cvxavoid.jsonable import jsonable
+from cvxavoid.library import Library, LibraryError
+from cvxavoid.library.library import zoh_states
 from cvxavoid.result import PlanResult
-from cvxavoid.scenario import Scenario
+from cvxavoid.scenario import Scenario, Track
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
-from cvxavoid.transcription.model import CHANNEL_AXIS
+from cvxavoid.transcription.discretization import MARGIN_DECAY
+from cvxavoid.transcription.model import CHANNEL_AXIS, channel_model, slowest_decay_rate
 from cvxavoid.verification.verify import SEPARATION_RTOL
 
-__all__ = ["UAVPlan", "FleetResult", "plan_fleet", "screen", "path_of_result", "UNCHANGED", "WINDOW"]
+__all__ = [
+    "UAVPlan", "FleetResult", "plan_fleet", "screen", "path_of_result", "fleet_kinematics",
+    "local_window", "local_scenario", "class_planner", "UNCHANGED", "WINDOW",
+]
 
 #: Status of a UAV that keeps its straight route.
 UNCHANGED = "unchanged"
@@ -71,6 +80,19 @@ VERIFY_FINE = 201
 PAIR_RTOL = SEPARATION_RTOL / 10
 #: Most such re-plans of one encounter.
 PAIR_ROUNDS = 2
+#: Local horizons (:func:`local_window`) are whole multiples of this (s), so that encounters
+#: share planners (:func:`class_planner`).
+LOCAL_STEP = 4.0
+#: Extra time (s) of a local window beyond the fine-mesh margin on each side: two fine
+#: segments (the fine region is rounded to its grid) and some.
+LOCAL_PAD = 2.0
+#: Local horizons up to this long (s) are solved on a shared class planner; longer ones (many
+#: keep-outs spread over the flight) on a planner of their own.
+MAX_CLASS_HORIZON = 48.0
+#: The class planners of this process, by (vehicle, limits, weights, maneuver, horizon, r,
+#: discretization, solver).
+_PLANNERS: dict[tuple, Planner] = {}
+FAST = False
 
 
 @dataclass
@@ -84,13 +106,18 @@ class UAVPlan:
         ``solver_error`` / ``not_converged`` with a ``message``.
     maneuvered : bool
     source : str or None
-        ``qp`` for a one-sided plan (``maneuver`` says which channel); None when unchanged.
+        ``library`` for a library plan (:func:`library_plan`), ``qp`` for a one-sided plan
+        (``maneuver`` says which channel), ``scp`` for a free maneuver; None when unchanged.
     cost : float
         The plan's J (0 when unchanged; nan without a plan).
     intruders : list of str
         The higher-priority UAVs it was planned against.
     result : PlanResult or None
-        The planner's result (scenario time 0 = departure).
+        The planner's result; its scenario is the local one (:func:`local_scenario`), whose
+        time 0 is the fleet time ``offset``. Outside ``[offset, offset + horizon]`` the UAV
+        flies its straight route (:func:`fleet_kinematics`).
+    offset : float
+        Fleet time (s) of the result's time 0 (the departure when the whole flight is planned).
     """
 
     name: str
@@ -103,6 +130,7 @@ class UAVPlan:
     intruders: list[str] = field(default_factory=list)
     planning_time: float = 0.0
     result: PlanResult | None = field(default=None, repr=False)
+    offset: float = 0.0
 
     def to_dict(self) -> dict:
         """JSON-friendly summary (no trajectory)."""
@@ -114,6 +142,8 @@ class UAVPlan:
         if self.result is not None:
             out["side"] = self.result.side
             out["verification"] = None if self.result.verification is None else self.result.verification.ok
+            if self.maneuvered:
+                out["maneuver_window"] = [self.offset, self.offset + self.result.scenario.horizon]
         return jsonable(out)
 
 
@@ -169,6 +199,9 @@ def kinematics(result: PlanResult, t: np.ndarray) -> tuple[np.ndarray, np.ndarra
     frame = result.frame
     sc = result.scenario
     dev = np.zeros((len(t), 3, 3))  # (time, derivative, route axis)
+    zoh = getattr(result, "zoh", None)
+    if zoh is not None:  # a library plan: exact double-integrator trajectory, vertical
+        dev[:, :, 2] = np.stack(zoh_states(zoh, t), axis=1)
     for axis, traj in result.trajectories.items():
         channel = {v: k for k, v in CHANNEL_AXIS.items()}[axis]
         model = channel_model(sc.vehicle, channel, sc.input_limits)
@@ -182,17 +215,38 @@ def kinematics(result: PlanResult, t: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return pos, vel, dev[:, 2] @ frame.axes
 
 
-def path_of_result(result: PlanResult, departure: float, samples: int | None = None) -> SampledPath:
-    """A planned trajectory as a :class:`SampledPath` in fleet time (its departure added),
-    sampled at the result's output times (or ``samples`` uniform ones); ``margin`` = twice the
-    measured Hermite error at the interval midpoints (the real trajectory is the plan's)."""
-    T = result.scenario.horizon
-    t = np.asarray(result.t, float) if samples is None else np.linspace(0.0, T, samples)
-    p, v, _ = kinematics(result, t)
+def fleet_kinematics(u: FleetUAV, plan: UAVPlan, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World position, velocity and acceleration of UAV ``u`` at fleet times ``t`` (in its
+    flight): the plan's (:func:`kinematics`) on its window ``[offset, offset + horizon]``, the
+    straight route elsewhere (where a maneuvering plan starts and ends in equilibrium)."""
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    p = np.asarray(u.start, float) + (t - u.departure)[:, None] * u.velocity
+    v = np.array(np.broadcast_to(u.velocity, p.shape))
+    a = np.zeros_like(p)
+    if plan.maneuvered:
+        s = t - plan.offset
+        m = (s >= 0.0) & (s <= plan.result.scenario.horizon)
+        if m.any():
+            p[m], v[m], a[m] = kinematics(plan.result, s[m])
+    return p, v, a
+
+
+def path_of_result(u: FleetUAV, plan: UAVPlan) -> SampledPath:
+    """A maneuvering UAV's whole flight as a :class:`SampledPath` in fleet time: the plan
+    sampled at its output times, the route's ends (exact: straight between them and the
+    window); ``margin`` = twice the measured Hermite error at the interval midpoints (the real
+    trajectory is the plan's)."""
+    result = plan.result
+    t = plan.offset + np.asarray(result.t, float)
+    if t[0] > u.departure:
+        t = np.r_[u.departure, t]
+    if t[-1] < u.arrival:
+        t = np.r_[t, u.arrival]
+    p, v, _ = fleet_kinematics(u, plan, t)
     path = SampledPath(t, p, v)
     mid = 0.5 * (t[1:] + t[:-1])
-    err = float(np.max(np.linalg.norm(path.at(mid) - kinematics(result, mid)[0], axis=1)))
-    return SampledPath(t + departure, p, v, margin=2.0 * err)
+    err = float(np.max(np.linalg.norm(path.at(mid) - fleet_kinematics(u, plan, mid)[0], axis=1)))
+    return SampledPath(t, p, v, margin=2.0 * err)
 
 
 def _straight_path(u: FleetUAV) -> SampledPath:
@@ -318,26 +372,32 @@ def _picklable(scenario: Scenario) -> dict:
     return kw
 
 
-def _remote_job(scenario_fields: dict, solver: str) -> tuple[PlanResult | None, str, float]:
-    """:func:`_plan_job` in a worker process: the result goes back without its scenario (the
-    caller puts its own back)."""
-    result, notes, seconds = _plan_job(Scenario(**scenario_fields), solver)
-    if result is not None:
+def _remote_job(scenario_fields: dict, solver: str) -> tuple[PlanResult | None, str, float, float,
+                                                             dict | None]:
+    """:func:`_plan_job` in a worker process: the result goes back with its scenario as plain
+    fields (the caller rebuilds it)."""
+    result, notes, seconds, offset = _plan_job(Scenario(**scenario_fields), solver)
+    fields_ = None
+    if result is not None and result.scenario is not None:
+        fields_ = _picklable(result.scenario)
         result.scenario = None
-    return result, notes, seconds
+    return result, notes, seconds, offset, fields_
 
 
-def _plan_job(scenario: Scenario, solver: str) -> tuple[PlanResult | None, str, float]:
+def _plan_job(scenario: Scenario, solver: str) -> tuple[PlanResult | None, str, float, float]:
     """Worker: the one-sided planner in the scenario's channel, then in the other one if the
-    first is infeasible (both sides blocked). Returns (result, message, seconds)."""
+    first is infeasible (both sides blocked). Returns (result, message, seconds, offset): the
+    result's scenario is the local one (:func:`local_scenario`), which starts ``offset`` s
+    after the flight's."""
     t0 = time.perf_counter()
     notes = []
-    result = None
+    result, offset = None, 0.0
     for maneuver in dict.fromkeys((scenario.maneuver, "vertical", "lateral")):
         if maneuver == "lateral" and math.hypot(*scenario.own.velocity[:2]) <= 1e-9:
             continue
         try:
-            result = _plan_pairs(scenario.replace(maneuver=maneuver), solver)
+            local, offset = local_scenario(scenario.replace(maneuver=maneuver))
+            result = _plan_pairs(local, solver)
         except Exception as e:  # noqa: BLE001 - reported per UAV, never dropped
             notes.append(f"{maneuver}: {type(e).__name__}: {e}")
             result = None
@@ -347,7 +407,92 @@ def _plan_job(scenario: Scenario, solver: str) -> tuple[PlanResult | None, str, 
         notes.append(f"{maneuver}: {result.status}" + (f" ({result.message})" if result.message else ""))
         if result.status != INFEASIBLE:
             break
-    return result, "; ".join(notes), time.perf_counter() - t0
+    return result, "; ".join(notes), time.perf_counter() - t0, offset
+
+
+# --------------------------------------------------------------------------------------------
+# Local horizons and planners shared by a class of encounters
+# --------------------------------------------------------------------------------------------
+def local_window(scenario: Scenario) -> tuple[float, float]:
+    """The part ``[a, b]`` of the scenario's horizon a maneuver is planned over: its keep-out
+    windows (in the scenario's channel) widened by the distance the optimal maneuver needs to
+    decay to :data:`~cvxavoid.transcription.discretization.MARGIN_DECAY` of its peak (the
+    margin of the fine mesh) plus :data:`LOCAL_PAD`, rounded up to a multiple of
+    :data:`LOCAL_STEP` and centred on them, inside the horizon. The whole horizon when there is
+    no keep-out or an attitude limit (its ramp time is not bounded here)."""
+    T = scenario.horizon
+    if scenario.attitude_limit is not None:
+        return 0.0, T
+    model = channel_model(scenario.vehicle, scenario.maneuver, scenario.input_limits)
+    enc = analyze(scenario, CHANNEL_AXIS[scenario.maneuver])
+    if not enc.keepouts:
+        return 0.0, T
+    margin = math.log(1.0 / MARGIN_DECAY) / slowest_decay_rate(model, scenario.weights) + LOCAL_PAD
+    a = min(k.t_in for k in enc.keepouts) - margin
+    b = max(k.t_out for k in enc.keepouts) + margin
+    H = LOCAL_STEP * math.ceil((b - a) / LOCAL_STEP - 1e-9)
+    if H >= T:
+        return 0.0, T
+    a = min(max(0.5 * (a + b - H), 0.0), T - H)
+    return a, a + H
+
+
+def local_scenario(scenario: Scenario) -> tuple[Scenario, float]:
+    """The scenario on its :func:`local_window` ``[a, b]`` (time 0 = ``a``, horizon ``b - a``,
+    the own UAV on its route at ``a``, every intruder's clock shifted) and ``a``; the
+    scenario itself when the window is the whole horizon. Outside the window the own UAV keeps
+    its route: the local plan starts and ends on it in equilibrium, so route + local plan is a
+    trajectory of the whole flight."""
+    a, b = local_window(scenario)
+    if a == 0.0 and b == scenario.horizon:
+        return scenario, 0.0
+    own = scenario.own
+    start = tuple(float(x) for x in own.p0 + a * own.v)
+    intruders = tuple(
+        p.shifted(a) if isinstance(p, SampledPath) else Track(tuple(map(float, p.at(a))), p.velocity)
+        for p in scenario.intruders
+    )
+    local = Scenario(own=Track(start, own.velocity), intruders=intruders,
+                     safety_distance=scenario.safety_distance, horizon=b - a, vehicle=scenario.vehicle,
+                     maneuver=scenario.maneuver, side=scenario.side, input_limits=scenario.input_limits,
+                     weights=scenario.weights, discretization=scenario.discretization, name=scenario.name,
+                     attitude_limit=scenario.attitude_limit)
+    return local, a
+
+
+def _class_key(scenario: Scenario) -> tuple:
+    return (scenario.maneuver, scenario.horizon, scenario.safety_distance, scenario.vehicle,
+            scenario.input_limits, scenario.weights, scenario.attitude_limit,
+            tuple(sorted(scenario.discretization.items())))
+
+
+def class_planner(scenario: Scenario, solver: str) -> Planner:
+    """The planner of this process for every encounter that shares ``scenario``'s vehicle,
+    limits, weights, maneuver, horizon, r and discretization (:data:`_PLANNERS`), built on
+    first use on a template whose keep-out spans the whole horizon: its mesh is fine and
+    sampled everywhere, so :meth:`~cvxavoid.convex.planner.Planner.solve` re-solves any such
+    encounter on its QP (the re-solve contract), without a new transcription or compile."""
+    key = (_class_key(scenario), solver)
+    planner = _PLANNERS.get(key)
+    if planner is None:
+        r = scenario.safety_distance
+        # an intruder flying alongside, 2 r above and r / 2 beside (vertical maneuver) or 2 r
+        # beside and r / 2 above (lateral): a keep-out over the whole horizon, outside r
+        offset = (0.0, 0.5 * r, 2.0 * r) if scenario.maneuver == "vertical" else (0.0, 2.0 * r, 0.5 * r)
+        speed = max(float(np.linalg.norm(scenario.own.velocity)), 1.0)
+        template = scenario.replace(own=Track((0.0, 0.0, 100.0), (speed, 0.0, 0.0)),
+                                    intruders=(Track((offset[0], offset[1], 100.0 + offset[2]),
+                                                     (speed, 0.0, 0.0)),), side="auto")
+        planner = _PLANNERS[key] = Planner(template, solver=solver, fast=FAST)
+    return planner
+
+
+def _solve(scenario: Scenario, solver: str) -> PlanResult:
+    """One plan: on the class planner when the (local) horizon is at most
+    :data:`MAX_CLASS_HORIZON`, else on a planner of its own."""
+    if scenario.horizon <= MAX_CLASS_HORIZON and scenario.attitude_limit is None:
+        return class_planner(scenario, solver).solve(scenario)
+    return Planner(scenario, solver=solver).solve()
 
 
 def _plan_pairs(scenario: Scenario, solver: str) -> PlanResult:
@@ -360,7 +505,7 @@ def _plan_pairs(scenario: Scenario, solver: str) -> PlanResult:
     :data:`PAIR_RTOL`, the shortfall (twice, plus 1e-6 r) is added to that path's margin and the
     encounter re-planned, at most :data:`PAIR_ROUNDS` times.
     """
-    result = Planner(scenario, solver=solver).solve()
+    result = _solve(scenario, solver)
     for _ in range(PAIR_ROUNDS):
         if not result.ok:
             return result
@@ -375,8 +520,46 @@ def _plan_pairs(scenario: Scenario, solver: str) -> PlanResult:
         if not short:
             return result
         scenario = scenario.replace(intruders=tuple(paths))
-        result = Planner(scenario, solver=solver).solve()
+        result = _solve(scenario, solver)
     return result
+
+
+def library_plan(fleet: Fleet, i: int, j: int, library: Library,
+                 neighbours: Sequence[tuple[int, SampledPath]]) -> tuple[PlanResult | None, str]:
+    """UAV ``i``'s plan from ``library`` against the higher-priority UAV ``j`` on its straight
+    route, or ``(None, the reason)``.
+
+    The query is the single-intruder encounter over UAV ``i``'s flight (UAV ``j``'s route as a
+    straight track at all times, which is conservative: the real UAV ``j`` is in the air for
+    part of it; r the pair's). The library verifies its answer against that track over
+    continuous time; here it is verified, independently, against the final trajectory of
+    every higher-priority neighbour (``neighbours``: fleet index and path; each pair's r plus
+    the path's margin, to :data:`PAIR_RTOL`) on a dense grid with local refinement
+    (:func:`pair_minimum`). A refusal (another vehicle, limits or weights; outside the
+    library's domain) or a failed check is a reason, and the UAV goes to the QP.
+    """
+    u, w = fleet.uavs[i], fleet.uavs[j]
+    if fleet.base.maneuver != "vertical":
+        return None, f"maneuver {fleet.base.maneuver}: the library spans vertical maneuvers"
+    intruder = Track(tuple(float(x) for x in np.asarray(w.start) + (u.departure - w.departure) * w.velocity),
+                     tuple(float(x) for x in w.velocity))
+    try:
+        sc = _scenario(fleet, i, [(j, _straight_path(w))]).replace(
+            intruders=(intruder,), safety_distance=fleet.pair_radius(i, j))
+        res = library.query(sc, fallback=False)
+    except (LibraryError, ScenarioError) as e:
+        return None, str(e)
+    f = trajectory_function(u, UAVPlan(u.name, OPTIMAL, True, result=res, offset=u.departure))
+    for k, path in neighbours:
+        t0, t1 = max(u.departure, path.span[0]), min(u.arrival, path.span[1])
+        if t1 <= t0:
+            continue
+        need = fleet.pair_radius(i, k) + path.margin
+        sep, ts = pair_minimum(f, path.at, t0, t1, need)
+        if sep < need * (1 - PAIR_RTOL):
+            return None, (f"the library plan comes to {sep:.6g} m of {fleet.uavs[k].name} at t = {ts:.6g} s "
+                          f"(needs {need:.6g} m)")
+    return res, res.reason
 
 
 def _clear(u: FleetUAV, r: float, path: SampledPath) -> bool:
@@ -397,6 +580,7 @@ def plan_fleet(
     executor: Executor | None = None,
     solver: str = "CLARABEL",
     reach: float | None = None,
+    library: Library | str | os.PathLike[str] | None = None,
 ) -> FleetResult:
     """Deconflict ``fleet`` by priority and verify every pair over continuous time.
 
@@ -414,6 +598,10 @@ def plan_fleet(
     reach : float, optional
         Pairs whose straight routes come within ``r + reach`` (m) are planned against each
         other (default :data:`REACH_FACTOR` times the largest r).
+    library : Library or path, optional
+        An offline trajectory library (:class:`cvxavoid.library.Library`, or the directory of
+        one), queried first for every UAV that meets a single higher-priority UAV flying its
+        straight route (:func:`library_plan`); default none (every plan is a QP).
 
     Returns
     -------
@@ -423,6 +611,8 @@ def plan_fleet(
     """
     from cvxavoid.executors import make_executor
 
+    if library is not None and not isinstance(library, Library):
+        library = Library.open(library)
     timings: dict[str, float] = {}
     c0, w0 = time.process_time(), time.perf_counter()
     scr = screen(fleet, reach)
@@ -453,6 +643,7 @@ def plan_fleet(
             dependants[j].append(i)
     running: dict = {}
     planned_relations = 0
+    library_notes: dict[int, str] = {}  # why the library did not serve a UAV
 
     def finish(i: int, plan: UAVPlan, path: SampledPath) -> list[int]:
         plans[i], paths[i] = plan, path
@@ -473,27 +664,39 @@ def plan_fleet(
         if not meets:
             return finish(i, UAVPlan(u.name, UNCHANGED), _straight_path(u))
         planned_relations += len(hs)
-        sc = _scenario(fleet, i, [(j, paths[j]) for j in hs])
         names = [fleet.uavs[j].name for j in hs]
+        if library is not None and len(meets) == 1 and not plans[meets[0]].maneuvered:
+            t_lib = time.perf_counter()
+            res, why = library_plan(fleet, i, meets[0], library, [(j, paths[j]) for j in hs])
+            if res is not None:
+                plan = UAVPlan(u.name, OPTIMAL, True, "library", "vertical", float(res.cost),
+                               f"library: {why}", names, time.perf_counter() - t_lib, res, u.departure)
+                return finish(i, plan, path_of_result(u, plan))
+            library_notes[i] = f"library: {why}"
+        sc = _scenario(fleet, i, [(j, paths[j]) for j in hs])
         if executor is None:
             return done(i, names, *_plan_job(sc, solver))
-        running[executor.submit(_remote_job, _picklable(sc), solver)] = (i, names, sc)
+        running[executor.submit(_remote_job, _picklable(sc), solver)] = (i, names)
         return []
 
-    def done(i: int, names: list[str], result: PlanResult | None, notes: str, seconds: float) -> list[int]:
+    def done(i: int, names: list[str], result: PlanResult | None, notes: str, seconds: float,
+             offset: float) -> list[int]:
         u = fleet.uavs[i]
+        lib_note = library_notes.get(i, "")
         if result is not None and result.ok:
             plan = UAVPlan(u.name, OPTIMAL, True, "qp", result.maneuver, float(result.cost),
-                           notes, names, seconds, result)
-            return finish(i, plan, path_of_result(result, u.departure))
+                           "; ".join(x for x in (lib_note, notes) if x), names, seconds, result,
+                           u.departure + offset)
+            return finish(i, plan, path_of_result(u, plan))
         status = SOLVER_ERROR if result is None else result.status
         msg = notes or (result.message if result is not None else "")
         if status == OPTIMAL:  # a plan that failed its own verification is not a plan
             status = SOLVER_ERROR
             if result.verification is not None:
                 msg += "; verification: " + "; ".join(result.verification.problems)
+        msg = "; ".join(x for x in (lib_note, msg) if x)
         plan = UAVPlan(u.name, status, False, None, None, float("nan"), msg.strip("; "), names, seconds,
-                       result)
+                       result, u.departure + offset)
         return finish(i, plan, _straight_path(u))  # it stays in the airspace on its route
 
     try:
@@ -504,14 +707,15 @@ def plan_fleet(
             if running:
                 finished, _ = wait(list(running), return_when=FIRST_COMPLETED)
                 for fut in finished:
-                    i, names, sc = running.pop(fut)
+                    i, names = running.pop(fut)
                     try:
-                        out = fut.result()
+                        result, notes, seconds, offset, fields_ = fut.result()
                     except Exception as e:  # noqa: BLE001 - a crashed worker is reported
-                        out = (None, f"worker failed: {type(e).__name__}: {e}", 0.0)
-                    if out[0] is not None:
-                        out[0].scenario = sc
-                    queue.extend(done(i, names, *out))
+                        result, notes, seconds, offset, fields_ = (
+                            None, f"worker failed: {type(e).__name__}: {e}", 0.0, 0.0, None)
+                    if result is not None and fields_ is not None:
+                        result.scenario = Scenario(**fields_)
+                    queue.extend(done(i, names, result, notes, seconds, offset))
                 queue.sort(key=rank.__getitem__)
     finally:
         if own_executor is not None:
@@ -550,13 +754,15 @@ def trajectory_function(u: FleetUAV, plan: UAVPlan):
     straight route); inf where the UAV is not in the air."""
     if not plan.maneuvered:
         return u.route_at
+    horizon = plan.result.scenario.horizon
 
     def f(t: np.ndarray) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        out = np.full((len(t), 3), np.inf)
-        m = (t >= u.departure) & (t <= u.arrival)
+        out = u.route_at(t)
+        s = t - plan.offset
+        m = (s >= 0.0) & (s <= horizon)
         if m.any():
-            out[m] = plan.result.position_at(t[m] - u.departure)
+            out[m] = plan.result.position_at(s[m])
         return out
 
     return f
@@ -586,7 +792,7 @@ def pair_minimum(f, g, t0: float, t1: float, radius: float) -> tuple[float, floa
 def _deviation(u: FleetUAV, plan: UAVPlan) -> float:
     if not plan.maneuvered:
         return 0.0
-    t = np.linspace(0.0, u.duration, 2001)
+    t = np.linspace(0.0, plan.result.scenario.horizon, 2001)
     return float(np.max(np.linalg.norm(plan.result.deviation_at(t), axis=1))) * 1.01 + 1e-6
 
 

@@ -31,7 +31,7 @@ from cvxavoid.scenario import Scenario
 from cvxavoid.status import OPTIMAL
 from cvxavoid.verification.verify import Verification
 
-__all__ = ["Library", "LibraryPlan", "OUTPUT_SAMPLES"]
+__all__ = ["Library", "LibraryPlan", "OUTPUT_SAMPLES", "zoh_deviation", "zoh_input", "zoh_states"]
 
 #: Output samples of a library plan's trajectory (as the planner's results).
 OUTPUT_SAMPLES = 1201
@@ -86,12 +86,24 @@ class LibraryPlan(PlanResult):
 def zoh_deviation(zoh: dict, t: np.ndarray) -> np.ndarray:
     """The library plan's deviation at world times ``t``: piecewise quadratic in
     ``|t - t_cpa|`` on the cells, zero (the planned route) beyond the maneuver."""
-    tau = np.abs(np.asarray(t, dtype=float) - zoh["t_cpa"])
+    return zoh_states(zoh, t)[0]
+
+
+def zoh_states(zoh: dict, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The library plan's vertical deviation, its rate and its acceleration at world times
+    ``t`` (the trajectory is symmetric about ``t_cpa``: the rate changes sign there); zero
+    beyond the maneuver."""
+    dt = np.asarray(t, dtype=float) - zoh["t_cpa"]
+    tau = np.abs(dt)
     h, n = zoh["cell"], len(zoh["u"])
     q = np.minimum((tau / h).astype(int), n - 1)
     x = tau - q * h
+    acc = zoh["u"][q] / zoh["mass"]
     dev = zoh["d"][q] + zoh["v"][q] * x + 0.5 * zoh["u"][q] / zoh["mass"] * x * x
-    return np.where(tau <= n * h, dev, 0.0)
+    rate = np.sign(dt) * (zoh["v"][q] + acc * x)
+    inside = tau <= n * h
+    return (np.where(inside, dev, 0.0), np.where(inside, rate, 0.0),
+            np.where(tau < n * h, acc, 0.0))
 
 
 def zoh_input(zoh: dict, t: np.ndarray) -> np.ndarray:
