@@ -20,7 +20,7 @@ Usage::
     cvxavoid encounter SCENARIO_OR_TRAFFIC [--time T] [--lookahead S] [--json] [--plot PNG]
                        [--safety-distance R | --normalized-safety RN]
     cvxavoid fleet FLEET [--json] [--out DIR] [--dt DT] [--workers N] [--scheduler ADDRESS]
-                         [--plot PNG] [--animate GIF]
+                         [--library DIR] [--plot PNG] [--animate GIF]
     cvxavoid --version
 
 SCENARIO is a ``.json`` / ``.yaml`` file or the name of a bundled scenario (``cvxavoid
@@ -548,6 +548,9 @@ def _add_fleet_parser(sub, fmt) -> None:
     p.add_argument("--workers", metavar="N", type=_positive_int("--workers"), default=1,
                    help="worker processes (default 1: plan in this process)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="Dask distributed scheduler address")
+    p.add_argument("--library", metavar="DIR", type=Path,
+                   help="query this offline library (cvxavoid library build) first for every UAV "
+                        "that meets one higher-priority UAV on its route (default: none)")
     p.add_argument("--plot", metavar="PNG", type=Path, help="plan view, altitudes, pair distances")
     p.add_argument("--animate", metavar="GIF", type=Path, help="animated plan view (GIF)")
     p.set_defaults(func=_cmd_fleet)
@@ -562,7 +565,12 @@ def _cmd_fleet(args: argparse.Namespace) -> int:
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         raise _InputError(f"--out {args.out}: is not a directory")
     fleet = load_fleet(args.fleet)
-    result = plan_fleet(fleet, workers=args.workers, scheduler=args.scheduler)
+    library = None
+    if args.library is not None:
+        from cvxavoid.library import Library
+
+        library = Library.open(args.library)
+    result = plan_fleet(fleet, workers=args.workers, scheduler=args.scheduler, library=library)
     note = sys.stderr if args.json else sys.stdout
     if args.json:
         print(json.dumps(result.to_dict(), indent=2, allow_nan=False))

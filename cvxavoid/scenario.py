@@ -5,6 +5,11 @@ The data model (this part is the contract the rest of the package relies on):
 - :class:`Vehicle` -- the paper's Table 1 quadrotor.
 - :class:`Track` -- a straight-line track: position and velocity at t = 0 (SI, world frame,
   z up).
+- :class:`SampledPath` -- an intruder on any known trajectory (a higher-priority UAV's planned
+  maneuver, recorded positions): positions and velocities at sorted times, cubic Hermite in
+  between; in the airspace on its sample span only. In a file: ``{t: [...], position:
+  [[x, y, z], ...], velocity: [[vx, vy, vz], ...], margin: m}`` (``margin`` optional, 0).
+  The planners treat both kinds (:mod:`cvxavoid.encounter.geometry`).
 - :class:`InputLimits` -- channel input bounds ``(lo, hi)`` in newtons: ``lateral`` (U2),
   ``along_track`` (U3), ``vertical`` (U1 - m g).
 - :class:`Weights` -- cost weights on deviation (per m^2) and input (per N^2).
@@ -51,6 +56,8 @@ __all__ = [
     "SIDES_BY_MANEUVER",
     "Vehicle",
     "Track",
+    "SampledPath",
+    "Intruder",
     "InputLimits",
     "Weights",
     "Scenario",
@@ -105,6 +112,149 @@ class Track:
         """Positions at times ``t``; shape ``t.shape + (3,)``."""
         t = np.asarray(t, dtype=float)
         return self.p0 + t[..., None] * self.v
+
+    def position_at(self, t: float) -> tuple[float, float, float]:
+        """Position at one time ``t`` as a tuple (plain floats: the loader needs no numpy)."""
+        return tuple(p + t * v for p, v in zip(self.position, self.velocity, strict=True))
+
+    def to_dict(self) -> dict:
+        """The file form ``{position, velocity}`` (lists of floats)."""
+        return {"position": _floats(self.position), "velocity": _floats(self.velocity)}
+
+
+@dataclass(frozen=True)
+class SampledPath:
+    """An intruder on a known trajectory: positions ``(K, 3)`` and velocities ``(K, 3)`` at
+    sorted times ``t`` (K,), world frame, joined by the cubic Hermite interpolant (C1, exact
+    for straight lines and any cubic).
+
+    The intruder is in the airspace on ``[t[0], t[-1]]`` only: outside it :meth:`at` is
+    ``inf`` (no separation to keep) and :meth:`held` clamps the time (the keep-out centre must
+    stay finite). The keep-out bounds (:mod:`cvxavoid.convex.bounds`) need a bound on the second
+    derivative over an interval: it is linear on each piece, so :meth:`accel_bound` (the
+    largest end value over the pieces an interval meets) is exact for the interpolant.
+    ``margin`` (m) is how far the interpolant may be from the trajectory it stands for (e.g. the
+    measured Hermite error of a planned trajectory sampled at its output times); keep-outs
+    against the path use ``r + margin``.
+
+    Parameters
+    ----------
+    t : ndarray
+        Strictly increasing sample times (s), at least 2.
+    position, velocity : ndarray
+        World positions (m) and velocities (m/s) at ``t``.
+    margin : float
+        Largest distance (m) between the interpolant and the trajectory it represents.
+    """
+
+    t: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    margin: float = 0.0
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.t, dtype=float)
+        p = np.asarray(self.position, dtype=float).reshape(-1, 3)
+        v = np.asarray(self.velocity, dtype=float).reshape(-1, 3)
+        if t.ndim != 1 or len(t) < 2 or len(p) != len(t) or len(v) != len(t):
+            raise ValueError("SampledPath: t (K,), position (K, 3), velocity (K, 3) with K >= 2")
+        if not np.all(np.diff(t) > 0):
+            raise ValueError("SampledPath: t must be strictly increasing")
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+            raise ValueError("SampledPath: positions and velocities must be finite")
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "position", p)
+        object.__setattr__(self, "velocity", v)
+        h = np.diff(t)[:, None]
+        dp = np.diff(p, axis=0)
+        # second derivative of each Hermite piece at its two ends (it is linear in between)
+        a0 = (6.0 * dp - h * (4.0 * v[:-1] + 2.0 * v[1:])) / h**2
+        a1 = (-6.0 * dp + h * (2.0 * v[:-1] + 4.0 * v[1:])) / h**2
+        object.__setattr__(self, "_piece_accel", np.maximum(np.abs(a0), np.abs(a1)))
+
+    @classmethod
+    def straight(cls, position, velocity, t0: float, t1: float) -> SampledPath:
+        """The straight line ``position + velocity t`` present on ``[t0, t1]`` (exact)."""
+        p, v = np.asarray(position, float), np.asarray(velocity, float)
+        t = np.array([t0, t1], dtype=float)
+        return cls(t, p + t[:, None] * v, np.vstack([v, v]))
+
+    def position_at(self, t: float) -> tuple[float, float, float]:
+        """Position at one time ``t`` as a tuple (``inf`` outside the span); what the loader
+        checks at t = 0, as :meth:`Track.position_at`."""
+        return tuple(float(x) for x in self.at(float(t)).reshape(3))
+
+    def to_dict(self) -> dict:
+        """The file form ``{t, position, velocity, margin}`` (lists; the loader reads it back)."""
+        return {"t": self.t.tolist(), "position": self.position.tolist(),
+                "velocity": self.velocity.tolist(), "margin": float(self.margin)}
+
+    @property
+    def span(self) -> tuple[float, float]:
+        """``(first, last)`` time in the airspace (s)."""
+        return float(self.t[0]), float(self.t[-1])
+
+    def shifted(self, dt: float) -> SampledPath:
+        """The same path on a clock ``dt`` later: sample times ``t - dt``."""
+        return SampledPath(self.t - dt, self.position, self.velocity, self.margin)
+
+    def _eval(self, t: np.ndarray, derivative: int = 0) -> np.ndarray:
+        tc = np.clip(t, self.t[0], self.t[-1])
+        i = np.clip(np.searchsorted(self.t, tc, side="right") - 1, 0, len(self.t) - 2)
+        h = self.t[i + 1] - self.t[i]
+        s = ((tc - self.t[i]) / h)[..., None]
+        p0, p1 = self.position[i], self.position[i + 1]
+        m0, m1 = self.velocity[i] * h[..., None], self.velocity[i + 1] * h[..., None]
+        if derivative == 0:
+            h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+            h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+            return h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1
+        d00, d10, d01, d11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, -6 * s**2 + 6 * s, 3 * s**2 - 2 * s
+        if derivative == 1:
+            return (d00 * p0 + d10 * m0 + d01 * p1 + d11 * m1) / h[..., None]
+        e00, e10, e01, e11 = 12 * s - 6, 6 * s - 4, -12 * s + 6, 6 * s - 2
+        return (e00 * p0 + e10 * m0 + e01 * p1 + e11 * m1) / h[..., None] ** 2
+
+    def held(self, t: np.ndarray | float) -> np.ndarray:
+        """Interpolated positions, the time clamped to the span; shape ``t.shape + (3,)``."""
+        return self._eval(np.asarray(t, dtype=float))
+
+    def at(self, t: np.ndarray | float) -> np.ndarray:
+        """Interpolated positions; ``inf`` outside the span (absent); ``t.shape + (3,)``."""
+        t = np.asarray(t, dtype=float)
+        out = self._eval(t)
+        out[(t < self.t[0]) | (t > self.t[-1])] = np.inf
+        return out
+
+    def velocity_at(self, t: np.ndarray | float) -> np.ndarray:
+        """Interpolated velocities (time clamped to the span)."""
+        return self._eval(np.asarray(t, dtype=float), 1)
+
+    def acceleration_at(self, t: np.ndarray | float) -> np.ndarray:
+        """Second derivative of the interpolant (time clamped to the span)."""
+        return self._eval(np.asarray(t, dtype=float), 2)
+
+    def accel_bound(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Largest ``|p''|`` per world axis over each interval ``[a_j, b_j]``; ``(len(a), 3)``.
+
+        Exact for the interpolant: the largest end value over the pieces the interval meets
+        (0 for the parts outside the span, where the held position is constant).
+        """
+        a = np.clip(np.asarray(a, dtype=float), self.t[0], self.t[-1])
+        b = np.clip(np.asarray(b, dtype=float), self.t[0], self.t[-1])
+        n = len(self.t) - 1
+        i0 = np.clip(np.searchsorted(self.t, a, side="right") - 1, 0, n - 1)
+        i1 = np.clip(np.searchsorted(self.t, b, side="left") - 1, 0, n - 1)
+        i1 = np.maximum(i1, i0)
+        acc = self._piece_accel
+        if np.all(i1 == i0):
+            return acc[i0]
+        # running maximum over piece ranges: a sparse table would do; ranges are short here
+        return np.array([acc[p:q + 1].max(axis=0) for p, q in zip(i0, i1, strict=True)])
+
+
+#: An intruder: a straight track, or a known trajectory (a planned UAV, recorded positions).
+Intruder = Track | SampledPath
 
 
 def has_heading(own: Track) -> bool:
@@ -167,7 +317,7 @@ class Scenario:
     """
 
     own: Track
-    intruders: tuple[Track, ...]
+    intruders: tuple[Intruder, ...]
     safety_distance: float
     horizon: float
     vehicle: Vehicle = field(default_factory=Vehicle)
@@ -405,22 +555,24 @@ def _track(r: _Reader) -> Track:
     return Track(position=r["position"].vector(), velocity=r["velocity"].vector())
 
 
-def _is_path(value: Any) -> bool:
-    """An intruder on a known trajectory (``cvxavoid.encounter.paths.SampledPath``: ``at(t)``
-    and ``span``), which the Python API may give instead of a straight track."""
-    return callable(getattr(value, "at", None)) and hasattr(value, "span") and not isinstance(value, Track)
+_PATH_KEYS = ("t", "position", "velocity", "margin")
 
 
-def _intruder(r: _Reader) -> Any:
-    """A straight track (the file form), or an intruder path object passed through as it is."""
-    return r.value if _is_path(r.value) else _track(r)
-
-
-def _position_at_start(intruder: Any) -> tuple[float, ...]:
-    """Where the intruder is at t = 0 (inf for a path not yet, or no longer, in the air)."""
-    if isinstance(intruder, Track):
-        return intruder.position
-    return tuple(float(x) for x in np.asarray(intruder.at(0.0), dtype=float).reshape(3))
+def _intruder(r: _Reader) -> Intruder:
+    """A straight track ``{position, velocity}``, a path ``{t, position, velocity, margin}``
+    (or a :class:`SampledPath` object given through the API, taken as it is)."""
+    if isinstance(r.value, SampledPath):
+        return r.value
+    if isinstance(r.value, Mapping) and "t" in r.value:
+        r.mapping(_PATH_KEYS, required=_PATH_KEYS[:3])
+        margin = r["margin"].number() if "margin" in r.value else 0.0
+        if margin < 0:
+            r["margin"].fail(f"must be >= 0, got {margin:g}")
+        try:
+            return SampledPath(r["t"].value, r["position"].value, r["velocity"].value, margin)
+        except (ValueError, TypeError) as e:
+            r.fail(str(e))
+    return _track(r)
 
 
 def _vehicle(r: _Reader | None) -> Vehicle:
@@ -539,7 +691,7 @@ def _normalized_safety(r: _Reader, own: Track, intruders: tuple[Track, ...]) -> 
     r_n = r.number(positive=True)
     if not intruders:
         r.fail("needs an intruder (r = r_n |v_r| per intruder); with none give safety_distance")
-    if any(_is_path(t) for t in intruders):
+    if not all(isinstance(t, Track) for t in intruders):
         r.fail("needs straight intruders (r = r_n |v_r|); with an intruder path give safety_distance")
     radii = [r_n * float(np.linalg.norm(own.v - t.v)) for t in intruders]
     for i, rad in enumerate(radii):
@@ -590,10 +742,10 @@ def _scenario_from_dict(data: Any, name: str = "", base: Path | None = None) -> 
             "zero horizontal speed: the lateral direction is undefined (use maneuver vertical/free)"
         )
     for i, intruder in enumerate(intruders):
-        gap = math.dist(own.position, _position_at_start(intruder))
+        gap = math.dist(own.position, intruder.position_at(0.0))
         if gap < safety_distance:
             entry = r["intruders"].items()[i]
-            (entry if _is_path(intruder) else entry["position"]).fail(
+            (entry["position"] if isinstance(entry.value, Mapping) else entry).fail(
                 f"already inside the safety distance at t = 0 ({gap:.6g} m < {safety_distance:g} m)"
             )
     return Scenario(
@@ -697,7 +849,7 @@ def _scenario_to_dict(s: Scenario) -> dict[str, Any]:
             "inertia": _floats(v.inertia),
         },
         "own": track(s.own),
-        "intruders": [track(t) for t in s.intruders],
+        "intruders": [t.to_dict() for t in s.intruders],
         "safety_distance": float(s.safety_distance),
         "horizon": float(s.horizon),
         "maneuver": s.maneuver,

@@ -250,6 +250,8 @@ def test_cli_fleet_json_and_outputs(capsys, tmp_path):
         (["fleet", "simulation3", "--out", __file__], "cvxavoid: error: --out"),
         (["fleet", "simulation3", "--dt", "0"], "--dt: expected a number > 0"),
         (["fleet", "simulation3", "--workers", "0"], "--workers: expected an integer >= 1"),
+        (["fleet", "simulation3", "--library", "no_such_library"],
+         "cvxavoid: error: no_such_library: not a library directory"),
     ],
 )
 def test_cli_fleet_errors_exit_2(capsys, args, match):
@@ -317,10 +319,39 @@ def test_worker_processes_give_the_same_plans(sim3):
     assert res.verified and res.plan("UAV2").result.scenario is not None
 
 
+def test_path_intruder_file_form_round_trip():
+    """A path is an intruder kind of the data model: its file form ``{t, position, velocity,
+    margin}`` loads to the same SampledPath, and ``to_dict`` gives that form back."""
+    path = weaving_path()
+    path = SampledPath(path.t, path.position, path.velocity, margin=0.25)
+    sc = Scenario(own=OWN, intruders=(path, Track((500.0, 0.0, 30.0), (-10.0, 0.0, 0.0))),
+                  safety_distance=R, horizon=T)
+    data = json.loads(json.dumps(sc.to_dict()))
+    assert set(data["intruders"][0]) == {"t", "position", "velocity", "margin"}
+    back = Scenario.from_dict(data)
+    got = back.intruders[0]
+    assert isinstance(got, SampledPath) and got.margin == 0.25
+    for name in ("t", "position", "velocity"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(path, name))
+    assert back.intruders[1] == sc.intruders[1]
+
+
 @pytest.mark.parametrize(
     "change, match",
     [
         ({"normalized_safety": 5.0}, "needs straight intruders"),
+        ({"intruders": [{"t": [0.0, 1.0], "position": [[99, 0, 30], [100, 0, 30]],
+                         "velocity": [[1, 0, 0], [1, 0, 0]], "margin": -1.0}]},
+         r"intruders\[0\]\.margin: must be >= 0"),
+        ({"intruders": [{"t": [1.0, 0.0], "position": [[99, 0, 30], [100, 0, 30]],
+                         "velocity": [[1, 0, 0], [1, 0, 0]]}]},
+         r"intruders\[0\]: SampledPath: t must be strictly increasing"),
+        ({"intruders": [{"t": [0.0, 1.0], "position": [[5, 0, 30], [6, 0, 30]],
+                         "velocity": [[1, 0, 0], [1, 0, 0]], "speed": 1}]},
+         r"intruders\[0\]\.speed: unknown key 'speed'; allowed: t, position, velocity, margin"),
+        ({"intruders": [{"t": [0.0, 1.0], "position": [[5, 0, 30], [6, 0, 30]],
+                         "velocity": [[1, 0, 0], [1, 0, 0]]}]},
+         r"intruders\[0\]\.position: already inside the safety distance at t = 0 \(5 m"),
         ({"intruders": [SampledPath.straight((5.0, 0.0, 30.0), (0.0, 0.0, 0.0), 0.0, 10.0)]},
          r"already inside the safety distance at t = 0 \(5 m"),
     ],
