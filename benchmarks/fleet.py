@@ -68,12 +68,12 @@ def city_fleet(n: int, seed: int = 0, radius: float = 15.0, maneuver: str = "ver
                             "uavs": uavs})
 
 
-def run(n: int, workers: int, seed: int, radius: float, maneuver: str) -> dict:
+def run(n: int, workers: int, seed: int, radius: float, maneuver: str, library: str | None = None) -> dict:
     """One deconfliction of the city fleet of ``n`` UAVs; the measured numbers."""
     fleet = city_fleet(n, seed, radius, maneuver)
     c0 = time.process_time()
     k0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    res = plan_fleet(fleet, workers=workers)
+    res = plan_fleet(fleet, workers=workers, library=library)
     cpu = time.process_time() - c0
     k1 = resource.getrusage(resource.RUSAGE_CHILDREN)  # the worker processes, once shut down
     cpu_workers = (k1.ru_utime + k1.ru_stime) - (k0.ru_utime + k0.ru_stime)
@@ -94,13 +94,13 @@ def run(n: int, workers: int, seed: int, radius: float, maneuver: str) -> dict:
     }
 
 
-def simulation3() -> None:
+def simulation3(library: str | None = None) -> None:
     """Print the bundled Simulation III's pairs: r, closest approach of the straight routes and
     of the final trajectories (continuous time, the plans' polynomials), and each UAV's plan."""
     from cvxavoid.fleet import load_fleet
     from cvxavoid.fleet.plan import pair_minimum, trajectory_function
 
-    res = plan_fleet(load_fleet("simulation3"))
+    res = plan_fleet(load_fleet("simulation3"), library=library)
     f = res.fleet
     for u, p in zip(f.uavs, res.uavs, strict=True):
         dz = 0.0
@@ -108,7 +108,7 @@ def simulation3() -> None:
             t = np.linspace(0, p.result.scenario.horizon, 4001)
             dz = float(np.abs(p.result.deviation_at(t)[:, 2]).max())
         side = p.result.side if p.result is not None else None
-        print(f"{u.name}: {p.status}, side {side}, J = {p.cost:.6g}, largest vertical deviation "
+        print(f"{u.name}: {p.status} ({p.source}), side {side}, J = {p.cost:.6g}, largest vertical deviation "
               f"{dz:.2f} m, against {p.intruders}")
     print("| pair | r (m) | routes: closest (m) | final: closest (m) | final / r |")
     for i in range(len(f.uavs)):
@@ -154,22 +154,23 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--json", metavar="PATH")
     ap.add_argument("--plot", metavar="PNG")
     ap.add_argument("--simulation3", action="store_true", help="print the Simulation III table only")
+    ap.add_argument("--library", metavar="DIR", help="query this library first (plan_fleet(library=...))")
     args = ap.parse_args(argv)
     if args.simulation3:
-        simulation3()
+        simulation3(args.library)
         return
     rows = []
     print("uavs workers | screen plan verify total (s wall) | cpu main + workers | planners' wall sum | "
-          "verified | "
+          "sources | verified | "
           "pairs screened/neigh/confl/planned/measured | maneuvered | extra cost | load")
     for n in args.sizes:
         for w in args.workers:
-            r = run(n, w, args.seed, args.radius, args.maneuver)
+            r = run(n, w, args.seed, args.radius, args.maneuver, args.library)
             rows.append(r)
             t, c = r["timings"], r["counts"]
             print(f"{n:5d} {w:2d} | {t['screening']:.2f} {t['planning']:.1f} {t['verification']:.2f} "
                   f"{t['total']:.1f} | {r['cpu_main']:.1f} + {r['cpu_workers']:.1f} | "
-                  f"{t['planners_wall_sum']:.1f} | "
+                  f"{t['planners_wall_sum']:.1f} | {c['sources']} | "
                   f"{100 * r['verified_fraction']:.1f}% {r['unplanned'] or ''} | {c['pairs_screened']}/"
                   f"{c['pairs_neighbours']}/{c['pairs_conflicting_routes']}/{c['pairs_planned']}/"
                   f"{c['pairs_verified']} | {c['maneuvered']} | {c['extra_cost']:.4g} | "

@@ -48,14 +48,14 @@ def weaving_path() -> SampledPath:
 
 
 def _flown(u, plan, t: np.ndarray) -> np.ndarray:
-    """World positions of a fleet UAV at fleet times ``t`` from the definition: its plan's own
-    polynomials on the plan's window ``[offset, offset + horizon]``, the straight route
+    """World positions of a fleet UAV at fleet times ``t`` from the definition: each piece's
+    own polynomials on its window ``[offset, offset + horizon]``, the straight route
     elsewhere."""
     p = np.asarray(u.start) + (t - u.departure)[:, None] * u.velocity
-    if plan.maneuvered:
-        s = t - plan.offset
-        m = (s >= 0) & (s <= plan.result.scenario.horizon)
-        p[m] = plan.result.position_at(s[m])
+    for offset, result in plan.pieces:
+        s = t - offset
+        m = (s >= 0) & (s <= result.scenario.horizon)
+        p[m] = result.position_at(s[m])
     return p
 
 

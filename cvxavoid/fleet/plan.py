@@ -55,12 +55,13 @@ from cvxavoid.result import PlanResult
 from cvxavoid.scenario import Scenario, Track
 from cvxavoid.status import INFEASIBLE, OPTIMAL, SOLVER_ERROR
 from cvxavoid.transcription.discretization import MARGIN_DECAY
+from cvxavoid.transcription.mesh import merge_intervals
 from cvxavoid.transcription.model import CHANNEL_AXIS, channel_model, slowest_decay_rate
 from cvxavoid.verification.verify import SEPARATION_RTOL
 
 __all__ = [
     "UAVPlan", "FleetResult", "plan_fleet", "screen", "path_of_result", "fleet_kinematics",
-    "local_window", "local_scenario", "class_planner", "UNCHANGED", "WINDOW",
+    "local_windows", "local_scenario", "class_planner", "UNCHANGED", "WINDOW",
 ]
 
 #: Status of a UAV that keeps its straight route.
@@ -113,11 +114,15 @@ class UAVPlan:
     intruders : list of str
         The higher-priority UAVs it was planned against.
     result : PlanResult or None
-        The planner's result; its scenario is the local one (:func:`local_scenario`), whose
-        time 0 is the fleet time ``offset``. Outside ``[offset, offset + horizon]`` the UAV
-        flies its straight route (:func:`fleet_kinematics`).
+        The planner's result (a maneuver's first piece; for a UAV without a plan, the piece
+        that failed); its scenario is the local one (:func:`local_scenario`), whose time 0 is
+        the fleet time ``offset``.
     offset : float
         Fleet time (s) of the result's time 0 (the departure when the whole flight is planned).
+    pieces : list of (float, PlanResult)
+        A maneuver's pieces (:func:`local_windows`), each with the fleet time of its time 0
+        (default: ``[(offset, result)]`` for a maneuver). Outside them the UAV flies its
+        straight route (:func:`fleet_kinematics`).
     """
 
     name: str
@@ -131,6 +136,11 @@ class UAVPlan:
     planning_time: float = 0.0
     result: PlanResult | None = field(default=None, repr=False)
     offset: float = 0.0
+    pieces: list[tuple[float, PlanResult]] = field(default_factory=list, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.maneuvered and not self.pieces and self.result is not None:
+            self.pieces = [(self.offset, self.result)]
 
     def to_dict(self) -> dict:
         """JSON-friendly summary (no trajectory)."""
@@ -139,11 +149,17 @@ class UAVPlan:
             "source": self.source, "maneuver": self.maneuver, "cost": self.cost,
             "message": self.message, "intruders": self.intruders, "planning_time": self.planning_time,
         }
-        if self.result is not None:
+        if self.maneuvered:
+            # per intruder, the side of the piece that passes it
+            sides = [None] * len(self.result.side)
+            for _, res in self.pieces:
+                sides = [a or b for a, b in zip(sides, res.side, strict=True)]
+            out["side"] = sides
+            out["verification"] = all(res.verification.ok for _, res in self.pieces)
+            out["maneuver_windows"] = [[a, a + res.scenario.horizon] for a, res in self.pieces]
+        elif self.result is not None:
             out["side"] = self.result.side
             out["verification"] = None if self.result.verification is None else self.result.verification.ok
-            if self.maneuvered:
-                out["maneuver_window"] = [self.offset, self.offset + self.result.scenario.horizon]
         return jsonable(out)
 
 
@@ -223,11 +239,11 @@ def fleet_kinematics(u: FleetUAV, plan: UAVPlan, t: np.ndarray) -> tuple[np.ndar
     p = np.asarray(u.start, float) + (t - u.departure)[:, None] * u.velocity
     v = np.array(np.broadcast_to(u.velocity, p.shape))
     a = np.zeros_like(p)
-    if plan.maneuvered:
-        s = t - plan.offset
-        m = (s >= 0.0) & (s <= plan.result.scenario.horizon)
+    for offset, result in plan.pieces:
+        s = t - offset
+        m = (s >= 0.0) & (s <= result.scenario.horizon)
         if m.any():
-            p[m], v[m], a[m] = kinematics(plan.result, s[m])
+            p[m], v[m], a[m] = kinematics(result, s[m])
     return p, v, a
 
 
@@ -236,8 +252,7 @@ def path_of_result(u: FleetUAV, plan: UAVPlan) -> SampledPath:
     sampled at its output times, the route's ends (exact: straight between them and the
     window); ``margin`` = twice the measured Hermite error at the interval midpoints (the real
     trajectory is the plan's)."""
-    result = plan.result
-    t = plan.offset + np.asarray(result.t, float)
+    t = np.concatenate([offset + np.asarray(result.t, float) for offset, result in plan.pieces])
     if t[0] > u.departure:
         t = np.r_[u.departure, t]
     if t[-1] < u.arrival:
@@ -372,92 +387,118 @@ def _picklable(scenario: Scenario) -> dict:
     return kw
 
 
-def _remote_job(scenario_fields: dict, solver: str) -> tuple[PlanResult | None, str, float, float,
-                                                             dict | None]:
-    """:func:`_plan_job` in a worker process: the result goes back with its scenario as plain
-    fields (the caller rebuilds it)."""
-    result, notes, seconds, offset = _plan_job(Scenario(**scenario_fields), solver)
-    fields_ = None
-    if result is not None and result.scenario is not None:
-        fields_ = _picklable(result.scenario)
-        result.scenario = None
-    return result, notes, seconds, offset, fields_
+def _remote_job(scenario_fields: dict, solver: str) -> tuple[list, str, float]:
+    """:func:`_plan_job` in a worker process: each piece's result goes back with its scenario
+    as plain fields (the caller rebuilds it, :func:`_restore`)."""
+    pieces, notes, seconds = _plan_job(Scenario(**scenario_fields), solver)
+    out = []
+    for offset, result in pieces:
+        fields_ = None
+        if result is not None and result.scenario is not None:
+            fields_ = _picklable(result.scenario)
+            result.scenario = None
+        out.append((offset, result, fields_))
+    return out, notes, seconds
 
 
-def _plan_job(scenario: Scenario, solver: str) -> tuple[PlanResult | None, str, float, float]:
-    """Worker: the one-sided planner in the scenario's channel, then in the other one if the
-    first is infeasible (both sides blocked). Returns (result, message, seconds, offset): the
-    result's scenario is the local one (:func:`local_scenario`), which starts ``offset`` s
-    after the flight's."""
+def _restore(pieces: list) -> list[tuple[float, PlanResult | None]]:
+    """The pieces of :func:`_remote_job` with their scenarios rebuilt."""
+    out = []
+    for offset, result, fields_ in pieces:
+        if result is not None and fields_ is not None:
+            result.scenario = Scenario(**fields_)
+        out.append((offset, result))
+    return out
+
+
+def _plan_job(scenario: Scenario, solver: str) -> tuple[list[tuple[float, PlanResult | None]], str, float]:
+    """Worker: every piece (:func:`local_windows`) of the UAV's flight, each by the one-sided
+    planner in the scenario's channel, then in the other one if the first is infeasible (both
+    sides blocked). Returns (pieces, message, seconds): ``pieces`` lists ``(offset, result)``
+    in time order, each result's scenario the local one (:func:`local_scenario`), starting
+    ``offset`` s after the flight's; it stops at the first piece without a verified plan
+    (that piece last)."""
     t0 = time.perf_counter()
     notes = []
-    result, offset = None, 0.0
-    for maneuver in dict.fromkeys((scenario.maneuver, "vertical", "lateral")):
-        if maneuver == "lateral" and math.hypot(*scenario.own.velocity[:2]) <= 1e-9:
-            continue
-        try:
-            local, offset = local_scenario(scenario.replace(maneuver=maneuver))
-            result = _plan_pairs(local, solver)
-        except Exception as e:  # noqa: BLE001 - reported per UAV, never dropped
-            notes.append(f"{maneuver}: {type(e).__name__}: {e}")
-            result = None
-            continue
-        if result.ok:
+    pieces: list[tuple[float, PlanResult | None]] = []
+    for a, b in local_windows(scenario):
+        result = None
+        for maneuver in dict.fromkeys((scenario.maneuver, "vertical", "lateral")):
+            if maneuver == "lateral" and math.hypot(*scenario.own.velocity[:2]) <= 1e-9:
+                continue
+            try:
+                result = _plan_pairs(local_scenario(scenario.replace(maneuver=maneuver), a, b), solver)
+            except Exception as e:  # noqa: BLE001 - reported per UAV, never dropped
+                notes.append(f"{maneuver}: {type(e).__name__}: {e}")
+                result = None
+                continue
+            if result.ok:
+                break
+            notes.append(f"{maneuver}: {result.status}" + (f" ({result.message})" if result.message else ""))
+            if result.status != INFEASIBLE:
+                break
+        pieces.append((a, result))
+        if result is None or not result.ok:
             break
-        notes.append(f"{maneuver}: {result.status}" + (f" ({result.message})" if result.message else ""))
-        if result.status != INFEASIBLE:
-            break
-    return result, "; ".join(notes), time.perf_counter() - t0, offset
+    return pieces, "; ".join(notes), time.perf_counter() - t0
 
 
 # --------------------------------------------------------------------------------------------
 # Local horizons and planners shared by a class of encounters
 # --------------------------------------------------------------------------------------------
-def local_window(scenario: Scenario) -> tuple[float, float]:
-    """The part ``[a, b]`` of the scenario's horizon a maneuver is planned over: its keep-out
-    windows (in the scenario's channel) widened by the distance the optimal maneuver needs to
-    decay to :data:`~cvxavoid.transcription.discretization.MARGIN_DECAY` of its peak (the
-    margin of the fine mesh) plus :data:`LOCAL_PAD`, rounded up to a multiple of
-    :data:`LOCAL_STEP` and centred on them, inside the horizon. The whole horizon when there is
-    no keep-out or an attitude limit (its ramp time is not bounded here)."""
+def local_windows(scenario: Scenario) -> list[tuple[float, float]]:
+    """The parts ``[a, b]`` of the scenario's horizon its maneuver is planned on (the pieces).
+
+    Each keep-out window (in the scenario's channel) is widened by the time the optimal
+    maneuver needs to decay to :data:`~cvxavoid.transcription.discretization.MARGIN_DECAY` of
+    its peak (the margin of the fine mesh) plus :data:`LOCAL_PAD`; overlapping ones are merged;
+    each piece is rounded up to a multiple of :data:`LOCAL_STEP`, centred, inside the horizon,
+    and pieces that then overlap are merged again. Every keep-out lies inside one piece, so the
+    problem with the deviation zero outside the pieces separates into one problem per piece,
+    and the certified optimum of each is the certified optimum of that restriction. The whole
+    horizon when there is no keep-out, or an attitude limit (its ramp time is not bounded here).
+    """
     T = scenario.horizon
     if scenario.attitude_limit is not None:
-        return 0.0, T
+        return [(0.0, T)]
     model = channel_model(scenario.vehicle, scenario.maneuver, scenario.input_limits)
     enc = analyze(scenario, CHANNEL_AXIS[scenario.maneuver])
     if not enc.keepouts:
-        return 0.0, T
+        return [(0.0, T)]
     margin = math.log(1.0 / MARGIN_DECAY) / slowest_decay_rate(model, scenario.weights) + LOCAL_PAD
-    a = min(k.t_in for k in enc.keepouts) - margin
-    b = max(k.t_out for k in enc.keepouts) + margin
-    H = LOCAL_STEP * math.ceil((b - a) / LOCAL_STEP - 1e-9)
-    if H >= T:
-        return 0.0, T
-    a = min(max(0.5 * (a + b - H), 0.0), T - H)
-    return a, a + H
+    parts = merge_intervals([(k.t_in - margin, k.t_out + margin) for k in enc.keepouts])
+    while True:
+        out = []
+        for a, b in parts:
+            H = LOCAL_STEP * math.ceil((b - a) / LOCAL_STEP - 1e-9)
+            if H >= T:
+                return [(0.0, T)]
+            a = min(max(0.5 * (a + b - H), 0.0), T - H)
+            out.append((a, a + H))
+        merged = merge_intervals(out)
+        if len(merged) == len(out):
+            return out
+        parts = merged
 
 
-def local_scenario(scenario: Scenario) -> tuple[Scenario, float]:
-    """The scenario on its :func:`local_window` ``[a, b]`` (time 0 = ``a``, horizon ``b - a``,
-    the own UAV on its route at ``a``, every intruder's clock shifted) and ``a``; the
-    scenario itself when the window is the whole horizon. Outside the window the own UAV keeps
-    its route: the local plan starts and ends on it in equilibrium, so route + local plan is a
-    trajectory of the whole flight."""
-    a, b = local_window(scenario)
+def local_scenario(scenario: Scenario, a: float, b: float) -> Scenario:
+    """The scenario on ``[a, b]`` (time 0 = ``a``, horizon ``b - a``, the own UAV on its route
+    at ``a``, every intruder's clock shifted); the scenario itself for the whole horizon.
+    Outside ``[a, b]`` the own UAV keeps its route: the local plan starts and ends on it in
+    equilibrium, so route + local plans is a trajectory of the whole flight."""
     if a == 0.0 and b == scenario.horizon:
-        return scenario, 0.0
+        return scenario
     own = scenario.own
     start = tuple(float(x) for x in own.p0 + a * own.v)
     intruders = tuple(
         p.shifted(a) if isinstance(p, SampledPath) else Track(tuple(map(float, p.at(a))), p.velocity)
         for p in scenario.intruders
     )
-    local = Scenario(own=Track(start, own.velocity), intruders=intruders,
-                     safety_distance=scenario.safety_distance, horizon=b - a, vehicle=scenario.vehicle,
-                     maneuver=scenario.maneuver, side=scenario.side, input_limits=scenario.input_limits,
-                     weights=scenario.weights, discretization=scenario.discretization, name=scenario.name,
-                     attitude_limit=scenario.attitude_limit)
-    return local, a
+    return Scenario(own=Track(start, own.velocity), intruders=intruders,
+                    safety_distance=scenario.safety_distance, horizon=b - a, vehicle=scenario.vehicle,
+                    maneuver=scenario.maneuver, side=scenario.side, input_limits=scenario.input_limits,
+                    weights=scenario.weights, discretization=scenario.discretization, name=scenario.name,
+                    attitude_limit=scenario.attitude_limit)
 
 
 def _class_key(scenario: Scenario) -> tuple:
@@ -679,14 +720,16 @@ def plan_fleet(
         running[executor.submit(_remote_job, _picklable(sc), solver)] = (i, names)
         return []
 
-    def done(i: int, names: list[str], result: PlanResult | None, notes: str, seconds: float,
-             offset: float) -> list[int]:
+    def done(i: int, names: list[str], pieces: list, notes: str, seconds: float) -> list[int]:
         u = fleet.uavs[i]
         lib_note = library_notes.get(i, "")
-        if result is not None and result.ok:
-            plan = UAVPlan(u.name, OPTIMAL, True, "qp", result.maneuver, float(result.cost),
-                           "; ".join(x for x in (lib_note, notes) if x), names, seconds, result,
-                           u.departure + offset)
+        pieces = [(u.departure + a, res) for a, res in pieces]
+        offset, result = pieces[-1] if pieces else (u.departure, None)
+        if pieces and all(res is not None and res.ok for _, res in pieces):
+            channels = "+".join(dict.fromkeys(res.maneuver for _, res in pieces))
+            plan = UAVPlan(u.name, OPTIMAL, True, "qp", channels, float(sum(res.cost for _, res in pieces)),
+                           "; ".join(x for x in (lib_note, notes) if x), names, seconds, pieces[0][1],
+                           pieces[0][0], pieces)
             return finish(i, plan, path_of_result(u, plan))
         status = SOLVER_ERROR if result is None else result.status
         msg = notes or (result.message if result is not None else "")
@@ -696,7 +739,7 @@ def plan_fleet(
                 msg += "; verification: " + "; ".join(result.verification.problems)
         msg = "; ".join(x for x in (lib_note, msg) if x)
         plan = UAVPlan(u.name, status, False, None, None, float("nan"), msg.strip("; "), names, seconds,
-                       result, u.departure + offset)
+                       result, offset)
         return finish(i, plan, _straight_path(u))  # it stays in the airspace on its route
 
     try:
@@ -709,13 +752,11 @@ def plan_fleet(
                 for fut in finished:
                     i, names = running.pop(fut)
                     try:
-                        result, notes, seconds, offset, fields_ = fut.result()
+                        pieces, notes, seconds = fut.result()
+                        pieces = _restore(pieces)
                     except Exception as e:  # noqa: BLE001 - a crashed worker is reported
-                        result, notes, seconds, offset, fields_ = (
-                            None, f"worker failed: {type(e).__name__}: {e}", 0.0, 0.0, None)
-                    if result is not None and fields_ is not None:
-                        result.scenario = Scenario(**fields_)
-                    queue.extend(done(i, names, result, notes, seconds, offset))
+                        pieces, notes, seconds = [], f"worker failed: {type(e).__name__}: {e}", 0.0
+                    queue.extend(done(i, names, pieces, notes, seconds))
                 queue.sort(key=rank.__getitem__)
     finally:
         if own_executor is not None:
@@ -740,6 +781,9 @@ def plan_fleet(
         "pairs_planned": int(planned_relations),
         "pairs_verified": int(verified_pairs),
         "maneuvered": int(sum(p.maneuvered for p in uav_plans)),
+        "sources": {src: int(sum(p.source == src for p in uav_plans)) for src in ("library", "qp", "scp")},
+        "library_refused": int(sum(p.source != "library" and p.message.startswith("library:")
+                                   for p in uav_plans)),
         "unplanned": int(sum(p.status not in (UNCHANGED, OPTIMAL) for p in uav_plans)),
         "extra_cost": float(sum(p.cost for p in uav_plans if p.maneuvered)),
     }
@@ -754,15 +798,15 @@ def trajectory_function(u: FleetUAV, plan: UAVPlan):
     straight route); inf where the UAV is not in the air."""
     if not plan.maneuvered:
         return u.route_at
-    horizon = plan.result.scenario.horizon
 
     def f(t: np.ndarray) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         out = u.route_at(t)
-        s = t - plan.offset
-        m = (s >= 0.0) & (s <= horizon)
-        if m.any():
-            out[m] = plan.result.position_at(s[m])
+        for offset, result in plan.pieces:
+            s = t - offset
+            m = (s >= 0.0) & (s <= result.scenario.horizon)
+            if m.any():
+                out[m] = result.position_at(s[m])
         return out
 
     return f
@@ -792,8 +836,8 @@ def pair_minimum(f, g, t0: float, t1: float, radius: float) -> tuple[float, floa
 def _deviation(u: FleetUAV, plan: UAVPlan) -> float:
     if not plan.maneuvered:
         return 0.0
-    t = np.linspace(0.0, plan.result.scenario.horizon, 2001)
-    return float(np.max(np.linalg.norm(plan.result.deviation_at(t), axis=1))) * 1.01 + 1e-6
+    return max(float(np.max(np.linalg.norm(res.deviation_at(np.linspace(0.0, res.scenario.horizon, 2001)),
+                                            axis=1))) for _, res in plan.pieces) * 1.01 + 1e-6
 
 
 def _verify(fleet: Fleet, plans: list[UAVPlan], scr: Screening):
