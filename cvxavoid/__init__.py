@@ -29,7 +29,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from cvxavoid.convex.planner import Planner
     from cvxavoid.exceptions import CvxAvoidError, ProblemError, ScenarioError, SolverError
     from cvxavoid.result import PlanResult
-    from cvxavoid.scenario import Scenario, Track, bundled_scenarios, load_scenario
+    from cvxavoid.scenario import SampledPath, Scenario, Track, bundled_scenarios, load_scenario
     from cvxavoid.status import INFEASIBLE, NOT_CONVERGED, OPTIMAL, SOLVER_ERROR
 
 #: Public name -> the module that defines it.
@@ -43,6 +43,7 @@ _EXPORTS = {
     "PlanResult": "cvxavoid.result",
     "Scenario": "cvxavoid.scenario",
     "Track": "cvxavoid.scenario",
+    "SampledPath": "cvxavoid.scenario",
     "bundled_scenarios": "cvxavoid.scenario",
     "load_scenario": "cvxavoid.scenario",
     "OPTIMAL": "cvxavoid.status",
@@ -53,7 +54,8 @@ _EXPORTS = {
 
 __all__ = [
     "CvxAvoidError", "ProblemError", "ScenarioError", "SolverError",
-    "Planner", "plan", "PlanResult", "Scenario", "Track", "bundled_scenarios", "load_scenario",
+    "Planner", "plan", "PlanResult", "Scenario", "Track", "SampledPath", "bundled_scenarios",
+    "load_scenario",
     "OPTIMAL", "INFEASIBLE", "SOLVER_ERROR", "NOT_CONVERGED", "__version__",
 ]
 

@@ -11,11 +11,20 @@ Phases (each timed in :attr:`FleetResult.timings`):
 2. **Planning.** By priority, every UAV is planned against the final trajectories of its
    higher-priority neighbours (straight :class:`~cvxavoid.encounter.paths.SampledPath` or its
    planned one, with the pair's r carried as the path's margin over the scenario's r): a UAV
-   that keeps clear of all of them is ``unchanged``; otherwise the one-sided planner
-   (:class:`cvxavoid.convex.planner.Planner`, several intruders, certified side search) in the
-   fleet's channel, then in the other one-sided channel if both sides of the first are
-   blocked. UAVs whose higher-priority neighbours are all planned are planned in parallel
-   through a ``concurrent.futures`` executor (:func:`cvxavoid.executors.make_executor`).
+   that keeps clear of all of them is ``unchanged``. Otherwise, in this order:
+
+   - the **library** (``library=``, :func:`library_plan`) when it meets a single
+     higher-priority UAV and that one keeps its route; the answer is verified here against
+     every neighbour, and a refusal or a failed check falls through;
+   - the **one-sided planner** (:class:`cvxavoid.convex.planner.Planner`, several intruders,
+     certified side search) on the **pieces** of the flight around its keep-out windows
+     (:func:`local_windows`; the route elsewhere), each piece on a planner shared by every
+     encounter of its class (:func:`class_planner`: same vehicle, limits, weights, channel,
+     horizon and r, re-solved without a new transcription or compile), in the fleet's
+     channel, then in the other one-sided channel if both sides of the first are blocked.
+
+   UAVs whose higher-priority neighbours are all planned are planned in parallel through a
+   ``concurrent.futures`` executor (:func:`cvxavoid.executors.make_executor`).
 3. **Verification**, independent of the planners: every pair whose straight routes come within
    ``r + dev_i + dev_j`` (``dev`` the largest deviation of each final trajectory from its route;
    any other pair is at least r apart by the triangle inequality) is measured over continuous
@@ -23,9 +32,10 @@ Phases (each timed in :attr:`FleetResult.timings`):
    paths the planners saw): a dense grid, then a fine grid around every local minimum below
    ``r (1 + 1e-3)``.
 
-Not done here: a library query before the QP (issue 13's query API had not landed on main) and
-SCP against maneuvering intruders (:mod:`cvxavoid.free.scp` takes straight tracks only), so a
-UAV blocked in both one-sided channels is reported ``infeasible`` with the reason.
+Not done here: SCP (free maneuver) when both one-sided channels are blocked. :func:`cvxavoid.
+free.scp.solve_free` starts from feasible one-sided plans, and there are none in that case, so
+such a UAV is reported ``infeasible`` with the reason (in the city benchmark every such case is
+an end point occupied at arrival: an exact certificate for every maneuver).
 """
 
 from __future__ import annotations
@@ -91,9 +101,8 @@ LOCAL_PAD = 2.0
 #: keep-outs spread over the flight) on a planner of their own.
 MAX_CLASS_HORIZON = 48.0
 #: The class planners of this process, by (vehicle, limits, weights, maneuver, horizon, r,
-#: discretization, solver).
+#: discretization, solver, fast path).
 _PLANNERS: dict[tuple, Planner] = {}
-FAST = False
 
 
 @dataclass
@@ -387,10 +396,10 @@ def _picklable(scenario: Scenario) -> dict:
     return kw
 
 
-def _remote_job(scenario_fields: dict, solver: str) -> tuple[list, str, float]:
+def _remote_job(scenario_fields: dict, solver: str, fast: bool | str = False) -> tuple[list, str, float]:
     """:func:`_plan_job` in a worker process: each piece's result goes back with its scenario
     as plain fields (the caller rebuilds it, :func:`_restore`)."""
-    pieces, notes, seconds = _plan_job(Scenario(**scenario_fields), solver)
+    pieces, notes, seconds = _plan_job(Scenario(**scenario_fields), solver, fast)
     out = []
     for offset, result in pieces:
         fields_ = None
@@ -411,7 +420,8 @@ def _restore(pieces: list) -> list[tuple[float, PlanResult | None]]:
     return out
 
 
-def _plan_job(scenario: Scenario, solver: str) -> tuple[list[tuple[float, PlanResult | None]], str, float]:
+def _plan_job(scenario: Scenario, solver: str,
+              fast: bool | str = False) -> tuple[list[tuple[float, PlanResult | None]], str, float]:
     """Worker: every piece (:func:`local_windows`) of the UAV's flight, each by the one-sided
     planner in the scenario's channel, then in the other one if the first is infeasible (both
     sides blocked). Returns (pieces, message, seconds): ``pieces`` lists ``(offset, result)``
@@ -427,7 +437,7 @@ def _plan_job(scenario: Scenario, solver: str) -> tuple[list[tuple[float, PlanRe
             if maneuver == "lateral" and math.hypot(*scenario.own.velocity[:2]) <= 1e-9:
                 continue
             try:
-                result = _plan_pairs(local_scenario(scenario.replace(maneuver=maneuver), a, b), solver)
+                result = _plan_pairs(local_scenario(scenario.replace(maneuver=maneuver), a, b), solver, fast)
             except Exception as e:  # noqa: BLE001 - reported per UAV, never dropped
                 notes.append(f"{maneuver}: {type(e).__name__}: {e}")
                 result = None
@@ -507,13 +517,13 @@ def _class_key(scenario: Scenario) -> tuple:
             tuple(sorted(scenario.discretization.items())))
 
 
-def class_planner(scenario: Scenario, solver: str) -> Planner:
+def class_planner(scenario: Scenario, solver: str, fast: bool | str = False) -> Planner:
     """The planner of this process for every encounter that shares ``scenario``'s vehicle,
     limits, weights, maneuver, horizon, r and discretization (:data:`_PLANNERS`), built on
     first use on a template whose keep-out spans the whole horizon: its mesh is fine and
     sampled everywhere, so :meth:`~cvxavoid.convex.planner.Planner.solve` re-solves any such
     encounter on its QP (the re-solve contract), without a new transcription or compile."""
-    key = (_class_key(scenario), solver)
+    key = (_class_key(scenario), solver, fast)
     planner = _PLANNERS.get(key)
     if planner is None:
         r = scenario.safety_distance
@@ -524,19 +534,19 @@ def class_planner(scenario: Scenario, solver: str) -> Planner:
         template = scenario.replace(own=Track((0.0, 0.0, 100.0), (speed, 0.0, 0.0)),
                                     intruders=(Track((offset[0], offset[1], 100.0 + offset[2]),
                                                      (speed, 0.0, 0.0)),), side="auto")
-        planner = _PLANNERS[key] = Planner(template, solver=solver, fast=FAST)
+        planner = _PLANNERS[key] = Planner(template, solver=solver, fast=fast)
     return planner
 
 
-def _solve(scenario: Scenario, solver: str) -> PlanResult:
+def _solve(scenario: Scenario, solver: str, fast: bool | str = False) -> PlanResult:
     """One plan: on the class planner when the (local) horizon is at most
     :data:`MAX_CLASS_HORIZON`, else on a planner of its own."""
     if scenario.horizon <= MAX_CLASS_HORIZON and scenario.attitude_limit is None:
-        return class_planner(scenario, solver).solve(scenario)
-    return Planner(scenario, solver=solver).solve()
+        return class_planner(scenario, solver, fast).solve(scenario)
+    return Planner(scenario, solver=solver, fast=fast).solve()
 
 
-def _plan_pairs(scenario: Scenario, solver: str) -> PlanResult:
+def _plan_pairs(scenario: Scenario, solver: str, fast: bool | str = False) -> PlanResult:
     """The one-sided plan, held to each intruder's own radius (r + its path's margin).
 
     The planner's continuous-time check and its re-sampling hold the plan to the scenario's r
@@ -546,7 +556,7 @@ def _plan_pairs(scenario: Scenario, solver: str) -> PlanResult:
     :data:`PAIR_RTOL`, the shortfall (twice, plus 1e-6 r) is added to that path's margin and the
     encounter re-planned, at most :data:`PAIR_ROUNDS` times.
     """
-    result = _solve(scenario, solver)
+    result = _solve(scenario, solver, fast)
     for _ in range(PAIR_ROUNDS):
         if not result.ok:
             return result
@@ -561,7 +571,7 @@ def _plan_pairs(scenario: Scenario, solver: str) -> PlanResult:
         if not short:
             return result
         scenario = scenario.replace(intruders=tuple(paths))
-        result = _solve(scenario, solver)
+        result = _solve(scenario, solver, fast)
     return result
 
 
@@ -622,6 +632,7 @@ def plan_fleet(
     solver: str = "CLARABEL",
     reach: float | None = None,
     library: Library | str | os.PathLike[str] | None = None,
+    fast: bool | str = False,
 ) -> FleetResult:
     """Deconflict ``fleet`` by priority and verify every pair over continuous time.
 
@@ -643,6 +654,9 @@ def plan_fleet(
         An offline trajectory library (:class:`cvxavoid.library.Library`, or the directory of
         one), queried first for every UAV that meets a single higher-priority UAV flying its
         straight route (:func:`library_plan`); default none (every plan is a QP).
+    fast : bool or str
+        The planners' ``fast`` option (:class:`cvxavoid.convex.planner.Planner`; default False,
+        the plain CVXPY path).
 
     Returns
     -------
@@ -716,8 +730,8 @@ def plan_fleet(
             library_notes[i] = f"library: {why}"
         sc = _scenario(fleet, i, [(j, paths[j]) for j in hs])
         if executor is None:
-            return done(i, names, *_plan_job(sc, solver))
-        running[executor.submit(_remote_job, _picklable(sc), solver)] = (i, names)
+            return done(i, names, *_plan_job(sc, solver, fast))
+        running[executor.submit(_remote_job, _picklable(sc), solver, fast)] = (i, names)
         return []
 
     def done(i: int, names: list[str], pieces: list, notes: str, seconds: float) -> list[int]:
