@@ -430,3 +430,28 @@ def test_library_refuses_a_fixed_radius_and_the_qp_plans(small_library):
     b = plan_fleet(fleet, library=small_library).plan("B")
     assert b.status == "optimal" and b.source == "qp"
     assert "library:" in b.message and "r / |v_r| differs from the library's r_n" in b.message
+
+
+def test_two_conflicts_far_apart_are_two_pieces_with_the_route_between():
+    """A UAV crossing two higher-priority UAVs 60 s apart maneuvers in two pieces (each a local
+    window around one keep-out), flies its straight route exactly in between, and every pair
+    keeps r (checked here on the pieces' own polynomials)."""
+    fleet = Fleet.from_dict({"safety_distance": 15.0, "maneuver": "vertical", "uavs": [
+        _uav("B", (200, -150, 50), (200, 150, 50), speed=10.0, departure=5.0, priority=1),
+        _uav("C", (800, -150, 50), (800, 150, 50), speed=10.0, departure=65.0, priority=2),
+        _uav("A", (0, 0, 50), (1000, 0, 50), speed=10.0, priority=3)]})
+    res = plan_fleet(fleet)
+    a = res.plan("A")
+    assert res.verified and a.status == "optimal" and a.maneuvered
+    assert len(a.pieces) == 2
+    (o1, r1), (o2, r2) = a.pieces
+    assert o1 < 20.0 < o1 + r1.scenario.horizon < 50.0 < o2 < 80.0 < o2 + r2.scenario.horizon
+    assert a.cost == pytest.approx(r1.cost + r2.cost, rel=1e-12)
+    u = fleet.uavs[2]
+    t = np.linspace(o1 + r1.scenario.horizon, o2, 101)
+    np.testing.assert_array_equal(_flown(u, a, t), np.asarray(u.start) + t[:, None] * u.velocity)
+    for k in (0, 1):
+        b = fleet.uavs[k]
+        t = np.linspace(b.departure, b.arrival, 20001)
+        d = np.linalg.norm(_flown(u, a, t) - _flown(b, res.uavs[k], t), axis=1)
+        assert d.min() >= 15.0 * (1 - 1e-4)

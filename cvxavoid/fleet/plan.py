@@ -34,8 +34,9 @@ Phases (each timed in :attr:`FleetResult.timings`):
 
 Not done here: SCP (free maneuver) when both one-sided channels are blocked. :func:`cvxavoid.
 free.scp.solve_free` starts from feasible one-sided plans, and there are none in that case, so
-such a UAV is reported ``infeasible`` with the reason (in the city benchmark every such case is
-an end point occupied at arrival: an exact certificate for every maneuver).
+such a UAV is reported ``infeasible`` with the reason (in the city benchmark's 1000-UAV fleet,
+three UAVs, each with its end point occupied at its arrival: an exact certificate for every
+maneuver).
 """
 
 from __future__ import annotations
@@ -431,7 +432,11 @@ def _plan_job(scenario: Scenario, solver: str,
     t0 = time.perf_counter()
     notes = []
     pieces: list[tuple[float, PlanResult | None]] = []
-    for a, b in local_windows(scenario):
+    windows = local_windows(scenario)
+    for a, b in windows:
+        # a piece's messages give its own times: say where it is in the flight
+        where = "" if len(windows) == 1 and (a, b) == (0.0, scenario.horizon) else \
+            f"piece {a:.6g}-{b:.6g} s after departure (times below from its start): "
         result = None
         for maneuver in dict.fromkeys((scenario.maneuver, "vertical", "lateral")):
             if maneuver == "lateral" and math.hypot(*scenario.own.velocity[:2]) <= 1e-9:
@@ -439,12 +444,13 @@ def _plan_job(scenario: Scenario, solver: str,
             try:
                 result = _plan_pairs(local_scenario(scenario.replace(maneuver=maneuver), a, b), solver, fast)
             except Exception as e:  # noqa: BLE001 - reported per UAV, never dropped
-                notes.append(f"{maneuver}: {type(e).__name__}: {e}")
+                notes.append(f"{where}{maneuver}: {type(e).__name__}: {e}")
                 result = None
                 continue
             if result.ok:
                 break
-            notes.append(f"{maneuver}: {result.status}" + (f" ({result.message})" if result.message else ""))
+            notes.append(f"{where}{maneuver}: {result.status}"
+                         + (f" ({result.message})" if result.message else ""))
             if result.status != INFEASIBLE:
                 break
         pieces.append((a, result))
