@@ -57,12 +57,10 @@ def test_active_set_equals_plain_qp(sim1, compiled):
             # Bernstein rows of the input polynomial (more rows than its LG values)
             scale = np.abs(a.eq_duals).max()
             assert np.abs(a.eq_duals - b.eq_duals).max() < 5e-2 * scale
-    # every solve is the plain QP's optimum (above); with the Bernstein input rows and degree 7
-    # of issue 10 the active set does not certify some solves (its Schur updates lose accuracy
-    # on the many dependent rows of saturated segments) and hands them to the plain path
-    # (FastStats.fallbacks): at most half of them here. Known regression, see the accuracy
-    # branch's report.
-    assert fast.stats.fallbacks <= len(encs) and fast.stats.warm_starts >= len(encs) - 1
+    # every solve is certified by the active set itself (no fallback to the plain path), also
+    # the expensive side, whose saturated segments make many Bernstein input rows dependent
+    assert fast.stats.fallbacks == 0, fast.stats.fallback_reasons
+    assert fast.stats.warm_starts >= 2 * len(encs) - 2
 
 
 def test_planner_with_fast_path_equals_plain(sim1):
@@ -156,3 +154,79 @@ def test_condensed_qp_on_a_generic_problem():
         assert np.abs(res.x - x.value).max() < 1e-5
     # warm start from the optimal active set: nothing to change
     assert cold.iterations > 0 and warm.iterations == 0
+
+
+def test_condensed_qp_with_many_dependent_rows():
+    """Blocks of 25 rows spanning 7 dimensions each (the Bernstein rows of a degree-6 input on 4
+    pieces), saturated by a pull far outside the box: most active candidates are dependent."""
+    import cvxpy as cp
+
+    rng = np.random.default_rng(1)
+    blocks, d, rows = 4, 7, 25
+    n = blocks * d
+    L = rng.normal(size=(n, n))
+    P = 0.1 * L @ L.T / n + np.eye(n)  # diagonally dominant: a pull on every value saturates it
+    target = np.r_[np.zeros(d), np.full(n - d, 5.0)]
+    c = -P @ target  # optimum without bounds far outside the box on blocks 2-4
+    C = np.vstack([np.eye(d), rng.uniform(0.0, 1.0, size=(rows - d, d))])
+    C /= C.sum(axis=1, keepdims=True)  # convex combinations of the values, like Bernstein rows
+    A = sp.block_diag([C] * blocks, format="csr")
+    A_n = sp.vstack([A, -A], format="csr")
+    b_n = np.ones(2 * A.shape[0])
+    A_z = sp.csr_matrix(np.r_[np.ones(d), np.zeros(n - d)][None, :])
+    x = cp.Variable(n)
+    prob = cp.Problem(cp.Minimize(0.5 * cp.quad_form(x, P) + c @ x), [A_z @ x == 0.5, A_n @ x <= b_n])
+    prob.solve(solver="CLARABEL", tol_gap_abs=1e-11, tol_gap_rel=1e-11, tol_feas=1e-11)
+    qp = CondensedQP(sp.csr_matrix(P), c, A_z, np.array([0.5]), A_n)
+    res = qp.solve(b_n)
+    assert res.status == OPTIMAL, res.residuals
+    assert len(res.active[0]) <= n  # independent rows only
+    assert int((np.abs(A @ x.value) > 1 - 1e-6).sum()) > n  # more rows at their bound than that
+    obj = 0.5 * res.x @ P @ res.x + c @ res.x
+    assert obj == pytest.approx(prob.value, rel=1e-8)
+    warm = qp.solve(b_n * 0.9, warm=res.active)
+    assert warm.status == OPTIMAL and np.max(A_n @ warm.x - 0.9 * b_n) <= 1e-8
+
+
+def test_certificate_rejects_a_wrong_point(sim1):
+    """The KKT check is independent of the active-set bookkeeping: the right active set with
+    wrong multipliers, or a wrong active set, is not certified."""
+    _, planner, encs = sim1
+    lo, hi = _bounds(planner, encs[0], -1)
+    fq = FastQP(planner.qp)
+    eng = fq.engine
+    b_n = fq.data.b([lo, hi])[fq.data.n_zero :]
+    first = eng.solve(b_n)
+    rows, signs = first.active
+    assert first.status == OPTIMAL and rows.size >= 2 and not eng._dup
+    lam_a = first.lam[np.where(signs > 0, eng._orig_up[rows], eng._orig_dn[rows])]  # active order
+    good = eng._finish(rows, signs, lam_a, b_n, 0, fastpath.FEAS_TOL)
+    assert good.status == OPTIMAL and good.residuals["gap"] <= fastpath.GAP_RTOL
+    assert np.array_equal(good.x, first.x)
+    for bad in (1.3 * lam_a, 0.7 * lam_a):  # the point moves off the bounds: gap or infeasible
+        res = eng._finish(rows, signs, bad, b_n, 0, fastpath.FEAS_TOL)
+        assert res.status == "not_certified"
+        assert res.residuals["gap"] > fastpath.GAP_RTOL or res.residuals["primal"] > 1e-8
+    # the row with the largest multiplier left out: the bound it held is violated
+    keep = np.arange(rows.size) != int(np.argmax(lam_a))
+    res = eng._finish(rows[keep], signs[keep], lam_a[keep], b_n, 0, fastpath.FEAS_TOL)
+    assert res.status == "not_certified" and res.residuals["primal"] > 1e-6
+
+
+def test_a_copy_with_more_samples_shares_the_factorization(sim1):
+    """A planner's copy with extra keep-out samples (what a re-solve that re-samples builds)
+    reuses the factorization and the reduced inverse Hessian's columns of its transcription."""
+    sc, planner, encs = sim1
+    fast = Planner(sc, fast=True)
+    ko = analyze(encs[1], fast.axis).keepouts[0]
+    extra = np.linspace(ko.t_in, ko.t_out, 7)[1:-1] + 1e-3
+    copy = fast._with(fast.disc.with_samples(extra))
+    shared = copy.qp.engine
+    assert shared.inverse is fast.qp.engine.inverse and shared.m > fast.qp.engine.m
+    own = CondensedQP(shared.P, shared.c, shared.A_z, shared.b_z, shared.A_n)  # a factorization of its own
+    assert own.inverse is not shared.inverse
+    assert np.abs(own.S - shared.S).max() <= 1e-12 * np.abs(own.S).max()
+    lo, hi = copy._bounds(analyze(encs[1], copy.axis), {0: -1})
+    a, b = copy.qp.plain.solve(lo, hi), copy.qp.solve(lo, hi)
+    assert a.status == b.status == OPTIMAL and copy.qp.stats.fallbacks == 0
+    assert b.objective == pytest.approx(a.objective, rel=1e-7)
