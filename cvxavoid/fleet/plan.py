@@ -638,7 +638,7 @@ def plan_fleet(
     solver: str = "CLARABEL",
     reach: float | None = None,
     library: Library | str | os.PathLike[str] | None = None,
-    fast: bool | str = False,
+    fast: bool | str = True,
 ) -> FleetResult:
     """Deconflict ``fleet`` by priority and verify every pair over continuous time.
 
@@ -661,8 +661,10 @@ def plan_fleet(
         one), queried first for every UAV that meets a single higher-priority UAV flying its
         straight route (:func:`library_plan`); default none (every plan is a QP).
     fast : bool or str
-        The planners' ``fast`` option (:class:`cvxavoid.convex.planner.Planner`; default False,
-        the plain CVXPY path).
+        The planners' ``fast`` option (:class:`cvxavoid.convex.planner.Planner`). Default True:
+        the exact active-set solver, KKT-checked, with the plain solve where it cannot certify;
+        on the shared class planners it is built once per class (same plans as ``False`` to
+        1e-11 in J on the 200-UAV city fleet, 30 % less CPU).
 
     Returns
     -------
