@@ -455,3 +455,14 @@ def test_two_conflicts_far_apart_are_two_pieces_with_the_route_between():
         t = np.linspace(b.departure, b.arrival, 20001)
         d = np.linalg.norm(_flown(u, a, t) - _flown(b, res.uavs[k], t), axis=1)
         assert d.min() >= 15.0 * (1 - 1e-4)
+
+
+def test_free_maneuver_refuses_an_intruder_path():
+    """SCP keeps straight intruders only (closed-form keep-out regions, one r): a path is
+    refused with the field named, before any start is solved."""
+    from cvxavoid import plan
+    from cvxavoid.exceptions import ProblemError
+
+    sc = Scenario(own=OWN, intruders=(weaving_path(),), safety_distance=R, horizon=T, maneuver="free")
+    with pytest.raises(ProblemError, match=r"intruders\[0\]: a free maneuver \(SCP\) takes straight intruders"):
+        plan(sc)

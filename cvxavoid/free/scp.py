@@ -93,7 +93,7 @@ from cvxavoid.encounter.geometry import KeepOut, RelativeTrack, keepout, relativ
 from cvxavoid.exceptions import ProblemError
 from cvxavoid.jsonable import jsonable as _clean
 from cvxavoid.result import PlanResult
-from cvxavoid.scenario import Scenario, has_heading
+from cvxavoid.scenario import Scenario, Track, has_heading
 from cvxavoid.status import INFEASIBLE, INFEASIBLE_INACCURATE, NOT_CONVERGED, OPTIMAL, SOLVER_ERROR
 from cvxavoid.transcription.collocation import Transcription
 from cvxavoid.transcription.discretization import Discretization, discretize, uniform_samples
@@ -981,6 +981,14 @@ def solve_free(
     """
     t_start = time.perf_counter()
     solver = solver.upper()
+    for i, intruder in enumerate(scenario.intruders):
+        if not isinstance(intruder, Track):
+            # the keep-out regions come from a straight track's closed-form window, and the
+            # rows keep one r for all intruders (a path's margin would need its own)
+            raise ProblemError(
+                f"intruders[{i}]: a free maneuver (SCP) takes straight intruders only; plan a "
+                "one-sided maneuver (lateral or vertical) against an intruder path"
+            )
     scenario = scenario.replace(maneuver="free", side="auto")
     enc = analyze(scenario, 1)
     timings: dict = {}
