@@ -464,5 +464,6 @@ def test_free_maneuver_refuses_an_intruder_path():
     from cvxavoid.exceptions import ProblemError
 
     sc = Scenario(own=OWN, intruders=(weaving_path(),), safety_distance=R, horizon=T, maneuver="free")
-    with pytest.raises(ProblemError, match=r"intruders\[0\]: a free maneuver \(SCP\) takes straight intruders"):
+    match = r"intruders\[0\]: a free maneuver \(SCP\) takes straight intruders only"
+    with pytest.raises(ProblemError, match=match):
         plan(sc)
