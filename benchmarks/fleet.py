@@ -3,7 +3,8 @@
 Run ``python -m benchmarks.fleet`` from the repository root (``--simulation3``: the paper's
 Simulation III table of README's "Fleets" section instead). Options: ``--sizes 10 100 1000``,
 ``--workers 1 2`` (each size is run once per worker count), ``--seed S``, ``--radius R`` (m),
-``--maneuver vertical|lateral``, ``--json PATH``, ``--plot PNG`` (time vs UAVs and conflicts).
+``--maneuver vertical|lateral``, ``--json PATH``, ``--plot PNG`` (time vs UAVs and conflicts),
+``--library DIR`` (query that library first; with ``--simulation3`` too).
 
 The airspace (:func:`city_fleet`): a 2 km x 2 km square; every route joins two random points on
 different sides of its boundary, at one of the altitude layers (30, 60, 90 m); speeds uniform
@@ -12,7 +13,8 @@ same at every size); one safety distance r for the fleet (default 15 m; the issu
 10-25 m); priorities in file order (random). Reported per run: wall time per phase (screening,
 planning, verification) and in total, the CPU time of the main process and of the worker
 processes (``getrusage(RUSAGE_CHILDREN)``), the sum of the planners' own wall times, UAVs
-with a verified plan (unchanged or optimal), pairs screened / neighbours /
+with a verified plan (unchanged or optimal), the plans' sources (library / qp / scp), pairs
+screened / neighbours /
 conflicting on the routes / planned against / measured in the verification, maneuvered UAVs,
 the extra cost over the straight routes (sum of J), and ``uptime``'s load average.
 """
