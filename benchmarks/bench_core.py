@@ -44,7 +44,8 @@ def _path(planner: Planner, encs) -> dict:
             if not (res.ok and res.certificate["certified"]):  # a timing of a wrong answer is no timing
                 raise RuntimeError(f"re-solve not certified and verified: {res.status}: {res.message}")
             rows.append((wall, res.solve_time, parts[-1]["solver"], parts[-1]["verify"],
-                         res.timings["qp_solves"], res.cost, bool(res.timings.get("rebuilds"))))
+                         res.timings["qp_solves"], res.cost, bool(res.timings.get("rebuilds")),
+                         res.timings["resolve"]))
     med = statistics.median
     out = {
         "resolve_median_s": med(r[1] for r in rows),
@@ -55,6 +56,8 @@ def _path(planner: Planner, encs) -> dict:
         "parts_median_s": {k: med(p[k] for p in parts) for k in CALL_PARTS},
         "qp_solves_median": med(r[4] for r in rows),
         "rebuilds": sum(r[6] for r in rows),
+        # the check that the planner's mesh and samples resolve the encounter (Planner.solve)
+        "resolve_check_median_s": med(r[7] for r in rows),
         "costs": [r[5] for r in rows],
     }
     out["overhead_ratio"] = out["resolve_median_s"] / out["solver_time_median_s"]
