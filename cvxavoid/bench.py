@@ -346,7 +346,8 @@ def _size(planner) -> dict:
 CALL_PARTS = {
     "analysis": "the encounter analysis: keep-out windows, conflicts (encounter.analysis.analyze)",
     "resolve_check": "whether the planner's mesh and samples resolve the encounter "
-                     "(Planner._resolving, Planner._binding_samples)",
+                     "(Planner._resolving, Planner._too_coarse; a relaxation QP it solves is "
+                     "booked as qp_wrapper and solver)",
     "rebuild": "copies of the planner on a fresh discretization or with samples added, their QP "
                "set-up included (Planner._on, Planner._with)",
     "bounds": "the keep-out bounds at the sample times per side assignment (Planner._bounds)",
@@ -428,7 +429,7 @@ def call_parts():
     targets = [
         (planner, "analyze", "analysis", False),
         (planner.Planner, "_resolving", "resolve_check", False),
-        (planner.Planner, "_binding_samples", "resolve_check", False),
+        (planner.Planner, "_too_coarse", "resolve_check", False),
         (planner.Planner, "_on", "rebuild", False),
         (planner.Planner, "_with", "rebuild", False),
         (planner.Planner, "_bounds", "bounds", False),
