@@ -19,7 +19,7 @@ from cvxavoid.encounter.paths import SampledPath
 from cvxavoid.scenario import Scenario, Track, load_scenario
 from cvxavoid.transcription.lg import interpolation_matrix, support_points
 from cvxavoid.transcription.trajectory import ChannelTrajectory
-from cvxavoid.verification.polynomial import minimize
+from cvxavoid.verification.polynomial import ROUND_RTOL, minimize
 from cvxavoid.verification.verify import DENSE_SAMPLES, DIP_SAMPLES, RESIDUAL_TOL, dip_times, verify_plan
 
 
@@ -250,29 +250,32 @@ def _separation_only(trajs, models, track, T):
     return float(np.sqrt(value)), t
 
 
-def test_minimize_against_dense_evaluation_of_random_bernstein_polynomials():
-    from math import comb
+def test_minimize_against_dense_evaluation_of_random_chebyshev_polynomials():
+    # random Chebyshev series up to degree 90 (numpy's chebval as the independent evaluator):
+    # the minimum is attained, never above the dense grid's, and within atol of the truth
+    from numpy.polynomial import chebyshev as npcheb
 
     rng = np.random.default_rng(3)
     for _ in range(300):
-        q, K = int(rng.integers(1, 25)), int(rng.integers(1, 6))
+        q, K = int(rng.integers(1, 91)), int(rng.integers(1, 6))
         a = 3.0 * np.arange(K) + rng.uniform(-1.0, 0.0, K)  # disjoint pieces
         b = a + rng.uniform(0.1, 2.0, K)
-        c = rng.normal(size=(K, q + 1)) * rng.choice([1e-3, 1.0, 1e3])
-        j = np.arange(q + 1)
-        binom = np.array([comb(q, i) for i in j])
+        c = rng.normal(size=(K, q + 1)) * rng.choice([1e-3, 1.0, 1e3]) / (1 + np.arange(q + 1))
 
-        def value(t, c=c, a=a, b=b, q=q, j=j, binom=binom):
+        def value(t, c=c, a=a, b=b):
             k = np.clip(np.searchsorted(b, t, side="left"), 0, len(a) - 1)  # pieces are disjoint
-            s = np.clip((t - a[k]) / (b[k] - a[k]), 0.0, 1.0)
-            return np.einsum("ij,ij->i", binom * s[:, None] ** j * (1 - s[:, None]) ** (q - j), c[k])
+            x = np.clip((2 * t - a[k] - b[k]) / (b[k] - a[k]), -1.0, 1.0)
+            return np.array([npcheb.chebval(xi, c[ki]) for xi, ki in zip(x, k, strict=True)])
 
+        scale = np.abs(c).sum(axis=1).max()
+        allowance = ROUND_RTOL * (q + 1) * scale  # the coefficients' rounding, documented
         got, where = minimize([(c, a, b)], value)
-        dense = min(value(np.linspace(a[k], b[k], 5001)).min() for k in range(K))
-        assert got <= dense + 1e-12 * np.abs(c).max()
-        assert value(np.array([where]))[0] == pytest.approx(got, abs=1e-12 * np.abs(c).max())
-        # a floor below every coefficient is certified without a search
-        assert minimize([(c, a, b)], value, floor=float(c.min()) - 1.0) is None
+        dense = min(npcheb.chebval(np.linspace(-1, 1, 20001), c[k]).min() for k in range(K))
+        assert got <= dense + 1e-12 * scale
+        assert got >= dense - 1e-4 * scale  # the grid is within this of the truth
+        assert value(np.array([where]))[0] == pytest.approx(got, abs=allowance)
+        # a floor below every lower bound is certified without a search
+        assert minimize([(c, a, b)], value, floor=float(c[:, 0].min() - scale) - 1.0) is None
 
 
 def test_a_dip_shorter_than_a_dense_grid_step_is_caught():

@@ -1,170 +1,201 @@
-"""Rigorous extrema of piecewise polynomials, without a dense grid.
+"""Rigorous extrema of piecewise polynomials, without a dense grid, at every degree.
 
 Everything the verification bounds over continuous time is, piece by piece, a polynomial: the
 input and the attitude (one LG segment each), and the squared distance to an intruder (degree
 2p when the own deviation and the intruder's relative position are polynomials of degree p on
-the piece). On a piece ``[a, b]`` a polynomial of degree q is written in Bernstein form,
-``P(t) = sum_j c_j B_j^q(s)``, ``s = (t - a) / (b - a)``; then
+the piece). On a piece ``[a, b]`` a polynomial of degree q is written in the Chebyshev basis,
+``P(t) = sum_k c_k T_k(x)``, ``x = (2 t - a - b) / (b - a)`` in [-1, 1]. The coefficients come
+from the values at the q + 1 Chebyshev points of the piece by a discrete cosine transform, which
+is well conditioned at every degree (|T_k| <= 1: the coefficients' rounding is a few ulps of the
+values, whereas the Bernstein coefficients of a degree-82 polynomial from its values lose 18
+digits). Then on the piece
 
-- ``min_j c_j <= P(t) <= max_j c_j`` on the piece (convex-hull property), and ``c_0 = P(a)``,
-  ``c_q = P(b)``;
-- the minimum over all pieces is at an end of a piece or at an interior root of ``P'``.
+    P >= min_{[-1, 1]} (c_0 + c_1 T_1 + c_2 T_2) - sum_{k >= 3} |c_k|       (:func:`lower_bound`)
 
-:func:`minimize` uses both: the smallest end value is an upper bound ``U`` of the minimum;
-pieces whose lowest coefficient is at least ``U`` cannot hold anything lower and are skipped
-(most of them). The others are split in ``SPLIT_PARTS`` equal parts ``SPLIT_LEVELS`` times
-(the coefficients converge to the polynomial quadratically in the part's length, and the parts'
-end values lower ``U``), pruning again after each split. On the few parts left whose
-derivative's coefficients change sign (Descartes' rule of signs holds for the Bernstein basis:
-the others are monotone), the derivative's rising roots are bracketed on ``ROOT_POINTS``
-uniform values, located by the bracket's secant and one Newton step. The caller's exact
-evaluator gives the values at the ends and the roots, so the reported minimum is a value the
-polynomial attains, and none lower exists in the pruned pieces: it is exact up to rounding and
-the root's accuracy (the value's error is second order in the root's).
+(the quadratic part's minimum is in closed form), and the bound is tight to third order in the
+piece's length: the tail coefficients fall like its cube.
 
-The Bernstein coefficients come from :func:`cvxavoid.transcription.lg.bernstein_matrix` (one
-implementation of the basis change, shared with the planner's bounds).
+:func:`minimize` is a branch and bound on it: the lowest of the pieces' end values and of their
+quadratic parts' vertices is an upper bound ``U`` of the minimum (a value the polynomial
+attains); pieces whose lower bound is at least ``U - atol`` cannot hold anything lower by more
+than ``atol`` and are dropped (most of them at once); the others are split in ``SPLIT_PARTS``
+equal parts (the coefficients on a part are a fixed, well-conditioned linear map of the
+piece's) and bounded again, until none is left. The caller's exact evaluator gives the value at
+the best candidates, so the reported minimum is attained, and none lower by more than ``atol``
+(plus the coefficients' rounding allowance, ``ROUND_RTOL``) exists.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from functools import lru_cache
-from math import comb
 
 import numpy as np
 
-from cvxavoid.transcription.lg import bernstein_matrix
+from cvxavoid.transcription.lg import interpolation_matrix
 
 __all__ = [
     "chebyshev_s",
-    "values_to_bernstein",
+    "values_to_coefficients",
+    "chebyshev_matrix",
     "squared_norm_coefficients",
+    "lower_bound",
+    "upper_bound",
     "subdivide",
     "minimize",
     "below",
+    "ROUND_RTOL",
+    "MINIMIZE_RTOL",
 ]
 
-#: Uniform values per candidate piece that bracket the roots of its derivative (the pieces are
-#: then 1/64 of a segment: a bracket is 1/2048 of it).
-ROOT_POINTS = 33
-#: The same for :func:`below`, on whole segments.
+#: Uniform values per piece of :func:`below` that bracket the roots of ``P - level``.
 BELOW_POINTS = 257
+#: Candidate pieces are split into this many equal parts per round of :func:`minimize`.
+SPLIT_PARTS = 4
+#: Rounds of splitting after which :func:`minimize` stops (each shrinks the pieces 4 times:
+#: 4^-40 of a piece is far below the resolution of the times).
+MAX_ROUNDS = 40
+#: Live pieces above which :func:`minimize` stops splitting and reports the lower bound of
+#: those left (a safe answer, below the minimum) instead of an attained value.
+MAX_PIECES = 20_000
+#: Rounding allowance of the bounds, relative to the sum of |coefficients| of the piece the
+#: coefficients were computed on, per unit of degree (a few ulps of each product and sum of the
+#: transform, the squared norm and the splits).
+ROUND_RTOL = 64 * np.finfo(float).eps
+#: Default absolute tolerance of :func:`minimize`, relative to the largest |coefficient|.
+MINIMIZE_RTOL = 1e-12
 
 
-@lru_cache(maxsize=64)
+@lru_cache(maxsize=128)
 def chebyshev_s(q: int) -> np.ndarray:
     """The q + 1 Chebyshev points (first kind) of [0, 1], increasing: where values are taken to
-    get a degree-q polynomial's Bernstein coefficients (the points :func:`values_to_bernstein`
+    get a degree-q polynomial's Chebyshev coefficients (the points :func:`values_to_coefficients`
     expects)."""
     s = 0.5 - 0.5 * np.cos(np.pi * (np.arange(q + 1) + 0.5) / (q + 1))
     s.setflags(write=False)
     return s
 
 
-@lru_cache(maxsize=64)
-def _values_matrix(q: int) -> np.ndarray:
-    return bernstein_matrix(2.0 * chebyshev_s(q) - 1.0, 1)
+def _vandermonde(x: np.ndarray, q: int) -> np.ndarray:
+    """``T_k(x)`` for k = 0..q: shape (len(x), q + 1) (three-term recurrence, |T_k| <= 1)."""
+    x = np.asarray(x, dtype=float)
+    V = np.empty((len(x), q + 1))
+    V[:, 0] = 1.0
+    if q >= 1:
+        V[:, 1] = x
+    for k in range(2, q + 1):
+        V[:, k] = 2.0 * x * V[:, k - 1] - V[:, k - 2]
+    return V
 
 
-def values_to_bernstein(values: np.ndarray) -> np.ndarray:
-    """Bernstein coefficients from values at the :func:`chebyshev_s` points of each piece.
+@lru_cache(maxsize=128)
+def _transform(q: int) -> np.ndarray:
+    """The discrete cosine transform (q + 1, q + 1): Chebyshev coefficients from the values at
+    the :func:`chebyshev_s` points (exact for degree <= q, orthogonality of the T_k there)."""
+    x = 2.0 * chebyshev_s(q) - 1.0
+    F = (2.0 / (q + 1)) * _vandermonde(x, q).T
+    F[0] *= 0.5
+    F.setflags(write=False)
+    return F
+
+
+def values_to_coefficients(values: np.ndarray) -> np.ndarray:
+    """Chebyshev coefficients from values at the :func:`chebyshev_s` points of each piece.
 
     ``values`` has shape ``(pieces, q + 1, components)``; the result has the same shape.
     """
-    q = values.shape[1] - 1
-    return np.matmul(_values_matrix(q), values)
+    return np.matmul(_transform(values.shape[1] - 1), values)
+
+
+def chebyshev_matrix(x: np.ndarray) -> np.ndarray:
+    """``C`` (d + 1, d + 1): ``C @ v`` are the Chebyshev coefficients on [-1, 1] of the
+    polynomial through the values ``v`` at the distinct nodes ``x`` (barycentric interpolation
+    to the Chebyshev points, then the transform: both well conditioned)."""
+    return _chebyshev_matrix_cached(np.asarray(x, dtype=float).tobytes())
+
+
+@lru_cache(maxsize=64)
+def _chebyshev_matrix_cached(x_bytes: bytes) -> np.ndarray:
+    x = np.frombuffer(x_bytes)
+    q = len(x) - 1
+    C = _transform(q) @ interpolation_matrix(x, 2.0 * chebyshev_s(q) - 1.0)
+    C.setflags(write=False)
+    return C
 
 
 @lru_cache(maxsize=64)
 def _product_matrix(p: int) -> np.ndarray:
-    """``W`` ((p + 1)^2, 2p + 1): the Bernstein coefficients of the product of two degree-p
-    Bernstein polynomials with coefficients ``x``, ``y`` are ``outer(x, y).ravel() @ W``."""
+    """``W`` ((p + 1)^2, 2p + 1): the Chebyshev coefficients of ``sum_ij g_ij T_i T_j`` are
+    ``g.ravel() @ W`` (``T_i T_j = (T_(i+j) + T_|i-j|) / 2``, exact)."""
     W = np.zeros((p + 1, p + 1, 2 * p + 1))
-    for i in range(p + 1):
-        for j in range(p + 1):
-            W[i, j, i + j] = comb(p, i) * comb(p, j) / comb(2 * p, i + j)
+    i, j = np.meshgrid(np.arange(p + 1), np.arange(p + 1), indexing="ij")
+    np.add.at(W, (i, j, i + j), 0.5)
+    np.add.at(W, (i, j, np.abs(i - j)), 0.5)
     W = W.reshape(-1, 2 * p + 1)
     W.setflags(write=False)
     return W
 
 
 def squared_norm_coefficients(G: np.ndarray) -> np.ndarray:
-    """Bernstein coefficients (pieces, 2p + 1) of ``|g(t)|^2`` from those of the vector
+    """Chebyshev coefficients (pieces, 2p + 1) of ``|g(t)|^2`` from those of the vector
     polynomial ``g``, ``G`` of shape (pieces, p + 1, components) (exact product formula)."""
     p = G.shape[1] - 1
     gram = np.matmul(G, G.transpose(0, 2, 1)).reshape(len(G), -1)
     return gram @ _product_matrix(p)
 
 
-def _basis(q: int, s: np.ndarray) -> np.ndarray:
-    """Bernstein basis of degree q at ``s`` in [0, 1]: shape (len(s), q + 1)."""
-    j = np.arange(q + 1)
-    return _binomials(q)[None, :] * s[:, None] ** j * (1.0 - s[:, None]) ** (q - j)
-
-
-@lru_cache(maxsize=64)
-def _binomials(q: int) -> np.ndarray:
-    b = np.array([comb(q, k) for k in range(q + 1)], dtype=float)
-    b.setflags(write=False)
-    return b
-
-
-@lru_cache(maxsize=64)
-def _grid_basis(q: int, points: int) -> np.ndarray:
-    B = _basis(q, np.linspace(0.0, 1.0, points)).T.copy()
-    B.setflags(write=False)
-    return B
-
-
-def _roots(c: np.ndarray, points: int, rising_only: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Roots in [0, 1] of the Bernstein polynomials in the rows of ``c``: ``(row, s)`` arrays.
-
-    Sign changes on ``points`` uniform values of each row bracket them; the secant of the
-    bracket and one Newton step (kept inside the bracket) locate each root to second order in
-    the bracket's width. ``rising_only``: only the roots where the polynomial goes from
-    negative to positive (the minima, for a derivative). Two roots closer than a bracket are
-    not resolved (the polynomial's excursion between them is third order in the bracket's
-    width: ~1e-10 m on the verification's pieces).
-    """
+def _allowance(c: np.ndarray, scale: np.ndarray | None) -> np.ndarray:
     q = c.shape[1] - 1
-    grid = np.linspace(0.0, 1.0, points)
-    V = c @ _grid_basis(q, points)
-    cross = (V[:, :-1] <= 0) & (V[:, 1:] > 0)
-    if not rising_only:
-        cross |= (V[:, :-1] >= 0) & (V[:, 1:] < 0)
-    k, i = np.nonzero(cross)
-    if not len(k):
-        return k, np.zeros(0)
-    s0, s1, v0, v1 = grid[i], grid[i + 1], V[k, i], V[k, i + 1]
-    s = np.where(v1 != v0, s0 - v0 * (s1 - s0) / np.where(v1 != v0, v1 - v0, 1.0), s0)
-    if q >= 1:
-        d = q * np.diff(c[k], axis=1)
-        value = np.einsum("ij,ij->i", _basis(q, s), c[k])
-        slope = np.einsum("ij,ij->i", _basis(q - 1, s), d)
-        step = np.where(slope != 0, value / np.where(slope != 0, slope, 1.0), 0.0)
-        s = np.clip(s - step, s0, s1)
-    return k, s
+    mag = np.abs(c).sum(axis=1) if scale is None else scale
+    return ROUND_RTOL * (q + 1) * mag
+
+
+def _quadratic_min(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum over [-1, 1] of ``c_0 + c_1 x + c_2 (2 x^2 - 1)`` per row, and where."""
+    c0 = c[:, 0]
+    c1 = c[:, 1] if c.shape[1] > 1 else np.zeros(len(c))
+    c2 = c[:, 2] if c.shape[1] > 2 else np.zeros(len(c))
+    left, right = c0 - c1 + c2, c0 + c1 + c2
+    x = np.where(left <= right, -1.0, 1.0)
+    value = np.minimum(left, right)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xv = -c1 / (4.0 * c2)
+    inner = (c2 > 0) & (np.abs(xv) < 1.0)
+    value = np.where(inner, c0 - c2 - c1 * c1 / np.where(inner, 8.0 * c2, 1.0), value)
+    x = np.where(inner, xv, x)
+    return value, x
+
+
+def lower_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
+    """A rigorous lower bound, per row of Chebyshev coefficients ``c`` (pieces, q + 1), of the
+    polynomial on its piece: the quadratic part's minimum minus the tail's sum of |c_k|, minus
+    the rounding allowance (``ROUND_RTOL`` (q + 1) ``scale``; ``scale`` the sum of |c| of the
+    piece the coefficients came from, default each row's own)."""
+    value, _ = _quadratic_min(c)
+    return value - np.abs(c[:, 3:]).sum(axis=1) - _allowance(c, scale)
+
+
+def upper_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
+    """A rigorous upper bound of the polynomial on its piece (:func:`lower_bound` of ``-P``)."""
+    return -lower_bound(-c, scale)
 
 
 @lru_cache(maxsize=64)
 def _split_matrix(q: int, parts: int) -> np.ndarray:
-    """``S`` (q + 1, parts (q + 1)): the Bernstein coefficients of a degree-q polynomial on the
-    ``parts`` equal sub-intervals of its piece are ``(c @ S).reshape(parts, q + 1)``."""
-    j = np.arange(q + 1)
-    binom = np.array([comb(q, k) for k in j])[None, :]
+    """``S`` (q + 1, parts (q + 1)): the Chebyshev coefficients of a degree-q polynomial on the
+    ``parts`` equal sub-intervals of its piece are ``(c @ S).reshape(parts, q + 1)`` (the series
+    at each part's Chebyshev points, then the transform)."""
     out = []
     for i in range(parts):
-        s = (i + chebyshev_s(q)) / parts
-        basis = binom * s[:, None] ** j * (1.0 - s[:, None]) ** (q - j)
-        out.append(_values_matrix(q) @ basis)
+        x = -1.0 + 2.0 * (i + chebyshev_s(q)) / parts
+        out.append(_transform(q) @ _vandermonde(x, q))
     S = np.array(out).reshape(parts * (q + 1), q + 1).T.copy()
     S.setflags(write=False)
     return S
 
 
 def subdivide(c: np.ndarray, a: np.ndarray, b: np.ndarray, parts: int):
-    """The Bernstein coefficients ``c`` (pieces, q + 1) on ``[a, b]`` re-expressed on ``parts``
+    """The Chebyshev coefficients ``c`` (pieces, q + 1) on ``[a, b]`` re-expressed on ``parts``
     equal sub-intervals of each piece: ``(coef, starts, ends)`` with ``parts`` times the pieces
     (in order)."""
     q = c.shape[1] - 1
@@ -174,87 +205,100 @@ def subdivide(c: np.ndarray, a: np.ndarray, b: np.ndarray, parts: int):
     return cs, edges[:, :-1].ravel(), edges[:, 1:].ravel()
 
 
-#: Candidate pieces are split this many times into SPLIT_PARTS equal parts (their bounds tighten
-#: quadratically, and the parts' end values lower the upper bound) before the roots are computed
-#: on the parts that are still candidates.
-SPLIT_LEVELS = 3
-SPLIT_PARTS = 4
+def _ends(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The polynomial at x = -1 and x = 1 per row."""
+    sign = (-1.0) ** np.arange(c.shape[1])
+    return c @ sign, c.sum(axis=1)
 
 
 def minimize(
     groups: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
     evaluate: Callable[[np.ndarray], np.ndarray],
     floor: float | None = None,
+    atol: float | None = None,
 ) -> tuple[float, float] | None:
-    """Minimum over continuous time of a piecewise polynomial given in Bernstein form.
+    """Minimum over continuous time of a piecewise polynomial given in Chebyshev form.
 
     Parameters
     ----------
     groups : sequence of (coef, a, b)
-        Pieces of one degree q each: ``coef`` (pieces, q + 1) Bernstein coefficients on
+        Pieces of one degree q each: ``coef`` (pieces, q + 1) Chebyshev coefficients on
         ``[a_k, b_k]`` (arrays of piece starts and ends, s). Together they cover the domain.
     evaluate : callable
         ``evaluate(t) -> values``: the polynomial itself at times ``t`` (the exact evaluation;
         the coefficients only bound it).
     floor : float, optional
-        Only a minimum below ``floor`` is wanted: None is returned when every piece's lowest
-        coefficient is at least ``floor`` (the polynomial is certified ``>= floor``).
+        Only a minimum below ``floor`` is wanted: None is returned when every piece's lower
+        bound is at least ``floor`` (the polynomial is certified ``>= floor``).
+    atol : float, optional
+        The polynomial is certified ``>= value - atol`` (less the rounding allowance,
+        ``ROUND_RTOL`` (q + 1) times the sum of |coefficients| of the given pieces); default
+        ``MINIMIZE_RTOL`` times the largest |coefficient|.
 
     Returns
     -------
     (value, time) or None
-        The minimum and where it is attained; ``(inf, nan)`` without pieces.
+        The minimum (attained at ``time``); ``(inf, nan)`` without pieces.
     """
     groups = [(c, a, b) for c, a, b in groups if len(c)]
     if not groups:
         return None if floor is not None else (float("inf"), float("nan"))
-    best, best_t = np.inf, np.nan
-
-    def lower(c, a, b):
-        # the smallest end value of the pieces lowers the upper bound of the minimum
-        nonlocal best, best_t
-        ends = np.where(c[:, 0] <= c[:, -1], c[:, 0], c[:, -1])
-        k = int(np.argmin(ends))
-        if ends[k] < best:
-            best, best_t = float(ends[k]), float(a[k] if c[k, 0] <= c[k, -1] else b[k])
-
-    def candidates(c, a, b):
-        # pieces whose lowest coefficient is below the upper bound (and the floor), with a
-        # slack for the rounding of the coefficients (relative to each piece's magnitude)
-        cut = best if floor is None else min(best, floor)
-        keep = c.min(axis=1) < cut + 1e-10 * (np.abs(c).max(axis=1) + 1e-300)
-        return c[keep], a[keep], b[keep]
-
-    for g in groups:
-        lower(*g)
-    groups = [candidates(*g) for g in groups]
-    for _ in range(SPLIT_LEVELS):
-        split = [subdivide(c, a, b, SPLIT_PARTS) for c, a, b in groups if len(c)]
-        for g in split:
-            lower(*g)
-        groups = [candidates(*g) for g in split]
-    groups = [g for g in groups if len(g[0])]
-    if floor is not None and not groups and best >= floor:
-        return None
-    times = [np.array([best_t])]
+    if atol is None:
+        atol = MINIMIZE_RTOL * max(float(np.abs(c).max()) for c, _, _ in groups)
+    best = np.inf  # the lowest candidate value (from the coefficients): an upper bound
+    best_end, best_t = np.inf, np.nan  # the lowest at a piece's end, and where
+    tries: list[np.ndarray] = []  # candidate times inside pieces, evaluated exactly at the end
+    live = []
     for c, a, b in groups:
-        times.extend([a, b])
-        q = c.shape[1] - 1
-        if q < 2:
-            continue
-        # the derivative's Bernstein coefficients change sign at least once where it has a root
-        # in the piece (Descartes' rule for the Bernstein basis): the others are monotone
-        d = np.diff(c, axis=1)
-        turn = np.flatnonzero((d.min(axis=1) < 0) & (d.max(axis=1) > 0))
-        if not len(turn):
-            continue
-        c, a, b = c[turn], a[turn], b[turn]
-        rows, s = _roots(np.diff(c, axis=1), ROOT_POINTS, rising_only=True)
-        times.append(a[rows] + s * (b[rows] - a[rows]))
-    t = np.concatenate(times)
-    v = evaluate(t)
-    j = int(np.argmin(v))
-    return float(v[j]), float(t[j])
+        live.append((c, a, b, np.abs(c).sum(axis=1)))
+    for _ in range(MAX_ROUNDS + 1):
+        bounds = []
+        for c, a, b, scale in live:
+            left, right = _ends(c)
+            quad, xq = _quadratic_min(c)
+            # the best attained candidates of this round: an end, or the quadratic's vertex
+            tq = 0.5 * (a + b) + 0.5 * (b - a) * xq
+            cand = np.concatenate([left, right])
+            k = int(np.argmin(cand))
+            if cand[k] < best_end:  # at a break, where the evaluator may take the next piece
+                best_end, best_t = float(cand[k]), float(a[k] if k < len(a) else b[k - len(a)])
+                best = min(best, best_end)
+            inner = np.abs(xq) < 1.0
+            if inner.any():
+                vals = np.einsum("ij,ij->i", c[inner], _vandermonde(xq[inner], c.shape[1] - 1))
+                j = int(np.argmin(vals))
+                tries.append(tq[inner][j : j + 1])
+                best = min(best, float(vals[j]))
+            bounds.append(quad - np.abs(c[:, 3:]).sum(axis=1))  # the allowance apart
+        cut = best - atol if floor is None else min(best, floor) - atol
+        nxt = []
+        for (c, a, b, scale), low in zip(live, bounds, strict=True):
+            keep = low < cut
+            if keep.any():
+                nxt.append((c[keep], a[keep], b[keep], scale[keep],
+                            low[keep] - _allowance(c[keep], scale[keep])))
+        if not nxt or sum(len(g[0]) for g in nxt) > MAX_PIECES:
+            break
+        live = []
+        for c, a, b, scale, _ in nxt:
+            cs, s0, s1 = subdivide(c, a, b, SPLIT_PARTS)
+            live.append((cs, s0, s1, np.repeat(scale, SPLIT_PARTS)))
+    if floor is not None and best >= floor - atol and not nxt:
+        return None
+    value, where = best_end, best_t
+    if tries:
+        t = np.concatenate(tries)
+        v = evaluate(t)
+        j = int(np.argmin(v))
+        if v[j] < value:
+            value, where = float(v[j]), float(t[j])
+    if nxt:  # stopped with pieces left uncertified: report their lower bound (never above)
+        low = np.concatenate([g[4] for g in nxt])
+        mid = np.concatenate([0.5 * (g[1] + g[2]) for g in nxt])
+        k = int(np.argmin(low))
+        if low[k] < value - atol:
+            value, where = float(low[k]), float(mid[k])
+    return value, where
 
 
 def below(
@@ -262,28 +306,33 @@ def below(
     level: float,
     evaluate: Callable[[np.ndarray], np.ndarray],
 ) -> list[tuple[float, float]]:
-    """The time intervals on which a piecewise polynomial (Bernstein form, as in
+    """The time intervals on which a piecewise polynomial (Chebyshev form, as in
     :func:`minimize`) is below ``level``: sorted, disjoint ``(start, end)`` pairs.
 
-    Pieces whose coefficients are all at least ``level`` are skipped, those whose coefficients
-    are all below it are wholly in; the others are cut at the roots of ``P - level``
-    (bracketed on ``BELOW_POINTS`` values per piece) and each part is kept where ``evaluate``
-    at its midpoint is below.
+    Pieces whose lower bound is at least ``level`` are skipped, those whose upper bound is below
+    it are wholly in; the others are cut at the roots of ``P - level`` (bracketed on
+    ``BELOW_POINTS`` uniform values per piece, located by the bracket's secant) and each part is
+    kept where ``evaluate`` at its midpoint is below.
     """
     parts = []
+    grid = np.linspace(-1.0, 1.0, BELOW_POINTS)
     for c, a, b in groups:
         if not len(c):
             continue
-        lo, hi = c.min(axis=1), c.max(axis=1)
+        lo, hi = lower_bound(c), upper_bound(c)
         inside = hi < level
         parts.extend(zip(a[inside], b[inside], strict=True))
         cross = np.flatnonzero((lo < level) & ~inside)
         if not len(cross):
             continue
-        rows, x = _roots(c[cross] - level, BELOW_POINTS)
-        for i, k in enumerate(cross):
-            s = a[k] + np.sort(x[rows == i]) * (b[k] - a[k])
-            cuts = np.unique(np.r_[a[k], s, b[k]])
+        V = (c[cross] - level * (np.arange(c.shape[1]) == 0)) @ _grid_vandermonde(c.shape[1] - 1).T
+        sign = V > 0
+        k, i = np.nonzero(sign[:, :-1] != sign[:, 1:])
+        v0, v1 = V[k, i], V[k, i + 1]
+        x = grid[i] - v0 * (grid[i + 1] - grid[i]) / np.where(v1 != v0, v1 - v0, 1.0)
+        for row, piece in enumerate(cross):
+            s = a[piece] + 0.5 * (np.sort(x[k == row]) + 1.0) * (b[piece] - a[piece])
+            cuts = np.unique(np.r_[a[piece], s, b[piece]])
             mid = 0.5 * (cuts[:-1] + cuts[1:])
             keep = evaluate(mid) < level
             parts.extend(zip(cuts[:-1][keep], cuts[1:][keep], strict=True))
@@ -294,3 +343,10 @@ def below(
         else:
             out.append([float(s0), float(s1)])
     return [(s0, s1) for s0, s1 in out]
+
+
+@lru_cache(maxsize=64)
+def _grid_vandermonde(q: int) -> np.ndarray:
+    V = _vandermonde(np.linspace(-1.0, 1.0, BELOW_POINTS), q)
+    V.setflags(write=False)
+    return V

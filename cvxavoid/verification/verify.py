@@ -34,16 +34,18 @@ import numpy as np
 
 from cvxavoid.encounter.geometry import RelativePath, RelativeTrack
 from cvxavoid.transcription.error import segment_errors
-from cvxavoid.transcription.lg import bernstein_matrix, differentiation_matrix, lg_nodes, support_points
+from cvxavoid.transcription.lg import differentiation_matrix, lg_nodes, support_points
 from cvxavoid.transcription.model import ChannelModel
 from cvxavoid.transcription.trajectory import ChannelTrajectory
 from cvxavoid.verification.polynomial import (
     below,
+    chebyshev_matrix,
     chebyshev_s,
+    lower_bound,
     minimize,
     squared_norm_coefficients,
     subdivide,
-    values_to_bernstein,
+    values_to_coefficients,
 )
 
 __all__ = [
@@ -58,6 +60,9 @@ __all__ = [
 
 #: A plan is safe when its continuous-time separation is at least r (1 - SEPARATION_RTOL).
 SEPARATION_RTOL = 1e-4
+#: The separation minimum is certified to this fraction of r (as an absolute tolerance of
+#: ``SEPARATION_ATOL r^2`` on the squared distance: ``SEPARATION_ATOL r / 2`` near r).
+SEPARATION_ATOL = 1e-9
 #: Relative tolerance on dynamics, continuity and boundary residuals, and on input limits.
 RESIDUAL_TOL = 1e-6
 #: Relative tolerance of the attitude-limit check (see verify_plan).
@@ -205,7 +210,7 @@ def dip_times(
 
 
 def _channel_groups(traj: ChannelTrajectory, kind: str, column: int = 0):
-    """Per degree, the Bernstein coefficients on each whole segment of the input polynomial
+    """Per degree, the Chebyshev coefficients on each whole segment of the input polynomial
     (``kind="inputs"``) or of state ``column``'s polynomial (``"states"``), from the node
     values: ``[(coef (segments, q + 1), starts, ends), ...]``."""
     count = np.array([len(u) for u in traj.inputs])
@@ -213,10 +218,10 @@ def _channel_groups(traj: ChannelTrajectory, kind: str, column: int = 0):
     for N in np.unique(count):
         segs = np.flatnonzero(count == N)
         if kind == "inputs":
-            C = bernstein_matrix(lg_nodes(int(N))[0], 1)
+            C = chebyshev_matrix(lg_nodes(int(N))[0])
             V = np.array([traj.inputs[s] for s in segs])
         else:
-            C = bernstein_matrix(support_points(int(N)), 1)
+            C = chebyshev_matrix(support_points(int(N)))
             V = np.array([traj.states[s][:, column] for s in segs])
         out.append((V @ C.T, traj.breaks[segs], traj.breaks[segs + 1]))
     return out
@@ -225,21 +230,27 @@ def _channel_groups(traj: ChannelTrajectory, kind: str, column: int = 0):
 def _excess(groups, evaluate: Callable[[np.ndarray], np.ndarray], lo: float, hi: float) -> float:
     """Largest excess (>= 0) of a piecewise polynomial over ``[lo, hi]`` over continuous time.
 
-    Where the Bernstein coefficients exceed the limits by at most ``BOUND_RTOL`` of the limit,
-    that excess of the coefficients is returned (a rigorous upper bound, e.g. a solver's
-    tolerance on a saturated input); otherwise the polynomial's exact extremum.
+    Where the Chebyshev bounds (:func:`~cvxavoid.verification.polynomial.lower_bound`) exceed
+    the limits by at most ``BOUND_RTOL`` of the limit, that excess of the bounds is returned (a
+    rigorous upper bound, e.g. a solver's tolerance on a saturated input); otherwise the
+    polynomial's extremum (to ``1e-9`` of the limit).
     """
     out = 0.0
     for sign, bound in ((1.0, hi), (-1.0, lo)):  # sign (bound - P) >= 0 is the limit
-        margin = [(sign * (bound - c), a, b) for c, a, b in groups]
-        worst = max(float(-m.min()) for m, _, _ in margin)
-        if worst > BOUND_RTOL * abs(bound):  # tighter coefficients: on quarters of the segments
+        margin = []
+        for c, a, b in groups:
+            m = -sign * c
+            m[:, 0] += sign * bound
+            margin.append((m, a, b))
+        worst = max(float(-lower_bound(m).min()) for m, _, _ in margin)
+        if worst > BOUND_RTOL * abs(bound):  # tighter bounds: on quarters of the segments
             margin = [subdivide(*m, 4) for m in margin]
-            worst = max(float(-m.min()) for m, _, _ in margin)
+            worst = max(float(-lower_bound(m).min()) for m, _, _ in margin)
         if worst <= BOUND_RTOL * abs(bound):
             out = max(out, worst)
             continue
-        low = minimize(margin, lambda t, s=sign, x=bound: s * (x - evaluate(t)), floor=0.0)
+        low = minimize(margin, lambda t, s=sign, x=bound: s * (x - evaluate(t)), floor=0.0,
+                       atol=1e-9 * abs(bound))
         if low is not None:
             out = max(out, -low[0])
     return out
@@ -279,7 +290,7 @@ class _Pieces:
 
     def squared_distance(self, track) -> tuple[list, Callable[[np.ndarray], np.ndarray]]:
         """``(groups, f)`` for :func:`~cvxavoid.verification.polynomial.minimize`: the pieces'
-        Bernstein coefficients of the squared distance to ``track``, and the squared distance
+        Chebyshev coefficients of the squared distance to ``track``, and the squared distance
         itself (exact evaluation)."""
         if isinstance(track, RelativePath):
             lo, hi = max(track.path.span[0], 0.0), min(track.path.span[1], self.horizon)
@@ -296,7 +307,7 @@ class _Pieces:
             layout, rel = self._straight, track.at
         groups = []
         for a, b, t, dev in layout:
-            G = values_to_bernstein(dev - rel(t))
+            G = values_to_coefficients(dev - rel(t))
             groups.append((squared_norm_coefficients(G), a, b))
 
         def f(t: np.ndarray) -> np.ndarray:
@@ -360,7 +371,8 @@ def verify_plan(
     pieces = _Pieces(trajs, horizon)
     seps, times = [], []
     for track in tracks:
-        value, tm = minimize(*pieces.squared_distance(track))
+        # to 1e-9 r: the squared distance within 1e-9 r^2 near r
+        value, tm = minimize(*pieces.squared_distance(track), atol=SEPARATION_ATOL * safety_distance**2)
         seps.append(float(np.sqrt(value)))
         times.append(tm)
     if seps:
