@@ -251,7 +251,8 @@ def minimize(
     live = []
     for c, a, b in groups:
         live.append((c, a, b, np.abs(c).sum(axis=1)))
-    for _ in range(MAX_ROUNDS + 1):
+    for round_ in range(MAX_ROUNDS + 1):
+        first = round_ == 0
         bounds = []
         for c, a, b, scale in live:
             left, right = _ends(c)
@@ -260,9 +261,12 @@ def minimize(
             tq = 0.5 * (a + b) + 0.5 * (b - a) * xq
             cand = np.concatenate([left, right])
             k = int(np.argmin(cand))
-            if cand[k] < best_end:  # at a break, where the evaluator may take the next piece
-                best_end, best_t = float(cand[k]), float(a[k] if k < len(a) else b[k - len(a)])
-                best = min(best, best_end)
+            tk = float(a[k] if k < len(a) else b[k - len(a)])
+            best = min(best, float(cand[k]))
+            if first and cand[k] < best_end:  # at a break the evaluator may take the next piece
+                best_end, best_t = float(cand[k]), tk
+            elif not first:  # inside a given piece: evaluated exactly
+                tries.append(np.array([tk]))
             inner = np.abs(xq) < 1.0
             if inner.any():
                 vals = np.einsum("ij,ij->i", c[inner], _vandermonde(xq[inner], c.shape[1] - 1))
