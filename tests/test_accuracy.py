@@ -83,9 +83,12 @@ def test_paper_single_interval_node_only_cuts_the_sphere():
     DESIGN.md quotes 350 and a continuous-time approach of 24.08 m for this case.
     """
     sc = load_scenario("simulation1")
-    res = plan(sc.replace(discretization={"mesh": "single", "degree": 41, "keepout": "nodes"}))
+    res = cached_plan(sc.replace(discretization={"mesh": "single", "degree": 41, "keepout": "nodes"}))
     assert res.status == "optimal"
-    assert res.min_separation < 24.5  # between the nodes the path enters the 25 m sphere
+    # between the nodes the path enters the 25 m sphere: 24.0845 m by the sampled verification
+    # of commit 5bc5040 (the analytic one at degree 82 must not report more; test_verify
+    # compares it with a fine minimization)
+    assert res.min_separation == pytest.approx(24.0845, abs=1e-4)
     assert not res.verification.safe and not res.ok
     assert "separation" in res.message
     assert abs(res.cost / reference("simulation1").cost - 1) > 0.05  # unresolved: 15 % off

@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize_scalar
 
+from helpers import cached_plan
+
 from cvxavoid.convex.planner import Planner
 from cvxavoid.encounter.analysis import analyze
 from cvxavoid.encounter.geometry import RelativePath, RelativeTrack, route_frame
@@ -248,6 +250,41 @@ def _separation_only(trajs, models, track, T):
 
     value, t = minimize(*_Pieces(trajs, T).squared_distance(track))
     return float(np.sqrt(value)), t
+
+
+@pytest.mark.parametrize("degree", [20, 41])
+def test_separation_of_one_high_degree_polynomial_against_a_fine_minimization(degree):
+    # the paper's set-up, one polynomial over the horizon: the squared distance has degree 2N.
+    # Bernstein coefficients from values lost 18 digits at degree 82 and reported 24.0959 m at
+    # N = 41, above the true minimum (24.0845 m: the sampled verification of 5bc5040, DESIGN.md)
+    sc = load_scenario("simulation1")
+    res = cached_plan(sc.replace(discretization={"mesh": "single", "degree": degree, "keepout": "nodes"}))
+    (axis, traj), = res.trajectories.items()
+    assert len(traj.inputs) == 1 and len(traj.inputs[0]) == degree
+    enc = analyze(sc, axis)
+    t = np.linspace(0.0, sc.horizon, 5 * DENSE_SAMPLES)
+    ref, _, sampled = fine_minimum(_plan_separation(traj, axis, enc.tracks[0]), t)
+    got = res.verification.min_separation
+    assert got <= sampled + 1e-12 * sc.safety_distance
+    assert got == pytest.approx(ref, abs=1e-9 * sc.safety_distance)
+
+
+def test_separation_on_random_high_degree_plans_against_a_fine_minimization():
+    rng = np.random.default_rng(11)
+    for _ in range(12):
+        T = 10.0
+        S = int(rng.integers(1, 3))
+        breaks = np.r_[0.0, np.sort(rng.uniform(0.0, T, S - 1)), T]
+        traj = synthetic_trajectory(rng, breaks, [int(rng.integers(25, 61)) for _ in range(S)], 3.0)
+        tc = rng.uniform(2.0, 8.0)
+        w = rng.normal(scale=rng.choice([2.0, 20.0]), size=3)
+        track = RelativeTrack(rng.normal(scale=4.0, size=3) - tc * w, w)
+        got, _ = _separation_only({1: traj}, {1: None}, track, T)
+        grid = np.unique(np.concatenate([np.linspace(x, y, 20001)
+                                         for x, y in zip(breaks[:-1], breaks[1:], strict=True)]))
+        ref, _, sampled = fine_minimum(_brute_separation({1: traj}, track), grid, refine=20)
+        assert got <= sampled + 1e-12 * max(1.0, sampled)
+        assert got == pytest.approx(ref, abs=1e-9 * max(1.0, ref))
 
 
 def test_minimize_against_dense_evaluation_of_random_chebyshev_polynomials():
