@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers import cached_plan
 
 from cvxavoid.convex.planner import Planner
 from cvxavoid.encounter.analysis import analyze
@@ -119,6 +120,33 @@ def test_segment_errors_match_an_independent_integration(sim1_plan):
         assert np.max(np.abs(sol.y[0] - x(ts))) == pytest.approx(est[s], rel=1e-3, abs=1e-9)
     assert 0 < est.max() <= 1e-4 * sc.safety_distance
     assert sim1_plan.mesh["segment_errors"] == pytest.approx(list(est), rel=1e-9, abs=1e-15)
+
+
+@pytest.mark.parametrize("degree", [20, 41])
+def test_segment_errors_at_high_degree_match_an_independent_integration(degree):
+    # one polynomial over the horizon (the paper's set-up): the former augmented exponential
+    # carried the input's derivatives at the segment's start and reported 5e16 m at N = 41;
+    # scipy's DOP853 on the same input polynomial, at the estimate's comparison points
+    # (2 (N + 4) + 1 at degree N), gives the same error
+    from scipy.integrate import solve_ivp
+    from scipy.interpolate import BarycentricInterpolator
+
+    from cvxavoid.transcription.error import segment_errors
+
+    sc = load_scenario("simulation1")
+    res = cached_plan(sc.replace(discretization={"mesh": "single", "degree": degree, "keepout": "nodes"}))
+    traj = res.trajectories[1]
+    model = channel_model(sc.vehicle, "lateral", sc.input_limits)
+    (est,) = segment_errors(traj, model)
+    u = BarycentricInterpolator(traj.collocation_t[0], traj.inputs[0])
+    x = BarycentricInterpolator(traj.support_t[0], traj.states[0][:, 0])
+    ts = np.linspace(0.0, sc.horizon, 2 * (degree + 4) + 1)
+    sol = solve_ivp(lambda t, y: model.A @ y + model.B[:, 0] * u(t), (0.0, sc.horizon), traj.states[0][0],
+                    t_eval=ts, method="DOP853", rtol=1e-12, atol=1e-12)
+    ref = np.max(np.abs(sol.y[0] - x(ts)))
+    assert est == pytest.approx(ref, rel=1e-6)
+    assert 1e-3 * sc.safety_distance < est < sc.safety_distance  # unresolved, but meaningful
+    assert res.verification.mesh_error == est
 
 
 def test_refine_mesh_raises_degree_where_smooth_and_splits_where_not():

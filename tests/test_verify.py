@@ -10,9 +10,8 @@ import dataclasses
 
 import numpy as np
 import pytest
-from scipy.optimize import minimize_scalar
-
 from helpers import cached_plan
+from scipy.optimize import minimize_scalar
 
 from cvxavoid.convex.planner import Planner
 from cvxavoid.encounter.analysis import analyze

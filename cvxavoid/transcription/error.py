@@ -2,16 +2,15 @@
 
 The channel model is linear, ``x' = A x + B u``, and on a segment the planned input is the
 polynomial through its N LG values (degree N - 1). Its exact response from the planned state at
-the segment's start is computed without quadrature: in the local time ``tau`` in [-1, 1] the
-input's derivatives ``w_k = d^k u / d tau^k`` obey ``w_k' = w_(k+1)``, ``w_(N-1)' = 0``, so the
-augmented state ``(x, w_0, ..., w_(N-1))`` follows the constant matrix
-
-    M = [[h/2 A, h/2 B e_0'], [0, J]]      (J the shift of the derivatives)
-
-and ``z(tau) = expm(M (tau + 1)) z(-1)``: exact up to rounding (``scipy.linalg.expm``). The
-error of a segment is the largest difference between this exact position and the planned
-position polynomial on ``ERROR_POINTS`` uniform points of the segment. It is the a posteriori
-estimate of Patterson, Hager and Rao (GPOPS-II, 2015) with the ODE integration made exact.
+the segment's start is flown from one comparison point to the next by the variation of
+constants: the state by the exact step ``expm(h/2 A d)``, the input's contribution by a
+Gauss-Legendre rule on the step that is exact for a chain of integrators (every channel here:
+the integrand is then a polynomial), with the input at the Gauss points by barycentric
+interpolation from its LG values -- well conditioned at every degree. The error of a segment is
+the largest difference between this exact position and the planned position polynomial on
+``ERROR_POINTS`` uniform points of the segment (at least ``2 (N + n) + 1`` at degree N, n
+states, to resolve the error polynomial at high degree). It is the a posteriori estimate of
+Patterson, Hager and Rao (GPOPS-II, 2015) with the ODE integration made exact.
 
 :func:`refine_mesh` turns the estimates into a new mesh (hp: raise the degree where the
 segment's error suggests a few more points suffice, split where it does not).
@@ -47,7 +46,8 @@ def segment_errors(
     traj: ChannelTrajectory, model: ChannelModel, points: int = ERROR_POINTS, state: int = 0
 ) -> np.ndarray:
     """Per segment, the largest |exact - planned| of state ``state`` (default the position
-    deviation, m) over ``points`` uniform times of the segment (ends included), the exact
+    deviation, m) over ``points`` uniform times of the segment (ends included; at least
+    ``2 (N + n) + 1`` on a segment of degree N, n states), the exact
     response flown from the planned state at the segment's start with the planned input
     polynomial, the planned value from the segment's own state polynomial.
 
@@ -73,10 +73,10 @@ def segment_errors(
     degree = tuple(len(u) for u in traj.inputs)
     out = np.zeros(len(degree))
     ops = _error_operators(model, np.diff(traj.breaks) / 2, degree, points, state)
-    for _, segs, E, P, G in ops:
+    for _, segs, E, P in ops:
         U = np.array([traj.inputs[s] for s in segs])  # (segments, N)
         X = np.array([traj.states[s] for s in segs])  # (segments, N + 1, n)
-        Z = np.hstack([X[:, 0, :], U @ G.T])  # (segments, m): the augmented start state
+        Z = np.hstack([X[:, 0, :], U])  # (segments, n + N): start state and input values
         exact = np.einsum("spm,sm->sp", E, Z)
         out[segs] = np.max(np.abs(exact - X[:, :, state] @ P.T), axis=1)
     return out
@@ -90,11 +90,13 @@ _OPERATOR_CACHE = 16
 def _error_operators(
     model: ChannelModel, half_h: np.ndarray, degree: tuple[int, ...], points: int, state: int
 ):
-    """Per degree N: ``(N, segments, E, P, G)`` with ``E[s, j] @ z`` state ``state`` of the exact
-    flight of segment ``s`` at its j-th comparison point from the augmented start ``z``
-    (``E[s, j] = e' step_s^j``, the powers of the exact step between comparison points),
-    ``P`` the interpolation from the support points to the comparison points and ``G`` the
-    input's derivatives at the segment's start (cached per mesh)."""
+    """Per degree N: ``(N, segments, E, P)`` with ``E[s, j] @ z`` state ``state`` of the exact
+    flight of segment ``s`` at its j-th comparison point from ``z = (x(-1), u_1 .. u_N)`` (the
+    start state and the N LG input values), ``P`` the interpolation from the support points to
+    the comparison points (cached per mesh). A degree N gets at least ``2 (N + n) + 1``
+    comparison points (n states): the error is a polynomial of degree N + n - 1 for a chain of
+    integrators, and the points must resolve it (33 points up to N = 12 on the 4-state
+    channels)."""
     key = (model.A.tobytes(), model.B.tobytes(), half_h.tobytes(), degree, points, state)
     ops = _OPERATORS.get(key)
     if ops is not None:
@@ -107,18 +109,12 @@ def _error_operators(
     for N in np.unique(degree_arr):
         segs = np.flatnonzero(degree_arr == N)
         m = model.n_states + int(N)
-        E = np.empty((len(segs), points, m))
+        pts = max(points, 2 * (int(N) + model.n_states) + 1)
+        E = np.empty((len(segs), pts, m))
         for hh in np.unique(rounded[segs]):
-            step = _propagator(model, float(hh), int(N), points)
-            rows = np.empty((points, m))
-            row = np.zeros(m)
-            row[state] = 1.0
-            for j in range(points):  # e' step^j, j = 0 .. points - 1
-                rows[j] = row
-                row = row @ step
-            E[rounded[segs] == hh] = rows
+            E[rounded[segs] == hh] = _flight_rows(model, float(hh), int(N), pts, state)
         E.setflags(write=False)
-        ops.append((int(N), segs, E, _planned_matrix(int(N), points), _derivative_matrix(int(N))))
+        ops.append((int(N), segs, E, _planned_matrix(int(N), pts)))
     _OPERATORS[key] = ops
     if len(_OPERATORS) > _OPERATOR_CACHE:
         _OPERATORS.popitem(last=False)
@@ -133,38 +129,47 @@ def _planned_matrix(N: int, points: int) -> np.ndarray:
     return L
 
 
-@lru_cache(maxsize=32)
-def _derivative_matrix(N: int) -> np.ndarray:
-    """``G`` (N x N) with ``G[k] @ u`` the k-th derivative at ``tau = -1`` of the polynomial
-    through the N LG points with values u (Legendre coefficients: well conditioned)."""
-    coef = np.polynomial.legendre.legfit(lg_nodes(N)[0], np.eye(N), N - 1)  # (N, N): per basis
-    G = np.zeros((N, N))
-    for k in range(N):
-        G[k] = np.polynomial.legendre.legval(-1.0, coef)
-        coef = np.polynomial.legendre.legder(coef) if coef.shape[0] > 1 else np.zeros_like(coef[:1])
-    G.setflags(write=False)
-    return G
-
-
-def _propagator(model: ChannelModel, half_h: float, n_inputs: int, points: int) -> np.ndarray:
-    """``expm(M * 2 / (points - 1))``: the exact step between comparison points of a segment of
-    half-length ``half_h`` whose input has ``n_inputs`` LG values (cached: a mesh's segments
-    and a planner's re-solves share them)."""
-    return _propagator_cached(model.A.tobytes(), model.B.tobytes(), model.n_states, half_h, n_inputs, points)
+def _flight_rows(model: ChannelModel, half_h: float, n_inputs: int, points: int, state: int) -> np.ndarray:
+    """``(points, n + n_inputs)``: row j maps (start state, LG input values) to state ``state``
+    of the exact flight at the j-th of ``points`` uniform local times (cached)."""
+    return _flight_rows_cached(model.A.tobytes(), model.B.tobytes(), model.n_states, half_h, n_inputs,
+                               points, state)
 
 
 @lru_cache(maxsize=512)
-def _propagator_cached(A_bytes: bytes, B_bytes: bytes, n: int, half_h: float, n_inputs: int, points: int):
+def _flight_rows_cached(A_bytes: bytes, B_bytes: bytes, n: int, half_h: float, n_inputs: int,
+                        points: int, state: int) -> np.ndarray:
+    """Variation of constants between consecutive comparison points ``tau_j``, step ``d``:
+
+        x(tau_(j+1)) = e^(h/2 A d) x(tau_j) + int_0^d e^(h/2 A (d - r)) h/2 B u(tau_j + r) dr,
+
+    the integral by Gauss-Legendre on the step with Q = (N + n) // 2 + 2 points, the input
+    at them by barycentric interpolation from its LG values (stable at every degree). For a
+    chain of integrators (A nilpotent: e^(A r) a polynomial of degree < n in r) the integrand
+    is a polynomial of degree N + n - 2 < 2Q: the rule is exact. (The former augmented
+    exponential carried the input's N derivatives at the segment's start: a Taylor basis that
+    loses ~0.8 N digits, 5e16 m of error at N = 41.)"""
     A = np.frombuffer(A_bytes).reshape(n, n)
-    B = np.frombuffer(B_bytes).reshape(n, -1)
-    m = n + n_inputs
-    M = np.zeros((m, m))
-    M[:n, :n] = half_h * A
-    M[:n, n] = half_h * B[:, 0]
-    M[n:-1, n + 1 :] += np.eye(n_inputs - 1)
-    step = sla.expm(M * (2.0 / (points - 1)))
-    step.setflags(write=False)
-    return step
+    B = np.frombuffer(B_bytes).reshape(n, -1)[:, 0]
+    d = 2.0 / (points - 1)
+    Q = (n_inputs + n) // 2 + 2
+    xi, w = np.polynomial.legendre.leggauss(Q)
+    r = 0.5 * d * (1.0 + xi)  # Gauss points on [0, d]
+    K = np.column_stack([sla.expm(half_h * A * (d - ri)) @ B for ri in r]) * (half_h * 0.5 * d * w)
+    step = sla.expm(half_h * A * d)
+    tau = np.linspace(-1.0, 1.0, points)
+    L = interpolation_matrix(lg_nodes(n_inputs)[0], (tau[:-1, None] + r[None, :]).ravel())
+    L = L.reshape(points - 1, Q, n_inputs)
+    X = np.zeros((n, n + n_inputs))
+    X[:, :n] = np.eye(n)
+    rows = np.empty((points, n + n_inputs))
+    for j in range(points):
+        rows[j] = X[state]
+        if j < points - 1:
+            X = step @ X
+            X[:, n:] += K @ L[j]
+    rows.setflags(write=False)
+    return rows
 
 
 def refine_mesh(

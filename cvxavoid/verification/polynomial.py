@@ -254,7 +254,7 @@ def minimize(
     for round_ in range(MAX_ROUNDS + 1):
         first = round_ == 0
         bounds = []
-        for c, a, b, scale in live:
+        for c, a, b, _ in live:
             left, right = _ends(c)
             quad, xq = _quadratic_min(c)
             # the best attained candidates of this round: an end, or the quadratic's vertex
