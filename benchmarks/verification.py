@@ -2,7 +2,8 @@
 
 Run ``python -m benchmarks.verification [--repeats 30] [--before COMMIT] [--json PATH]`` from
 the repository root (a git checkout: the earlier ``cvxavoid/verification/verify.py`` and
-``cvxavoid/transcription/error.py`` are read with ``git show COMMIT:...``; the default commit
+``cvxavoid/transcription/error.py`` (and ``verification/polynomial.py`` where the commit has
+one) are read with ``git show COMMIT:...``; the default commit
 is the last one with the 20 001-sample verification).
 
 For each scenario (Simulation I, ``two_intruders``, ``vertical_crossing``) a fast planner
@@ -51,10 +52,15 @@ def earlier_verify(commit: str):
     tmp = Path(tempfile.mkdtemp(prefix="cvxavoid-verify-"))
     mods = {}
     for name, path in (("_before_error", "cvxavoid/transcription/error.py"),
+                       ("_before_polynomial", "cvxavoid/verification/polynomial.py"),
                        ("_before_verify", "cvxavoid/verification/verify.py")):
-        src = subprocess.run(["git", "-C", str(root), "show", f"{commit}:{path}"], check=True,
-                             capture_output=True, text=True).stdout
-        src = src.replace("from cvxavoid.transcription.error import", "from _before_error import")
+        out = subprocess.run(["git", "-C", str(root), "show", f"{commit}:{path}"],
+                             capture_output=True, text=True)
+        if out.returncode and name == "_before_polynomial":
+            continue  # a commit before the per-piece bounds
+        out.check_returncode()
+        src = out.stdout.replace("from cvxavoid.transcription.error import", "from _before_error import")
+        src = src.replace("from cvxavoid.verification.polynomial import", "from _before_polynomial import")
         file = tmp / f"{name}.py"
         file.write_text(src)
         spec = importlib.util.spec_from_file_location(name, file)

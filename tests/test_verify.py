@@ -3,7 +3,7 @@
 References: the trajectory's polynomials evaluated segment by segment with
 ``lg.interpolation_matrix`` (the plain Lagrange formula, not the vectorized evaluator the
 verification uses) on dense grids, refined by scipy's scalar minimization; the verification
-itself samples nothing (Bernstein bounds and roots of the derivative per piece).
+itself samples nothing (Chebyshev bounds per piece, branch and bound).
 """
 
 import dataclasses

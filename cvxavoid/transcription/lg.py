@@ -145,6 +145,13 @@ def bernstein_matrix(x: np.ndarray, pieces: int) -> np.ndarray:
     the polynomial lies in their range on the piece (convex-hull property), so bounds on the
     coefficients bound the polynomial everywhere, and tighten quadratically with the pieces.
 
+    The matrix is computed in floating point through the inverse of the Bernstein basis at
+    Chebyshev points, whose conditioning grows like 2^d: on 4 pieces with LG nodes the
+    coefficients reproduce the polynomial to 1e-15 of its values at d = 6 and 11, 1e-12 at
+    19, 3e-9 at 29 and 3e-6 at 40 (measured, random values). The planner's rows are then
+    approximate at high degree; the verification does not use them (it bounds the polynomials
+    through their Chebyshev coefficients, :mod:`cvxavoid.verification.polynomial`).
+
     Parameters
     ----------
     x : ndarray, shape (d + 1,)

@@ -13,7 +13,8 @@ digits). Then on the piece
     P >= min_{[-1, 1]} (c_0 + c_1 T_1 + c_2 T_2) - sum_{k >= 3} |c_k|       (:func:`lower_bound`)
 
 (the quadratic part's minimum is in closed form), and the bound is tight to third order in the
-piece's length: the tail coefficients fall like its cube.
+piece's length: the tail coefficients fall like its cube. On a piece where the same bound shows
+the derivative keeping one sign, the lower end value is the bound (exact).
 
 :func:`minimize` is a branch and bound on it: the lowest of the pieces' end values and of their
 quadratic parts' vertices is an upper bound ``U`` of the minimum (a value the polynomial
@@ -51,10 +52,10 @@ __all__ = [
 #: Uniform values per piece of :func:`below` that bracket the roots of ``P - level``.
 BELOW_POINTS = 257
 #: Candidate pieces are split into this many equal parts per round of :func:`minimize`.
-SPLIT_PARTS = 4
-#: Rounds of splitting after which :func:`minimize` stops (each shrinks the pieces 4 times:
-#: 4^-40 of a piece is far below the resolution of the times).
-MAX_ROUNDS = 40
+SPLIT_PARTS = 8
+#: Rounds of splitting after which :func:`minimize` stops (each shrinks the pieces 8 times:
+#: 8^-30 of a piece is far below the resolution of the times).
+MAX_ROUNDS = 30
 #: Live pieces above which :func:`minimize` stops splitting and reports the lower bound of
 #: those left (a safe answer, below the minimum) instead of an attained value.
 MAX_PIECES = 20_000
@@ -151,28 +152,38 @@ def _allowance(c: np.ndarray, scale: np.ndarray | None) -> np.ndarray:
 
 
 def _quadratic_min(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Minimum over [-1, 1] of ``c_0 + c_1 x + c_2 (2 x^2 - 1)`` per row, and where."""
-    c0 = c[:, 0]
-    c1 = c[:, 1] if c.shape[1] > 1 else np.zeros(len(c))
-    c2 = c[:, 2] if c.shape[1] > 2 else np.zeros(len(c))
-    left, right = c0 - c1 + c2, c0 + c1 + c2
-    x = np.where(left <= right, -1.0, 1.0)
-    value = np.minimum(left, right)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xv = -c1 / (4.0 * c2)
-    inner = (c2 > 0) & (np.abs(xv) < 1.0)
-    value = np.where(inner, c0 - c2 - c1 * c1 / np.where(inner, 8.0 * c2, 1.0), value)
-    x = np.where(inner, xv, x)
+    """Minimum over [-1, 1] of ``c_0 + c_1 x + c_2 (2 x^2 - 1)`` per row (``c`` of degree >= 2),
+    and where."""
+    c0, c1, c2 = c[:, 0], c[:, 1], c[:, 2]
+    inner = (c2 > 0) & (np.abs(c1) < 4.0 * c2)  # the vertex -c1 / (4 c2) inside
+    den = np.where(inner, c2, 1.0)
+    value = np.where(inner, c0 - c2 - c1 * c1 / (8.0 * den), c0 + c2 - np.abs(c1))
+    x = np.where(inner, -c1 / (4.0 * den), np.where(c1 > 0, -1.0, 1.0))
     return value, x
+
+
+def _bound(c: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Lower bound per row (degree >= 2) without the rounding allowance: the quadratic part's
+    minimum less the tail; on a monotone piece (the same bound of the derivative keeps one
+    sign) the lower end value (``ends``: at x = -1 and 1). Also the quadratic part's minimum
+    and where it is."""
+    n = len(c)
+    d = _at_least_quadratic(c @ _derivative_matrix(c.shape[1] - 1))
+    quad, x = _quadratic_min(np.concatenate([c[:, :3], d[:, :3], -d[:, :3]]))
+    low = quad[:n] - np.abs(c[:, 3:]).sum(axis=1)
+    tail = np.abs(d[:, 3:]).sum(axis=1)
+    up, down = quad[n : 2 * n] > tail, quad[2 * n :] > tail
+    return np.where(up, ends[:, 0], np.where(down, ends[:, 1], low)), quad[:n], x[:n]
 
 
 def lower_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
     """A rigorous lower bound, per row of Chebyshev coefficients ``c`` (pieces, q + 1), of the
-    polynomial on its piece: the quadratic part's minimum minus the tail's sum of |c_k|, minus
-    the rounding allowance (``ROUND_RTOL`` (q + 1) ``scale``; ``scale`` the sum of |c| of the
-    piece the coefficients came from, default each row's own)."""
-    value, _ = _quadratic_min(c)
-    return value - np.abs(c[:, 3:]).sum(axis=1) - _allowance(c, scale)
+    polynomial on its piece: the quadratic part's minimum minus the tail's sum of |c_k| (on a
+    monotone piece, the lower end value), minus the rounding allowance (``ROUND_RTOL`` (q + 1)
+    ``scale``; ``scale`` the sum of |c| of the piece the coefficients came from, default each
+    row's own)."""
+    c2 = _at_least_quadratic(c)
+    return _bound(c2, c2 @ _end_matrix(c2.shape[1] - 1))[0] - _allowance(c, scale)
 
 
 def upper_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
@@ -205,12 +216,6 @@ def subdivide(c: np.ndarray, a: np.ndarray, b: np.ndarray, parts: int):
     return cs, edges[:, :-1].ravel(), edges[:, 1:].ravel()
 
 
-def _ends(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The polynomial at x = -1 and x = 1 per row."""
-    sign = (-1.0) ** np.arange(c.shape[1])
-    return c @ sign, c.sum(axis=1)
-
-
 def minimize(
     groups: Sequence[tuple[np.ndarray, np.ndarray, np.ndarray]],
     evaluate: Callable[[np.ndarray], np.ndarray],
@@ -240,40 +245,37 @@ def minimize(
     (value, time) or None
         The minimum (attained at ``time``); ``(inf, nan)`` without pieces.
     """
-    groups = [(c, a, b) for c, a, b in groups if len(c)]
+    groups = _by_degree([(_at_least_quadratic(c), a, b) for c, a, b in groups if len(c)])
     if not groups:
         return None if floor is not None else (float("inf"), float("nan"))
     if atol is None:
         atol = MINIMIZE_RTOL * max(float(np.abs(c).max()) for c, _, _ in groups)
     best = np.inf  # the lowest candidate value (from the coefficients): an upper bound
-    best_end, best_t = np.inf, np.nan  # the lowest at a piece's end, and where
-    tries: list[np.ndarray] = []  # candidate times inside pieces, evaluated exactly at the end
-    live = []
-    for c, a, b in groups:
-        live.append((c, a, b, np.abs(c).sum(axis=1)))
+    best_end, best_t = np.inf, np.nan  # the lowest at a given piece's end, and where
+    tries: list[float] = []  # candidate times inside given pieces, evaluated exactly at the end
+    live = [(c, a, b, np.abs(c).sum(axis=1)) for c, a, b in groups]
+    nxt: list = []
     for round_ in range(MAX_ROUNDS + 1):
-        first = round_ == 0
         bounds = []
         for c, a, b, _ in live:
-            left, right = _ends(c)
-            quad, xq = _quadratic_min(c)
-            # the best attained candidates of this round: an end, or the quadratic's vertex
-            tq = 0.5 * (a + b) + 0.5 * (b - a) * xq
-            cand = np.concatenate([left, right])
-            k = int(np.argmin(cand))
-            tk = float(a[k] if k < len(a) else b[k - len(a)])
-            best = min(best, float(cand[k]))
-            if first and cand[k] < best_end:  # at a break the evaluator may take the next piece
-                best_end, best_t = float(cand[k]), tk
-            elif not first:  # inside a given piece: evaluated exactly
-                tries.append(np.array([tk]))
-            inner = np.abs(xq) < 1.0
-            if inner.any():
-                vals = np.einsum("ij,ij->i", c[inner], _vandermonde(xq[inner], c.shape[1] - 1))
-                j = int(np.argmin(vals))
-                tries.append(tq[inner][j : j + 1])
-                best = min(best, float(vals[j]))
-            bounds.append(quad - np.abs(c[:, 3:]).sum(axis=1))  # the allowance apart
+            ends = c @ _end_matrix(c.shape[1] - 1)  # (pieces, 2): at x = -1 and x = 1
+            k = int(np.argmin(ends))
+            i, side = divmod(k, 2)
+            tk = float(b[i] if side else a[i])
+            v = float(ends[i, side])
+            best = min(best, v)
+            if round_ == 0:  # at a break the evaluator may take the next piece: the coefficients
+                if v < best_end:
+                    best_end, best_t = v, tk
+            else:  # inside a given piece: evaluated exactly
+                tries.append(tk)
+            low, quad, x = _bound(c, ends)  # the rounding allowance apart
+            j = int(np.argmin(np.where(np.abs(x) < 1.0, quad, np.inf)))
+            if abs(x[j]) < 1.0:  # the lowest vertex of a quadratic part: its value there
+                vj = float(c[j] @ np.cos(np.arccos(x[j]) * np.arange(c.shape[1])))  # T_k = cos k acos
+                best = min(best, vj)
+                tries.append(float(0.5 * (a[j] + b[j]) + 0.5 * (b[j] - a[j]) * x[j]))
+            bounds.append(low)
         cut = best - atol if floor is None else min(best, floor) - atol
         nxt = []
         for (c, a, b, scale), low in zip(live, bounds, strict=True):
@@ -291,7 +293,7 @@ def minimize(
         return None
     value, where = best_end, best_t
     if tries:
-        t = np.concatenate(tries)
+        t = np.array(tries)
         v = evaluate(t)
         j = int(np.argmin(v))
         if v[j] < value:
@@ -303,6 +305,37 @@ def minimize(
         if low[k] < value - atol:
             value, where = float(low[k]), float(mid[k])
     return value, where
+
+
+def _by_degree(groups: list) -> list:
+    """The groups' pieces merged per degree (one array each: fewer, larger operations)."""
+    out: dict[int, list] = {}
+    for g in groups:
+        out.setdefault(g[0].shape[1], []).append(g)
+    return [gs[0] if len(gs) == 1 else tuple(np.concatenate(x) for x in zip(*gs, strict=True))
+            for gs in out.values()]
+
+
+def _at_least_quadratic(c: np.ndarray) -> np.ndarray:
+    """``c`` with zero columns appended up to degree 2 (the bounds' quadratic part)."""
+    return c if c.shape[1] >= 3 else np.pad(c, ((0, 0), (0, 3 - c.shape[1])))
+
+
+@lru_cache(maxsize=128)
+def _derivative_matrix(q: int) -> np.ndarray:
+    """(q + 1, q): ``c @ D`` are the Chebyshev coefficients of the series' derivative in x."""
+    D = np.polynomial.chebyshev.chebder(np.eye(q + 1), axis=1) if q else np.zeros((1, 1))
+    D = np.ascontiguousarray(D)
+    D.setflags(write=False)
+    return D
+
+
+@lru_cache(maxsize=128)
+def _end_matrix(q: int) -> np.ndarray:
+    """(q + 1, 2): a series' values at x = -1 and x = 1."""
+    M = np.column_stack([(-1.0) ** np.arange(q + 1), np.ones(q + 1)])
+    M.setflags(write=False)
+    return M
 
 
 def below(

@@ -11,18 +11,18 @@ channel models, never from the QP's matrices, constraints or duals:
   state (:func:`cvxavoid.transcription.error.segment_errors`), against the planned position;
 - minimum separation from every intruder over *continuous* time.
 
-No check uses a dense grid: each is a polynomial per piece, bounded through its Bernstein
-coefficients and minimized exactly where the bound does not clear it
+No check uses a dense grid: each is a polynomial per piece, bounded through its Chebyshev
+coefficients (a discrete cosine transform of its values: well conditioned at every degree) and
+minimized by branch and bound where the bound does not clear it
 (:mod:`cvxavoid.verification.polynomial`). On a piece where the own deviation (route frame) and
 the intruder's relative position are polynomials of degree p -- an LG segment against a straight
 intruder (p = the segment's degree), or a segment cut at the knots of a curved intruder's cubic
 Hermite pieces (:class:`~cvxavoid.encounter.paths.SampledPath`, p >= 3) -- the squared distance
-is a polynomial of degree 2p; segments whose coefficients all stay above the smallest end value
-are cleared, the others split and cleared again, and on the few left the minimum is at an end
-or at a root of the derivative (bracketed, then secant and Newton), evaluated exactly. The
+is a polynomial of degree 2p; segments whose lower bound stays above the lowest value found are
+cleared, the others split and bounded again until the minimum is certified to
+``SEPARATION_ATOL`` r (the reported value is attained, and nothing lower by more exists). The
 input (degree N - 1) and the attitude (degree N) of each segment are within their limits when
-their Bernstein coefficients are; where a coefficient is not, the polynomial's extremum is
-computed the same way.
+their bounds are; where a bound is not, the polynomial's extremum is computed the same way.
 """
 
 from __future__ import annotations
@@ -44,7 +44,6 @@ from cvxavoid.verification.polynomial import (
     lower_bound,
     minimize,
     squared_norm_coefficients,
-    subdivide,
     values_to_coefficients,
 )
 
@@ -67,7 +66,7 @@ SEPARATION_ATOL = 1e-9
 RESIDUAL_TOL = 1e-6
 #: Relative tolerance of the attitude-limit check (see verify_plan).
 ATTITUDE_RTOL = 0.03
-#: An input or attitude polynomial whose Bernstein coefficients exceed a limit by at most this
+#: An input or attitude polynomial whose Chebyshev bounds exceed a limit by at most this
 #: fraction of it is reported with that excess (an upper bound), not searched for its extremum.
 BOUND_RTOL = 1e-6
 #: Samples of a uniform grid over the horizon where a planner wants separations sampled (the
@@ -96,7 +95,7 @@ class Verification:
         when above ``limit_rtol`` of the limit (the default ``bernstein`` inputs bound it at
         every time), otherwise informational (``inputs: nodes`` / ``dense`` impose the limits
         at points only; a tracking controller with saturation in the loop absorbs it). Below
-        ``BOUND_RTOL`` of the limit it is the excess of the Bernstein coefficients (an upper
+        ``BOUND_RTOL`` of the limit it is the excess of the Chebyshev bounds (an upper
         bound), above it the polynomial's extremum.
     attitude_violation : float
         Max excess of the |roll| / |pitch| polynomial over ``attitude_limit`` over continuous
@@ -230,35 +229,35 @@ def _channel_groups(traj: ChannelTrajectory, kind: str, column: int = 0):
 def _excess(groups, evaluate: Callable[[np.ndarray], np.ndarray], lo: float, hi: float) -> float:
     """Largest excess (>= 0) of a piecewise polynomial over ``[lo, hi]`` over continuous time.
 
+    The margin ``min(hi - P, P - lo)`` is minimized at once over both limits
+    (:func:`~cvxavoid.verification.polynomial.minimize`: both margins' pieces, floor 0).
     Where the Chebyshev bounds (:func:`~cvxavoid.verification.polynomial.lower_bound`) exceed
     the limits by at most ``BOUND_RTOL`` of the limit, that excess of the bounds is returned (a
     rigorous upper bound, e.g. a solver's tolerance on a saturated input); otherwise the
-    polynomial's extremum (to ``1e-9`` of the limit).
+    polynomial's extremum, certified to ``BOUND_RTOL`` of the limit (0 when it is within).
     """
-    out = 0.0
-    for sign, bound in ((1.0, hi), (-1.0, lo)):  # sign (bound - P) >= 0 is the limit
-        margin = []
-        for c, a, b in groups:
+    tol = BOUND_RTOL * min(abs(x) for x in (lo, hi) if x) if (lo or hi) else BOUND_RTOL
+    margin = []
+    for c, a, b in groups:
+        for sign, bound in ((1.0, hi), (-1.0, lo)):  # sign (bound - P) >= 0 is the limit
             m = -sign * c
             m[:, 0] += sign * bound
             margin.append((m, a, b))
-        worst = max(float(-lower_bound(m).min()) for m, _, _ in margin)
-        if worst > BOUND_RTOL * abs(bound):  # tighter bounds: on quarters of the segments
-            margin = [subdivide(*m, 4) for m in margin]
-            worst = max(float(-lower_bound(m).min()) for m, _, _ in margin)
-        if worst <= BOUND_RTOL * abs(bound):
-            out = max(out, worst)
-            continue
-        low = minimize(margin, lambda t, s=sign, x=bound: s * (x - evaluate(t)), floor=0.0,
-                       atol=1e-9 * abs(bound))
-        if low is not None:
-            out = max(out, -low[0])
-    return out
+    worst = max(float(-lower_bound(m).min()) for m, _, _ in margin)
+    if worst <= tol:
+        return max(worst, 0.0)
+
+    def value(t):
+        p = evaluate(t)
+        return np.minimum(hi - p, p - lo)
+
+    low = minimize(margin, value, floor=0.0, atol=tol)
+    return 0.0 if low is None else max(-low[0], 0.0)
 
 
 class _Pieces:
     """The pieces on which the own deviation and an intruder's relative position are both
-    polynomials, with the Bernstein coefficients of the squared distance on each.
+    polynomials, with the Chebyshev coefficients of the squared distance on each.
 
     For a straight intruder the pieces are the segments of the union of the channels' meshes
     (degree: the largest segment degree there); a curved one
