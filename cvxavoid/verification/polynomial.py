@@ -13,8 +13,11 @@ digits). Then on the piece
     P >= min_{[-1, 1]} (c_0 + c_1 T_1 + c_2 T_2) - sum_{k >= 3} |c_k|       (:func:`lower_bound`)
 
 (the quadratic part's minimum is in closed form), and the bound is tight to third order in the
-piece's length: the tail coefficients fall like its cube. On a piece where the same bound shows
-the derivative keeping one sign, the lower end value is the bound (exact).
+piece's length: the tail coefficients fall like its cube. Up to degree ``BERNSTEIN_MAX_DEGREE``
+the convex hull of the Bernstein coefficients joins it (computed from the Chebyshev ones by a
+matrix built in exact rational arithmetic, less their conversion's error: tight at the ends,
+where the planner's Bernstein rows hold a saturated input); above it, a piece where the same
+bound shows the derivative keeping one sign is bounded by its lower end value.
 
 :func:`minimize` is a branch and bound on it: the lowest of the pieces' end values and of their
 quadratic parts' vertices is an upper bound ``U`` of the minimum (a value the polynomial
@@ -29,7 +32,9 @@ the best candidates, so the reported minimum is attained, and none lower by more
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from fractions import Fraction
 from functools import lru_cache
+from math import comb
 
 import numpy as np
 
@@ -164,16 +169,54 @@ def _quadratic_min(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _bound(c: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Lower bound per row (degree >= 2) without the rounding allowance: the quadratic part's
-    minimum less the tail; on a monotone piece (the same bound of the derivative keeps one
-    sign) the lower end value (``ends``: at x = -1 and 1). Also the quadratic part's minimum
+    minimum less the tail, and up to ``BERNSTEIN_MAX_DEGREE`` the Bernstein hull (less its
+    conversion error); above it, on a monotone piece (the same bound of the derivative keeps one
+    sign), the lower end value (``ends``: at x = -1 and 1). Also the quadratic part's minimum
     and where it is."""
     n = len(c)
+    M = _bernstein(c.shape[1] - 1)
+    if M is not None:  # the convex hull of the Bernstein coefficients, less their conversion error
+        M, mu = M
+        quad, x = _quadratic_min(c[:, :3])
+        low = quad - np.abs(c[:, 3:]).sum(axis=1)
+        hull = (c @ M).min(axis=1) - mu * ROUND_RTOL * c.shape[1] * np.abs(c).sum(axis=1)
+        return np.maximum(low, hull), quad, x
     d = _at_least_quadratic(c @ _derivative_matrix(c.shape[1] - 1))
     quad, x = _quadratic_min(np.concatenate([c[:, :3], d[:, :3], -d[:, :3]]))
     low = quad[:n] - np.abs(c[:, 3:]).sum(axis=1)
     tail = np.abs(d[:, 3:]).sum(axis=1)
     up, down = quad[n : 2 * n] > tail, quad[2 * n :] > tail
     return np.where(up, ends[:, 0], np.where(down, ends[:, 1], low)), quad[:n], x[:n]
+
+
+#: The Bernstein hull joins the bounds up to this degree: beyond it the conversion from the
+#: Chebyshev coefficients amplifies their rounding by more than 1e-6 / ROUND_RTOL (its largest
+#: column sum grows like 2.6^q: 53 at q = 6, 1.2e4 at 14, 7.7e5 at 20, 3.4e24 at 82).
+BERNSTEIN_MAX_DEGREE = 20
+
+
+@lru_cache(maxsize=64)
+def _bernstein(q: int) -> tuple[np.ndarray, float] | None:
+    """``(M, mu)``: ``c @ M`` the Bernstein coefficients of degree q of the Chebyshev series
+    ``c`` on the same piece (``M[k, j]``: T_k's j-th, computed in exact rational arithmetic,
+    then rounded), ``mu`` its largest absolute column sum; None above BERNSTEIN_MAX_DEGREE."""
+    if q > BERNSTEIN_MAX_DEGREE:
+        return None
+    T = [[1], [0, 1]]  # T_k's power coefficients in x, exact
+    for k in range(2, q + 1):
+        up = [0] + [2 * v for v in T[k - 1]]
+        T.append([u - v for u, v in zip(up, T[k - 2] + [0] * (len(up) - len(T[k - 2])), strict=True)])
+    xs = [[comb(m, i) * 2**i * (-1) ** (m - i) for i in range(m + 1)] for m in range(q + 1)]  # (2s - 1)^m
+    M = np.empty((q + 1, q + 1))
+    for k in range(q + 1):
+        ps = [0] * (q + 1)  # T_k(2 s - 1) in powers of s
+        for m, cm in enumerate(T[k]):
+            for i, v in enumerate(xs[m]):
+                ps[i] += cm * v
+        for j in range(q + 1):  # s^i = sum_(j >= i) C(j, i) / C(q, i) B_j
+            M[k, j] = float(sum(Fraction(ps[i] * comb(j, i), comb(q, i)) for i in range(j + 1)))
+    M.setflags(write=False)
+    return M, float(np.abs(M).sum(axis=0).max())
 
 
 def lower_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:

@@ -44,6 +44,7 @@ from cvxavoid.verification.polynomial import (
     lower_bound,
     minimize,
     squared_norm_coefficients,
+    subdivide,
     values_to_coefficients,
 )
 
@@ -237,12 +238,12 @@ def _excess(groups, evaluate: Callable[[np.ndarray], np.ndarray], lo: float, hi:
     polynomial's extremum, certified to ``BOUND_RTOL`` of the limit (0 when it is within).
     """
     tol = BOUND_RTOL * min(abs(x) for x in (lo, hi) if x) if (lo or hi) else BOUND_RTOL
-    margin = []
+    margin = []  # both limits' margins, on quarters of the segments (the planner's Bernstein
+    # pieces, whose ends are where a saturated input touches its limit), one array per degree
     for c, a, b in groups:
-        for sign, bound in ((1.0, hi), (-1.0, lo)):  # sign (bound - P) >= 0 is the limit
-            m = -sign * c
-            m[:, 0] += sign * bound
-            margin.append((m, a, b))
+        m = np.concatenate([hi - c[:, :1], -c[:, 1:]], axis=1)
+        m = np.concatenate([m, np.concatenate([c[:, :1] - lo, c[:, 1:]], axis=1)])
+        margin.append(subdivide(m, np.concatenate([a, a]), np.concatenate([b, b]), 4))
     worst = max(float(-lower_bound(m).min()) for m, _, _ in margin)
     if worst <= tol:
         return max(worst, 0.0)
