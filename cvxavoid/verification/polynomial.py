@@ -57,10 +57,10 @@ __all__ = [
 #: Uniform values per piece of :func:`below` that bracket the roots of ``P - level``.
 BELOW_POINTS = 257
 #: Candidate pieces are split into this many equal parts per round of :func:`minimize`.
-SPLIT_PARTS = 8
-#: Rounds of splitting after which :func:`minimize` stops (each shrinks the pieces 8 times:
-#: 8^-30 of a piece is far below the resolution of the times).
-MAX_ROUNDS = 30
+SPLIT_PARTS = 16
+#: Rounds of splitting after which :func:`minimize` stops (each shrinks the pieces 16 times:
+#: 16^-20 of a piece is far below the resolution of the times).
+MAX_ROUNDS = 20
 #: Live pieces above which :func:`minimize` stops splitting and reports the lower bound of
 #: those left (a safe answer, below the minimum) instead of an attained value.
 MAX_PIECES = 20_000
