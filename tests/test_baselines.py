@@ -138,6 +138,17 @@ def test_quick_report_structure_and_outputs(quick, tmp_path):
     for p in sc["planners"]:
         assert p["failures"] == 0
         assert 0.0 < p["outside_solver_fraction"]["median"] < 1.0
+        assert list(p["parts"]) == list(quick["call_parts"])
+        assert p["parts_mean"]["other"] >= 0.0  # the parts do not exceed the whole call
+    # issue 15's targets say what the summary says
+    by_method = {r["method"]: r for r in quick["summary"]}
+    got = {t["target"]: t["met"] for t in baselines.targets(quick)}
+    for b, least in baselines.TARGETS:
+        ratio = by_method[b]["ratio_to_fast"]
+        assert got[f"whole call >= {least:g}x faster than {b}"] == (ratio >= least)
+    frac = by_method["planner fast"]["outside_solver_fraction_median"]
+    limit = baselines.OUTSIDE_TARGET
+    assert got[f"<= {limit:.0%} outside the QP solver"] == (frac <= limit)
     paths = baselines.write_outputs(quick, str(tmp_path / "b.json"), str(tmp_path / "b.md"))
     assert json.loads((tmp_path / "b.json").read_text())["summary"] == quick["summary"]
     md = (tmp_path / "b.md").read_text()
@@ -181,3 +192,98 @@ def test_benchmarks_run_dispatches_baselines(monkeypatch):
     monkeypatch.setattr(baselines, "main", lambda argv: seen.append(list(argv)) or 0)
     assert runner.main(["baselines", "--quick"]) == 0
     assert seen == [["--quick"]]
+
+
+@pytest.fixture(scope="module")
+def tiny_library(tmp_path_factory):
+    """A tiny library (2 speeds x 5 half-windows, the preset's vehicle and r_n): its directory."""
+    from cvxavoid.library import LibrarySpec, build_library
+
+    spec = LibrarySpec.from_dict({"name": "tiny", "speeds": [3.0, 8.0],
+                                  "half_windows": [0.0, 1.25, 2.5, 3.75, 5.0]})
+    root = tmp_path_factory.mktemp("lib") / "tiny"
+    build_library(spec, root, workers=1, progress=False)
+    return root
+
+
+@pytest.mark.slow
+def test_library_plan_check_is_exact_against_dense_sampling(tiny_library):
+    """The library query's cost and separation, recomputed independently: equal to the query's
+    own cost (its kernel integrates the same plan another way) and to a dense distance, and the
+    separation at least the query's verified lower bound."""
+    from cvxavoid.library import Library
+    from cvxavoid.library.spec import random_encounter
+
+    lib = Library.open(tiny_library)
+    spec = lib.spec
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        sc = random_encounter(spec, rng)
+        res = lib.query(sc)
+        assert res.source == "library"
+        cost, sep, excess = baselines.library_plan_check(res, sc)
+        assert cost == pytest.approx(res.cost, rel=1e-7)
+        t = np.linspace(0.0, sc.horizon, 200_001)
+        dense = np.linalg.norm(res.position_at(t) - sc.intruders[0].at(t), axis=1).min()
+        assert sep <= dense + 1e-9 and sep == pytest.approx(dense, abs=1e-6)
+        assert sep >= res.min_separation - 1e-9  # the query's bound is a lower bound
+        assert excess == 0.0
+    # exact against any track, not only the one planned for: the same plan, intruder 3 m lower
+    intr = sc.intruders[0]
+    low = sc.replace(intruders=(type(intr)(tuple(intr.p0 - [0.0, 0.0, 3.0]), intr.velocity),))
+    dense_low = np.linalg.norm(res.position_at(t) - low.intruders[0].at(t), axis=1).min()
+    assert baselines.library_plan_check(res, low)[1] == pytest.approx(dense_low, abs=1e-6)
+    assert abs(dense_low - dense) > 0.1
+
+
+@pytest.mark.slow
+def test_library_scenarios_are_served_and_reported(tiny_library):
+    """The library's table: its scenarios are in the library's domain (the query serves them and
+    their perturbed encounters), and the report's library row says what its numbers say."""
+    from cvxavoid.library import Library
+
+    lib = Library.open(tiny_library)
+    for name in baselines.LIBRARY_SCENARIOS:
+        assert lib.query(baselines.library_scenario(name)).source == "library", name
+    rep = baselines.run(encounters=2, scenarios=["library-v4"], n_steps=(100,), dt_fine=(0.1,),
+                        baselines=("piqp",), passes=1, log=lambda s: None, library=str(tiny_library))
+    (sc,) = rep["scenarios"]
+    assert sc["library"] and [p["method"] for p in sc["planners"]] == [
+        "planner fast", "planner plain", "library query"]
+    q = sc["planners"][2]
+    assert q["sources"] == ["library", "library"] and q["fallbacks"] == 0
+    assert q["within_cost_rtol"] == sum(abs(e) <= baselines.COST_RTOL for e in q["cost_errors"])
+    assert q["min_separation"] >= sc["separation_floor"]
+    # the independent cost is the plan's: a hair from what the query reports for it
+    for c, qc in zip(q["costs"], q["query_costs"], strict=True):
+        assert c == pytest.approx(qc, rel=1e-7)
+    row = next(r for r in rep["summary"] if r["method"] == "library query")
+    assert row["ratio_to_library"] == pytest.approx(1.0) and row["library_scenario"]
+    assert "## The library's query path" in baselines.render_markdown(rep)
+
+
+def test_call_parts_are_exclusive_and_restored():
+    """The parts of a whole planner call add up to its wall time without counting a nested call
+    twice (``other`` >= 0), the solver part is the QP solver's own time, and the wrapped methods
+    are the originals again after the block."""
+    import time
+
+    from cvxavoid.bench import CALL_PARTS, call_parts
+    from cvxavoid.convex.planner import Planner
+
+    originals = (Planner._search, Planner._verify, Planner.__dict__["_result"])
+    planner = Planner(load_scenario("vertical_crossing"))
+    with call_parts() as parts:
+        assert Planner._search is not originals[0]
+        t0 = time.perf_counter()
+        res = planner.solve()
+        wall = time.perf_counter() - t0
+        got = parts.take(wall)
+        assert parts.take(0.0)["solver"] == 0.0  # take() resets
+    assert (Planner._search, Planner._verify, Planner.__dict__["_result"]) == originals
+    assert list(got) == list(CALL_PARTS)
+    assert all(v >= 0.0 for v in got.values()), got
+    assert sum(got.values()) == pytest.approx(wall)
+    assert res.timings["rebuilds"] == 0 and res.timings["refinements"] == 0
+    assert got["solver"] == pytest.approx(res.timings["solver"])  # one search: the same QPs
+    assert got["solver"] > 0.0 and got["verify"] > 0.0 and got["result"] > 0.0
