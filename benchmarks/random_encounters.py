@@ -30,7 +30,9 @@ fine region covers the horizon (two intruders on the route, one overtaken and on
 overtaking at 1 m/s: keep-out windows [1, 51] s and [15, 60] s), and (lateral only) one built
 on Simulation I, re-solve every encounter of their
 maneuver; each is compared with the fresh ``plan()``: relative cost difference, same side (or a
-cost difference below 1e-6), and how often the re-solve rebuilt (a copy on a fresh or refined
+cost difference below 1e-6), the same independent checks on each re-solve, how often the
+fresh plan is the costlier one (a verified re-solve then bounds the fresh plan's distance to
+the continuous optimum), and how often the re-solve rebuilt (a copy on a fresh or refined
 discretization) and what that costs.
 """
 
@@ -275,6 +277,8 @@ def run(count: int, seed: int, reuse: bool = True, log=print, checkpoint=None) -
                      "rebuilt": bool(again.timings.get("rebuilds", 0)),
                      "rounds": again.mesh.get("rounds", 0),
                      "resolve_check": again.timings.get("resolve", 0.0)}
+            if again.status == "optimal":  # the re-solve passes the same independent checks
+                entry["checked"] = check(again, sc)
             if again.status == "optimal" and res.status == "optimal":
                 entry["rel_cost"] = (again.cost - res.cost) / max(abs(res.cost), 1e-12)
                 entry["same_side"] = again.side == res.side or abs(again.cost - res.cost) < 1e-6
@@ -312,6 +316,12 @@ def summarize(rows, bases=None) -> dict:
             "re_solves": len(es),
             "rel_cost": _stats([e["rel_cost"] for e in both]),
             "costlier_1e-3": sum(e["rel_cost"] > 1e-3 for e in both),
+            # a verified re-solve cheaper than the fresh plan bounds how far the fresh plan is
+            # above the continuous optimum
+            "fresh_costlier_1e-3": sum(e["rel_cost"] < -1e-3 for e in both),
+            "failed_checks": sum(1 for e in es if "checked" in e and (
+                e["checked"]["segment_error_r"] > 1e-4 or e["checked"]["input_excess_rel"] > 1e-3
+                or e["checked"]["separation_r"] < 1 - 1e-4)),
             "different_side": sum(not e["same_side"] for e in both),
             "status_differs": sum(1 for r in rows if name in r and r[name]["status"] != r["status"]),
             "rebuilt": sum(e["rebuilt"] for e in es),

@@ -137,7 +137,10 @@ def test_quick_report_structure_and_outputs(quick, tmp_path):
     assert rows == {"planner fast", "planner plain", *baselines.BASELINES}
     for p in sc["planners"]:
         assert p["failures"] == 0
-        assert 0.0 < p["outside_solver_fraction"]["median"] < 1.0
+        # a timing: only its form is tested (Clarabel's own reported time can exceed the wall
+        # time measured around the call on a loaded machine, which makes the fraction negative)
+        assert math.isfinite(p["outside_solver_fraction"]["median"])
+        assert p["outside_solver_fraction"]["median"] <= 1.0
         assert list(p["parts"]) == list(quick["call_parts"])
         assert p["parts_mean"]["other"] >= 0.0  # the parts do not exceed the whole call
     # issue 15's targets say what the summary says
