@@ -54,8 +54,8 @@ OUTPUT_SAMPLES = 1201
 MAX_REFINEMENTS = 3
 #: Rounds of hp mesh refinement (a posteriori error above the discretization's mesh_tolerance).
 MAX_MESH_ROUNDS = 4
-#: With Bernstein-bounded inputs, the relative tolerance of the input and attitude limits on
-#: the verification's dense grid.
+#: With Bernstein-bounded inputs, the relative tolerance of the input and attitude limits in
+#: the verification (which bounds each segment's polynomial, no grid).
 LIMIT_RTOL = 1e-3
 #: A re-solve re-samples the windows as a fresh plan would (and searches again) when it costs
 #: more than RESOLVE_RTOL relative above the relaxation that gives the planner's rows the

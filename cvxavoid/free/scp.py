@@ -874,8 +874,9 @@ def passing_sides(
     tracks : sequence of RelativeTrack
         The intruders relative to the planned route.
     horizon : float
-        T (s); the closest approach is searched on the verification's dense grid
-        (:data:`~cvxavoid.verification.verify.DENSE_SAMPLES` points over [0, T]).
+        T (s); the closest approach is searched on a uniform grid of
+        :data:`~cvxavoid.verification.verify.DENSE_SAMPLES` points over [0, T] (the
+        verification itself no longer samples: it minimizes per segment).
 
     Returns
     -------
