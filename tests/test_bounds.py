@@ -92,3 +92,29 @@ def test_finer_bounds_relax_both_samplings(track):
         relaxed = SampledKeepOuts([ko], t, finer=extra).bounds({0: sign}, 1e9)[0 if sign > 0 else 1]
         assert np.all(sign * relaxed <= sign * own + 1e-12) and np.all(sign * relaxed <= sign * fine + 1e-12)
         assert np.any(sign * relaxed < sign * own - 1e-9)
+
+
+@pytest.mark.parametrize("track", TRACKS)
+@pytest.mark.parametrize("axis", [1, 2])
+def test_closed_form_chord_gap_is_the_finely_sampled_maximum(track, axis):
+    # KeepOut.chord_gap (the largest rho - chord(rho) per interval, in closed form) against
+    # 20 001 points per interval on random intervals, the windows' edges inside some of them:
+    # never below the sampled maximum, and above it by no more than the sampling misses
+    ko = keepout(track, 0, axis, R, T)
+    if ko is None:
+        pytest.skip("no window on this axis")
+    rng = np.random.default_rng(7)
+    span = ko.t_out - ko.t_in
+    t = np.sort(rng.uniform(ko.t_in - 0.1 * span, ko.t_out + 0.1 * span, 41))
+    gap = ko.chord_gap(t)
+    frac = np.linspace(0.0, 1.0, 20_001)
+    for j in range(len(t) - 1):
+        sub = t[j] + frac * (t[j + 1] - t[j])
+        rho = direct_half_width(track, axis, np.r_[t[j], t[j + 1], sub])
+        chord = rho[0] + frac * (rho[1] - rho[0])
+        inside = (sub >= ko.t_in) & (sub <= ko.t_out)
+        sampled = max(float(np.max((rho[2:] - chord)[inside], initial=0.0)), 0.0)
+        assert gap[j] >= sampled - 1e-12 * R  # round-off only
+        # and the exact maximum is where the sampling finds it (measured: within 6e-9 m)
+        assert gap[j] <= sampled + 1e-8 * R
+    assert np.any(gap > 1e-3 * R)  # the test can fail: some intervals have a real chord error

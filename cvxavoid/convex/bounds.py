@@ -29,11 +29,7 @@ import numpy as np
 
 from cvxavoid.encounter.geometry import KeepOut
 
-__all__ = ["side_bounds", "SampledKeepOuts", "SUBSAMPLES"]
-
-#: Points per sample interval at which the chord error of the bound is evaluated.
-SUBSAMPLES = 24
-_FRAC = np.linspace(0.0, 1.0, SUBSAMPLES + 2)[1:-1]
+__all__ = ["side_bounds", "SampledKeepOuts"]
 
 
 def _sample(ko: KeepOut, t: np.ndarray, compensate: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -41,7 +37,8 @@ def _sample(ko: KeepOut, t: np.ndarray, compensate: bool) -> tuple[np.ndarray, n
     (compensated) half-width, so that side ``s`` is bounded by ``c + s * half`` (m).
 
     The chord error of ``b = c + s rho`` does not depend on the side: ``c`` is linear in t, so
-    ``s (b - chord(b)) = rho - chord(rho)``, and one compensation serves both sides.
+    ``s (b - chord(b)) = rho - chord(rho)`` (:meth:`~cvxavoid.encounter.geometry.KeepOut.
+    chord_gap`, in closed form for a straight intruder), and one compensation serves both sides.
     """
     # samples j0 .. j1 - 1 lie in [t_in, t_out]
     j0, j1 = int(np.searchsorted(t, ko.t_in, side="left")), int(np.searchsorted(t, ko.t_out, side="right"))
@@ -55,16 +52,12 @@ def _sample(ko: KeepOut, t: np.ndarray, compensate: bool) -> tuple[np.ndarray, n
     rho = ko.half_width(ts)
     if len(ts) == 1:
         return inside, ko.center(ts), rho
-    sub = ts[:-1, None] + _FRAC[None, :] * np.diff(ts)[:, None]
-    gap = ko.half_width(sub) - (rho[:-1, None] + _FRAC[None, :] * np.diff(rho)[:, None])
-    gap[(sub < ko.t_in) | (sub > ko.t_out)] = 0.0
-    err = gap.max(axis=1).clip(min=0.0)
+    err = ko.chord_gap(ts, rho)
     e = np.zeros(len(ts))
     e[:-1] = err
     e[1:] = np.maximum(e[1:], err)
-    # a small relative cushion for the finite sub-sampling of the chord error; the centre's
-    # chord error (0 for a straight intruder) is an exact bound and needs none
-    return inside, ko.center(ts), rho + 1.05 * e + ko.center_chord_error(ts)
+    # the centre's chord error (0 for a straight intruder) is an exact bound too
+    return inside, ko.center(ts), rho + e + ko.center_chord_error(ts)
 
 
 class SampledKeepOuts:
@@ -94,15 +87,30 @@ class SampledKeepOuts:
         self, keepouts: Sequence[KeepOut], t: np.ndarray, compensate: bool = True,
         finer: np.ndarray | None = None,
     ) -> None:
+        if finer is not None and not compensate:
+            raise ValueError("finer: needs compensate=True")
         self.keepouts = keepouts
         self.t = np.asarray(t, dtype=float)
         self.compensate = compensate
+        self._own: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # each sampling of t
         self._sampled: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._union = None if finer is None else np.union1d(self.t, np.asarray(finer, dtype=float))
 
+    def refined(self, finer: np.ndarray) -> SampledKeepOuts:
+        """These keep-outs on the same times with ``finer`` (see the class), sharing this
+        object's sampling of ``t``, so that a keep-out already sampled here is not sampled again."""
+        out = SampledKeepOuts(self.keepouts, self.t, self.compensate, finer)
+        out._own = self._own
+        return out
+
+    def _own_sample(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if k not in self._own:
+            self._own[k] = _sample(self.keepouts[k], self.t, self.compensate)
+        return self._own[k]
+
     def _sample(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if self._union is None:
-            return _sample(self.keepouts[k], self.t, self.compensate)
+            return self._own_sample(k)
         ko = self.keepouts[k]
         idx, c, half = _sample(ko, self._union, True)
         tu = self._union[idx]
@@ -110,7 +118,7 @@ class SampledKeepOuts:
         own = self.t[pos] == tu
         # splitting an interval at a window edge can raise the compensation beside it (the chord
         # from rho = 0 at the edge is steeper): the smaller of the two keeps this a relaxation
-        mine, _, half_t = _sample(ko, self.t, True)
+        mine, _, half_t = self._own_sample(k)
         theirs = np.full(len(self.t), np.inf)
         theirs[mine] = half_t
         return pos[own], c[own], np.minimum(half[own], theirs[pos[own]])

@@ -241,14 +241,15 @@ class Planner:
         previous = None  # the mesh and errors of the round before (refine_mesh's observed rates)
         while True:
             t_search = time.perf_counter()
-            search = work._search(enc, choices)  # solve
+            sampled = work._sampled(enc)  # the keep-outs at the samples: the search's and the check's
+            search = work._search(enc, choices, sampled)  # solve
             search_time += time.perf_counter() - t_search
             work, best, trajs, ver, n_dip = work._verified(search, enc, scenario)
             refinements += n_dip
             if best is not None and not resampled:
                 resampled = True
                 t_check = time.perf_counter()
-                coarse = work._too_coarse(enc, best)
+                coarse = work._too_coarse(enc, best, sampled)
                 base["resolve"] += time.perf_counter() - t_check
                 if coarse:  # on the samples a fresh discretization lays on this mesh
                     work = work._with(discretize(scenario, self.model, enc.keepouts, mesh=work.disc.mesh))
@@ -331,7 +332,7 @@ class Planner:
         slack = FINE_SLACK * options["segment_duration"] if fine else 0.0
         return all(any(a - slack <= fa and fb <= b + slack for a, b in self.disc.fine) for fa, fb in fine)
 
-    def _too_coarse(self, enc: Encounter, best) -> bool:
+    def _too_coarse(self, enc: Encounter, best, sampled: SampledKeepOuts | None = None) -> bool:
         """Whether this planner's sampling of the windows makes the bounds that the plan
         ``best`` touches conservative enough to cost it more than ``RESOLVE_RTOL`` relative.
 
@@ -350,18 +351,18 @@ class Planner:
         sampling is too coarse when the plan costs more than that by over ``RESOLVE_RTOL``;
         the caller then solves on the samples a fresh discretization lays on this mesh (not
         the union: the planner's own samples in a window add rows whose compensation, on a
-        graze, costs more than 1e-3)."""
+        graze, costs more than 1e-3). ``sampled``: the search's keep-outs (:meth:`_sampled`),
+        used when they were sampled at this planner's times."""
         if self.disc.keepout_mode != "dense":
             return False
         r = self.scenario.safety_distance
-        t = self.disc.sample_t
-        extra = keepout_samples(enc.keepouts)
-        planned = SampledKeepOuts(enc.keepouts, t)
-        finer = SampledKeepOuts(enc.keepouts, t, finer=extra)
+        if sampled is None or sampled.t is not self.disc.sample_t:
+            sampled = self._sampled(enc)
+        finer = sampled.refined(keepout_samples(enc.keepouts))
         d = self.sample_rows @ best.solution.z  # scaled deviation at the samples
         tol = self.scaling.length(1e-6 * r)
         assignment = {k: s for k, s in enumerate(best.signs) if s}
-        lo, hi = self._bounds(enc, assignment, planned)
+        lo, hi = self._bounds(enc, assignment, sampled)
         lo_f, hi_f = self._bounds(enc, assignment, finer)
         binding = (d - lo <= tol) | (hi - d <= tol)
         gain = np.maximum(lo - lo_f, hi_f - hi)
@@ -404,12 +405,16 @@ class Planner:
         if scenario.maneuver != ref.maneuver:
             raise ProblemError("maneuver: differs from the Planner's; build a new Planner")
 
+    def _sampled(self, enc: Encounter) -> SampledKeepOuts:
+        """The keep-outs of ``enc`` at this planner's sample times (each sampled on first use)."""
+        return SampledKeepOuts(enc.keepouts, self.disc.sample_t, self.disc.keepout_mode == "dense")
+
     def _bounds(
         self, enc: Encounter, assignment: dict[int, int], sampled: SampledKeepOuts | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
         """Scaled keep-out bounds at the sample times for a side assignment."""
         if sampled is None:
-            sampled = SampledKeepOuts(enc.keepouts, self.disc.sample_t, self.disc.keepout_mode == "dense")
+            sampled = self._sampled(enc)
         unbounded = UNBOUNDED * self.scenario.safety_distance
         lo, hi = sampled.bounds({k: s for k, s in assignment.items() if s}, unbounded)
         return self.scaling.length(lo), self.scaling.length(hi)
@@ -449,10 +454,10 @@ class Planner:
         return QPSolution(sol.status, sol.objective, sol.z, sol.eq_duals,
                           failed.solve_time + sol.solve_time, time_, detail)
 
-    def _search(self, enc: Encounter, choices) -> SideSearch:
+    def _search(self, enc: Encounter, choices, sampled: SampledKeepOuts | None = None) -> SideSearch:
         t = self.disc.sample_t
         rows = self.sample_rows
-        sampled = SampledKeepOuts(enc.keepouts, t, self.disc.keepout_mode == "dense")
+        sampled = self._sampled(enc) if sampled is None else sampled
         memo: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
         def bounds(a: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:

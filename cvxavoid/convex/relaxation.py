@@ -86,8 +86,11 @@ class PointRelaxation:
 
         Weak duality: for the relaxation ``min 1/2 d' G^{-1} d`` over the box, every multiplier
         vector ``mu`` with ``mu_j >= 0`` on lower-bounded and ``<= 0`` on upper-bounded points
-        gives ``g(mu) = -1/2 mu' G mu + sum_j mu_j beta_j <= optimum``. The best ``mu`` is a
-        nonnegative least-squares problem; whatever NNLS returns, ``g`` of it is a valid bound.
+        gives ``g(mu) = -1/2 mu' G mu + sum_j mu_j b_j <= optimum`` (``b_j`` the bound imposed at
+        point j). The best ``mu`` solves ``G mu = b`` on the active points when that solution
+        has the right signs (typical: every point of a side's window pushes the same way);
+        otherwise it is a nonnegative least-squares problem. Whatever ``mu`` comes out, ``g`` of
+        it (with signs clipped) is a valid bound.
         """
         if self.G is None:
             return 0.0
@@ -95,17 +98,30 @@ class PointRelaxation:
         if np.any(lo_s > hi_s):
             return float("inf")  # the relaxation itself is infeasible
         up, down = lo_s > 0, hi_s < 0
-        active = up | down
-        if not active.any():
+        active = np.flatnonzero(up | down)
+        if not len(active):
             return 0.0
         sign = np.where(up, 1.0, -1.0)[active]
-        beta = np.where(up, lo_s, -hi_s)[active]  # |bound| > 0
-        G = self.G[np.ix_(active, active)] * np.outer(sign, sign)
+        b = np.where(up, lo_s, hi_s)[active]  # sign * b > 0
+        G = self.G[active[:, None], active]
         try:
-            R = sla.cholesky(G, lower=False, check_finite=False)  # G = R'R
+            mu = np.linalg.solve(G, b)
         except np.linalg.LinAlgError:
             return 0.0
+        if np.any(sign * mu < 0.0):  # the unconstrained stationary point has a wrong sign
+            mu = sign * self._nnls(G * np.outer(sign, sign), sign * b)
+        mu = sign * np.maximum(sign * mu, 0.0)
+        value = -0.5 * float(mu @ G @ mu) + float(b @ mu)
+        return max(value, 0.0) * (1.0 - SAFETY)
+
+    @staticmethod
+    def _nnls(G: np.ndarray, beta: np.ndarray) -> np.ndarray:
+        """``argmax_{nu >= 0} -1/2 nu' G nu + beta' nu`` as a nonnegative least-squares
+        problem (``G = R'R``); zeros if ``G`` is not numerically positive definite."""
+        try:
+            R = sla.cholesky(G, lower=False, check_finite=False)
+        except np.linalg.LinAlgError:
+            return np.zeros(len(beta))
         c = sla.solve_triangular(R, beta, trans="T", lower=False, check_finite=False)
         nu, _ = nnls(R, c, maxiter=50 * len(beta))
-        value = -0.5 * float(nu @ G @ nu) + float(beta @ nu)
-        return max(value, 0.0) * (1.0 - SAFETY)
+        return nu

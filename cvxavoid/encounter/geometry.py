@@ -72,9 +72,9 @@ class RouteFrame:
 def route_frame(scenario: Scenario) -> RouteFrame:
     """The route frame of ``scenario``'s own UAV."""
     a = scenario.heading
-    left = np.array([-a[1], a[0], 0.0])
-    up = np.array([0.0, 0.0, 1.0])
-    return RouteFrame(scenario.own.p0, scenario.own.v, np.vstack([a, left, up]))
+    axes = np.array([[a[0], a[1], a[2]], [-a[1], a[0], 0.0], [0.0, 0.0, 1.0]])
+    own = scenario.own
+    return RouteFrame(np.array(own.position, dtype=float), np.array(own.velocity, dtype=float), axes)
 
 
 @dataclass(frozen=True)
@@ -92,8 +92,8 @@ class RelativeTrack:
     def closest_approach(self, horizon: float) -> tuple[float, float]:
         """Time in [0, horizon] and distance of the closest approach to the planned route."""
         ww = float(self.w @ self.w)
-        t = 0.0 if ww == 0.0 else float(np.clip(-(self.q0 @ self.w) / ww, 0.0, horizon))
-        return t, float(np.linalg.norm(self.at(t)))
+        t = 0.0 if ww == 0.0 else min(max(-float(self.q0 @ self.w) / ww, 0.0), horizon)
+        return t, math.sqrt(float(np.sum((self.q0 + t * self.w) ** 2)))
 
 
 #: Uniform grid points on [0, T] on which a path's keep-out window and closest approach are
@@ -103,6 +103,11 @@ PATH_GRID = 4001
 #: PATH_EDGE_POINTS - 1 (5 rounds of 33 points: ~3e-8 of a grid step).
 PATH_EDGE_ROUNDS = 5
 PATH_EDGE_POINTS = 33
+#: Points per sample interval at which a path's chord error of ``rho`` is evaluated
+#: (:meth:`PathKeepOut.chord_gap`), and the relative cushion on the largest value found there.
+PATH_CHORD_SUBSAMPLES = 24
+PATH_CHORD_CUSHION = 1.05
+_CHORD_FRAC = np.linspace(0.0, 1.0, PATH_CHORD_SUBSAMPLES + 2)[1:-1]
 
 
 @dataclass(frozen=True)
@@ -159,7 +164,8 @@ def relative_tracks(scenario: Scenario,
     out: list[RelativeTrack | RelativePath] = []
     for intr in scenario.intruders:
         if isinstance(intr, Track):
-            out.append(RelativeTrack(frame.axes @ (intr.p0 - frame.p0), frame.axes @ (intr.v - frame.v)))
+            p0, v = np.array(intr.position, dtype=float), np.array(intr.velocity, dtype=float)
+            out.append(RelativeTrack(frame.axes @ (p0 - frame.p0), frame.axes @ (v - frame.v)))
         elif isinstance(intr, SampledPath):
             out.append(RelativePath(intr, frame))
         else:
@@ -216,6 +222,35 @@ class KeepOut:
         """Per sample of sorted ``t``: a bound on ``|c - chord(c)|`` over the sample intervals
         next to it (m); 0 here, ``c`` being linear (see :meth:`PathKeepOut.center_chord_error`)."""
         return np.zeros(len(np.asarray(t)))
+
+    def chord_gap(self, t: np.ndarray, rho: np.ndarray | None = None) -> np.ndarray:
+        """Per interval of sorted ``t``: ``max (rho - chord(rho))`` over the part of the interval
+        inside the window, or 0 if that is negative or empty (m); exact, in closed form.
+        ``rho``: :meth:`half_width` at ``t``, if the caller has it.
+
+        On the window ``rho = sqrt(r^2 - s2)`` is concave (the square root of a concave,
+        nonnegative quadratic), so ``rho`` minus its chord is concave there and is largest where
+        ``rho'`` equals the chord's slope ``m``, clipped to the interval. With
+        ``s2 = a t^2 + b t + c``: ``rho' = -(2 a t + b) / (2 rho)`` and
+        ``rho^2 = D - (2 a t + b)^2 / (4 a)`` with ``D = r^2 - min s2``, so that point is
+        ``t = -b / (2 a) - m sqrt(D / a) / sqrt(a + m^2)``.
+        """
+        t = np.asarray(t, dtype=float)
+        if len(t) < 2:
+            return np.zeros(0)
+        a, b, c = self._s2
+        depth = self.radius**2 - c + (b * b / (4.0 * a) if a > 0.0 else 0.0)  # D = rho_max^2
+        if a <= 0.0 or depth <= 0.0:  # rho constant on the window: its chord is exact
+            return np.zeros(len(t) - 1)
+        rho = self.half_width(t) if rho is None else rho
+        t0 = t[:-1]
+        m = np.diff(rho) / np.maximum(np.diff(t), np.finfo(float).tiny)  # a zero interval: m = 0
+        lo, hi = np.maximum(t0, self.t_in), np.minimum(t[1:], self.t_out)
+        ts = (-0.5 * b / a) - m * (math.sqrt(depth / a) / np.sqrt(a + m * m))
+        ts = np.minimum(np.maximum(ts, lo), hi)
+        gap = self.half_width(ts) - rho[:-1] - m * (ts - t0)
+        gap[lo > hi] = 0.0  # the interval misses the window
+        return np.maximum(gap, 0.0, out=gap)
 
     def angle_samples(self, count: int) -> np.ndarray:
         """Window times equally spaced in the angle ``atan2(rho, s)`` around the intruder.
@@ -278,6 +313,20 @@ class PathKeepOut(KeepOut):
         e[:-1] = err
         e[1:] = np.maximum(e[1:], err)
         return e
+
+    def chord_gap(self, t: np.ndarray, rho: np.ndarray | None = None) -> np.ndarray:
+        """Per interval of sorted ``t``: ``max (rho - chord(rho))`` over the part of the interval
+        inside the window, or 0 (m), from :data:`PATH_CHORD_SUBSAMPLES` points per interval
+        times :data:`PATH_CHORD_CUSHION` (``rho`` of a path has no closed form; the cushion
+        covers the finite sub-sampling). ``rho``: :meth:`half_width` at ``t``, if known."""
+        t = np.asarray(t, dtype=float)
+        if len(t) < 2:
+            return np.zeros(0)
+        rho = self.half_width(t) if rho is None else rho
+        sub = t[:-1, None] + _CHORD_FRAC[None, :] * np.diff(t)[:, None]
+        gap = self.half_width(sub) - (rho[:-1, None] + _CHORD_FRAC[None, :] * np.diff(rho)[:, None])
+        gap[(sub < self.t_in) | (sub > self.t_out)] = 0.0
+        return PATH_CHORD_CUSHION * gap.max(axis=1).clip(min=0.0)
 
     def angle_samples(self, count: int) -> np.ndarray:
         """Window times clustered at the window edges (cosine spacing)."""

@@ -17,6 +17,7 @@ left, up). The heading channel (U4) plays no part in translation and is not mode
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -134,12 +135,21 @@ def slowest_decay_rate(model: ChannelModel, weights: Weights) -> float:
     """Smallest |Re| of the stable LQ Hamiltonian eigenvalues (1/s).
 
     The unconstrained optimal deviation decays at least this fast away from the conflict, so it
-    sets how far beyond a keep-out window the mesh must stay fine.
+    sets how far beyond a keep-out window the mesh must stay fine. It depends only on the model
+    and the weights, so each pair's eigenvalues are computed once (a planner asks on every
+    re-solve).
     """
     n = model.n_states
+    return _decay_rate(n, tuple(model.A.ravel()), tuple(model.B.ravel()),
+                       float(weights.deviation), float(weights.input))
+
+
+@lru_cache(maxsize=64)
+def _decay_rate(n: int, A: tuple, B: tuple, w_dev: float, w_in: float) -> float:
+    A_, B_ = np.reshape(A, (n, n)), np.reshape(B, (n, -1))
     Q = np.zeros((n, n))
-    Q[0, 0] = weights.deviation
-    BRB = model.B @ model.B.T / weights.input
-    H = np.block([[model.A, -BRB], [-Q, -model.A.T]])
+    Q[0, 0] = w_dev
+    BRB = B_ @ B_.T / w_in
+    H = np.block([[A_, -BRB], [-Q, -A_.T]])
     ev = np.linalg.eigvals(H)
     return float(np.min(np.abs(ev[ev.real < 0].real)))

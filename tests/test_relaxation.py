@@ -1,0 +1,74 @@
+"""The side search's cheap lower bound (convex.relaxation.PointRelaxation.bound).
+
+Reference values come from their definitions: the relaxation ``min 1/2 d' G^{-1} d`` over the
+box at the bound points, whose optimum the bound must never exceed (any feasible ``d`` gives an
+upper value), and the dual optimum through nonnegative least squares (``PointRelaxation._nnls``,
+the way the bound was computed before it solved the stationarity equations first).
+"""
+
+import numpy as np
+import pytest
+
+from cvxavoid.convex.planner import Planner
+from cvxavoid.convex.relaxation import SAFETY, PointRelaxation
+from cvxavoid.encounter.analysis import analyze
+from cvxavoid.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return Planner(load_scenario("simulation1"))
+
+
+def nnls_bound(rel: PointRelaxation, lo: np.ndarray, hi: np.ndarray) -> float:
+    lo_s, hi_s = lo[rel.index], hi[rel.index]
+    up, down = lo_s > 0, hi_s < 0
+    active = up | down
+    sign = np.where(up, 1.0, -1.0)[active]
+    beta = np.where(up, lo_s, -hi_s)[active]
+    G = rel.G[np.ix_(active, active)] * np.outer(sign, sign)
+    nu = rel._nnls(G, beta)
+    return max(-0.5 * float(nu @ G @ nu) + float(beta @ nu), 0.0) * (1 - SAFETY)
+
+
+def feasible_value(rel: PointRelaxation, lo: np.ndarray, hi: np.ndarray) -> float:
+    """The relaxation's objective at one feasible point: d = 0 clipped into the box."""
+    d = np.clip(0.0, lo[rel.index], hi[rel.index])
+    return 0.5 * float(d @ np.linalg.solve(rel.G, d))
+
+
+def test_bound_is_the_dual_optimum_on_both_sides(planner):
+    enc = analyze(planner.scenario, planner.axis)
+    rel = planner.relaxation
+    for sign in (1, -1):
+        lo, hi = planner._bounds(enc, {0: sign})
+        value = rel.bound(lo, hi)
+        assert value > 0.0
+        assert value == pytest.approx(nnls_bound(rel, lo, hi), rel=1e-9)
+        assert value <= feasible_value(rel, lo, hi)
+
+
+def test_bound_with_mixed_signs_stays_below_the_relaxation():
+    # neighbouring points pushed by very different amounts (the large push carries a small one
+    # past its bound), some the other way: the stationary point has wrong signs, so the bound
+    # comes from NNLS, and it is still the dual optimum and below a feasible value
+    rng = np.random.default_rng(3)
+    planner = Planner(load_scenario("simulation1"))
+    rel = planner.relaxation
+    k = len(planner.disc.sample_t)
+    wrong_signs = 0
+    for _ in range(20):
+        lo, hi = np.full(k, -1e6), np.full(k, 1e6)
+        start = rng.integers(0, len(rel.index) - 12)
+        pts = rel.index[start:start + 12]
+        push = rng.choice([-1.0, 1.0], len(pts), p=[0.2, 0.8]) * rng.uniform(0.01, 2.0, len(pts))
+        lo[pts[push > 0]] = push[push > 0]
+        hi[pts[push < 0]] = push[push < 0]
+        active = np.flatnonzero((lo[rel.index] > 0) | (hi[rel.index] < 0))
+        b = np.where(lo[rel.index] > 0, lo[rel.index], hi[rel.index])[active]
+        mu = np.linalg.solve(rel.G[np.ix_(active, active)], b)
+        wrong_signs += bool(np.any(np.sign(b) * mu < 0))
+        value = rel.bound(lo, hi)
+        assert value == pytest.approx(nnls_bound(rel, lo, hi), rel=1e-9, abs=1e-12)
+        assert 0.0 <= value <= feasible_value(rel, lo, hi)
+    assert wrong_signs >= 5  # the NNLS branch was exercised
