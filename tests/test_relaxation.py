@@ -2,12 +2,14 @@
 
 Reference values come from their definitions: the relaxation ``min 1/2 d' G^{-1} d`` over the
 box at the bound points, whose optimum the bound must never exceed (any feasible ``d`` gives an
-upper value), and the dual optimum through nonnegative least squares (``PointRelaxation._nnls``,
-the way the bound was computed before it solved the stationarity equations first).
+upper value), and the dual optimum through nonnegative least squares (SciPy's ``nnls`` on the
+Cholesky factor, the way the bound was computed before it tried the stationarity equations first).
 """
 
 import numpy as np
 import pytest
+import scipy.linalg as sla
+from scipy.optimize import nnls
 
 from cvxavoid.convex.planner import Planner
 from cvxavoid.convex.relaxation import SAFETY, PointRelaxation
@@ -27,7 +29,8 @@ def nnls_bound(rel: PointRelaxation, lo: np.ndarray, hi: np.ndarray) -> float:
     sign = np.where(up, 1.0, -1.0)[active]
     beta = np.where(up, lo_s, -hi_s)[active]
     G = rel.G[np.ix_(active, active)] * np.outer(sign, sign)
-    nu = rel._nnls(G, beta)
+    R = sla.cholesky(G)
+    nu, _ = nnls(R, sla.solve_triangular(R, beta, trans="T"), maxiter=1000)
     return max(-0.5 * float(nu @ G @ nu) + float(beta @ nu), 0.0) * (1 - SAFETY)
 
 

@@ -27,6 +27,8 @@ __all__ = ["PointRelaxation", "BOUND_POINTS"]
 BOUND_POINTS = 48
 #: Relative loosening of every bound (round-off safety: a bound must never exceed the optimum).
 SAFETY = 1e-6
+# LAPACK's Cholesky factorization and triangular solve, without scipy.linalg's checks per call
+_potrf, _trtrs = sla.lapack.get_lapack_funcs(("potrf", "trtrs"), (np.zeros(1),))
 
 
 class PointRelaxation:
@@ -86,11 +88,11 @@ class PointRelaxation:
 
         Weak duality: for the relaxation ``min 1/2 d' G^{-1} d`` over the box, every multiplier
         vector ``mu`` with ``mu_j >= 0`` on lower-bounded and ``<= 0`` on upper-bounded points
-        gives ``g(mu) = -1/2 mu' G mu + sum_j mu_j b_j <= optimum`` (``b_j`` the bound imposed at
-        point j). The best ``mu`` solves ``G mu = b`` on the active points when that solution
-        has the right signs (typical: every point of a side's window pushes the same way);
-        otherwise it is a nonnegative least-squares problem. Whatever ``mu`` comes out, ``g`` of
-        it (with signs clipped) is a valid bound.
+        gives ``g(mu) = -1/2 mu' G mu + sum_j mu_j beta_j <= optimum``. The best ``mu`` solves
+        the stationarity equations on the active points when that solution has the right signs
+        (typical where every point of a side's window pushes the same way); otherwise it is a
+        nonnegative least-squares problem, on the same Cholesky factor. Whatever ``mu`` comes
+        out, ``g`` of it is a valid bound.
         """
         if self.G is None:
             return 0.0
@@ -102,26 +104,14 @@ class PointRelaxation:
         if not len(active):
             return 0.0
         sign = np.where(up, 1.0, -1.0)[active]
-        b = np.where(up, lo_s, hi_s)[active]  # sign * b > 0
-        G = self.G[active[:, None], active]
-        try:
-            mu = np.linalg.solve(G, b)
-        except np.linalg.LinAlgError:
+        beta = np.where(up, lo_s, -hi_s)[active]  # |bound| > 0
+        G = self.G[active[:, None], active] * np.outer(sign, sign)
+        R, info = _potrf(G, lower=0, clean=1)  # G = R'R
+        if info != 0:
             return 0.0
-        if np.any(sign * mu < 0.0):  # the unconstrained stationary point has a wrong sign
-            mu = sign * self._nnls(G * np.outer(sign, sign), sign * b)
-        mu = sign * np.maximum(sign * mu, 0.0)
-        value = -0.5 * float(mu @ G @ mu) + float(b @ mu)
+        c, _ = _trtrs(R, beta, lower=0, trans=1)  # R' c = beta
+        nu, _ = _trtrs(R, c, lower=0)  # G nu = beta: the unconstrained optimum of g
+        if np.any(nu < 0.0):
+            nu, _ = nnls(R, c, maxiter=50 * len(beta))
+        value = -0.5 * float(nu @ G @ nu) + float(beta @ nu)
         return max(value, 0.0) * (1.0 - SAFETY)
-
-    @staticmethod
-    def _nnls(G: np.ndarray, beta: np.ndarray) -> np.ndarray:
-        """``argmax_{nu >= 0} -1/2 nu' G nu + beta' nu`` as a nonnegative least-squares
-        problem (``G = R'R``); zeros if ``G`` is not numerically positive definite."""
-        try:
-            R = sla.cholesky(G, lower=False, check_finite=False)
-        except np.linalg.LinAlgError:
-            return np.zeros(len(beta))
-        c = sla.solve_triangular(R, beta, trans="T", lower=False, check_finite=False)
-        nu, _ = nnls(R, c, maxiter=50 * len(beta))
-        return nu

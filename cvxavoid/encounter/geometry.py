@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -261,14 +261,13 @@ class KeepOut:
         others = [i for i in range(3) if i != k]
         # s(t) is the signed offset in the plane normal to the axis, along the relative motion.
         wp = w[others]
-        speed = float(np.linalg.norm(wp))
+        speed = math.sqrt(float(wp @ wp))
         if speed == 0.0:
             return np.array([self.t_in, self.t_out])
         t_mid = -float(q0[others] @ wp) / speed**2
         d_min2 = float(np.sum((q0[others] + t_mid * wp) ** 2))
         half = math.sqrt(max(self.radius**2 - d_min2, 0.0))
-        theta = np.linspace(0.0, math.pi, count)
-        t = t_mid - half * np.cos(theta) / speed
+        t = t_mid - half * _cosines(count) / speed
         return t[(t >= self.t_in) & (t <= self.t_out)]
 
 
@@ -330,9 +329,16 @@ class PathKeepOut(KeepOut):
 
     def angle_samples(self, count: int) -> np.ndarray:
         """Window times clustered at the window edges (cosine spacing)."""
-        theta = np.linspace(0.0, math.pi, count)
         mid, half = 0.5 * (self.t_in + self.t_out), 0.5 * (self.t_out - self.t_in)
-        return mid - half * np.cos(theta)
+        return mid - half * _cosines(count)
+
+
+@lru_cache(maxsize=8)
+def _cosines(count: int) -> np.ndarray:
+    """``cos`` of ``count`` angles equally spaced on [0, pi] (read-only: shared)."""
+    out = np.cos(np.linspace(0.0, math.pi, count))
+    out.flags.writeable = False
+    return out
 
 
 def _path_keepout(track: RelativePath, index: int, axis: int, radius: float,

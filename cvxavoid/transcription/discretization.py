@@ -232,8 +232,8 @@ def keepout_samples(keepouts: Sequence[KeepOut]) -> np.ndarray:
     ANGLE_SAMPLES times equally spaced in angle, clustered at the edges where the half-width
     is steep, and the window's ends (unsorted; :func:`discretize` clips them to the sampled
     region)."""
-    return np.concatenate([np.zeros(0)] + [np.r_[k.angle_samples(ANGLE_SAMPLES), k.t_in, k.t_out]
-                                           for k in keepouts])
+    return np.concatenate([np.zeros(0)] + [part for k in keepouts
+                                           for part in (k.angle_samples(ANGLE_SAMPLES), [k.t_in, k.t_out])])
 
 
 def discretize(
