@@ -118,3 +118,25 @@ def test_closed_form_chord_gap_is_the_finely_sampled_maximum(track, axis):
         # and the exact maximum is where the sampling finds it (measured: within 6e-9 m)
         assert gap[j] <= sampled + 1e-8 * R
     assert np.any(gap > 1e-3 * R)  # the test can fail: some intervals have a real chord error
+
+
+@pytest.mark.parametrize("track", TRACKS)
+@pytest.mark.parametrize("axis", [1, 2])
+def test_compiled_compensation_gives_the_same_numbers(track, axis):
+    # the fast path's Numba kernel (bounds._straight_loops) against the NumPy computation, on
+    # random sample times around the window (edges inside intervals, a duplicated time)
+    from cvxavoid.convex.bounds import _sample, warm_up
+
+    if not warm_up():
+        pytest.skip("numba is not installed")
+    ko = keepout(track, 0, axis, R, T)
+    if ko is None:
+        pytest.skip("no window on this axis")
+    rng = np.random.default_rng(11)
+    span = ko.t_out - ko.t_in
+    t = np.sort(np.r_[rng.uniform(ko.t_in - 0.2 * span, ko.t_out + 0.2 * span, 300), ko.t_in + 0.3 * span])
+    t = np.sort(np.r_[t, t[150]])
+    plain, compiled = _sample(ko, t, True), _sample(ko, t, True, compiled=True)
+    assert plain[0] == compiled[0]
+    np.testing.assert_array_equal(compiled[2], plain[2])
+    assert np.any(plain[2] > ko.half_width(t[plain[0]]) + 1e-3)  # a real compensation somewhere

@@ -3,7 +3,8 @@
 Reference values come from their definitions: the relaxation ``min 1/2 d' G^{-1} d`` over the
 box at the bound points, whose optimum the bound must never exceed (any feasible ``d`` gives an
 upper value), and the dual optimum through nonnegative least squares (SciPy's ``nnls`` on the
-Cholesky factor, the way the bound was computed before it tried the stationarity equations first).
+Cholesky factor, the way the bound was computed before). Both implementations are tested: the
+Numba kernel (``compiled``, the fast path's) and the NumPy one.
 """
 
 import numpy as np
@@ -11,15 +12,23 @@ import pytest
 import scipy.linalg as sla
 from scipy.optimize import nnls
 
+from cvxavoid.convex.fastpath import numba_available
 from cvxavoid.convex.planner import Planner
 from cvxavoid.convex.relaxation import SAFETY, PointRelaxation
 from cvxavoid.encounter.analysis import analyze
 from cvxavoid.scenario import load_scenario
 
+COMPILED = [False, pytest.param(True, marks=pytest.mark.skipif(not numba_available(), reason="no numba"))]
+
 
 @pytest.fixture(scope="module")
 def planner():
     return Planner(load_scenario("simulation1"))
+
+
+def relaxation(planner, compiled: bool) -> PointRelaxation:
+    return PointRelaxation(planner.transcription, planner.sample_rows, planner.disc.sample_t,
+                           0.5 * planner.scaling.time_scale, compiled=compiled)
 
 
 def nnls_bound(rel: PointRelaxation, lo: np.ndarray, hi: np.ndarray) -> float:
@@ -40,9 +49,10 @@ def feasible_value(rel: PointRelaxation, lo: np.ndarray, hi: np.ndarray) -> floa
     return 0.5 * float(d @ np.linalg.solve(rel.G, d))
 
 
-def test_bound_is_the_dual_optimum_on_both_sides(planner):
+@pytest.mark.parametrize("compiled", COMPILED)
+def test_bound_is_the_dual_optimum_on_both_sides(planner, compiled):
     enc = analyze(planner.scenario, planner.axis)
-    rel = planner.relaxation
+    rel = relaxation(planner, compiled)
     for sign in (1, -1):
         lo, hi = planner._bounds(enc, {0: sign})
         value = rel.bound(lo, hi)
@@ -51,13 +61,13 @@ def test_bound_is_the_dual_optimum_on_both_sides(planner):
         assert value <= feasible_value(rel, lo, hi)
 
 
-def test_bound_with_mixed_signs_stays_below_the_relaxation():
+@pytest.mark.parametrize("compiled", COMPILED)
+def test_bound_with_mixed_signs_stays_below_the_relaxation(planner, compiled):
     # neighbouring points pushed by very different amounts (the large push carries a small one
     # past its bound), some the other way: the stationary point has wrong signs, so the bound
-    # comes from NNLS, and it is still the dual optimum and below a feasible value
+    # needs the NNLS iterations, and it is still the dual optimum and below a feasible value
     rng = np.random.default_rng(3)
-    planner = Planner(load_scenario("simulation1"))
-    rel = planner.relaxation
+    rel = relaxation(planner, compiled)
     k = len(planner.disc.sample_t)
     wrong_signs = 0
     for _ in range(20):
@@ -74,4 +84,14 @@ def test_bound_with_mixed_signs_stays_below_the_relaxation():
         value = rel.bound(lo, hi)
         assert value == pytest.approx(nnls_bound(rel, lo, hi), rel=1e-9, abs=1e-12)
         assert 0.0 <= value <= feasible_value(rel, lo, hi)
-    assert wrong_signs >= 5  # the NNLS branch was exercised
+    assert wrong_signs >= 5  # the NNLS iterations were exercised
+
+
+@pytest.mark.parametrize("compiled", COMPILED)
+def test_empty_box_and_no_active_point(planner, compiled):
+    rel = relaxation(planner, compiled)
+    k = len(planner.disc.sample_t)
+    lo, hi = np.full(k, -1.0), np.full(k, 1.0)
+    assert rel.bound(lo, hi) == 0.0
+    lo[rel.index[3]], hi[rel.index[3]] = 0.5, 0.4
+    assert rel.bound(lo, hi) == float("inf")

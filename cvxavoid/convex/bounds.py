@@ -29,26 +29,32 @@ import numpy as np
 
 from cvxavoid.encounter.geometry import KeepOut
 
-__all__ = ["side_bounds", "SampledKeepOuts"]
+__all__ = ["side_bounds", "SampledKeepOuts", "warm_up"]
 
 
-def _sample(ko: KeepOut, t: np.ndarray, compensate: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Indices of the samples constrained by ``ko``, the centre ``c`` there and the
+def _sample(
+    ko: KeepOut, t: np.ndarray, compensate: bool, compiled: bool = False
+) -> tuple[slice, np.ndarray, np.ndarray]:
+    """The samples constrained by ``ko`` (a slice of ``t``), the centre ``c`` there and the
     (compensated) half-width, so that side ``s`` is bounded by ``c + s * half`` (m).
 
     The chord error of ``b = c + s rho`` does not depend on the side: ``c`` is linear in t, so
     ``s (b - chord(b)) = rho - chord(rho)`` (:meth:`~cvxavoid.encounter.geometry.KeepOut.
     chord_gap`, in closed form for a straight intruder), and one compensation serves both sides.
+    ``compiled``: for a straight intruder, the same numbers from :func:`_straight_loops`
+    compiled by Numba (if installed).
     """
     # samples j0 .. j1 - 1 lie in [t_in, t_out]
     j0, j1 = int(np.searchsorted(t, ko.t_in, side="left")), int(np.searchsorted(t, ko.t_out, side="right"))
     if not compensate:
-        inside = np.arange(j0, j1)
-        ts = t[inside]
-        return inside, ko.center(ts), ko.half_width(ts)
+        ts = t[j0:j1]
+        return slice(j0, j1), ko.center(ts), ko.half_width(ts)
     # bound the neighbours just outside the window too (a window between two samples bounds both)
-    inside = np.arange(max(j0 - 1, 0), min(j1, len(t) - 1) + 1)
+    inside = slice(max(j0 - 1, 0), min(j1, len(t) - 1) + 1)
     ts = t[inside]
+    kernel = _kernel() if compiled and type(ko) is KeepOut else None
+    if kernel is not None:
+        return inside, ko.center(ts), kernel(ts, *ko.s2_coefficients, ko.radius**2, ko.t_in, ko.t_out)
     rho = ko.half_width(ts)
     if len(ts) == 1:
         return inside, ko.center(ts), rho
@@ -58,6 +64,52 @@ def _sample(ko: KeepOut, t: np.ndarray, compensate: bool) -> tuple[np.ndarray, n
     e[1:] = np.maximum(e[1:], err)
     # the centre's chord error (0 for a straight intruder) is an exact bound too
     return inside, ko.center(ts), rho + e + ko.center_chord_error(ts)
+
+
+def _straight_loops(ts, a, b, c, r2, t_in, t_out):  # pragma: no cover - compiled by Numba
+    """``rho + e`` at sorted ``ts`` for a straight intruder (``s2 = a t^2 + b t + c``,
+    ``r2 = r^2``): :meth:`KeepOut.half_width` plus the larger
+    :meth:`KeepOut.chord_gap` of the intervals on either side, in loops (the same operations
+    in the same order, for Numba: one call instead of some thirty NumPy ones)."""
+    n = ts.shape[0]
+    half = np.empty(n)
+    for j in range(n):
+        v = r2 - (c + ts[j] * (b + ts[j] * a))
+        half[j] = np.sqrt(v) if v > 0.0 else 0.0
+    depth = r2 - c + (b * b / (4.0 * a) if a > 0.0 else 0.0)
+    if a <= 0.0 or depth <= 0.0 or n < 2:
+        return half
+    rho = half.copy()
+    mid, reach = -0.5 * b / a, np.sqrt(depth / a)
+    tiny = np.finfo(np.float64).tiny
+    for j in range(n - 1):
+        m = (rho[j + 1] - rho[j]) / max(ts[j + 1] - ts[j], tiny)
+        lo, hi = max(ts[j], t_in), min(ts[j + 1], t_out)
+        if lo > hi:
+            continue
+        s = min(max(mid - m * (reach / np.sqrt(a + m * m)), lo), hi)
+        v = r2 - (c + s * (b + s * a))
+        gap = (np.sqrt(v) if v > 0.0 else 0.0) - rho[j] - m * (s - ts[j])
+        if gap > 0.0:
+            half[j] = max(half[j], rho[j] + gap)
+            half[j + 1] = max(half[j + 1], rho[j + 1] + gap)
+    return half
+
+
+_KERNEL: list = []
+
+
+def _kernel():
+    """:func:`_straight_loops` compiled by Numba (on first use, cached on disk), or None when
+    Numba is not installed (then NumPy computes the same numbers)."""
+    if not _KERNEL:
+        try:
+            import numba
+        except ImportError:
+            _KERNEL.append(None)
+        else:
+            _KERNEL.append(numba.njit(cache=True, nogil=True)(_straight_loops))
+    return _KERNEL[0]
 
 
 class SampledKeepOuts:
@@ -81,38 +133,42 @@ class SampledKeepOuts:
         bounds are a relaxation of both samplings' bounds on the rows of ``t``: a QP on the rows
         of ``t`` with them gives a lower bound on the cost of the finer sampling, and tells what
         sampling ``t`` alone costs a plan. Needs ``compensate``.
+    compiled : bool
+        Compensate straight intruders with the Numba kernel (the same numbers; see
+        :func:`_sample`). The fast path asks for it; the plain path does not import Numba.
     """
 
     def __init__(
         self, keepouts: Sequence[KeepOut], t: np.ndarray, compensate: bool = True,
-        finer: np.ndarray | None = None,
+        finer: np.ndarray | None = None, compiled: bool = False,
     ) -> None:
         if finer is not None and not compensate:
             raise ValueError("finer: needs compensate=True")
         self.keepouts = keepouts
         self.t = np.asarray(t, dtype=float)
         self.compensate = compensate
-        self._own: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # each sampling of t
-        self._sampled: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.compiled = compiled
+        self._own: dict[int, tuple] = {}  # each keep-out's sampling of t
+        self._sampled: dict[int, tuple] = {}  # what bounds() imposes: the own or the finer one
         self._union = None if finer is None else np.union1d(self.t, np.asarray(finer, dtype=float))
 
     def refined(self, finer: np.ndarray) -> SampledKeepOuts:
         """These keep-outs on the same times with ``finer`` (see the class), sharing this
         object's sampling of ``t``, so that a keep-out already sampled here is not sampled again."""
-        out = SampledKeepOuts(self.keepouts, self.t, self.compensate, finer)
+        out = SampledKeepOuts(self.keepouts, self.t, self.compensate, finer, self.compiled)
         out._own = self._own
         return out
 
-    def _own_sample(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _own_sample(self, k: int) -> tuple:
         if k not in self._own:
-            self._own[k] = _sample(self.keepouts[k], self.t, self.compensate)
+            self._own[k] = _sample(self.keepouts[k], self.t, self.compensate, self.compiled)
         return self._own[k]
 
-    def _sample(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _sample(self, k: int) -> tuple:
         if self._union is None:
             return self._own_sample(k)
         ko = self.keepouts[k]
-        idx, c, half = _sample(ko, self._union, True)
+        idx, c, half = _sample(ko, self._union, True, self.compiled)
         tu = self._union[idx]
         pos = np.clip(np.searchsorted(self.t, tu), 0, len(self.t) - 1)
         own = self.t[pos] == tu
@@ -136,6 +192,15 @@ class SampledKeepOuts:
             else:
                 hi[idx] = np.minimum(hi[idx], c - half)
         return lo, hi
+
+
+def warm_up() -> bool:
+    """Compile (or load from Numba's cache) the compensation kernel on a tiny input, so that
+    the first solve is not charged for it. Returns whether it is compiled."""
+    kernel = _kernel()
+    if kernel is not None:
+        kernel(np.array([0.0, 1.0]), 1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
+    return kernel is not None
 
 
 def side_bounds(

@@ -28,7 +28,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from cvxavoid.convex.bounds import SampledKeepOuts
+from cvxavoid.convex.bounds import SampledKeepOuts, warm_up as warm_bounds
 from cvxavoid.convex.problem import UNBOUNDED, ChannelQP, QPSolution, constant_bounds
 from cvxavoid.convex.relaxation import PointRelaxation
 from cvxavoid.convex.sides import SideSearch, search_sides
@@ -200,7 +200,10 @@ class Planner:
             self.qp = FastQP(self.qp, FAST_METHODS[self.fast])
         self._fallback: ChannelQP | None = None  # built on the first failure (_retry)
         spacing = 0.5 * self.scaling.time_scale
-        self.relaxation = PointRelaxation(self.transcription, rows, self.disc.sample_t, spacing)
+        self.relaxation = PointRelaxation(self.transcription, rows, self.disc.sample_t, spacing,
+                                          compiled=self.fast is not False)
+        if self.fast is not False:
+            warm_bounds()  # compile (or load) the compensation kernel now, not in a solve
 
     # ------------------------------------------------------------------ solve
     def solve(self, scenario: Scenario | None = None) -> PlanResult:
@@ -407,7 +410,8 @@ class Planner:
 
     def _sampled(self, enc: Encounter) -> SampledKeepOuts:
         """The keep-outs of ``enc`` at this planner's sample times (each sampled on first use)."""
-        return SampledKeepOuts(enc.keepouts, self.disc.sample_t, self.disc.keepout_mode == "dense")
+        return SampledKeepOuts(enc.keepouts, self.disc.sample_t, self.disc.keepout_mode == "dense",
+                               compiled=self.fast is not False)
 
     def _bounds(
         self, enc: Encounter, assignment: dict[int, int], sampled: SampledKeepOuts | None = None

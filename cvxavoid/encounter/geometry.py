@@ -202,8 +202,8 @@ class KeepOut:
         return self.track.q0[self.axis] + t * self.track.w[self.axis]
 
     @cached_property
-    def _s2(self) -> tuple[float, float, float]:
-        """Coefficients of ``s2(t) = a t^2 + b t + c``."""
+    def s2_coefficients(self) -> tuple[float, float, float]:
+        """``(a, b, c)`` of ``s2(t) = a t^2 + b t + c``: ``rho = sqrt(r^2 - s2)`` (m^2)."""
         others = [i for i in range(3) if i != self.axis]
         q0, w = self.track.q0[others], self.track.w[others]
         return float(w @ w), 2.0 * float(q0 @ w), float(q0 @ q0)
@@ -211,7 +211,7 @@ class KeepOut:
     def half_width(self, t: np.ndarray) -> np.ndarray:
         """``rho(t) = sqrt(r^2 - s2(t))``, 0 outside the window (m)."""
         t = np.asarray(t, dtype=float)
-        a, b, c = self._s2
+        a, b, c = self.s2_coefficients
         return np.sqrt(np.maximum(self.radius**2 - (c + t * (b + t * a)), 0.0))
 
     def bound(self, t: np.ndarray, sign: int) -> np.ndarray:
@@ -238,7 +238,7 @@ class KeepOut:
         t = np.asarray(t, dtype=float)
         if len(t) < 2:
             return np.zeros(0)
-        a, b, c = self._s2
+        a, b, c = self.s2_coefficients
         depth = self.radius**2 - c + (b * b / (4.0 * a) if a > 0.0 else 0.0)  # D = rho_max^2
         if a <= 0.0 or depth <= 0.0:  # rho constant on the window: its chord is exact
             return np.zeros(len(t) - 1)
