@@ -28,7 +28,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from cvxavoid.convex.bounds import SampledKeepOuts, warm_up as warm_bounds
+from cvxavoid.convex.bounds import SampledKeepOuts
+from cvxavoid.convex.bounds import warm_up as warm_bounds
 from cvxavoid.convex.problem import UNBOUNDED, ChannelQP, QPSolution, constant_bounds
 from cvxavoid.convex.relaxation import PointRelaxation
 from cvxavoid.convex.sides import SideSearch, search_sides
