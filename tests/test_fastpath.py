@@ -54,9 +54,11 @@ def test_active_set_equals_plain_qp(sim1, compiled):
             # CVXPY's sign convention for the equality duals (costates); they are not unique
             # where more bounds are active than there are free variables: many nearly dependent
             # active sample rows (the expensive side), and on a saturated segment all the
-            # Bernstein rows of the input polynomial (more rows than its LG values)
+            # Bernstein rows of the input polynomial (more rows than its LG values). Measured on
+            # these encounters: up to 3.1 % of the scale with the cushioned chord compensation,
+            # 6.2 % with the exact one (the same optima to 5e-9, other bounds)
             scale = np.abs(a.eq_duals).max()
-            assert np.abs(a.eq_duals - b.eq_duals).max() < 5e-2 * scale
+            assert np.abs(a.eq_duals - b.eq_duals).max() < 1e-1 * scale
     # every solve is certified by the active set itself (no fallback to the plain path), also
     # the expensive side, whose saturated segments make many Bernstein input rows dependent
     assert fast.stats.fallbacks == 0, fast.stats.fallback_reasons

@@ -4,8 +4,10 @@ On a side with sign ``s`` the keep-out of one intruder is ``s (d(t) - b(t)) >= 0
 ``b = c + s rho`` (see :mod:`cvxavoid.encounter.geometry`). The QP imposes it at sample times only.
 Between two samples the deviation is, to second order, the chord of its sample values, while
 ``b`` is concave for ``s = +1`` (convex for ``s = -1``) and lies beyond its own chord by up to
-``e`` on that interval. Imposing ``s (d_j - b_j) >= e_j`` with ``e_j`` the larger chord error of
-the two intervals next to sample j makes the chord of ``d`` clear ``b`` everywhere; what is
+``e`` on that interval (for a straight intruder exactly, in closed form:
+:meth:`~cvxavoid.encounter.geometry.KeepOut.chord_gap`). Imposing ``s (d_j - b_j) >= e_j`` with
+``e_j`` the larger chord error of the two intervals next to sample j makes the chord of ``d``
+clear ``b`` everywhere; what is
 left is the deviation's own curvature, ``|d''| dt^2 / 8`` (micrometres at the default spacing),
 which the continuous-time verification measures.
 
@@ -150,6 +152,8 @@ class SampledKeepOuts:
         self.compiled = compiled
         self._own: dict[int, tuple] = {}  # each keep-out's sampling of t
         self._sampled: dict[int, tuple] = {}  # what bounds() imposes: the own or the finer one
+        #: the caller's bounds derived from these, by assignment (this object serves one encounter)
+        self.memo: dict = {}
         self._union = None if finer is None else np.union1d(self.t, np.asarray(finer, dtype=float))
 
     def refined(self, finer: np.ndarray) -> SampledKeepOuts:

@@ -417,12 +417,20 @@ class Planner:
     def _bounds(
         self, enc: Encounter, assignment: dict[int, int], sampled: SampledKeepOuts | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Scaled keep-out bounds at the sample times for a side assignment."""
-        if sampled is None:
-            sampled = self._sampled(enc)
-        unbounded = UNBOUNDED * self.scenario.safety_distance
-        lo, hi = sampled.bounds({k: s for k, s in assignment.items() if s}, unbounded)
-        return self.scaling.length(lo), self.scaling.length(hi)
+        """Scaled keep-out bounds at the sample times for a side assignment. With ``sampled``
+        (the search's), computed once per assignment and shared, read-only: a node's lower
+        bound, its QP and the resolve check use the same arrays."""
+        shared = sampled is not None
+        sampled = sampled if shared else self._sampled(enc)
+        key = tuple(sorted((k, s) for k, s in assignment.items() if s))
+        if key not in sampled.memo:
+            lo, hi = sampled.bounds(dict(key), UNBOUNDED * self.scenario.safety_distance)
+            lo, hi = self.scaling.length(lo), self.scaling.length(hi)
+            if not shared:
+                return lo, hi
+            lo.flags.writeable = hi.flags.writeable = False
+            sampled.memo[key] = lo, hi
+        return sampled.memo[key]
 
     def _solve_signs(
         self, enc: Encounter, assignment: dict[int, int],
@@ -463,14 +471,9 @@ class Planner:
         t = self.disc.sample_t
         rows = self.sample_rows
         sampled = self._sampled(enc) if sampled is None else sampled
-        memo: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
         def bounds(a: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
-            # each node's bounds serve its lower bound and its QP: compute them once
-            key = tuple(sorted(a.items()))
-            if key not in memo:
-                memo[key] = self._bounds(enc, a, sampled)
-            return memo[key]
+            return self._bounds(enc, a, sampled)  # once per node: its lower bound and its QP
 
         def clear_of(z: np.ndarray, k: int) -> int:
             ko = enc.keepouts[k]
