@@ -36,9 +36,13 @@ separation at least ``r (1 - SEPARATION_RTOL)``, measured *between* the steps on
 response: the deviation is a polynomial of degree ``n`` on each hold interval (the channel
 matrix is nilpotent), so the squared distance to each intruder is a polynomial of degree ``2n``
 per step whose minimum is found from the real roots of its derivative
-(:meth:`ZOHGrid.min_separation`). Each baseline is reported at the coarsest ``N`` of
-:data:`N_STEPS` (doubled beyond its end if none qualifies) at which every encounter solved
-and met (a) and (b).
+(:meth:`ZOHGrid.min_separation`). Each baseline is reported at the coarsest ``N`` found by
+:func:`coarsest_passing` at which every encounter solved and met (a) and (b): the levels of
+:data:`N_STEPS` coarsest first up to the first that qualifies (doubled beyond the end while none
+does), then bisection (geometric midpoints) between the last failing and the first passing ``N``
+until they are within :data:`REFINE_RTOL` (10 %) of each other, so the ``N`` reported is at most
+10 % above the coarsest qualifying one (if qualifying is monotone in ``N`` between them); the
+same rule for every baseline, ``piqp-graded``'s fine step included.
 
 The library's query path: on the encounters of :data:`LIBRARY_SCENARIOS` (in the domain of the
 ``simulation2`` preset library, :func:`library_scenario`; perturbed in position only) the whole
@@ -77,7 +81,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cvxavoid.bench import CALL_PARTS, call_parts, machine, perturbed_encounters
+from cvxavoid.bench import CALL_PARTS, call_parts, machine, outside_solver_fraction, perturbed_encounters
 from cvxavoid.evidence.reference import (
     DEFAULT_MARGIN,
     ZOHTranscription,
@@ -112,7 +116,9 @@ __all__ = [
     "STOP_FAILURES",
     "WORSE_RTOL",
     "ZOHGrid",
+    "REFINE_RTOL",
     "build_baseline",
+    "coarsest_passing",
     "graded_grid",
     "library_plan_check",
     "library_scenario",
@@ -140,6 +146,13 @@ ONE_PASS_S = 0.25
 STOP_FAILURES = 3
 #: Largest step count tried when extending :data:`N_STEPS`.
 MAX_STEPS = 3200
+#: The search over a grid's resolution (:func:`coarsest_passing`) refines between the last
+#: failing and the first passing level until the passing one is within this factor (1 + it)
+#: of the failing one.
+REFINE_RTOL = 0.1
+#: Times the level list is extended (doubled finer while none qualifies; halved coarser while
+#: the coarsest qualifies).
+EXTENSIONS = 3
 #: The bundled scenarios of the comparison.
 SCENARIOS = ("simulation1", "near_head_on", "vertical_crossing")
 #: The encounters of the library's table (:func:`library_scenario`), in the ``simulation2``
@@ -322,6 +335,15 @@ class ZOHGrid:
         return [dict(zip(conf, signs, strict=True)) for signs in itertools.product((1, -1), repeat=len(conf))]
 
 
+#: Coarsest fine step (s) of ``piqp-graded``'s search: the graded grid's steps grow to 0.5 s.
+GRADED_DT_MAX = 0.5
+
+
+def _dt_of(level: float) -> float:
+    """``piqp-graded``'s fine step (s) for the search level ``1 / dt``, to 3 significant digits."""
+    return float(f"{1.0 / level:.3g}")
+
+
 def graded_grid(scenario: Scenario, dt_fine: float) -> np.ndarray:
     """A nonuniform grid a careful practitioner would use: steps of ``dt_fine`` over the keep-out
     windows of ``scenario`` widened by the reference's default margin (4 s lateral, 8 s
@@ -376,7 +398,8 @@ class Outcome:
     wall : float
         Wall-clock time (s) of the whole call (geometry, every side, choice).
     solver_time : float
-        The solver's own reported time (s), summed over the sides.
+        The solver's own reported time (s), summed over the sides, each side's clipped to the
+        wall time around that side's solver call (as :func:`cvxavoid.bench.call_parts` does).
     solves : int
         Solver calls.
     """
@@ -411,8 +434,9 @@ class _SideQP(_Baseline):
         failed, own, solves = [], 0.0, 0
         for signs in self.grid.combinations(encounter):
             lo, hi = self.grid.side_bounds(encounter, signs)
+            t_side = time.perf_counter()
             status, z, t_own = self._solve_side(lo, hi)
-            own += t_own
+            own += min(t_own, time.perf_counter() - t_side)
             solves += 1
             if status == "optimal":
                 cost = self.grid.cost(z)
@@ -591,6 +615,106 @@ def build_baseline(name: str, grid: ZOHGrid, n_intruders: int) -> _Baseline:
 
 
 # --------------------------------------------------------------------------------------------
+# The search over a grid's resolution
+# --------------------------------------------------------------------------------------------
+def coarsest_passing(
+    test: Callable[[float], bool | None],
+    levels: Sequence[float],
+    *,
+    rtol: float = REFINE_RTOL,
+    extend: int = 0,
+    largest: float = math.inf,
+    smallest: float = 2.0,
+    snap: Callable[[float], float] = round,
+) -> dict:
+    """The coarsest level at which ``test`` passes, to within a factor ``1 + rtol``.
+
+    Levels measure fineness (larger is finer: a step count ``N``, or ``1 / dt_fine``). The rule:
+
+    1. ``levels`` are tried coarsest first up to the first that passes; while none does, the
+       list is extended by doubling the finest (at most ``extend`` times, up to ``largest``).
+       A level whose ``test`` is ``None`` (failed and too slow to go finer) ends the search
+       without a passing level.
+    2. If the coarsest level tried passes, halve it (at most ``extend`` times, down to
+       ``smallest``) until one fails.
+    3. Bisect between the finest failing level ``lo`` and the coarsest passing ``hi``: try
+       ``snap(sqrt(lo * hi))`` and keep the half that brackets the change, until
+       ``hi <= (1 + rtol) lo`` (or no level is left between them).
+
+    If passing is monotone in the level between ``lo`` and ``hi``, the level returned is at
+    most ``1 + rtol`` times the coarsest passing one; every level returned did pass.
+
+    Parameters
+    ----------
+    test : callable
+        ``level -> True`` (passes), ``False`` (fails) or ``None`` (fails; do not go finer).
+    levels : sequence of float
+        Initial levels, in any order (sorted coarsest first here).
+    rtol : float
+        Bracket of the refinement.
+    extend : int
+        How many times the list may be extended (finer, or coarser in step 2).
+    largest, smallest : float
+        Bounds of the extended levels.
+    snap : callable
+        Rounds a midpoint to a level (``round`` for step counts).
+
+    Returns
+    -------
+    dict
+        ``chosen`` (coarsest passing level found, or ``None``), ``failing`` (finest failing
+        level below it, ``None`` if there is none), ``ratio`` (``chosen / failing``) and
+        ``tried`` (``[level, verdict]`` in the order tried).
+    """
+    if not levels:
+        raise ValueError("levels: must not be empty")
+    if not rtol > 0.0:
+        raise ValueError(f"rtol: must be positive, got {rtol}")
+    tried: list[list] = []
+
+    def run(level: float) -> bool | None:
+        verdict = test(level)
+        tried.append([level, verdict])
+        return verdict
+
+    todo = sorted(set(levels))
+    lo = hi = None
+    extensions = 0
+    while todo:
+        level = todo.pop(0)
+        verdict = run(level)
+        if verdict:
+            hi = level
+            break
+        if verdict is None:
+            break
+        lo = level
+        if not todo and extensions < extend and 2 * level <= largest:
+            todo.append(snap(2 * level))
+            extensions += 1
+    if hi is not None and lo is None:
+        extensions = 0
+        while extensions < extend and hi / 2 >= smallest:
+            level = snap(hi / 2)
+            extensions += 1
+            if run(level):
+                hi = level
+            else:
+                lo = level
+                break
+    while hi is not None and lo is not None and hi > (1.0 + rtol) * lo:
+        mid = snap(math.sqrt(lo * hi))
+        if not lo < mid < hi:
+            break
+        if run(mid):
+            hi = mid
+        else:
+            lo = mid
+    return {"chosen": hi, "failing": lo if hi is not None else None,
+            "ratio": hi / lo if hi is not None and lo else None, "tried": tried}
+
+
+# --------------------------------------------------------------------------------------------
 # Measurement
 # --------------------------------------------------------------------------------------------
 def _spread(xs: Sequence[float]) -> dict:
@@ -686,7 +810,10 @@ def _planner_record(planner, encounters: list[Scenario], refs: list[float | None
         "timings_total": _spread([r.res.timings["total"] for r in timed]),
         "search": _spread([r.res.timings.get("search") for r in timed]),
         "verify": _spread([r.parts["verify"] for r in timed]),
+        # every QP of the whole call (call_parts' solver: the search's and the resolve check's)
         "solver_time": _spread([r.parts["solver"] for r in timed]),
+        # the result's timings["solver"]: the side search's QPs only
+        "search_solver_time": _spread([r.res.timings.get("solver") for r in timed]),
         "parts": {k: _spread([r.parts[k] for r in timed]) for k in CALL_PARTS},
         "parts_mean": {k: statistics.fmean(r.parts[k] for r in timed) for k in CALL_PARTS},
         "qp_solves": _spread([r.res.timings.get("qp_solves") for r in timed]),
@@ -694,7 +821,8 @@ def _planner_record(planner, encounters: list[Scenario], refs: list[float | None
         "calls": [dict(r.parts, wall=r.wall, rebuilt=bool(r.res.timings.get("rebuilds"))) for r in timed],
         "fast_fallbacks": (stats.fallbacks - fallbacks0) if stats is not None else None,
         "wall_first_pass": _spread([r.wall for r in first]),
-        "outside_solver_fraction": _spread([1.0 - r.parts["solver"] / r.wall for r in timed if r.wall > 0]),
+        "outside_solver_fraction": _spread([outside_solver_fraction(r.parts["solver"], r.wall)
+                                            for r in timed if r.wall > 0]),
         "statuses": [r.status for r in rows],
         "failures": int(sum(not o for o in ok)),
         "costs": [r.cost for r in rows],
@@ -832,7 +960,8 @@ def _baseline_row(name: str, grid: ZOHGrid, encounters: list[Scenario], refs: li
         "build_s": build,
         "wall": _spread([o.wall for o in timed]),
         "solver_time": _spread([o.solver_time for o in timed]),
-        "outside_solver_fraction": _spread([1.0 - o.solver_time / o.wall for o in timed if o.wall > 0]),
+        "outside_solver_fraction": _spread([outside_solver_fraction(o.solver_time, o.wall)
+                                            for o in timed if o.wall > 0]),
         "wall_first_pass": _spread([o.wall for o in outs]),
         "solves": _spread([o.solves for o in outs]),
         "statuses": [o.status for o in outs],
@@ -935,41 +1064,67 @@ def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], d
         planners.append(_library_record(library, encounters, refs, radius, passes))
     rows: list[dict] = []
     grids: dict[tuple[str, float], ZOHGrid] = {}
+    searches: dict[str, dict] = {}
+
+    def test(b: str, level: float) -> bool | None:
+        """One baseline at one level (a step count, or ``1 / dt_fine`` for ``piqp-graded``): its
+        row appended; whether it qualifies (``None``: it does not and is too slow to go finer)."""
+        graded = b == "piqp-graded"
+        dt = _dt_of(level) if graded else None
+        key = ("graded", dt) if graded else ("uniform", int(level))
+        if key not in grids:
+            grids[key] = ZOHGrid(base, t=graded_grid(base, dt)) if graded else ZOHGrid(base, int(level))
+        grid = grids[key]
+        log(f"  {name}: {b} N={grid.n_steps}" + (f" (dt_fine {dt:g} s)" if graded else ""))
+        try:
+            rec, _ = _baseline_row(b, grid, encounters, refs, base, passes)
+        except Exception as exc:  # noqa: BLE001 - a baseline that fails is a row, not a crash
+            rec = {"method": b, "kind": "baseline", "n_steps": grid.n_steps, "variables": int(grid.nz),
+                   "error": f"{type(exc).__name__}: {exc}"[:200], "qualifies": False,
+                   "failures": len(encounters), "wall": _spread([]), "costs": [], "statuses": []}
+        rec["grid"] = f"graded, dt_fine = {dt:g} s" if graded else "uniform"
+        rec["dt_fine"] = dt
+        rows.append(rec)
+        if rec["qualifies"]:
+            return True
+        if rec["wall"]["median"] is not None and rec["wall"]["median"] > budget_s:
+            rec["note"] = "; ".join(filter(None, [rec.get("note"),
+                                                  f"median above {budget_s:g} s: finer grids not tried"]))
+            return None
+        return False
+
     for b in baselines:
         graded = b == "piqp-graded"
-        levels = list(dt_fine if graded else n_steps)
-        i = 0
-        while i < len(levels):
-            level = levels[i]
-            key = ("graded" if graded else "uniform", level)
-            if key not in grids:
-                grids[key] = (ZOHGrid(base, t=graded_grid(base, level)) if graded
-                              else ZOHGrid(base, int(level)))
-            grid = grids[key]
-            log(f"  {name}: {b} N={grid.n_steps}" + (f" (dt_fine {level:g} s)" if graded else ""))
-            try:
-                rec, _ = _baseline_row(b, grid, encounters, refs, base, passes)
-            except Exception as exc:  # noqa: BLE001 - a baseline that fails is a row, not a crash
-                rec = {"method": b, "kind": "baseline", "n_steps": grid.n_steps, "variables": int(grid.nz),
-                       "error": f"{type(exc).__name__}: {exc}"[:200], "qualifies": False,
-                       "failures": len(encounters), "wall": _spread([]), "costs": [], "statuses": []}
-            rec["grid"] = f"graded, dt_fine = {level:g} s" if graded else "uniform"
-            rec["dt_fine"] = level if graded else None
-            rows.append(rec)
-            i += 1
-            if rec["wall"]["median"] is not None and rec["wall"]["median"] > budget_s:
-                rec["note"] = "; ".join(filter(None, [rec.get("note"),
-                                                      f"median above {budget_s:g} s: finer grids not tried"]))
-                break
-            qualified = any(r["qualifies"] for r in rows if r["method"] == b)
-            room = len(levels) < len(dt_fine if graded else n_steps) + 3 and grid.n_steps < MAX_STEPS
-            if i == len(levels) and extend and room and not qualified:
-                levels.append(level / 2 if graded else 2 * level)
-    chosen = {}
-    for b in baselines:
-        mine = sorted((r for r in rows if r["method"] == b), key=lambda r: r["n_steps"])
-        ok = [r for r in mine if r["qualifies"]]
-        chosen[b] = ok[0]["n_steps"] if ok else None
+        found = coarsest_passing(
+            lambda level, b=b: test(b, level),
+            [1.0 / dt for dt in dt_fine] if graded else [int(n) for n in n_steps],
+            extend=EXTENSIONS if extend else 0,
+            largest=math.inf if graded else MAX_STEPS,
+            smallest=1.0 / GRADED_DT_MAX if graded else 2,
+            snap=(lambda x: 1.0 / _dt_of(x)) if graded else round,
+        )
+        searches[b] = found
+    chosen, bracket = {}, {}
+    for b, found in searches.items():
+        graded = b == "piqp-graded"
+
+        def row_at(level, b=b, graded=graded):
+            if level is None:
+                return None
+            return next(r for r in rows if r["method"] == b and (
+                r["dt_fine"] == _dt_of(level) if graded else r["n_steps"] == int(level)))
+
+        hit, miss = row_at(found["chosen"]), row_at(found["failing"])
+        chosen[b] = hit["n_steps"] if hit else None
+        bracket[b] = {
+            "chosen_n_steps": chosen[b],
+            "failing_n_steps": miss["n_steps"] if miss else None,
+            "chosen_dt_fine": hit["dt_fine"] if hit and graded else None,
+            "failing_dt_fine": miss["dt_fine"] if miss and graded else None,
+            "ratio": found["ratio"],
+            "tried": [(_dt_of(lv) if graded else int(lv), v) for lv, v in found["tried"]],
+            "levels": "dt_fine (s)" if graded else "N",
+        }
     return {
         "scenario": name,
         "library": library is not None,
@@ -982,6 +1137,7 @@ def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], d
         "planners": planners,
         "baselines": rows,
         "chosen": chosen,
+        "search": bracket,
         "elapsed_s": time.perf_counter() - t0,
     }
 
@@ -1136,6 +1292,7 @@ def summary_rows(report: dict) -> list[dict]:
                 "unqualified": bool(r.get("unqualified")),
                 "wall": r["wall"],
                 "solver_time_median": r.get("solver_time", {}).get("median"),
+                "search_solver_time_median": r.get("search_solver_time", {}).get("median"),
                 "outside_solver_fraction_median": r.get("outside_solver_fraction", {}).get("median"),
                 "parts_median": {k: v["median"] for k, v in r["parts"].items()} if "parts" in r else None,
                 "parts_mean": r.get("parts_mean"),
@@ -1176,6 +1333,18 @@ def _resolution(r: dict) -> str:
     if r.get("dt_fine") is not None:
         return f"N = {r['n_steps']} graded (fine {r['dt_fine']:g} s)"
     return f"N = {r['n_steps']}"
+
+
+def _chosen(b: str, n: int | None, found: dict | None) -> str:
+    """``b``'s chosen resolution and the failing one below it, for the search tables."""
+    if n is None:
+        return f"{b}: none"
+    if not found or found.get("failing_n_steps") is None:
+        return f"{b}: {n} (the coarsest tried)"
+    if found.get("chosen_dt_fine") is not None:
+        return (f"{b}: {n} (dt_fine {found['chosen_dt_fine']:g} s; fails at "
+                f"{found['failing_dt_fine']:g} s, N = {found['failing_n_steps']})")
+    return f"{b}: {n} (fails at {found['failing_n_steps']})"
 
 
 def _spread_ms(s: dict) -> str:
@@ -1255,9 +1424,15 @@ OUTSIDE_TARGET = 0.5
 
 
 def targets(report: dict) -> list[dict]:
-    """Issue 15's targets per bundled scenario, from the summary: each :data:`TARGETS` ratio
-    (a baseline that qualified at no resolution tried is shown with its finest, which favours it)
-    and the fast planner's fraction outside the solver against :data:`OUTSIDE_TARGET`."""
+    """Issue 15's targets per bundled scenario, from the summary.
+
+    Each :data:`TARGETS` ratio is the baseline's median whole call over the fast planner's, the
+    baseline at the coarsest resolution found by :func:`coarsest_passing` that meets (a) and (b)
+    on every encounter (``against``); a baseline that qualified at no resolution tried has no
+    such grid, so its target is ``met = None`` (not established; its finest grid tried is shown).
+    The fast planner's median :func:`cvxavoid.bench.outside_solver_fraction` is held against
+    :data:`OUTSIDE_TARGET`.
+    """
     out = []
     for sc in report["scenarios"]:
         if sc.get("library"):
@@ -1266,11 +1441,16 @@ def targets(report: dict) -> list[dict]:
         for b, least in TARGETS:
             r = rows.get(b)
             ratio = r["ratio_to_fast"] if r else None
+            qualified = bool(r and r["qualifies"] and not r["unqualified"])
+            against = "-" if r is None else r["resolution"] + ("" if qualified else " (does not qualify)")
             out.append({"scenario": sc["scenario"], "target": f"whole call >= {least:g}x faster than {b}",
+                        "against": against, "baseline_qualifies": qualified,
                         "measured": None if ratio is None else f"{ratio:.1f}x",
-                        "met": None if ratio is None else bool(ratio >= least)})
-        frac = rows.get("planner fast", {}).get("outside_solver_fraction_median")
+                        "met": bool(ratio >= least) if ratio is not None and qualified else None})
+        fast = rows.get("planner fast", {})
+        frac = fast.get("outside_solver_fraction_median")
         out.append({"scenario": sc["scenario"], "target": f"<= {OUTSIDE_TARGET:.0%} outside the QP solver",
+                    "against": "-", "baseline_qualifies": None,
                     "measured": None if frac is None else f"{frac:.0%}",
                     "met": None if frac is None else bool(frac <= OUTSIDE_TARGET)})
     return out
@@ -1288,8 +1468,15 @@ def render_markdown(report: dict) -> str:
         f"reference), (b) continuous-time separation >= r (1 - {opts['separation_rtol']:g}), "
         "between steps on the exact ZOH response. Times: the wall time of the whole call per "
         f"encounter (the fastest of {opts['passes']} passes over the encounters in order), median "
-        "[p10, p90]. *solver's own*: the QP solver's reported time over every QP of the call; "
-        "*outside solver*: median of 1 - solver's own / whole call. */ fast planner*: median / the "
+        "[p10, p90]. *solver's own*: the solver's own reported time summed over every solver call "
+        "of the whole call (for the planner `call_parts`' *solver*: the side search's QPs and the "
+        "resolve check's relaxation QP; the result's `timings[\"solver\"]` counts the search's "
+        "only), each call's report clipped to the wall time around that call; *outside solver*: "
+        "the median over the encounters of (whole call - solver's own) / whole call "
+        "(`cvxavoid.bench.outside_solver_fraction`, in [0, 1]). Each baseline is at the coarsest "
+        "resolution found that meets (a) and (b) on every encounter: the levels in order up to the "
+        f"first that qualifies, then bisection to within {100 * REFINE_RTOL:g} % of the finest "
+        "failing one (`baselines.coarsest_passing`). */ fast planner*: median / the "
         "fast planner's median whole call. For ipopt, cost error and separation are over the "
         "encounters where it found the certified optimum of its grid; *worse local* counts the "
         f"others (cost above that optimum by more than {100 * WORSE_RTOL:g} %).",
@@ -1300,9 +1487,13 @@ def render_markdown(report: dict) -> str:
         "",
         "## Issue 15's targets (fast planner, whole call)",
         "",
-        "| scenario | target | measured | met |",
-        "|---|---|---|---|",
-        *(f"| {t['scenario']} | {t['target']} | {t['measured'] or '-'} | "
+        "Each ratio is against the baseline at its coarsest resolution meeting (a) and (b) on every "
+        "encounter; against a baseline that qualified at no resolution tried, the target is not "
+        "established (*met* -).",
+        "",
+        "| scenario | target | against | measured | met |",
+        "|---|---|---|---|---|",
+        *(f"| {t['scenario']} | {t['target']} | {t['against']} | {t['measured'] or '-'} | "
           f"{'-' if t['met'] is None else ('yes' if t['met'] else '**no**')} |" for t in targets(report)),
     ]
     if any(sc.get("library") for sc in report["scenarios"]):
@@ -1350,8 +1541,9 @@ def render_markdown(report: dict) -> str:
             f"## {sc['scenario']} ({sc['maneuver']}, r = {r:g} m): search over N",
             "",
             f"Planner parts (fast path, medians): side search {_ms(fast['search']['median'])}, "
-            f"verification {_ms(fast['verify']['median'])}, QP solver "
-            f"{_ms(fast['solver_time']['median'])}. References: "
+            f"verification {_ms(fast['verify']['median'])}, QP solver over every QP of the call "
+            f"(`call_parts`' solver) {_ms(fast['solver_time']['median'])}, of which the side "
+            f"search's QPs (`timings[\"solver\"]`) {_ms(fast['search_solver_time']['median'])}. References: "
             f"{sc['reference_time_s']:.1f} s for {sc['encounters']} encounters.",
             "",
             "| baseline | grid | max cost error | median cost error | min separation | median call | "
@@ -1374,8 +1566,9 @@ def render_markdown(report: dict) -> str:
                 f"| {'yes' if row['meets_cost'] else 'no'} | {'yes' if row['meets_separation'] else 'no'} |"
             )
         lines.append("")
-        lines.append("Chosen (coarsest N meeting (a) and (b) on every encounter, all solved): "
-                     + ", ".join(f"{b}: {'none' if n is None else n}" for b, n in sc["chosen"].items()))
+        lines.append("Chosen (coarsest N found meeting (a) and (b) on every encounter, all solved; "
+                     f"bisected to within {100 * REFINE_RTOL:g} % of the finest failing level): "
+                     + ", ".join(_chosen(b, n, sc.get("search", {}).get(b)) for b, n in sc["chosen"].items()))
     m = report["machine"]
     lines += ["", "## Machine and load", "",
               f"load average at start {m.get('loadavg_at_start')}, at end {m.get('loadavg_at_end')}; "

@@ -18,7 +18,8 @@ Every *problem* is a base encounter with a discretization (the mesh). On it, eve
   two-sided side search with lower-bound pruning, QP(s), then the independent continuous-time
   verification and the result. ``search`` is the certified solve (no verification),
   ``resolve`` the whole call (the wall time around it); ``solver`` is the QP solver's own
-  reported time over every QP of the call, ``outside_solver`` is 1 - solver / resolve, and
+  reported time over every QP of the call, ``outside_solver`` is
+  :func:`outside_solver_fraction` of solver and resolve (median over the re-solves), and
   ``parts`` splits the call into the exclusive parts of :data:`CALL_PARTS`
   (:func:`call_parts`); ``rebuilds`` counts the re-solves done on a copy of the planner
   (fresh discretization or samples). For IPOPT a re-solve is one IPOPT call on the same
@@ -73,6 +74,7 @@ __all__ = [
     "CallParts",
     "call_parts",
     "machine",
+    "outside_solver_fraction",
     "perturbed_encounters",
     "random_scenarios",
     "problems",
@@ -415,6 +417,34 @@ class CallParts:
         return out
 
 
+def outside_solver_fraction(solver: float, wall: float) -> float:
+    """The fraction of a whole call spent outside the QP solver: ``(wall - solver) / wall``.
+
+    The one definition used by every report (``bench``, ``baselines``, their targets and
+    README). ``solver`` is the solver's own reported time summed over *every* solver call made
+    in the whole call (for the planner :func:`call_parts`' ``solver`` part: the side search's
+    QPs and the resolve check's relaxation QP, not the result's ``timings["solver"]``, which
+    counts the side search's QPs only), each call's report clipped to the wall time around that
+    call (a solver's own clock can read a little more than the caller's). The result is
+    clipped to ``[0, 1]`` in case the clipped sum still exceeds ``wall`` (separate clocks).
+
+    Parameters
+    ----------
+    solver : float
+        Solver's own time (s) in the call.
+    wall : float
+        Wall time (s) around the whole call; must be positive.
+
+    Returns
+    -------
+    float
+        In ``[0, 1]``.
+    """
+    if not wall > 0.0:
+        raise ValueError(f"wall: must be positive, got {wall}")
+    return min(max((wall - solver) / wall, 0.0), 1.0)
+
+
 @contextlib.contextmanager
 def call_parts():
     """Time the parts of every planner call made inside the ``with`` block.
@@ -526,7 +556,8 @@ def _run_qp(problem: Problem, method: Method, encs: list[Scenario], repeats: int
         search=_stats([r.solve_time for r in rows]),
         verify=_stats([p["verify"] for p in parts]),
         solver_time=_stats([p["solver"] for p in parts]),
-        outside_solver=_stats([1.0 - p["solver"] / w for p, w in zip(parts, walls, strict=True) if w > 0]),
+        outside_solver=_stats([outside_solver_fraction(p["solver"], w)
+                               for p, w in zip(parts, walls, strict=True) if w > 0]),
         parts={k: _stats([p[k] for p in parts]) for k in CALL_PARTS},
         rebuilds=int(sum(bool(r.timings.get("rebuilds")) for r in rows)),
         qp_solves_median=statistics.median(r.timings.get("qp_solves", 0) for r in rows) if rows else None,

@@ -12,6 +12,7 @@ import scipy.linalg
 
 from cvxavoid import baselines
 from cvxavoid.baselines import ZOHGrid, build_baseline
+from cvxavoid.bench import outside_solver_fraction
 from cvxavoid.evidence.reference import channel_model
 from cvxavoid.exceptions import ProblemError
 from cvxavoid.scenario import load_scenario
@@ -108,11 +109,78 @@ def test_min_separation_is_taken_between_steps(sim1_solution):
          "only 'lateral' and 'vertical'"),
         (lambda: baselines.run(quick=True, baselines=("nope",), log=lambda s: None), ValueError,
          "baselines: unknown"),
+        (lambda: baselines.coarsest_passing(bool, ()), ValueError, "levels: must not be empty"),
+        (lambda: baselines.coarsest_passing(bool, (10,), rtol=0.0), ValueError, "rtol: must be positive"),
+        (lambda: outside_solver_fraction(0.1, 0.0), ValueError, "wall: must be positive"),
     ],
 )
 def test_errors(call, exc, match):
     with pytest.raises(exc, match=match):
         call()
+
+
+def _fake(threshold, slow_from=None):
+    """A criterion that passes from ``threshold`` on (the coarsest qualifying level), is too slow
+    to go finer from ``slow_from`` on, and records what was asked."""
+    asked = []
+
+    def test(level):
+        asked.append(level)
+        if level >= threshold:
+            return True
+        return None if slow_from is not None and level >= slow_from else False
+
+    return test, asked
+
+
+@pytest.mark.parametrize(
+    ("threshold", "levels", "kw"),
+    [
+        (487, (50, 100, 200, 400, 800), {}),  # vertical_crossing-like: fails at 400, passes at 800
+        (401, (50, 100, 200, 400, 800), {}),  # just above a failing level
+        (800, (50, 100, 200, 400, 800), {}),  # exactly a listed level: nothing coarser passes
+        (1234, (50, 100, 200, 400, 800), {"extend": 3, "largest": 3200}),  # beyond the list
+        (13, (50, 100, 200), {"extend": 3}),  # the coarsest listed passes: halved down, then bisected
+        (57, (25, 100), {}),  # a wide bracket (quick mode's levels)
+    ],
+)
+def test_coarsest_passing_finds_a_coarser_passing_level(threshold, levels, kw):
+    test, asked = _fake(threshold)
+    found = baselines.coarsest_passing(test, levels, **kw)
+    n, lo = found["chosen"], found["failing"]
+    assert n >= threshold and lo < threshold  # passes; the level below fails
+    assert n <= (1.0 + baselines.REFINE_RTOL) * lo  # within 10 %: at most 10 % above the coarsest
+    assert n <= 1.1 * threshold + 1
+    assert [lv for lv, _ in found["tried"]] == asked and len(set(asked)) == len(asked)
+    assert all(v == (lv >= threshold) for lv, v in found["tried"])
+    assert found["ratio"] == pytest.approx(n / lo)
+    if threshold <= max(levels):  # doubling then stopping at the first pass: no finer level tried
+        assert max(asked) == min(lv for lv in levels if lv >= threshold)
+
+
+def test_coarsest_passing_without_a_passing_level():
+    # too slow at 400 (and failing): nothing finer is tried, nothing chosen
+    test, asked = _fake(10_000, slow_from=400)
+    found = baselines.coarsest_passing(test, (50, 100, 200, 400, 800), extend=3, largest=3200)
+    assert found["chosen"] is None and found["failing"] is None and asked == [50, 100, 200, 400]
+    # never passing, extension bounded by `largest`
+    test, asked = _fake(10_000)
+    found = baselines.coarsest_passing(test, (100, 200), extend=5, largest=1600)
+    assert found["chosen"] is None and asked == [100, 200, 400, 800, 1600]
+    # graded levels (1 / dt_fine) snap to the same 3-digit fine steps as the rows
+    test, asked = _fake(1 / 0.07)
+    found = baselines.coarsest_passing(test, [1 / dt for dt in (0.4, 0.2, 0.1, 0.05)],
+                                       snap=lambda x: 1 / baselines._dt_of(x))
+    assert baselines._dt_of(found["chosen"]) <= 0.07 < baselines._dt_of(found["failing"])
+    assert found["chosen"] <= 1.1 * found["failing"]
+
+
+@pytest.mark.parametrize(
+    ("solver", "wall", "want"),
+    [(0.3, 1.0, 0.7), (0.0, 1.0, 1.0), (1.2, 1.0, 0.0), (1.0, 1.0, 0.0)],
+)
+def test_outside_solver_fraction_is_clipped(solver, wall, want):
+    assert outside_solver_fraction(solver, wall) == pytest.approx(want)
 
 
 @pytest.fixture(scope="module")
@@ -137,18 +205,20 @@ def test_quick_report_structure_and_outputs(quick, tmp_path):
     assert rows == {"planner fast", "planner plain", *baselines.BASELINES}
     for p in sc["planners"]:
         assert p["failures"] == 0
-        # a timing: only its form is tested (Clarabel's own reported time can exceed the wall
-        # time measured around the call on a loaded machine, which makes the fraction negative)
-        assert math.isfinite(p["outside_solver_fraction"]["median"])
-        assert p["outside_solver_fraction"]["median"] <= 1.0
+        # a timing: only its form is tested (each solver call's report is clipped to the wall
+        # time around it, so the fraction is in [0, 1] even where a solver's clock reads more)
+        assert 0.0 <= p["outside_solver_fraction"]["min"] <= p["outside_solver_fraction"]["max"] <= 1.0
+        # every QP of the call (call_parts) counts at least the side search's (timings["solver"])
+        assert p["solver_time"]["median"] >= p["search_solver_time"]["median"] - 1e-12
         assert list(p["parts"]) == list(quick["call_parts"])
         assert p["parts_mean"]["other"] >= 0.0  # the parts do not exceed the whole call
     # issue 15's targets say what the summary says
     by_method = {r["method"]: r for r in quick["summary"]}
     got = {t["target"]: t["met"] for t in baselines.targets(quick)}
     for b, least in baselines.TARGETS:
-        ratio = by_method[b]["ratio_to_fast"]
-        assert got[f"whole call >= {least:g}x faster than {b}"] == (ratio >= least)
+        row = by_method[b]
+        want = (row["ratio_to_fast"] >= least) if row["qualifies"] and not row["unqualified"] else None
+        assert got[f"whole call >= {least:g}x faster than {b}"] == want
     frac = by_method["planner fast"]["outside_solver_fraction_median"]
     limit = baselines.OUTSIDE_TARGET
     assert got[f"<= {limit:.0%} outside the QP solver"] == (frac <= limit)
@@ -182,6 +252,10 @@ def test_quick_agreement(quick):
     for b, n in sc["chosen"].items():
         mine = [r for r in sc["baselines"] if r["method"] == b]
         assert n == min((r["n_steps"] for r in mine if r["qualifies"]), default=None)
+        found = sc["search"][b]
+        assert found["chosen_n_steps"] == n and len(found["tried"]) == len(mine)
+        if found["failing_n_steps"] is not None:  # refined: the bracket is within REFINE_RTOL
+            assert found["ratio"] <= 1.0 + baselines.REFINE_RTOL
     assert all(math.isfinite(c) for c in rows["piqp", 100]["costs"])
     (graded,) = [r for r in sc["baselines"] if r["method"] == "piqp-graded"]
     assert graded["grid"] == "graded, dt_fine = 0.1 s" and graded["failures"] == 0
