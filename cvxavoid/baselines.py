@@ -53,8 +53,12 @@ separation of the returned plan), not taken from the query.
 Timings are wall-clock times of the call a user makes per encounter: for the baselines the
 keep-out geometry, every side's solve and the choice of the best; for the planner the wall time
 around the whole ``Planner.solve``, split into the exclusive parts of
-:data:`cvxavoid.bench.CALL_PARTS` by :func:`cvxavoid.bench.call_parts` (the solver's own time
-summed over every QP of the call); for the library the wall time around ``Library.query``.
+:data:`cvxavoid.bench.CALL_PARTS` by :func:`cvxavoid.bench.call_parts` (``solver_time``: the
+solver's own time summed over every QP of the call, the resolve check's relaxation QP included;
+``search_solver_time``: the result's ``timings["solver"]``, the side search's QPs only); for the
+library the wall time around ``Library.query``. The fraction outside the solver is
+:func:`cvxavoid.bench.outside_solver_fraction` per call (each solver call's report clipped to
+the wall time around it), median over the encounters, for the planners and the baselines alike.
 Every method makes ``passes`` (default 3) passes over the encounters in order, so warm starts
 come from the previous encounter as in use; each encounter's time is its fastest pass (the
 machine is shared), its answer the first pass's (one pass for a method slower than
@@ -1347,6 +1351,13 @@ def _chosen(b: str, n: int | None, found: dict | None) -> str:
     return f"{b}: {n} (fails at {found['failing_n_steps']})"
 
 
+def _verdict(met: bool | None, note: str = "") -> str:
+    """``yes``, ``**no**`` or ``-`` (not established, with why)."""
+    if met is None:
+        return f"- ({note})" if note else "-"
+    return "yes" if met else "**no**"
+
+
 def _spread_ms(s: dict) -> str:
     if s.get("median") is None:
         return "-"
@@ -1428,8 +1439,11 @@ def targets(report: dict) -> list[dict]:
 
     Each :data:`TARGETS` ratio is the baseline's median whole call over the fast planner's, the
     baseline at the coarsest resolution found by :func:`coarsest_passing` that meets (a) and (b)
-    on every encounter (``against``); a baseline that qualified at no resolution tried has no
-    such grid, so its target is ``met = None`` (not established; its finest grid tried is shown).
+    on every encounter (``against``; for IPOPT every encounter where it reached its grid's
+    certified optimum, which can only make its grid coarser). The comparison is at equal
+    accuracy and safety only if the fast planner meets (a) and (b) on every encounter too,
+    without failures; otherwise, or if the baseline qualified at no resolution tried (its finest
+    grid is shown), the target is ``met = None``: not established, with a ``note`` saying why.
     The fast planner's median :func:`cvxavoid.bench.outside_solver_fraction` is held against
     :data:`OUTSIDE_TARGET`.
     """
@@ -1438,21 +1452,27 @@ def targets(report: dict) -> list[dict]:
         if sc.get("library"):
             continue
         rows = {r["method"]: r for r in report["summary"] if r["scenario"] == sc["scenario"]}
+        fast = rows.get("planner fast", {})
+        fast_ok = bool(fast.get("qualifies") and fast.get("failures") == 0)
         for b, least in TARGETS:
             r = rows.get(b)
             ratio = r["ratio_to_fast"] if r else None
             qualified = bool(r and r["qualifies"] and not r["unqualified"])
-            against = "-" if r is None else r["resolution"] + ("" if qualified else " (does not qualify)")
+            note = "; ".join(filter(None, [
+                None if r is not None else f"{b} not run",
+                None if r is None or qualified else f"{b} meets (a) and (b) at no resolution tried",
+                None if fast_ok else "the fast planner does not meet (a) and (b) on every encounter",
+            ]))
             out.append({"scenario": sc["scenario"], "target": f"whole call >= {least:g}x faster than {b}",
-                        "against": against, "baseline_qualifies": qualified,
+                        "against": "-" if r is None else r["resolution"], "baseline_qualifies": qualified,
                         "measured": None if ratio is None else f"{ratio:.1f}x",
-                        "met": bool(ratio >= least) if ratio is not None and qualified else None})
-        fast = rows.get("planner fast", {})
+                        "met": bool(ratio >= least) if ratio is not None and not note else None,
+                        "note": note})
         frac = fast.get("outside_solver_fraction_median")
         out.append({"scenario": sc["scenario"], "target": f"<= {OUTSIDE_TARGET:.0%} outside the QP solver",
                     "against": "-", "baseline_qualifies": None,
                     "measured": None if frac is None else f"{frac:.0%}",
-                    "met": None if frac is None else bool(frac <= OUTSIDE_TARGET)})
+                    "met": None if frac is None else bool(frac <= OUTSIDE_TARGET), "note": ""})
     return out
 
 
@@ -1487,14 +1507,16 @@ def render_markdown(report: dict) -> str:
         "",
         "## Issue 15's targets (fast planner, whole call)",
         "",
-        "Each ratio is against the baseline at its coarsest resolution meeting (a) and (b) on every "
-        "encounter; against a baseline that qualified at no resolution tried, the target is not "
-        "established (*met* -).",
+        "Each ratio is against the baseline at the coarsest resolution found meeting (a) and (b) on "
+        "every encounter (*against*; for ipopt, every encounter where it reached its grid's "
+        "certified optimum). A target is not established (*met* -) where that baseline qualified "
+        "at no resolution tried or the fast planner itself misses (a) or (b) on an encounter.",
         "",
         "| scenario | target | against | measured | met |",
         "|---|---|---|---|---|",
         *(f"| {t['scenario']} | {t['target']} | {t['against']} | {t['measured'] or '-'} | "
-          f"{'-' if t['met'] is None else ('yes' if t['met'] else '**no**')} |" for t in targets(report)),
+          f"{_verdict(t['met'], t['note'])} |"
+          for t in targets(report)),
     ]
     if any(sc.get("library") for sc in report["scenarios"]):
         lines += [

@@ -183,6 +183,36 @@ def test_outside_solver_fraction_is_clipped(solver, wall, want):
     assert outside_solver_fraction(solver, wall) == pytest.approx(want)
 
 
+def _row(method, ratio=None, qualifies=True, unqualified=False, failures=0, outside=None):
+    return {"scenario": "s", "method": method, "resolution": "N = 10", "qualifies": qualifies,
+            "unqualified": unqualified, "failures": failures, "ratio_to_fast": ratio,
+            "outside_solver_fraction_median": outside}
+
+
+@pytest.mark.parametrize(
+    ("fast", "ipopt", "clarabel", "want"),
+    [
+        # equal accuracy and safety: the ratios decide (20x and 5x)
+        (_row("planner fast", 1.0, outside=0.4), _row("ipopt", 25.0), _row("cvxpy-clarabel", 4.0),
+         [True, False, True]),
+        # a baseline that qualified nowhere (its finest grid shown): not established
+        (_row("planner fast", 1.0, outside=0.6), _row("ipopt", 30.0, qualifies=False, unqualified=True),
+         _row("cvxpy-clarabel", 6.0), [None, True, False]),
+        # the planner itself misses (a) + (b), or fails: no ratio target established
+        (_row("planner fast", 1.0, qualifies=False, outside=0.5), _row("ipopt", 30.0),
+         _row("cvxpy-clarabel", 6.0), [None, None, True]),
+        (_row("planner fast", 1.0, failures=1, outside=0.5), _row("ipopt", 30.0),
+         _row("cvxpy-clarabel", 6.0), [None, None, True]),
+    ],
+)
+def test_targets_hold_only_at_equal_accuracy_and_safety(fast, ipopt, clarabel, want):
+    report = {"scenarios": [{"scenario": "s"}], "summary": [fast, ipopt, clarabel]}
+    got = baselines.targets(report)
+    assert [t["met"] for t in got] == want
+    assert all(bool(t["note"]) == (t["met"] is None) for t in got)
+    assert got[0]["against"] == "N = 10"
+
+
 @pytest.fixture(scope="module")
 def quick():
     pytest.importorskip("casadi")
@@ -215,9 +245,11 @@ def test_quick_report_structure_and_outputs(quick, tmp_path):
     # issue 15's targets say what the summary says
     by_method = {r["method"]: r for r in quick["summary"]}
     got = {t["target"]: t["met"] for t in baselines.targets(quick)}
+    fast = by_method["planner fast"]
     for b, least in baselines.TARGETS:
         row = by_method[b]
-        want = (row["ratio_to_fast"] >= least) if row["qualifies"] and not row["unqualified"] else None
+        equal = row["qualifies"] and not row["unqualified"] and fast["qualifies"] and fast["failures"] == 0
+        want = (row["ratio_to_fast"] >= least) if equal else None
         assert got[f"whole call >= {least:g}x faster than {b}"] == want
     frac = by_method["planner fast"]["outside_solver_fraction_median"]
     limit = baselines.OUTSIDE_TARGET
