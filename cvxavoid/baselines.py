@@ -1120,6 +1120,8 @@ def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], d
 
         hit, miss = row_at(found["chosen"]), row_at(found["failing"])
         chosen[b] = hit["n_steps"] if hit else None
+        if hit:
+            hit["chosen"] = True  # the summary's row (a graded grid's N need not be unique)
         bracket[b] = {
             "chosen_n_steps": chosen[b],
             "failing_n_steps": miss["n_steps"] if miss else None,
@@ -1282,7 +1284,7 @@ def summary_rows(report: dict) -> list[dict]:
                 if mine:  # none qualifies: show the finest tried, marked
                     recs.append(dict(max(mine, key=lambda r: r["n_steps"]), unqualified=True))
                 continue
-            recs.append(next(r for r in sc["baselines"] if r["method"] == b and r["n_steps"] == n))
+            recs.append(next(r for r in sc["baselines"] if r["method"] == b and r.get("chosen")))
         for r in recs:
             med = r["wall"]["median"]
             out.append({
