@@ -120,6 +120,8 @@ __all__ = [
     "STOP_FAILURES",
     "WORSE_RTOL",
     "ZOHGrid",
+    "EXTENSIONS",
+    "GRADED_DT_MAX",
     "REFINE_RTOL",
     "build_baseline",
     "coarsest_passing",
@@ -1080,6 +1082,7 @@ def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], d
             grids[key] = ZOHGrid(base, t=graded_grid(base, dt)) if graded else ZOHGrid(base, int(level))
         grid = grids[key]
         log(f"  {name}: {b} N={grid.n_steps}" + (f" (dt_fine {dt:g} s)" if graded else ""))
+        t_row = time.perf_counter()
         try:
             rec, _ = _baseline_row(b, grid, encounters, refs, base, passes)
         except Exception as exc:  # noqa: BLE001 - a baseline that fails is a row, not a crash
@@ -1088,6 +1091,7 @@ def _scenario_report(name: str, count: int, seed: int, n_steps: Sequence[int], d
                    "failures": len(encounters), "wall": _spread([]), "costs": [], "statuses": []}
         rec["grid"] = f"graded, dt_fine = {dt:g} s" if graded else "uniform"
         rec["dt_fine"] = dt
+        rec["row_s"] = time.perf_counter() - t_row  # what this grid cost the run (build, passes, checks)
         rows.append(rec)
         if rec["qualifies"]:
             return True
