@@ -556,6 +556,7 @@ def _run_qp(problem: Problem, method: Method, encs: list[Scenario], repeats: int
         search=_stats([r.solve_time for r in rows]),
         verify=_stats([p["verify"] for p in parts]),
         solver_time=_stats([p["solver"] for p in parts]),
+        search_solver_time=_stats([r.timings.get("solver") for r in rows]),
         outside_solver=_stats([outside_solver_fraction(p["solver"], w)
                                for p, w in zip(parts, walls, strict=True) if w > 0]),
         parts={k: _stats([p[k] for p in parts]) for k in CALL_PARTS},
@@ -880,15 +881,18 @@ def _headline(records: list[dict]) -> dict:
         return out
     search = fast["search"]["median"]
     e2e = fast["resolve"]["median"]
-    solver = fast["solver_time"]["median"]
+    solver = fast["solver_time"]["median"]  # every QP of the whole call (call_parts)
+    search_solver = fast.get("search_solver_time", {}).get("median")  # the side search's QPs
     ip = ipopt["resolve"]["median"] if ipopt and ipopt["status"] == "optimal" else None
     out.update(
         resolve_median_s=search,
         resolve_spread_s=[fast["search"]["min"], fast["search"]["max"]],
         solver_time_median_s=solver,
+        search_solver_time_median_s=search_solver,
         ipopt_median_s=ip,
         speedup_vs_ipopt=(ip / search) if ip and search else None,
-        overhead_ratio=(search / solver) if search and solver else None,
+        # the certified re-solve over the solver's own time of the same QPs (the search's)
+        overhead_ratio=(search / search_solver) if search and search_solver else None,
         resolve_verified_median_s=e2e,
         verify_median_s=fast["verify"]["median"],
         outside_solver_median=fast.get("outside_solver", {}).get("median"),
@@ -897,6 +901,8 @@ def _headline(records: list[dict]) -> dict:
         plain_resolve_median_s=clar["search"]["median"] if clar else None,
         plain_resolve_verified_median_s=clar["resolve"]["median"] if clar else None,
         clarabel_solver_time_median_s=clar["solver_time"]["median"] if clar else None,
+        clarabel_search_solver_time_median_s=(clar.get("search_solver_time", {}).get("median")
+                                              if clar else None),
         speedup_vs_plain=(clar["search"]["median"] / search) if clar and search else None,
         ipopt_own_median_s=ipopt["solver_time"]["median"] if ipopt else None,
         ipopt_never_below_certified=(ipopt.get("ipopt_below_certified") == 0) if ipopt else None,
@@ -908,7 +914,11 @@ def _headline(records: list[dict]) -> dict:
             "resolve = certified two-sided re-solve of a new encounter on the built mesh (keep-out "
             "bounds, branch and bound over sides with dual lower bounds, QPs); resolve_verified adds "
             "the independent continuous-time verification and the result assembly; solver = the QP "
-            "solver's own time for the same solves; ipopt = one CasADi+IPOPT call on the same "
+            "solver's own time over every QP of the whole call (call_parts, the resolve check's "
+            "relaxation QP included); search_solver = the solver's own time of the side search's "
+            "QPs (timings['solver']); overhead_ratio = resolve / search_solver (the same QPs); "
+            "outside_solver = median of outside_solver_fraction(solver, resolve_verified) per call; "
+            "ipopt = one CasADi+IPOPT call on the same "
             "discretized nonconvex problem from the planned route, same encounters; medians"
         ),
     )  # fmt: skip
@@ -1042,14 +1052,17 @@ def headline_table(report: dict) -> str:
 
     rows = [
         ("fast path: certified two-sided re-solve (median)", _ms(h.get("resolve_median_s"))),
-        ("  of which the QP solver's own time", _ms(h.get("solver_time_median_s"))),
-        ("  overhead ratio (re-solve / solver)", _num(h.get("overhead_ratio"), ".2f")),
+        ("  of which the QP solver's own time (its QPs: timings[\"solver\"])",
+         _ms(h.get("search_solver_time_median_s"))),
+        ("  overhead ratio (re-solve / its QPs' solver time)", _num(h.get("overhead_ratio"), ".2f")),
         ("fast path incl. verification and result", _ms(h.get("resolve_verified_median_s"))),
+        ("  QP solver's own time, every QP of the call (call_parts)", _ms(h.get("solver_time_median_s"))),
         ("  of which verification", _ms(h.get("verify_median_s"))),
         ("  outside the QP solver (1 - solver / whole call)", _num(h.get("outside_solver_median"), ".0%")),
         ("  re-solves on a rebuilt copy (fresh samples or mesh)", str(h.get("rebuilds"))),
         ("plain CVXPY + Clarabel: certified re-solve", _ms(h.get("plain_resolve_median_s"))),
-        ("  Clarabel's own time", _ms(h.get("clarabel_solver_time_median_s"))),
+        ("  Clarabel's own time (its QPs: timings[\"solver\"])",
+         _ms(h.get("clarabel_search_solver_time_median_s"))),
         ("CasADi + IPOPT, same discretized nonconvex problem", _ms(h.get("ipopt_median_s"))),
         ("speed-up vs IPOPT (certified re-solve)", x(h.get("speedup_vs_ipopt"))),
         ("speed-up vs IPOPT (incl. verification)", x(h.get("speedup_vs_ipopt_verified"))),

@@ -36,8 +36,13 @@ def test_quick_report_structure(quick):
     h = quick["headline"]
     for key in HEADLINE:
         assert key in h
-    for key in ("resolve_median_s", "solver_time_median_s", "overhead_ratio"):
+    for key in ("resolve_median_s", "solver_time_median_s", "search_solver_time_median_s", "overhead_ratio"):
         assert h[key] > 0
+    # the overhead ratio divides the certified re-solve by the solver time of its own QPs (the
+    # result's timings["solver"]), not by every QP of the call (call_parts' solver)
+    assert h["overhead_ratio"] == pytest.approx(h["resolve_median_s"] / h["search_solver_time_median_s"])
+    fast = next(r for r in quick["records"] if r["method"] == "fast" and r["label"] == "default")
+    assert 0.0 <= fast["outside_solver"]["min"] <= fast["outside_solver"]["max"] <= 1.0
     if casadi_available():
         assert h["ipopt_median_s"] > 0 and h["speedup_vs_ipopt"] > 0
         assert h["ipopt_never_below_certified"] is True
