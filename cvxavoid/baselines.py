@@ -1203,7 +1203,8 @@ def run(
     ----------
     quick : bool
         Vertical crossing only, 2 encounters, ``N`` in (25, 100), ``dt_fine`` 0.1 s, no
-        extension (for tests).
+        extension of the levels (the bisection between a failing and a passing level still
+        runs; for tests).
     encounters : int, optional
         Perturbed encounters per scenario (default 21; 2 quick), from
         :func:`cvxavoid.bench.perturbed_encounters` (seeded; those the fast planner's mesh covers).
