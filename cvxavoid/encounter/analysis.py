@@ -8,8 +8,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from cvxavoid.encounter.geometry import (
     KeepOut,
     RelativePath,
@@ -61,7 +59,7 @@ def analyze(scenario: Scenario, axis: int) -> Encounter:
     radii = [r + tr.path.margin if isinstance(tr, RelativePath) else r for tr in tracks]
     conflicts = [d < rad for (_, d), rad in zip(approach, radii, strict=True)]
     if approach:
-        i = int(np.argmin([d for _, d in approach]))
+        i = min(range(len(approach)), key=lambda j: approach[j][1])  # the first smallest
         sep, sep_t = approach[i][1], approach[i][0]
     else:
         sep, sep_t = float("inf"), float("nan")

@@ -91,9 +91,10 @@ class RelativeTrack:
 
     def closest_approach(self, horizon: float) -> tuple[float, float]:
         """Time in [0, horizon] and distance of the closest approach to the planned route."""
-        ww = float(self.w @ self.w)
-        t = 0.0 if ww == 0.0 else min(max(-float(self.q0 @ self.w) / ww, 0.0), horizon)
-        return t, math.sqrt(float(np.sum((self.q0 + t * self.w) ** 2)))
+        (x, y, z), (u, v, w) = self.q0.tolist(), self.w.tolist()  # plain floats: faster here
+        ww = u * u + v * v + w * w
+        t = 0.0 if ww == 0.0 else min(max(-(x * u + y * v + z * w) / ww, 0.0), horizon)
+        return t, math.sqrt((x + t * u) ** 2 + (y + t * v) ** 2 + (z + t * w) ** 2)
 
 
 #: Uniform grid points on [0, T] on which a path's keep-out window and closest approach are
@@ -375,9 +376,11 @@ def keepout(track: RelativeTrack | RelativePath, index: int, axis: int, radius: 
     """
     if isinstance(track, RelativePath):
         return _path_keepout(track, index, axis, radius, horizon)
-    others = [i for i in range(3) if i != axis]
-    q0, w = track.q0[others], track.w[others]
-    a, b, c0 = float(w @ w), 2.0 * float(q0 @ w), float(q0 @ q0) - radius**2
+    q0, w = track.q0.tolist(), track.w.tolist()
+    q0, w = [q0[i] for i in range(3) if i != axis], [w[i] for i in range(3) if i != axis]
+    a = w[0] * w[0] + w[1] * w[1]
+    b = 2.0 * (q0[0] * w[0] + q0[1] * w[1])
+    c0 = q0[0] * q0[0] + q0[1] * q0[1] - radius**2
     if a == 0.0:
         if c0 >= 0.0:
             return None
