@@ -258,15 +258,14 @@ class KeepOut:
 
         These cluster near the window edges, where ``rho`` is steep.
         """
-        q0, w, k = self.track.q0, self.track.w, self.axis
-        others = [i for i in range(3) if i != k]
+        q0, w = self.track.q0.tolist(), self.track.w.tolist()  # plain floats: three components
+        (p1, p2), (w1, w2) = ([v[i] for i in range(3) if i != self.axis] for v in (q0, w))
         # s(t) is the signed offset in the plane normal to the axis, along the relative motion.
-        wp = w[others]
-        speed = math.sqrt(float(wp @ wp))
+        speed = math.sqrt(w1 * w1 + w2 * w2)
         if speed == 0.0:
             return np.array([self.t_in, self.t_out])
-        t_mid = -float(q0[others] @ wp) / speed**2
-        d_min2 = float(np.sum((q0[others] + t_mid * wp) ** 2))
+        t_mid = -(p1 * w1 + p2 * w2) / speed**2
+        d_min2 = (p1 + t_mid * w1) ** 2 + (p2 + t_mid * w2) ** 2
         half = math.sqrt(max(self.radius**2 - d_min2, 0.0))
         t = t_mid - half * _cosines(count) / speed
         return t[(t >= self.t_in) & (t <= self.t_out)]
