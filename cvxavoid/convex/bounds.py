@@ -172,16 +172,18 @@ class SampledKeepOuts:
         if self._union is None:
             return self._own_sample(k)
         ko = self.keepouts[k]
-        idx, c, half = _sample(ko, self._union, True, self.compiled)
+        idx, _, half = _sample(ko, self._union, True, self.compiled)
         tu = self._union[idx]
-        pos = np.clip(np.searchsorted(self.t, tu), 0, len(self.t) - 1)
-        own = self.t[pos] == tu
+        # the rows of t among these times: every time of t in their range (the union holds all
+        # of t), a range inside the rows of t's own sampling (whose ends are in the union too)
+        rows = slice(int(np.searchsorted(self.t, tu[0], side="left")),
+                     int(np.searchsorted(self.t, tu[-1], side="right")))
+        ts = self.t[rows]
+        mine, _, half_t = self._own_sample(k)
         # splitting an interval at a window edge can raise the compensation beside it (the chord
         # from rho = 0 at the edge is steeper): the smaller of the two keeps this a relaxation
-        mine, _, half_t = self._own_sample(k)
-        theirs = np.full(len(self.t), np.inf)
-        theirs[mine] = half_t
-        return pos[own], c[own], np.minimum(half[own], theirs[pos[own]])
+        own = half_t[rows.start - mine.start:rows.stop - mine.start]
+        return rows, ko.center(ts), np.minimum(half[np.searchsorted(tu, ts)], own)
 
     def bounds(self, assignment: Mapping[int, int], free: float) -> tuple[np.ndarray, np.ndarray]:
         """``lo, hi`` (m) at the sample times; see :func:`side_bounds`."""
