@@ -124,7 +124,9 @@ def search_sides(
             if all(rest[k] in choices[k] for k in rest):
                 cand = SideCandidate(signs_of({**node, **rest}), OPTIMAL, sol.objective, sol, True, lb)
                 out.candidates.append(cand)
-                if out.best is None or cand.objective < out.best.objective:
+                # a tie within PRUNE_RTOL (mirror-symmetric sides) goes to the first visited:
+                # the best bound, then the order of the choices, not round-off
+                if out.best is None or cand.objective < out.best.objective * (1 - PRUNE_RTOL):
                     out.best = cand
                 continue
             out.candidates.append(SideCandidate(signs, "branched", sol.objective, sol, False, lb))
