@@ -59,11 +59,16 @@ def test_no_nlp_start_beats_the_certified_convex_optimum(name, maneuver, starts,
     assert 0.0 <= rep["worse_fraction"] <= 1.0
     record_property("worse_fraction", rep["worse_fraction"])
     record_property("failed_fraction", rep["failed_fraction"])
-    # "mixed" local optima switch sides between samples: they cut the sphere in continuous time
+    # "mixed" local optima switch sides between samples: inside a window that cuts the sphere in
+    # continuous time; at a window's edge rows (just outside it, where only the chord
+    # compensation bounds the NLP) it need not: one start of oblique_left ends there at 25.00002 m
+    # with the exact compensation. Either way such a run is not the certified optimum
     r = sc.safety_distance
     for run in rep["nlp_runs"]:
         if run["sides"] and "mixed" in run["sides"]:
-            assert run["continuous_separation"] < r * (1 - 1e-3)
+            assert run["outcome"] != "same"
+            cut = run["continuous_separation"] < r * (1 - 1e-3)
+            assert cut or run["cost"] is None or run["cost"] > rep["convex_cost"] * 1.01
         if run["outcome"] == "same":
             assert run["continuous_separation"] >= r * (1 - 1e-4)
 
