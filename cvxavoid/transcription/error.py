@@ -31,7 +31,7 @@ from cvxavoid.transcription.mesh import Mesh
 from cvxavoid.transcription.model import ChannelModel
 from cvxavoid.transcription.trajectory import ChannelTrajectory
 
-__all__ = ["segment_errors", "refine_mesh", "ERROR_POINTS", "MAX_DEGREE", "MIN_DEGREE"]
+__all__ = ["segment_errors", "node_groups", "refine_mesh", "ERROR_POINTS", "MAX_DEGREE", "MIN_DEGREE"]
 
 #: Uniform points per segment (ends included) at which exact and planned positions are compared.
 ERROR_POINTS = 33
@@ -42,8 +42,25 @@ MAX_DEGREE = 12
 MIN_DEGREE = 6
 
 
+def node_groups(traj: ChannelTrajectory) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+    """The node values of ``traj`` stacked per segment degree N (LG points), in increasing N:
+    ``[(N, segs, X, U), ...]`` with ``segs`` the segments' indices, ``X`` (segments, N + 1, n)
+    the states at the support points and ``U`` (segments, N) the inputs at the LG points
+    (one group, the whole mesh, when every segment has the same degree)."""
+    degree = np.fromiter((len(u) for u in traj.inputs), dtype=int, count=len(traj.inputs))
+    if (degree == degree[0]).all():
+        return [(int(degree[0]), np.arange(len(degree)), np.array(traj.states), np.array(traj.inputs))]
+    out = []
+    for N in np.unique(degree):
+        segs = np.flatnonzero(degree == N)
+        out.append((int(N), segs, np.array([traj.states[s] for s in segs]),
+                    np.array([traj.inputs[s] for s in segs])))
+    return out
+
+
 def segment_errors(
-    traj: ChannelTrajectory, model: ChannelModel, points: int = ERROR_POINTS, state: int = 0
+    traj: ChannelTrajectory, model: ChannelModel, points: int = ERROR_POINTS, state: int = 0,
+    groups: list | None = None,
 ) -> np.ndarray:
     """Per segment, the largest |exact - planned| of state ``state`` (default the position
     deviation, m) over ``points`` uniform times of the segment (ends included; at least
@@ -65,6 +82,8 @@ def segment_errors(
         Comparison points per segment (ends included).
     state : int
         Which state to compare (0: position deviation).
+    groups : list, optional
+        ``node_groups(traj)``, when the caller has them already.
 
     Returns
     -------
@@ -73,12 +92,11 @@ def segment_errors(
     degree = tuple(len(u) for u in traj.inputs)
     out = np.zeros(len(degree))
     ops = _error_operators(model, np.diff(traj.breaks) / 2, degree, points, state)
-    for _, segs, E, P in ops:
-        U = np.array([traj.inputs[s] for s in segs])  # (segments, N)
-        X = np.array([traj.states[s] for s in segs])  # (segments, N + 1, n)
-        Z = np.hstack([X[:, 0, :], U])  # (segments, n + N): start state and input values
-        exact = np.einsum("spm,sm->sp", E, Z)
-        out[segs] = np.max(np.abs(exact - X[:, :, state] @ P.T), axis=1)
+    groups = node_groups(traj) if groups is None else groups
+    for (_, segs, E, P), (_, _, X, U) in zip(ops, groups, strict=True):  # both in increasing N
+        Z = np.concatenate([X[:, 0, :], U], axis=1)  # (segments, n + N): start state and inputs
+        exact = np.matmul(E, Z[:, :, None])[:, :, 0]
+        out[segs] = np.abs(exact - X[:, :, state] @ P.T).max(axis=1)
     return out
 
 

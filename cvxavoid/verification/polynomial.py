@@ -48,6 +48,7 @@ __all__ = [
     "lower_bound",
     "upper_bound",
     "subdivide",
+    "split_matrix",
     "minimize",
     "below",
     "ROUND_RTOL",
@@ -189,6 +190,130 @@ def _bound(c: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
     return np.where(up, ends[:, 0], np.where(down, ends[:, 1], low)), quad[:n], x[:n]
 
 
+def _step_numpy(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, float, float]:
+    """One bounding step on rows of Chebyshev coefficients ``c`` (degree >= 2): ``(low, ends,
+    j, x_j, v_j)`` with ``low`` :func:`_bound` (the rounding allowance apart), ``ends`` the
+    values at x = -1 and 1, and ``j`` the row whose quadratic part has the lowest vertex inside
+    (-1, 1), ``x_j`` where and ``v_j`` the series' value there (``j = -1`` without one). The
+    NumPy twin of :func:`_step_loops`."""
+    ends = c @ _end_matrix(c.shape[1] - 1)  # (pieces, 2): at x = -1 and x = 1
+    low, quad, x = _bound(c, ends)
+    j = int(np.argmin(np.where(np.abs(x) < 1.0, quad, np.inf)))
+    if not abs(x[j]) < 1.0:
+        return low, ends, -1, 0.0, 0.0
+    vj = float(c[j] @ np.cos(np.arccos(x[j]) * np.arange(c.shape[1])))  # T_k = cos k acos
+    return low, ends, j, float(x[j]), vj
+
+
+def _step_loops(c, M, mu, D, round_rtol):  # pragma: no cover - compiled by numba
+    """:func:`_step_numpy` in loops (compiled with Numba; the same steps up to round-off):
+    ``M`` the Bernstein matrix (hull bound, ``mu`` its largest column sum) or an empty one
+    above ``BERNSTEIN_MAX_DEGREE``, where ``D`` the derivative matrix gives the monotone
+    bound."""
+    n, m = c.shape
+    low = np.empty(n)
+    ends = np.empty((n, 2))
+    hull = M.shape[0] > 0
+    md = D.shape[1]
+    j, xj, qj = -1, 0.0, np.inf
+    d = np.zeros(max(md, 3))
+    for i in range(n):
+        e0 = 0.0
+        e1 = 0.0
+        sign = 1.0
+        total = 0.0
+        tail = 0.0
+        for k in range(m):
+            v = c[i, k]
+            e0 += sign * v
+            e1 += v
+            sign = -sign
+            total += abs(v)
+            if k >= 3:
+                tail += abs(v)
+        ends[i, 0] = e0
+        ends[i, 1] = e1
+        c0, c1, c2 = c[i, 0], c[i, 1], c[i, 2]
+        if c2 > 0.0 and abs(c1) < 4.0 * c2:  # the vertex inside
+            quad = c0 - c2 - c1 * c1 / (8.0 * c2)
+            x = -c1 / (4.0 * c2)
+        else:
+            quad = c0 + c2 - abs(c1)
+            x = -1.0 if c1 > 0.0 else 1.0
+        b = quad - tail
+        if hull:
+            h = np.inf
+            for col in range(m):
+                acc = 0.0
+                for k in range(m):
+                    acc += c[i, k] * M[k, col]
+                h = min(h, acc)
+            b = max(b, h - mu * round_rtol * m * total)
+        else:
+            for col in range(md):
+                acc = 0.0
+                for k in range(m):
+                    acc += c[i, k] * D[k, col]
+                d[col] = acc
+            dtail = 0.0
+            for k in range(3, md):
+                dtail += abs(d[k])
+            d0, d1, d2 = d[0], d[1], d[2]
+            for s in (1.0, -1.0):
+                e0_, e1_, e2_ = s * d0, s * d1, s * d2
+                if e2_ > 0.0 and abs(e1_) < 4.0 * e2_:
+                    dq = e0_ - e2_ - e1_ * e1_ / (8.0 * e2_)
+                else:
+                    dq = e0_ + e2_ - abs(e1_)
+                if dq > dtail:  # increasing (s = 1): the lower end; decreasing: the upper end
+                    b = e0 if s > 0.0 else e1
+                    break
+        low[i] = b
+        if abs(x) < 1.0 and quad < qj:
+            j, xj, qj = i, x, quad
+    vj = 0.0
+    if j >= 0:
+        theta = np.arccos(xj)
+        for k in range(m):
+            vj += c[j, k] * np.cos(k * theta)
+    return low, ends, j, xj, vj
+
+
+_KERNELS: list = []
+
+
+def _kernel():
+    """The Numba-compiled :func:`_step_loops` (compiled on first use, cached on disk), or None
+    when Numba is not installed (the NumPy twin then runs)."""
+    if not _KERNELS:
+        try:
+            import numba
+        except ImportError:
+            _KERNELS.append(None)
+        else:
+            _KERNELS.append(numba.njit(cache=True, nogil=True)(_step_loops))
+    return _KERNELS[0]
+
+
+#: Whether the bounding steps run compiled where Numba is installed (the tests compare the twins).
+COMPILED = True
+
+
+def _step(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, float, float]:
+    """:func:`_step_numpy`, compiled where Numba is installed."""
+    kernel = _kernel() if COMPILED else None
+    if kernel is None:
+        return _step_numpy(c)
+    q = c.shape[1] - 1
+    M = _bernstein(q)
+    if M is not None:
+        return kernel(np.ascontiguousarray(c), M[0], M[1], _NO_MATRIX, ROUND_RTOL)
+    return kernel(np.ascontiguousarray(c), _NO_MATRIX, 0.0, _derivative_matrix(q), ROUND_RTOL)
+
+
+_NO_MATRIX = np.zeros((0, 0))
+
+
 #: The Bernstein hull joins the bounds up to this degree: beyond it the conversion from the
 #: Chebyshev coefficients amplifies their rounding by more than 1e-6 / ROUND_RTOL (its largest
 #: column sum grows like 2.6^q: 53 at q = 6, 1.2e4 at 14, 7.7e5 at 20, 3.4e24 at 82).
@@ -225,8 +350,7 @@ def lower_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
     monotone piece, the lower end value), minus the rounding allowance (``ROUND_RTOL`` (q + 1)
     ``scale``; ``scale`` the sum of |c| of the piece the coefficients came from, default each
     row's own)."""
-    c2 = _at_least_quadratic(c)
-    return _bound(c2, c2 @ _end_matrix(c2.shape[1] - 1))[0] - _allowance(c, scale)
+    return _step(_at_least_quadratic(c))[0] - _allowance(c, scale)
 
 
 def upper_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
@@ -235,7 +359,7 @@ def upper_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
 
 
 @lru_cache(maxsize=64)
-def _split_matrix(q: int, parts: int) -> np.ndarray:
+def split_matrix(q: int, parts: int) -> np.ndarray:
     """``S`` (q + 1, parts (q + 1)): the Chebyshev coefficients of a degree-q polynomial on the
     ``parts`` equal sub-intervals of its piece are ``(c @ S).reshape(parts, q + 1)`` (the series
     at each part's Chebyshev points, then the transform)."""
@@ -253,7 +377,7 @@ def subdivide(c: np.ndarray, a: np.ndarray, b: np.ndarray, parts: int):
     equal sub-intervals of each piece: ``(coef, starts, ends)`` with ``parts`` times the pieces
     (in order)."""
     q = c.shape[1] - 1
-    cs = (c @ _split_matrix(q, parts)).reshape(-1, q + 1)
+    cs = (c @ split_matrix(q, parts)).reshape(-1, q + 1)
     edges = a[:, None] + (b - a)[:, None] * (np.arange(parts + 1) / parts)
     edges[:, -1] = b  # the pieces' own ends, exactly
     return cs, edges[:, :-1].ravel(), edges[:, 1:].ravel()
@@ -301,7 +425,7 @@ def minimize(
     for round_ in range(MAX_ROUNDS + 1):
         bounds = []
         for c, a, b, _ in live:
-            ends = c @ _end_matrix(c.shape[1] - 1)  # (pieces, 2): at x = -1 and x = 1
+            low, ends, j, xj, vj = _step(c)  # the rounding allowance apart
             k = int(np.argmin(ends))
             i, side = divmod(k, 2)
             tk = float(b[i] if side else a[i])
@@ -312,12 +436,9 @@ def minimize(
                     best_end, best_t = v, tk
             else:  # inside a given piece: evaluated exactly
                 tries.append(tk)
-            low, quad, x = _bound(c, ends)  # the rounding allowance apart
-            j = int(np.argmin(np.where(np.abs(x) < 1.0, quad, np.inf)))
-            if abs(x[j]) < 1.0:  # the lowest vertex of a quadratic part: its value there
-                vj = float(c[j] @ np.cos(np.arccos(x[j]) * np.arange(c.shape[1])))  # T_k = cos k acos
+            if j >= 0:  # the lowest vertex of a quadratic part: its value there
                 best = min(best, vj)
-                tries.append(float(0.5 * (a[j] + b[j]) + 0.5 * (b[j] - a[j]) * x[j]))
+                tries.append(float(0.5 * (a[j] + b[j]) + 0.5 * (b[j] - a[j]) * xj))
             bounds.append(low)
         cut = best - atol if floor is None else min(best, floor) - atol
         nxt = []

@@ -29,12 +29,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
 from cvxavoid.encounter.geometry import RelativePath, RelativeTrack
-from cvxavoid.transcription.error import segment_errors
-from cvxavoid.transcription.lg import differentiation_matrix, lg_nodes, support_points
+from cvxavoid.transcription.error import node_groups, segment_errors
+from cvxavoid.transcription.lg import differentiation_matrix, interpolation_matrix, lg_nodes, support_points
 from cvxavoid.transcription.model import ChannelModel
 from cvxavoid.transcription.trajectory import ChannelTrajectory
 from cvxavoid.verification.polynomial import (
@@ -43,8 +44,8 @@ from cvxavoid.verification.polynomial import (
     chebyshev_s,
     lower_bound,
     minimize,
+    split_matrix,
     squared_norm_coefficients,
-    subdivide,
     values_to_coefficients,
 )
 
@@ -141,32 +142,30 @@ class Verification:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
-def _residuals(traj: ChannelTrajectory, model: ChannelModel) -> tuple[float, float, float, float]:
+def _residuals(traj: ChannelTrajectory, model: ChannelModel, groups: list
+               ) -> tuple[float, float, float, float]:
     """Collocation defect, continuity jump, boundary error (relative to the state magnitude)
-    and input-limit excess at the LG points; segments of equal degree at once."""
-    scale = np.max(np.abs(np.vstack(traj.states)), axis=0)
+    and input-limit excess at the LG points; segments of equal degree at once (``groups``:
+    :func:`~cvxavoid.transcription.error.node_groups`)."""
+    scale = np.max([np.abs(X).max(axis=(0, 1)) for _, _, X, _ in groups], axis=0)
     scale = np.maximum(scale, 1e-12 * max(scale.max(), 1.0))
     lo, hi = model.input_bounds
     n_seg = len(traj.states)
-    degree = np.array([len(u) for u in traj.inputs])
     half_h = np.diff(traj.breaks) / 2
-    ends = np.empty((n_seg, scale.size))
-    dyn = 0.0
-    for N in np.unique(degree):
-        segs = np.flatnonzero(degree == N)
-        X = np.array([traj.states[s] for s in segs])  # (segments, N + 1, n)
-        U = np.array([traj.inputs[s] for s in segs])  # (segments, N)
+    starts = np.empty((n_seg + 1, scale.size))  # each segment's start state, then X_f
+    ends = np.empty((n_seg, scale.size))  # each segment's end state by quadrature
+    starts[n_seg] = traj.terminal_state
+    dyn = viol = 0.0
+    for N, segs, X, U in groups:
         h = half_h[segs][:, None, None]
         f = X[:, 1:] @ model.A.T + U[:, :, None] * model.B[:, 0]
-        defect = np.einsum("kj,sjn->skn", differentiation_matrix(int(N)), X) - h * f
-        dyn = max(dyn, float(np.max(np.abs(defect) / scale)))
-        ends[segs] = X[:, 0] + h[:, 0] * np.einsum("k,skn->sn", lg_nodes(int(N))[1], f)
-    nxt = np.vstack([np.array([traj.states[s][0] for s in range(1, n_seg)]).reshape(-1, scale.size),
-                     traj.terminal_state[None, :]])
-    cont = float(np.max(np.abs(ends - nxt) / scale))
-    u = np.concatenate(traj.inputs)
-    viol = float(np.max(np.maximum(lo - u, u - hi), initial=0.0))
-    bc = float(max(np.max(np.abs(traj.states[0][0]) / scale), np.max(np.abs(traj.terminal_state) / scale)))
+        defect = np.matmul(differentiation_matrix(N), X) - h * f
+        dyn = max(dyn, float((np.abs(defect) / scale).max()))
+        ends[segs] = X[:, 0] + h[:, 0] * np.matmul(lg_nodes(N)[1], f)
+        starts[segs] = X[:, 0]
+        viol = max(viol, float(max((lo - U).max(), (U - hi).max(), 0.0)))
+    cont = float((np.abs(ends - starts[1:]) / scale).max())
+    bc = float(max((np.abs(starts[0]) / scale).max(), (np.abs(traj.terminal_state) / scale).max()))
     return dyn, cont, bc, viol
 
 
@@ -181,6 +180,39 @@ def deviation_function(trajs: Mapping[int, ChannelTrajectory]):
         return out
 
     return dev
+
+
+def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
+               ) -> Callable[[np.ndarray], np.ndarray]:
+    """``f(t)``: the node polynomial of each segment at times ``t`` (s), evaluated exactly
+    (Lagrange, :func:`~cvxavoid.transcription.lg.interpolation_matrix`) from the node values
+    (``groups``: :func:`~cvxavoid.transcription.error.node_groups`): the inputs through the
+    LG points (``kind="inputs"``) or state ``column`` through the support points (``"states"``).
+    At a break, the later segment's polynomial (as :meth:`ChannelTrajectory.states_at`)."""
+    n_seg = len(breaks) - 1
+    group = np.empty(n_seg, dtype=int)
+    local = np.empty(n_seg, dtype=int)
+    nodes, values = [], []
+    for i, (N, segs, X, U) in enumerate(groups):
+        group[segs], local[segs] = i, np.arange(len(segs))
+        nodes.append(lg_nodes(N)[0] if kind == "inputs" else support_points(N))
+        values.append(U if kind == "inputs" else X[:, :, column])
+
+    def f(t: np.ndarray) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        seg = np.clip(np.searchsorted(breaks, t, side="right") - 1, 0, n_seg - 1)
+        x = 2.0 * (t - breaks[seg]) / (breaks[seg + 1] - breaks[seg]) - 1.0
+        if len(nodes) == 1:
+            return np.einsum("ij,ij->i", interpolation_matrix(nodes[0], x), values[0][seg])
+        out = np.empty(len(t))
+        for i in range(len(nodes)):
+            sel = group[seg] == i
+            if sel.any():
+                L = interpolation_matrix(nodes[i], x[sel])
+                out[sel] = np.einsum("ij,ij->i", L, values[i][local[seg[sel]]])
+        return out
+
+    return f
 
 
 def dip_times(
@@ -209,26 +241,41 @@ def dip_times(
     return out
 
 
-def _channel_groups(traj: ChannelTrajectory, kind: str, column: int = 0):
-    """Per degree, the Chebyshev coefficients on each whole segment of the input polynomial
-    (``kind="inputs"``) or of state ``column``'s polynomial (``"states"``), from the node
-    values: ``[(coef (segments, q + 1), starts, ends), ...]``."""
-    count = np.array([len(u) for u in traj.inputs])
+@lru_cache(maxsize=64)
+def _quarters(N: int, kind: str) -> np.ndarray:
+    """``K`` (q + 1, 4 (q + 1)): ``(V @ K).reshape(-1, q + 1)`` are the Chebyshev coefficients,
+    on the four quarters of each segment, of the polynomial through the node values ``V``
+    (segments, q + 1) of a degree-N segment: the inputs at the N LG points (``kind="inputs"``,
+    q = N - 1) or a state at the N + 1 support points (``"states"``, q = N)."""
+    x = lg_nodes(N)[0] if kind == "inputs" else support_points(N)
+    K = chebyshev_matrix(x).T @ split_matrix(len(x) - 1, 4)
+    K.setflags(write=False)
+    return K
+
+
+def _channel_groups(traj: ChannelTrajectory, groups: list, kind: str, column: int = 0):
+    """Per degree, the Chebyshev coefficients on the quarters of each segment (the planner's
+    Bernstein pieces, whose ends are where a saturated input touches its limit) of the input
+    polynomial (``kind="inputs"``) or of state ``column``'s polynomial (``"states"``), from the
+    node values (``groups``: :func:`~cvxavoid.transcription.error.node_groups`):
+    ``[(coef (4 segments, q + 1), starts, ends), ...]``."""
     out = []
-    for N in np.unique(count):
-        segs = np.flatnonzero(count == N)
-        if kind == "inputs":
-            C = chebyshev_matrix(lg_nodes(int(N))[0])
-            V = np.array([traj.inputs[s] for s in segs])
-        else:
-            C = chebyshev_matrix(support_points(int(N)))
-            V = np.array([traj.states[s][:, column] for s in segs])
-        out.append((V @ C.T, traj.breaks[segs], traj.breaks[segs + 1]))
+    for N, segs, X, U in groups:
+        V = U if kind == "inputs" else X[:, :, column]
+        a, b = traj.breaks[segs], traj.breaks[segs + 1]
+        edges = a[:, None] + (b - a)[:, None] * _QUARTERS
+        edges[:, -1] = b  # the segments' own ends, exactly
+        out.append(((V @ _quarters(N, kind)).reshape(-1, V.shape[1]), edges[:, :-1].ravel(),
+                    edges[:, 1:].ravel()))
     return out
 
 
+_QUARTERS = np.arange(5) / 4
+
+
 def _excess(groups, evaluate: Callable[[np.ndarray], np.ndarray], lo: float, hi: float) -> float:
-    """Largest excess (>= 0) of a piecewise polynomial over ``[lo, hi]`` over continuous time.
+    """Largest excess (>= 0) of a piecewise polynomial (``groups``: its Chebyshev coefficients
+    per piece, as :func:`_channel_groups` gives them) over ``[lo, hi]`` over continuous time.
 
     The margin ``min(hi - P, P - lo)`` is minimized at once over both limits
     (:func:`~cvxavoid.verification.polynomial.minimize`: both margins' pieces, floor 0).
@@ -238,12 +285,12 @@ def _excess(groups, evaluate: Callable[[np.ndarray], np.ndarray], lo: float, hi:
     polynomial's extremum, certified to ``BOUND_RTOL`` of the limit (0 when it is within).
     """
     tol = BOUND_RTOL * min(abs(x) for x in (lo, hi) if x) if (lo or hi) else BOUND_RTOL
-    margin = []  # both limits' margins, on quarters of the segments (the planner's Bernstein
-    # pieces, whose ends are where a saturated input touches its limit), one array per degree
+    margin = []  # both limits' margins, one array per degree
     for c, a, b in groups:
-        m = np.concatenate([hi - c[:, :1], -c[:, 1:]], axis=1)
-        m = np.concatenate([m, np.concatenate([c[:, :1] - lo, c[:, 1:]], axis=1)])
-        margin.append(subdivide(m, np.concatenate([a, a]), np.concatenate([b, b]), 4))
+        m = np.empty((2 * len(c), c.shape[1]))
+        m[: len(c), 0], m[len(c):, 0] = hi - c[:, 0], c[:, 0] - lo
+        m[: len(c), 1:], m[len(c):, 1:] = -c[:, 1:], c[:, 1:]
+        margin.append((m, np.concatenate([a, a]), np.concatenate([b, b])))
     worst = max(float(-lower_bound(m).min()) for m, _, _ in margin)
     if worst <= tol:
         return max(worst, 0.0)
@@ -267,12 +314,51 @@ class _Pieces:
     evaluated once per set of pieces and shared by the intruders that use it.
     """
 
-    def __init__(self, trajs: Mapping[int, ChannelTrajectory], horizon: float) -> None:
+    def __init__(self, trajs: Mapping[int, ChannelTrajectory], horizon: float,
+                 nodes: Mapping[int, list] | None = None) -> None:
         self.trajs = trajs
-        self.dev = deviation_function(trajs)
+        self.dev = deviation_function(trajs) if nodes is None else self._node_deviation(nodes)
         self.breaks = np.unique(np.concatenate([tr.breaks for tr in trajs.values()] or [[0.0, horizon]]))
         self.horizon = horizon
+        self.nodes = nodes
         self._straight = None
+
+    def _node_deviation(self, nodes: Mapping[int, list]) -> Callable[[np.ndarray], np.ndarray]:
+        """:func:`deviation_function` evaluated from the stacked node values (:func:`_evaluator`)."""
+        parts = {axis: _evaluator(tr.breaks, nodes[axis], "states") for axis, tr in self.trajs.items()}
+
+        def dev(t: np.ndarray) -> np.ndarray:
+            t = np.atleast_1d(np.asarray(t, dtype=float))
+            out = np.zeros((len(t), 3))
+            for axis, f in parts.items():
+                out[:, axis] = f(t)
+            return out
+
+        return dev
+
+    def _on_one_mesh(self):
+        """Where every channel has the same segments and degrees (the planners' plans): per
+        degree ``(a, b, mid, half, dev)`` with ``dev`` (segments, N + 1, 3) the Chebyshev
+        coefficients of the own deviation on each segment, straight from the node values (the
+        state polynomial through the support points, degree N); else None."""
+        trajs = list(self.trajs.values())
+        if not trajs or any(len(tr.breaks) != len(trajs[0].breaks)
+                            or not np.array_equal(tr.breaks, trajs[0].breaks)
+                            or [len(u) for u in tr.inputs] != [len(u) for u in trajs[0].inputs]
+                            for tr in trajs[1:]):
+            return None
+        nodes = self.nodes or {}
+        groups = {axis: nodes.get(axis) or node_groups(tr) for axis, tr in self.trajs.items()}
+        breaks = trajs[0].breaks
+        out = []
+        for i, (N, segs, _, _) in enumerate(next(iter(groups.values()))):
+            C = chebyshev_matrix(support_points(N))
+            dev = np.zeros((len(segs), N + 1, 3))
+            for axis, g in groups.items():
+                dev[:, :, axis] = g[i][2][:, :, 0] @ C.T
+            a, b = breaks[segs], breaks[segs + 1]
+            out.append((a, b, 0.5 * (a + b), 0.5 * (b - a), dev))
+        return out
 
     def _layout(self, cuts: np.ndarray, min_degree: int):
         a, b = cuts[:-1], cuts[1:]
@@ -303,18 +389,30 @@ class _Pieces:
             rel = track.held
         else:
             if self._straight is None:
-                self._straight = self._layout(self.breaks, 1)
+                self._straight = self._on_one_mesh() or self._layout(self.breaks, 1)
             layout, rel = self._straight, track.at
+            if len(layout[0]) == 5:  # on one mesh: the track's coefficients are q0 + w mid, w half
+                groups = []
+                for a, b, mid, half, dev in layout:
+                    G = dev.copy()
+                    G[:, 0] -= track.q0 + mid[:, None] * track.w
+                    G[:, 1] -= half[:, None] * track.w
+                    groups.append((squared_norm_coefficients(G), a, b))
+                return groups, self._distance(rel)
         groups = []
         for a, b, t, dev in layout:
             G = values_to_coefficients(dev - rel(t))
             groups.append((squared_norm_coefficients(G), a, b))
+        return groups, self._distance(rel)
+
+    def _distance(self, rel: Callable[[np.ndarray], np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
+        """The squared distance to ``rel`` (exact evaluation)."""
 
         def f(t: np.ndarray) -> np.ndarray:
             g = self.dev(t) - rel(t)
             return np.einsum("ij,ij->i", g, g)
 
-        return groups, f
+        return f
 
 
 def verify_plan(
@@ -350,25 +448,27 @@ def verify_plan(
     mesh_tolerance : float, optional
         Largest acceptable mesh error (m); None: the error is reported only.
     """
+    nodes = {axis: node_groups(traj) for axis, traj in trajs.items()}  # stacked once
     dyn = cont = bc = viol = 0.0
     for axis, traj in trajs.items():
-        d, c, b, v = _residuals(traj, models[axis])
+        d, c, b, v = _residuals(traj, models[axis], nodes[axis])
         dyn, cont, bc, viol = max(dyn, d), max(cont, c), max(bc, b), max(viol, v)
     seg_err = None
     for axis, traj in trajs.items():
-        e = segment_errors(traj, models[axis])
+        e = segment_errors(traj, models[axis], groups=nodes[axis])
         seg_err = e if seg_err is None or len(seg_err) != len(e) else np.maximum(seg_err, e)
     mesh_error = float(seg_err.max()) if seg_err is not None and len(seg_err) else 0.0
     overshoot = att = 0.0
     for axis, traj in trajs.items():
         lo, hi = models[axis].input_bounds
-        overshoot = max(overshoot, _excess(_channel_groups(traj, "inputs"), traj.inputs_at, lo, hi))
+        overshoot = max(overshoot, _excess(_channel_groups(traj, nodes[axis], "inputs"),
+                                           _evaluator(traj.breaks, nodes[axis], "inputs"), lo, hi))
         state = models[axis].attitude_state  # roll / pitch, by name
         if attitude_limit is not None and state is not None:
-            att = max(att, _excess(_channel_groups(traj, "states", state),
-                                   lambda t, tr=traj, k=state: tr.states_at(t, state=k),
+            att = max(att, _excess(_channel_groups(traj, nodes[axis], "states", state),
+                                   _evaluator(traj.breaks, nodes[axis], "states", state),
                                    -attitude_limit, attitude_limit))
-    pieces = _Pieces(trajs, horizon)
+    pieces = _Pieces(trajs, horizon, nodes)
     seps, times = [], []
     for track in tracks:
         # to 1e-9 r: the squared distance within 1e-9 r^2 near r
