@@ -47,9 +47,11 @@ def node_groups(traj: ChannelTrajectory) -> list[tuple[int, np.ndarray, np.ndarr
     ``[(N, segs, X, U), ...]`` with ``segs`` the segments' indices, ``X`` (segments, N + 1, n)
     the states at the support points and ``U`` (segments, N) the inputs at the LG points
     (one group, the whole mesh, when every segment has the same degree)."""
-    degree = np.fromiter((len(u) for u in traj.inputs), dtype=int, count=len(traj.inputs))
-    if (degree == degree[0]).all():
-        return [(int(degree[0]), np.arange(len(degree)), np.array(traj.states), np.array(traj.inputs))]
+    count = tuple(map(len, traj.inputs))
+    if len(set(count)) == 1:
+        X = np.concatenate(traj.states).reshape(len(count), count[0] + 1, -1)
+        return [(count[0], np.arange(len(count)), X, np.array(traj.inputs))]
+    degree = np.array(count)
     out = []
     for N in np.unique(degree):
         segs = np.flatnonzero(degree == N)

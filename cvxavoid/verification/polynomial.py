@@ -205,110 +205,250 @@ def _step_numpy(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, float, floa
     return low, ends, j, float(x[j]), vj
 
 
-def _step_loops(c, M, mu, D, round_rtol):  # pragma: no cover - compiled by numba
-    """:func:`_step_numpy` in loops (compiled with Numba; the same steps up to round-off):
-    ``M`` the Bernstein matrix (hull bound, ``mu`` its largest column sum) or an empty one
-    above ``BERNSTEIN_MAX_DEGREE``, where ``D`` the derivative matrix gives the monotone
-    bound."""
+def _prune_numpy(c, a, b, scale, low, cut, limit):
+    """The pieces whose bound ``low`` is below ``cut``: their bounds less the rounding
+    allowance and their midpoints, and, when there are at most ``limit`` of them, their
+    ``SPLIT_PARTS`` equal parts (coefficients, starts, ends, scales; none above ``limit``).
+    The NumPy twin of :func:`_prune_loops`."""
+    keep = low < cut
+    ck, ak, bk, sk = c[keep], a[keep], b[keep], scale[keep]
+    out = (low[keep] - _allowance(ck, sk), 0.5 * (ak + bk))
+    if len(ck) > limit:
+        return out + (np.zeros((0, c.shape[1])), np.zeros(0), np.zeros(0), np.zeros(0))
+    return out + subdivide(ck, ak, bk, SPLIT_PARTS) + (np.repeat(sk, SPLIT_PARTS),)
+
+
+def _row_bound(c, i, m, M, mu, hull, D, md, d, round_rtol):  # pragma: no cover - compiled by numba
+    """Row ``i`` of :func:`_bound` (its first ``m`` coefficients) in loops, for the compiled
+    kernels: ``(low, value at -1, value at 1, quadratic part's minimum, where)``; ``M`` the
+    Bernstein matrix (used when ``hull``, ``mu`` its largest column sum), else ``D`` the
+    derivative matrix (``md`` columns) for the monotone bound (``d`` a work array)."""
+    e0 = 0.0
+    e1 = 0.0
+    sign = 1.0
+    total = 0.0
+    tail = 0.0
+    for k in range(m):
+        v = c[i, k]
+        e0 += sign * v
+        e1 += v
+        sign = -sign
+        total += abs(v)
+        if k >= 3:
+            tail += abs(v)
+    c0, c1, c2 = c[i, 0], c[i, 1], c[i, 2]
+    if c2 > 0.0 and abs(c1) < 4.0 * c2:  # the vertex inside
+        quad = c0 - c2 - c1 * c1 / (8.0 * c2)
+        x = -c1 / (4.0 * c2)
+    else:
+        quad = c0 + c2 - abs(c1)
+        x = -1.0 if c1 > 0.0 else 1.0
+    low = quad - tail
+    if hull:
+        h = np.inf
+        for col in range(m):
+            acc = 0.0
+            for k in range(m):
+                acc += c[i, k] * M[k, col]
+            h = min(h, acc)
+        return max(low, h - mu * round_rtol * m * total), e0, e1, quad, x
+    for col in range(max(md, 3)):
+        acc = 0.0
+        if col < md:
+            for k in range(m):
+                acc += c[i, k] * D[k, col]
+        d[col] = acc
+    dtail = 0.0
+    for k in range(3, md):
+        dtail += abs(d[k])
+    for s in (1.0, -1.0):
+        f0, f1, f2 = s * d[0], s * d[1], s * d[2]
+        if f2 > 0.0 and abs(f1) < 4.0 * f2:
+            dq = f0 - f2 - f1 * f1 / (8.0 * f2)
+        else:
+            dq = f0 + f2 - abs(f1)
+        if dq > dtail:  # increasing (s = 1): the lower end value; decreasing: the upper end's
+            return (e0 if s > 0.0 else e1), e0, e1, quad, x
+    return low, e0, e1, quad, x
+
+
+def _bounds_loops(c, M, mu, hull, D, round_rtol):  # pragma: no cover - compiled by numba
+    """:func:`_bound`'s lower bound per row, compiled (:func:`_row_bound`)."""
     n, m = c.shape
     low = np.empty(n)
-    ends = np.empty((n, 2))
-    hull = M.shape[0] > 0
-    md = D.shape[1]
-    j, xj, qj = -1, 0.0, np.inf
-    d = np.zeros(max(md, 3))
+    d = np.zeros(max(D.shape[1], 3))
     for i in range(n):
-        e0 = 0.0
-        e1 = 0.0
-        sign = 1.0
-        total = 0.0
-        tail = 0.0
-        for k in range(m):
-            v = c[i, k]
-            e0 += sign * v
-            e1 += v
-            sign = -sign
-            total += abs(v)
-            if k >= 3:
-                tail += abs(v)
-        ends[i, 0] = e0
-        ends[i, 1] = e1
-        c0, c1, c2 = c[i, 0], c[i, 1], c[i, 2]
-        if c2 > 0.0 and abs(c1) < 4.0 * c2:  # the vertex inside
-            quad = c0 - c2 - c1 * c1 / (8.0 * c2)
-            x = -c1 / (4.0 * c2)
-        else:
-            quad = c0 + c2 - abs(c1)
-            x = -1.0 if c1 > 0.0 else 1.0
-        b = quad - tail
-        if hull:
-            h = np.inf
-            for col in range(m):
-                acc = 0.0
-                for k in range(m):
-                    acc += c[i, k] * M[k, col]
-                h = min(h, acc)
-            b = max(b, h - mu * round_rtol * m * total)
-        else:
-            for col in range(md):
-                acc = 0.0
-                for k in range(m):
-                    acc += c[i, k] * D[k, col]
-                d[col] = acc
-            dtail = 0.0
-            for k in range(3, md):
-                dtail += abs(d[k])
-            d0, d1, d2 = d[0], d[1], d[2]
-            for s in (1.0, -1.0):
-                e0_, e1_, e2_ = s * d0, s * d1, s * d2
-                if e2_ > 0.0 and abs(e1_) < 4.0 * e2_:
-                    dq = e0_ - e2_ - e1_ * e1_ / (8.0 * e2_)
-                else:
-                    dq = e0_ + e2_ - abs(e1_)
-                if dq > dtail:  # increasing (s = 1): the lower end; decreasing: the upper end
-                    b = e0 if s > 0.0 else e1
-                    break
-        low[i] = b
-        if abs(x) < 1.0 and quad < qj:
-            j, xj, qj = i, x, quad
-    vj = 0.0
-    if j >= 0:
-        theta = np.arccos(xj)
-        for k in range(m):
-            vj += c[j, k] * np.cos(k * theta)
-    return low, ends, j, xj, vj
+        low[i] = _row_bound_jit(c, i, m, M, mu, hull, D, D.shape[1], d, round_rtol)[0]
+    return low
+
+
+def _minimize_loops(c, m, g, a, b, Ms, mus, hulls, Ds, mds, Ss, parts, atol, floor, max_rounds,
+                    max_pieces, round_rtol):  # pragma: no cover - compiled by numba
+    """The rounds of :func:`minimize` in loops (compiled with Numba; the NumPy twin is the loop
+    in :func:`minimize`, the same steps up to round-off). Row i of ``c`` holds the first
+    ``m[g[i]]`` Chebyshev coefficients of a piece of group ``g[i]``; per group, ``Ms``, ``mus``,
+    ``hulls``, ``Ds``, ``mds`` as in :func:`_row_bound`, ``Ss`` the :func:`split_matrix`;
+    ``floor`` nan for none. Returns ``(best, best_end, best_t, tries, left_low, left_mid)``."""
+    G = len(m)
+    n = c.shape[0]
+    scale = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        for k in range(m[g[i]]):
+            acc += abs(c[i, k])
+        scale[i] = acc
+    best = np.inf
+    best_end = np.inf
+    best_t = np.nan
+    tries = np.empty(2 * G * (max_rounds + 1))
+    nt = 0
+    d = np.zeros(max(c.shape[1], 3))
+    left_low = np.empty(0)
+    left_mid = np.empty(0)
+    for rnd in range(max_rounds + 1):
+        n = c.shape[0]
+        low = np.empty(n)
+        rows = np.zeros(G, dtype=np.int64)
+        ev = np.full(G, np.inf)
+        et = np.zeros(G)
+        qv = np.full(G, np.inf)
+        qx = np.zeros(G)
+        qj = np.full(G, -1, dtype=np.int64)
+        for i in range(n):
+            gi = g[i]
+            rows[gi] += 1
+            low[i], e0, e1, quad, x = _row_bound_jit(c, i, m[gi], Ms[gi], mus[gi], hulls[gi], Ds[gi],
+                                                     mds[gi], d, round_rtol)
+            if e0 < ev[gi]:
+                ev[gi] = e0
+                et[gi] = a[i]
+            if e1 < ev[gi]:
+                ev[gi] = e1
+                et[gi] = b[i]
+            if abs(x) < 1.0 and quad < qv[gi]:
+                qv[gi] = quad
+                qx[gi] = x
+                qj[gi] = i
+        for gi in range(G):
+            if rows[gi] == 0:
+                continue
+            best = min(best, ev[gi])
+            if rnd == 0:  # at a break the evaluator may take the next piece: the coefficients
+                if ev[gi] < best_end:
+                    best_end = ev[gi]
+                    best_t = et[gi]
+            else:
+                tries[nt] = et[gi]
+                nt += 1
+            j = qj[gi]
+            if j >= 0:
+                theta = np.arccos(qx[gi])
+                vj = 0.0
+                for k in range(m[gi]):
+                    vj += c[j, k] * np.cos(k * theta)
+                best = min(best, vj)
+                tries[nt] = 0.5 * (a[j] + b[j]) + 0.5 * (b[j] - a[j]) * qx[gi]
+                nt += 1
+        cut = (best if np.isnan(floor) else min(best, floor)) - atol
+        count = 0
+        for i in range(n):
+            if low[i] < cut:
+                count += 1
+        left_low = np.empty(count)
+        left_mid = np.empty(count)
+        r = 0
+        for i in range(n):
+            if low[i] < cut:
+                left_low[r] = low[i] - round_rtol * m[g[i]] * scale[i]
+                left_mid[r] = 0.5 * (a[i] + b[i])
+                r += 1
+        if count == 0 or count > max_pieces:
+            break
+        c2 = np.zeros((count * parts, c.shape[1]))
+        g2 = np.empty(count * parts, dtype=np.int64)
+        a2 = np.empty(count * parts)
+        b2 = np.empty(count * parts)
+        s2 = np.empty(count * parts)
+        r = 0
+        for i in range(n):
+            if not low[i] < cut:
+                continue
+            gi = g[i]
+            mi = m[gi]
+            h = b[i] - a[i]
+            for p in range(parts):
+                row = r * parts + p
+                for col in range(mi):
+                    acc = 0.0
+                    for k in range(mi):
+                        acc += c[i, k] * Ss[gi, k, p * mi + col]
+                    c2[row, col] = acc
+                g2[row] = gi
+                a2[row] = a[i] + h * (p / parts)
+                b2[row] = b[i] if p == parts - 1 else a[i] + h * ((p + 1) / parts)
+                s2[row] = scale[i]
+            r += 1
+        c, g, a, b, scale = c2, g2, a2, b2, s2
+    return best, best_end, best_t, tries[:nt], left_low, left_mid
 
 
 _KERNELS: list = []
 
 
 def _kernel():
-    """The Numba-compiled :func:`_step_loops` (compiled on first use, cached on disk), or None
-    when Numba is not installed (the NumPy twin then runs)."""
+    """The Numba-compiled ``(_bounds_loops, _minimize_loops)`` (compiled on first use, cached
+    on disk), or None when Numba is not installed (the NumPy twins then run)."""
+    global _row_bound_jit
     if not _KERNELS:
         try:
             import numba
         except ImportError:
             _KERNELS.append(None)
         else:
-            _KERNELS.append(numba.njit(cache=True, nogil=True)(_step_loops))
+            jit = numba.njit(cache=True, nogil=True)
+            _row_bound_jit = jit(_row_bound)  # called by both kernels
+            _KERNELS.append((jit(_bounds_loops), jit(_minimize_loops)))
     return _KERNELS[0]
 
 
-#: Whether the bounding steps run compiled where Numba is installed (the tests compare the twins).
+_row_bound_jit = _row_bound  # the compiled row bound once :func:`_kernel` has run
+
+#: Whether the bounds and :func:`minimize` run compiled where Numba is installed (the tests
+#: compare the twins).
 COMPILED = True
 
 
-def _step(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, float, float]:
-    """:func:`_step_numpy`, compiled where Numba is installed."""
-    kernel = _kernel() if COMPILED else None
-    if kernel is None:
-        return _step_numpy(c)
+@lru_cache(maxsize=64)
+def _packed(qs: tuple[int, ...]) -> tuple:
+    """The per-degree matrices of the compiled kernels for groups of degrees ``qs``, padded to
+    the largest: ``(m, Ms, mus, hulls, Ds, mds, Ss)`` (see :func:`_minimize_loops`)."""
+    mmax = max(qs) + 1
+    G = len(qs)
+    Ms, Ds = np.zeros((G, mmax, mmax)), np.zeros((G, mmax, mmax))
+    Ss = np.zeros((G, mmax, SPLIT_PARTS * mmax))
+    mus, hulls = np.zeros(G), np.zeros(G, dtype=bool)
+    for i, q in enumerate(qs):
+        B = _bernstein(q)
+        if B is not None:
+            Ms[i, : q + 1, : q + 1], mus[i], hulls[i] = B[0], B[1], True
+        Ds[i, : q + 1, :q] = _derivative_matrix(q)
+        Ss[i, : q + 1, : SPLIT_PARTS * (q + 1)] = split_matrix(q, SPLIT_PARTS)
+    m = np.array(qs, dtype=np.int64) + 1
+    for x in (m, Ms, mus, hulls, Ds, Ss):
+        x.setflags(write=False)
+    return m, Ms, mus, hulls, Ds, m - 1, Ss
+
+
+def _lower_bound_raw(c: np.ndarray) -> np.ndarray:
+    """:func:`_bound`'s lower bound per row (degree >= 2), compiled where Numba is installed."""
+    kernels = _kernel() if COMPILED else None
+    if kernels is None:
+        return _step_numpy(c)[0]
     q = c.shape[1] - 1
-    M = _bernstein(q)
-    if M is not None:
-        return kernel(np.ascontiguousarray(c), M[0], M[1], _NO_MATRIX, ROUND_RTOL)
-    return kernel(np.ascontiguousarray(c), _NO_MATRIX, 0.0, _derivative_matrix(q), ROUND_RTOL)
+    B = _bernstein(q)
+    if B is not None:
+        return kernels[0](np.ascontiguousarray(c), B[0], B[1], True, _NO_MATRIX, ROUND_RTOL)
+    return kernels[0](np.ascontiguousarray(c), _NO_MATRIX, 0.0, False, _derivative_matrix(q), ROUND_RTOL)
 
 
 _NO_MATRIX = np.zeros((0, 0))
@@ -350,7 +490,7 @@ def lower_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
     monotone piece, the lower end value), minus the rounding allowance (``ROUND_RTOL`` (q + 1)
     ``scale``; ``scale`` the sum of |c| of the piece the coefficients came from, default each
     row's own)."""
-    return _step(_at_least_quadratic(c))[0] - _allowance(c, scale)
+    return _lower_bound_raw(_at_least_quadratic(c)) - _allowance(c, scale)
 
 
 def upper_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
@@ -417,6 +557,46 @@ def minimize(
         return None if floor is not None else (float("inf"), float("nan"))
     if atol is None:
         atol = MINIMIZE_RTOL * max(float(np.abs(c).max()) for c, _, _ in groups)
+    kernels = _kernel() if COMPILED else None
+    if kernels is None:
+        best, best_end, best_t, tries, left_low, left_mid = _minimize_numpy(groups, floor, atol)
+    else:
+        qs = tuple(c.shape[1] - 1 for c, _, _ in groups)
+        m, Ms, mus, hulls, Ds, mds, Ss = _packed(qs)
+        if len(groups) == 1:
+            c, a, b = groups[0]
+        else:  # one array, each row padded to the largest degree
+            c = np.zeros((sum(len(c) for c, _, _ in groups), max(qs) + 1))
+            r = 0
+            for c_, _, _ in groups:
+                c[r : r + len(c_), : c_.shape[1]] = c_
+                r += len(c_)
+            a, b = (np.concatenate([g[k] for g in groups]) for k in (1, 2))
+        g = np.repeat(np.arange(len(groups)), [len(c) for c, _, _ in groups])
+        best, best_end, best_t, tries, left_low, left_mid = kernels[1](
+            np.ascontiguousarray(c, dtype=float), m, g, np.asarray(a, dtype=float),
+            np.asarray(b, dtype=float), Ms, mus, hulls, Ds, mds, Ss, SPLIT_PARTS, float(atol),
+            np.nan if floor is None else float(floor), MAX_ROUNDS, MAX_PIECES, ROUND_RTOL)
+    if floor is not None and best >= floor - atol and not len(left_low):
+        return None
+    value, where = best_end, best_t
+    if len(tries):
+        v = evaluate(tries)
+        j = int(np.argmin(v))
+        if v[j] < value:
+            value, where = float(v[j]), float(tries[j])
+    if len(left_low):  # stopped with pieces left uncertified: report their lower bound (never above)
+        k = int(np.argmin(left_low))
+        if left_low[k] < value - atol:
+            value, where = float(left_low[k]), float(left_mid[k])
+    return float(value), float(where)
+
+
+def _minimize_numpy(groups: list, floor: float | None, atol: float):
+    """The rounds of :func:`minimize` in NumPy (the twin of :func:`_minimize_loops`):
+    ``(best, best_end, best_t, tries, left_low, left_mid)``, the lowest candidate value, the
+    lowest value at a given piece's end and where, the candidate times to evaluate exactly,
+    and the bounds and midpoints of the pieces left uncertified."""
     best = np.inf  # the lowest candidate value (from the coefficients): an upper bound
     best_end, best_t = np.inf, np.nan  # the lowest at a given piece's end, and where
     tries: list[float] = []  # candidate times inside given pieces, evaluated exactly at the end
@@ -425,7 +605,7 @@ def minimize(
     for round_ in range(MAX_ROUNDS + 1):
         bounds = []
         for c, a, b, _ in live:
-            low, ends, j, xj, vj = _step(c)  # the rounding allowance apart
+            low, ends, j, xj, vj = _step_numpy(c)  # the rounding allowance apart
             k = int(np.argmin(ends))
             i, side = divmod(k, 2)
             tk = float(b[i] if side else a[i])
@@ -441,34 +621,17 @@ def minimize(
                 tries.append(float(0.5 * (a[j] + b[j]) + 0.5 * (b[j] - a[j]) * xj))
             bounds.append(low)
         cut = best - atol if floor is None else min(best, floor) - atol
-        nxt = []
+        nxt = []  # per group: the pieces left (bounds, midpoints) and their parts
         for (c, a, b, scale), low in zip(live, bounds, strict=True):
-            keep = low < cut
-            if keep.any():
-                nxt.append((c[keep], a[keep], b[keep], scale[keep],
-                            low[keep] - _allowance(c[keep], scale[keep])))
+            kept = _prune_numpy(c, a, b, scale, low, cut, MAX_PIECES)
+            if len(kept[0]):
+                nxt.append(kept)
         if not nxt or sum(len(g[0]) for g in nxt) > MAX_PIECES:
             break
-        live = []
-        for c, a, b, scale, _ in nxt:
-            cs, s0, s1 = subdivide(c, a, b, SPLIT_PARTS)
-            live.append((cs, s0, s1, np.repeat(scale, SPLIT_PARTS)))
-    if floor is not None and best >= floor - atol and not nxt:
-        return None
-    value, where = best_end, best_t
-    if tries:
-        t = np.array(tries)
-        v = evaluate(t)
-        j = int(np.argmin(v))
-        if v[j] < value:
-            value, where = float(v[j]), float(t[j])
-    if nxt:  # stopped with pieces left uncertified: report their lower bound (never above)
-        low = np.concatenate([g[4] for g in nxt])
-        mid = np.concatenate([0.5 * (g[1] + g[2]) for g in nxt])
-        k = int(np.argmin(low))
-        if low[k] < value - atol:
-            value, where = float(low[k]), float(mid[k])
-    return value, where
+        live = [g[2:] for g in nxt]
+    left = nxt if nxt else [(np.zeros(0), np.zeros(0))]
+    return (best, best_end, best_t, np.array(tries), np.concatenate([g[0] for g in left]),
+            np.concatenate([g[1] for g in left]))
 
 
 def _by_degree(groups: list) -> list:

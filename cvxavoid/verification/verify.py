@@ -35,7 +35,7 @@ import numpy as np
 
 from cvxavoid.encounter.geometry import RelativePath, RelativeTrack
 from cvxavoid.transcription.error import node_groups, segment_errors
-from cvxavoid.transcription.lg import differentiation_matrix, interpolation_matrix, lg_nodes, support_points
+from cvxavoid.transcription.lg import barycentric_weights, differentiation_matrix, lg_nodes, support_points
 from cvxavoid.transcription.model import ChannelModel
 from cvxavoid.transcription.trajectory import ChannelTrajectory
 from cvxavoid.verification.polynomial import (
@@ -147,24 +147,30 @@ def _residuals(traj: ChannelTrajectory, model: ChannelModel, groups: list
     """Collocation defect, continuity jump, boundary error (relative to the state magnitude)
     and input-limit excess at the LG points; segments of equal degree at once (``groups``:
     :func:`~cvxavoid.transcription.error.node_groups`)."""
-    scale = np.max([np.abs(X).max(axis=(0, 1)) for _, _, X, _ in groups], axis=0)
+    n = traj.terminal_state.size
+    scale = np.abs(groups[0][2]).reshape(-1, n).max(axis=0)
+    for _, _, X, _ in groups[1:]:
+        scale = np.maximum(scale, np.abs(X).reshape(-1, n).max(axis=0))
     scale = np.maximum(scale, 1e-12 * max(scale.max(), 1.0))
     lo, hi = model.input_bounds
     n_seg = len(traj.states)
-    half_h = np.diff(traj.breaks) / 2
-    starts = np.empty((n_seg + 1, scale.size))  # each segment's start state, then X_f
-    ends = np.empty((n_seg, scale.size))  # each segment's end state by quadrature
+    half_h = 0.5 * np.diff(traj.breaks)
+    starts = np.empty((n_seg + 1, n))  # each segment's start state, then X_f
+    ends = np.empty((n_seg, n))  # each segment's end state by quadrature
     starts[n_seg] = traj.terminal_state
     dyn = viol = 0.0
     for N, segs, X, U in groups:
-        h = half_h[segs][:, None, None]
-        f = X[:, 1:] @ model.A.T + U[:, :, None] * model.B[:, 0]
-        defect = np.matmul(differentiation_matrix(N), X) - h * f
-        dyn = max(dyn, float((np.abs(defect) / scale).max()))
-        ends[segs] = X[:, 0] + h[:, 0] * np.matmul(lg_nodes(N)[1], f)
+        h = half_h[segs, None, None]
+        hf = X[:, 1:] @ model.A.T  # h f(X, U) at the LG points
+        hf += U[:, :, None] * model.B[:, 0]
+        hf *= h
+        defect = np.matmul(differentiation_matrix(N), X)
+        defect -= hf
+        dyn = max(dyn, float((np.abs(defect).reshape(-1, n).max(axis=0) / scale).max()))
+        ends[segs] = X[:, 0] + np.matmul(lg_nodes(N)[1], hf)
         starts[segs] = X[:, 0]
-        viol = max(viol, float(max((lo - U).max(), (U - hi).max(), 0.0)))
-    cont = float((np.abs(ends - starts[1:]) / scale).max())
+        viol = max(viol, float(lo - U.min()), float(U.max() - hi))
+    cont = float((np.abs(ends - starts[1:]).max(axis=0) / scale).max())
     bc = float(max((np.abs(starts[0]) / scale).max(), (np.abs(traj.terminal_state) / scale).max()))
     return dyn, cont, bc, viol
 
@@ -195,7 +201,7 @@ def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
     nodes, values = [], []
     for i, (N, segs, X, U) in enumerate(groups):
         group[segs], local[segs] = i, np.arange(len(segs))
-        nodes.append(lg_nodes(N)[0] if kind == "inputs" else support_points(N))
+        nodes.append(_nodes(N, kind))
         values.append(U if kind == "inputs" else X[:, :, column])
 
     def f(t: np.ndarray) -> np.ndarray:
@@ -203,16 +209,48 @@ def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
         seg = np.clip(np.searchsorted(breaks, t, side="right") - 1, 0, n_seg - 1)
         x = 2.0 * (t - breaks[seg]) / (breaks[seg + 1] - breaks[seg]) - 1.0
         if len(nodes) == 1:
-            return np.einsum("ij,ij->i", interpolation_matrix(nodes[0], x), values[0][seg])
+            return _lagrange(*nodes[0], x, values[0][seg])
         out = np.empty(len(t))
         for i in range(len(nodes)):
             sel = group[seg] == i
             if sel.any():
-                L = interpolation_matrix(nodes[i], x[sel])
-                out[sel] = np.einsum("ij,ij->i", L, values[i][local[seg[sel]]])
+                out[sel] = _lagrange(*nodes[i], x[sel], values[i][local[seg[sel]]])
         return out
 
     return f
+
+
+@lru_cache(maxsize=64)
+def _state_chebyshev(N: int) -> np.ndarray:
+    """``C`` (N + 1, N + 1): ``X @ C`` are the Chebyshev coefficients on a degree-N segment of
+    the state polynomial through its values ``X`` at the support points (rows)."""
+    C = chebyshev_matrix(support_points(N)).T.copy()
+    C.setflags(write=False)
+    return C
+
+
+@lru_cache(maxsize=64)
+def _nodes(N: int, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """The local nodes of a degree-N segment's inputs (LG points) or states (support points),
+    and their barycentric weights."""
+    x = lg_nodes(N)[0] if kind == "inputs" else support_points(N)
+    return x, barycentric_weights(x)
+
+
+def _lagrange(nodes: np.ndarray, weights: np.ndarray, x: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Row i: the polynomial through ``values[i]`` at ``nodes`` evaluated at ``x[i]`` (the second
+    barycentric formula, as :func:`~cvxavoid.transcription.lg.interpolation_matrix`; a point on
+    a node takes that node's value)."""
+    diff = x[:, None] - nodes[None, :]
+    exact = diff == 0.0
+    if exact.any():
+        diff[exact] = 1.0
+        terms = weights / diff
+        hit = exact.any(axis=1)
+        terms[hit] = exact[hit]
+    else:
+        terms = weights / diff
+    return np.einsum("ij,ij->i", terms, values) / terms.sum(axis=1)
 
 
 def dip_times(
@@ -352,10 +390,10 @@ class _Pieces:
         breaks = trajs[0].breaks
         out = []
         for i, (N, segs, _, _) in enumerate(next(iter(groups.values()))):
-            C = chebyshev_matrix(support_points(N))
+            C = _state_chebyshev(N)
             dev = np.zeros((len(segs), N + 1, 3))
             for axis, g in groups.items():
-                dev[:, :, axis] = g[i][2][:, :, 0] @ C.T
+                dev[:, :, axis] = g[i][2][:, :, 0] @ C
             a, b = breaks[segs], breaks[segs + 1]
             out.append((a, b, 0.5 * (a + b), 0.5 * (b - a), dev))
         return out
