@@ -91,7 +91,7 @@ def segment_errors(
     -------
     ndarray, shape (segments,)
     """
-    degree = tuple(len(u) for u in traj.inputs)
+    degree = tuple(map(len, traj.inputs))
     out = np.zeros(len(degree))
     ops = _error_operators(model, np.diff(traj.breaks) / 2, degree, points, state)
     groups = node_groups(traj) if groups is None else groups

@@ -218,11 +218,10 @@ def _prune_numpy(c, a, b, scale, low, cut, limit):
     return out + subdivide(ck, ak, bk, SPLIT_PARTS) + (np.repeat(sk, SPLIT_PARTS),)
 
 
-def _row_bound(c, i, m, M, mu, hull, D, md, d, round_rtol):  # pragma: no cover - compiled by numba
+def _row_cheap(c, i, m):  # pragma: no cover - compiled by numba
     """Row ``i`` of :func:`_bound` (its first ``m`` coefficients) in loops, for the compiled
-    kernels: ``(low, value at -1, value at 1, quadratic part's minimum, where)``; ``M`` the
-    Bernstein matrix (used when ``hull``, ``mu`` its largest column sum), else ``D`` the
-    derivative matrix (``md`` columns) for the monotone bound (``d`` a work array)."""
+    kernels, first part: ``(quadratic part's minimum less the tail, value at -1, value at 1,
+    quadratic part's minimum, where, sum of |c|)``."""
     e0 = 0.0
     e1 = 0.0
     sign = 1.0
@@ -243,7 +242,15 @@ def _row_bound(c, i, m, M, mu, hull, D, md, d, round_rtol):  # pragma: no cover 
     else:
         quad = c0 + c2 - abs(c1)
         x = -1.0 if c1 > 0.0 else 1.0
-    low = quad - tail
+    return quad - tail, e0, e1, quad, x, total
+
+
+def _row_bound(c, i, m, M, mu, hull, D, md, d, round_rtol, low, e0, e1, total):  # pragma: no cover
+    """Second part (compiled by numba): the bound of :func:`_bound` from the first
+    (:func:`_row_cheap`'s ``low, e0, e1, total``): with the Bernstein hull when ``hull`` (``M``
+    the Bernstein matrix, ``mu`` its largest column sum), else the monotone bound (``D`` the
+    derivative matrix, ``md`` columns, ``d`` a work array). It is at least ``low`` (the
+    monotone bound: up to round-off, an end value being at least any lower bound)."""
     if hull:
         h = np.inf
         for col in range(m):
@@ -251,7 +258,7 @@ def _row_bound(c, i, m, M, mu, hull, D, md, d, round_rtol):  # pragma: no cover 
             for k in range(m):
                 acc += c[i, k] * M[k, col]
             h = min(h, acc)
-        return max(low, h - mu * round_rtol * m * total), e0, e1, quad, x
+        return max(low, h - mu * round_rtol * m * total)
     for col in range(max(md, 3)):
         acc = 0.0
         if col < md:
@@ -268,8 +275,8 @@ def _row_bound(c, i, m, M, mu, hull, D, md, d, round_rtol):  # pragma: no cover 
         else:
             dq = f0 + f2 - abs(f1)
         if dq > dtail:  # increasing (s = 1): the lower end value; decreasing: the upper end's
-            return (e0 if s > 0.0 else e1), e0, e1, quad, x
-    return low, e0, e1, quad, x
+            return e0 if s > 0.0 else e1
+    return low
 
 
 def _bounds_loops(c, M, mu, hull, D, round_rtol):  # pragma: no cover - compiled by numba
@@ -278,7 +285,8 @@ def _bounds_loops(c, M, mu, hull, D, round_rtol):  # pragma: no cover - compiled
     low = np.empty(n)
     d = np.zeros(max(D.shape[1], 3))
     for i in range(n):
-        low[i] = _row_bound_jit(c, i, m, M, mu, hull, D, D.shape[1], d, round_rtol)[0]
+        cheap, e0, e1, _, _, total = _row_cheap_jit(c, i, m)
+        low[i] = _row_bound_jit(c, i, m, M, mu, hull, D, D.shape[1], d, round_rtol, cheap, e0, e1, total)
     return low
 
 
@@ -307,7 +315,8 @@ def _minimize_loops(c, m, g, a, b, Ms, mus, hulls, Ds, mds, Ss, parts, atol, flo
     left_mid = np.empty(0)
     for rnd in range(max_rounds + 1):
         n = c.shape[0]
-        low = np.empty(n)
+        low = np.empty(n)  # the cheap bound, then (where it does not clear the cut) the full one
+        end0, end1, total = np.empty(n), np.empty(n), np.empty(n)
         rows = np.zeros(G, dtype=np.int64)
         ev = np.full(G, np.inf)
         et = np.zeros(G)
@@ -317,8 +326,8 @@ def _minimize_loops(c, m, g, a, b, Ms, mus, hulls, Ds, mds, Ss, parts, atol, flo
         for i in range(n):
             gi = g[i]
             rows[gi] += 1
-            low[i], e0, e1, quad, x = _row_bound_jit(c, i, m[gi], Ms[gi], mus[gi], hulls[gi], Ds[gi],
-                                                     mds[gi], d, round_rtol)
+            low[i], e0, e1, quad, x, total[i] = _row_cheap_jit(c, i, m[gi])
+            end0[i], end1[i] = e0, e1
             if e0 < ev[gi]:
                 ev[gi] = e0
                 et[gi] = a[i]
@@ -352,8 +361,12 @@ def _minimize_loops(c, m, g, a, b, Ms, mus, hulls, Ds, mds, Ss, parts, atol, flo
         cut = (best if np.isnan(floor) else min(best, floor)) - atol
         count = 0
         for i in range(n):
-            if low[i] < cut:
-                count += 1
+            if low[i] < cut:  # the full bound only where the cheap one does not clear the piece
+                gi = g[i]
+                low[i] = _row_bound_jit(c, i, m[gi], Ms[gi], mus[gi], hulls[gi], Ds[gi], mds[gi], d,
+                                        round_rtol, low[i], end0[i], end1[i], total[i])
+                if low[i] < cut:
+                    count += 1
         left_low = np.empty(count)
         left_mid = np.empty(count)
         r = 0
@@ -398,7 +411,7 @@ _KERNELS: list = []
 def _kernel():
     """The Numba-compiled ``(_bounds_loops, _minimize_loops)`` (compiled on first use, cached
     on disk), or None when Numba is not installed (the NumPy twins then run)."""
-    global _row_bound_jit
+    global _row_cheap_jit, _row_bound_jit
     if not _KERNELS:
         try:
             import numba
@@ -406,12 +419,12 @@ def _kernel():
             _KERNELS.append(None)
         else:
             jit = numba.njit(cache=True, nogil=True)
-            _row_bound_jit = jit(_row_bound)  # called by both kernels
+            _row_cheap_jit, _row_bound_jit = jit(_row_cheap), jit(_row_bound)  # called by both kernels
             _KERNELS.append((jit(_bounds_loops), jit(_minimize_loops)))
     return _KERNELS[0]
 
 
-_row_bound_jit = _row_bound  # the compiled row bound once :func:`_kernel` has run
+_row_cheap_jit, _row_bound_jit = _row_cheap, _row_bound  # compiled once :func:`_kernel` has run
 
 #: Whether the bounds and :func:`minimize` run compiled where Numba is installed (the tests
 #: compare the twins).

@@ -38,6 +38,7 @@ from cvxavoid.transcription.error import node_groups, segment_errors
 from cvxavoid.transcription.lg import barycentric_weights, differentiation_matrix, lg_nodes, support_points
 from cvxavoid.transcription.model import ChannelModel
 from cvxavoid.transcription.trajectory import ChannelTrajectory
+from cvxavoid.verification import polynomial
 from cvxavoid.verification.polynomial import (
     below,
     chebyshev_matrix,
@@ -145,8 +146,110 @@ class Verification:
 def _residuals(traj: ChannelTrajectory, model: ChannelModel, groups: list
                ) -> tuple[float, float, float, float]:
     """Collocation defect, continuity jump, boundary error (relative to the state magnitude)
-    and input-limit excess at the LG points; segments of equal degree at once (``groups``:
-    :func:`~cvxavoid.transcription.error.node_groups`)."""
+    and input-limit excess at the LG points (``groups``:
+    :func:`~cvxavoid.transcription.error.node_groups`); compiled where Numba is installed
+    (:func:`_residual_loops`), else :func:`_residuals_numpy`."""
+    kernel = _residual_kernel() if polynomial.COMPILED else None
+    if kernel is None:
+        return _residuals_numpy(traj, model, groups)
+    degree = tuple(map(len, traj.inputs))
+    xo, uo, gid, Ds, ws = _residual_layout(degree)
+    n = traj.terminal_state.size
+    if len(groups) == 1:  # the stacked values, as they are laid out segment by segment
+        X, U = groups[0][2].reshape(-1, n), groups[0][3].ravel()
+    else:
+        X, U = np.concatenate(traj.states), np.concatenate(traj.inputs)
+    lo, hi = model.input_bounds
+    return kernel(X, U, xo, uo, gid, Ds, ws, model.A, model.B[:, 0].copy(), np.asarray(traj.breaks, float),
+                  np.asarray(traj.terminal_state, float), float(lo), float(hi))
+
+
+@lru_cache(maxsize=64)
+def _residual_layout(degree: tuple[int, ...]) -> tuple:
+    """For :func:`_residual_loops`, per mesh (segment degrees): the segments' offsets into the
+    stacked support-point and LG-point values (one past the last at the end), their degree
+    group, and per group the differentiation matrix and the LG weights (padded)."""
+    N = np.array(degree)
+    xo = np.concatenate([[0], np.cumsum(N + 1)])
+    uo = np.concatenate([[0], np.cumsum(N)])
+    kinds = sorted(set(degree))
+    gid = np.array([kinds.index(d) for d in degree])
+    top = max(kinds)
+    Ds, ws = np.zeros((len(kinds), top, top + 1)), np.zeros((len(kinds), top))
+    for g, d in enumerate(kinds):
+        Ds[g, :d, : d + 1] = differentiation_matrix(d)
+        ws[g, :d] = lg_nodes(d)[1]
+    out = (xo, uo, gid, Ds, ws)
+    for x in out:
+        x.setflags(write=False)
+    return out
+
+
+def _residual_loops(X, U, xo, uo, gid, Ds, ws, A, B, breaks, terminal, lo, hi):  # pragma: no cover
+    """:func:`_residuals_numpy` in loops (compiled with Numba; the same steps up to round-off),
+    segment by segment on the stacked node values ``X`` (support points, n) and ``U`` (LG
+    points), ``B`` the input column."""
+    n = X.shape[1]
+    scale = np.zeros(n)
+    for r in range(X.shape[0]):
+        for i in range(n):
+            scale[i] = max(scale[i], abs(X[r, i]))
+    floor = 1e-12 * max(scale.max(), 1.0)
+    for i in range(n):
+        scale[i] = max(scale[i], floor)
+    hf = np.empty((Ds.shape[1], n))
+    dyn = cont = viol = 0.0
+    S = len(gid)
+    for s in range(S):
+        g, x0, u0 = gid[s], xo[s], uo[s]
+        N = uo[s + 1] - u0
+        h = 0.5 * (breaks[s + 1] - breaks[s])
+        for k in range(N):  # h f(X, U) at the LG points
+            u = U[u0 + k]
+            viol = max(viol, lo - u, u - hi)
+            for i in range(n):
+                acc = 0.0
+                for j in range(n):
+                    acc += X[x0 + 1 + k, j] * A[i, j]
+                hf[k, i] = (acc + u * B[i]) * h
+        for k in range(N):
+            for i in range(n):
+                acc = 0.0
+                for m in range(N + 1):
+                    acc += Ds[g, k, m] * X[x0 + m, i]
+                dyn = max(dyn, abs(acc - hf[k, i]) / scale[i])
+        for i in range(n):
+            acc = 0.0
+            for k in range(N):
+                acc += ws[g, k] * hf[k, i]
+            nxt = X[xo[s + 1], i] if s + 1 < S else terminal[i]
+            cont = max(cont, abs(X[x0, i] + acc - nxt) / scale[i])
+    bc = 0.0
+    for i in range(n):
+        bc = max(bc, abs(X[0, i]) / scale[i], abs(terminal[i]) / scale[i])
+    return dyn, cont, bc, viol
+
+
+_RESIDUAL_KERNEL: list = []
+
+
+def _residual_kernel():
+    """The Numba-compiled :func:`_residual_loops` (compiled on first use, cached on disk), or
+    None when Numba is not installed."""
+    if not _RESIDUAL_KERNEL:
+        try:
+            import numba
+        except ImportError:
+            _RESIDUAL_KERNEL.append(None)
+        else:
+            _RESIDUAL_KERNEL.append(numba.njit(cache=True, nogil=True)(_residual_loops))
+    return _RESIDUAL_KERNEL[0]
+
+
+def _residuals_numpy(traj: ChannelTrajectory, model: ChannelModel, groups: list
+                     ) -> tuple[float, float, float, float]:
+    """:func:`_residuals` in NumPy, segments of equal degree at once (the twin of
+    :func:`_residual_loops`)."""
     n = traj.terminal_state.size
     scale = np.abs(groups[0][2]).reshape(-1, n).max(axis=0)
     for _, _, X, _ in groups[1:]:
@@ -204,10 +307,12 @@ def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
         nodes.append(_nodes(N, kind))
         values.append(U if kind == "inputs" else X[:, :, column])
 
+    inner, start, scale = breaks[1:-1], breaks[:-1], 2.0 / np.diff(breaks)
+
     def f(t: np.ndarray) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        seg = np.clip(np.searchsorted(breaks, t, side="right") - 1, 0, n_seg - 1)
-        x = 2.0 * (t - breaks[seg]) / (breaks[seg + 1] - breaks[seg]) - 1.0
+        seg = np.searchsorted(inner, t, side="right")  # the segment (the first / last outside)
+        x = (t - start[seg]) * scale[seg] - 1.0
         if len(nodes) == 1:
             return _lagrange(*nodes[0], x, values[0][seg])
         out = np.empty(len(t))
@@ -356,7 +461,10 @@ class _Pieces:
                  nodes: Mapping[int, list] | None = None) -> None:
         self.trajs = trajs
         self.dev = deviation_function(trajs) if nodes is None else self._node_deviation(nodes)
-        self.breaks = np.unique(np.concatenate([tr.breaks for tr in trajs.values()] or [[0.0, horizon]]))
+        if len(trajs) == 1:
+            self.breaks = next(iter(trajs.values())).breaks
+        else:
+            self.breaks = np.unique(np.concatenate([tr.breaks for tr in trajs.values()] or [[0.0, horizon]]))
         self.horizon = horizon
         self.nodes = nodes
         self._straight = None
@@ -501,8 +609,8 @@ def verify_plan(
         lo, hi = models[axis].input_bounds
         overshoot = max(overshoot, _excess(_channel_groups(traj, nodes[axis], "inputs"),
                                            _evaluator(traj.breaks, nodes[axis], "inputs"), lo, hi))
-        state = models[axis].attitude_state  # roll / pitch, by name
-        if attitude_limit is not None and state is not None:
+        state = None if attitude_limit is None else models[axis].attitude_state  # roll / pitch, by name
+        if state is not None:
             att = max(att, _excess(_channel_groups(traj, nodes[axis], "states", state),
                                    _evaluator(traj.breaks, nodes[axis], "states", state),
                                    -attitude_limit, attitude_limit))
@@ -555,6 +663,6 @@ def verify_plan(
         safe,
         not problems,
         problems,
-        [float(x) for x in (seg_err if seg_err is not None else [])],
+        seg_err.tolist() if seg_err is not None else [],
         mesh_error,
     )
