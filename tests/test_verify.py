@@ -384,3 +384,87 @@ def test_an_overshoot_between_lg_points_is_caught(solved, kind):
     assert got >= ref - 1e-12 and got == pytest.approx(ref, rel=1e-8)
     assert ver.input_violation <= (0.0 if kind == "inputs" else 1.0)  # the nodes are within
     assert any(("input polynomial" if kind == "inputs" else "attitude") in s for s in ver.problems)
+
+
+# --- the compiled kernels against their NumPy twins ------------------------------------------
+
+
+def _both(fn):
+    """``fn()`` with the kernels compiled and with their NumPy twins."""
+    from cvxavoid.verification import polynomial
+
+    if polynomial._kernel() is None:
+        pytest.skip("numba is not installed: only the NumPy twins run")
+    out = []
+    for compiled in (True, False):
+        saved, polynomial.COMPILED = polynomial.COMPILED, compiled
+        try:
+            out.append(fn())
+        finally:
+            polynomial.COMPILED = saved
+    return out
+
+
+def test_compiled_minimize_and_bounds_match_their_numpy_twins():
+    # mixed degrees in one call (padded rows in the kernel), degrees past the Bernstein hull's
+    # (the monotone bound), floors, and random plans against straight and curved intruders
+    from numpy.polynomial import chebyshev as npcheb
+
+    from cvxavoid.verification.polynomial import lower_bound
+    from cvxavoid.verification.verify import _Pieces
+
+    rng = np.random.default_rng(5)
+    for trial in range(60):
+        groups, t0 = [], 0.0
+        for _ in range(int(rng.integers(1, 4))):
+            q, K = int(rng.integers(0, 50)), int(rng.integers(1, 5))
+            a = t0 + 3.0 * np.arange(K)
+            t0 = a[-1] + 3.0
+            c = rng.normal(size=(K, q + 1)) / (1 + np.arange(q + 1)) ** rng.uniform(0.0, 3.0)
+            groups.append((c, a, a + rng.uniform(0.1, 2.0, K)))
+
+        def value(t, groups=groups):
+            out = []
+            for ti in np.atleast_1d(t):
+                for c, a, b in groups:
+                    k = np.flatnonzero((a <= ti) & (ti <= b))
+                    if len(k):
+                        x = (2 * ti - a[k[0]] - b[k[0]]) / (b[k[0]] - a[k[0]])
+                        out.append(npcheb.chebval(x, c[k[0]]))
+                        break
+            return np.array(out)
+
+        floor = None if trial % 3 else float(rng.normal())
+        got, ref = _both(lambda g=groups, v=value, f=floor: minimize(g, v, floor=f))
+        scale = max(np.abs(c).sum(axis=1).max() for c, _, _ in groups)
+        atol = 1e-12 * max(np.abs(c).max() for c, _, _ in groups)
+        if ref is None or got is None:
+            assert got is None and ref is None
+            continue
+        assert got[0] == pytest.approx(ref[0], abs=atol + 1e-13 * scale)
+        for c, _, _ in groups:
+            low, low_ref = _both(lambda c=c: lower_bound(c))
+            np.testing.assert_allclose(low, low_ref, rtol=0, atol=1e-13 * scale)
+    for curved in (False, True):
+        for _ in range(20):
+            trajs, track, T = random_case(rng, curved)
+            got, ref = _both(lambda trajs=trajs, track=track, T=T:
+                             minimize(*_Pieces(trajs, T).squared_distance(track)))
+            assert got[0] == pytest.approx(ref[0], rel=1e-11, abs=1e-11)
+
+
+def test_compiled_verification_matches_its_numpy_twin(solved):
+    # the planner's plan (one degree) and a random plan of mixed degrees on its model
+    sc, p, res, enc = solved
+    rng = np.random.default_rng(9)
+    breaks = np.r_[0.0, np.sort(rng.uniform(0.0, sc.horizon, 7)), sc.horizon]
+    mixed = synthetic_trajectory(rng, breaks, [int(rng.integers(2, 13)) for _ in range(8)], 3.0, n_states=4)
+    for traj in (res.trajectories[p.axis], mixed):
+        got, ref = _both(lambda traj=traj: verify_plan(
+            {p.axis: traj}, {p.axis: p.model}, enc.tracks, sc.safety_distance, sc.horizon, 0.3,
+            limit_rtol=1e-3, mesh_tolerance=0.05))
+        assert ref.problems  # both roll past 0.3 rad (the linear model leaves the roll free)
+        assert [s.split(" ")[0] for s in got.problems] == [s.split(" ")[0] for s in ref.problems]
+        for key, value in ref.to_dict().items():
+            if key != "problems":
+                np.testing.assert_allclose(getattr(got, key), value, rtol=1e-10, atol=1e-12, err_msg=key)
