@@ -410,7 +410,7 @@ def test_compiled_minimize_and_bounds_match_their_numpy_twins():
     # (the monotone bound), floors, and random plans against straight and curved intruders
     from numpy.polynomial import chebyshev as npcheb
 
-    from cvxavoid.verification.polynomial import lower_bound
+    from cvxavoid.verification.polynomial import excess_bound, lower_bound
     from cvxavoid.verification.verify import _Pieces
 
     rng = np.random.default_rng(5)
@@ -445,6 +445,9 @@ def test_compiled_minimize_and_bounds_match_their_numpy_twins():
         for c, _, _ in groups:
             low, low_ref = _both(lambda c=c: lower_bound(c))
             np.testing.assert_allclose(low, low_ref, rtol=0, atol=1e-13 * scale)
+            lo, hi = np.sort(rng.normal(size=2))
+            over, over_ref = _both(lambda c=c, lo=lo, hi=hi: excess_bound(c, lo, hi))
+            assert over == pytest.approx(over_ref, abs=1e-13 * (scale + abs(lo) + abs(hi)))
     for curved in (False, True):
         for _ in range(20):
             trajs, track, T = random_case(rng, curved)

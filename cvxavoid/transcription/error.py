@@ -95,10 +95,9 @@ def segment_errors(
     out = np.zeros(len(degree))
     ops = _error_operators(model, np.diff(traj.breaks) / 2, degree, points, state)
     groups = node_groups(traj) if groups is None else groups
-    for (_, segs, E, P), (_, _, X, U) in zip(ops, groups, strict=True):  # both in increasing N
-        Z = np.concatenate([X[:, 0, :], U], axis=1)  # (segments, n + N): start state and inputs
-        exact = np.matmul(E, Z[:, :, None])[:, :, 0]
-        out[segs] = np.abs(exact - X[:, :, state] @ P.T).max(axis=1)
+    for (_, segs, F), (_, _, X, U) in zip(ops, groups, strict=True):  # both in increasing N
+        Z = np.concatenate([X.reshape(len(X), -1), U], axis=1)  # (segments, (N + 1) n + N)
+        out[segs] = np.abs(np.matmul(F, Z[:, :, None])).max(axis=(1, 2))
     return out
 
 
@@ -110,13 +109,13 @@ _OPERATOR_CACHE = 16
 def _error_operators(
     model: ChannelModel, half_h: np.ndarray, degree: tuple[int, ...], points: int, state: int
 ):
-    """Per degree N: ``(N, segments, E, P)`` with ``E[s, j] @ z`` state ``state`` of the exact
-    flight of segment ``s`` at its j-th comparison point from ``z = (x(-1), u_1 .. u_N)`` (the
-    start state and the N LG input values), ``P`` the interpolation from the support points to
-    the comparison points (cached per mesh). A degree N gets at least ``2 (N + n) + 1``
-    comparison points (n states): the error is a polynomial of degree N + n - 1 for a chain of
-    integrators, and the points must resolve it (33 points up to N = 12 on the 4-state
-    channels)."""
+    """Per degree N: ``(N, segments, F)`` with ``F[s, j] @ z`` the exact minus the planned
+    state ``state`` of segment ``s`` at its j-th comparison point, ``z`` the segment's states
+    at the support points (row by row) and its N LG input values: the exact flight from the
+    start state with those inputs, less the state polynomial there (cached per mesh). A degree
+    N gets at least ``2 (N + n) + 1`` comparison points (n states): the error is a polynomial
+    of degree N + n - 1 for a chain of integrators, and the points must resolve it (33 points
+    up to N = 12 on the 4-state channels)."""
     key = (model.A.tobytes(), model.B.tobytes(), half_h.tobytes(), degree, points, state)
     ops = _OPERATORS.get(key)
     if ops is not None:
@@ -133,8 +132,15 @@ def _error_operators(
         E = np.empty((len(segs), pts, m))
         for hh in np.unique(rounded[segs]):
             E[rounded[segs] == hh] = _flight_rows(model, float(hh), int(N), pts, state)
-        E.setflags(write=False)
-        ops.append((int(N), segs, E, _planned_matrix(int(N), pts)))
+        # exact minus planned, on the segment's stacked node values (states row by row, then
+        # the inputs): E on the start state and the inputs, the interpolation P on the state
+        n = model.n_states
+        F = np.zeros((len(segs), pts, (int(N) + 1) * n + int(N)))
+        F[:, :, :n] = E[:, :, :n]
+        F[:, :, (int(N) + 1) * n:] = E[:, :, n:]
+        F[:, :, state::n][:, :, : int(N) + 1] -= _planned_matrix(int(N), pts)
+        F.setflags(write=False)
+        ops.append((int(N), segs, F))
     _OPERATORS[key] = ops
     if len(_OPERATORS) > _OPERATOR_CACHE:
         _OPERATORS.popitem(last=False)

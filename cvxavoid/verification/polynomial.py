@@ -47,6 +47,8 @@ __all__ = [
     "squared_norm_coefficients",
     "lower_bound",
     "upper_bound",
+    "excess_bound",
+    "margins",
     "subdivide",
     "split_matrix",
     "minimize",
@@ -279,15 +281,37 @@ def _row_bound(c, i, m, M, mu, hull, D, md, d, round_rtol, low, e0, e1, total): 
     return low
 
 
-def _bounds_loops(c, M, mu, hull, D, round_rtol):  # pragma: no cover - compiled by numba
-    """:func:`_bound`'s lower bound per row, compiled (:func:`_row_bound`)."""
+def _bounds_loops(c, M, mu, hull, D, round_rtol, allowance):  # pragma: no cover - compiled by numba
+    """:func:`_bound`'s lower bound per row, compiled (:func:`_row_bound`), less ``allowance``
+    times the row's sum of |c| (the rounding allowance)."""
     n, m = c.shape
     low = np.empty(n)
     d = np.zeros(max(D.shape[1], 3))
     for i in range(n):
         cheap, e0, e1, _, _, total = _row_cheap_jit(c, i, m)
         low[i] = _row_bound_jit(c, i, m, M, mu, hull, D, D.shape[1], d, round_rtol, cheap, e0, e1, total)
+        low[i] -= allowance * total
     return low
+
+
+def _excess_loops(c, lo, hi, M, mu, hull, D, round_rtol, allowance):  # pragma: no cover - numba
+    """:func:`excess_bound` in loops (compiled with Numba; the twin is :func:`_excess_numpy`):
+    each row's two margins ``hi - P`` and ``P - lo`` formed in a work array and bounded."""
+    n, m = c.shape
+    w = np.empty((2, max(m, 3)))
+    w[:, m:] = 0.0
+    d = np.zeros(max(D.shape[1], 3))
+    worst = -np.inf
+    for i in range(n):
+        w[0, 0], w[1, 0] = hi - c[i, 0], c[i, 0] - lo
+        for k in range(1, m):
+            w[0, k], w[1, k] = -c[i, k], c[i, k]
+        for r in range(2):
+            cheap, e0, e1, _, _, total = _row_cheap_jit(w, r, w.shape[1])
+            low = _row_bound_jit(w, r, w.shape[1], M, mu, hull, D, D.shape[1], d, round_rtol, cheap, e0, e1,
+                                 total)
+            worst = max(worst, allowance * total - low)
+    return worst
 
 
 def _minimize_loops(c, m, g, a, b, Ms, mus, hulls, Ds, mds, Ss, parts, atol, floor, max_rounds,
@@ -409,8 +433,8 @@ _KERNELS: list = []
 
 
 def _kernel():
-    """The Numba-compiled ``(_bounds_loops, _minimize_loops)`` (compiled on first use, cached
-    on disk), or None when Numba is not installed (the NumPy twins then run)."""
+    """The Numba-compiled ``(_bounds_loops, _minimize_loops, _excess_loops)`` (compiled on
+    first use, cached on disk), or None when Numba is not installed (the NumPy twins run)."""
     global _row_cheap_jit, _row_bound_jit
     if not _KERNELS:
         try:
@@ -420,7 +444,7 @@ def _kernel():
         else:
             jit = numba.njit(cache=True, nogil=True)
             _row_cheap_jit, _row_bound_jit = jit(_row_cheap), jit(_row_bound)  # called by both kernels
-            _KERNELS.append((jit(_bounds_loops), jit(_minimize_loops)))
+            _KERNELS.append((jit(_bounds_loops), jit(_minimize_loops), jit(_excess_loops)))
     return _KERNELS[0]
 
 
@@ -452,16 +476,19 @@ def _packed(qs: tuple[int, ...]) -> tuple:
     return m, Ms, mus, hulls, Ds, m - 1, Ss
 
 
-def _lower_bound_raw(c: np.ndarray) -> np.ndarray:
-    """:func:`_bound`'s lower bound per row (degree >= 2), compiled where Numba is installed."""
+def _lower_bound_raw(c: np.ndarray, allowance: float = 0.0) -> np.ndarray:
+    """:func:`_bound`'s lower bound per row (degree >= 2) less ``allowance`` times the row's
+    sum of |c|, compiled where Numba is installed."""
     kernels = _kernel() if COMPILED else None
     if kernels is None:
-        return _step_numpy(c)[0]
+        low = _step_numpy(c)[0]
+        return low - allowance * np.abs(c).sum(axis=1) if allowance else low
     q = c.shape[1] - 1
     B = _bernstein(q)
+    c = np.ascontiguousarray(c)
     if B is not None:
-        return kernels[0](np.ascontiguousarray(c), B[0], B[1], True, _NO_MATRIX, ROUND_RTOL)
-    return kernels[0](np.ascontiguousarray(c), _NO_MATRIX, 0.0, False, _derivative_matrix(q), ROUND_RTOL)
+        return kernels[0](c, B[0], B[1], True, _NO_MATRIX, ROUND_RTOL, allowance)
+    return kernels[0](c, _NO_MATRIX, 0.0, False, _derivative_matrix(q), ROUND_RTOL, allowance)
 
 
 _NO_MATRIX = np.zeros((0, 0))
@@ -503,7 +530,41 @@ def lower_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
     monotone piece, the lower end value), minus the rounding allowance (``ROUND_RTOL`` (q + 1)
     ``scale``; ``scale`` the sum of |c| of the piece the coefficients came from, default each
     row's own)."""
+    if scale is None:  # the allowance from each row's own coefficients
+        return _lower_bound_raw(_at_least_quadratic(c), ROUND_RTOL * c.shape[1])
     return _lower_bound_raw(_at_least_quadratic(c)) - _allowance(c, scale)
+
+
+def excess_bound(c: np.ndarray, lo: float, hi: float) -> float:
+    """The largest excess of the rows' polynomials (Chebyshev coefficients ``c``, pieces x
+    (q + 1)) over ``[lo, hi]`` that their bounds allow: the largest of ``-lower_bound`` of the
+    margins ``hi - P`` and ``P - lo`` (<= 0 when every piece is certified within; rigorous,
+    rounding allowance included)."""
+    kernels = _kernel() if COMPILED else None
+    if kernels is None:
+        return _excess_numpy(c, lo, hi)
+    q = c.shape[1] - 1
+    m = max(q, 2)
+    B = _bernstein(m)
+    c = np.ascontiguousarray(c, dtype=float)
+    allowance = ROUND_RTOL * (q + 1)
+    if B is not None:
+        return kernels[2](c, lo, hi, B[0], B[1], True, _NO_MATRIX, ROUND_RTOL, allowance)
+    return kernels[2](c, lo, hi, _NO_MATRIX, 0.0, False, _derivative_matrix(m), ROUND_RTOL, allowance)
+
+
+def _excess_numpy(c: np.ndarray, lo: float, hi: float) -> float:
+    """:func:`excess_bound` in NumPy (the twin of :func:`_excess_loops`)."""
+    return float(-lower_bound(margins(c, lo, hi)).min())
+
+
+def margins(c: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Chebyshev coefficients (2 pieces, q + 1) of ``hi - P`` on every piece, then of
+    ``P - lo``, from those of ``P``."""
+    m = np.empty((2 * len(c), c.shape[1]))
+    m[: len(c), 0], m[len(c):, 0] = hi - c[:, 0], c[:, 0] - lo
+    m[: len(c), 1:], m[len(c):, 1:] = -c[:, 1:], c[:, 1:]
+    return m
 
 
 def upper_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:

@@ -43,7 +43,8 @@ from cvxavoid.verification.polynomial import (
     below,
     chebyshev_matrix,
     chebyshev_s,
-    lower_bound,
+    excess_bound,
+    margins,
     minimize,
     split_matrix,
     squared_norm_coefficients,
@@ -297,19 +298,24 @@ def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
     (Lagrange, :func:`~cvxavoid.transcription.lg.interpolation_matrix`) from the node values
     (``groups``: :func:`~cvxavoid.transcription.error.node_groups`): the inputs through the
     LG points (``kind="inputs"``) or state ``column`` through the support points (``"states"``).
-    At a break, the later segment's polynomial (as :meth:`ChannelTrajectory.states_at`)."""
-    n_seg = len(breaks) - 1
-    group = np.empty(n_seg, dtype=int)
-    local = np.empty(n_seg, dtype=int)
-    nodes, values = [], []
-    for i, (N, segs, X, U) in enumerate(groups):
-        group[segs], local[segs] = i, np.arange(len(segs))
-        nodes.append(_nodes(N, kind))
-        values.append(U if kind == "inputs" else X[:, :, column])
+    At a break, the later segment's polynomial (as :meth:`ChannelTrajectory.states_at`). Its
+    tables are laid out on the first call (most evaluators are never called)."""
+    tables: list = []
 
-    inner, start, scale = breaks[1:-1], breaks[:-1], 2.0 / np.diff(breaks)
+    def layout():
+        n_seg = len(breaks) - 1
+        group, local = np.empty(n_seg, dtype=int), np.empty(n_seg, dtype=int)
+        nodes, values = [], []
+        for i, (N, segs, X, U) in enumerate(groups):
+            group[segs], local[segs] = i, np.arange(len(segs))
+            nodes.append(_nodes(N, kind))
+            values.append(U if kind == "inputs" else X[:, :, column])
+        tables.extend([group, local, nodes, values, breaks[1:-1], breaks[:-1], 2.0 / np.diff(breaks)])
 
     def f(t: np.ndarray) -> np.ndarray:
+        if not tables:
+            layout()
+        group, local, nodes, values, inner, start, scale = tables
         t = np.atleast_1d(np.asarray(t, dtype=float))
         seg = np.searchsorted(inner, t, side="right")  # the segment (the first / last outside)
         x = (t - start[seg]) * scale[seg] - 1.0
@@ -422,21 +428,16 @@ def _excess(groups, evaluate: Callable[[np.ndarray], np.ndarray], lo: float, hi:
 
     The margin ``min(hi - P, P - lo)`` is minimized at once over both limits
     (:func:`~cvxavoid.verification.polynomial.minimize`: both margins' pieces, floor 0).
-    Where the Chebyshev bounds (:func:`~cvxavoid.verification.polynomial.lower_bound`) exceed
+    Where the Chebyshev bounds (:func:`~cvxavoid.verification.polynomial.excess_bound`) exceed
     the limits by at most ``BOUND_RTOL`` of the limit, that excess of the bounds is returned (a
     rigorous upper bound, e.g. a solver's tolerance on a saturated input); otherwise the
     polynomial's extremum, certified to ``BOUND_RTOL`` of the limit (0 when it is within).
     """
     tol = BOUND_RTOL * min(abs(x) for x in (lo, hi) if x) if (lo or hi) else BOUND_RTOL
-    margin = []  # both limits' margins, one array per degree
-    for c, a, b in groups:
-        m = np.empty((2 * len(c), c.shape[1]))
-        m[: len(c), 0], m[len(c):, 0] = hi - c[:, 0], c[:, 0] - lo
-        m[: len(c), 1:], m[len(c):, 1:] = -c[:, 1:], c[:, 1:]
-        margin.append((m, np.concatenate([a, a]), np.concatenate([b, b])))
-    worst = max(float(-lower_bound(m).min()) for m, _, _ in margin)
+    worst = max(excess_bound(c, lo, hi) for c, _, _ in groups)
     if worst <= tol:
         return max(worst, 0.0)
+    margin = [(margins(c, lo, hi), np.concatenate([a, a]), np.concatenate([b, b])) for c, a, b in groups]
 
     def value(t):
         p = evaluate(t)
