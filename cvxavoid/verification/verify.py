@@ -298,29 +298,25 @@ def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
     (Lagrange, :func:`~cvxavoid.transcription.lg.interpolation_matrix`) from the node values
     (``groups``: :func:`~cvxavoid.transcription.error.node_groups`): the inputs through the
     LG points (``kind="inputs"``) or state ``column`` through the support points (``"states"``).
-    At a break, the later segment's polynomial (as :meth:`ChannelTrajectory.states_at`). Its
-    tables are laid out on the first call (most evaluators are never called)."""
+    At a break, the later segment's polynomial (as :meth:`ChannelTrajectory.states_at`). On a
+    mesh of several degrees, the segments' tables are laid out on the first call."""
+    nodes = [_nodes(N, kind) for N, _, _, _ in groups]
+    values = [U if kind == "inputs" else X[:, :, column] for _, _, X, U in groups]
     tables: list = []
 
-    def layout():
-        n_seg = len(breaks) - 1
-        group, local = np.empty(n_seg, dtype=int), np.empty(n_seg, dtype=int)
-        nodes, values = [], []
-        for i, (N, segs, X, U) in enumerate(groups):
-            group[segs], local[segs] = i, np.arange(len(segs))
-            nodes.append(_nodes(N, kind))
-            values.append(U if kind == "inputs" else X[:, :, column])
-        tables.extend([group, local, nodes, values, breaks[1:-1], breaks[:-1], 2.0 / np.diff(breaks)])
-
     def f(t: np.ndarray) -> np.ndarray:
-        if not tables:
-            layout()
-        group, local, nodes, values, inner, start, scale = tables
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        seg = np.searchsorted(inner, t, side="right")  # the segment (the first / last outside)
-        x = (t - start[seg]) * scale[seg] - 1.0
+        seg = np.searchsorted(breaks[1:-1], t, side="right")  # the segment (the first / last outside)
+        a = breaks[seg]
+        x = 2.0 * (t - a) / (breaks[seg + 1] - a) - 1.0
         if len(nodes) == 1:
             return _lagrange(*nodes[0], x, values[0][seg])
+        if not tables:  # each segment's degree group and place in it
+            group, local = np.empty(len(breaks) - 1, dtype=int), np.empty(len(breaks) - 1, dtype=int)
+            for i, (_, segs, _, _) in enumerate(groups):
+                group[segs], local[segs] = i, np.arange(len(segs))
+            tables.extend([group, local])
+        group, local = tables
         out = np.empty(len(t))
         for i in range(len(nodes)):
             sel = group[seg] == i
