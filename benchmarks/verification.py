@@ -1,29 +1,32 @@
 """Cost of the independent verification, against an earlier implementation, in one run.
 
-Run ``python -m benchmarks.verification [--repeats 30] [--before COMMIT] [--json PATH]`` from
+Run ``python -m benchmarks.verification [--passes 3] [--before COMMIT] [--json PATH]`` from
 the repository root (a git checkout: the earlier ``cvxavoid/verification/verify.py`` and
 ``cvxavoid/transcription/error.py`` (and ``verification/polynomial.py`` where the commit has
-one) are read with ``git show COMMIT:...``; the default commit
-is the last one with the 20 001-sample verification).
+one) are read with ``git show COMMIT:...``; the default commit is the last one before the
+compiled verification). Set ``OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1`` as for the
+baselines.
 
-For each scenario (Simulation I, ``two_intruders``, ``vertical_crossing``) a fast planner
-(``Planner(sc, fast=True)``) is built and solved once; then, alternating the two
-implementations so that both see the same machine load:
+For each scenario (Simulation I, ``near_head_on``, ``vertical_crossing``) a fast planner
+(``Planner(sc, fast=True)``) is built and solved once, and the 21 perturbed encounters of
+:func:`cvxavoid.bench.perturbed_encounters` (seed 0) are re-solved on it. Over ``--passes``
+passes, alternating the two implementations pass by pass so that both see the same load:
 
-- ``verify_plan`` alone on the plan's trajectories (``--repeats`` calls each, wall time; in a
-  loop of its own: right after a solve, OpenBLAS's threads still spinning from the solver's
-  factorization slow the next numpy calls on a loaded 2-core machine, by up to 15 ms);
-- the whole re-solve ``planner.solve(sc)`` with the planner's verification swapped for each
-  implementation (``--repeats`` calls each): ``timings["total"]``, ``timings["solver"]`` and
-  ``timings["verify"]`` (the verification and its re-sampling, outside the side search).
+- the whole call ``planner.solve(encounter)`` with the planner's ``verify_plan`` swapped for
+  each implementation, its parts booked by :func:`cvxavoid.bench.call_parts`: the
+  ``verify`` part (``Planner._verify``: the verification inside the call, cold caches
+  included) and the whole call's wall time;
+- ``verify_plan`` alone on each encounter's plan (the inputs recorded from the planner's call,
+  on fresh trajectory objects: nothing cached from an earlier call), wall time.
 
-Medians are printed with the load average; both implementations' separations are compared
-(the new one is exact over continuous time, the earlier one sampled and locally refined).
+Medians over passes x encounters are printed with the load average; both implementations'
+results are compared (separations, mesh errors, input excess, residuals).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib.util
 import json
 import os
@@ -34,16 +37,18 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 import cvxavoid.convex.planner as planner_mod
-from cvxavoid.bench import machine
+from cvxavoid.bench import call_parts, machine, perturbed_encounters
 from cvxavoid.convex.planner import Planner
-from cvxavoid.encounter.analysis import analyze
 from cvxavoid.files import atomic_write
 from cvxavoid.scenario import load_scenario
 
-#: The last commit whose verification sampled 20 001 points (before the per-piece bounds).
-BEFORE = "5bc5040"
-SCENARIOS = ("simulation1", "two_intruders", "vertical_crossing")
+#: The last commit before the compiled verification (main when it began).
+BEFORE = "de0172c"
+SCENARIOS = ("simulation1", "near_head_on", "vertical_crossing")
+ENCOUNTERS = 21
 
 
 def earlier_verify(commit: str):
@@ -61,6 +66,8 @@ def earlier_verify(commit: str):
         out.check_returncode()
         src = out.stdout.replace("from cvxavoid.transcription.error import", "from _before_error import")
         src = src.replace("from cvxavoid.verification.polynomial import", "from _before_polynomial import")
+        src = src.replace("from cvxavoid.verification import polynomial",
+                          "import _before_polynomial as polynomial")
         file = tmp / f"{name}.py"
         file.write_text(src)
         spec = importlib.util.spec_from_file_location(name, file)
@@ -75,74 +82,116 @@ def _ms(values) -> float:
     return 1e3 * statistics.median(values)
 
 
-def measure(name: str, before, repeats: int) -> dict:
-    """Medians for one scenario, both implementations interleaved."""
+def _fresh(args: tuple) -> tuple:
+    """The recorded arguments with new trajectory objects (no interpolation basis cached)."""
+    return ({axis: dataclasses.replace(tr) for axis, tr in args[0].items()},) + args[1:]
+
+
+def _differences(a, b, r: float) -> dict:
+    """Largest differences between two verifications of one plan."""
+    return {
+        "separation_r": max((abs(x - y) for x, y in zip(a.separations, b.separations, strict=True)),
+                            default=0.0) / r,
+        "mesh_error_m": float(np.max(np.abs(np.subtract(a.segment_errors, b.segment_errors)), initial=0.0)),
+        "input_overshoot_N": abs(a.input_overshoot - b.input_overshoot),
+        "dynamics_residual": abs(a.dynamics_residual - b.dynamics_residual),
+        "continuity_residual": abs(a.continuity_residual - b.continuity_residual),
+        "same_status": a.ok == b.ok and a.safe == b.safe,
+    }
+
+
+def measure(name: str, before, passes: int) -> dict:
+    """Medians for one scenario, both implementations interleaved pass by pass."""
     sc = load_scenario(name)
     p = Planner(sc, fast=True)
-    res = p.solve(sc)
-    enc = analyze(sc, p.axis)
+    p.solve(sc)
+    encounters = perturbed_encounters(sc, ENCOUNTERS, 0, p)
     after = planner_mod.verify_plan
     impls = {"before": before, "after": after}
-    verify = {k: [] for k in impls}
-    whole = {k: [] for k in impls}
-    seps = {}
+    recorded = []  # the planner's verify_plan arguments, one call per encounter
+
+    def spy(*args, **kwargs):
+        recorded.append((args, kwargs))
+        return after(*args, **kwargs)
+
+    call = {k: {"verify": [], "whole": [], "solver": []} for k in impls}
+    alone = {k: [] for k in impls}
     try:
-        for _ in range(repeats):  # verification alone (not right after a solve: see the docstring)
+        planner_mod.verify_plan = spy
+        for enc in encounters:
+            p.solve(enc)
+        for fn in impls.values():  # warm-up: imports, kernels, per-mesh caches
+            planner_mod.verify_plan = fn
+            for enc in encounters:
+                p.solve(enc)
+        for _ in range(passes):
             for key, fn in impls.items():
                 planner_mod.verify_plan = fn
-                t0 = time.perf_counter()
-                ver = p._verify(res.trajectories, enc, sc)
-                verify[key].append(time.perf_counter() - t0)
-                seps[key] = ver.separations
-        for _ in range(repeats):
-            for key, fn in impls.items():
-                planner_mod.verify_plan = fn
-                r = p.solve(sc)
-                whole[key].append((r.timings["total"], r.timings["solver"], r.timings["verify"]))
+                with call_parts() as parts:
+                    for enc in encounters:
+                        t0 = time.perf_counter()
+                        p.solve(enc)
+                        wall = time.perf_counter() - t0
+                        booked = parts.take(wall)
+                        call[key]["verify"].append(booked["verify"])
+                        call[key]["solver"].append(booked["solver"])
+                        call[key]["whole"].append(wall)
+                for args, kwargs in recorded:
+                    fresh = _fresh(args)
+                    t0 = time.perf_counter()
+                    fn(*fresh, **kwargs)
+                    alone[key].append(time.perf_counter() - t0)
     finally:
         planner_mod.verify_plan = after
-    out = {"scenario": name, "status": res.status, "segments": len(res.trajectories[p.axis].inputs),
-           "intruders": len(enc.tracks)}
+    worst: dict = {}
+    for args, kwargs in recorded:
+        d = _differences(before(*_fresh(args), **kwargs), after(*_fresh(args), **kwargs), args[3])
+        for k, v in d.items():
+            worst[k] = (worst.get(k, True) and v) if k == "same_status" else max(worst.get(k, 0.0), v)
+    out = {"scenario": name, "encounters": len(encounters), "calls": len(recorded),
+           "segments": len(recorded[0][0][0][p.axis].inputs) if recorded else 0,
+           "differences": worst}
     for key in impls:
-        w = whole[key]
         out[key] = {
-            "verify_plan_ms": _ms(verify[key]),
-            "call_total_ms": _ms(x[0] for x in w),
-            "call_solver_ms": _ms(x[1] for x in w),
-            "call_verify_ms": _ms(x[2] for x in w),
-            "outside_solver": statistics.median((x[0] - x[1]) / x[0] for x in w),
-            "separations": seps[key],
+            "verify_in_call_ms": _ms(call[key]["verify"]),
+            "whole_call_ms": _ms(call[key]["whole"]),
+            "solver_ms": _ms(call[key]["solver"]),
+            "verify_plan_alone_ms": _ms(alone[key]),
         }
-    out["ratio_verify_plan"] = out["before"]["verify_plan_ms"] / out["after"]["verify_plan_ms"]
-    pairs = zip(seps["before"], seps["after"], strict=True)
-    out["separation_difference_m"] = max(abs(a - b) for a, b in pairs)
+    out["ratio_in_call"] = out["before"]["verify_in_call_ms"] / out["after"]["verify_in_call_ms"]
+    out["ratio_alone"] = out["before"]["verify_plan_alone_ms"] / out["after"]["verify_plan_alone_ms"]
     return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--passes", type=int, default=3)
     ap.add_argument("--before", default=BEFORE, help="git commit of the earlier implementation")
     ap.add_argument("--json", type=Path, help="write the results here")
     args = ap.parse_args(argv)
     before = earlier_verify(args.before)
     load0 = os.getloadavg()
-    rows = [measure(name, before, args.repeats) for name in SCENARIOS]
+    rows = [measure(name, before, args.passes) for name in SCENARIOS]
     load1 = os.getloadavg()
-    print(f"load average {load0[0]:.2f} -> {load1[0]:.2f}; medians of {args.repeats}; wall time")
-    print("| scenario | verify_plan before | after | ratio | whole call before / after | solver | "
-          "verification in the call before / after | outside the solver before / after |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(f"load average {load0[0]:.2f} -> {load1[0]:.2f}; medians of {args.passes} passes x "
+          f"{ENCOUNTERS} encounters; wall time; before = {args.before}")
+    print("| scenario (segments) | verification in the call before | after | ratio | verify_plan alone "
+          "before / after | whole call before / after | solver |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         b, a = r["before"], r["after"]
-        print(f"| {r['scenario']} | {b['verify_plan_ms']:.2f} ms | {a['verify_plan_ms']:.2f} ms | "
-              f"{r['ratio_verify_plan']:.1f}x | {b['call_total_ms']:.2f} / {a['call_total_ms']:.2f} ms | "
-              f"{a['call_solver_ms']:.2f} ms | {b['call_verify_ms']:.2f} / {a['call_verify_ms']:.2f} ms | "
-              f"{100 * b['outside_solver']:.0f} / {100 * a['outside_solver']:.0f} % |")
-        print(f"|   separations (m) | before {b['separations']} | after {a['separations']} | "
-              f"max difference {r['separation_difference_m']:.2e} m | | | | |")
+        print(f"| {r['scenario']} ({r['segments']}) | {b['verify_in_call_ms']:.3f} ms | "
+              f"{a['verify_in_call_ms']:.3f} ms | {r['ratio_in_call']:.1f}x | "
+              f"{b['verify_plan_alone_ms']:.3f} / {a['verify_plan_alone_ms']:.3f} ms | "
+              f"{b['whole_call_ms']:.2f} / {a['whole_call_ms']:.2f} ms | {a['solver_ms']:.2f} ms |")
+    for r in rows:
+        d = r["differences"]
+        print(f"{r['scenario']}: largest differences: separation {d['separation_r']:.1e} r, "
+              f"mesh error {d['mesh_error_m']:.1e} m, input overshoot {d['input_overshoot_N']:.1e} N, "
+              f"dynamics {d['dynamics_residual']:.1e}, continuity {d['continuity_residual']:.1e}; "
+              f"same status: {d['same_status']}")
     if args.json:
-        payload = {"machine": machine(), "load_average": [load0[0], load1[0]], "repeats": args.repeats,
+        payload = {"machine": machine(), "load_average": [load0[0], load1[0]], "passes": args.passes,
                    "before": args.before, "rows": rows}
         atomic_write(args.json, lambda fh: fh.write(json.dumps(payload, indent=1)))
     return 0
