@@ -466,6 +466,17 @@ def test_compiled_verification_matches_its_numpy_twin(solved):
         got, ref = _both(lambda traj=traj: verify_plan(
             {p.axis: traj}, {p.axis: p.model}, enc.tracks, sc.safety_distance, sc.horizon, 0.3,
             limit_rtol=1e-3, mesh_tolerance=0.05))
+        # the exact evaluation from the node values, at random times, the breaks and the nodes
+        from cvxavoid.transcription.error import node_groups
+        from cvxavoid.verification.verify import _evaluator
+
+        t = np.concatenate([rng.uniform(0.0, sc.horizon, 50), traj.breaks, np.concatenate(traj.support_t)])
+        for kind, column in (("states", 0), ("states", 2), ("inputs", 0)):
+            got_v, ref_v = _both(lambda t=t, traj=traj, kind=kind, column=column:
+                                 _evaluator(traj.breaks, node_groups(traj), kind, column)(t))
+            X, U = brute_force(traj, t)
+            np.testing.assert_allclose(got_v, ref_v, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(ref_v, X[:, column] if kind == "states" else U, rtol=1e-9, atol=1e-9)
         assert ref.problems  # both roll past 0.3 rad (the linear model leaves the roll free)
         assert [s.split(" ")[0] for s in got.problems] == [s.split(" ")[0] for s in ref.problems]
         for key, value in ref.to_dict().items():

@@ -308,6 +308,8 @@ def _excess_loops(c, lo, hi, M, mu, hull, D, round_rtol, allowance):  # pragma: 
             w[0, k], w[1, k] = -c[i, k], c[i, k]
         for r in range(2):
             cheap, e0, e1, _, _, total = _row_cheap_jit(w, r, w.shape[1])
+            if allowance * total - cheap <= worst:  # the full bound (>= cheap) cannot raise it
+                continue
             low = _row_bound_jit(w, r, w.shape[1], M, mu, hull, D, D.shape[1], d, round_rtol, cheap, e0, e1,
                                  total)
             worst = max(worst, allowance * total - low)

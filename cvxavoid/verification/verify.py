@@ -150,8 +150,8 @@ def _residuals(traj: ChannelTrajectory, model: ChannelModel, groups: list
     and input-limit excess at the LG points (``groups``:
     :func:`~cvxavoid.transcription.error.node_groups`); compiled where Numba is installed
     (:func:`_residual_loops`), else :func:`_residuals_numpy`."""
-    kernel = _residual_kernel() if polynomial.COMPILED else None
-    if kernel is None:
+    kernels = _kernels() if polynomial.COMPILED else None
+    if kernels is None:
         return _residuals_numpy(traj, model, groups)
     degree = tuple(map(len, traj.inputs))
     xo, uo, gid, Ds, ws = _residual_layout(degree)
@@ -161,8 +161,9 @@ def _residuals(traj: ChannelTrajectory, model: ChannelModel, groups: list
     else:
         X, U = np.concatenate(traj.states), np.concatenate(traj.inputs)
     lo, hi = model.input_bounds
-    return kernel(X, U, xo, uo, gid, Ds, ws, model.A, model.B[:, 0].copy(), np.asarray(traj.breaks, float),
-                  np.asarray(traj.terminal_state, float), float(lo), float(hi))
+    return kernels[0](X, U, xo, uo, gid, Ds, ws, model.A, model.B[:, 0].copy(),
+                      np.asarray(traj.breaks, float), np.asarray(traj.terminal_state, float), float(lo),
+                      float(hi))
 
 
 @lru_cache(maxsize=64)
@@ -231,20 +232,53 @@ def _residual_loops(X, U, xo, uo, gid, Ds, ws, A, B, breaks, terminal, lo, hi): 
     return dyn, cont, bc, viol
 
 
-_RESIDUAL_KERNEL: list = []
+def _lagrange_loops(t, breaks, nodes, weights, counts, values, gid):  # pragma: no cover - numba
+    """:func:`_evaluator`'s evaluation in loops (compiled with Numba; the twin is its NumPy
+    path): at each time, its segment's polynomial through ``values[segment, :m]`` at the
+    ``m = counts[g]`` ``nodes[g]`` of the segment's group ``g = gid[segment]``, by the second
+    barycentric formula (a point on a node takes that node's value)."""
+    out = np.empty(len(t))
+    last = len(breaks) - 2
+    for p in range(len(t)):
+        lo, hi = 0, last  # the segment: the last break <= t (the first / last outside)
+        while lo < hi:
+            mid = (lo + hi + 1) // 2
+            if breaks[mid] <= t[p]:
+                lo = mid
+            else:
+                hi = mid - 1
+        s, g = lo, gid[lo]
+        a = breaks[s]
+        x = 2.0 * (t[p] - a) / (breaks[s + 1] - a) - 1.0
+        num = den = 0.0
+        hit = -1
+        for j in range(counts[g]):
+            d = x - nodes[g, j]
+            if d == 0.0:
+                hit = j
+                break
+            w = weights[g, j] / d
+            num += w * values[s, j]
+            den += w
+        out[p] = values[s, hit] if hit >= 0 else num / den
+    return out
 
 
-def _residual_kernel():
-    """The Numba-compiled :func:`_residual_loops` (compiled on first use, cached on disk), or
-    None when Numba is not installed."""
-    if not _RESIDUAL_KERNEL:
+_KERNELS: list = []
+
+
+def _kernels():
+    """The Numba-compiled ``(_residual_loops, _lagrange_loops)`` (compiled on first use, cached
+    on disk), or None when Numba is not installed."""
+    if not _KERNELS:
         try:
             import numba
         except ImportError:
-            _RESIDUAL_KERNEL.append(None)
+            _KERNELS.append(None)
         else:
-            _RESIDUAL_KERNEL.append(numba.njit(cache=True, nogil=True)(_residual_loops))
-    return _RESIDUAL_KERNEL[0]
+            jit = numba.njit(cache=True, nogil=True)
+            _KERNELS.append((jit(_residual_loops), jit(_lagrange_loops)))
+    return _KERNELS[0]
 
 
 def _residuals_numpy(traj: ChannelTrajectory, model: ChannelModel, groups: list
@@ -303,9 +337,15 @@ def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
     nodes = [_nodes(N, kind) for N, _, _, _ in groups]
     values = [U if kind == "inputs" else X[:, :, column] for _, _, X, U in groups]
     tables: list = []
+    packed: list = []  # the compiled evaluation's: nodes, weights, counts, values, groups
 
     def f(t: np.ndarray) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
+        kernels = _kernels() if polynomial.COMPILED else None
+        if kernels is not None:
+            if not packed:
+                packed.extend(_packed_values(nodes, values, groups, len(breaks) - 1))
+            return kernels[1](t, breaks, *packed)
         seg = np.searchsorted(breaks[1:-1], t, side="right")  # the segment (the first / last outside)
         a = breaks[seg]
         x = 2.0 * (t - a) / (breaks[seg + 1] - a) - 1.0
@@ -325,6 +365,21 @@ def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
         return out
 
     return f
+
+
+def _packed_values(nodes: list, values: list, groups: list, n_seg: int) -> list:
+    """:func:`_lagrange_loops`'s tables: each group's nodes and weights, padded, their
+    counts, each segment's values (padded) and group."""
+    if len(groups) == 1:
+        (x, w), V = nodes[0], values[0]
+        return [x[None, :], w[None, :], np.array([len(x)]), V, np.zeros(n_seg, dtype=np.int64)]
+    top = max(len(x) for x, _ in nodes)
+    X, W, V = np.zeros((len(nodes), top)), np.zeros((len(nodes), top)), np.zeros((n_seg, top))
+    gid = np.empty(n_seg, dtype=np.int64)
+    for g, ((x, w), v, (_, segs, _, _)) in enumerate(zip(nodes, values, groups, strict=True)):
+        X[g, : len(x)], W[g, : len(x)] = x, w
+        V[segs, : v.shape[1]], gid[segs] = v, g
+    return [X, W, np.array([len(x) for x, _ in nodes]), V, gid]
 
 
 @lru_cache(maxsize=64)
