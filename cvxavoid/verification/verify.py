@@ -372,7 +372,8 @@ def _packed_values(nodes: list, values: list, groups: list, n_seg: int) -> list:
     counts, each segment's values (padded) and group."""
     if len(groups) == 1:
         (x, w), V = nodes[0], values[0]
-        return [x[None, :], w[None, :], np.array([len(x)]), V, np.zeros(n_seg, dtype=np.int64)]
+        return [x[None, :], w[None, :], np.array([len(x)]), np.ascontiguousarray(V),
+                np.zeros(n_seg, dtype=np.int64)]
     top = max(len(x) for x, _ in nodes)
     X, W, V = np.zeros((len(nodes), top)), np.zeros((len(nodes), top)), np.zeros((n_seg, top))
     gid = np.empty(n_seg, dtype=np.int64)
