@@ -264,12 +264,35 @@ def _lagrange_loops(t, breaks, nodes, weights, counts, values, gid):  # pragma: 
     return out
 
 
+def _track_loops(dev, mid, half, q0, w):  # pragma: no cover - compiled by numba
+    """The Chebyshev coefficients (segments, 2p + 1) of the squared distance to a straight
+    track ``q0 + w t`` on each segment, from the own deviation's (``dev``: segments, p + 1, 3)
+    (compiled with Numba; the twin is :func:`squared_norm_coefficients` of the difference):
+    the difference's coefficients, then ``T_i T_j = (T_(i+j) + T_|i-j|) / 2``."""
+    S, m, _ = dev.shape
+    out = np.zeros((S, 2 * m - 1))
+    g = np.empty((m, 3))
+    for s in range(S):
+        for k in range(m):
+            for c in range(3):
+                g[k, c] = dev[s, k, c]
+        for c in range(3):
+            g[0, c] -= q0[c] + mid[s] * w[c]
+            g[1, c] -= half[s] * w[c]
+        for i in range(m):
+            for j in range(m):
+                v = 0.5 * (g[i, 0] * g[j, 0] + g[i, 1] * g[j, 1] + g[i, 2] * g[j, 2])
+                out[s, i + j] += v
+                out[s, abs(i - j)] += v
+    return out
+
+
 _KERNELS: list = []
 
 
 def _kernels():
-    """The Numba-compiled ``(_residual_loops, _lagrange_loops)`` (compiled on first use, cached
-    on disk), or None when Numba is not installed."""
+    """The Numba-compiled ``(_residual_loops, _lagrange_loops, _track_loops)`` (compiled on
+    first use, cached on disk), or None when Numba is not installed."""
     if not _KERNELS:
         try:
             import numba
@@ -277,7 +300,7 @@ def _kernels():
             _KERNELS.append(None)
         else:
             jit = numba.njit(cache=True, nogil=True)
-            _KERNELS.append((jit(_residual_loops), jit(_lagrange_loops)))
+            _KERNELS.append((jit(_residual_loops), jit(_lagrange_loops), jit(_track_loops)))
     return _KERNELS[0]
 
 
@@ -591,11 +614,16 @@ class _Pieces:
                 self._straight = self._on_one_mesh() or self._layout(self.breaks, 1)
             layout, rel = self._straight, track.at
             if len(layout[0]) == 5:  # on one mesh: the track's coefficients are q0 + w mid, w half
+                kernels = _kernels() if polynomial.COMPILED else None
+                q0, w = np.asarray(track.q0, dtype=float), np.asarray(track.w, dtype=float)
                 groups = []
                 for a, b, mid, half, dev in layout:
+                    if kernels is not None:
+                        groups.append((kernels[2](dev, mid, half, q0, w), a, b))
+                        continue
                     G = dev.copy()
-                    G[:, 0] -= track.q0 + mid[:, None] * track.w
-                    G[:, 1] -= half[:, None] * track.w
+                    G[:, 0] -= q0 + mid[:, None] * w
+                    G[:, 1] -= half[:, None] * w
                     groups.append((squared_norm_coefficients(G), a, b))
                 return groups, self._distance(rel)
         groups = []
