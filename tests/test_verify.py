@@ -391,17 +391,19 @@ def test_an_overshoot_between_lg_points_is_caught(solved, kind):
 
 def _both(fn):
     """``fn()`` with the kernels compiled and with their NumPy twins."""
+    from cvxavoid.transcription import error
     from cvxavoid.verification import polynomial
 
     if polynomial._kernel() is None:
         pytest.skip("numba is not installed: only the NumPy twins run")
     out = []
     for compiled in (True, False):
-        saved, polynomial.COMPILED = polynomial.COMPILED, compiled
+        saved = polynomial.COMPILED, error.COMPILED
+        polynomial.COMPILED = error.COMPILED = compiled
         try:
             out.append(fn())
         finally:
-            polynomial.COMPILED = saved
+            polynomial.COMPILED, error.COMPILED = saved
     return out
 
 

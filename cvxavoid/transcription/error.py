@@ -95,10 +95,47 @@ def segment_errors(
     out = np.zeros(len(degree))
     ops = _error_operators(model, np.diff(traj.breaks) / 2, degree, points, state)
     groups = node_groups(traj) if groups is None else groups
+    kernel = _error_kernel() if COMPILED else None
     for (_, segs, F), (_, _, X, U) in zip(ops, groups, strict=True):  # both in increasing N
         Z = np.concatenate([X.reshape(len(X), -1), U], axis=1)  # (segments, (N + 1) n + N)
-        out[segs] = np.abs(np.matmul(F, Z[:, :, None])).max(axis=(1, 2))
+        out[segs] = np.abs(np.matmul(F, Z[:, :, None])).max(axis=(1, 2)) if kernel is None else kernel(F, Z)
     return out
+
+
+#: Whether :func:`segment_errors` runs its products compiled where Numba is installed (the
+#: tests compare the twins).
+COMPILED = True
+
+
+def _error_loops(F, Z):  # pragma: no cover - compiled by numba
+    """Per segment s, ``max_j |F[s, j] @ Z[s]|`` (the NumPy twin is in :func:`segment_errors`)."""
+    S, P, C = F.shape
+    out = np.empty(S)
+    for s in range(S):
+        worst = 0.0
+        for j in range(P):
+            acc = 0.0
+            for m in range(C):
+                acc += F[s, j, m] * Z[s, m]
+            worst = max(worst, abs(acc))
+        out[s] = worst
+    return out
+
+
+_KERNEL: list = []
+
+
+def _error_kernel():
+    """The Numba-compiled :func:`_error_loops` (compiled on first use, cached on disk), or None
+    when Numba is not installed."""
+    if not _KERNEL:
+        try:
+            import numba
+        except ImportError:
+            _KERNEL.append(None)
+        else:
+            _KERNEL.append(numba.njit(cache=True, nogil=True)(_error_loops))
+    return _KERNEL[0]
 
 
 #: Error operators of recent meshes (a planner's re-solves share one).
