@@ -96,9 +96,13 @@ def segment_errors(
     ops = _error_operators(model, np.diff(traj.breaks) / 2, degree, points, state)
     groups = node_groups(traj) if groups is None else groups
     kernel = _error_kernel() if COMPILED else None
-    for (_, segs, F), (_, _, X, U) in zip(ops, groups, strict=True):  # both in increasing N
-        Z = np.concatenate([X.reshape(len(X), -1), U], axis=1)  # (segments, (N + 1) n + N)
-        out[segs] = np.abs(np.matmul(F, Z[:, :, None])).max(axis=(1, 2)) if kernel is None else kernel(F, Z)
+    for (_, segs, E, which, P), (_, _, X, U) in zip(ops, groups, strict=True):  # both in increasing N
+        if kernel is not None:
+            out[segs] = kernel(E, which, P, X, U, state)
+            continue
+        Z = np.concatenate([X[:, 0, :], U], axis=1)  # (segments, n + N): start state and inputs
+        exact = np.matmul(E[which], Z[:, :, None])[:, :, 0]
+        out[segs] = np.abs(exact - X[:, :, state] @ P.T).max(axis=1)
     return out
 
 
@@ -107,17 +111,25 @@ def segment_errors(
 COMPILED = True
 
 
-def _error_loops(F, Z):  # pragma: no cover - compiled by numba
-    """Per segment s, ``max_j |F[s, j] @ Z[s]|`` (the NumPy twin is in :func:`segment_errors`)."""
-    S, P, C = F.shape
+def _error_loops(E, which, P, X, U, state):  # pragma: no cover - compiled by numba
+    """Per segment s, the largest |exact - planned| over the comparison points, the exact
+    flight ``E[which[s]] @ (X[s, 0], U[s])``, the planned state ``P @ X[s, :, state]`` (the
+    NumPy twin is in :func:`segment_errors`)."""
+    S, N1, n = X.shape
     out = np.empty(S)
     for s in range(S):
+        e = E[which[s]]
         worst = 0.0
-        for j in range(P):
-            acc = 0.0
-            for m in range(C):
-                acc += F[s, j, m] * Z[s, m]
-            worst = max(worst, abs(acc))
+        for j in range(e.shape[0]):
+            exact = 0.0
+            for i in range(n):
+                exact += e[j, i] * X[s, 0, i]
+            for k in range(N1 - 1):
+                exact += e[j, n + k] * U[s, k]
+            planned = 0.0
+            for k in range(N1):
+                planned += P[j, k] * X[s, k, state]
+            worst = max(worst, abs(exact - planned))
         out[s] = worst
     return out
 
@@ -146,10 +158,10 @@ _OPERATOR_CACHE = 16
 def _error_operators(
     model: ChannelModel, half_h: np.ndarray, degree: tuple[int, ...], points: int, state: int
 ):
-    """Per degree N: ``(N, segments, F)`` with ``F[s, j] @ z`` the exact minus the planned
-    state ``state`` of segment ``s`` at its j-th comparison point, ``z`` the segment's states
-    at the support points (row by row) and its N LG input values: the exact flight from the
-    start state with those inputs, less the state polynomial there (cached per mesh). A degree
+    """Per degree N: ``(N, segments, E, which, P)`` with ``E[which[s], j] @ z`` state ``state``
+    of the exact flight of segment ``s`` at its j-th comparison point from ``z = (x(-1), u_1 ..
+    u_N)`` (the start state and the N LG input values; one ``E`` per segment length), ``P`` the
+    interpolation from the support points to the comparison points (cached per mesh). A degree
     N gets at least ``2 (N + n) + 1`` comparison points (n states): the error is a polynomial
     of degree N + n - 1 for a chain of integrators, and the points must resolve it (33 points
     up to N = 12 on the 4-state channels)."""
@@ -166,18 +178,13 @@ def _error_operators(
         segs = np.flatnonzero(degree_arr == N)
         m = model.n_states + int(N)
         pts = max(points, 2 * (int(N) + model.n_states) + 1)
-        E = np.empty((len(segs), pts, m))
-        for hh in np.unique(rounded[segs]):
-            E[rounded[segs] == hh] = _flight_rows(model, float(hh), int(N), pts, state)
-        # exact minus planned, on the segment's stacked node values (states row by row, then
-        # the inputs): E on the start state and the inputs, the interpolation P on the state
-        n = model.n_states
-        F = np.zeros((len(segs), pts, (int(N) + 1) * n + int(N)))
-        F[:, :, :n] = E[:, :, :n]
-        F[:, :, (int(N) + 1) * n:] = E[:, :, n:]
-        F[:, :, state::n][:, :, : int(N) + 1] -= _planned_matrix(int(N), pts)
-        F.setflags(write=False)
-        ops.append((int(N), segs, F))
+        lengths, which = np.unique(rounded[segs], return_inverse=True)
+        E = np.empty((len(lengths), pts, m))  # one per segment length: small, stays in cache
+        for i, hh in enumerate(lengths):
+            E[i] = _flight_rows(model, float(hh), int(N), pts, state)
+        E.setflags(write=False)
+        which.setflags(write=False)
+        ops.append((int(N), segs, E, which, _planned_matrix(int(N), pts)))
     _OPERATORS[key] = ops
     if len(_OPERATORS) > _OPERATOR_CACHE:
         _OPERATORS.popitem(last=False)
