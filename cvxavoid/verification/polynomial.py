@@ -648,7 +648,8 @@ def minimize(
                 c[r : r + len(c_), : c_.shape[1]] = c_
                 r += len(c_)
             a, b = (np.concatenate([g[k] for g in groups]) for k in (1, 2))
-        g = np.repeat(np.arange(len(groups)), [len(c) for c, _, _ in groups])
+        g = (np.zeros(len(c), dtype=np.int64) if len(groups) == 1
+             else np.repeat(np.arange(len(groups)), [len(c) for c, _, _ in groups]))
         best, best_end, best_t, tries, left_low, left_mid = kernels[1](
             np.ascontiguousarray(c, dtype=float), m, g, np.asarray(a, dtype=float),
             np.asarray(b, dtype=float), Ms, mus, hulls, Ds, mds, Ss, SPLIT_PARTS, float(atol),

@@ -482,15 +482,19 @@ def _channel_groups(traj: ChannelTrajectory, groups: list, kind: str, column: in
     Bernstein pieces, whose ends are where a saturated input touches its limit) of the input
     polynomial (``kind="inputs"``) or of state ``column``'s polynomial (``"states"``), from the
     node values (``groups``: :func:`~cvxavoid.transcription.error.node_groups`):
-    ``[(coef (4 segments, q + 1), starts, ends), ...]``."""
+    ``[(coef (4 segments, q + 1), starts, ends), ...]``, the quarters' starts and ends (s) as a
+    callable (most verifications never need them)."""
     out = []
     for N, segs, X, U in groups:
         V = U if kind == "inputs" else X[:, :, column]
-        a, b = traj.breaks[segs], traj.breaks[segs + 1]
-        edges = a[:, None] + (b - a)[:, None] * _QUARTERS
-        edges[:, -1] = b  # the segments' own ends, exactly
-        out.append(((V @ _quarters(N, kind)).reshape(-1, V.shape[1]), edges[:, :-1].ravel(),
-                    edges[:, 1:].ravel()))
+
+        def edges(segs=segs):
+            a, b = traj.breaks[segs], traj.breaks[segs + 1]
+            e = a[:, None] + (b - a)[:, None] * _QUARTERS
+            e[:, -1] = b  # the segments' own ends, exactly
+            return e[:, :-1].ravel(), e[:, 1:].ravel()
+
+        out.append(((V @ _quarters(N, kind)).reshape(-1, V.shape[1]), edges))
     return out
 
 
@@ -509,10 +513,13 @@ def _excess(groups, evaluate: Callable[[np.ndarray], np.ndarray], lo: float, hi:
     polynomial's extremum, certified to ``BOUND_RTOL`` of the limit (0 when it is within).
     """
     tol = BOUND_RTOL * min(abs(x) for x in (lo, hi) if x) if (lo or hi) else BOUND_RTOL
-    worst = max(excess_bound(c, lo, hi) for c, _, _ in groups)
+    worst = max(excess_bound(c, lo, hi) for c, _ in groups)
     if worst <= tol:
         return max(worst, 0.0)
-    margin = [(margins(c, lo, hi), np.concatenate([a, a]), np.concatenate([b, b])) for c, a, b in groups]
+    margin = []
+    for c, edges in groups:
+        a, b = edges()
+        margin.append((margins(c, lo, hi), np.concatenate([a, a]), np.concatenate([b, b])))
 
     def value(t):
         p = evaluate(t)
