@@ -412,7 +412,7 @@ def test_compiled_minimize_and_bounds_match_their_numpy_twins():
     # (the monotone bound), floors, and random plans against straight and curved intruders
     from numpy.polynomial import chebyshev as npcheb
 
-    from cvxavoid.verification.polynomial import excess_bound, lower_bound
+    from cvxavoid.verification.polynomial import excess_bound
     from cvxavoid.verification.verify import _Pieces
 
     rng = np.random.default_rng(5)
@@ -445,8 +445,6 @@ def test_compiled_minimize_and_bounds_match_their_numpy_twins():
             continue
         assert got[0] == pytest.approx(ref[0], abs=atol + 1e-13 * scale)
         for c, _, _ in groups:
-            low, low_ref = _both(lambda c=c: lower_bound(c))
-            np.testing.assert_allclose(low, low_ref, rtol=0, atol=1e-13 * scale)
             lo, hi = np.sort(rng.normal(size=2))
             over, over_ref = _both(lambda c=c, lo=lo, hi=hi: excess_bound(c, lo, hi))
             assert over == pytest.approx(over_ref, abs=1e-13 * (scale + abs(lo) + abs(hi)))

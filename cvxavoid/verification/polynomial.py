@@ -196,8 +196,9 @@ def _step_numpy(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, float, floa
     """One bounding step on rows of Chebyshev coefficients ``c`` (degree >= 2): ``(low, ends,
     j, x_j, v_j)`` with ``low`` :func:`_bound` (the rounding allowance apart), ``ends`` the
     values at x = -1 and 1, and ``j`` the row whose quadratic part has the lowest vertex inside
-    (-1, 1), ``x_j`` where and ``v_j`` the series' value there (``j = -1`` without one). The
-    NumPy twin of :func:`_step_loops`."""
+    (-1, 1), ``x_j`` where and ``v_j`` the series' value there (``j = -1`` without one): a
+    round's bounds in :func:`_minimize_numpy` (:func:`_row_cheap` and :func:`_row_bound` in the
+    compiled twin)."""
     ends = c @ _end_matrix(c.shape[1] - 1)  # (pieces, 2): at x = -1 and x = 1
     low, quad, x = _bound(c, ends)
     j = int(np.argmin(np.where(np.abs(x) < 1.0, quad, np.inf)))
@@ -210,8 +211,8 @@ def _step_numpy(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, float, floa
 def _prune_numpy(c, a, b, scale, low, cut, limit):
     """The pieces whose bound ``low`` is below ``cut``: their bounds less the rounding
     allowance and their midpoints, and, when there are at most ``limit`` of them, their
-    ``SPLIT_PARTS`` equal parts (coefficients, starts, ends, scales; none above ``limit``).
-    The NumPy twin of :func:`_prune_loops`."""
+    ``SPLIT_PARTS`` equal parts (coefficients, starts, ends, scales; none above ``limit``): a
+    round's pruning in :func:`_minimize_numpy` (in :func:`_minimize_loops` in the compiled twin)."""
     keep = low < cut
     ck, ak, bk, sk = c[keep], a[keep], b[keep], scale[keep]
     out = (low[keep] - _allowance(ck, sk), 0.5 * (ak + bk))
@@ -278,19 +279,6 @@ def _row_bound(c, i, m, M, mu, hull, D, md, d, round_rtol, low, e0, e1, total): 
             dq = f0 + f2 - abs(f1)
         if dq > dtail:  # increasing (s = 1): the lower end value; decreasing: the upper end's
             return e0 if s > 0.0 else e1
-    return low
-
-
-def _bounds_loops(c, M, mu, hull, D, round_rtol, allowance):  # pragma: no cover - compiled by numba
-    """:func:`_bound`'s lower bound per row, compiled (:func:`_row_bound`), less ``allowance``
-    times the row's sum of |c| (the rounding allowance)."""
-    n, m = c.shape
-    low = np.empty(n)
-    d = np.zeros(max(D.shape[1], 3))
-    for i in range(n):
-        cheap, e0, e1, _, _, total = _row_cheap_jit(c, i, m)
-        low[i] = _row_bound_jit(c, i, m, M, mu, hull, D, D.shape[1], d, round_rtol, cheap, e0, e1, total)
-        low[i] -= allowance * total
     return low
 
 
@@ -435,8 +423,8 @@ _KERNELS: list = []
 
 
 def _kernel():
-    """The Numba-compiled ``(_bounds_loops, _minimize_loops, _excess_loops)`` (compiled on
-    first use, cached on disk), or None when Numba is not installed (the NumPy twins run)."""
+    """The Numba-compiled ``(_minimize_loops, _excess_loops)`` (compiled on first use, cached on
+    disk), or None when Numba is not installed (the NumPy twins run)."""
     global _row_cheap_jit, _row_bound_jit
     if not _KERNELS:
         try:
@@ -446,7 +434,7 @@ def _kernel():
         else:
             jit = numba.njit(cache=True, nogil=True)
             _row_cheap_jit, _row_bound_jit = jit(_row_cheap), jit(_row_bound)  # called by both kernels
-            _KERNELS.append((jit(_bounds_loops), jit(_minimize_loops), jit(_excess_loops)))
+            _KERNELS.append((jit(_minimize_loops), jit(_excess_loops)))
     return _KERNELS[0]
 
 
@@ -476,21 +464,6 @@ def _packed(qs: tuple[int, ...]) -> tuple:
     for x in (m, Ms, mus, hulls, Ds, Ss):
         x.setflags(write=False)
     return m, Ms, mus, hulls, Ds, m - 1, Ss
-
-
-def _lower_bound_raw(c: np.ndarray, allowance: float = 0.0) -> np.ndarray:
-    """:func:`_bound`'s lower bound per row (degree >= 2) less ``allowance`` times the row's
-    sum of |c|, compiled where Numba is installed."""
-    kernels = _kernel() if COMPILED else None
-    if kernels is None:
-        low = _step_numpy(c)[0]
-        return low - allowance * np.abs(c).sum(axis=1) if allowance else low
-    q = c.shape[1] - 1
-    B = _bernstein(q)
-    c = np.ascontiguousarray(c)
-    if B is not None:
-        return kernels[0](c, B[0], B[1], True, _NO_MATRIX, ROUND_RTOL, allowance)
-    return kernels[0](c, _NO_MATRIX, 0.0, False, _derivative_matrix(q), ROUND_RTOL, allowance)
 
 
 _NO_MATRIX = np.zeros((0, 0))
@@ -532,9 +505,7 @@ def lower_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
     monotone piece, the lower end value), minus the rounding allowance (``ROUND_RTOL`` (q + 1)
     ``scale``; ``scale`` the sum of |c| of the piece the coefficients came from, default each
     row's own)."""
-    if scale is None:  # the allowance from each row's own coefficients
-        return _lower_bound_raw(_at_least_quadratic(c), ROUND_RTOL * c.shape[1])
-    return _lower_bound_raw(_at_least_quadratic(c)) - _allowance(c, scale)
+    return _step_numpy(_at_least_quadratic(c))[0] - _allowance(c, scale)
 
 
 def excess_bound(c: np.ndarray, lo: float, hi: float) -> float:
@@ -551,8 +522,8 @@ def excess_bound(c: np.ndarray, lo: float, hi: float) -> float:
     c = np.ascontiguousarray(c, dtype=float)
     allowance = ROUND_RTOL * (q + 1)
     if B is not None:
-        return kernels[2](c, lo, hi, B[0], B[1], True, _NO_MATRIX, ROUND_RTOL, allowance)
-    return kernels[2](c, lo, hi, _NO_MATRIX, 0.0, False, _derivative_matrix(m), ROUND_RTOL, allowance)
+        return kernels[1](c, lo, hi, B[0], B[1], True, _NO_MATRIX, ROUND_RTOL, allowance)
+    return kernels[1](c, lo, hi, _NO_MATRIX, 0.0, False, _derivative_matrix(m), ROUND_RTOL, allowance)
 
 
 def _excess_numpy(c: np.ndarray, lo: float, hi: float) -> float:
@@ -650,7 +621,7 @@ def minimize(
             a, b = (np.concatenate([g[k] for g in groups]) for k in (1, 2))
         g = (np.zeros(len(c), dtype=np.int64) if len(groups) == 1
              else np.repeat(np.arange(len(groups)), [len(c) for c, _, _ in groups]))
-        best, best_end, best_t, tries, left_low, left_mid = kernels[1](
+        best, best_end, best_t, tries, left_low, left_mid = kernels[0](
             np.ascontiguousarray(c, dtype=float), m, g, np.asarray(a, dtype=float),
             np.asarray(b, dtype=float), Ms, mus, hulls, Ds, mds, Ss, SPLIT_PARTS, float(atol),
             np.nan if floor is None else float(floor), MAX_ROUNDS, MAX_PIECES, ROUND_RTOL)
