@@ -552,6 +552,20 @@ class CondensedQP:
         return ActiveSetResult(status, x, nu, lam, (ia, sa), iters, res)
 
 
+def _drop_numpy(SA, Minv, val, act, sgn, j, k):
+    """:func:`_drop_row` in NumPy (the twins' step): drop active row ``j`` of ``k``, moving the
+    last one into its place, and downdate ``Minv``. Returns ``k - 1``."""
+    last = k - 1
+    if j != last:
+        SA[j] = SA[last]
+        val[j], act[j], sgn[j] = val[last], act[last], sgn[last]
+        Minv[[j, last], :k] = Minv[[last, j], :k]
+        Minv[:k, [j, last]] = Minv[:k, [last, j]]
+    b = Minv[:last, last].copy()
+    Minv[:last, :last] -= np.outer(b, b) / Minv[last, last]
+    return last
+
+
 def _restart_numpy(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g, dep_rtol, free, neg_rtol):
     """Factorize the active set ``rows`` (signs ``signs``) afresh, in NumPy (see
     :func:`_restart_loops` for the compiled twin, the same steps up to round-off).
@@ -592,17 +606,72 @@ def _restart_numpy(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g,
         if mult[j] >= -neg_rtol * max(1.0, float(mult.max())):
             break
         left += 1
-        last = k - 1
-        if j != last:
-            SA[j] = SA[last]
-            act[j], sgn[j], bnd[j] = act[last], sgn[last], bnd[last]
-            Minv[[j, last], :k] = Minv[[last, j], :k]
-            Minv[:k, [j, last]] = Minv[:k, [last, j]]
-        b = Minv[:last, last].copy()
-        Minv[:last, :last] -= np.outer(b, b) / Minv[last, last]
-        k = last
+        k = _drop_numpy(SA, Minv, bnd, act, sgn, j, k)
     g[:] = g0 - lam[:k] @ SA[:k] if k else g0
     return k, left
+
+
+def _schur_step(SA, Minv, diag, p, s, k, r, h):
+    """For row ``p`` with sign ``s`` against the ``k`` active rows (loops, for Numba): its
+    coupling ``r = s SA[:k, p]``, ``h = Minv r`` (the direction of the active multipliers) and
+    its Schur complement ``S_pp - r' h``, returned."""
+    for i in range(k):
+        r[i] = SA[i, p] * s
+    schur = diag[p]
+    for i in range(k):
+        acc = 0.0
+        for j in range(k):
+            acc += Minv[i, j] * r[j]
+        h[i] = acc
+        schur -= r[i] * acc
+    return schur
+
+
+def _add_row(S, SA, Minv, act, sgn, h, schur, p, s, k):
+    """Add row ``p`` (sign ``s``) as active row ``k`` (loops, for Numba): the bordered inverse
+    from ``h`` and the Schur complement of :func:`_schur_step`, its signed row of ``S``.
+    Returns ``k + 1`` (the caller sets the row's multiplier or bound)."""
+    inv_s = 1.0 / schur
+    for i in range(k):
+        for j in range(k):
+            Minv[i, j] += h[i] * h[j] * inv_s
+        Minv[i, k] = -h[i] * inv_s
+        Minv[k, i] = -h[i] * inv_s
+    Minv[k, k] = inv_s
+    for c in range(S.shape[1]):
+        SA[k, c] = s * S[p, c]
+    act[k] = p
+    sgn[k] = s
+    return k + 1
+
+
+def _drop_row(SA, Minv, val, act, sgn, j, k):
+    """Drop active row ``j`` of ``k`` (the step both compiled kernels take, as loops for
+    Numba): move the last row into its place in ``SA``, ``val`` (the per-row values the caller
+    keeps: multipliers or bounds), ``act``, ``sgn`` and ``Minv``, then downdate ``Minv`` to
+    the inverse of the remaining ``k - 1`` rows. Returns ``k - 1``."""
+    m = SA.shape[1]
+    last = k - 1
+    if j != last:
+        for c in range(m):
+            SA[j, c] = SA[last, c]
+        val[j] = val[last]
+        act[j] = act[last]
+        sgn[j] = sgn[last]
+        for c in range(k):
+            tmp = Minv[j, c]
+            Minv[j, c] = Minv[last, c]
+            Minv[last, c] = tmp
+        for c in range(k):
+            tmp = Minv[c, j]
+            Minv[c, j] = Minv[c, last]
+            Minv[c, last] = tmp
+    piv = Minv[last, last]
+    for i in range(last):
+        bi = Minv[i, last] / piv
+        for c in range(last):
+            Minv[i, c] -= bi * Minv[c, last]
+    return last
 
 
 def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g, dep_rtol, free, neg_rtol):
@@ -622,30 +691,11 @@ def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g,
         b = hi[p] if s > 0 else lo[p]
         if not abs(b) < free or k == cap - 1:
             continue
-        for i in range(k):
-            r[i] = SA[i, p] * s
-        schur = diag[p]
-        for i in range(k):
-            acc = 0.0
-            for j in range(k):
-                acc += Minv[i, j] * r[j]
-            h[i] = acc
-            schur -= r[i] * acc
+        schur = _schur_step(SA, Minv, diag, p, s, k, r, h)
         if not schur > dep_rtol * diag[p]:
             continue
-        inv_s = 1.0 / schur
-        for i in range(k):
-            for j in range(k):
-                Minv[i, j] += h[i] * h[j] * inv_s
-            Minv[i, k] = -h[i] * inv_s
-            Minv[k, i] = -h[i] * inv_s
-        Minv[k, k] = inv_s
-        for c in range(m):
-            SA[k, c] = s * S[p, c]
-        act[k] = p
-        sgn[k] = s
         bnd[k] = b
-        k += 1
+        k = _add_row(S, SA, Minv, act, sgn, h, schur, p, s, k)
     while k:
         for i in range(k):
             rhs[i] = sgn[i] * (g0[act[i]] - bnd[i])
@@ -674,27 +724,7 @@ def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g,
         if lam[jmin] >= -neg_rtol * top:
             break
         left += 1
-        last = k - 1
-        if jmin != last:
-            for c in range(m):
-                SA[jmin, c] = SA[last, c]
-            act[jmin] = act[last]
-            sgn[jmin] = sgn[last]
-            bnd[jmin] = bnd[last]
-            for c in range(k):
-                tmp = Minv[jmin, c]
-                Minv[jmin, c] = Minv[last, c]
-                Minv[last, c] = tmp
-            for c in range(k):
-                tmp = Minv[c, jmin]
-                Minv[c, jmin] = Minv[c, last]
-                Minv[c, last] = tmp
-        piv = Minv[last, last]
-        for i in range(last):
-            bi = Minv[i, last] / piv
-            for j in range(last):
-                Minv[i, j] -= bi * Minv[j, last]
-        k = last
+        k = _drop_row(SA, Minv, bnd, act, sgn, jmin, k)
     for c in range(m):
         acc = g0[c]
         for i in range(k):
@@ -777,16 +807,7 @@ def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                 lam[k], act[k], sgn[k] = lam_p, p, sign_p
                 k += 1
                 break
-            # drop active row j: move the last one into its place, then downdate
-            last = k - 1
-            if j != last:
-                SA[j] = SA[last]
-                lam[j], act[j], sgn[j] = lam[last], act[last], sgn[last]
-                Minv[[j, last], :k] = Minv[[last, j], :k]
-                Minv[:k, [j, last]] = Minv[:k, [last, j]]
-            b = Minv[:last, last].copy()
-            Minv[:last, :last] -= np.outer(b, b) / Minv[last, last]
-            k = last
+            k = _drop_numpy(SA, Minv, lam, act, sgn, j, k)
             if iters >= max_iter:
                 return 2, k, iters
 
@@ -836,15 +857,7 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
             iters += 1
             if k == cap:
                 return 2, k, iters
-            for i in range(k):
-                r[i] = SA[i, p] * sign_p
-            schur = diag[p]
-            for i in range(k):
-                acc = 0.0
-                for j in range(k):
-                    acc += Minv[i, j] * r[j]
-                h[i] = acc
-                schur -= r[i] * acc
+            schur = _schur_step(SA, Minv, diag, p, sign_p, k, r, h)
             for c in range(m):
                 dg[c] = -sign_p * S[p, c]
             for i in range(k):
@@ -869,41 +882,10 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                 lam[i] -= t * h[i]
             lam_p += t
             if t_full <= t_part:
-                inv_s = 1.0 / schur
-                for i in range(k):
-                    for j in range(k):
-                        Minv[i, j] += h[i] * h[j] * inv_s
-                    Minv[i, k] = -h[i] * inv_s
-                    Minv[k, i] = -h[i] * inv_s
-                Minv[k, k] = inv_s
-                for c in range(m):
-                    SA[k, c] = sign_p * S[p, c]
                 lam[k] = lam_p
-                act[k] = p
-                sgn[k] = sign_p
-                k += 1
+                k = _add_row(S, SA, Minv, act, sgn, h, schur, p, sign_p, k)
                 break
-            last = k - 1
-            if jb != last:
-                for c in range(m):
-                    SA[jb, c] = SA[last, c]
-                lam[jb] = lam[last]
-                act[jb] = act[last]
-                sgn[jb] = sgn[last]
-                for c in range(k):
-                    tmp = Minv[jb, c]
-                    Minv[jb, c] = Minv[last, c]
-                    Minv[last, c] = tmp
-                for c in range(k):
-                    tmp = Minv[c, jb]
-                    Minv[c, jb] = Minv[c, last]
-                    Minv[c, last] = tmp
-            piv = Minv[last, last]
-            for i in range(last):
-                bi = Minv[i, last] / piv
-                for j in range(last):
-                    Minv[i, j] -= bi * Minv[j, last]
-            k = last
+            k = _drop_row(SA, Minv, lam, act, sgn, jb, k)
             if iters >= max_iter:
                 return 2, k, iters
 
@@ -917,6 +899,7 @@ def _kernels():
     if not _KERNELS:
         try:
             import numba
+            import numba.extending
         except ImportError:
             _KERNELS.append(None)
             warnings.warn(
@@ -924,6 +907,9 @@ def _kernels():
                 "up to about 2.5x slower per re-solve (pip install numba)", FallbackWarning, stacklevel=3)
         else:
             jit = numba.njit(cache=True, nogil=True)
+            # the steps both kernels share, typed and compiled wherever a kernel calls them
+            for step in (_schur_step, _add_row, _drop_row):
+                numba.extending.register_jitable(step)
             _KERNELS.append((jit(_gi_loops), jit(_restart_loops)))
     return _KERNELS[0]
 
@@ -1018,6 +1004,12 @@ class FastQP:
         self._A_z = data.A[:nz]
         self._A_n = data.A[nz:]
         self._b_z = data.b([qp.lo.value, qp.hi.value])[:nz]
+        # keep-out multipliers from those of the cone program's inequality rows: a row whose
+        # b is -lo_i (CVXPY's ``lo <= E z`` as ``-E z <= -lo``) carries mu_lo_i, a row whose b
+        # is hi_i carries mu_hi_i; the transposed maps sum the rows that share a bound entry
+        B_n = data.B[nz:]
+        self._dual_maps = tuple(sp.csr_matrix(sign * B_n[:, sl].T)
+                                for sign, sl in zip((-1.0, 1.0), data.param_slices, strict=True))
         self._zsl = slice(data.var_offset, data.var_offset + data.var_size)
         self._warm: dict = {}
         self._n_eq = qp.transcription.A_eq.shape[0]
@@ -1084,12 +1076,23 @@ class FastQP:
             return self._solve_clarabel(b, t0)
         return self._solve_osqp(b, key, t0)
 
-    def _solution(self, x, nu, t0, solver_time, detail="optimal") -> QPSolution:
+    def _solution(self, x, nu, lam, t0, solver_time, detail="optimal") -> QPSolution:
+        """The :class:`QPSolution` of an optimal point ``x`` of the cone program, with its
+        equality multipliers ``nu`` and inequality multipliers ``lam`` (rows of ``A_n``)."""
         z = np.array(x[self._zsl])
         # CVXPY's dual of ``A_eq z == b_eq`` is nu itself (checked in the tests)
         eq = None if nu is None else np.asarray(nu[: self._n_eq])
         objective = float(0.5 * z @ (self.P @ z))
-        return QPSolution(OPTIMAL, objective, z, eq, time.perf_counter() - t0, solver_time, detail)
+        return QPSolution(OPTIMAL, objective, z, eq, time.perf_counter() - t0, solver_time, detail,
+                          self._bound_duals(lam))
+
+    def _bound_duals(self, lam: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | None:
+        """Multipliers of the keep-out rows ``lo <= E z`` and ``E z <= hi`` (clipped at 0,
+        as :meth:`ChannelQP.solve` gives them) from those of the rows of ``A_n``."""
+        if lam is None or not self.plain._bound_cons:
+            return None
+        lam = np.asarray(lam, dtype=float)
+        return tuple(np.maximum(M @ lam, 0.0) for M in self._dual_maps)
 
     def _solve_active_set(self, lo, hi, b, key, t0, options) -> QPSolution:
         nz = self.data.n_zero
@@ -1102,7 +1105,7 @@ class FastQP:
         self.stats.warm_starts += warm is not None
         if res.status == OPTIMAL:
             self._warm[key] = res.active
-            return self._solution(res.x, res.nu, t0, solver_time)
+            return self._solution(res.x, res.nu, res.lam, t0, solver_time)
         self.stats.fallback_reasons.append(res.status)
         if not self.fallback:
             return QPSolution(SOLVER_ERROR, float("nan"), None, None, time.perf_counter() - t0,
@@ -1111,7 +1114,7 @@ class FastQP:
         self.stats.last_method = "plain"
         sol = self.plain.solve(lo, hi, **options)
         return QPSolution(sol.status, sol.objective, sol.z, sol.eq_duals, time.perf_counter() - t0,
-                          sol.solver_time, sol.solver_status)
+                          sol.solver_time, sol.solver_status, sol.bound_duals)
 
     def _solve_clarabel(self, b, t0) -> QPSolution:
         solver = self.engine
@@ -1120,8 +1123,9 @@ class FastQP:
         raw = str(sol.status)
         solver_time = float(sol.solve_time)
         if raw == "Solved":
-            return self._solution(np.asarray(sol.x), np.asarray(sol.z)[: self.data.n_zero], t0,
-                                  solver_time)
+            nz = self.data.n_zero
+            y = np.asarray(sol.z)
+            return self._solution(np.asarray(sol.x), y[:nz], y[nz:], t0, solver_time)
         status = _backend_status(raw, "PrimalInfeasible")
         return QPSolution(status, float("nan"), None, None, time.perf_counter() - t0, solver_time, raw)
 
@@ -1140,8 +1144,9 @@ class FastQP:
         raw = str(info.status)
         if raw == "solved" and res.x is not None:
             self._warm[key] = (np.array(res.x), np.array(res.y))
-            return self._solution(np.asarray(res.x), np.asarray(res.y)[: self.data.n_zero], t0,
-                                  solver_time, "optimal")
+            nz = self.data.n_zero
+            y = np.asarray(res.y)
+            return self._solution(np.asarray(res.x), y[:nz], y[nz:], t0, solver_time, "optimal")
         status = _backend_status(raw, "primal infeasible")
         return QPSolution(status, float("nan"), None, None, time.perf_counter() - t0, solver_time, raw)
 
