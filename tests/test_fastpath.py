@@ -122,6 +122,9 @@ def test_solver_api_backends_equal_plain(sim1):
     assert c.status == OPTIMAL and c.objective == pytest.approx(a.objective, rel=1e-7)
     o = FastQP(planner.qp, "osqp").solve(lo, hi)
     assert o.status == OPTIMAL and o.objective == pytest.approx(a.objective, rel=1e-4)
+    # OSQP's polished multipliers: what a common shift of the bound rows costs, to its tolerance
+    for mu_o, mu_a in zip(o.bound_duals, a.bound_duals, strict=True):
+        assert mu_o.min() >= 0 and mu_o.sum() == pytest.approx(mu_a.sum(), rel=1e-4, abs=1e-6)
 
 
 def test_condensed_qp_on_a_generic_problem():
@@ -230,3 +233,117 @@ def test_a_copy_with_more_samples_shares_the_factorization(sim1):
     a, b = copy.qp.plain.solve(lo, hi), copy.qp.solve(lo, hi)
     assert a.status == b.status == OPTIMAL and copy.qp.stats.fallbacks == 0
     assert b.objective == pytest.approx(a.objective, rel=1e-7)
+
+
+# ---------------------------------------------------------------------------------- keep-out duals
+def _both_sides(planner, enc):
+    """The bounds of every intruder on its upper side, then every one on its lower side."""
+    info = analyze(enc, planner.axis)
+    return [planner._bounds(info, dict.fromkeys(range(len(info.keepouts)), s)) for s in (1, -1)]
+
+
+@pytest.fixture(scope="module")
+def two():
+    sc = load_scenario("two_intruders")
+    planner = Planner(sc)
+    return sc, planner, [sc] + perturbed_encounters(sc, 1, seed=3, planner=planner)
+
+
+@pytest.mark.parametrize("case", ["sim1", "two"])
+def test_bound_duals_equal_the_plain_paths(case, request):
+    """The keep-out multipliers mapped from the cone program's (active set and Clarabel's API)
+    against CVXPY's ``dual_value`` of the plain path. Clarabel's are the same interior-point
+    multipliers (equal to 1e-5 of the largest); the active set's are a vertex of the multiplier
+    set where many nearly dependent sample rows are active (fewer nonzeros), so they agree in
+    what the rows' common shift costs (their sums) and are nonzero only on rows at their bound."""
+    _, planner, encs = request.getfixturevalue(case)
+    E = planner.qp._sample_rows
+    fast, api = FastQP(planner.qp), FastQP(planner.qp, "clarabel")
+    for enc in encs[:3]:
+        for lo, hi in _both_sides(planner, enc):
+            a, b, c = planner.qp.solve(lo, hi), fast.solve(lo, hi), api.solve(lo, hi)
+            assert a.status == b.status == c.status == OPTIMAL
+            scale = max(float(np.max(d)) for d in a.bound_duals)
+            assert scale > 0.1  # some keep-out bound binds
+            d = E @ b.z
+            for i, (bound, gap) in enumerate(((lo, d - lo), (hi, hi - d))):
+                mu_a, mu_b, mu_c = a.bound_duals[i], b.bound_duals[i], c.bound_duals[i]
+                assert mu_b.shape == mu_c.shape == bound.shape
+                assert mu_b.min() >= 0 and mu_c.min() >= 0
+                assert np.abs(mu_c - mu_a).max() <= 1e-5 * scale
+                assert mu_b.sum() == pytest.approx(mu_a.sum(), rel=1e-6, abs=1e-9 * scale)
+                # complementary slackness, to the certificate's duality gap (scaled units: r)
+                assert np.all(gap[mu_b > 1e-9 * scale] <= 1e-6)
+                assert abs(mu_b @ gap) <= fastpath.GAP_RTOL * max(1.0, b.objective)
+    assert fast.stats.fallbacks == 0
+
+
+def test_bound_duals_bound_the_cost_of_relaxed_bounds(sim1):
+    """Weak duality with the fast path's multipliers: for bounds moved by ``delta``, the new
+    optimum (solved by the plain path) is at least the cost minus ``mu_lo . dlo`` plus
+    ``mu_hi . dhi``; relaxing the bound rows costs at most that, tightening at least."""
+    _, planner, encs = sim1
+    fast = FastQP(planner.qp)
+    rng = np.random.default_rng(7)
+    E = planner.qp._sample_rows
+    checked = 0
+    for enc in encs[:2]:
+        for lo, hi in _both_sides(planner, enc):
+            sol = fast.solve(lo, hi)
+            mu_lo, mu_hi = sol.bound_duals
+            d = E @ sol.z
+            bound_rows = (mu_lo > 0) | (mu_hi > 0) | (d - lo < 1e-3) | (hi - d < 1e-3)
+            for step in (-2e-3, 1e-3, 4e-3):  # tighten, then relax, by random amounts
+                move = step * rng.uniform(0.0, 1.0, lo.size) * bound_rows
+                lo_n = np.where(lo > -fastpath.UNBOUNDED / 2, lo - move, lo)
+                hi_n = np.where(hi < fastpath.UNBOUNDED / 2, hi + move, hi)
+                predicted = sol.objective - mu_lo @ (lo - lo_n) - mu_hi @ (hi_n - hi)
+                new = planner.qp.solve(lo_n, hi_n)
+                assert new.status == OPTIMAL
+                assert new.objective >= predicted - 1e-8 * sol.objective
+                assert new.objective != pytest.approx(sol.objective, rel=1e-6)  # the bounds bind
+                checked += 1
+    assert checked == 12
+
+
+@pytest.mark.parametrize("fallback", [True, False])
+def test_no_bound_duals_from_an_uncertified_answer(sim1, monkeypatch, fallback):
+    """An answer the KKT certificate rejects gives no multipliers of its own: the plain path's
+    answer (with CVXPY's duals) with the fallback, none without it."""
+    _, planner, encs = sim1
+    lo, hi = _bounds(planner, encs[1], -1)
+    fast = FastQP(planner.qp, fallback=fallback)
+    monkeypatch.setattr(fastpath, "STAT_TOL", -1.0)  # no point passes the certificate
+    sol = fast.solve(lo, hi)
+    assert fast.stats.fallback_reasons == ["not_certified"]
+    if fallback:
+        ref = planner.qp.solve(lo, hi)
+        assert sol.status == OPTIMAL and fast.stats.last_method == "plain"
+        assert all(np.array_equal(x, y) for x, y in zip(sol.bound_duals, ref.bound_duals, strict=True))
+    else:
+        assert sol.status == SOLVER_ERROR and sol.bound_duals is None
+
+
+def test_fast_planner_solves_one_qp_per_call_with_the_same_result(sim1, monkeypatch):
+    """With the active set's multipliers the resolve check's weak-duality shortcut applies: on
+    these encounters no relaxation QP is solved (one QP per call: the search's), and the result
+    is the one a planner without the multipliers gets from its relaxation QP (the nominal
+    encounter needs none: its windows are the planner's own)."""
+    sc, _, encs = sim1
+    fast = Planner(sc, fast=True)
+    results, counts = [], []
+    for enc in encs:
+        before = fast.qp.stats.solves
+        results.append(fast.solve(enc))
+        counts.append(fast.qp.stats.solves - before)
+    assert counts.count(1) >= len(encs) - 1, counts
+    monkeypatch.setattr(FastQP, "_bound_duals", lambda self, lam: None)
+    blind = Planner(sc, fast=True)
+    for i, (enc, res) in enumerate(zip(encs, results, strict=True)):
+        before = blind.qp.stats.solves
+        ref = blind.solve(enc)
+        # a perturbed encounter's windows are not the planner's: a relaxation QP
+        assert blind.qp.stats.solves - before == (2 if i else 1)
+        assert ref.ok and res.ok and res.side == ref.side
+        assert res.cost == pytest.approx(ref.cost, rel=1e-9)
+        assert np.abs(res.min_separation - ref.min_separation) <= 1e-9 * sc.safety_distance
