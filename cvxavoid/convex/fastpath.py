@@ -367,7 +367,6 @@ class CondensedQP:
         self.A_z = sp.csr_matrix(A_z)
         self.b_z = np.asarray(b_z, dtype=float)
         self.A_n = sp.csr_matrix(A_n)
-        self.A_n_T = sp.csr_matrix(self.A_n.T)
         self.free = float(free)
         n = self.P.shape[0]
         self.n = n
@@ -395,7 +394,8 @@ class CondensedQP:
             inverse = ReducedInverse(self.P, self.A_z)
         self.inverse = inverse
         self._lu = lu = inverse.lu
-        sol0 = lu.solve(np.concatenate([-self.c, self.b_z]))
+        self._rhs0 = np.concatenate([-self.c, self.b_z])  # the KKT right-hand side without bounds
+        sol0 = lu.solve(self._rhs0)
         self.x0, self.nu0 = sol0[:n], sol0[n:]
         # S = G H G' = G_J H_JJ G_J' on the columns J that G touches (the inputs and the
         # deviation states: about a third of the rows of G on the default mesh)
@@ -504,20 +504,16 @@ class CondensedQP:
     def _finish(self, act, sgn, lam_a, b_n, iters, feas_tol) -> ActiveSetResult:
         """The primal and dual point of the active set, and its KKT certificate.
 
-        ``x`` and ``nu`` come from the sparse LU of the equality KKT matrix for the active
-        multipliers; the conditions are then measured on the sparse data of the cone program,
-        independently of the active-set bookkeeping: equalities, primal feasibility of every
-        row, dual sign, stationarity and the duality gap ``lam' (b_n - A_n x)``.
+        The multipliers ``lam`` of the original rows come from the active ones; ``x`` and
+        ``nu`` from the sparse LU of the equality KKT matrix for them. The conditions are then
+        measured on the sparse data of the cone program, independently of the active-set
+        bookkeeping: equalities, primal feasibility of every row, dual sign, stationarity and
+        the duality gap ``lam' (b_n - A_n x)``. ``A_n x`` and ``A_n' lam`` are taken through
+        the distinct rows (``A_n[i] = row_sign[i] * G[row_index[i]]`` holds exactly, entry by
+        entry, by construction), which gives the same numbers at half the sparse work.
         """
         ia = np.asarray(act, dtype=int)
         sa = np.asarray(sgn, dtype=float)
-        if ia.size:
-            mu = np.zeros(self.m)
-            mu[ia] = sa * lam_a
-            sol = self._lu.solve(np.concatenate([-self.c - self._GT @ mu, self.b_z]))
-            x, nu = sol[: self.n], sol[self.n :]
-        else:
-            x, nu = self.x0.copy(), self.nu0.copy()
         # multipliers of the original rows: the tightest row of each (distinct row, sign) pair
         lam = np.zeros(self.A_n.shape[0])
         if ia.size:
@@ -527,9 +523,17 @@ class CondensedQP:
             else:
                 orig = np.where(sa > 0, self._orig_up[ia], self._orig_dn[ia])
             lam[orig] = lam_a
-        slack = b_n - self.A_n @ x
+        # A_n' lam = G' mu with mu the signed sum of the original rows' multipliers per distinct row
+        ineq = self._GT @ np.bincount(self.row_index, weights=self.row_sign * lam, minlength=self.m)
+        if ia.size:
+            rhs = self._rhs0.copy()
+            rhs[: self.n] -= ineq
+            sol = self._lu.solve(rhs)
+            x, nu = sol[: self.n], sol[self.n :]
+        else:
+            x, nu = self.x0.copy(), self.nu0.copy()
+        slack = b_n - self.row_sign * (self.G @ x)[self.row_index]
         grad = self.P @ x + self.c
-        ineq = self.A_n_T @ lam
         stat = grad + self._AzT @ nu + ineq
         scale = max(1.0, float(np.abs(grad).max(initial=0.0)), float(np.abs(ineq).max(initial=0.0)))
         objective = 0.5 * float(x @ (grad + self.c))
@@ -909,7 +913,7 @@ def _kernels():
             jit = numba.njit(cache=True, nogil=True)
             # the steps both kernels share, typed and compiled wherever a kernel calls them
             for step in (_schur_step, _add_row, _drop_row):
-                numba.extending.register_jitable(step)
+                numba.extending.register_jitable(inline="always")(step)
             _KERNELS.append((jit(_gi_loops), jit(_restart_loops)))
     return _KERNELS[0]
 
