@@ -26,7 +26,8 @@ optimal active set changes by a few rows. This module exploits that:
    with the sparse data), which makes it the global optimum of the convex QP to that gap.
 3. :class:`FastQP` wraps a :class:`ChannelQP` with the same ``solve(lo, hi) -> QPSolution``
    signature, with three methods: ``"active_set"`` (default; falls back to the plain CVXPY
-   solve whenever it cannot certify its answer, e.g. on an infeasible side), ``"clarabel"``
+   solve whenever it cannot certify its answer, e.g. on an infeasible side; the certified
+   multipliers give the keep-out rows' ``bound_duals``), ``"clarabel"``
    (Clarabel's own API on the extracted data, ``b`` updated in place) and ``"osqp"`` (OSQP's
    own API, ``l``/``u`` updated, warm-started from the last solution of the same side).
 
@@ -978,7 +979,13 @@ class FastQP:
     any has an upper bound), so that the two sides of an intruder do not spoil each other's
     start. Results are those of the plain path: same status, objective ``1/2 z' P z`` and
     ``z``; ``eq_duals`` in CVXPY's sign convention (with nearly dependent active rows the
-    multipliers are not unique and can differ from Clarabel's by a few per cent).
+    multipliers are not unique and can differ from Clarabel's by a few per cent);
+    ``bound_duals``, the multipliers of ``lo <= E z`` and ``E z <= hi`` (>= 0), mapped from the
+    cone program's inequality multipliers through the parameter map ``B`` (every backend; the
+    active set's only from a certified answer). Where many nearly dependent sample rows are
+    active, the active set's are a vertex of the multiplier set (nonzero on fewer rows than
+    Clarabel's interior-point ones) with the same sum; any of them gives the weak-duality
+    bound of :meth:`~cvxavoid.convex.planner.Planner._too_coarse`.
 
     Costs: the build extracts the canonical data (about CVXPY's compile time) and forms the
     dense Schur complement of all distinct inequality rows (``m`` rows: ``8 m^2`` bytes, 15 MB

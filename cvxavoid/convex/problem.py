@@ -106,7 +106,8 @@ class QPSolution:
     solver_time: float | None
     solver_status: str
     #: multipliers of the keep-out rows ``lo <= E z`` and ``E z <= hi`` (both >= 0), when the
-    #: solver gives them (the plain CVXPY path); what a change of the bounds can cost at most
+    #: solver gives them (the plain CVXPY path; the fast path, :class:`~cvxavoid.convex.fastpath.
+    #: FastQP`, maps them from the cone program's); what a change of the bounds can cost at most
     #: (:meth:`cvxavoid.convex.planner.Planner._too_coarse`)
     bound_duals: tuple[np.ndarray, np.ndarray] | None = None
 
