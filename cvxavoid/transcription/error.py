@@ -116,20 +116,27 @@ def _error_loops(E, which, P, X, U, state):  # pragma: no cover - compiled by nu
     flight ``E[which[s]] @ (X[s, 0], U[s])``, the planned state ``P @ X[s, :, state]`` (the
     NumPy twin is in :func:`segment_errors`)."""
     S, N1, n = X.shape
+    pts = E.shape[1]
     out = np.empty(S)
+    acc = np.empty(pts)  # exact - planned at the comparison points (independent sums)
     for s in range(S):
         e = E[which[s]]
+        acc[:] = 0.0
+        for i in range(n):
+            v = X[s, 0, i]
+            for j in range(pts):
+                acc[j] += e[j, i] * v
+        for k in range(N1 - 1):
+            v = U[s, k]
+            for j in range(pts):
+                acc[j] += e[j, n + k] * v
+        for k in range(N1):
+            v = X[s, k, state]
+            for j in range(pts):
+                acc[j] -= P[j, k] * v
         worst = 0.0
-        for j in range(e.shape[0]):
-            exact = 0.0
-            for i in range(n):
-                exact += e[j, i] * X[s, 0, i]
-            for k in range(N1 - 1):
-                exact += e[j, n + k] * U[s, k]
-            planned = 0.0
-            for k in range(N1):
-                planned += P[j, k] * X[s, k, state]
-            worst = max(worst, abs(exact - planned))
+        for j in range(pts):
+            worst = max(worst, abs(acc[j]))
         out[s] = worst
     return out
 

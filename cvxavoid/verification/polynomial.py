@@ -253,14 +253,18 @@ def _row_bound(c, i, m, M, mu, hull, D, md, d, round_rtol, low, e0, e1, total): 
     (:func:`_row_cheap`'s ``low, e0, e1, total``): with the Bernstein hull when ``hull`` (``M``
     the Bernstein matrix, ``mu`` its largest column sum), else the monotone bound (``D`` the
     derivative matrix, ``md`` columns, ``d`` a work array). It is at least ``low`` (the
-    monotone bound: up to round-off, an end value being at least any lower bound)."""
-    if hull:
+    monotone bound: up to round-off, an end value being at least any lower bound). ``d`` holds
+    at least ``max(m, md, 3)`` values."""
+    if hull:  # the Bernstein coefficients, summed column-wise in d (at least m long)
+        for col in range(m):
+            d[col] = 0.0
+        for k in range(m):
+            v = c[i, k]
+            for col in range(m):
+                d[col] += v * M[k, col]
         h = np.inf
         for col in range(m):
-            acc = 0.0
-            for k in range(m):
-                acc += c[i, k] * M[k, col]
-            h = min(h, acc)
+            h = min(h, d[col])
         return max(low, h - mu * round_rtol * m * total)
     for col in range(max(md, 3)):
         acc = 0.0
@@ -288,7 +292,7 @@ def _excess_loops(c, lo, hi, M, mu, hull, D, round_rtol, allowance):  # pragma: 
     n, m = c.shape
     w = np.empty((2, max(m, 3)))
     w[:, m:] = 0.0
-    d = np.zeros(max(D.shape[1], 3))
+    d = np.zeros(max(m, D.shape[1], 3))
     worst = -np.inf
     for i in range(n):
         w[0, 0], w[1, 0] = hi - c[i, 0], c[i, 0] - lo
@@ -405,11 +409,10 @@ def _minimize_loops(c, m, g, a, b, Ms, mus, hulls, Ds, mds, Ss, parts, atol, flo
             h = b[i] - a[i]
             for p in range(parts):
                 row = r * parts + p
-                for col in range(mi):
-                    acc = 0.0
-                    for k in range(mi):
-                        acc += c[i, k] * Ss[gi, k, p * mi + col]
-                    c2[row, col] = acc
+                for k in range(mi):  # c2[row] = c[i] @ S's block p, summed column-wise
+                    v = c[i, k]
+                    for col in range(mi):
+                        c2[row, col] += v * Ss[gi, k, p * mi + col]
                 g2[row] = gi
                 a2[row] = a[i] + h * (p / parts)
                 b2[row] = b[i] if p == parts - 1 else a[i] + h * ((p + 1) / parts)
