@@ -26,7 +26,8 @@ optimal active set changes by a few rows. This module exploits that:
    with the sparse data), which makes it the global optimum of the convex QP to that gap.
 3. :class:`FastQP` wraps a :class:`ChannelQP` with the same ``solve(lo, hi) -> QPSolution``
    signature, with three methods: ``"active_set"`` (default; falls back to the plain CVXPY
-   solve whenever it cannot certify its answer, e.g. on an infeasible side), ``"clarabel"``
+   solve whenever it cannot certify its answer, e.g. on an infeasible side; the certified
+   multipliers give the keep-out rows' ``bound_duals``), ``"clarabel"``
    (Clarabel's own API on the extracted data, ``b`` updated in place) and ``"osqp"`` (OSQP's
    own API, ``l``/``u`` updated, warm-started from the last solution of the same side).
 
@@ -367,7 +368,6 @@ class CondensedQP:
         self.A_z = sp.csr_matrix(A_z)
         self.b_z = np.asarray(b_z, dtype=float)
         self.A_n = sp.csr_matrix(A_n)
-        self.A_n_T = sp.csr_matrix(self.A_n.T)
         self.free = float(free)
         n = self.P.shape[0]
         self.n = n
@@ -395,7 +395,8 @@ class CondensedQP:
             inverse = ReducedInverse(self.P, self.A_z)
         self.inverse = inverse
         self._lu = lu = inverse.lu
-        sol0 = lu.solve(np.concatenate([-self.c, self.b_z]))
+        self._rhs0 = np.concatenate([-self.c, self.b_z])  # the KKT right-hand side without bounds
+        sol0 = lu.solve(self._rhs0)
         self.x0, self.nu0 = sol0[:n], sol0[n:]
         # S = G H G' = G_J H_JJ G_J' on the columns J that G touches (the inputs and the
         # deviation states: about a third of the rows of G on the default mesh)
@@ -504,20 +505,16 @@ class CondensedQP:
     def _finish(self, act, sgn, lam_a, b_n, iters, feas_tol) -> ActiveSetResult:
         """The primal and dual point of the active set, and its KKT certificate.
 
-        ``x`` and ``nu`` come from the sparse LU of the equality KKT matrix for the active
-        multipliers; the conditions are then measured on the sparse data of the cone program,
-        independently of the active-set bookkeeping: equalities, primal feasibility of every
-        row, dual sign, stationarity and the duality gap ``lam' (b_n - A_n x)``.
+        The multipliers ``lam`` of the original rows come from the active ones; ``x`` and
+        ``nu`` from the sparse LU of the equality KKT matrix for them. The conditions are then
+        measured on the sparse data of the cone program, independently of the active-set
+        bookkeeping: equalities, primal feasibility of every row, dual sign, stationarity and
+        the duality gap ``lam' (b_n - A_n x)``. ``A_n x`` and ``A_n' lam`` are taken through
+        the distinct rows (``A_n[i] = row_sign[i] * G[row_index[i]]`` holds exactly, entry by
+        entry, by construction), which gives the same numbers at half the sparse work.
         """
         ia = np.asarray(act, dtype=int)
         sa = np.asarray(sgn, dtype=float)
-        if ia.size:
-            mu = np.zeros(self.m)
-            mu[ia] = sa * lam_a
-            sol = self._lu.solve(np.concatenate([-self.c - self._GT @ mu, self.b_z]))
-            x, nu = sol[: self.n], sol[self.n :]
-        else:
-            x, nu = self.x0.copy(), self.nu0.copy()
         # multipliers of the original rows: the tightest row of each (distinct row, sign) pair
         lam = np.zeros(self.A_n.shape[0])
         if ia.size:
@@ -527,9 +524,17 @@ class CondensedQP:
             else:
                 orig = np.where(sa > 0, self._orig_up[ia], self._orig_dn[ia])
             lam[orig] = lam_a
-        slack = b_n - self.A_n @ x
+        # A_n' lam = G' mu with mu the signed sum of the original rows' multipliers per distinct row
+        ineq = self._GT @ np.bincount(self.row_index, weights=self.row_sign * lam, minlength=self.m)
+        if ia.size:
+            rhs = self._rhs0.copy()
+            rhs[: self.n] -= ineq
+            sol = self._lu.solve(rhs)
+            x, nu = sol[: self.n], sol[self.n :]
+        else:
+            x, nu = self.x0.copy(), self.nu0.copy()
+        slack = b_n - self.row_sign * (self.G @ x)[self.row_index]
         grad = self.P @ x + self.c
-        ineq = self.A_n_T @ lam
         stat = grad + self._AzT @ nu + ineq
         scale = max(1.0, float(np.abs(grad).max(initial=0.0)), float(np.abs(ineq).max(initial=0.0)))
         objective = 0.5 * float(x @ (grad + self.c))
@@ -550,6 +555,20 @@ class CondensedQP:
         )
         status = OPTIMAL if ok else "not_certified"
         return ActiveSetResult(status, x, nu, lam, (ia, sa), iters, res)
+
+
+def _drop_numpy(SA, Minv, val, act, sgn, j, k):
+    """:func:`_drop_row` in NumPy (the twins' step): drop active row ``j`` of ``k``, moving the
+    last one into its place, and downdate ``Minv``. Returns ``k - 1``."""
+    last = k - 1
+    if j != last:
+        SA[j] = SA[last]
+        val[j], act[j], sgn[j] = val[last], act[last], sgn[last]
+        Minv[[j, last], :k] = Minv[[last, j], :k]
+        Minv[:k, [j, last]] = Minv[:k, [last, j]]
+    b = Minv[:last, last].copy()
+    Minv[:last, :last] -= np.outer(b, b) / Minv[last, last]
+    return last
 
 
 def _restart_numpy(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g, dep_rtol, free, neg_rtol):
@@ -592,17 +611,72 @@ def _restart_numpy(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g,
         if mult[j] >= -neg_rtol * max(1.0, float(mult.max())):
             break
         left += 1
-        last = k - 1
-        if j != last:
-            SA[j] = SA[last]
-            act[j], sgn[j], bnd[j] = act[last], sgn[last], bnd[last]
-            Minv[[j, last], :k] = Minv[[last, j], :k]
-            Minv[:k, [j, last]] = Minv[:k, [last, j]]
-        b = Minv[:last, last].copy()
-        Minv[:last, :last] -= np.outer(b, b) / Minv[last, last]
-        k = last
+        k = _drop_numpy(SA, Minv, bnd, act, sgn, j, k)
     g[:] = g0 - lam[:k] @ SA[:k] if k else g0
     return k, left
+
+
+def _schur_step(SA, Minv, diag, p, s, k, r, h):
+    """For row ``p`` with sign ``s`` against the ``k`` active rows (loops, for Numba): its
+    coupling ``r = s SA[:k, p]``, ``h = Minv r`` (the direction of the active multipliers) and
+    its Schur complement ``S_pp - r' h``, returned."""
+    for i in range(k):
+        r[i] = SA[i, p] * s
+    schur = diag[p]
+    for i in range(k):
+        acc = 0.0
+        for j in range(k):
+            acc += Minv[i, j] * r[j]
+        h[i] = acc
+        schur -= r[i] * acc
+    return schur
+
+
+def _add_row(S, SA, Minv, act, sgn, h, schur, p, s, k):
+    """Add row ``p`` (sign ``s``) as active row ``k`` (loops, for Numba): the bordered inverse
+    from ``h`` and the Schur complement of :func:`_schur_step`, its signed row of ``S``.
+    Returns ``k + 1`` (the caller sets the row's multiplier or bound)."""
+    inv_s = 1.0 / schur
+    for i in range(k):
+        for j in range(k):
+            Minv[i, j] += h[i] * h[j] * inv_s
+        Minv[i, k] = -h[i] * inv_s
+        Minv[k, i] = -h[i] * inv_s
+    Minv[k, k] = inv_s
+    for c in range(S.shape[1]):
+        SA[k, c] = s * S[p, c]
+    act[k] = p
+    sgn[k] = s
+    return k + 1
+
+
+def _drop_row(SA, Minv, val, act, sgn, j, k):
+    """Drop active row ``j`` of ``k`` (the step both compiled kernels take, as loops for
+    Numba): move the last row into its place in ``SA``, ``val`` (the per-row values the caller
+    keeps: multipliers or bounds), ``act``, ``sgn`` and ``Minv``, then downdate ``Minv`` to
+    the inverse of the remaining ``k - 1`` rows. Returns ``k - 1``."""
+    m = SA.shape[1]
+    last = k - 1
+    if j != last:
+        for c in range(m):
+            SA[j, c] = SA[last, c]
+        val[j] = val[last]
+        act[j] = act[last]
+        sgn[j] = sgn[last]
+        for c in range(k):
+            tmp = Minv[j, c]
+            Minv[j, c] = Minv[last, c]
+            Minv[last, c] = tmp
+        for c in range(k):
+            tmp = Minv[c, j]
+            Minv[c, j] = Minv[c, last]
+            Minv[c, last] = tmp
+    piv = Minv[last, last]
+    for i in range(last):
+        bi = Minv[i, last] / piv
+        for c in range(last):
+            Minv[i, c] -= bi * Minv[c, last]
+    return last
 
 
 def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g, dep_rtol, free, neg_rtol):
@@ -622,30 +696,11 @@ def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g,
         b = hi[p] if s > 0 else lo[p]
         if not abs(b) < free or k == cap - 1:
             continue
-        for i in range(k):
-            r[i] = SA[i, p] * s
-        schur = diag[p]
-        for i in range(k):
-            acc = 0.0
-            for j in range(k):
-                acc += Minv[i, j] * r[j]
-            h[i] = acc
-            schur -= r[i] * acc
+        schur = _schur_step(SA, Minv, diag, p, s, k, r, h)
         if not schur > dep_rtol * diag[p]:
             continue
-        inv_s = 1.0 / schur
-        for i in range(k):
-            for j in range(k):
-                Minv[i, j] += h[i] * h[j] * inv_s
-            Minv[i, k] = -h[i] * inv_s
-            Minv[k, i] = -h[i] * inv_s
-        Minv[k, k] = inv_s
-        for c in range(m):
-            SA[k, c] = s * S[p, c]
-        act[k] = p
-        sgn[k] = s
         bnd[k] = b
-        k += 1
+        k = _add_row(S, SA, Minv, act, sgn, h, schur, p, s, k)
     while k:
         for i in range(k):
             rhs[i] = sgn[i] * (g0[act[i]] - bnd[i])
@@ -674,27 +729,7 @@ def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g,
         if lam[jmin] >= -neg_rtol * top:
             break
         left += 1
-        last = k - 1
-        if jmin != last:
-            for c in range(m):
-                SA[jmin, c] = SA[last, c]
-            act[jmin] = act[last]
-            sgn[jmin] = sgn[last]
-            bnd[jmin] = bnd[last]
-            for c in range(k):
-                tmp = Minv[jmin, c]
-                Minv[jmin, c] = Minv[last, c]
-                Minv[last, c] = tmp
-            for c in range(k):
-                tmp = Minv[c, jmin]
-                Minv[c, jmin] = Minv[c, last]
-                Minv[c, last] = tmp
-        piv = Minv[last, last]
-        for i in range(last):
-            bi = Minv[i, last] / piv
-            for j in range(last):
-                Minv[i, j] -= bi * Minv[j, last]
-        k = last
+        k = _drop_row(SA, Minv, bnd, act, sgn, jmin, k)
     for c in range(m):
         acc = g0[c]
         for i in range(k):
@@ -777,16 +812,7 @@ def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                 lam[k], act[k], sgn[k] = lam_p, p, sign_p
                 k += 1
                 break
-            # drop active row j: move the last one into its place, then downdate
-            last = k - 1
-            if j != last:
-                SA[j] = SA[last]
-                lam[j], act[j], sgn[j] = lam[last], act[last], sgn[last]
-                Minv[[j, last], :k] = Minv[[last, j], :k]
-                Minv[:k, [j, last]] = Minv[:k, [last, j]]
-            b = Minv[:last, last].copy()
-            Minv[:last, :last] -= np.outer(b, b) / Minv[last, last]
-            k = last
+            k = _drop_numpy(SA, Minv, lam, act, sgn, j, k)
             if iters >= max_iter:
                 return 2, k, iters
 
@@ -836,15 +862,7 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
             iters += 1
             if k == cap:
                 return 2, k, iters
-            for i in range(k):
-                r[i] = SA[i, p] * sign_p
-            schur = diag[p]
-            for i in range(k):
-                acc = 0.0
-                for j in range(k):
-                    acc += Minv[i, j] * r[j]
-                h[i] = acc
-                schur -= r[i] * acc
+            schur = _schur_step(SA, Minv, diag, p, sign_p, k, r, h)
             for c in range(m):
                 dg[c] = -sign_p * S[p, c]
             for i in range(k):
@@ -869,41 +887,10 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                 lam[i] -= t * h[i]
             lam_p += t
             if t_full <= t_part:
-                inv_s = 1.0 / schur
-                for i in range(k):
-                    for j in range(k):
-                        Minv[i, j] += h[i] * h[j] * inv_s
-                    Minv[i, k] = -h[i] * inv_s
-                    Minv[k, i] = -h[i] * inv_s
-                Minv[k, k] = inv_s
-                for c in range(m):
-                    SA[k, c] = sign_p * S[p, c]
                 lam[k] = lam_p
-                act[k] = p
-                sgn[k] = sign_p
-                k += 1
+                k = _add_row(S, SA, Minv, act, sgn, h, schur, p, sign_p, k)
                 break
-            last = k - 1
-            if jb != last:
-                for c in range(m):
-                    SA[jb, c] = SA[last, c]
-                lam[jb] = lam[last]
-                act[jb] = act[last]
-                sgn[jb] = sgn[last]
-                for c in range(k):
-                    tmp = Minv[jb, c]
-                    Minv[jb, c] = Minv[last, c]
-                    Minv[last, c] = tmp
-                for c in range(k):
-                    tmp = Minv[c, jb]
-                    Minv[c, jb] = Minv[c, last]
-                    Minv[c, last] = tmp
-            piv = Minv[last, last]
-            for i in range(last):
-                bi = Minv[i, last] / piv
-                for j in range(last):
-                    Minv[i, j] -= bi * Minv[j, last]
-            k = last
+            k = _drop_row(SA, Minv, lam, act, sgn, jb, k)
             if iters >= max_iter:
                 return 2, k, iters
 
@@ -917,6 +904,7 @@ def _kernels():
     if not _KERNELS:
         try:
             import numba
+            import numba.extending
         except ImportError:
             _KERNELS.append(None)
             warnings.warn(
@@ -924,6 +912,9 @@ def _kernels():
                 "up to about 2.5x slower per re-solve (pip install numba)", FallbackWarning, stacklevel=3)
         else:
             jit = numba.njit(cache=True, nogil=True)
+            # the steps both kernels share, typed and compiled wherever a kernel calls them
+            for step in (_schur_step, _add_row, _drop_row):
+                numba.extending.register_jitable(inline="always")(step)
             _KERNELS.append((jit(_gi_loops), jit(_restart_loops)))
     return _KERNELS[0]
 
@@ -988,7 +979,13 @@ class FastQP:
     any has an upper bound), so that the two sides of an intruder do not spoil each other's
     start. Results are those of the plain path: same status, objective ``1/2 z' P z`` and
     ``z``; ``eq_duals`` in CVXPY's sign convention (with nearly dependent active rows the
-    multipliers are not unique and can differ from Clarabel's by a few per cent).
+    multipliers are not unique and can differ from Clarabel's by a few per cent);
+    ``bound_duals``, the multipliers of ``lo <= E z`` and ``E z <= hi`` (>= 0), mapped from the
+    cone program's inequality multipliers through the parameter map ``B`` (every backend; the
+    active set's only from a certified answer). Where many nearly dependent sample rows are
+    active, the active set's are a vertex of the multiplier set (nonzero on fewer rows than
+    Clarabel's interior-point ones) with the same sum; any of them gives the weak-duality
+    bound of :meth:`~cvxavoid.convex.planner.Planner._too_coarse`.
 
     Costs: the build extracts the canonical data (about CVXPY's compile time) and forms the
     dense Schur complement of all distinct inequality rows (``m`` rows: ``8 m^2`` bytes, 15 MB
@@ -1018,6 +1015,12 @@ class FastQP:
         self._A_z = data.A[:nz]
         self._A_n = data.A[nz:]
         self._b_z = data.b([qp.lo.value, qp.hi.value])[:nz]
+        # keep-out multipliers from those of the cone program's inequality rows: a row whose
+        # b is -lo_i (CVXPY's ``lo <= E z`` as ``-E z <= -lo``) carries mu_lo_i, a row whose b
+        # is hi_i carries mu_hi_i; the transposed maps sum the rows that share a bound entry
+        B_n = data.B[nz:]
+        self._dual_maps = tuple(sp.csr_matrix(sign * B_n[:, sl].T)
+                                for sign, sl in zip((-1.0, 1.0), data.param_slices, strict=True))
         self._zsl = slice(data.var_offset, data.var_offset + data.var_size)
         self._warm: dict = {}
         self._n_eq = qp.transcription.A_eq.shape[0]
@@ -1084,12 +1087,23 @@ class FastQP:
             return self._solve_clarabel(b, t0)
         return self._solve_osqp(b, key, t0)
 
-    def _solution(self, x, nu, t0, solver_time, detail="optimal") -> QPSolution:
+    def _solution(self, x, nu, lam, t0, solver_time, detail="optimal") -> QPSolution:
+        """The :class:`QPSolution` of an optimal point ``x`` of the cone program, with its
+        equality multipliers ``nu`` and inequality multipliers ``lam`` (rows of ``A_n``)."""
         z = np.array(x[self._zsl])
         # CVXPY's dual of ``A_eq z == b_eq`` is nu itself (checked in the tests)
         eq = None if nu is None else np.asarray(nu[: self._n_eq])
         objective = float(0.5 * z @ (self.P @ z))
-        return QPSolution(OPTIMAL, objective, z, eq, time.perf_counter() - t0, solver_time, detail)
+        return QPSolution(OPTIMAL, objective, z, eq, time.perf_counter() - t0, solver_time, detail,
+                          self._bound_duals(lam))
+
+    def _bound_duals(self, lam: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | None:
+        """Multipliers of the keep-out rows ``lo <= E z`` and ``E z <= hi`` (clipped at 0,
+        as :meth:`ChannelQP.solve` gives them) from those of the rows of ``A_n``."""
+        if lam is None or not self.plain._bound_cons:
+            return None
+        lam = np.asarray(lam, dtype=float)
+        return tuple(np.maximum(M @ lam, 0.0) for M in self._dual_maps)
 
     def _solve_active_set(self, lo, hi, b, key, t0, options) -> QPSolution:
         nz = self.data.n_zero
@@ -1102,7 +1116,7 @@ class FastQP:
         self.stats.warm_starts += warm is not None
         if res.status == OPTIMAL:
             self._warm[key] = res.active
-            return self._solution(res.x, res.nu, t0, solver_time)
+            return self._solution(res.x, res.nu, res.lam, t0, solver_time)
         self.stats.fallback_reasons.append(res.status)
         if not self.fallback:
             return QPSolution(SOLVER_ERROR, float("nan"), None, None, time.perf_counter() - t0,
@@ -1111,7 +1125,7 @@ class FastQP:
         self.stats.last_method = "plain"
         sol = self.plain.solve(lo, hi, **options)
         return QPSolution(sol.status, sol.objective, sol.z, sol.eq_duals, time.perf_counter() - t0,
-                          sol.solver_time, sol.solver_status)
+                          sol.solver_time, sol.solver_status, sol.bound_duals)
 
     def _solve_clarabel(self, b, t0) -> QPSolution:
         solver = self.engine
@@ -1120,8 +1134,9 @@ class FastQP:
         raw = str(sol.status)
         solver_time = float(sol.solve_time)
         if raw == "Solved":
-            return self._solution(np.asarray(sol.x), np.asarray(sol.z)[: self.data.n_zero], t0,
-                                  solver_time)
+            nz = self.data.n_zero
+            y = np.asarray(sol.z)
+            return self._solution(np.asarray(sol.x), y[:nz], y[nz:], t0, solver_time)
         status = _backend_status(raw, "PrimalInfeasible")
         return QPSolution(status, float("nan"), None, None, time.perf_counter() - t0, solver_time, raw)
 
@@ -1140,8 +1155,9 @@ class FastQP:
         raw = str(info.status)
         if raw == "solved" and res.x is not None:
             self._warm[key] = (np.array(res.x), np.array(res.y))
-            return self._solution(np.asarray(res.x), np.asarray(res.y)[: self.data.n_zero], t0,
-                                  solver_time, "optimal")
+            nz = self.data.n_zero
+            y = np.asarray(res.y)
+            return self._solution(np.asarray(res.x), y[:nz], y[nz:], t0, solver_time, "optimal")
         status = _backend_status(raw, "primal infeasible")
         return QPSolution(status, float("nan"), None, None, time.perf_counter() - t0, solver_time, raw)
 

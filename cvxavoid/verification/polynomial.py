@@ -47,7 +47,10 @@ __all__ = [
     "squared_norm_coefficients",
     "lower_bound",
     "upper_bound",
+    "excess_bound",
+    "margins",
     "subdivide",
+    "split_matrix",
     "minimize",
     "below",
     "ROUND_RTOL",
@@ -189,6 +192,286 @@ def _bound(c: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
     return np.where(up, ends[:, 0], np.where(down, ends[:, 1], low)), quad[:n], x[:n]
 
 
+def _step_numpy(c: np.ndarray) -> tuple[np.ndarray, np.ndarray, int, float, float]:
+    """One bounding step on rows of Chebyshev coefficients ``c`` (degree >= 2): ``(low, ends,
+    j, x_j, v_j)`` with ``low`` :func:`_bound` (the rounding allowance apart), ``ends`` the
+    values at x = -1 and 1, and ``j`` the row whose quadratic part has the lowest vertex inside
+    (-1, 1), ``x_j`` where and ``v_j`` the series' value there (``j = -1`` without one): a
+    round's bounds in :func:`_minimize_numpy` (:func:`_row_cheap` and :func:`_row_bound` in the
+    compiled twin)."""
+    ends = c @ _end_matrix(c.shape[1] - 1)  # (pieces, 2): at x = -1 and x = 1
+    low, quad, x = _bound(c, ends)
+    j = int(np.argmin(np.where(np.abs(x) < 1.0, quad, np.inf)))
+    if not abs(x[j]) < 1.0:
+        return low, ends, -1, 0.0, 0.0
+    vj = float(c[j] @ np.cos(np.arccos(x[j]) * np.arange(c.shape[1])))  # T_k = cos k acos
+    return low, ends, j, float(x[j]), vj
+
+
+def _prune_numpy(c, a, b, scale, low, cut, limit):
+    """The pieces whose bound ``low`` is below ``cut``: their bounds less the rounding
+    allowance and their midpoints, and, when there are at most ``limit`` of them, their
+    ``SPLIT_PARTS`` equal parts (coefficients, starts, ends, scales; none above ``limit``): a
+    round's pruning in :func:`_minimize_numpy` (in :func:`_minimize_loops` in the compiled twin)."""
+    keep = low < cut
+    ck, ak, bk, sk = c[keep], a[keep], b[keep], scale[keep]
+    out = (low[keep] - _allowance(ck, sk), 0.5 * (ak + bk))
+    if len(ck) > limit:
+        return out + (np.zeros((0, c.shape[1])), np.zeros(0), np.zeros(0), np.zeros(0))
+    return out + subdivide(ck, ak, bk, SPLIT_PARTS) + (np.repeat(sk, SPLIT_PARTS),)
+
+
+def _row_cheap(c, i, m):  # pragma: no cover - compiled by numba
+    """Row ``i`` of :func:`_bound` (its first ``m`` coefficients) in loops, for the compiled
+    kernels, first part: ``(quadratic part's minimum less the tail, value at -1, value at 1,
+    quadratic part's minimum, where, sum of |c|)``."""
+    e0 = 0.0
+    e1 = 0.0
+    sign = 1.0
+    total = 0.0
+    tail = 0.0
+    for k in range(m):
+        v = c[i, k]
+        e0 += sign * v
+        e1 += v
+        sign = -sign
+        total += abs(v)
+        if k >= 3:
+            tail += abs(v)
+    c0, c1, c2 = c[i, 0], c[i, 1], c[i, 2]
+    if c2 > 0.0 and abs(c1) < 4.0 * c2:  # the vertex inside
+        quad = c0 - c2 - c1 * c1 / (8.0 * c2)
+        x = -c1 / (4.0 * c2)
+    else:
+        quad = c0 + c2 - abs(c1)
+        x = -1.0 if c1 > 0.0 else 1.0
+    return quad - tail, e0, e1, quad, x, total
+
+
+def _row_bound(c, i, m, M, mu, hull, D, md, d, round_rtol, low, e0, e1, total):  # pragma: no cover
+    """Second part (compiled by numba): the bound of :func:`_bound` from the first
+    (:func:`_row_cheap`'s ``low, e0, e1, total``): with the Bernstein hull when ``hull`` (``M``
+    the Bernstein matrix, ``mu`` its largest column sum), else the monotone bound (``D`` the
+    derivative matrix, ``md`` columns, ``d`` a work array). It is at least ``low`` (the
+    monotone bound: up to round-off, an end value being at least any lower bound). ``d`` holds
+    at least ``max(m, md, 3)`` values."""
+    if hull:  # the Bernstein coefficients, summed column-wise in d (at least m long)
+        for col in range(m):
+            d[col] = 0.0
+        for k in range(m):
+            v = c[i, k]
+            for col in range(m):
+                d[col] += v * M[k, col]
+        h = np.inf
+        for col in range(m):
+            h = min(h, d[col])
+        return max(low, h - mu * round_rtol * m * total)
+    for col in range(max(md, 3)):
+        acc = 0.0
+        if col < md:
+            for k in range(m):
+                acc += c[i, k] * D[k, col]
+        d[col] = acc
+    dtail = 0.0
+    for k in range(3, md):
+        dtail += abs(d[k])
+    for s in (1.0, -1.0):
+        f0, f1, f2 = s * d[0], s * d[1], s * d[2]
+        if f2 > 0.0 and abs(f1) < 4.0 * f2:
+            dq = f0 - f2 - f1 * f1 / (8.0 * f2)
+        else:
+            dq = f0 + f2 - abs(f1)
+        if dq > dtail:  # increasing (s = 1): the lower end value; decreasing: the upper end's
+            return e0 if s > 0.0 else e1
+    return low
+
+
+def _excess_loops(c, lo, hi, M, mu, hull, D, round_rtol, allowance):  # pragma: no cover - numba
+    """:func:`excess_bound` in loops (compiled with Numba; the twin is :func:`_excess_numpy`):
+    each row's two margins ``hi - P`` and ``P - lo`` formed in a work array and bounded."""
+    n, m = c.shape
+    w = np.empty((2, max(m, 3)))
+    w[:, m:] = 0.0
+    d = np.zeros(max(m, D.shape[1], 3))
+    worst = -np.inf
+    for i in range(n):
+        w[0, 0], w[1, 0] = hi - c[i, 0], c[i, 0] - lo
+        for k in range(1, m):
+            w[0, k], w[1, k] = -c[i, k], c[i, k]
+        for r in range(2):
+            cheap, e0, e1, _, _, total = _row_cheap_jit(w, r, w.shape[1])
+            if allowance * total - cheap <= worst:  # the full bound (>= cheap) cannot raise it
+                continue
+            low = _row_bound_jit(w, r, w.shape[1], M, mu, hull, D, D.shape[1], d, round_rtol, cheap, e0, e1,
+                                 total)
+            worst = max(worst, allowance * total - low)
+    return worst
+
+
+def _minimize_loops(c, m, g, a, b, Ms, mus, hulls, Ds, mds, Ss, parts, atol, floor, max_rounds,
+                    max_pieces, round_rtol):  # pragma: no cover - compiled by numba
+    """The rounds of :func:`minimize` in loops (compiled with Numba; the NumPy twin is the loop
+    in :func:`minimize`, the same steps up to round-off). Row i of ``c`` holds the first
+    ``m[g[i]]`` Chebyshev coefficients of a piece of group ``g[i]``; per group, ``Ms``, ``mus``,
+    ``hulls``, ``Ds``, ``mds`` as in :func:`_row_bound`, ``Ss`` the :func:`split_matrix`;
+    ``floor`` nan for none. Returns ``(best, best_end, best_t, tries, left_low, left_mid)``."""
+    G = len(m)
+    n = c.shape[0]
+    scale = np.empty(n)
+    for i in range(n):
+        acc = 0.0
+        for k in range(m[g[i]]):
+            acc += abs(c[i, k])
+        scale[i] = acc
+    best = np.inf
+    best_end = np.inf
+    best_t = np.nan
+    tries = np.empty(2 * G * (max_rounds + 1))
+    nt = 0
+    d = np.zeros(max(c.shape[1], 3))
+    left_low = np.empty(0)
+    left_mid = np.empty(0)
+    for rnd in range(max_rounds + 1):
+        n = c.shape[0]
+        low = np.empty(n)  # the cheap bound, then (where it does not clear the cut) the full one
+        end0, end1, total = np.empty(n), np.empty(n), np.empty(n)
+        rows = np.zeros(G, dtype=np.int64)
+        ev = np.full(G, np.inf)
+        et = np.zeros(G)
+        qv = np.full(G, np.inf)
+        qx = np.zeros(G)
+        qj = np.full(G, -1, dtype=np.int64)
+        for i in range(n):
+            gi = g[i]
+            rows[gi] += 1
+            low[i], e0, e1, quad, x, total[i] = _row_cheap_jit(c, i, m[gi])
+            end0[i], end1[i] = e0, e1
+            if e0 < ev[gi]:
+                ev[gi] = e0
+                et[gi] = a[i]
+            if e1 < ev[gi]:
+                ev[gi] = e1
+                et[gi] = b[i]
+            if abs(x) < 1.0 and quad < qv[gi]:
+                qv[gi] = quad
+                qx[gi] = x
+                qj[gi] = i
+        for gi in range(G):
+            if rows[gi] == 0:
+                continue
+            best = min(best, ev[gi])
+            if rnd == 0:  # at a break the evaluator may take the next piece: the coefficients
+                if ev[gi] < best_end:
+                    best_end = ev[gi]
+                    best_t = et[gi]
+            else:
+                tries[nt] = et[gi]
+                nt += 1
+            j = qj[gi]
+            if j >= 0:
+                theta = np.arccos(qx[gi])
+                vj = 0.0
+                for k in range(m[gi]):
+                    vj += c[j, k] * np.cos(k * theta)
+                best = min(best, vj)
+                tries[nt] = 0.5 * (a[j] + b[j]) + 0.5 * (b[j] - a[j]) * qx[gi]
+                nt += 1
+        cut = (best if np.isnan(floor) else min(best, floor)) - atol
+        count = 0
+        for i in range(n):
+            if low[i] < cut:  # the full bound only where the cheap one does not clear the piece
+                gi = g[i]
+                low[i] = _row_bound_jit(c, i, m[gi], Ms[gi], mus[gi], hulls[gi], Ds[gi], mds[gi], d,
+                                        round_rtol, low[i], end0[i], end1[i], total[i])
+                if low[i] < cut:
+                    count += 1
+        left_low = np.empty(count)
+        left_mid = np.empty(count)
+        r = 0
+        for i in range(n):
+            if low[i] < cut:
+                left_low[r] = low[i] - round_rtol * m[g[i]] * scale[i]
+                left_mid[r] = 0.5 * (a[i] + b[i])
+                r += 1
+        if count == 0 or count > max_pieces:
+            break
+        c2 = np.zeros((count * parts, c.shape[1]))
+        g2 = np.empty(count * parts, dtype=np.int64)
+        a2 = np.empty(count * parts)
+        b2 = np.empty(count * parts)
+        s2 = np.empty(count * parts)
+        r = 0
+        for i in range(n):
+            if not low[i] < cut:
+                continue
+            gi = g[i]
+            mi = m[gi]
+            h = b[i] - a[i]
+            for p in range(parts):
+                row = r * parts + p
+                for k in range(mi):  # c2[row] = c[i] @ S's block p, summed column-wise
+                    v = c[i, k]
+                    for col in range(mi):
+                        c2[row, col] += v * Ss[gi, k, p * mi + col]
+                g2[row] = gi
+                a2[row] = a[i] + h * (p / parts)
+                b2[row] = b[i] if p == parts - 1 else a[i] + h * ((p + 1) / parts)
+                s2[row] = scale[i]
+            r += 1
+        c, g, a, b, scale = c2, g2, a2, b2, s2
+    return best, best_end, best_t, tries[:nt], left_low, left_mid
+
+
+_KERNELS: list = []
+
+
+def _kernel():
+    """The Numba-compiled ``(_minimize_loops, _excess_loops)`` (compiled on first use, cached on
+    disk), or None when Numba is not installed (the NumPy twins run)."""
+    global _row_cheap_jit, _row_bound_jit
+    if not _KERNELS:
+        try:
+            import numba
+        except ImportError:
+            _KERNELS.append(None)
+        else:
+            jit = numba.njit(cache=True, nogil=True)
+            _row_cheap_jit, _row_bound_jit = jit(_row_cheap), jit(_row_bound)  # called by both kernels
+            _KERNELS.append((jit(_minimize_loops), jit(_excess_loops)))
+    return _KERNELS[0]
+
+
+_row_cheap_jit, _row_bound_jit = _row_cheap, _row_bound  # compiled once :func:`_kernel` has run
+
+#: Whether the bounds and :func:`minimize` run compiled where Numba is installed (the tests
+#: compare the twins).
+COMPILED = True
+
+
+@lru_cache(maxsize=64)
+def _packed(qs: tuple[int, ...]) -> tuple:
+    """The per-degree matrices of the compiled kernels for groups of degrees ``qs``, padded to
+    the largest: ``(m, Ms, mus, hulls, Ds, mds, Ss)`` (see :func:`_minimize_loops`)."""
+    mmax = max(qs) + 1
+    G = len(qs)
+    Ms, Ds = np.zeros((G, mmax, mmax)), np.zeros((G, mmax, mmax))
+    Ss = np.zeros((G, mmax, SPLIT_PARTS * mmax))
+    mus, hulls = np.zeros(G), np.zeros(G, dtype=bool)
+    for i, q in enumerate(qs):
+        B = _bernstein(q)
+        if B is not None:
+            Ms[i, : q + 1, : q + 1], mus[i], hulls[i] = B[0], B[1], True
+        Ds[i, : q + 1, :q] = _derivative_matrix(q)
+        Ss[i, : q + 1, : SPLIT_PARTS * (q + 1)] = split_matrix(q, SPLIT_PARTS)
+    m = np.array(qs, dtype=np.int64) + 1
+    for x in (m, Ms, mus, hulls, Ds, Ss):
+        x.setflags(write=False)
+    return m, Ms, mus, hulls, Ds, m - 1, Ss
+
+
+_NO_MATRIX = np.zeros((0, 0))
+
+
 #: The Bernstein hull joins the bounds up to this degree: beyond it the conversion from the
 #: Chebyshev coefficients amplifies their rounding by more than 1e-6 / ROUND_RTOL (its largest
 #: column sum grows like 2.6^q: 53 at q = 6, 1.2e4 at 14, 7.7e5 at 20, 3.4e24 at 82).
@@ -225,8 +508,39 @@ def lower_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
     monotone piece, the lower end value), minus the rounding allowance (``ROUND_RTOL`` (q + 1)
     ``scale``; ``scale`` the sum of |c| of the piece the coefficients came from, default each
     row's own)."""
-    c2 = _at_least_quadratic(c)
-    return _bound(c2, c2 @ _end_matrix(c2.shape[1] - 1))[0] - _allowance(c, scale)
+    return _step_numpy(_at_least_quadratic(c))[0] - _allowance(c, scale)
+
+
+def excess_bound(c: np.ndarray, lo: float, hi: float) -> float:
+    """The largest excess of the rows' polynomials (Chebyshev coefficients ``c``, pieces x
+    (q + 1)) over ``[lo, hi]`` that their bounds allow: the largest of ``-lower_bound`` of the
+    margins ``hi - P`` and ``P - lo`` (<= 0 when every piece is certified within; rigorous,
+    rounding allowance included)."""
+    kernels = _kernel() if COMPILED else None
+    if kernels is None:
+        return _excess_numpy(c, lo, hi)
+    q = c.shape[1] - 1
+    m = max(q, 2)
+    B = _bernstein(m)
+    c = np.ascontiguousarray(c, dtype=float)
+    allowance = ROUND_RTOL * (q + 1)
+    if B is not None:
+        return kernels[1](c, lo, hi, B[0], B[1], True, _NO_MATRIX, ROUND_RTOL, allowance)
+    return kernels[1](c, lo, hi, _NO_MATRIX, 0.0, False, _derivative_matrix(m), ROUND_RTOL, allowance)
+
+
+def _excess_numpy(c: np.ndarray, lo: float, hi: float) -> float:
+    """:func:`excess_bound` in NumPy (the twin of :func:`_excess_loops`)."""
+    return float(-lower_bound(margins(c, lo, hi)).min())
+
+
+def margins(c: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Chebyshev coefficients (2 pieces, q + 1) of ``hi - P`` on every piece, then of
+    ``P - lo``, from those of ``P``."""
+    m = np.empty((2 * len(c), c.shape[1]))
+    m[: len(c), 0], m[len(c):, 0] = hi - c[:, 0], c[:, 0] - lo
+    m[: len(c), 1:], m[len(c):, 1:] = -c[:, 1:], c[:, 1:]
+    return m
 
 
 def upper_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
@@ -235,7 +549,7 @@ def upper_bound(c: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
 
 
 @lru_cache(maxsize=64)
-def _split_matrix(q: int, parts: int) -> np.ndarray:
+def split_matrix(q: int, parts: int) -> np.ndarray:
     """``S`` (q + 1, parts (q + 1)): the Chebyshev coefficients of a degree-q polynomial on the
     ``parts`` equal sub-intervals of its piece are ``(c @ S).reshape(parts, q + 1)`` (the series
     at each part's Chebyshev points, then the transform)."""
@@ -253,7 +567,7 @@ def subdivide(c: np.ndarray, a: np.ndarray, b: np.ndarray, parts: int):
     equal sub-intervals of each piece: ``(coef, starts, ends)`` with ``parts`` times the pieces
     (in order)."""
     q = c.shape[1] - 1
-    cs = (c @ _split_matrix(q, parts)).reshape(-1, q + 1)
+    cs = (c @ split_matrix(q, parts)).reshape(-1, q + 1)
     edges = a[:, None] + (b - a)[:, None] * (np.arange(parts + 1) / parts)
     edges[:, -1] = b  # the pieces' own ends, exactly
     return cs, edges[:, :-1].ravel(), edges[:, 1:].ravel()
@@ -293,6 +607,47 @@ def minimize(
         return None if floor is not None else (float("inf"), float("nan"))
     if atol is None:
         atol = MINIMIZE_RTOL * max(float(np.abs(c).max()) for c, _, _ in groups)
+    kernels = _kernel() if COMPILED else None
+    if kernels is None:
+        best, best_end, best_t, tries, left_low, left_mid = _minimize_numpy(groups, floor, atol)
+    else:
+        qs = tuple(c.shape[1] - 1 for c, _, _ in groups)
+        m, Ms, mus, hulls, Ds, mds, Ss = _packed(qs)
+        if len(groups) == 1:
+            c, a, b = groups[0]
+        else:  # one array, each row padded to the largest degree
+            c = np.zeros((sum(len(c) for c, _, _ in groups), max(qs) + 1))
+            r = 0
+            for c_, _, _ in groups:
+                c[r : r + len(c_), : c_.shape[1]] = c_
+                r += len(c_)
+            a, b = (np.concatenate([g[k] for g in groups]) for k in (1, 2))
+        g = (np.zeros(len(c), dtype=np.int64) if len(groups) == 1
+             else np.repeat(np.arange(len(groups)), [len(c) for c, _, _ in groups]))
+        best, best_end, best_t, tries, left_low, left_mid = kernels[0](
+            np.ascontiguousarray(c, dtype=float), m, g, np.asarray(a, dtype=float),
+            np.asarray(b, dtype=float), Ms, mus, hulls, Ds, mds, Ss, SPLIT_PARTS, float(atol),
+            np.nan if floor is None else float(floor), MAX_ROUNDS, MAX_PIECES, ROUND_RTOL)
+    if floor is not None and best >= floor - atol and not len(left_low):
+        return None
+    value, where = best_end, best_t
+    if len(tries):
+        v = evaluate(tries)
+        j = int(np.argmin(v))
+        if v[j] < value:
+            value, where = float(v[j]), float(tries[j])
+    if len(left_low):  # stopped with pieces left uncertified: report their lower bound (never above)
+        k = int(np.argmin(left_low))
+        if left_low[k] < value - atol:
+            value, where = float(left_low[k]), float(left_mid[k])
+    return float(value), float(where)
+
+
+def _minimize_numpy(groups: list, floor: float | None, atol: float):
+    """The rounds of :func:`minimize` in NumPy (the twin of :func:`_minimize_loops`):
+    ``(best, best_end, best_t, tries, left_low, left_mid)``, the lowest candidate value, the
+    lowest value at a given piece's end and where, the candidate times to evaluate exactly,
+    and the bounds and midpoints of the pieces left uncertified."""
     best = np.inf  # the lowest candidate value (from the coefficients): an upper bound
     best_end, best_t = np.inf, np.nan  # the lowest at a given piece's end, and where
     tries: list[float] = []  # candidate times inside given pieces, evaluated exactly at the end
@@ -301,7 +656,7 @@ def minimize(
     for round_ in range(MAX_ROUNDS + 1):
         bounds = []
         for c, a, b, _ in live:
-            ends = c @ _end_matrix(c.shape[1] - 1)  # (pieces, 2): at x = -1 and x = 1
+            low, ends, j, xj, vj = _step_numpy(c)  # the rounding allowance apart
             k = int(np.argmin(ends))
             i, side = divmod(k, 2)
             tk = float(b[i] if side else a[i])
@@ -312,42 +667,22 @@ def minimize(
                     best_end, best_t = v, tk
             else:  # inside a given piece: evaluated exactly
                 tries.append(tk)
-            low, quad, x = _bound(c, ends)  # the rounding allowance apart
-            j = int(np.argmin(np.where(np.abs(x) < 1.0, quad, np.inf)))
-            if abs(x[j]) < 1.0:  # the lowest vertex of a quadratic part: its value there
-                vj = float(c[j] @ np.cos(np.arccos(x[j]) * np.arange(c.shape[1])))  # T_k = cos k acos
+            if j >= 0:  # the lowest vertex of a quadratic part: its value there
                 best = min(best, vj)
-                tries.append(float(0.5 * (a[j] + b[j]) + 0.5 * (b[j] - a[j]) * x[j]))
+                tries.append(float(0.5 * (a[j] + b[j]) + 0.5 * (b[j] - a[j]) * xj))
             bounds.append(low)
         cut = best - atol if floor is None else min(best, floor) - atol
-        nxt = []
+        nxt = []  # per group: the pieces left (bounds, midpoints) and their parts
         for (c, a, b, scale), low in zip(live, bounds, strict=True):
-            keep = low < cut
-            if keep.any():
-                nxt.append((c[keep], a[keep], b[keep], scale[keep],
-                            low[keep] - _allowance(c[keep], scale[keep])))
+            kept = _prune_numpy(c, a, b, scale, low, cut, MAX_PIECES)
+            if len(kept[0]):
+                nxt.append(kept)
         if not nxt or sum(len(g[0]) for g in nxt) > MAX_PIECES:
             break
-        live = []
-        for c, a, b, scale, _ in nxt:
-            cs, s0, s1 = subdivide(c, a, b, SPLIT_PARTS)
-            live.append((cs, s0, s1, np.repeat(scale, SPLIT_PARTS)))
-    if floor is not None and best >= floor - atol and not nxt:
-        return None
-    value, where = best_end, best_t
-    if tries:
-        t = np.array(tries)
-        v = evaluate(t)
-        j = int(np.argmin(v))
-        if v[j] < value:
-            value, where = float(v[j]), float(t[j])
-    if nxt:  # stopped with pieces left uncertified: report their lower bound (never above)
-        low = np.concatenate([g[4] for g in nxt])
-        mid = np.concatenate([0.5 * (g[1] + g[2]) for g in nxt])
-        k = int(np.argmin(low))
-        if low[k] < value - atol:
-            value, where = float(low[k]), float(mid[k])
-    return value, where
+        live = [g[2:] for g in nxt]
+    left = nxt if nxt else [(np.zeros(0), np.zeros(0))]
+    return (best, best_end, best_t, np.array(tries), np.concatenate([g[0] for g in left]),
+            np.concatenate([g[1] for g in left]))
 
 
 def _by_degree(groups: list) -> list:

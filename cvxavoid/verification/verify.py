@@ -29,22 +29,25 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
 from cvxavoid.encounter.geometry import RelativePath, RelativeTrack
-from cvxavoid.transcription.error import segment_errors
-from cvxavoid.transcription.lg import differentiation_matrix, lg_nodes, support_points
+from cvxavoid.transcription.error import node_groups, segment_errors
+from cvxavoid.transcription.lg import barycentric_weights, differentiation_matrix, lg_nodes, support_points
 from cvxavoid.transcription.model import ChannelModel
 from cvxavoid.transcription.trajectory import ChannelTrajectory
+from cvxavoid.verification import polynomial
 from cvxavoid.verification.polynomial import (
     below,
     chebyshev_matrix,
     chebyshev_s,
-    lower_bound,
+    excess_bound,
+    margins,
     minimize,
+    split_matrix,
     squared_norm_coefficients,
-    subdivide,
     values_to_coefficients,
 )
 
@@ -141,32 +144,195 @@ class Verification:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
-def _residuals(traj: ChannelTrajectory, model: ChannelModel) -> tuple[float, float, float, float]:
+def _residuals(traj: ChannelTrajectory, model: ChannelModel, groups: list
+               ) -> tuple[float, float, float, float]:
     """Collocation defect, continuity jump, boundary error (relative to the state magnitude)
-    and input-limit excess at the LG points; segments of equal degree at once."""
-    scale = np.max(np.abs(np.vstack(traj.states)), axis=0)
+    and input-limit excess at the LG points (``groups``:
+    :func:`~cvxavoid.transcription.error.node_groups`); compiled where Numba is installed
+    (:func:`_residual_loops`), else :func:`_residuals_numpy`."""
+    kernels = _kernels() if polynomial.COMPILED else None
+    if kernels is None:
+        return _residuals_numpy(traj, model, groups)
+    degree = tuple(map(len, traj.inputs))
+    xo, uo, gid, Ds, ws = _residual_layout(degree)
+    n = traj.terminal_state.size
+    if len(groups) == 1:  # the stacked values, as they are laid out segment by segment
+        X, U = groups[0][2].reshape(-1, n), groups[0][3].ravel()
+    else:
+        X, U = np.concatenate(traj.states), np.concatenate(traj.inputs)
+    lo, hi = model.input_bounds
+    return kernels[0](X, U, xo, uo, gid, Ds, ws, model.A, model.B[:, 0].copy(),
+                      np.asarray(traj.breaks, float), np.asarray(traj.terminal_state, float), float(lo),
+                      float(hi))
+
+
+@lru_cache(maxsize=64)
+def _residual_layout(degree: tuple[int, ...]) -> tuple:
+    """For :func:`_residual_loops`, per mesh (segment degrees): the segments' offsets into the
+    stacked support-point and LG-point values (one past the last at the end), their degree
+    group, and per group the differentiation matrix and the LG weights (padded)."""
+    N = np.array(degree)
+    xo = np.concatenate([[0], np.cumsum(N + 1)])
+    uo = np.concatenate([[0], np.cumsum(N)])
+    kinds = sorted(set(degree))
+    gid = np.array([kinds.index(d) for d in degree])
+    top = max(kinds)
+    Ds, ws = np.zeros((len(kinds), top, top + 1)), np.zeros((len(kinds), top))
+    for g, d in enumerate(kinds):
+        Ds[g, :d, : d + 1] = differentiation_matrix(d)
+        ws[g, :d] = lg_nodes(d)[1]
+    out = (xo, uo, gid, Ds, ws)
+    for x in out:
+        x.setflags(write=False)
+    return out
+
+
+def _residual_loops(X, U, xo, uo, gid, Ds, ws, A, B, breaks, terminal, lo, hi):  # pragma: no cover
+    """:func:`_residuals_numpy` in loops (compiled with Numba; the same steps up to round-off),
+    segment by segment on the stacked node values ``X`` (support points, n) and ``U`` (LG
+    points), ``B`` the input column."""
+    n = X.shape[1]
+    scale = np.zeros(n)
+    for r in range(X.shape[0]):
+        for i in range(n):
+            scale[i] = max(scale[i], abs(X[r, i]))
+    floor = 1e-12 * max(scale.max(), 1.0)
+    for i in range(n):
+        scale[i] = max(scale[i], floor)
+    hf = np.empty((Ds.shape[1], n))
+    dyn = cont = viol = 0.0
+    S = len(gid)
+    for s in range(S):
+        g, x0, u0 = gid[s], xo[s], uo[s]
+        N = uo[s + 1] - u0
+        h = 0.5 * (breaks[s + 1] - breaks[s])
+        for k in range(N):  # h f(X, U) at the LG points
+            u = U[u0 + k]
+            viol = max(viol, lo - u, u - hi)
+            for i in range(n):
+                acc = 0.0
+                for j in range(n):
+                    acc += X[x0 + 1 + k, j] * A[i, j]
+                hf[k, i] = (acc + u * B[i]) * h
+        for k in range(N):
+            for i in range(n):
+                acc = 0.0
+                for m in range(N + 1):
+                    acc += Ds[g, k, m] * X[x0 + m, i]
+                dyn = max(dyn, abs(acc - hf[k, i]) / scale[i])
+        for i in range(n):
+            acc = 0.0
+            for k in range(N):
+                acc += ws[g, k] * hf[k, i]
+            nxt = X[xo[s + 1], i] if s + 1 < S else terminal[i]
+            cont = max(cont, abs(X[x0, i] + acc - nxt) / scale[i])
+    bc = 0.0
+    for i in range(n):
+        bc = max(bc, abs(X[0, i]) / scale[i], abs(terminal[i]) / scale[i])
+    return dyn, cont, bc, viol
+
+
+def _lagrange_loops(t, breaks, nodes, weights, counts, values, gid):  # pragma: no cover - numba
+    """:func:`_evaluator`'s evaluation in loops (compiled with Numba; the twin is its NumPy
+    path): at each time, its segment's polynomial through ``values[segment, :m]`` at the
+    ``m = counts[g]`` ``nodes[g]`` of the segment's group ``g = gid[segment]``, by the second
+    barycentric formula (a point on a node takes that node's value)."""
+    out = np.empty(len(t))
+    last = len(breaks) - 2
+    for p in range(len(t)):
+        lo, hi = 0, last  # the segment: the last break <= t (the first / last outside)
+        while lo < hi:
+            mid = (lo + hi + 1) // 2
+            if breaks[mid] <= t[p]:
+                lo = mid
+            else:
+                hi = mid - 1
+        s, g = lo, gid[lo]
+        a = breaks[s]
+        x = 2.0 * (t[p] - a) / (breaks[s + 1] - a) - 1.0
+        num = den = 0.0
+        hit = -1
+        for j in range(counts[g]):
+            d = x - nodes[g, j]
+            if d == 0.0:
+                hit = j
+                break
+            w = weights[g, j] / d
+            num += w * values[s, j]
+            den += w
+        out[p] = values[s, hit] if hit >= 0 else num / den
+    return out
+
+
+def _track_loops(dev, mid, half, q0, w):  # pragma: no cover - compiled by numba
+    """The Chebyshev coefficients (segments, 2p + 1) of the squared distance to a straight
+    track ``q0 + w t`` on each segment, from the own deviation's (``dev``: segments, p + 1, 3)
+    (compiled with Numba; the twin is :func:`squared_norm_coefficients` of the difference):
+    the difference's coefficients, then ``T_i T_j = (T_(i+j) + T_|i-j|) / 2``."""
+    S, m, _ = dev.shape
+    out = np.zeros((S, 2 * m - 1))
+    g = np.empty((m, 3))
+    for s in range(S):
+        for k in range(m):
+            for c in range(3):
+                g[k, c] = dev[s, k, c]
+        for c in range(3):
+            g[0, c] -= q0[c] + mid[s] * w[c]
+            g[1, c] -= half[s] * w[c]
+        for i in range(m):
+            for j in range(m):
+                v = 0.5 * (g[i, 0] * g[j, 0] + g[i, 1] * g[j, 1] + g[i, 2] * g[j, 2])
+                out[s, i + j] += v
+                out[s, abs(i - j)] += v
+    return out
+
+
+_KERNELS: list = []
+
+
+def _kernels():
+    """The Numba-compiled ``(_residual_loops, _lagrange_loops, _track_loops)`` (compiled on
+    first use, cached on disk), or None when Numba is not installed."""
+    if not _KERNELS:
+        try:
+            import numba
+        except ImportError:
+            _KERNELS.append(None)
+        else:
+            jit = numba.njit(cache=True, nogil=True)
+            _KERNELS.append((jit(_residual_loops), jit(_lagrange_loops), jit(_track_loops)))
+    return _KERNELS[0]
+
+
+def _residuals_numpy(traj: ChannelTrajectory, model: ChannelModel, groups: list
+                     ) -> tuple[float, float, float, float]:
+    """:func:`_residuals` in NumPy, segments of equal degree at once (the twin of
+    :func:`_residual_loops`)."""
+    n = traj.terminal_state.size
+    scale = np.abs(groups[0][2]).reshape(-1, n).max(axis=0)
+    for _, _, X, _ in groups[1:]:
+        scale = np.maximum(scale, np.abs(X).reshape(-1, n).max(axis=0))
     scale = np.maximum(scale, 1e-12 * max(scale.max(), 1.0))
     lo, hi = model.input_bounds
     n_seg = len(traj.states)
-    degree = np.array([len(u) for u in traj.inputs])
-    half_h = np.diff(traj.breaks) / 2
-    ends = np.empty((n_seg, scale.size))
-    dyn = 0.0
-    for N in np.unique(degree):
-        segs = np.flatnonzero(degree == N)
-        X = np.array([traj.states[s] for s in segs])  # (segments, N + 1, n)
-        U = np.array([traj.inputs[s] for s in segs])  # (segments, N)
-        h = half_h[segs][:, None, None]
-        f = X[:, 1:] @ model.A.T + U[:, :, None] * model.B[:, 0]
-        defect = np.einsum("kj,sjn->skn", differentiation_matrix(int(N)), X) - h * f
-        dyn = max(dyn, float(np.max(np.abs(defect) / scale)))
-        ends[segs] = X[:, 0] + h[:, 0] * np.einsum("k,skn->sn", lg_nodes(int(N))[1], f)
-    nxt = np.vstack([np.array([traj.states[s][0] for s in range(1, n_seg)]).reshape(-1, scale.size),
-                     traj.terminal_state[None, :]])
-    cont = float(np.max(np.abs(ends - nxt) / scale))
-    u = np.concatenate(traj.inputs)
-    viol = float(np.max(np.maximum(lo - u, u - hi), initial=0.0))
-    bc = float(max(np.max(np.abs(traj.states[0][0]) / scale), np.max(np.abs(traj.terminal_state) / scale)))
+    half_h = 0.5 * np.diff(traj.breaks)
+    starts = np.empty((n_seg + 1, n))  # each segment's start state, then X_f
+    ends = np.empty((n_seg, n))  # each segment's end state by quadrature
+    starts[n_seg] = traj.terminal_state
+    dyn = viol = 0.0
+    for N, segs, X, U in groups:
+        h = half_h[segs, None, None]
+        hf = X[:, 1:] @ model.A.T  # h f(X, U) at the LG points
+        hf += U[:, :, None] * model.B[:, 0]
+        hf *= h
+        defect = np.matmul(differentiation_matrix(N), X)
+        defect -= hf
+        dyn = max(dyn, float((np.abs(defect).reshape(-1, n).max(axis=0) / scale).max()))
+        ends[segs] = X[:, 0] + np.matmul(lg_nodes(N)[1], hf)
+        starts[segs] = X[:, 0]
+        viol = max(viol, float(lo - U.min()), float(U.max() - hi))
+    cont = float((np.abs(ends - starts[1:]).max(axis=0) / scale).max())
+    bc = float(max((np.abs(starts[0]) / scale).max(), (np.abs(traj.terminal_state) / scale).max()))
     return dyn, cont, bc, viol
 
 
@@ -181,6 +347,96 @@ def deviation_function(trajs: Mapping[int, ChannelTrajectory]):
         return out
 
     return dev
+
+
+def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
+               ) -> Callable[[np.ndarray], np.ndarray]:
+    """``f(t)``: the node polynomial of each segment at times ``t`` (s), evaluated exactly
+    (Lagrange, :func:`~cvxavoid.transcription.lg.interpolation_matrix`) from the node values
+    (``groups``: :func:`~cvxavoid.transcription.error.node_groups`): the inputs through the
+    LG points (``kind="inputs"``) or state ``column`` through the support points (``"states"``).
+    At a break, the later segment's polynomial (as :meth:`ChannelTrajectory.states_at`). On a
+    mesh of several degrees, the segments' tables are laid out on the first call."""
+    nodes = [_nodes(N, kind) for N, _, _, _ in groups]
+    values = [U if kind == "inputs" else X[:, :, column] for _, _, X, U in groups]
+    tables: list = []
+    packed: list = []  # the compiled evaluation's: nodes, weights, counts, values, groups
+
+    def f(t: np.ndarray) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        kernels = _kernels() if polynomial.COMPILED else None
+        if kernels is not None:
+            if not packed:
+                packed.extend(_packed_values(nodes, values, groups, len(breaks) - 1))
+            return kernels[1](t, breaks, *packed)
+        seg = np.searchsorted(breaks[1:-1], t, side="right")  # the segment (the first / last outside)
+        a = breaks[seg]
+        x = 2.0 * (t - a) / (breaks[seg + 1] - a) - 1.0
+        if len(nodes) == 1:
+            return _lagrange(*nodes[0], x, values[0][seg])
+        if not tables:  # each segment's degree group and place in it
+            group, local = np.empty(len(breaks) - 1, dtype=int), np.empty(len(breaks) - 1, dtype=int)
+            for i, (_, segs, _, _) in enumerate(groups):
+                group[segs], local[segs] = i, np.arange(len(segs))
+            tables.extend([group, local])
+        group, local = tables
+        out = np.empty(len(t))
+        for i in range(len(nodes)):
+            sel = group[seg] == i
+            if sel.any():
+                out[sel] = _lagrange(*nodes[i], x[sel], values[i][local[seg[sel]]])
+        return out
+
+    return f
+
+
+def _packed_values(nodes: list, values: list, groups: list, n_seg: int) -> list:
+    """:func:`_lagrange_loops`'s tables: each group's nodes and weights, padded, their
+    counts, each segment's values (padded) and group."""
+    if len(groups) == 1:
+        (x, w), V = nodes[0], values[0]
+        return [x[None, :], w[None, :], np.array([len(x)]), np.ascontiguousarray(V),
+                np.zeros(n_seg, dtype=np.int64)]
+    top = max(len(x) for x, _ in nodes)
+    X, W, V = np.zeros((len(nodes), top)), np.zeros((len(nodes), top)), np.zeros((n_seg, top))
+    gid = np.empty(n_seg, dtype=np.int64)
+    for g, ((x, w), v, (_, segs, _, _)) in enumerate(zip(nodes, values, groups, strict=True)):
+        X[g, : len(x)], W[g, : len(x)] = x, w
+        V[segs, : v.shape[1]], gid[segs] = v, g
+    return [X, W, np.array([len(x) for x, _ in nodes]), V, gid]
+
+
+@lru_cache(maxsize=64)
+def _state_chebyshev(N: int) -> np.ndarray:
+    """``C`` (N + 1, N + 1): ``X @ C`` are the Chebyshev coefficients on a degree-N segment of
+    the state polynomial through its values ``X`` at the support points (rows)."""
+    C = chebyshev_matrix(support_points(N)).T.copy()
+    C.setflags(write=False)
+    return C
+
+
+@lru_cache(maxsize=64)
+def _nodes(N: int, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """The local nodes of a degree-N segment's inputs (LG points) or states (support points),
+    and their barycentric weights."""
+    x = lg_nodes(N)[0] if kind == "inputs" else support_points(N)
+    return x, barycentric_weights(x)
+
+
+def _lagrange(nodes: np.ndarray, weights: np.ndarray, x: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Row i: the polynomial through ``values[i]`` at ``nodes`` evaluated at ``x[i]`` (the second
+    barycentric formula, as :func:`~cvxavoid.transcription.lg.interpolation_matrix`; a point on
+    a node takes that node's value)."""
+    diff = x[:, None] - nodes[None, :]
+    exact = diff == 0.0
+    if exact.any():
+        diff[exact] = 1.0
+        terms = weights / diff
+        hit = exact.any(axis=1)
+        terms[hit] = exact[hit]
+    else:
+        terms = weights / diff
+    return np.einsum("ij,ij->i", terms, values) / terms.sum(axis=1)
 
 
 def dip_times(
@@ -209,44 +465,61 @@ def dip_times(
     return out
 
 
-def _channel_groups(traj: ChannelTrajectory, kind: str, column: int = 0):
-    """Per degree, the Chebyshev coefficients on each whole segment of the input polynomial
-    (``kind="inputs"``) or of state ``column``'s polynomial (``"states"``), from the node
-    values: ``[(coef (segments, q + 1), starts, ends), ...]``."""
-    count = np.array([len(u) for u in traj.inputs])
+@lru_cache(maxsize=64)
+def _quarters(N: int, kind: str) -> np.ndarray:
+    """``K`` (q + 1, 4 (q + 1)): ``(V @ K).reshape(-1, q + 1)`` are the Chebyshev coefficients,
+    on the four quarters of each segment, of the polynomial through the node values ``V``
+    (segments, q + 1) of a degree-N segment: the inputs at the N LG points (``kind="inputs"``,
+    q = N - 1) or a state at the N + 1 support points (``"states"``, q = N)."""
+    x = lg_nodes(N)[0] if kind == "inputs" else support_points(N)
+    K = chebyshev_matrix(x).T @ split_matrix(len(x) - 1, 4)
+    K.setflags(write=False)
+    return K
+
+
+def _channel_groups(traj: ChannelTrajectory, groups: list, kind: str, column: int = 0):
+    """Per degree, the Chebyshev coefficients on the quarters of each segment (the planner's
+    Bernstein pieces, whose ends are where a saturated input touches its limit) of the input
+    polynomial (``kind="inputs"``) or of state ``column``'s polynomial (``"states"``), from the
+    node values (``groups``: :func:`~cvxavoid.transcription.error.node_groups`):
+    ``[(coef (4 segments, q + 1), starts, ends), ...]``, the quarters' starts and ends (s) as a
+    callable (most verifications never need them)."""
     out = []
-    for N in np.unique(count):
-        segs = np.flatnonzero(count == N)
-        if kind == "inputs":
-            C = chebyshev_matrix(lg_nodes(int(N))[0])
-            V = np.array([traj.inputs[s] for s in segs])
-        else:
-            C = chebyshev_matrix(support_points(int(N)))
-            V = np.array([traj.states[s][:, column] for s in segs])
-        out.append((V @ C.T, traj.breaks[segs], traj.breaks[segs + 1]))
+    for N, segs, X, U in groups:
+        V = U if kind == "inputs" else X[:, :, column]
+
+        def edges(segs=segs):
+            a, b = traj.breaks[segs], traj.breaks[segs + 1]
+            e = a[:, None] + (b - a)[:, None] * _QUARTERS
+            e[:, -1] = b  # the segments' own ends, exactly
+            return e[:, :-1].ravel(), e[:, 1:].ravel()
+
+        out.append(((V @ _quarters(N, kind)).reshape(-1, V.shape[1]), edges))
     return out
 
 
+_QUARTERS = np.arange(5) / 4
+
+
 def _excess(groups, evaluate: Callable[[np.ndarray], np.ndarray], lo: float, hi: float) -> float:
-    """Largest excess (>= 0) of a piecewise polynomial over ``[lo, hi]`` over continuous time.
+    """Largest excess (>= 0) of a piecewise polynomial (``groups``: its Chebyshev coefficients
+    per piece, as :func:`_channel_groups` gives them) over ``[lo, hi]`` over continuous time.
 
     The margin ``min(hi - P, P - lo)`` is minimized at once over both limits
     (:func:`~cvxavoid.verification.polynomial.minimize`: both margins' pieces, floor 0).
-    Where the Chebyshev bounds (:func:`~cvxavoid.verification.polynomial.lower_bound`) exceed
+    Where the Chebyshev bounds (:func:`~cvxavoid.verification.polynomial.excess_bound`) exceed
     the limits by at most ``BOUND_RTOL`` of the limit, that excess of the bounds is returned (a
     rigorous upper bound, e.g. a solver's tolerance on a saturated input); otherwise the
     polynomial's extremum, certified to ``BOUND_RTOL`` of the limit (0 when it is within).
     """
     tol = BOUND_RTOL * min(abs(x) for x in (lo, hi) if x) if (lo or hi) else BOUND_RTOL
-    margin = []  # both limits' margins, on quarters of the segments (the planner's Bernstein
-    # pieces, whose ends are where a saturated input touches its limit), one array per degree
-    for c, a, b in groups:
-        m = np.concatenate([hi - c[:, :1], -c[:, 1:]], axis=1)
-        m = np.concatenate([m, np.concatenate([c[:, :1] - lo, c[:, 1:]], axis=1)])
-        margin.append(subdivide(m, np.concatenate([a, a]), np.concatenate([b, b]), 4))
-    worst = max(float(-lower_bound(m).min()) for m, _, _ in margin)
+    worst = max(excess_bound(c, lo, hi) for c, _ in groups)
     if worst <= tol:
         return max(worst, 0.0)
+    margin = []
+    for c, edges in groups:
+        a, b = edges()
+        margin.append((margins(c, lo, hi), np.concatenate([a, a]), np.concatenate([b, b])))
 
     def value(t):
         p = evaluate(t)
@@ -267,12 +540,54 @@ class _Pieces:
     evaluated once per set of pieces and shared by the intruders that use it.
     """
 
-    def __init__(self, trajs: Mapping[int, ChannelTrajectory], horizon: float) -> None:
+    def __init__(self, trajs: Mapping[int, ChannelTrajectory], horizon: float,
+                 nodes: Mapping[int, list] | None = None) -> None:
         self.trajs = trajs
-        self.dev = deviation_function(trajs)
-        self.breaks = np.unique(np.concatenate([tr.breaks for tr in trajs.values()] or [[0.0, horizon]]))
+        self.dev = deviation_function(trajs) if nodes is None else self._node_deviation(nodes)
+        if len(trajs) == 1:
+            self.breaks = next(iter(trajs.values())).breaks
+        else:
+            self.breaks = np.unique(np.concatenate([tr.breaks for tr in trajs.values()] or [[0.0, horizon]]))
         self.horizon = horizon
+        self.nodes = nodes
         self._straight = None
+
+    def _node_deviation(self, nodes: Mapping[int, list]) -> Callable[[np.ndarray], np.ndarray]:
+        """:func:`deviation_function` evaluated from the stacked node values (:func:`_evaluator`)."""
+        parts = {axis: _evaluator(tr.breaks, nodes[axis], "states") for axis, tr in self.trajs.items()}
+
+        def dev(t: np.ndarray) -> np.ndarray:
+            t = np.atleast_1d(np.asarray(t, dtype=float))
+            out = np.zeros((len(t), 3))
+            for axis, f in parts.items():
+                out[:, axis] = f(t)
+            return out
+
+        return dev
+
+    def _on_one_mesh(self):
+        """Where every channel has the same segments and degrees (the planners' plans): per
+        degree ``(a, b, mid, half, dev)`` with ``dev`` (segments, N + 1, 3) the Chebyshev
+        coefficients of the own deviation on each segment, straight from the node values (the
+        state polynomial through the support points, degree N); else None."""
+        trajs = list(self.trajs.values())
+        if not trajs or any(len(tr.breaks) != len(trajs[0].breaks)
+                            or not np.array_equal(tr.breaks, trajs[0].breaks)
+                            or [len(u) for u in tr.inputs] != [len(u) for u in trajs[0].inputs]
+                            for tr in trajs[1:]):
+            return None
+        nodes = self.nodes or {}
+        groups = {axis: nodes.get(axis) or node_groups(tr) for axis, tr in self.trajs.items()}
+        breaks = trajs[0].breaks
+        out = []
+        for i, (N, segs, _, _) in enumerate(next(iter(groups.values()))):
+            C = _state_chebyshev(N)
+            dev = np.zeros((len(segs), N + 1, 3))
+            for axis, g in groups.items():
+                dev[:, :, axis] = g[i][2][:, :, 0] @ C
+            a, b = breaks[segs], breaks[segs + 1]
+            out.append((a, b, 0.5 * (a + b), 0.5 * (b - a), dev))
+        return out
 
     def _layout(self, cuts: np.ndarray, min_degree: int):
         a, b = cuts[:-1], cuts[1:]
@@ -303,18 +618,35 @@ class _Pieces:
             rel = track.held
         else:
             if self._straight is None:
-                self._straight = self._layout(self.breaks, 1)
+                self._straight = self._on_one_mesh() or self._layout(self.breaks, 1)
             layout, rel = self._straight, track.at
+            if len(layout[0]) == 5:  # on one mesh: the track's coefficients are q0 + w mid, w half
+                kernels = _kernels() if polynomial.COMPILED else None
+                q0, w = np.asarray(track.q0, dtype=float), np.asarray(track.w, dtype=float)
+                groups = []
+                for a, b, mid, half, dev in layout:
+                    if kernels is not None:
+                        groups.append((kernels[2](dev, mid, half, q0, w), a, b))
+                        continue
+                    G = dev.copy()
+                    G[:, 0] -= q0 + mid[:, None] * w
+                    G[:, 1] -= half[:, None] * w
+                    groups.append((squared_norm_coefficients(G), a, b))
+                return groups, self._distance(rel)
         groups = []
         for a, b, t, dev in layout:
             G = values_to_coefficients(dev - rel(t))
             groups.append((squared_norm_coefficients(G), a, b))
+        return groups, self._distance(rel)
+
+    def _distance(self, rel: Callable[[np.ndarray], np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
+        """The squared distance to ``rel`` (exact evaluation)."""
 
         def f(t: np.ndarray) -> np.ndarray:
             g = self.dev(t) - rel(t)
             return np.einsum("ij,ij->i", g, g)
 
-        return groups, f
+        return f
 
 
 def verify_plan(
@@ -350,25 +682,27 @@ def verify_plan(
     mesh_tolerance : float, optional
         Largest acceptable mesh error (m); None: the error is reported only.
     """
+    nodes = {axis: node_groups(traj) for axis, traj in trajs.items()}  # stacked once
     dyn = cont = bc = viol = 0.0
     for axis, traj in trajs.items():
-        d, c, b, v = _residuals(traj, models[axis])
+        d, c, b, v = _residuals(traj, models[axis], nodes[axis])
         dyn, cont, bc, viol = max(dyn, d), max(cont, c), max(bc, b), max(viol, v)
     seg_err = None
     for axis, traj in trajs.items():
-        e = segment_errors(traj, models[axis])
+        e = segment_errors(traj, models[axis], groups=nodes[axis])
         seg_err = e if seg_err is None or len(seg_err) != len(e) else np.maximum(seg_err, e)
     mesh_error = float(seg_err.max()) if seg_err is not None and len(seg_err) else 0.0
     overshoot = att = 0.0
     for axis, traj in trajs.items():
         lo, hi = models[axis].input_bounds
-        overshoot = max(overshoot, _excess(_channel_groups(traj, "inputs"), traj.inputs_at, lo, hi))
-        state = models[axis].attitude_state  # roll / pitch, by name
-        if attitude_limit is not None and state is not None:
-            att = max(att, _excess(_channel_groups(traj, "states", state),
-                                   lambda t, tr=traj, k=state: tr.states_at(t, state=k),
+        overshoot = max(overshoot, _excess(_channel_groups(traj, nodes[axis], "inputs"),
+                                           _evaluator(traj.breaks, nodes[axis], "inputs"), lo, hi))
+        state = None if attitude_limit is None else models[axis].attitude_state  # roll / pitch, by name
+        if state is not None:
+            att = max(att, _excess(_channel_groups(traj, nodes[axis], "states", state),
+                                   _evaluator(traj.breaks, nodes[axis], "states", state),
                                    -attitude_limit, attitude_limit))
-    pieces = _Pieces(trajs, horizon)
+    pieces = _Pieces(trajs, horizon, nodes)
     seps, times = [], []
     for track in tracks:
         # to 1e-9 r: the squared distance within 1e-9 r^2 near r
@@ -417,6 +751,6 @@ def verify_plan(
         safe,
         not problems,
         problems,
-        [float(x) for x in (seg_err if seg_err is not None else [])],
+        seg_err.tolist() if seg_err is not None else [],
         mesh_error,
     )
