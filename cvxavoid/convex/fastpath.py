@@ -447,9 +447,9 @@ class CondensedQP:
         -----
         A warm start (:func:`_restart_loops`) factorizes the previous active set afresh,
         leaving out rows that are dependent on the others or now unbounded and then the rows
-        with negative multipliers, which makes it a valid Goldfarb-Idnani start; its other rows
-        may enter first. When the iterations stop with no violated row, the point is certified
-        (:meth:`_finish`). If the certificate fails (round-off of the updates on nearly
+        with negative multipliers, which makes it a valid Goldfarb-Idnani start; the rows left
+        out enter again like any other row. When the iterations stop with no violated row, the
+        point is certified (:meth:`_finish`). If the certificate fails (round-off of the updates on nearly
         dependent rows, e.g. the Bernstein rows of a saturated segment), the same restart
         factorizes the active set afresh and the iterations continue from there, at most
         ``MAX_RESTARTS`` times; then the answer is ``not_certified``.
@@ -461,30 +461,26 @@ class CondensedQP:
         max_iter = 4 * self.m + 50 if max_iter is None else max_iter
         kernels = _kernels() if self.compiled else None
         gi, restart = kernels if kernels is not None else (_gi_numpy, _restart_numpy)
-        SA, Minv, lam, act, sgn, g, prio = work = self._work_arrays()
+        SA, Minv, lam, act, sgn, g = work = self._work_arrays()
         fresh = (self.S, self.diag, lo, hi, self.g0)
         k = iters = 0
         g[:] = self.g0
-        prio[:] = False
         if warm is not None and len(warm[0]):
-            rows = np.asarray(warm[0], dtype=np.int64)
-            k, _ = restart(*fresh, rows, np.asarray(warm[1], dtype=float), *work[:6], DEPENDENT_RTOL,
-                           self.free, DUAL_RTOL)
-            prio[rows] = True
+            k, _ = restart(*fresh, np.asarray(warm[0], dtype=np.int64), np.asarray(warm[1], dtype=float),
+                           *work, DEPENDENT_RTOL, self.free, DUAL_RTOL)
         restarted = False
         for _ in range(MAX_RESTARTS + 1):
             before = iters
             code, k, iters = gi(self.S, self.diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters,
-                                max_iter, feas_tol, DEPENDENT_RTOL, prio)
+                                max_iter, feas_tol, DEPENDENT_RTOL)
             if code:
                 status = INFEASIBLE if code == 1 else "max_iter"
                 return ActiveSetResult(status, None, None, None, _EMPTY, iters)
             res = self._finish(act[:k].copy(), sgn[:k].copy(), lam[:k].copy(), b_n, iters, feas_tol)
             if res.status == OPTIMAL or (restarted and iters == before):
                 break  # certified, or a fresh factorization of the same set failed too
-            k, _ = restart(*fresh, act[:k].copy(), sgn[:k].copy(), *work[:6], DEPENDENT_RTOL, self.free,
+            k, _ = restart(*fresh, act[:k].copy(), sgn[:k].copy(), *work, DEPENDENT_RTOL, self.free,
                            DUAL_RTOL)
-            prio[:] = False
             restarted = True
         return res
 
@@ -493,13 +489,12 @@ class CondensedQP:
 
         ``SA[:k]`` holds the signed rows ``s_i S[a_i]`` of the active set, ``Minv[:k, :k]`` the
         inverse of ``M = diag(s) S_AA diag(s)``, ``lam[:k]`` the multipliers (all >= 0), ``g``
-        the row values ``G x`` at the current point, ``prio`` the rows that may enter first.
+        the row values ``G x`` at the current point.
         """
         if self._work is None:
             cap = min(self.m, self.n, MAX_ACTIVE) + 1
             self._work = (np.empty((cap, self.m)), np.empty((cap, cap)), np.empty(cap),
-                          np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(self.m),
-                          np.zeros(self.m, dtype=np.bool_))
+                          np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(self.m))
         return self._work
 
     def _finish(self, act, sgn, lam_a, b_n, iters, feas_tol) -> ActiveSetResult:
@@ -738,34 +733,27 @@ def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g,
     return k, left
 
 
-def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, feas_tol, dep_rtol, prio):
+def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, feas_tol, dep_rtol):
     """Goldfarb-Idnani iterations in NumPy (see :func:`_gi_loops` for the compiled twin).
 
-    Any violated row may enter in Goldfarb-Idnani; rows flagged in ``prio`` (the previous
-    active set: the warm start) are taken first, then any; among them the most violated in the
-    metric of the inverse Hessian (violation / sqrt(S_pp): the primal step it needs), which
-    treats the Bernstein and the keep-out rows alike. Returns ``(code, k, iterations)``: code 0
+    Any violated row may enter in Goldfarb-Idnani; the most violated in the metric of the
+    inverse Hessian enters (violation / sqrt(S_pp): the primal step it needs), which treats the
+    Bernstein and the keep-out rows alike. (Rows of the warm start that its restart left out are
+    not taken first: that took 7-9 % more iterations on the perturbed re-solves of
+    ``benchmarks/warm_start.py``.) Returns ``(code, k, iterations)``: code 0
     optimal, 1 infeasible, 2 iteration limit; the work arrays hold the active set ``act[:k]``,
     ``sgn[:k]`` on return.
     """
     cap = SA.shape[0]
-    warm = bool(prio.any())
     w = 1.0 / np.sqrt(np.maximum(diag, 1e-300))  # a row that cannot move comes first
     while True:
         vu = g - hi
         vl = lo - g
         v = np.maximum(vu, vl)
         v = np.where(v > feas_tol, v * w, -np.inf)  # violations in the H metric (step lengths)
-        p = -1
-        if warm:
-            vw = np.where(prio, v, -np.inf)
-            p = int(vw.argmax())
-            if vw[p] == -np.inf:
-                warm, p = False, -1
-        if p < 0:
-            p = int(v.argmax())
-            if v[p] == -np.inf:
-                return 0, k, iters
+        p = int(v.argmax())
+        if v[p] == -np.inf:
+            return 0, k, iters
         if iters >= max_iter:
             return 2, k, iters
         sign_p = 1.0 if vu[p] >= vl[p] else -1.0
@@ -817,7 +805,7 @@ def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                 return 2, k, iters
 
 
-def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, feas_tol, dep_rtol, prio):
+def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, feas_tol, dep_rtol):
     """The same iterations as :func:`_gi_numpy` written as loops, for Numba."""
     m = S.shape[0]
     cap = SA.shape[0]
@@ -826,32 +814,19 @@ def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
     dg = np.empty(m)
     inf = np.inf
     w = np.empty(m)
-    warm = False
     for i in range(m):
         w[i] = 1.0 / np.sqrt(max(diag[i], 1e-300))  # a row that cannot move comes first
-        if prio[i]:
-            warm = True
     while True:
         p = -1
         vmax = 0.0
         sign_p = 0.0
-        # most violated row in the H metric: among the warm-start rows first, then among all
-        for scan in range(2):
-            only_prio = warm and scan == 0
-            for i in range(m):
-                if only_prio and not prio[i]:
-                    continue
-                a = g[i] - hi[i]
-                b = lo[i] - g[i]
-                if a > feas_tol and a * w[i] > vmax:
-                    vmax, p, sign_p = a * w[i], i, 1.0
-                if b > feas_tol and b * w[i] > vmax:
-                    vmax, p, sign_p = b * w[i], i, -1.0
-            if p >= 0:
-                break
-            if not only_prio:
-                break
-            warm = False
+        for i in range(m):  # the most violated row in the H metric
+            a = g[i] - hi[i]
+            b = lo[i] - g[i]
+            if a > feas_tol and a * w[i] > vmax:
+                vmax, p, sign_p = a * w[i], i, 1.0
+            if b > feas_tol and b * w[i] > vmax:
+                vmax, p, sign_p = b * w[i], i, -1.0
         if p < 0:
             return 0, k, iters
         if iters >= max_iter:
