@@ -356,7 +356,7 @@ def test_fast_planner_solves_one_qp_per_call_with_the_same_result(sim1, monkeypa
 def test_warm_start_takes_fewer_iterations_than_a_cold_start(sim1):
     """Counted, not timed: on a perturbed Simulation I encounter (its keep-out window shifted in
     time), the warm start from the previous encounter's active set (by row index) reaches the
-    same certified optimum as a cold start in fewer active-set iterations."""
+    same certified optimum as a cold start in fewer active-set iterations, scanning few rows."""
     _, planner, encs = sim1
     engine = FastQP(planner.qp).engine
     data = canonical_data(planner.qp.problem, [planner.qp.lo, planner.qp.hi], planner.qp.z)
@@ -367,3 +367,5 @@ def test_warm_start_takes_fewer_iterations_than_a_cold_start(sim1):
     objective = [0.5 * r.x @ (engine.P @ r.x) + engine.c @ r.x for r in (cold, warm)]
     assert objective[1] == pytest.approx(objective[0], rel=1e-9)
     assert 0 < warm.iterations < cold.iterations, (warm.iterations, cold.iterations)
+    # the iterations ran on candidate rows only: the rows ever active are a small part
+    assert 0 < engine.seen.sum() < 0.25 * engine.m

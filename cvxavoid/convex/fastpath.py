@@ -407,6 +407,8 @@ class CondensedQP:
         self.S *= 0.5
         self.diag = np.diag(self.S).copy()
         self.g0 = G @ self.x0
+        #: Distinct rows that have been active in a solve (candidates of every later round).
+        self.seen = np.zeros(self.m, dtype=np.bool_)
         self.build_time = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ bounds
@@ -445,6 +447,16 @@ class CondensedQP:
 
         Notes
         -----
+        The iterations run in rounds on *candidate* rows only: those violated or tight at the
+        round's start and those that have been active in any solve of this QP (:attr:`seen`;
+        the keep-out rows near the window and the Bernstein rows of saturated segments, a fifth
+        of the rows on Simulation I), which is where an iteration's work goes (each updates
+        the values of the rows it scans). A round ends when no candidate is violated; then
+        every row's value is recomputed (``g = g0 - lam' SA``) and any violated row starts a
+        new round. Any violated row may enter in Goldfarb-Idnani, so this is the same method
+        (only the order of the entering rows changes), and the answer is the same certified
+        optimum. Rows left out can only cost rounds, never correctness.
+
         A warm start (:func:`_restart_loops`) factorizes the previous active set afresh,
         leaving out rows that are dependent on the others or now unbounded and then the rows
         with negative multipliers, which makes it a valid Goldfarb-Idnani start; the rows left
@@ -461,7 +473,8 @@ class CondensedQP:
         max_iter = 4 * self.m + 50 if max_iter is None else max_iter
         kernels = _kernels() if self.compiled else None
         gi, restart = kernels if kernels is not None else (_gi_numpy, _restart_numpy)
-        SA, Minv, lam, act, sgn, g = work = self._work_arrays()
+        SA, Minv, lam, act, sgn, g, SC = self._work_arrays()
+        work = (SA, Minv, lam, act, sgn, g)
         fresh = (self.S, self.diag, lo, hi, self.g0)
         k = iters = 0
         g[:] = self.g0
@@ -471,8 +484,16 @@ class CondensedQP:
         restarted = False
         for _ in range(MAX_RESTARTS + 1):
             before = iters
-            code, k, iters = gi(self.S, self.diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters,
-                                max_iter, feas_tol, DEPENDENT_RTOL)
+            while True:  # rounds on the candidate rows, until no row at all is violated
+                self.seen[act[:k]] = True
+                cand = np.flatnonzero(self.seen | (np.maximum(g - hi, lo - g) > -feas_tol))
+                code, k, iters = gi(self.S, self.diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters,
+                                    max_iter, feas_tol, DEPENDENT_RTOL, cand, self.seen, SC)
+                if code or len(cand) == self.m:
+                    break
+                g[:] = self.g0 - lam[:k] @ SA[:k] if k else self.g0  # every row, afresh
+                if not np.any(np.maximum(g - hi, lo - g) > feas_tol):
+                    break
             if code:
                 status = INFEASIBLE if code == 1 else "max_iter"
                 return ActiveSetResult(status, None, None, None, _EMPTY, iters)
@@ -489,12 +510,14 @@ class CondensedQP:
 
         ``SA[:k]`` holds the signed rows ``s_i S[a_i]`` of the active set, ``Minv[:k, :k]`` the
         inverse of ``M = diag(s) S_AA diag(s)``, ``lam[:k]`` the multipliers (all >= 0), ``g``
-        the row values ``G x`` at the current point.
+        the row values ``G x`` at the current point, ``SC`` the compiled kernel's copy of
+        ``SA`` on a round's candidate columns.
         """
         if self._work is None:
             cap = min(self.m, self.n, MAX_ACTIVE) + 1
             self._work = (np.empty((cap, self.m)), np.empty((cap, cap)), np.empty(cap),
-                          np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(self.m))
+                          np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(self.m),
+                          np.empty((cap, self.m)))
         return self._work
 
     def _finish(self, act, sgn, lam_a, b_n, iters, feas_tol) -> ActiveSetResult:
@@ -733,47 +756,57 @@ def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g,
     return k, left
 
 
-def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, feas_tol, dep_rtol):
-    """Goldfarb-Idnani iterations in NumPy (see :func:`_gi_loops` for the compiled twin).
+def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, feas_tol, dep_rtol, cand,
+              seen, SC):
+    """Goldfarb-Idnani iterations on the candidate rows ``cand``, in NumPy (see
+    :func:`_gi_loops` for the compiled twin).
 
-    Any violated row may enter in Goldfarb-Idnani; the most violated in the metric of the
-    inverse Hessian enters (violation / sqrt(S_pp): the primal step it needs), which treats the
-    Bernstein and the keep-out rows alike. (Rows of the warm start that its restart left out are
-    not taken first: that took 7-9 % more iterations on the perturbed re-solves of
-    ``benchmarks/warm_start.py``.) Returns ``(code, k, iterations)``: code 0
-    optimal, 1 infeasible, 2 iteration limit; the work arrays hold the active set ``act[:k]``,
+    Any violated row may enter in Goldfarb-Idnani; the most violated candidate in the metric
+    of the inverse Hessian enters (violation / sqrt(S_pp): the primal step it needs), which
+    treats the Bernstein and the keep-out rows alike. Only the candidates' values ``g[cand]``
+    are updated (the caller recomputes the others); every row that enters is marked in
+    ``seen``. (Giving the rows of the warm start that its restart left out priority to enter
+    took 7-9 % more iterations on the perturbed re-solves.) ``SC`` is unused (the compiled
+    twin's work array). Returns ``(code, k, iterations)``: code 0 no candidate violated, 1
+    infeasible, 2 iteration limit; the work arrays hold the active set ``act[:k]``,
     ``sgn[:k]`` on return.
     """
     cap = SA.shape[0]
-    w = 1.0 / np.sqrt(np.maximum(diag, 1e-300))  # a row that cannot move comes first
-    while True:
-        vu = g - hi
-        vl = lo - g
+    C = cand
+    w = 1.0 / np.sqrt(np.maximum(diag[C], 1e-300))  # a row that cannot move comes first
+    gc, loc, hic = g[C], lo[C], hi[C]
+    code = 0
+    while code == 0:
+        vu = gc - hic
+        vl = loc - gc
         v = np.maximum(vu, vl)
         v = np.where(v > feas_tol, v * w, -np.inf)  # violations in the H metric (step lengths)
-        p = int(v.argmax())
-        if v[p] == -np.inf:
-            return 0, k, iters
+        q = int(v.argmax())
+        if v[q] == -np.inf:
+            break
         if iters >= max_iter:
-            return 2, k, iters
-        sign_p = 1.0 if vu[p] >= vl[p] else -1.0
+            code = 2
+            break
+        p = int(C[q])
+        sign_p = 1.0 if vu[q] >= vl[q] else -1.0
         bound_p = hi[p] if sign_p > 0 else lo[p]
         row_p = sign_p * S[p]
         lam_p = 0.0
         while True:
             iters += 1
             if k == cap:
-                return 2, k, iters
+                code = 2
+                break
             if k:
                 r = SA[:k, p] * sign_p
                 h = Minv[:k, :k] @ r  # the active multipliers change by -t h
                 schur = diag[p] - r @ h
-                dg = h @ SA[:k] - row_p
+                dg = h @ SA[:k, C] - row_p[C]
             else:
                 h = np.zeros(0)
                 schur = diag[p]
-                dg = -row_p
-            vp = sign_p * (g[p] - bound_p)
+                dg = -row_p[C]
+            vp = sign_p * (gc[q] - bound_p)
             t_full = vp / schur if schur > dep_rtol * diag[p] else np.inf
             t_part, j = np.inf, -1
             if k:
@@ -784,9 +817,10 @@ def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                     t_part = float(ratios[j])
             if t_full == np.inf and t_part == np.inf:
                 # the violated row is a combination of active rows that cannot move
-                return 1, k, iters
+                code = 1
+                break
             t = min(t_full, t_part)
-            g += t * dg
+            gc += t * dg
             if k:
                 lam[:k] -= t * h
             lam_p += t
@@ -798,76 +832,106 @@ def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
                 Minv[k, k] = 1.0 / schur
                 SA[k] = row_p
                 lam[k], act[k], sgn[k] = lam_p, p, sign_p
+                seen[p] = True
                 k += 1
                 break
             k = _drop_numpy(SA, Minv, lam, act, sgn, j, k)
             if iters >= max_iter:
-                return 2, k, iters
+                code = 2
+                break
+    g[C] = gc
+    return code, k, iters
 
 
-def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, feas_tol, dep_rtol):
-    """The same iterations as :func:`_gi_numpy` written as loops, for Numba."""
-    m = S.shape[0]
+def _gi_loops(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, feas_tol, dep_rtol, cand,
+              seen, SC):
+    """The same iterations as :func:`_gi_numpy` written as loops, for Numba: the candidates'
+    values, bounds and columns of ``SA`` are copied into compact arrays (``SC[:k, :len(cand)]``
+    for ``SA``), so that an iteration streams through contiguous memory."""
     cap = SA.shape[0]
+    nc = cand.shape[0]
     h = np.empty(cap)
     r = np.empty(cap)
-    dg = np.empty(m)
+    dg = np.empty(nc)
+    w = np.empty(nc)
+    gc = np.empty(nc)
+    loc = np.empty(nc)
+    hic = np.empty(nc)
     inf = np.inf
-    w = np.empty(m)
-    for i in range(m):
-        w[i] = 1.0 / np.sqrt(max(diag[i], 1e-300))  # a row that cannot move comes first
-    while True:
-        p = -1
+    for q in range(nc):
+        c = cand[q]
+        w[q] = 1.0 / np.sqrt(max(diag[c], 1e-300))  # a row that cannot move comes first
+        gc[q], loc[q], hic[q] = g[c], lo[c], hi[c]
+    for i in range(k):
+        for q in range(nc):
+            SC[i, q] = SA[i, cand[q]]
+    code = 0
+    while code == 0:
+        qp = -1
         vmax = 0.0
         sign_p = 0.0
-        for i in range(m):  # the most violated row in the H metric
-            a = g[i] - hi[i]
-            b = lo[i] - g[i]
-            if a > feas_tol and a * w[i] > vmax:
-                vmax, p, sign_p = a * w[i], i, 1.0
-            if b > feas_tol and b * w[i] > vmax:
-                vmax, p, sign_p = b * w[i], i, -1.0
-        if p < 0:
-            return 0, k, iters
+        for q in range(nc):  # the most violated candidate in the H metric
+            a = gc[q] - hic[q]
+            b = loc[q] - gc[q]
+            if a > feas_tol and a * w[q] > vmax:
+                vmax, qp, sign_p = a * w[q], q, 1.0
+            if b > feas_tol and b * w[q] > vmax:
+                vmax, qp, sign_p = b * w[q], q, -1.0
+        if qp < 0:
+            break
         if iters >= max_iter:
-            return 2, k, iters
+            code = 2
+            break
+        p = cand[qp]
         bound_p = hi[p] if sign_p > 0 else lo[p]
         lam_p = 0.0
         while True:
             iters += 1
             if k == cap:
-                return 2, k, iters
+                code = 2
+                break
             schur = _schur_step(SA, Minv, diag, p, sign_p, k, r, h)
-            for c in range(m):
-                dg[c] = -sign_p * S[p, c]
-            for i in range(k):
-                hv = h[i]
-                for c in range(m):
-                    dg[c] += hv * SA[i, c]
-            vp = sign_p * (g[p] - bound_p)
+            vp = sign_p * (gc[qp] - bound_p)
             t_full = vp / schur if schur > dep_rtol * diag[p] else inf
             t_part = inf
             jb = -1
             for i in range(k):
                 if h[i] > 0.0:
-                    q = max(lam[i], 0.0) / h[i]
-                    if q < t_part:
-                        t_part, jb = q, i
+                    ratio = max(lam[i], 0.0) / h[i]
+                    if ratio < t_part:
+                        t_part, jb = ratio, i
             if t_full == inf and t_part == inf:
-                return 1, k, iters
+                code = 1
+                break
             t = min(t_full, t_part)
-            for c in range(m):
-                g[c] += t * dg[c]
+            for q in range(nc):
+                dg[q] = -sign_p * S[p, cand[q]]
+            for i in range(k):
+                hv = h[i]
+                for q in range(nc):
+                    dg[q] += hv * SC[i, q]
+            for q in range(nc):
+                gc[q] += t * dg[q]
             for i in range(k):
                 lam[i] -= t * h[i]
             lam_p += t
             if t_full <= t_part:
                 lam[k] = lam_p
+                for q in range(nc):
+                    SC[k, q] = sign_p * S[p, cand[q]]
                 k = _add_row(S, SA, Minv, act, sgn, h, schur, p, sign_p, k)
+                seen[p] = True
                 break
+            if jb != k - 1:
+                for q in range(nc):
+                    SC[jb, q] = SC[k - 1, q]
             k = _drop_row(SA, Minv, lam, act, sgn, jb, k)
             if iters >= max_iter:
-                return 2, k, iters
+                code = 2
+                break
+    for q in range(nc):
+        g[cand[q]] = gc[q]
+    return code, k, iters
 
 
 _KERNELS: list = []
