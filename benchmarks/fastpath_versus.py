@@ -1,10 +1,10 @@
 """This fast path against another version of ``cvxavoid/convex/fastpath.py``, side by side in one process.
 
-Run ``python -m benchmarks.fastpath_versus PATH [--side -1|1] [--rounds 3]`` from the repository
-root, with ``PATH`` another checkout's ``cvxavoid/convex/fastpath.py`` (e.g. ``git show
-main:cvxavoid/convex/fastpath.py > /tmp/fastpath_main.py``). Both wrap the *same* ``ChannelQP`` of
-Simulation I and solve the keep-out bounds of the base encounter and the 21 ``bench_core``
-encounters for one side (``-1``: the side the planner solves; ``1``: the expensive side, which
+Run ``python -m benchmarks.fastpath_versus PATH [--scenario simulation1] [--side -1|1] [--rounds 3]``
+from the repository root, with ``PATH`` another checkout's ``cvxavoid/convex/fastpath.py`` (e.g.
+``git show main:cvxavoid/convex/fastpath.py > /tmp/fastpath_main.py``). Both wrap the *same*
+``ChannelQP`` of the bundled scenario (one intruder) and solve the keep-out bounds of the base
+encounter and 21 perturbed ones (``perturbed_encounters(sc, 21, 0, planner)``) for one side (``-1``: the side the planner solves; ``1``: the expensive side, which
 its pruning skips), warm-started from the previous encounter as in the planner, alternating the
 two versions each round so that both see the same load. Reported per version: medians of the
 wall time of ``FastQP.solve`` and of its solver time, of the active-set iterations, and the
@@ -20,7 +20,7 @@ import statistics
 import sys
 import time
 
-from benchmarks.bench_core import encounters
+from cvxavoid.bench import perturbed_encounters
 from cvxavoid.convex import fastpath
 from cvxavoid.convex.planner import Planner
 from cvxavoid.encounter.analysis import analyze
@@ -35,10 +35,11 @@ def _load(path: str):
     return module
 
 
-def run(other: str, side: int = -1, rounds: int = 3) -> dict:
-    sc = load_scenario("simulation1")
+def run(other: str, side: int = -1, rounds: int = 3, scenario: str = "simulation1") -> dict:
+    sc = load_scenario(scenario)
     planner = Planner(sc)
-    bounds = [planner._bounds(analyze(e, planner.axis), {0: side}) for e in [sc] + encounters(sc, 21)]
+    encs = [sc] + perturbed_encounters(sc, 21, 0, planner)
+    bounds = [planner._bounds(analyze(e, planner.axis), {0: side}) for e in encs]
     versions = {}
     for name, module in (("other", _load(other)), ("this", fastpath)):
         module.warm_up()
@@ -70,13 +71,14 @@ def main(argv=None) -> int:
     ap.add_argument("other", help="path of the other fastpath.py")
     ap.add_argument("--side", type=int, choices=(-1, 1), default=-1)
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--scenario", default="simulation1", help="bundled scenario with one intruder")
     args = ap.parse_args(argv)
     load = [f"{x:.2f}" for x in os.getloadavg()]
-    for name, r in run(args.other, args.side, args.rounds).items():
+    for name, r in run(args.other, args.side, args.rounds, args.scenario).items():
         print(f"{name}: build {r['build_s']:.3f} s; FastQP.solve median {1e3 * r['solve_median_s']:.2f} ms, "
               f"solver time median {1e3 * r['solver_median_s']:.2f} ms, iterations median "
               f"{r['iterations_median']:g}; fallbacks {r['fallbacks']} of {r['solves']}")
-    print(f"side {args.side}; load average at start {load}")
+    print(f"{args.scenario}, side {args.side}; load average at start {load}")
     return 0
 
 
