@@ -17,10 +17,12 @@ optimal active set changes by a few rows. This module exploits that:
    program. The equality-constrained KKT matrix is factorized once (:class:`ReducedInverse`,
    shared by the QPs of one transcription); the Schur complement ``S = G H G'`` of all
    distinct inequality rows ``G`` is formed once, so an iteration only touches dense vectors
-   of the number of rows. Many rows are dependent (the Bernstein rows of a saturated
-   segment: 25 rows for 7 input values): such a row enters only through a dual step, and a
-   fresh factorization of the active set restarts the iterations when their own updates have
-   lost accuracy. It warm-starts from the active set of a previous solve, and its answer is
+   of the number of rows, and only of the candidate rows (those violated or tight at the
+   start, or active in an earlier solve; every row is checked before the answer is). Many
+   rows are dependent (the Bernstein rows of a saturated segment: 25 rows for 7 input
+   values): such a row enters only through a dual step, and a fresh factorization of the
+   active set restarts the iterations when their own updates have lost accuracy. It
+   warm-starts from the active set of a previous solve, and its answer is
    accepted only if the KKT conditions of the *original* cone program hold (equalities,
    primal feasibility of every row, dual signs, stationarity and the duality gap, measured
    with the sparse data), which makes it the global optimum of the convex QP to that gap.
@@ -449,7 +451,7 @@ class CondensedQP:
         -----
         The iterations run in rounds on *candidate* rows only: those violated or tight at the
         round's start and those that have been active in any solve of this QP (:attr:`seen`;
-        the keep-out rows near the window and the Bernstein rows of saturated segments, a fifth
+        the keep-out rows near the window and the Bernstein rows of saturated segments, a sixth
         of the rows on Simulation I), which is where an iteration's work goes (each updates
         the values of the rows it scans). A round ends when no candidate is violated; then
         every row's value is recomputed (``g = g0 - lam' SA``) and any violated row starts a
@@ -766,10 +768,10 @@ def _gi_numpy(S, diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters, max_iter, f
     treats the Bernstein and the keep-out rows alike. Only the candidates' values ``g[cand]``
     are updated (the caller recomputes the others); every row that enters is marked in
     ``seen``. (Giving the rows of the warm start that its restart left out priority to enter
-    took 7-9 % more iterations on the perturbed re-solves.) ``SC`` is unused (the compiled
-    twin's work array). Returns ``(code, k, iterations)``: code 0 no candidate violated, 1
-    infeasible, 2 iteration limit; the work arrays hold the active set ``act[:k]``,
-    ``sgn[:k]`` on return.
+    took 7-9 % more iterations on the perturbed re-solves, measured when it was removed.)
+    ``SC`` is unused (the compiled twin's work array). Returns ``(code, k, iterations)``: code
+    0 no candidate violated, 1 infeasible, 2 iteration limit; the work arrays hold the active
+    set ``act[:k]``, ``sgn[:k]`` on return.
     """
     cap = SA.shape[0]
     C = cand
