@@ -31,7 +31,7 @@ from cvxavoid.transcription.mesh import Mesh
 from cvxavoid.transcription.model import ChannelModel
 from cvxavoid.transcription.trajectory import ChannelTrajectory
 
-__all__ = ["segment_errors", "refine_mesh", "ERROR_POINTS", "MAX_DEGREE", "MIN_DEGREE"]
+__all__ = ["segment_errors", "node_groups", "refine_mesh", "ERROR_POINTS", "MAX_DEGREE", "MIN_DEGREE"]
 
 #: Uniform points per segment (ends included) at which exact and planned positions are compared.
 ERROR_POINTS = 33
@@ -42,8 +42,27 @@ MAX_DEGREE = 12
 MIN_DEGREE = 6
 
 
+def node_groups(traj: ChannelTrajectory) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+    """The node values of ``traj`` stacked per segment degree N (LG points), in increasing N:
+    ``[(N, segs, X, U), ...]`` with ``segs`` the segments' indices, ``X`` (segments, N + 1, n)
+    the states at the support points and ``U`` (segments, N) the inputs at the LG points
+    (one group, the whole mesh, when every segment has the same degree)."""
+    count = tuple(map(len, traj.inputs))
+    if len(set(count)) == 1:
+        X = np.concatenate(traj.states).reshape(len(count), count[0] + 1, -1)
+        return [(count[0], np.arange(len(count)), X, np.array(traj.inputs))]
+    degree = np.array(count)
+    out = []
+    for N in np.unique(degree):
+        segs = np.flatnonzero(degree == N)
+        out.append((int(N), segs, np.array([traj.states[s] for s in segs]),
+                    np.array([traj.inputs[s] for s in segs])))
+    return out
+
+
 def segment_errors(
-    traj: ChannelTrajectory, model: ChannelModel, points: int = ERROR_POINTS, state: int = 0
+    traj: ChannelTrajectory, model: ChannelModel, points: int = ERROR_POINTS, state: int = 0,
+    groups: list | None = None,
 ) -> np.ndarray:
     """Per segment, the largest |exact - planned| of state ``state`` (default the position
     deviation, m) over ``points`` uniform times of the segment (ends included; at least
@@ -65,21 +84,77 @@ def segment_errors(
         Comparison points per segment (ends included).
     state : int
         Which state to compare (0: position deviation).
+    groups : list, optional
+        ``node_groups(traj)``, when the caller has them already.
 
     Returns
     -------
     ndarray, shape (segments,)
     """
-    degree = tuple(len(u) for u in traj.inputs)
+    degree = tuple(map(len, traj.inputs))
     out = np.zeros(len(degree))
     ops = _error_operators(model, np.diff(traj.breaks) / 2, degree, points, state)
-    for _, segs, E, P in ops:
-        U = np.array([traj.inputs[s] for s in segs])  # (segments, N)
-        X = np.array([traj.states[s] for s in segs])  # (segments, N + 1, n)
-        Z = np.hstack([X[:, 0, :], U])  # (segments, n + N): start state and input values
-        exact = np.einsum("spm,sm->sp", E, Z)
-        out[segs] = np.max(np.abs(exact - X[:, :, state] @ P.T), axis=1)
+    groups = node_groups(traj) if groups is None else groups
+    kernel = _error_kernel() if COMPILED else None
+    for (_, segs, E, which, P), (_, _, X, U) in zip(ops, groups, strict=True):  # both in increasing N
+        if kernel is not None:
+            out[segs] = kernel(E, which, P, X, U, state)
+            continue
+        Z = np.concatenate([X[:, 0, :], U], axis=1)  # (segments, n + N): start state and inputs
+        exact = np.matmul(E[which], Z[:, :, None])[:, :, 0]
+        out[segs] = np.abs(exact - X[:, :, state] @ P.T).max(axis=1)
     return out
+
+
+#: Whether :func:`segment_errors` runs its products compiled where Numba is installed (the
+#: tests compare the twins).
+COMPILED = True
+
+
+def _error_loops(E, which, P, X, U, state):  # pragma: no cover - compiled by numba
+    """Per segment s, the largest |exact - planned| over the comparison points, the exact
+    flight ``E[which[s]] @ (X[s, 0], U[s])``, the planned state ``P @ X[s, :, state]`` (the
+    NumPy twin is in :func:`segment_errors`)."""
+    S, N1, n = X.shape
+    pts = E.shape[1]
+    out = np.empty(S)
+    acc = np.empty(pts)  # exact - planned at the comparison points (independent sums)
+    for s in range(S):
+        e = E[which[s]]
+        acc[:] = 0.0
+        for i in range(n):
+            v = X[s, 0, i]
+            for j in range(pts):
+                acc[j] += e[j, i] * v
+        for k in range(N1 - 1):
+            v = U[s, k]
+            for j in range(pts):
+                acc[j] += e[j, n + k] * v
+        for k in range(N1):
+            v = X[s, k, state]
+            for j in range(pts):
+                acc[j] -= P[j, k] * v
+        worst = 0.0
+        for j in range(pts):
+            worst = max(worst, abs(acc[j]))
+        out[s] = worst
+    return out
+
+
+_KERNEL: list = []
+
+
+def _error_kernel():
+    """The Numba-compiled :func:`_error_loops` (compiled on first use, cached on disk), or None
+    when Numba is not installed."""
+    if not _KERNEL:
+        try:
+            import numba
+        except ImportError:
+            _KERNEL.append(None)
+        else:
+            _KERNEL.append(numba.njit(cache=True, nogil=True)(_error_loops))
+    return _KERNEL[0]
 
 
 #: Error operators of recent meshes (a planner's re-solves share one).
@@ -90,13 +165,13 @@ _OPERATOR_CACHE = 16
 def _error_operators(
     model: ChannelModel, half_h: np.ndarray, degree: tuple[int, ...], points: int, state: int
 ):
-    """Per degree N: ``(N, segments, E, P)`` with ``E[s, j] @ z`` state ``state`` of the exact
-    flight of segment ``s`` at its j-th comparison point from ``z = (x(-1), u_1 .. u_N)`` (the
-    start state and the N LG input values), ``P`` the interpolation from the support points to
-    the comparison points (cached per mesh). A degree N gets at least ``2 (N + n) + 1``
-    comparison points (n states): the error is a polynomial of degree N + n - 1 for a chain of
-    integrators, and the points must resolve it (33 points up to N = 12 on the 4-state
-    channels)."""
+    """Per degree N: ``(N, segments, E, which, P)`` with ``E[which[s], j] @ z`` state ``state``
+    of the exact flight of segment ``s`` at its j-th comparison point from ``z = (x(-1), u_1 ..
+    u_N)`` (the start state and the N LG input values; one ``E`` per segment length), ``P`` the
+    interpolation from the support points to the comparison points (cached per mesh). A degree
+    N gets at least ``2 (N + n) + 1`` comparison points (n states): the error is a polynomial
+    of degree N + n - 1 for a chain of integrators, and the points must resolve it (33 points
+    up to N = 12 on the 4-state channels)."""
     key = (model.A.tobytes(), model.B.tobytes(), half_h.tobytes(), degree, points, state)
     ops = _OPERATORS.get(key)
     if ops is not None:
@@ -110,11 +185,13 @@ def _error_operators(
         segs = np.flatnonzero(degree_arr == N)
         m = model.n_states + int(N)
         pts = max(points, 2 * (int(N) + model.n_states) + 1)
-        E = np.empty((len(segs), pts, m))
-        for hh in np.unique(rounded[segs]):
-            E[rounded[segs] == hh] = _flight_rows(model, float(hh), int(N), pts, state)
+        lengths, which = np.unique(rounded[segs], return_inverse=True)
+        E = np.empty((len(lengths), pts, m))  # one per segment length: small, stays in cache
+        for i, hh in enumerate(lengths):
+            E[i] = _flight_rows(model, float(hh), int(N), pts, state)
         E.setflags(write=False)
-        ops.append((int(N), segs, E, _planned_matrix(int(N), pts)))
+        which.setflags(write=False)
+        ops.append((int(N), segs, E, which, _planned_matrix(int(N), pts)))
     _OPERATORS[key] = ops
     if len(_OPERATORS) > _OPERATOR_CACHE:
         _OPERATORS.popitem(last=False)
