@@ -751,10 +751,11 @@ def _restart_loops(S, diag, lo, hi, g0, rows, signs, SA, Minv, lam, act, sgn, g,
         left += 1
         k = _drop_row(SA, Minv, bnd, act, sgn, jmin, k)
     for c in range(m):
-        acc = g0[c]
-        for i in range(k):
-            acc -= lam[i] * SA[i, c]
-        g[c] = acc
+        g[c] = g0[c]
+    for i in range(k):  # row by row: contiguous in SA
+        li = lam[i]
+        for c in range(m):
+            g[c] -= li * SA[i, c]
     return k, left
 
 
