@@ -1,15 +1,23 @@
-"""Gauss pseudospectral transcription against an analytic fixed-end LQ solution.
+"""Gauss pseudospectral transcription against an analytic fixed-end LQ solution, and its
+trajectories against an independent interpolation of the solution vector.
 
 Reference: the two-point boundary-value problem of Pontryagin's conditions solved exactly by
 the matrix exponential of the Hamiltonian (tests/helpers.py::lq_bvp).
 """
 
+import pickle
+
 import numpy as np
 import pytest
 from helpers import lq_bvp, solve_unconstrained, wide_model
+from scipy.interpolate import BarycentricInterpolator
 
 from cvxavoid.scenario import Weights
+from cvxavoid.transcription.collocation import Transcription
+from cvxavoid.transcription.lg import lg_nodes, support_points
 from cvxavoid.transcription.mesh import Mesh
+from cvxavoid.transcription.scaling import channel_scaling
+from cvxavoid.transcription.trajectory import ChannelTrajectory
 
 CASES = [("vertical", [1.0, 0.0], 3.0), ("lateral", [1.0, 0.0, 0.0, 0.0], 2.0)]
 
@@ -57,3 +65,70 @@ def test_osqp_matches_clarabel_on_lq():
     c1 = solve_unconstrained(model, w, [1.0, 0, 0, 0], horizon=2.0, n=14)[2]
     c2 = solve_unconstrained(model, w, [1.0, 0, 0, 0], horizon=2.0, n=14, solver="OSQP")[2]
     assert c2 == pytest.approx(c1, rel=1e-4)
+
+
+def _per_segment_reference(breaks, t, node_t, values):
+    """Independent evaluation: scipy's barycentric interpolant of each segment's node values,
+    each time on the segment that contains it (the later one at a break)."""
+    seg = np.clip(np.searchsorted(breaks, t, side="right") - 1, 0, len(node_t) - 1)
+    out = np.empty((len(t),) + values[0].shape[1:])
+    for s in range(len(node_t)):
+        sel = seg == s
+        out[sel] = BarycentricInterpolator(node_t[s], values[s])(t[sel])
+    return out
+
+
+def test_unpacked_trajectory_is_the_interpolant_of_the_solution():
+    # unpack's stacked node values, shared layout and kept operators against the scaled
+    # solution z read by hand (offsets, scaling) and interpolated by scipy, on a mesh of
+    # mixed degrees (several node-count groups) and random node values
+    model = wide_model("lateral")
+    scaling = channel_scaling(model, Weights(), 25.0)
+    mesh = Mesh(np.array([0.0, 0.4, 1.0, 1.3, 2.0]), (8, 5, 8, 11))
+    tr = Transcription(model, mesh, scaling)
+    z = np.random.default_rng(0).normal(size=tr.n_vars)
+    traj = tr.unpack(z)
+    n = model.n_states
+    sup_t, states, col_t, inputs = [], [], [], []
+    for s, N in enumerate(mesh.degrees):
+        a, b = mesh.breaks[s], mesh.breaks[s + 1]
+        sup_t.append(a + (support_points(N) + 1) * (b - a) / 2)
+        col_t.append(a + (lg_nodes(N)[0] + 1) * (b - a) / 2)
+        x = z[tr.x_offset[s] : tr.x_offset[s] + (N + 1) * n].reshape(N + 1, n)
+        states.append(x * scaling.state_scale)
+        inputs.append(z[tr.u_offset[s] : tr.u_offset[s] + N] * scaling.input_scale)
+    for mine, ref in ((traj.support_t, sup_t), (traj.collocation_t, col_t), (traj.states, states),
+                      (traj.inputs, inputs)):
+        assert len(mine) == len(ref)
+        assert all(np.allclose(x, y, rtol=1e-15, atol=0) for x, y in zip(mine, ref, strict=True))
+    # the terminal state is the last segment's quadrature row of the equality constraints
+    r0, row_scale = tr.quad_rows[-1]
+    xf = (tr.A_eq[r0 : r0 + n] @ z) / row_scale * scaling.state_scale
+    np.testing.assert_allclose(traj.terminal_state, xf, rtol=1e-12, atol=1e-12 * np.abs(xf).max())
+
+    # times: a long grid (its operator is kept), the breaks and every node (exact there)
+    t = np.concatenate([np.linspace(0.0, 2.0, 1201), mesh.breaks, *sup_t, *col_t])
+    x_ref = _per_segment_reference(mesh.breaks, t, sup_t, states)
+    u_ref = _per_segment_reference(mesh.breaks, t, col_t, inputs)
+    x_tol = 1e-12 * np.abs(x_ref).max(axis=0)
+    u_tol = 1e-12 * np.abs(u_ref).max()
+    from_lists = ChannelTrajectory(traj.breaks, traj.support_t, traj.states, traj.collocation_t,
+                                   traj.inputs, traj.terminal_state)
+    restored = pickle.loads(pickle.dumps(traj))  # the fields only: bases rebuilt on first use
+    for tj in (traj, traj, from_lists, restored):  # twice: the kept operator's second use
+        assert np.all(np.abs(tj.states_at(t) - x_ref) <= x_tol)
+        assert np.all(np.abs(tj.deviation_at(t) - x_ref[:, 0]) <= x_tol[0])
+        assert np.all(np.abs(tj.states_at(t, state=2) - x_ref[:, 2]) <= x_tol[2])
+        assert np.all(np.abs(tj.inputs_at(t) - u_ref) <= u_tol)
+    # short evaluations (no kept operator) agree with the long one
+    short = np.concatenate([traj.states_at(chunk) for chunk in np.array_split(t, 40)])
+    assert np.all(np.abs(short - x_ref) <= x_tol)
+    short_u = np.concatenate([traj.inputs_at(chunk) for chunk in np.array_split(t, 40)])
+    assert np.all(np.abs(short_u - u_ref) <= u_tol)
+    # the sparse operator and the stacked node values (copies: the trajectory is not changed)
+    for kind, ref in (("states", x_ref), ("inputs", u_ref)):
+        values = traj.node_values(kind)
+        values *= 0.0
+        L = traj.operator(t, kind)
+        assert np.all(np.abs(L @ traj.node_values(kind) - ref) <= (x_tol if kind == "states" else u_tol))
+    assert traj.layout() == from_lists.layout() == restored.layout()

@@ -23,6 +23,7 @@ result                    :mod:`cvxavoid.result`
 from __future__ import annotations
 
 import copy
+import math
 import time
 from collections.abc import Mapping
 
@@ -528,9 +529,8 @@ class Planner:
             )
             timings["qp_solves"] = sum(c.solution is not None for c in search.candidates)
         timings["refinements"] = refinements
-        t_out = np.linspace(0.0, scenario.horizon, OUTPUT_SAMPLES)
-        dev = np.zeros((OUTPUT_SAMPLES, 3))
-        dev[:, axis] = trajs[axis].deviation_at(t_out)
+        t_out = _output_times(self, scenario.horizon)  # the trajectory's layout keeps its operators
+        position = _world_positions(enc.frame, t_out, axis, trajs[axis].deviation_at(t_out))
         message = ""
         if status == INFEASIBLE:
             reasons = {c["status_detail"] for c in candidates if "safety distance" in c["status_detail"]}
@@ -564,7 +564,7 @@ class Planner:
             solve_time=search_time,
             solver=self.solver,
             t=t_out,
-            position=enc.frame.to_world(t_out, dev),
+            position=position,
             control=trajs[axis].inputs_at(t_out)[:, None],
             maneuver=self.channel,
             control_names=[self.model.input_name],
@@ -574,7 +574,7 @@ class Planner:
             verification=ver,
             certificate=certificate,
             candidates=candidates,
-            mesh=self.disc.describe() | {
+            mesh=_mesh_summary(self) | {
                 "segment_errors": ver.segment_errors,
                 "mesh_error": ver.mesh_error,
                 "rounds": int(timings.get("mesh_rounds", 0)),
@@ -641,14 +641,14 @@ def _certificate(
             "sides": label(c.signs),
             "status": c.status,
             "status_detail": c.solution.solver_status if c.solution is not None else c.status,
-            "cost": c.objective * scale if np.isfinite(c.objective) else None,
+            "cost": c.objective * scale if math.isfinite(c.objective) else None,
             "complete": c.complete,
             "lower_bound": c.lower_bound * scale,
         }
         for c in search.candidates
     ]
     k = len(enc.keepouts)
-    n_comb = int(np.prod([len(c) for c in choices])) if choices else 1
+    n_comb = math.prod(len(c) for c in choices)
     forced = n_comb < 2**k
     scope = (
         "every side combination allowed by the 'side' option"
@@ -687,7 +687,7 @@ def _search_account(search: SideSearch, choices: list[tuple[int, ...]], n_comb: 
         return f"{n} {word}" + ("" if n == 1 else "s")
 
     def below(c) -> int:  # the combinations under a node: its keep-outs without a side yet
-        return int(np.prod([len(choices[j]) for j, s in enumerate(c.signs) if s == 0]))
+        return math.prod(len(choices[j]) for j, s in enumerate(c.signs) if s == 0)
 
     cands = search.candidates
     full = sum(c.complete for c in cands)
@@ -709,3 +709,36 @@ def _search_account(search: SideSearch, choices: list[tuple[int, ...]], n_comb: 
     if partial:
         text += f", {partial} of them with some keep-outs left out (a lower bound)"
     return text
+
+
+def _world_positions(frame, t: np.ndarray, axis: int, deviation: np.ndarray) -> np.ndarray:
+    """``frame.to_world(t, dev)`` for a deviation ``dev`` that is zero but on route axis
+    ``axis`` (where it is ``deviation``), column by column: the same sums, without the
+    (len(t), 3) temporaries."""
+    out = np.empty((len(t), 3))
+    for j in range(3):
+        out[:, j] = frame.p0[j] + t * frame.v[j]
+        out[:, j] += deviation * frame.axes[axis, j]
+    return out
+
+
+def _mesh_summary(planner: Planner) -> dict:
+    """``planner.disc.describe()``, computed once per discretization (kept on the planner with
+    the discretization it describes; a copy on another one computes its own). The lists in it
+    are copies, so results do not share them."""
+    kept = planner.__dict__.get("_described")
+    if kept is None or kept[0] is not planner.disc:
+        kept = (planner.disc, planner.disc.describe())
+        planner._described = kept
+    summary = kept[1]
+    return dict(summary, breaks=list(summary["breaks"]), degrees=list(summary["degrees"]))
+
+
+def _output_times(planner: Planner, horizon: float) -> np.ndarray:
+    """A copy of ``np.linspace(0, horizon, OUTPUT_SAMPLES)``, the times computed once per
+    planner and horizon."""
+    kept = planner.__dict__.get("_output_t")
+    if kept is None or kept[0] != horizon:
+        kept = (horizon, np.linspace(0.0, horizon, OUTPUT_SAMPLES))
+        planner._output_t = kept
+    return kept[1].copy()

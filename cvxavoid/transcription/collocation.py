@@ -16,6 +16,8 @@ Rows of long segments are divided by ``h/2`` so that every row is O(1).
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -29,7 +31,7 @@ from cvxavoid.transcription.lg import (
 from cvxavoid.transcription.mesh import Mesh
 from cvxavoid.transcription.model import ChannelModel
 from cvxavoid.transcription.scaling import ChannelScaling
-from cvxavoid.transcription.trajectory import ChannelTrajectory
+from cvxavoid.transcription.trajectory import ChannelTrajectory, TrajectoryLayout
 
 __all__ = ["Transcription"]
 
@@ -241,24 +243,34 @@ class Transcription:
     # ------------------------------------------------------------------ postsolve
     def unpack(self, z: np.ndarray) -> ChannelTrajectory:
         """Node values in SI units (the inverse of the scaling) from a scaled solution ``z``."""
+        layout, state_idx, input_idx, last, w = self._unpacking
         sc, n = self.scaling, self.n
-        sup_t, states, col_t, inputs = [], [], [], []
+        xs = z[state_idx].reshape(-1, n)  # every segment's (N + 1) x n state block, stacked
+        us = z[input_idx]
+        # the terminal state: the last segment's quadrature
+        xl, ul = xs[last[0] : last[1]], us[last[2] :]
+        f = xl[1:] @ self.A.T + ul[:, None] * self.B[:, 0][None, :]
+        xf = xl[0] + self.h[-1] / 2 * (w @ f)
+        return ChannelTrajectory.from_stacked(layout, sc.unscale_states(xs), sc.unscale_input(us),
+                                              sc.unscale_states(xf))
+
+    @cached_property
+    def _unpacking(self):
+        """What :meth:`unpack` needs that depends only on the mesh: the trajectory layout (node
+        times), the indices of the states and inputs in ``z``, the last segment's rows
+        ``(first state, end of states, first input)`` and its quadrature weights."""
+        sup_t, col_t, state_idx, input_idx = [], [], [], []
         for s, N in enumerate(self.mesh.degrees):
             a, b = self.mesh.breaks[s], self.mesh.breaks[s + 1]
-            tau = support_points(N)
-            xs = z[self.x_offset[s] : self.x_offset[s] + (N + 1) * n].reshape(N + 1, n)
-            sup_t.append(a + (tau + 1) * (b - a) / 2)
-            states.append(sc.unscale_states(xs))
+            sup_t.append(a + (support_points(N) + 1) * (b - a) / 2)
             col_t.append(sup_t[-1][1:])
-            inputs.append(sc.unscale_input(z[self.u_offset[s] : self.u_offset[s] + N]))
-        last = self.mesh.n_segments - 1
-        N = self.mesh.degrees[last]
-        _, w = lg_nodes(N)
-        xs = z[self.x_offset[last] : self.x_offset[last] + (N + 1) * n].reshape(N + 1, n)
-        us = z[self.u_offset[last] : self.u_offset[last] + N]
-        f = xs[1:] @ self.A.T + us[:, None] * self.B[:, 0][None, :]
-        xf = xs[0] + self.h[last] / 2 * (w @ f)
-        return ChannelTrajectory(self.mesh.breaks, sup_t, states, col_t, inputs, sc.unscale_states(xf))
+            state_idx.append(np.arange(self.x_offset[s], self.x_offset[s] + (N + 1) * self.n))
+            input_idx.append(np.arange(self.u_offset[s], self.u_offset[s] + N))
+        N = self.mesh.degrees[-1]
+        points = sum(self.mesh.degrees) + self.mesh.n_segments
+        last = (points - N - 1, points, sum(self.mesh.degrees) - N)
+        layout = TrajectoryLayout(self.mesh.breaks, sup_t, col_t)
+        return layout, np.concatenate(state_idx), np.concatenate(input_idx), last, lg_nodes(N)[1]
 
     def costates(self, eq_duals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Costate estimates at the LG times from the equality multipliers.

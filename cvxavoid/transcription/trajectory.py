@@ -4,11 +4,16 @@ Per segment, the state is the degree-N polynomial through the N + 1 support poin
 pseudospectral state approximation) and the input is the degree-(N - 1) polynomial through
 the N LG points (consistent with collocation). Everything is in SI units and independent of
 the solver and of the transcription's matrices.
+
+What depends only on the node times (local node coordinates, barycentric weights, the
+interpolation operator at a grid of times evaluated again and again, such as a result's
+output samples) lives in a :class:`TrajectoryLayout`, which every trajectory unpacked on one
+mesh shares (:meth:`ChannelTrajectory.from_stacked`); the node values are the trajectory's own.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import cached_property
 
 import numpy as np
@@ -16,7 +21,14 @@ import scipy.sparse as sp
 
 from cvxavoid.transcription.lg import barycentric_weights
 
-__all__ = ["ChannelTrajectory"]
+__all__ = ["ChannelTrajectory", "TrajectoryLayout"]
+
+#: An evaluation at this many times or more keeps its interpolation operator on the layout, so
+#: that evaluating the same times again (the output samples of every result on one mesh) is
+#: one sparse matrix-vector product. The operator depends only on the times and the node times.
+MEMO_MIN_TIMES = 256
+#: Operators a layout keeps (all are dropped when one more is needed).
+MEMO_SIZE = 8
 
 
 @dataclass(frozen=True)
@@ -46,30 +58,54 @@ class ChannelTrajectory:
     inputs: list[np.ndarray]
     terminal_state: np.ndarray
 
+    @classmethod
+    def from_stacked(
+        cls, layout: TrajectoryLayout, states: np.ndarray, inputs: np.ndarray, terminal_state: np.ndarray
+    ) -> ChannelTrajectory:
+        """The trajectory on ``layout`` with node values stacked by segment: ``states`` (total
+        support points, n), ``inputs`` (total LG points,). The per-segment ``states`` and
+        ``inputs`` are views of them; the layout's node data is shared, not recomputed."""
+        states = np.asarray(states, dtype=float)
+        inputs = np.asarray(inputs, dtype=float)
+        traj = cls(layout.breaks, list(layout.support_t), layout.state_nodes.split(states),
+                   list(layout.collocation_t), layout.input_nodes.split(inputs), terminal_state)
+        cache = traj.__dict__  # what the cached properties below would compute from the fields
+        cache["_layout"] = layout
+        cache["_state_basis"] = _Basis(layout.state_nodes, states)
+        cache["_input_basis"] = _Basis(layout.input_nodes, inputs[:, None])
+        return traj
+
+    def __getstate__(self) -> dict:
+        # the fields only: the bases and the shared layout are rebuilt on first use
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
     def _segments(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        seg = np.clip(np.searchsorted(self.breaks, t, side="right") - 1, 0, len(self.states) - 1)
-        return t, seg
+        return t, self._layout.state_nodes.segments(t)
+
+    @cached_property
+    def _layout(self) -> TrajectoryLayout:
+        return TrajectoryLayout(self.breaks, self.support_t, self.collocation_t)
 
     @cached_property
     def _state_basis(self) -> _Basis:
-        return _Basis(self.breaks, self.support_t, self.states)
+        return _Basis(self._layout.state_nodes, np.vstack(self.states))
 
     @cached_property
     def _input_basis(self) -> _Basis:
-        return _Basis(self.breaks, self.collocation_t, [u[:, None] for u in self.inputs])
+        return _Basis(self._layout.input_nodes, np.concatenate(self.inputs)[:, None])
 
     def states_at(self, t: np.ndarray, state: int | None = None) -> np.ndarray:
         """State polynomial at times ``t`` (s): shape (len(t), n), or (len(t),) for one
         ``state`` index."""
-        t, seg = self._segments(t)
-        out = self._state_basis.evaluate(t, seg, None if state is None else [state])
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        out = self._state_basis.evaluate(t, None if state is None else [state])
         return out if state is None else out[:, 0]
 
     def inputs_at(self, t: np.ndarray) -> np.ndarray:
         """Input polynomial (through the LG points) at times ``t`` (s); shape (len(t),)."""
-        t, seg = self._segments(t)
-        return self._input_basis.evaluate(t, seg)[:, 0]
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return self._input_basis.evaluate(t)[:, 0]
 
     def operator(self, t: np.ndarray, kind: str = "states") -> sp.csr_matrix:
         """Sparse interpolation matrix ``L`` with ``L @ self.node_values(kind)`` equal to
@@ -77,22 +113,20 @@ class ChannelTrajectory:
 
         It depends only on the node times, so trajectories on one mesh can share it.
         """
-        t, seg = self._segments(t)
-        basis = self._state_basis if kind == "states" else self._input_basis
-        return basis.operator(t, seg)
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        nodes = self._layout.state_nodes if kind == "states" else self._layout.input_nodes
+        return nodes.operator(t, nodes.segments(t))
 
     def node_values(self, kind: str = "states") -> np.ndarray:
         """Node values stacked by segment: states (total support points, n) or inputs (total LG
         points,)."""
-        return np.vstack(self.states) if kind == "states" else np.concatenate(self.inputs)
+        if kind == "states":
+            return self._state_basis.values.copy()
+        return self._input_basis.values[:, 0].copy()
 
     def layout(self) -> tuple[bytes, bytes, bytes]:
         """A hashable key of the breaks and node times (equal for trajectories on one mesh)."""
-        return (
-            np.asarray(self.breaks, dtype=float).tobytes(),
-            np.concatenate(self.support_t).tobytes(),
-            np.concatenate(self.collocation_t).tobytes(),
-        )
+        return self._layout.key
 
     def deviation_at(self, t: np.ndarray) -> np.ndarray:
         """Position deviation d(t) (m)."""
@@ -113,19 +147,60 @@ class ChannelTrajectory:
         )
 
 
-class _Basis:
-    """Per-segment interpolation data of one family of polynomials (states or inputs),
-    grouped by node count so that evaluation is one vectorized barycentric formula per group.
+class TrajectoryLayout:
+    """The breaks and node times of one mesh, and what follows from them alone.
 
-    Local coordinates ``tau = 2 (t - a) / (b - a) - 1`` of the nodes and the barycentric
-    weights are computed once per trajectory; evaluation is the second (true) barycentric
-    formula, exact at the nodes.
+    Built once per transcription (:meth:`cvxavoid.transcription.collocation.Transcription.
+    unpack`) and shared by the trajectories unpacked on it; a trajectory built from its lists
+    makes its own. Immutable: its arrays are read-only.
+
+    Parameters
+    ----------
+    breaks : ndarray
+        Segment break times (s).
+    support_t, collocation_t : list of ndarray
+        Per segment, the support times and the LG times (s).
     """
 
-    def __init__(self, breaks: np.ndarray, node_t: list[np.ndarray], values: list[np.ndarray]) -> None:
+    def __init__(
+        self, breaks: np.ndarray, support_t: list[np.ndarray], collocation_t: list[np.ndarray]
+    ) -> None:
+        self.breaks = _frozen(breaks)
+        self.support_t = [_frozen(x) for x in support_t]
+        self.collocation_t = [_frozen(x) for x in collocation_t]
+        self.state_nodes = _Nodes(self.breaks, self.support_t)
+        self.input_nodes = _Nodes(self.breaks, self.collocation_t)
+
+    @cached_property
+    def key(self) -> tuple[bytes, bytes, bytes]:
+        """A hashable key of the breaks and node times."""
+        return (self.breaks.tobytes(), np.concatenate(self.support_t).tobytes(),
+                np.concatenate(self.collocation_t).tobytes())
+
+
+def _frozen(x: np.ndarray) -> np.ndarray:
+    x = np.array(x, dtype=float)
+    x.setflags(write=False)
+    return x
+
+
+class _Nodes:
+    """Node times of one family of polynomials (states or inputs) on one mesh, grouped by node
+    count so that evaluation is one vectorized barycentric formula per group.
+
+    Local coordinates ``tau = 2 (t - a) / (b - a) - 1`` of the nodes and the barycentric
+    weights are computed once; evaluation is the second (true) barycentric formula, exact at
+    the nodes. The interpolation operator at a grid of at least ``MEMO_MIN_TIMES`` times is
+    kept (at most ``MEMO_SIZE``), keyed by the times themselves.
+    """
+
+    def __init__(self, breaks: np.ndarray, node_t: list[np.ndarray]) -> None:
+        self.breaks = breaks
         self.a = np.asarray(breaks[:-1], dtype=float)
         self.h = np.diff(np.asarray(breaks, dtype=float))
         self.count = np.array([len(x) for x in node_t])
+        self.offset = np.concatenate(([0], np.cumsum(self.count)[:-1]))
+        self.size = int(self.count.sum())
         self.groups = {}
         for m in np.unique(self.count):
             segs = np.flatnonzero(self.count == m)
@@ -133,17 +208,29 @@ class _Basis:
             if np.abs(tau - tau[0]).max() <= 1e-13:
                 tau = tau[:1]  # the usual case: the same local nodes (LG family) in every segment
             w = np.array([barycentric_weights(x) for x in tau])
-            vals = np.array([values[s] for s in segs])  # (segments, m, columns)
             local = np.full(len(self.count), -1)
             local[segs] = np.arange(len(segs))
-            self.groups[int(m)] = (local, tau, w, vals)
-        self.columns = values[0].shape[1]
+            self.groups[int(m)] = (local, tau, w)
+        self._memo: dict[bytes, sp.csr_matrix] = {}
+
+    def __getstate__(self) -> dict:
+        return dict(self.__dict__, _memo={})
+
+    def segments(self, t: np.ndarray) -> np.ndarray:
+        """The segment of each time (the later one at a break; the first / last outside)."""
+        return np.clip(np.searchsorted(self.breaks, t, side="right") - 1, 0, len(self.count) - 1)
+
+    def split(self, stacked: np.ndarray) -> list[np.ndarray]:
+        """Per-segment views of values stacked by segment."""
+        if len(self.groups) == 1:
+            return list(stacked.reshape(len(self.count), -1, *stacked.shape[1:]))
+        return np.split(stacked, self.offset[1:])
 
     def weights(self, t: np.ndarray, seg: np.ndarray):
         """Per node-count group: ``(m, sel, seg[sel], W)`` with ``W[i, j]`` the weight of node j
         of the segment of point ``t[sel][i]`` (rows sum to 1; exact rows at the nodes)."""
         single = len(self.groups) == 1
-        for m, (local, tau, w, _) in self.groups.items():
+        for m, (local, tau, w) in self.groups.items():
             sel = slice(None) if single else np.flatnonzero(self.count[seg] == m)
             s = seg[sel]
             x = 2.0 * (t[sel] - self.a[s]) / self.h[s] - 1.0
@@ -160,26 +247,66 @@ class _Basis:
             den = terms @ np.ones(terms.shape[1])  # a matrix product: faster than sum(axis=1)
             yield m, sel, s, terms / den[:, None]
 
-    def evaluate(self, t: np.ndarray, seg: np.ndarray, columns: list[int] | None = None) -> np.ndarray:
-        width = self.columns if columns is None else len(columns)
-        out = np.empty((len(t), width))
+    def operator(self, t: np.ndarray, seg: np.ndarray) -> sp.csr_matrix:
+        """Sparse ``L`` (len(t), total nodes): ``L @ stacked node values`` = the polynomials at
+        ``t`` (``seg``: the segment of each time)."""
+        rows, cols, data = [], [], []
+        index = np.arange(len(t))
         for m, sel, s, W in self.weights(t, seg):
-            local, vals = self.groups[m][0], self.groups[m][3]
-            v = (vals if columns is None else vals[:, :, columns])[local[s]]
+            rows.append(np.repeat(index[sel], m))
+            cols.append((self.offset[s][:, None] + np.arange(m)[None, :]).ravel())
+            data.append(W.ravel())
+        ij = (np.concatenate(rows), np.concatenate(cols))
+        return sp.csr_matrix((np.concatenate(data), ij), shape=(len(t), self.size))
+
+    def kept_operator(self, t: np.ndarray) -> sp.csr_matrix | None:
+        """The operator at ``t`` if ``t`` is long enough to keep it (built on first use), else
+        None."""
+        if len(t) < MEMO_MIN_TIMES:
+            return None
+        key = t.tobytes()
+        L = self._memo.get(key)
+        if L is None:
+            L = self.operator(t, self.segments(t))
+            if len(self._memo) >= MEMO_SIZE:
+                self._memo.clear()
+            self._memo[key] = L
+        return L
+
+
+class _Basis:
+    """The polynomials of one family (:class:`_Nodes`) with node ``values`` stacked by segment,
+    shape (total nodes, columns)."""
+
+    def __init__(self, nodes: _Nodes, values: np.ndarray) -> None:
+        self.nodes = nodes
+        self.values = values
+        self.columns = values.shape[1]
+
+    @cached_property
+    def _grouped(self) -> dict[int, np.ndarray]:
+        """Per node-count group, the values of its segments, shape (segments, m, columns)."""
+        nodes = self.nodes
+        if len(nodes.groups) == 1:  # every segment: a view
+            return {m: self.values.reshape(len(nodes.count), m, self.columns) for m in nodes.groups}
+        out = {}
+        for m, (local, _, _) in nodes.groups.items():
+            segs = np.flatnonzero(local >= 0)
+            out[m] = self.values[nodes.offset[segs][:, None] + np.arange(m)[None, :]]
+        return out
+
+    def evaluate(self, t: np.ndarray, columns: list[int] | None = None) -> np.ndarray:
+        """The polynomials (all ``columns`` by default) at times ``t``: (len(t), columns)."""
+        L = self.nodes.kept_operator(t)
+        if L is not None:
+            return L @ (self.values if columns is None else self.values[:, columns])
+        out = np.empty((len(t), self.columns if columns is None else len(columns)))
+        for m, sel, s, W in self.nodes.weights(t, self.nodes.segments(t)):
+            local = self.nodes.groups[m][0]
+            v = self._grouped[m] if columns is None else self._grouped[m][:, :, columns]
+            v = v[local[s]]
             if v.shape[2] == 1:
                 out[sel, 0] = np.einsum("ij,ij->i", W, v[:, :, 0])
             else:
                 out[sel] = np.einsum("ij,ijc->ic", W, v)
         return out
-
-    def operator(self, t: np.ndarray, seg: np.ndarray) -> sp.csr_matrix:
-        """Sparse ``L`` (len(t), total nodes): ``L @ stacked node values`` = :meth:`evaluate`."""
-        offset = np.concatenate(([0], np.cumsum(self.count)[:-1]))
-        rows, cols, data = [], [], []
-        index = np.arange(len(t))
-        for m, sel, s, W in self.weights(t, seg):
-            rows.append(np.repeat(index[sel], m))
-            cols.append((offset[s][:, None] + np.arange(m)[None, :]).ravel())
-            data.append(W.ravel())
-        ij = (np.concatenate(rows), np.concatenate(cols))
-        return sp.csr_matrix((np.concatenate(data), ij), shape=(len(t), int(self.count.sum())))
