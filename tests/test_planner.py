@@ -179,3 +179,50 @@ def test_resolves_on_a_wide_planner_are_not_costlier_than_fresh_plans():
         assert again.status == fresh.status == OPTIMAL and again.side == fresh.side
         assert again.cost <= fresh.cost * (1 + 1e-3), i
         assert again.timings["rebuilds"] == 1  # re-sampled, on a copy
+
+
+def test_result_samples_are_the_plan_at_the_output_times(sim1):
+    # a fast re-solve's output samples (two sparse products on the operators its mesh keeps)
+    # against an independent evaluation of its node values: scipy's barycentric interpolant
+    # per segment, mapped to the world by the route frame
+    from scipy.interpolate import BarycentricInterpolator
+
+    from cvxavoid.bench import perturbed_encounters
+
+    planner = Planner(sim1, fast=True)
+    enc = perturbed_encounters(sim1, 1, 0, planner)[0]
+    first, again = planner.solve(enc), planner.solve(enc)  # again: the operators kept
+    t = np.linspace(0.0, sim1.horizon, 1201)
+    for res in (first, again):
+        assert res.ok
+        tr = res.trajectories[1]
+        seg = np.clip(np.searchsorted(tr.breaks, t, side="right") - 1, 0, len(tr.states) - 1)
+        d, u = np.empty(len(t)), np.empty(len(t))
+        for s in range(len(tr.states)):
+            sel = seg == s
+            d[sel] = BarycentricInterpolator(tr.support_t[s], tr.states[s][:, 0])(t[sel])
+            u[sel] = BarycentricInterpolator(tr.collocation_t[s], tr.inputs[s])(t[sel])
+        f = res.frame
+        position = f.p0 + t[:, None] * f.v + d[:, None] * f.axes[1]
+        np.testing.assert_array_equal(res.t, t)
+        assert res.position.shape == (1201, 3) and res.control.shape == (1201, 1)
+        assert np.abs(res.position - position).max() <= 1e-12 * np.abs(position).max()
+        assert np.abs(res.control[:, 0] - u).max() <= 1e-12 * np.abs(u).max()
+        assert res.mesh["breaks"] == list(tr.breaks) and res.mesh["segments"] == len(tr.states)
+    # the two results share no arrays or lists
+    assert not np.shares_memory(first.t, again.t)
+    assert first.mesh["breaks"] is not again.mesh["breaks"]
+    assert first.mesh["degrees"] is not again.mesh["degrees"]
+
+
+def test_mesh_summary_follows_the_discretization(sim1):
+    # the summary kept on a planner is its own discretization's, never a copy's
+    from cvxavoid.convex.planner import _mesh_summary
+
+    planner = Planner(sim1)
+    assert _mesh_summary(planner) == planner.disc.describe()
+    extra = planner.disc.sample_t[:-1] + 0.5 * np.diff(planner.disc.sample_t)[0]
+    copy = planner._with(planner.disc.with_samples(extra[:3]))
+    assert _mesh_summary(copy) == copy.disc.describe()
+    assert _mesh_summary(copy)["samples"] == _mesh_summary(planner)["samples"] + 3
+    assert _mesh_summary(planner) == planner.disc.describe()
