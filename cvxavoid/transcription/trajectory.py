@@ -99,13 +99,12 @@ class ChannelTrajectory:
         """State polynomial at times ``t`` (s): shape (len(t), n), or (len(t),) for one
         ``state`` index."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        out = self._state_basis.evaluate(t, None if state is None else [state])
-        return out if state is None else out[:, 0]
+        return self._state_basis.evaluate(t, state)
 
     def inputs_at(self, t: np.ndarray) -> np.ndarray:
         """Input polynomial (through the LG points) at times ``t`` (s); shape (len(t),)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        return self._input_basis.evaluate(t)[:, 0]
+        return self._input_basis.evaluate(t, 0)
 
     def operator(self, t: np.ndarray, kind: str = "states") -> sp.csr_matrix:
         """Sparse interpolation matrix ``L`` with ``L @ self.node_values(kind)`` equal to
@@ -295,18 +294,17 @@ class _Basis:
             out[m] = self.values[nodes.offset[segs][:, None] + np.arange(m)[None, :]]
         return out
 
-    def evaluate(self, t: np.ndarray, columns: list[int] | None = None) -> np.ndarray:
-        """The polynomials (all ``columns`` by default) at times ``t``: (len(t), columns)."""
+    def evaluate(self, t: np.ndarray, column: int | None = None) -> np.ndarray:
+        """The polynomials at times ``t``: all columns (len(t), columns), or one ``column``
+        (len(t),)."""
         L = self.nodes.kept_operator(t)
         if L is not None:
-            return L @ (self.values if columns is None else self.values[:, columns])
-        out = np.empty((len(t), self.columns if columns is None else len(columns)))
+            return L @ (self.values if column is None else self.values[:, column])
+        out = np.empty((len(t), self.columns) if column is None else len(t))
         for m, sel, s, W in self.nodes.weights(t, self.nodes.segments(t)):
             local = self.nodes.groups[m][0]
-            v = self._grouped[m] if columns is None else self._grouped[m][:, :, columns]
-            v = v[local[s]]
-            if v.shape[2] == 1:
-                out[sel, 0] = np.einsum("ij,ij->i", W, v[:, :, 0])
+            if column is None:
+                out[sel] = np.einsum("ij,ijc->ic", W, self._grouped[m][local[s]])
             else:
-                out[sel] = np.einsum("ij,ijc->ic", W, v)
+                out[sel] = np.einsum("ij,ij->i", W, self._grouped[m][:, :, column][local[s]])
         return out
