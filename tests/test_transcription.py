@@ -132,3 +132,27 @@ def test_unpacked_trajectory_is_the_interpolant_of_the_solution():
         L = traj.operator(t, kind)
         assert np.all(np.abs(L @ traj.node_values(kind) - ref) <= (x_tol if kind == "states" else u_tol))
     assert traj.layout() == from_lists.layout() == restored.layout()
+
+
+def test_kept_operators_are_keyed_by_the_node_times_and_bounded():
+    # two meshes evaluated at one long grid, alternately: each trajectory gets its own
+    # interpolant (against short evaluations, which keep nothing); the kept operators stay
+    # within MEMO_SIZE however many grids are asked for
+    from cvxavoid.transcription import trajectory
+
+    model = wide_model("vertical")
+    scaling = channel_scaling(model, Weights(), 1.0)
+    rng = np.random.default_rng(1)
+    trajs = []
+    for mesh in (Mesh(np.array([0.0, 1.0, 2.0]), (6, 6)), Mesh(np.array([0.0, 0.5, 2.0]), (6, 6))):
+        tr = Transcription(model, mesh, scaling)
+        trajs.append(tr.unpack(rng.normal(size=tr.n_vars)))
+    t = np.linspace(0.0, 2.0, trajectory.MEMO_MIN_TIMES)
+    short = [np.concatenate([tj.deviation_at(c) for c in np.array_split(t, 4)]) for tj in trajs]
+    for _ in range(2):
+        for tj, ref in zip(trajs, short, strict=True):
+            np.testing.assert_allclose(tj.deviation_at(t), ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
+    assert not np.allclose(short[0], short[1])
+    for k in range(trajectory.MEMO_SIZE + 3):
+        trajs[0].inputs_at(t + 1e-3 * k)
+    assert 0 < len(trajectory._KEPT) <= trajectory.MEMO_SIZE

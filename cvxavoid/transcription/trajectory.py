@@ -23,12 +23,15 @@ from cvxavoid.transcription.lg import barycentric_weights
 
 __all__ = ["ChannelTrajectory", "TrajectoryLayout"]
 
-#: An evaluation at this many times or more keeps its interpolation operator on the layout, so
-#: that evaluating the same times again (the output samples of every result on one mesh) is
-#: one sparse matrix-vector product. The operator depends only on the times and the node times.
+#: An evaluation at this many times or more keeps its interpolation operator, so that
+#: evaluating the same times on the same node times again (the output samples of every result
+#: on one mesh) is one sparse matrix-vector product. The operator depends only on the times and
+#: the node times, and is kept under both (never on anything else).
 MEMO_MIN_TIMES = 256
-#: Operators a layout keeps (all are dropped when one more is needed).
-MEMO_SIZE = 8
+#: Operators kept in all (all are dropped when one more is needed): a bound on their memory,
+#: however many meshes and results are alive (about 0.1 MB each for 1201 times).
+MEMO_SIZE = 16
+_KEPT: dict[tuple[bytes, bytes], sp.csr_matrix] = {}
 
 
 @dataclass(frozen=True)
@@ -190,7 +193,7 @@ class _Nodes:
     Local coordinates ``tau = 2 (t - a) / (b - a) - 1`` of the nodes and the barycentric
     weights are computed once; evaluation is the second (true) barycentric formula, exact at
     the nodes. The interpolation operator at a grid of at least ``MEMO_MIN_TIMES`` times is
-    kept (at most ``MEMO_SIZE``), keyed by the times themselves.
+    kept (at most ``MEMO_SIZE`` in all), keyed by the node times and the times themselves.
     """
 
     def __init__(self, breaks: np.ndarray, node_t: list[np.ndarray]) -> None:
@@ -210,10 +213,9 @@ class _Nodes:
             local = np.full(len(self.count), -1)
             local[segs] = np.arange(len(segs))
             self.groups[int(m)] = (local, tau, w)
-        self._memo: dict[bytes, sp.csr_matrix] = {}
-
-    def __getstate__(self) -> dict:
-        return dict(self.__dict__, _memo={})
+        # what the operators depend on: the breaks, the node counts and the node times
+        self.key = b"".join((np.asarray(breaks, dtype=float).tobytes(), self.count.tobytes(),
+                             np.concatenate(node_t).tobytes()))
 
     def segments(self, t: np.ndarray) -> np.ndarray:
         """The segment of each time (the later one at a break; the first / last outside)."""
@@ -263,13 +265,13 @@ class _Nodes:
         None."""
         if len(t) < MEMO_MIN_TIMES:
             return None
-        key = t.tobytes()
-        L = self._memo.get(key)
+        key = (self.key, t.tobytes())
+        L = _KEPT.get(key)
         if L is None:
             L = self.operator(t, self.segments(t))
-            if len(self._memo) >= MEMO_SIZE:
-                self._memo.clear()
-            self._memo[key] = L
+            if len(_KEPT) >= MEMO_SIZE:
+                _KEPT.clear()
+            _KEPT[key] = L
         return L
 
 
