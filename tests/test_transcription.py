@@ -101,9 +101,12 @@ def test_unpacked_trajectory_is_the_interpolant_of_the_solution():
                       (traj.inputs, inputs)):
         assert len(mine) == len(ref)
         assert all(np.allclose(x, y, rtol=1e-15, atol=0) for x, y in zip(mine, ref, strict=True))
-    # the terminal state is the last segment's quadrature row of the equality constraints
-    r0, row_scale = tr.quad_rows[-1]
-    xf = (tr.A_eq[r0 : r0 + n] @ z) / row_scale * scaling.state_scale
+    # the terminal state: the last segment's Gauss quadrature of the (scaled) dynamics
+    N, h = mesh.degrees[-1], scaling.time(mesh.breaks[-1] - mesh.breaks[-2])
+    X = z[tr.x_offset[-1] : tr.u_offset[-1]].reshape(N + 1, n)
+    U = z[tr.u_offset[-1] : tr.u_offset[-1] + N]
+    f = sum(wk * (tr.A @ X[k + 1] + tr.B[:, 0] * U[k]) for k, wk in enumerate(lg_nodes(N)[1]))
+    xf = (X[0] + h / 2 * f) * scaling.state_scale
     np.testing.assert_allclose(traj.terminal_state, xf, rtol=1e-12, atol=1e-12 * np.abs(xf).max())
 
     # times: a long grid (its operator is kept), the breaks and every node (exact there)

@@ -243,22 +243,19 @@ class Transcription:
     # ------------------------------------------------------------------ postsolve
     def unpack(self, z: np.ndarray) -> ChannelTrajectory:
         """Node values in SI units (the inverse of the scaling) from a scaled solution ``z``."""
-        layout, state_idx, input_idx, last, w = self._unpacking
-        sc, n = self.scaling, self.n
-        xs = z[state_idx].reshape(-1, n)  # every segment's (N + 1) x n state block, stacked
-        us = z[input_idx]
-        # the terminal state: the last segment's quadrature
-        xl, ul = xs[last[0] : last[1]], us[last[2] :]
-        f = xl[1:] @ self.A.T + ul[:, None] * self.B[:, 0][None, :]
-        xf = xl[0] + self.h[-1] / 2 * (w @ f)
-        return ChannelTrajectory.from_stacked(layout, sc.unscale_states(xs), sc.unscale_input(us),
+        layout, state_idx, input_idx, terminal = self._unpacking
+        sc = self.scaling
+        xs = z[state_idx].reshape(-1, self.n)  # every segment's (N + 1) x n state block, stacked
+        xf = terminal @ z[self.x_offset[-1] :]  # the last segment's quadrature
+        return ChannelTrajectory.from_stacked(layout, sc.unscale_states(xs), sc.unscale_input(z[input_idx]),
                                               sc.unscale_states(xf))
 
     @cached_property
     def _unpacking(self):
         """What :meth:`unpack` needs that depends only on the mesh: the trajectory layout (node
-        times), the indices of the states and inputs in ``z``, the last segment's rows
-        ``(first state, end of states, first input)`` and its quadrature weights."""
+        times), the indices of the states and inputs in ``z``, and the map from the last
+        segment's variables to the terminal state ``X_0 + h/2 sum_k w_k (A X_k + B U_k)`` (its
+        quadrature row of :attr:`A_eq`, whose ``X_f`` is on the right-hand side)."""
         sup_t, col_t, state_idx, input_idx = [], [], [], []
         for s, N in enumerate(self.mesh.degrees):
             a, b = self.mesh.breaks[s], self.mesh.breaks[s + 1]
@@ -266,11 +263,10 @@ class Transcription:
             col_t.append(sup_t[-1][1:])
             state_idx.append(np.arange(self.x_offset[s], self.x_offset[s] + (N + 1) * self.n))
             input_idx.append(np.arange(self.u_offset[s], self.u_offset[s] + N))
-        N = self.mesh.degrees[-1]
-        points = sum(self.mesh.degrees) + self.mesh.n_segments
-        last = (points - N - 1, points, sum(self.mesh.degrees) - N)
+        row, scale = self.quad_rows[-1]
+        terminal = self.A_eq[row : row + self.n, self.x_offset[-1] :].toarray() / scale
         layout = TrajectoryLayout(self.mesh.breaks, sup_t, col_t)
-        return layout, np.concatenate(state_idx), np.concatenate(input_idx), last, lg_nodes(N)[1]
+        return layout, np.concatenate(state_idx), np.concatenate(input_idx), terminal
 
     def costates(self, eq_duals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Costate estimates at the LG times from the equality multipliers.
