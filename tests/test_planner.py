@@ -191,9 +191,9 @@ def test_result_samples_are_the_plan_at_the_output_times(sim1):
 
     planner = Planner(sim1, fast=True)
     enc = perturbed_encounters(sim1, 1, 0, planner)[0]
-    first, again = planner.solve(enc), planner.solve(enc)  # again: the operators kept
+    first, again, third = (planner.solve(enc) for _ in range(3))  # the operators kept, used
     t = np.linspace(0.0, sim1.horizon, 1201)
-    for res in (first, again):
+    for res in (first, again, third):
         assert res.ok
         tr = res.trajectories[1]
         seg = np.clip(np.searchsorted(tr.breaks, t, side="right") - 1, 0, len(tr.states) - 1)

@@ -23,15 +23,19 @@ from cvxavoid.transcription.lg import barycentric_weights
 
 __all__ = ["ChannelTrajectory", "TrajectoryLayout"]
 
-#: An evaluation at this many times or more keeps its interpolation operator, so that
-#: evaluating the same times on the same node times again (the output samples of every result
-#: on one mesh) is one sparse matrix-vector product. The operator depends only on the times and
-#: the node times, and is kept under both (never on anything else).
+#: An evaluation at between MEMO_MIN_TIMES and MEMO_MAX_TIMES times, asked for a second time
+#: on the same node times, keeps its interpolation operator, so that evaluating those times
+#: again (the output samples of every result on one mesh) is one sparse matrix-vector
+#: product. The operator depends only on the times and the node times, and is kept under both
+#: (never on anything else); a grid evaluated once costs only the look-up.
 MEMO_MIN_TIMES = 256
-#: Operators kept in all (all are dropped when one more is needed): a bound on their memory,
-#: however many meshes and results are alive (about 0.1 MB each for 1201 times).
+MEMO_MAX_TIMES = 5000
+#: Operators kept in all (all are dropped when one more is needed): a bound on their memory
+#: (about 0.1 MB each for 1201 times), however many meshes and results are alive.
 MEMO_SIZE = 16
 _KEPT: dict[tuple[bytes, bytes], sp.csr_matrix] = {}
+#: Hashes of the grids asked for once (a collision only keeps an operator one use early).
+_SEEN: set[int] = set()
 
 
 @dataclass(frozen=True)
@@ -192,8 +196,8 @@ class _Nodes:
 
     Local coordinates ``tau = 2 (t - a) / (b - a) - 1`` of the nodes and the barycentric
     weights are computed once; evaluation is the second (true) barycentric formula, exact at
-    the nodes. The interpolation operator at a grid of at least ``MEMO_MIN_TIMES`` times is
-    kept (at most ``MEMO_SIZE`` in all), keyed by the node times and the times themselves.
+    the nodes. The interpolation operator at a grid of times evaluated again is kept (at most
+    ``MEMO_SIZE`` in all, see ``MEMO_MIN_TIMES``), keyed by the node times and the times.
     """
 
     def __init__(self, breaks: np.ndarray, node_t: list[np.ndarray]) -> None:
@@ -261,13 +265,19 @@ class _Nodes:
         return sp.csr_matrix((np.concatenate(data), ij), shape=(len(t), self.size))
 
     def kept_operator(self, t: np.ndarray) -> sp.csr_matrix | None:
-        """The operator at ``t`` if ``t`` is long enough to keep it (built on first use), else
-        None."""
-        if len(t) < MEMO_MIN_TIMES:
+        """The operator at ``t`` if it is kept or ``t`` is asked for a second time (then built
+        and kept), else None (see ``MEMO_MIN_TIMES``)."""
+        if not MEMO_MIN_TIMES <= len(t) <= MEMO_MAX_TIMES:
             return None
         key = (self.key, t.tobytes())
         L = _KEPT.get(key)
         if L is None:
+            seen = hash(key)
+            if seen not in _SEEN:
+                if len(_SEEN) >= 8 * MEMO_SIZE:
+                    _SEEN.clear()
+                _SEEN.add(seen)
+                return None
             L = self.operator(t, self.segments(t))
             if len(_KEPT) >= MEMO_SIZE:
                 _KEPT.clear()
