@@ -118,7 +118,7 @@ def test_unpacked_trajectory_is_the_interpolant_of_the_solution():
     from_lists = ChannelTrajectory(traj.breaks, traj.support_t, traj.states, traj.collocation_t,
                                    traj.inputs, traj.terminal_state)
     restored = pickle.loads(pickle.dumps(traj))  # the fields only: bases rebuilt on first use
-    for tj in (traj, traj, from_lists, restored):  # first use, then kept (the same node times)
+    for tj in (traj, traj, from_lists, restored):  # built, then kept (the same node times)
         assert np.all(np.abs(tj.states_at(t) - x_ref) <= x_tol)
         assert np.all(np.abs(tj.deviation_at(t) - x_ref[:, 0]) <= x_tol[0])
         assert np.all(np.abs(tj.states_at(t, state=2) - x_ref[:, 2]) <= x_tol[2])
@@ -152,11 +152,14 @@ def test_kept_operators_are_keyed_by_the_node_times_and_bounded():
         trajs.append(tr.unpack(rng.normal(size=tr.n_vars)))
     t = np.linspace(0.0, 2.0, trajectory.MEMO_MIN_TIMES)
     short = [np.concatenate([tj.deviation_at(c) for c in np.array_split(t, 4)]) for tj in trajs]
-    for _ in range(3):  # first use, kept, used again
+    for _ in range(2):  # built and kept, then used again
         for tj, ref in zip(trajs, short, strict=True):
             np.testing.assert_allclose(tj.deviation_at(t), ref, rtol=1e-13, atol=1e-13 * np.abs(ref).max())
     assert not np.allclose(short[0], short[1])
+    # the values do not depend on what is kept (results must not depend on earlier calls)
+    trajectory._KEPT.clear()
+    fresh = trajs[0].deviation_at(t)
+    np.testing.assert_array_equal(fresh, trajs[0].deviation_at(t))
     for k in range(trajectory.MEMO_SIZE + 3):
-        for _ in range(2):
-            trajs[0].inputs_at(t + 1e-3 * k)
+        trajs[0].inputs_at(t + 1e-3 * k)
     assert 0 < len(trajectory._KEPT) <= trajectory.MEMO_SIZE

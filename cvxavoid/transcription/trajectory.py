@@ -23,19 +23,18 @@ from cvxavoid.transcription.lg import barycentric_weights
 
 __all__ = ["ChannelTrajectory", "TrajectoryLayout"]
 
-#: An evaluation at between MEMO_MIN_TIMES and MEMO_MAX_TIMES times, asked for a second time
-#: on the same node times, keeps its interpolation operator, so that evaluating those times
-#: again (the output samples of every result on one mesh) is one sparse matrix-vector
-#: product. The operator depends only on the times and the node times, and is kept under both
-#: (never on anything else); a grid evaluated once costs only the look-up.
+#: An evaluation at between MEMO_MIN_TIMES and MEMO_MAX_TIMES times goes through the sparse
+#: interpolation operator at those times, which is kept: evaluating the same times on the same
+#: node times again (the output samples of every result on one mesh) is one sparse
+#: matrix-vector product. The operator depends only on the times and the node times, and is
+#: kept under both (never on anything else). Which way a value is computed depends only on the
+#: number of times, never on what is kept, so results do not depend on the calls before.
 MEMO_MIN_TIMES = 256
 MEMO_MAX_TIMES = 5000
 #: Operators kept in all (all are dropped when one more is needed): a bound on their memory
 #: (about 0.1 MB each for 1201 times), however many meshes and results are alive.
 MEMO_SIZE = 16
 _KEPT: dict[tuple[bytes, bytes], sp.csr_matrix] = {}
-#: Hashes of the grids asked for once (a collision only keeps an operator one use early).
-_SEEN: set[int] = set()
 
 
 @dataclass(frozen=True)
@@ -265,19 +264,13 @@ class _Nodes:
         return sp.csr_matrix((np.concatenate(data), ij), shape=(len(t), self.size))
 
     def kept_operator(self, t: np.ndarray) -> sp.csr_matrix | None:
-        """The operator at ``t`` if it is kept or ``t`` is asked for a second time (then built
-        and kept), else None (see ``MEMO_MIN_TIMES``)."""
+        """The operator at ``t`` (kept, or built and kept) if ``t`` has between
+        ``MEMO_MIN_TIMES`` and ``MEMO_MAX_TIMES`` times, else None."""
         if not MEMO_MIN_TIMES <= len(t) <= MEMO_MAX_TIMES:
             return None
         key = (self.key, t.tobytes())
         L = _KEPT.get(key)
         if L is None:
-            seen = hash(key)
-            if seen not in _SEEN:
-                if len(_SEEN) >= 8 * MEMO_SIZE:
-                    _SEEN.clear()
-                _SEEN.add(seen)
-                return None
             L = self.operator(t, self.segments(t))
             if len(_KEPT) >= MEMO_SIZE:
                 _KEPT.clear()
