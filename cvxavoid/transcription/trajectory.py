@@ -253,15 +253,15 @@ class _Nodes:
 
     def operator(self, t: np.ndarray, seg: np.ndarray) -> sp.csr_matrix:
         """Sparse ``L`` (len(t), total nodes): ``L @ stacked node values`` = the polynomials at
-        ``t`` (``seg``: the segment of each time)."""
-        rows, cols, data = [], [], []
-        index = np.arange(len(t))
+        ``t`` (``seg``: the segment of each time). Built row by row in CSR form, each row's
+        nodes in order."""
+        indptr = np.concatenate(([0], np.cumsum(self.count[seg])))
+        data, indices = np.empty(indptr[-1]), np.empty(indptr[-1], dtype=np.int64)
         for m, sel, s, W in self.weights(t, seg):
-            rows.append(np.repeat(index[sel], m))
-            cols.append((self.offset[s][:, None] + np.arange(m)[None, :]).ravel())
-            data.append(W.ravel())
-        ij = (np.concatenate(rows), np.concatenate(cols))
-        return sp.csr_matrix((np.concatenate(data), ij), shape=(len(t), self.size))
+            at = (indptr[:-1][sel][:, None] + np.arange(m)[None, :]).ravel()
+            data[at] = W.ravel()
+            indices[at] = (self.offset[s][:, None] + np.arange(m)[None, :]).ravel()
+        return sp.csr_matrix((data, indices, indptr), shape=(len(t), self.size))
 
     def kept_operator(self, t: np.ndarray) -> sp.csr_matrix | None:
         """The operator at ``t`` (kept, or built and kept) if ``t`` has between
