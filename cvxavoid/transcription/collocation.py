@@ -16,6 +16,8 @@ Rows of long segments are divided by ``h/2`` so that every row is O(1).
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -29,7 +31,7 @@ from cvxavoid.transcription.lg import (
 from cvxavoid.transcription.mesh import Mesh
 from cvxavoid.transcription.model import ChannelModel
 from cvxavoid.transcription.scaling import ChannelScaling
-from cvxavoid.transcription.trajectory import ChannelTrajectory
+from cvxavoid.transcription.trajectory import ChannelTrajectory, TrajectoryLayout
 
 __all__ = ["Transcription"]
 
@@ -241,24 +243,30 @@ class Transcription:
     # ------------------------------------------------------------------ postsolve
     def unpack(self, z: np.ndarray) -> ChannelTrajectory:
         """Node values in SI units (the inverse of the scaling) from a scaled solution ``z``."""
-        sc, n = self.scaling, self.n
-        sup_t, states, col_t, inputs = [], [], [], []
+        layout, state_idx, input_idx, terminal = self._unpacking
+        sc = self.scaling
+        xs = z[state_idx].reshape(-1, self.n)  # every segment's (N + 1) x n state block, stacked
+        xf = terminal @ z[self.x_offset[-1] :]  # the last segment's quadrature
+        return ChannelTrajectory.from_stacked(layout, sc.unscale_states(xs), sc.unscale_input(z[input_idx]),
+                                              sc.unscale_states(xf))
+
+    @cached_property
+    def _unpacking(self):
+        """What :meth:`unpack` needs that depends only on the mesh: the trajectory layout (node
+        times), the indices of the states and inputs in ``z``, and the map from the last
+        segment's variables to the terminal state ``X_0 + h/2 sum_k w_k (A X_k + B U_k)`` (its
+        quadrature row of :attr:`A_eq`, whose ``X_f`` is on the right-hand side)."""
+        sup_t, col_t, state_idx, input_idx = [], [], [], []
         for s, N in enumerate(self.mesh.degrees):
             a, b = self.mesh.breaks[s], self.mesh.breaks[s + 1]
-            tau = support_points(N)
-            xs = z[self.x_offset[s] : self.x_offset[s] + (N + 1) * n].reshape(N + 1, n)
-            sup_t.append(a + (tau + 1) * (b - a) / 2)
-            states.append(sc.unscale_states(xs))
+            sup_t.append(a + (support_points(N) + 1) * (b - a) / 2)
             col_t.append(sup_t[-1][1:])
-            inputs.append(sc.unscale_input(z[self.u_offset[s] : self.u_offset[s] + N]))
-        last = self.mesh.n_segments - 1
-        N = self.mesh.degrees[last]
-        _, w = lg_nodes(N)
-        xs = z[self.x_offset[last] : self.x_offset[last] + (N + 1) * n].reshape(N + 1, n)
-        us = z[self.u_offset[last] : self.u_offset[last] + N]
-        f = xs[1:] @ self.A.T + us[:, None] * self.B[:, 0][None, :]
-        xf = xs[0] + self.h[last] / 2 * (w @ f)
-        return ChannelTrajectory(self.mesh.breaks, sup_t, states, col_t, inputs, sc.unscale_states(xf))
+            state_idx.append(np.arange(self.x_offset[s], self.x_offset[s] + (N + 1) * self.n))
+            input_idx.append(np.arange(self.u_offset[s], self.u_offset[s] + N))
+        row, scale = self.quad_rows[-1]
+        terminal = self.A_eq[row : row + self.n, self.x_offset[-1] :].toarray() / scale
+        layout = TrajectoryLayout(self.mesh.breaks, sup_t, col_t)
+        return layout, np.concatenate(state_idx), np.concatenate(input_idx), terminal
 
     def costates(self, eq_duals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Costate estimates at the LG times from the equality multipliers.
