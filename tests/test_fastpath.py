@@ -55,9 +55,10 @@ def test_active_set_equals_plain_qp(sim1, compiled):
             # where more bounds are active than there are free variables: many nearly dependent
             # active sample rows (the expensive side), and on a saturated segment all the
             # Bernstein rows of the input polynomial (more rows than its LG values)
-            # (a vertex of the multiplier set: up to 6 % of the largest here)
+            # (a vertex of the multiplier set: up to 6 % of the largest here with the cushioned
+            # chord compensation, 14 % with the exact one, which moves the bounds slightly)
             scale = np.abs(a.eq_duals).max()
-            assert np.abs(a.eq_duals - b.eq_duals).max() < 1e-1 * scale
+            assert np.abs(a.eq_duals - b.eq_duals).max() < 2e-1 * scale
     # every solve is certified by the active set itself (no fallback to the plain path), also
     # the expensive side, whose saturated segments make many Bernstein input rows dependent
     assert fast.stats.fallbacks == 0, fast.stats.fallback_reasons
