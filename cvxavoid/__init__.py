@@ -9,7 +9,7 @@ The pipeline in one call:
 >>> print(result.summary())
 simulation1: optimal
   conflict: planned route comes to 21.213 m (r = 25 m)
-  lateral maneuver, passing side per intruder: right, cost J = 414.664
+  lateral maneuver, passing side per intruder: right, cost J = 414.659
 ...
 
 See :mod:`cvxavoid.api` for the stages and the folder each lives in. The names below are
