@@ -4,8 +4,10 @@ On a side with sign ``s`` the keep-out of one intruder is ``s (d(t) - b(t)) >= 0
 ``b = c + s rho`` (see :mod:`cvxavoid.encounter.geometry`). The QP imposes it at sample times only.
 Between two samples the deviation is, to second order, the chord of its sample values, while
 ``b`` is concave for ``s = +1`` (convex for ``s = -1``) and lies beyond its own chord by up to
-``e`` on that interval. Imposing ``s (d_j - b_j) >= e_j`` with ``e_j`` the larger chord error of
-the two intervals next to sample j makes the chord of ``d`` clear ``b`` everywhere; what is
+``e`` on that interval (for a straight intruder exactly, in closed form:
+:meth:`~cvxavoid.encounter.geometry.KeepOut.chord_gap`). Imposing ``s (d_j - b_j) >= e_j`` with
+``e_j`` the larger chord error of the two intervals next to sample j makes the chord of ``d``
+clear ``b`` everywhere; what is
 left is the deviation's own curvature, ``|d''| dt^2 / 8`` (micrometres at the default spacing),
 which the continuous-time verification measures.
 
@@ -29,42 +31,87 @@ import numpy as np
 
 from cvxavoid.encounter.geometry import KeepOut
 
-__all__ = ["side_bounds", "SampledKeepOuts", "SUBSAMPLES"]
-
-#: Points per sample interval at which the chord error of the bound is evaluated.
-SUBSAMPLES = 24
-_FRAC = np.linspace(0.0, 1.0, SUBSAMPLES + 2)[1:-1]
+__all__ = ["side_bounds", "SampledKeepOuts", "warm_up"]
 
 
-def _sample(ko: KeepOut, t: np.ndarray, compensate: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Indices of the samples constrained by ``ko``, the centre ``c`` there and the
+def _sample(
+    ko: KeepOut, t: np.ndarray, compensate: bool, compiled: bool = False
+) -> tuple[slice, np.ndarray, np.ndarray]:
+    """The samples constrained by ``ko`` (a slice of ``t``), the centre ``c`` there and the
     (compensated) half-width, so that side ``s`` is bounded by ``c + s * half`` (m).
 
     The chord error of ``b = c + s rho`` does not depend on the side: ``c`` is linear in t, so
-    ``s (b - chord(b)) = rho - chord(rho)``, and one compensation serves both sides.
+    ``s (b - chord(b)) = rho - chord(rho)`` (:meth:`~cvxavoid.encounter.geometry.KeepOut.
+    chord_gap`, in closed form for a straight intruder), and one compensation serves both sides.
+    ``compiled``: for a straight intruder, the same numbers from :func:`_straight_loops`
+    compiled by Numba (if installed).
     """
     # samples j0 .. j1 - 1 lie in [t_in, t_out]
     j0, j1 = int(np.searchsorted(t, ko.t_in, side="left")), int(np.searchsorted(t, ko.t_out, side="right"))
     if not compensate:
-        inside = np.arange(j0, j1)
-        ts = t[inside]
-        return inside, ko.center(ts), ko.half_width(ts)
+        ts = t[j0:j1]
+        return slice(j0, j1), ko.center(ts), ko.half_width(ts)
     # bound the neighbours just outside the window too (a window between two samples bounds both)
-    inside = np.arange(max(j0 - 1, 0), min(j1, len(t) - 1) + 1)
+    inside = slice(max(j0 - 1, 0), min(j1, len(t) - 1) + 1)
     ts = t[inside]
+    kernel = _kernel() if compiled and type(ko) is KeepOut else None
+    if kernel is not None:
+        return inside, ko.center(ts), kernel(ts, *ko.s2_coefficients, ko.radius**2, ko.t_in, ko.t_out)
     rho = ko.half_width(ts)
     if len(ts) == 1:
         return inside, ko.center(ts), rho
-    sub = ts[:-1, None] + _FRAC[None, :] * np.diff(ts)[:, None]
-    gap = ko.half_width(sub) - (rho[:-1, None] + _FRAC[None, :] * np.diff(rho)[:, None])
-    gap[(sub < ko.t_in) | (sub > ko.t_out)] = 0.0
-    err = gap.max(axis=1).clip(min=0.0)
+    err = ko.chord_gap(ts, rho)
     e = np.zeros(len(ts))
     e[:-1] = err
     e[1:] = np.maximum(e[1:], err)
-    # a small relative cushion for the finite sub-sampling of the chord error; the centre's
-    # chord error (0 for a straight intruder) is an exact bound and needs none
-    return inside, ko.center(ts), rho + 1.05 * e + ko.center_chord_error(ts)
+    # the centre's chord error (0 for a straight intruder) is an exact bound too
+    return inside, ko.center(ts), rho + e + ko.center_chord_error(ts)
+
+
+def _straight_loops(ts, a, b, c, r2, t_in, t_out):  # pragma: no cover - compiled by Numba
+    """``rho + e`` at sorted ``ts`` for a straight intruder (``s2 = a t^2 + b t + c``,
+    ``r2 = r^2``): :meth:`KeepOut.half_width` plus the larger
+    :meth:`KeepOut.chord_gap` of the intervals on either side, in loops (the same operations
+    in the same order, for Numba: one call instead of some thirty NumPy ones)."""
+    n = ts.shape[0]
+    half = np.empty(n)
+    for j in range(n):
+        v = r2 - (c + ts[j] * (b + ts[j] * a))
+        half[j] = np.sqrt(v) if v > 0.0 else 0.0
+    depth = r2 - c + (b * b / (4.0 * a) if a > 0.0 else 0.0)
+    if a <= 0.0 or depth <= 0.0 or n < 2:
+        return half
+    rho = half.copy()
+    mid, reach = -0.5 * b / a, np.sqrt(depth / a)
+    tiny = np.finfo(np.float64).tiny
+    for j in range(n - 1):
+        m = (rho[j + 1] - rho[j]) / max(ts[j + 1] - ts[j], tiny)
+        lo, hi = max(ts[j], t_in), min(ts[j + 1], t_out)
+        if lo > hi:
+            continue
+        s = min(max(mid - m * (reach / np.sqrt(a + m * m)), lo), hi)
+        v = r2 - (c + s * (b + s * a))
+        gap = (np.sqrt(v) if v > 0.0 else 0.0) - rho[j] - m * (s - ts[j])
+        if gap > 0.0:
+            half[j] = max(half[j], rho[j] + gap)
+            half[j + 1] = max(half[j + 1], rho[j + 1] + gap)
+    return half
+
+
+_KERNEL: list = []
+
+
+def _kernel():
+    """:func:`_straight_loops` compiled by Numba (on first use, cached on disk), or None when
+    Numba is not installed (then NumPy computes the same numbers)."""
+    if not _KERNEL:
+        try:
+            import numba
+        except ImportError:
+            _KERNEL.append(None)
+        else:
+            _KERNEL.append(numba.njit(cache=True, nogil=True)(_straight_loops))
+    return _KERNEL[0]
 
 
 class SampledKeepOuts:
@@ -88,32 +135,55 @@ class SampledKeepOuts:
         bounds are a relaxation of both samplings' bounds on the rows of ``t``: a QP on the rows
         of ``t`` with them gives a lower bound on the cost of the finer sampling, and tells what
         sampling ``t`` alone costs a plan. Needs ``compensate``.
+    compiled : bool
+        Compensate straight intruders with the Numba kernel (the same numbers; see
+        :func:`_sample`). The fast path asks for it; the plain path does not import Numba.
     """
 
     def __init__(
         self, keepouts: Sequence[KeepOut], t: np.ndarray, compensate: bool = True,
-        finer: np.ndarray | None = None,
+        finer: np.ndarray | None = None, compiled: bool = False,
     ) -> None:
+        if finer is not None and not compensate:
+            raise ValueError("finer: needs compensate=True")
         self.keepouts = keepouts
         self.t = np.asarray(t, dtype=float)
         self.compensate = compensate
-        self._sampled: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.compiled = compiled
+        self._own: dict[int, tuple] = {}  # each keep-out's sampling of t
+        self._sampled: dict[int, tuple] = {}  # what bounds() imposes: the own or the finer one
+        #: the caller's bounds derived from these, by assignment (this object serves one encounter)
+        self.memo: dict = {}
         self._union = None if finer is None else np.union1d(self.t, np.asarray(finer, dtype=float))
 
-    def _sample(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def refined(self, finer: np.ndarray) -> SampledKeepOuts:
+        """These keep-outs on the same times with ``finer`` (see the class), sharing this
+        object's sampling of ``t``, so that a keep-out already sampled here is not sampled again."""
+        out = SampledKeepOuts(self.keepouts, self.t, self.compensate, finer, self.compiled)
+        out._own = self._own
+        return out
+
+    def _own_sample(self, k: int) -> tuple:
+        if k not in self._own:
+            self._own[k] = _sample(self.keepouts[k], self.t, self.compensate, self.compiled)
+        return self._own[k]
+
+    def _sample(self, k: int) -> tuple:
         if self._union is None:
-            return _sample(self.keepouts[k], self.t, self.compensate)
+            return self._own_sample(k)
         ko = self.keepouts[k]
-        idx, c, half = _sample(ko, self._union, True)
+        idx, _, half = _sample(ko, self._union, True, self.compiled)
         tu = self._union[idx]
-        pos = np.clip(np.searchsorted(self.t, tu), 0, len(self.t) - 1)
-        own = self.t[pos] == tu
+        # the rows of t among these times: every time of t in their range (the union holds all
+        # of t), a range inside the rows of t's own sampling (whose ends are in the union too)
+        rows = slice(int(np.searchsorted(self.t, tu[0], side="left")),
+                     int(np.searchsorted(self.t, tu[-1], side="right")))
+        ts = self.t[rows]
+        mine, _, half_t = self._own_sample(k)
         # splitting an interval at a window edge can raise the compensation beside it (the chord
         # from rho = 0 at the edge is steeper): the smaller of the two keeps this a relaxation
-        mine, _, half_t = _sample(ko, self.t, True)
-        theirs = np.full(len(self.t), np.inf)
-        theirs[mine] = half_t
-        return pos[own], c[own], np.minimum(half[own], theirs[pos[own]])
+        own = half_t[rows.start - mine.start:rows.stop - mine.start]
+        return rows, ko.center(ts), np.minimum(half[np.searchsorted(tu, ts)], own)
 
     def bounds(self, assignment: Mapping[int, int], free: float) -> tuple[np.ndarray, np.ndarray]:
         """``lo, hi`` (m) at the sample times; see :func:`side_bounds`."""
@@ -128,6 +198,15 @@ class SampledKeepOuts:
             else:
                 hi[idx] = np.minimum(hi[idx], c - half)
         return lo, hi
+
+
+def warm_up() -> bool:
+    """Compile (or load from Numba's cache) the compensation kernel on a tiny input, so that
+    the first solve is not charged for it. Returns whether it is compiled."""
+    kernel = _kernel()
+    if kernel is not None:
+        kernel(np.array([0.0, 1.0]), 1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
+    return kernel is not None
 
 
 def side_bounds(
