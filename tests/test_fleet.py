@@ -311,11 +311,18 @@ def test_fleet_figures_and_animation(sim3, tmp_path):
 @pytest.mark.slow
 def test_worker_processes_give_the_same_plans(sim3):
     """Jobs go to worker processes and back (pickled; the scenario restored): same statuses,
-    costs and verification as planning in this process."""
+    costs and verification as planning in this process.
+
+    Costs agree to the fast path's certificate, not bit for bit: a worker's class planner warm-
+    starts each piece from the pieces that worker solved before (its active set, and the rows
+    seen active), so it reaches the same QP's certified optimum along another path. Two
+    certified points differ in cost by about the certificate's tolerances (duality gap
+    ``GAP_RTOL`` = 1e-8 relative; measured 5.5e-9 on UAV4); 1e-7 leaves room for that and
+    still catches a different plan (another side, mesh or piece changes the cost by > 1e-4)."""
     res = plan_fleet(sim3.fleet, workers=2)
     assert res.executor == "processes x2"
     assert [u.status for u in res.uavs] == [u.status for u in sim3.uavs]
-    assert [u.cost for u in res.uavs] == pytest.approx([u.cost for u in sim3.uavs], rel=1e-9)
+    assert [u.cost for u in res.uavs] == pytest.approx([u.cost for u in sim3.uavs], rel=1e-7)
     assert res.verified and res.plan("UAV2").result.scenario is not None
 
 
