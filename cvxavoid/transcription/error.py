@@ -46,11 +46,17 @@ def node_groups(traj: ChannelTrajectory) -> list[tuple[int, np.ndarray, np.ndarr
     """The node values of ``traj`` stacked per segment degree N (LG points), in increasing N:
     ``[(N, segs, X, U), ...]`` with ``segs`` the segments' indices, ``X`` (segments, N + 1, n)
     the states at the support points and ``U`` (segments, N) the inputs at the LG points
-    (one group, the whole mesh, when every segment has the same degree)."""
+    (one group, the whole mesh, when every segment has the same degree; then possibly views of
+    the trajectory's own values: read only)."""
     count = tuple(map(len, traj.inputs))
     if len(set(count)) == 1:
-        X = np.concatenate(traj.states).reshape(len(count), count[0] + 1, -1)
-        return [(count[0], np.arange(len(count)), X, np.array(traj.inputs))]
+        S = len(count)
+        held = vars(traj)  # a trajectory unpacked from a solution holds its values stacked already
+        if "_state_basis" in held and "_input_basis" in held:  # (ChannelTrajectory.from_stacked)
+            X, U = held["_state_basis"].values, held["_input_basis"].values
+        else:
+            X, U = np.concatenate(traj.states), np.concatenate(traj.inputs)
+        return [(count[0], np.arange(S), X.reshape(S, count[0] + 1, -1), U.reshape(S, count[0]))]
     degree = np.array(count)
     out = []
     for N in np.unique(degree):
