@@ -102,13 +102,13 @@ def segment_errors(
     ops = _error_operators(model, np.diff(traj.breaks) / 2, degree, points, state)
     groups = node_groups(traj) if groups is None else groups
     kernel = _error_kernel() if COMPILED else None
-    for (_, segs, E, which, P), (_, _, X, U) in zip(ops, groups, strict=True):  # both in increasing N
+    for (_, segs, Et, which, Pt), (_, _, X, U) in zip(ops, groups, strict=True):  # both in increasing N
         if kernel is not None:
-            out[segs] = kernel(E, which, P, X, U, state)
+            out[segs] = kernel(Et, which, Pt, X, U, state)
             continue
         Z = np.concatenate([X[:, 0, :], U], axis=1)  # (segments, n + N): start state and inputs
-        exact = np.matmul(E[which], Z[:, :, None])[:, :, 0]
-        out[segs] = np.abs(exact - X[:, :, state] @ P.T).max(axis=1)
+        exact = np.matmul(Z[:, None, :], Et[which])[:, 0, :]
+        out[segs] = np.abs(exact - X[:, :, state] @ Pt).max(axis=1)
     return out
 
 
@@ -117,29 +117,30 @@ def segment_errors(
 COMPILED = True
 
 
-def _error_loops(E, which, P, X, U, state):  # pragma: no cover - compiled by numba
+def _error_loops(Et, which, Pt, X, U, state):  # pragma: no cover - compiled by numba
     """Per segment s, the largest |exact - planned| over the comparison points, the exact
-    flight ``E[which[s]] @ (X[s, 0], U[s])``, the planned state ``P @ X[s, :, state]`` (the
-    NumPy twin is in :func:`segment_errors`)."""
+    flight ``(X[s, 0], U[s]) @ Et[which[s]]``, the planned state ``X[s, :, state] @ Pt`` (the
+    operators transposed: the comparison points contiguous in the inner loops; the NumPy twin
+    is in :func:`segment_errors`)."""
     S, N1, n = X.shape
-    pts = E.shape[1]
+    pts = Et.shape[2]
     out = np.empty(S)
     acc = np.empty(pts)  # exact - planned at the comparison points (independent sums)
     for s in range(S):
-        e = E[which[s]]
+        e = Et[which[s]]
         acc[:] = 0.0
         for i in range(n):
             v = X[s, 0, i]
             for j in range(pts):
-                acc[j] += e[j, i] * v
+                acc[j] += e[i, j] * v
         for k in range(N1 - 1):
             v = U[s, k]
             for j in range(pts):
-                acc[j] += e[j, n + k] * v
+                acc[j] += e[n + k, j] * v
         for k in range(N1):
             v = X[s, k, state]
             for j in range(pts):
-                acc[j] -= P[j, k] * v
+                acc[j] -= Pt[k, j] * v
         worst = 0.0
         for j in range(pts):
             worst = max(worst, abs(acc[j]))
@@ -171,10 +172,11 @@ _OPERATOR_CACHE = 16
 def _error_operators(
     model: ChannelModel, half_h: np.ndarray, degree: tuple[int, ...], points: int, state: int
 ):
-    """Per degree N: ``(N, segments, E, which, P)`` with ``E[which[s], j] @ z`` state ``state``
-    of the exact flight of segment ``s`` at its j-th comparison point from ``z = (x(-1), u_1 ..
-    u_N)`` (the start state and the N LG input values; one ``E`` per segment length), ``P`` the
-    interpolation from the support points to the comparison points (cached per mesh). A degree
+    """Per degree N: ``(N, segments, Et, which, Pt)`` with ``z @ Et[which[s], :, j]`` state
+    ``state`` of the exact flight of segment ``s`` at its j-th comparison point from ``z = (x(-1),
+    u_1 .. u_N)`` (the start state and the N LG input values; one ``Et`` per segment length),
+    ``Pt`` (N + 1, points) the interpolation from the support points to the comparison points
+    (both transposed: the points contiguous; cached per mesh). A degree
     N gets at least ``2 (N + n) + 1`` comparison points (n states): the error is a polynomial
     of degree N + n - 1 for a chain of integrators, and the points must resolve it (33 points
     up to N = 12 on the 4-state channels)."""
@@ -192,12 +194,13 @@ def _error_operators(
         m = model.n_states + int(N)
         pts = max(points, 2 * (int(N) + model.n_states) + 1)
         lengths, which = np.unique(rounded[segs], return_inverse=True)
-        E = np.empty((len(lengths), pts, m))  # one per segment length: small, stays in cache
+        Et = np.empty((len(lengths), m, pts))  # one per segment length: small, stays in cache
         for i, hh in enumerate(lengths):
-            E[i] = _flight_rows(model, float(hh), int(N), pts, state)
-        E.setflags(write=False)
-        which.setflags(write=False)
-        ops.append((int(N), segs, E, which, _planned_matrix(int(N), pts)))
+            Et[i] = _flight_rows(model, float(hh), int(N), pts, state).T
+        Pt = np.ascontiguousarray(_planned_matrix(int(N), pts).T)
+        for x in (Et, which, Pt):
+            x.setflags(write=False)
+        ops.append((int(N), segs, Et, which, Pt))
     _OPERATORS[key] = ops
     if len(_OPERATORS) > _OPERATOR_CACHE:
         _OPERATORS.popitem(last=False)
