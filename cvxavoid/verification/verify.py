@@ -200,6 +200,7 @@ def _residual_loops(X, U, xo, uo, gid, Ds, ws, A, B, breaks, terminal, lo, hi): 
     for i in range(n):
         scale[i] = max(scale[i], floor)
     hf = np.empty((Ds.shape[1], n))
+    dx = np.empty((Ds.shape[1], n))
     dyn = cont = viol = 0.0
     S = len(gid)
     for s in range(S):
@@ -214,12 +215,15 @@ def _residual_loops(X, U, xo, uo, gid, Ds, ws, A, B, breaks, terminal, lo, hi): 
                 for j in range(n):
                     acc += X[x0 + 1 + k, j] * A[i, j]
                 hf[k, i] = (acc + u * B[i]) * h
+        dx[:N] = 0.0  # D X at the LG points: each sum in the twin's order, the sums side by side
+        for m in range(N + 1):
+            for k in range(N):
+                c = Ds[g, k, m]
+                for i in range(n):
+                    dx[k, i] += c * X[x0 + m, i]
         for k in range(N):
             for i in range(n):
-                acc = 0.0
-                for m in range(N + 1):
-                    acc += Ds[g, k, m] * X[x0 + m, i]
-                dyn = max(dyn, abs(acc - hf[k, i]) / scale[i])
+                dyn = max(dyn, abs(dx[k, i] - hf[k, i]) / scale[i])
         for i in range(n):
             acc = 0.0
             for k in range(N):
@@ -554,12 +558,13 @@ class _Pieces:
 
     def _node_deviation(self, nodes: Mapping[int, list]) -> Callable[[np.ndarray], np.ndarray]:
         """:func:`deviation_function` evaluated from the stacked node values (:func:`_evaluator`)."""
-        parts = {axis: _evaluator(tr.breaks, nodes[axis], "states") for axis, tr in self.trajs.items()}
+        parts = [(axis, _evaluator(tr.breaks, nodes[axis], "states")) for axis, tr in self.trajs.items()]
+        self._parts = parts  # shared with the exact squared distance (:meth:`_distance`)
 
         def dev(t: np.ndarray) -> np.ndarray:
             t = np.atleast_1d(np.asarray(t, dtype=float))
             out = np.zeros((len(t), 3))
-            for axis, f in parts.items():
+            for axis, f in parts:
                 out[:, axis] = f(t)
             return out
 
@@ -585,7 +590,8 @@ class _Pieces:
             dev = np.zeros((len(segs), N + 1, 3))
             for axis, g in groups.items():
                 dev[:, :, axis] = g[i][2][:, :, 0] @ C
-            a, b = breaks[segs], breaks[segs + 1]
+            whole = len(segs) == len(breaks) - 1  # one degree: the breaks as they are
+            a, b = (breaks[:-1], breaks[1:]) if whole else (breaks[segs], breaks[segs + 1])
             out.append((a, b, 0.5 * (a + b), 0.5 * (b - a), dev))
         return out
 
@@ -642,11 +648,23 @@ class _Pieces:
     def _distance(self, rel: Callable[[np.ndarray], np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
         """The squared distance to ``rel`` (exact evaluation)."""
 
-        def f(t: np.ndarray) -> np.ndarray:
-            g = self.dev(t) - rel(t)
+        if self.nodes is None:
+
+            def f(t: np.ndarray) -> np.ndarray:
+                g = self.dev(t) - rel(t)
+                return np.einsum("ij,ij->i", g, g)
+
+            return f
+        parts = self._parts
+
+        def f_nodes(t: np.ndarray) -> np.ndarray:  # rel - dev in place: the same squares, fewer steps
+            t = np.atleast_1d(np.asarray(t, dtype=float))
+            g = rel(t)
+            for axis, ev in parts:
+                g[:, axis] -= ev(t)
             return np.einsum("ij,ij->i", g, g)
 
-        return f
+        return f_nodes
 
 
 def verify_plan(
@@ -710,7 +728,7 @@ def verify_plan(
         seps.append(float(np.sqrt(value)))
         times.append(tm)
     if seps:
-        k = int(np.argmin(seps))
+        k = 0 if len(seps) == 1 else int(np.argmin(seps))
         min_sep, min_t = seps[k], times[k]
     else:
         min_sep, min_t = float("inf"), float("nan")
