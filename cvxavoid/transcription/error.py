@@ -98,10 +98,13 @@ def segment_errors(
     ndarray, shape (segments,)
     """
     degree = tuple(map(len, traj.inputs))
-    out = np.zeros(len(degree))
-    ops = _error_operators(model, np.diff(traj.breaks) / 2, degree, points, state)
+    ops = _error_operators(model, np.asarray(traj.breaks, dtype=float), degree, points, state)
     groups = node_groups(traj) if groups is None else groups
     kernel = _error_kernel() if COMPILED else None
+    if kernel is not None and len(ops) == 1:  # one degree: the segments in order
+        (_, _, Et, which, Pt), (_, _, X, U) = ops[0], groups[0]
+        return kernel(Et, which, Pt, X, U, state)
+    out = np.zeros(len(degree))
     for (_, segs, Et, which, Pt), (_, _, X, U) in zip(ops, groups, strict=True):  # both in increasing N
         if kernel is not None:
             out[segs] = kernel(Et, which, Pt, X, U, state)
@@ -170,7 +173,7 @@ _OPERATOR_CACHE = 16
 
 
 def _error_operators(
-    model: ChannelModel, half_h: np.ndarray, degree: tuple[int, ...], points: int, state: int
+    model: ChannelModel, breaks: np.ndarray, degree: tuple[int, ...], points: int, state: int
 ):
     """Per degree N: ``(N, segments, Et, which, Pt)`` with ``z @ Et[which[s], :, j]`` state
     ``state`` of the exact flight of segment ``s`` at its j-th comparison point from ``z = (x(-1),
@@ -180,14 +183,14 @@ def _error_operators(
     N gets at least ``2 (N + n) + 1`` comparison points (n states): the error is a polynomial
     of degree N + n - 1 for a chain of integrators, and the points must resolve it (33 points
     up to N = 12 on the 4-state channels)."""
-    key = (model.A.tobytes(), model.B.tobytes(), half_h.tobytes(), degree, points, state)
+    key = (model.A.tobytes(), model.B.tobytes(), breaks.tobytes(), degree, points, state)  # the mesh
     ops = _OPERATORS.get(key)
     if ops is not None:
         _OPERATORS.move_to_end(key)
         return ops
     degree_arr = np.array(degree)
     # segments of one degree and (nearly) one length share the propagator
-    rounded = np.round(half_h, 9)
+    rounded = np.round(np.diff(breaks) / 2, 9)
     ops = []
     for N in np.unique(degree_arr):
         segs = np.flatnonzero(degree_arr == N)
