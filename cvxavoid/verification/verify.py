@@ -371,7 +371,7 @@ def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
         kernels = _kernels() if polynomial.COMPILED else None
         if kernels is not None:
             if not packed:
-                packed.extend(_packed_values(nodes, values, groups, len(breaks) - 1))
+                packed.extend(_packed_values(nodes, values, groups, len(breaks) - 1, kind))
             return kernels[1](t, breaks, *packed)
         seg = np.searchsorted(breaks[1:-1], t, side="right")  # the segment (the first / last outside)
         a = breaks[seg]
@@ -394,20 +394,33 @@ def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
     return f
 
 
-def _packed_values(nodes: list, values: list, groups: list, n_seg: int) -> list:
+@lru_cache(maxsize=64)
+def _one_group_tables(N: int, kind: str, n_seg: int) -> tuple:
+    """:func:`_packed_values`' tables that depend on the mesh alone, on a mesh of one degree N
+    (``n_seg`` segments): the nodes and weights (one row), their count, the segments' group."""
+    x, w = _nodes(N, kind)
+    out = (x[None, :].copy(), w[None, :].copy(), np.array([len(x)]), np.zeros(n_seg, dtype=np.int64))
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
+def _packed_values(nodes: list, values: list, groups: list, n_seg: int, kind: str) -> list:
     """:func:`_lagrange_loops`'s tables: each group's nodes and weights, padded, their
     counts, each segment's values (padded) and group."""
     if len(groups) == 1:
-        (x, w), V = nodes[0], values[0]
-        return [x[None, :], w[None, :], np.array([len(x)]), np.ascontiguousarray(V),
-                np.zeros(n_seg, dtype=np.int64)]
+        x, w, counts, gid = _one_group_tables(groups[0][0], kind, n_seg)
+        return [x, w, counts, np.ascontiguousarray(values[0]), gid]
     top = max(len(x) for x, _ in nodes)
     X, W, V = np.zeros((len(nodes), top)), np.zeros((len(nodes), top)), np.zeros((n_seg, top))
     gid = np.empty(n_seg, dtype=np.int64)
     for g, ((x, w), v, (_, segs, _, _)) in enumerate(zip(nodes, values, groups, strict=True)):
         X[g, : len(x)], W[g, : len(x)] = x, w
         V[segs, : v.shape[1]], gid[segs] = v, g
-    return [X, W, np.array([len(x) for x, _ in nodes]), V, gid]
+    out = [X, W, np.array([len(x) for x, _ in nodes]), V, gid]
+    for a in out[:3] + out[4:]:  # as :func:`_one_group_tables` gives them (one specialization)
+        a.setflags(write=False)
+    return out
 
 
 @lru_cache(maxsize=64)
