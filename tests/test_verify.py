@@ -477,6 +477,15 @@ def test_compiled_verification_matches_its_numpy_twin(solved):
             X, U = brute_force(traj, t)
             np.testing.assert_allclose(got_v, ref_v, rtol=1e-12, atol=1e-12)
             np.testing.assert_allclose(ref_v, X[:, column] if kind == "states" else U, rtol=1e-9, atol=1e-9)
+        # the exact squared distance to each straight intruder (one compiled pass: _distance_loops)
+        from cvxavoid.verification.verify import _Pieces
+
+        for track in [tr for tr in enc.tracks if not isinstance(tr, RelativePath)]:
+            got_d, ref_d = _both(lambda t=t, traj=traj, track=track: _Pieces(
+                {p.axis: traj}, sc.horizon, {p.axis: node_groups(traj)}).squared_distance(track)[1](t))
+            np.testing.assert_allclose(got_d, ref_d, rtol=1e-13)
+            np.testing.assert_allclose(ref_d, np.sum((brute_force(traj, t)[0][:, :1] * np.eye(3)[p.axis]
+                                                      - track.at(t)) ** 2, axis=1), rtol=1e-9)
         assert ref.problems  # both roll past 0.3 rad (the linear model leaves the roll free)
         assert [s.split(" ")[0] for s in got.problems] == [s.split(" ")[0] for s in ref.problems]
         for key, value in ref.to_dict().items():

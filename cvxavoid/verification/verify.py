@@ -303,9 +303,31 @@ def _kernels():
         except ImportError:
             _KERNELS.append(None)
         else:
+            global _lagrange_jit
             jit = numba.njit(cache=True, nogil=True)
-            _KERNELS.append((jit(_residual_loops), jit(_lagrange_loops), jit(_track_loops)))
+            _lagrange_jit = jit(_lagrange_loops)  # called by _distance_loops
+            _KERNELS.append((jit(_residual_loops), _lagrange_jit, jit(_track_loops), jit(_distance_loops)))
     return _KERNELS[0]
+
+
+def _distance_loops(t, breaks, nodes, weights, counts, values, gid, axis, q0, w):  # pragma: no cover
+    """The squared distance to a straight track ``q0 + w t`` of a plan on one channel
+    (``axis``) at times ``t``, its deviation by :func:`_lagrange_loops` (compiled with Numba;
+    the twin is :meth:`_Pieces._distance`'s NumPy path, the same steps)."""
+    d = _lagrange_jit(t, breaks, nodes, weights, counts, values, gid)
+    out = np.empty(len(t))
+    for p in range(len(t)):
+        acc = 0.0
+        for c in range(3):
+            g = q0[c] + t[p] * w[c]
+            if c == axis:
+                g -= d[p]
+            acc += g * g
+        out[p] = acc
+    return out
+
+
+_lagrange_jit = _lagrange_loops  # compiled once :func:`_kernels` has run
 
 
 def _residuals_numpy(traj: ChannelTrajectory, model: ChannelModel, groups: list
@@ -366,13 +388,17 @@ def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
     tables: list = []
     packed: list = []  # the compiled evaluation's: nodes, weights, counts, values, groups
 
+    def compiled_tables() -> list:
+        """The compiled evaluation's arguments after the times."""
+        if not packed:
+            packed.extend([breaks, *_packed_values(nodes, values, groups, len(breaks) - 1, kind)])
+        return packed
+
     def f(t: np.ndarray) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         kernels = _kernels() if polynomial.COMPILED else None
         if kernels is not None:
-            if not packed:
-                packed.extend(_packed_values(nodes, values, groups, len(breaks) - 1, kind))
-            return kernels[1](t, breaks, *packed)
+            return kernels[1](t, *compiled_tables())
         seg = np.searchsorted(breaks[1:-1], t, side="right")  # the segment (the first / last outside)
         a = breaks[seg]
         x = 2.0 * (t - a) / (breaks[seg + 1] - a) - 1.0
@@ -391,6 +417,7 @@ def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
                 out[sel] = _lagrange(*nodes[i], x[sel], values[i][local[seg[sel]]])
         return out
 
+    f.compiled_tables = compiled_tables
     return f
 
 
@@ -651,15 +678,17 @@ class _Pieces:
                     G[:, 0] -= q0 + mid[:, None] * w
                     G[:, 1] -= half[:, None] * w
                     groups.append((squared_norm_coefficients(G), a, b))
-                return groups, self._distance(rel)
+                return groups, self._distance(rel, track)
         groups = []
         for a, b, t, dev in layout:
             G = values_to_coefficients(dev - rel(t))
             groups.append((squared_norm_coefficients(G), a, b))
         return groups, self._distance(rel)
 
-    def _distance(self, rel: Callable[[np.ndarray], np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
-        """The squared distance to ``rel`` (exact evaluation)."""
+    def _distance(self, rel: Callable[[np.ndarray], np.ndarray], straight: RelativeTrack | None = None
+                  ) -> Callable[[np.ndarray], np.ndarray]:
+        """The squared distance to ``rel`` (exact evaluation; ``straight``: the track, when
+        ``rel`` is its ``at``)."""
 
         if self.nodes is None:
 
@@ -669,6 +698,16 @@ class _Pieces:
 
             return f
         parts = self._parts
+        kernels = _kernels() if polynomial.COMPILED else None
+        if kernels is not None and straight is not None and len(parts) == 1:  # one compiled pass
+            axis, ev = parts[0]
+            q0, w = np.asarray(straight.q0, dtype=float), np.asarray(straight.w, dtype=float)
+
+            def f_compiled(t: np.ndarray) -> np.ndarray:
+                t = np.atleast_1d(np.asarray(t, dtype=float))
+                return kernels[3](t, *ev.compiled_tables(), axis, q0, w)
+
+            return f_compiled
 
         def f_nodes(t: np.ndarray) -> np.ndarray:  # rel - dev in place: the same squares, fewer steps
             t = np.atleast_1d(np.asarray(t, dtype=float))
