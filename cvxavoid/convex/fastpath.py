@@ -139,9 +139,32 @@ class CanonicalData:
     var_offset: int
     var_size: int
     offset: float
+    _select: tuple | None = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        # when no row of B holds more than one parameter entry (CVXPY's keep-out rows hold
+        # +-1 times one bound), b_i = B[i, -1] + B[i, j] p_j: the very sum B @ vec forms
+        # (its other terms are absent), without building vec or a sparse product
+        B = sp.csr_matrix(self.B[:, :-1])
+        B.sort_indices()
+        select = None
+        if not B.nnz or int(np.diff(B.indptr).max()) <= 1:
+            rows = np.repeat(np.arange(B.shape[0]), np.diff(B.indptr))
+            per = []
+            for sl in self.param_slices:
+                inside = (B.indices >= sl.start) & (B.indices < sl.stop)
+                per.append((rows[inside], B.indices[inside] - sl.start, B.data[inside]))
+            select = (sp.csc_matrix(self.B[:, -1]).toarray().ravel(), per)
+        object.__setattr__(self, "_select", select)
 
     def b(self, values: Sequence[np.ndarray]) -> np.ndarray:
         """The constraint vector for parameter values (same order as at extraction)."""
+        if self._select is not None:
+            out, per = self._select
+            out = out.copy()
+            for (rows, cols, coef), v in zip(per, values, strict=True):
+                out[rows] += coef * np.ravel(v, order="F")[cols]
+            return out
         vec = np.empty(self.B.shape[1])
         for sl, v in zip(self.param_slices, values, strict=True):
             vec[sl] = np.ravel(v, order="F")
@@ -227,6 +250,8 @@ class ActiveSetResult:
     residuals : dict
         ``eq``, ``primal`` (largest bound violation), ``dual`` (most negative multiplier),
         ``stationarity`` (relative), ``gap`` (duality gap relative to the objective).
+    objective : float
+        ``1/2 x' P x + c' x`` at ``x`` (NaN without a point).
     """
 
     status: str
@@ -236,6 +261,7 @@ class ActiveSetResult:
     active: tuple[np.ndarray, np.ndarray]
     iterations: int
     residuals: dict = field(default_factory=dict)
+    objective: float = float("nan")
 
 
 def _distinct_rows(A: sp.csr_matrix) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
@@ -574,7 +600,7 @@ class CondensedQP:
             and res["gap"] <= GAP_RTOL
         )
         status = OPTIMAL if ok else "not_certified"
-        return ActiveSetResult(status, x, nu, lam, (ia, sa), iters, res)
+        return ActiveSetResult(status, x, nu, lam, (ia, sa), iters, res, objective)
 
 
 def _drop_numpy(SA, Minv, val, act, sgn, j, k):
@@ -1059,11 +1085,18 @@ class FastQP:
         self._b_z = data.b([qp.lo.value, qp.hi.value])[:nz]
         # keep-out multipliers from those of the cone program's inequality rows: a row whose
         # b is -lo_i (CVXPY's ``lo <= E z`` as ``-E z <= -lo``) carries mu_lo_i, a row whose b
-        # is hi_i carries mu_hi_i; the transposed maps sum the rows that share a bound entry
-        B_n = data.B[nz:]
-        self._dual_maps = tuple(sp.csr_matrix(sign * B_n[:, sl].T)
-                                for sign, sl in zip((-1.0, 1.0), data.param_slices, strict=True))
+        # is hi_i carries mu_hi_i; mu = sum over the entries (i, j) of B_n of sign_j B_ij lam_i
+        # (the transposed parameter map), summed per j in row order
+        B_n = sp.csr_matrix(data.B[nz:, :-1])
+        B_n.sort_indices()
+        sign = np.zeros(B_n.shape[1])
+        for sg, sl in zip((-1.0, 1.0), data.param_slices, strict=True):
+            sign[sl] = sg
+        self._dual_rows = np.repeat(np.arange(B_n.shape[0]), np.diff(B_n.indptr))
+        self._dual_cols = B_n.indices.astype(np.int64)
+        self._dual_coef = sign[B_n.indices] * B_n.data
         self._zsl = slice(data.var_offset, data.var_offset + data.var_size)
+        self._z_is_x = self._zsl == slice(0, data.P.shape[0])
         self._warm: dict = {}
         self._n_eq = qp.transcription.A_eq.shape[0]
         if method == "active_set":
@@ -1071,6 +1104,12 @@ class FastQP:
             self.engine = CondensedQP(data.P, data.c, self._A_z, self._b_z, self._A_n, free=0.5 * UNBOUNDED,
                                       inverse=inverse)
             _INVERSES[qp.transcription] = self.engine.inverse
+            # the certificate's objective 1/2 x' P x + c' x is 1/2 z' P z when x is z, c = 0
+            # and P is this QP's (the same product and sum, so no second sparse product)
+            P_qp = sp.csr_matrix(qp.P)
+            self._engine_objective = bool(
+                self._z_is_x and not np.any(data.c) and data.offset == 0.0
+                and self.engine.P.shape == P_qp.shape and not (self.engine.P != P_qp).nnz)
         elif method == "clarabel":
             self.engine = self._setup_clarabel()
         else:
@@ -1109,7 +1148,9 @@ class FastQP:
         return self.plain.confirm_infeasible(lo, hi, failed)
 
     def _key(self, lo: np.ndarray, hi: np.ndarray) -> tuple[bool, bool]:
-        return bool(np.any(lo > -0.5 * UNBOUNDED)), bool(np.any(hi < 0.5 * UNBOUNDED))
+        # max/min rather than any(lo > ...): one pass, no temporary (same answer, NaN too)
+        return (bool(lo.max(initial=-np.inf) > -0.5 * UNBOUNDED),
+                bool(hi.min(initial=np.inf) < 0.5 * UNBOUNDED))
 
     def solve(self, lo: np.ndarray, hi: np.ndarray, **options) -> QPSolution:
         """Solve with keep-out bounds ``lo <= E z <= hi`` (scaled), like :meth:`ChannelQP.solve`.
@@ -1129,13 +1170,16 @@ class FastQP:
             return self._solve_clarabel(b, t0)
         return self._solve_osqp(b, key, t0)
 
-    def _solution(self, x, nu, lam, t0, solver_time, detail="optimal") -> QPSolution:
+    def _solution(self, x, nu, lam, t0, solver_time, detail="optimal", objective=None) -> QPSolution:
         """The :class:`QPSolution` of an optimal point ``x`` of the cone program, with its
-        equality multipliers ``nu`` and inequality multipliers ``lam`` (rows of ``A_n``)."""
-        z = np.array(x[self._zsl])
+        equality multipliers ``nu`` and inequality multipliers ``lam`` (rows of ``A_n``);
+        ``objective``, ``1/2 z' P z`` when the caller has it (else computed here). ``x`` is
+        the caller's own array (``z`` may be a view of it)."""
+        z = x if self._z_is_x else np.array(x[self._zsl])
         # CVXPY's dual of ``A_eq z == b_eq`` is nu itself (checked in the tests)
-        eq = None if nu is None else np.asarray(nu[: self._n_eq])
-        objective = float(0.5 * z @ (self.P @ z))
+        eq = None if nu is None else nu[: self._n_eq]
+        if objective is None:
+            objective = float(0.5 * z @ (self.P @ z))
         return QPSolution(OPTIMAL, objective, z, eq, time.perf_counter() - t0, solver_time, detail,
                           self._bound_duals(lam))
 
@@ -1145,7 +1189,9 @@ class FastQP:
         if lam is None or not self.plain._bound_cons:
             return None
         lam = np.asarray(lam, dtype=float)
-        return tuple(np.maximum(M @ lam, 0.0) for M in self._dual_maps)
+        mu = np.bincount(self._dual_cols, weights=self._dual_coef * lam[self._dual_rows],
+                         minlength=self.data.B.shape[1] - 1)
+        return tuple(np.maximum(mu[sl], 0.0) for sl in self.data.param_slices)
 
     def _solve_active_set(self, lo, hi, b, key, t0, options) -> QPSolution:
         nz = self.data.n_zero
@@ -1158,7 +1204,8 @@ class FastQP:
         self.stats.warm_starts += warm is not None
         if res.status == OPTIMAL:
             self._warm[key] = res.active
-            return self._solution(res.x, res.nu, res.lam, t0, solver_time)
+            return self._solution(res.x, res.nu, res.lam, t0, solver_time,
+                                  objective=res.objective if self._engine_objective else None)
         self.stats.fallback_reasons.append(res.status)
         if not self.fallback:
             return QPSolution(SOLVER_ERROR, float("nan"), None, None, time.perf_counter() - t0,
@@ -1178,7 +1225,7 @@ class FastQP:
         if raw == "Solved":
             nz = self.data.n_zero
             y = np.asarray(sol.z)
-            return self._solution(np.asarray(sol.x), y[:nz], y[nz:], t0, solver_time)
+            return self._solution(np.array(sol.x), y[:nz], y[nz:], t0, solver_time)
         status = _backend_status(raw, "PrimalInfeasible")
         return QPSolution(status, float("nan"), None, None, time.perf_counter() - t0, solver_time, raw)
 
@@ -1199,7 +1246,7 @@ class FastQP:
             self._warm[key] = (np.array(res.x), np.array(res.y))
             nz = self.data.n_zero
             y = np.asarray(res.y)
-            return self._solution(np.asarray(res.x), y[:nz], y[nz:], t0, solver_time, "optimal")
+            return self._solution(np.array(res.x), y[:nz], y[nz:], t0, solver_time, "optimal")
         status = _backend_status(raw, "primal infeasible")
         return QPSolution(status, float("nan"), None, None, time.perf_counter() - t0, solver_time, raw)
 
