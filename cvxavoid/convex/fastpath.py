@@ -144,7 +144,9 @@ class CanonicalData:
     def __post_init__(self) -> None:
         # when no row of B holds more than one parameter entry (CVXPY's keep-out rows hold
         # +-1 times one bound), b_i = B[i, -1] + B[i, j] p_j: the very sum B @ vec forms
-        # (its other terms are absent), without building vec or a sparse product
+        # (its other terms are absent), without building vec or a sparse product; the rows
+        # and entries of a parameter are kept as slices and its coefficients as one number
+        # when they are (CVXPY's blocks: contiguous rows, the parameter in order, all -1 or 1)
         B = sp.csr_matrix(self.B[:, :-1])
         B.sort_indices()
         select = None
@@ -153,7 +155,9 @@ class CanonicalData:
             per = []
             for sl in self.param_slices:
                 inside = (B.indices >= sl.start) & (B.indices < sl.stop)
-                per.append((rows[inside], B.indices[inside] - sl.start, B.data[inside]))
+                coef = B.data[inside]
+                per.append((_as_slice(rows[inside]), _as_slice(B.indices[inside] - sl.start),
+                            coef[0] if coef.size and np.all(coef == coef[0]) else coef))
             select = (sp.csc_matrix(self.B[:, -1]).toarray().ravel(), per)
         object.__setattr__(self, "_select", select)
 
@@ -170,6 +174,13 @@ class CanonicalData:
             vec[sl] = np.ravel(v, order="F")
         vec[-1] = 1.0
         return self.B @ vec
+
+
+def _as_slice(index: np.ndarray) -> np.ndarray | slice:
+    """``index`` as the equivalent slice when it is a contiguous increasing range."""
+    if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
 
 
 def canonical_data(
