@@ -1096,16 +1096,19 @@ class FastQP:
         self._b_z = data.b([qp.lo.value, qp.hi.value])[:nz]
         # keep-out multipliers from those of the cone program's inequality rows: a row whose
         # b is -lo_i (CVXPY's ``lo <= E z`` as ``-E z <= -lo``) carries mu_lo_i, a row whose b
-        # is hi_i carries mu_hi_i; mu = sum over the entries (i, j) of B_n of sign_j B_ij lam_i
-        # (the transposed parameter map), summed per j in row order
-        B_n = sp.csr_matrix(data.B[nz:, :-1])
-        B_n.sort_indices()
-        sign = np.zeros(B_n.shape[1])
+        # is hi_i carries mu_hi_i: mu_j = sum over the entries (i, j) of B_n of sign B_ij lam_i
+        # (the transposed parameter map), summed per j in row order; per parameter its rows,
+        # entries and coefficients (as slices and one number where they are: CVXPY's blocks)
+        self._dual_parts = []
         for sg, sl in zip((-1.0, 1.0), data.param_slices, strict=True):
-            sign[sl] = sg
-        self._dual_rows = np.repeat(np.arange(B_n.shape[0]), np.diff(B_n.indptr))
-        self._dual_cols = B_n.indices.astype(np.int64)
-        self._dual_coef = sign[B_n.indices] * B_n.data
+            B_p = sp.csr_matrix(data.B[nz:, sl])
+            B_p.sort_indices()
+            rows = _as_slice(np.repeat(np.arange(B_p.shape[0]), np.diff(B_p.indptr)))
+            coef = sg * B_p.data
+            coef = coef[0] if coef.size and np.all(coef == coef[0]) else coef
+            # each entry once, in order: the per-entry sums are the single terms themselves
+            once = np.array_equal(B_p.indices, np.arange(B_p.shape[1]))
+            self._dual_parts.append((rows, B_p.indices.astype(np.int64), coef, B_p.shape[1], once))
         self._zsl = slice(data.var_offset, data.var_offset + data.var_size)
         self._z_is_x = self._zsl == slice(0, data.P.shape[0])
         self._warm: dict = {}
@@ -1200,9 +1203,12 @@ class FastQP:
         if lam is None or not self.plain._bound_cons:
             return None
         lam = np.asarray(lam, dtype=float)
-        mu = np.bincount(self._dual_cols, weights=self._dual_coef * lam[self._dual_rows],
-                         minlength=self.data.B.shape[1] - 1)
-        return tuple(np.maximum(mu[sl], 0.0) for sl in self.data.param_slices)
+        out = []
+        for rows, cols, coef, size, once in self._dual_parts:
+            terms = coef * lam[rows]
+            mu = terms if once else np.bincount(cols, weights=terms, minlength=size)
+            out.append(np.maximum(mu, 0.0))
+        return tuple(out)
 
     def _solve_active_set(self, lo, hi, b, key, t0, options) -> QPSolution:
         nz = self.data.n_zero
