@@ -146,7 +146,8 @@ class CanonicalData:
         # +-1 times one bound), b_i = B[i, -1] + B[i, j] p_j: the very sum B @ vec forms
         # (its other terms are absent), without building vec or a sparse product; the rows
         # and entries of a parameter are kept as slices and its coefficients as one number
-        # when they are (CVXPY's blocks: contiguous rows, the parameter in order, all -1 or 1)
+        # when they are (CVXPY's blocks: contiguous rows, the parameter in order, all -1 or 1;
+        # then c + p or c - p is written in place, the same numbers as c + (+-1) p)
         B = sp.csr_matrix(self.B[:, :-1])
         B.sort_indices()
         select = None
@@ -156,24 +157,40 @@ class CanonicalData:
             for sl in self.param_slices:
                 inside = (B.indices >= sl.start) & (B.indices < sl.stop)
                 coef = B.data[inside]
-                per.append((_as_slice(rows[inside]), _as_slice(B.indices[inside] - sl.start),
-                            coef[0] if coef.size and np.all(coef == coef[0]) else coef))
+                coef = float(coef[0]) if coef.size and np.all(coef == coef[0]) else coef
+                rows_p = _as_slice(rows[inside])
+                op = None
+                if isinstance(rows_p, slice) and isinstance(coef, float) and abs(coef) == 1.0:
+                    op = np.add if coef > 0 else np.subtract
+                per.append((rows_p, _as_slice(B.indices[inside] - sl.start), coef, op))
             select = (sp.csc_matrix(self.B[:, -1]).toarray().ravel(), per)
         object.__setattr__(self, "_select", select)
 
-    def b(self, values: Sequence[np.ndarray]) -> np.ndarray:
-        """The constraint vector for parameter values (same order as at extraction)."""
+    def b(self, values: Sequence[np.ndarray], out: np.ndarray | None = None) -> np.ndarray:
+        """The constraint vector for parameter values (same order as at extraction).
+
+        ``out``, optional: an earlier answer of this method, overwritten with the new one
+        (only the rows that hold parameters are written) and returned.
+        """
         if self._select is not None:
-            out, per = self._select
-            out = out.copy()
-            for (rows, cols, coef), v in zip(per, values, strict=True):
-                out[rows] += coef * np.ravel(v, order="F")[cols]
+            const, per = self._select
+            if out is None:
+                out = const.copy()
+            for (rows, cols, coef, op), v in zip(per, values, strict=True):
+                p = np.ravel(v, order="F")[cols]
+                if op is not None:
+                    op(const[rows], p, out=out[rows])
+                else:
+                    out[rows] = const[rows] + coef * p
             return out
         vec = np.empty(self.B.shape[1])
         for sl, v in zip(self.param_slices, values, strict=True):
             vec[sl] = np.ravel(v, order="F")
         vec[-1] = 1.0
-        return self.B @ vec
+        if out is None:
+            return self.B @ vec
+        out[:] = self.B @ vec
+        return out
 
 
 def _as_slice(index: np.ndarray) -> np.ndarray | slice:
@@ -1094,6 +1111,7 @@ class FastQP:
         self._A_z = data.A[:nz]
         self._A_n = data.A[nz:]
         self._b_z = data.b([qp.lo.value, qp.hi.value])[:nz]
+        self._b = None  # the last solve's b (its parameter rows are rewritten by the next)
         # keep-out multipliers from those of the cone program's inequality rows: a row whose
         # b is -lo_i (CVXPY's ``lo <= E z`` as ``-E z <= -lo``) carries mu_lo_i, a row whose b
         # is hi_i carries mu_hi_i: mu_j = sum over the entries (i, j) of B_n of sign B_ij lam_i
@@ -1106,6 +1124,7 @@ class FastQP:
             rows = _as_slice(np.repeat(np.arange(B_p.shape[0]), np.diff(B_p.indptr)))
             coef = sg * B_p.data
             coef = coef[0] if coef.size and np.all(coef == coef[0]) else coef
+            coef = None if np.array_equal(coef, 1.0) else coef  # 1 x is x: no product
             # each entry once, in order: the per-entry sums are the single terms themselves
             once = np.array_equal(B_p.indices, np.arange(B_p.shape[1]))
             self._dual_parts.append((rows, B_p.indices.astype(np.int64), coef, B_p.shape[1], once))
@@ -1174,7 +1193,7 @@ class FastQP:
         t0 = time.perf_counter()
         lo = np.asarray(lo, dtype=float)
         hi = np.asarray(hi, dtype=float)
-        b = self.data.b([lo, hi])
+        b = self._b = self.data.b([lo, hi], self._b)
         key = self._key(lo, hi)
         self.stats.solves += 1
         self.stats.last_method = self.method
@@ -1205,7 +1224,7 @@ class FastQP:
         lam = np.asarray(lam, dtype=float)
         out = []
         for rows, cols, coef, size, once in self._dual_parts:
-            terms = coef * lam[rows]
+            terms = lam[rows] if coef is None else coef * lam[rows]
             mu = terms if once else np.bincount(cols, weights=terms, minlength=size)
             out.append(np.maximum(mu, 0.0))
         return tuple(out)
