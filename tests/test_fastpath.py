@@ -369,3 +369,63 @@ def test_warm_start_takes_fewer_iterations_than_a_cold_start(sim1):
     assert 0 < warm.iterations < cold.iterations, (warm.iterations, cold.iterations)
     # the iterations ran on candidate rows only: the rows ever active are a small part
     assert 0 < engine.seen.sum() < 0.25 * engine.m
+
+
+def _cone_data(B):
+    """A CanonicalData around the parameter map ``B`` (two parameters of 3 entries each)."""
+    B = sp.csr_matrix(B)
+    n = 2
+    return fastpath.CanonicalData(
+        P=sp.eye(n, format="csc"), P_triu=sp.eye(n, format="csc"), c=np.zeros(n),
+        A=sp.csc_matrix((B.shape[0], n)), n_zero=0, B=B, param_slices=[slice(0, 3), slice(3, 6)],
+        var_offset=0, var_size=n, offset=0.0)
+
+
+_B_CVXPY = np.block([[np.zeros((2, 6)), np.array([[1.5], [0.0]])],  # constant rows first
+                     [np.hstack([-np.eye(3), np.zeros((3, 3))]), np.array([[0.2], [0.0], [-3.0]])],
+                     [np.hstack([np.zeros((3, 3)), np.eye(3)]), np.array([[0.0], [7.0], [0.1]])]])
+_B_SCATTERED = _B_CVXPY[[2, 0, 6, 4, 1, 7, 3, 5]] * np.array([[2.0], [1], [-0.5], [3], [1], [1], [1], [1]])
+_B_SHARED = _B_CVXPY.copy()
+_B_SHARED[3, 4] = 0.25  # row 3 holds entries of p_0 and p_1
+
+
+@pytest.mark.parametrize(("B", "path"), [(_B_CVXPY, "blocks"), (_B_SCATTERED, "scattered"),
+                                         (_B_SHARED, "general")])
+def test_b_equals_the_parameter_map_bit_for_bit(B, path):
+    """``CanonicalData.b`` (also written into an earlier answer) against ``B @ [p; 1]``, on each
+    of its three ways: CVXPY's blocks (slices, +-1), rows of one parameter entry anywhere with
+    any coefficient, and rows holding several entries (the sparse product itself)."""
+    data = _cone_data(B)
+    select = data._select
+    kind = "general" if select is None else "blocks" if all(op for *_, op in select[1]) else "scattered"
+    assert kind == path
+    rng = np.random.default_rng(5)
+    out = None
+    for _ in range(3):
+        p = rng.normal(size=6) * 10.0 ** rng.integers(-8, 9, 6)
+        ref = sp.csr_matrix(B) @ np.r_[p, 1.0]
+        assert np.array_equal(data.b([p[:3], p[3:]]), ref)
+        out = data.b([p[:3], p[3:]], out)  # the previous answer's rows all rewritten
+        assert np.array_equal(out, ref)
+
+
+def test_bound_duals_and_objective_equal_the_direct_formulas(sim1):
+    """The keep-out multipliers from the per-block map against the transposed parameter map
+    ``max(sign B_n[:, p]' lam, 0)`` (bit for bit, on random multipliers with zeros and negative
+    entries), and the certificate's objective against ``1/2 z' P z`` (to round-off: the same
+    product, but a dot product may sum in another order)."""
+    _, planner, encs = sim1
+    fast = FastQP(planner.qp)
+    data = fast.data
+    B_n = data.B[data.n_zero :]
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        lam = rng.normal(size=B_n.shape[0]) * (rng.uniform(size=B_n.shape[0]) < 0.3)
+        got = fast._bound_duals(lam)
+        for sign, sl, mu in zip((-1.0, 1.0), data.param_slices, got, strict=True):
+            assert np.array_equal(mu, np.maximum(sp.csr_matrix(sign * B_n[:, sl].T) @ lam, 0.0))
+    assert fast._engine_objective
+    for enc in encs[:2]:
+        sol = fast.solve(*_bounds(planner, enc, 1))
+        assert sol.status == OPTIMAL
+        assert sol.objective == pytest.approx(0.5 * sol.z @ (planner.qp.P @ sol.z), rel=1e-14)
