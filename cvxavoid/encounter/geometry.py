@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -72,9 +72,9 @@ class RouteFrame:
 def route_frame(scenario: Scenario) -> RouteFrame:
     """The route frame of ``scenario``'s own UAV."""
     a = scenario.heading
-    left = np.array([-a[1], a[0], 0.0])
-    up = np.array([0.0, 0.0, 1.0])
-    return RouteFrame(scenario.own.p0, scenario.own.v, np.vstack([a, left, up]))
+    axes = np.array([[a[0], a[1], a[2]], [-a[1], a[0], 0.0], [0.0, 0.0, 1.0]])
+    own = scenario.own
+    return RouteFrame(np.array(own.position, dtype=float), np.array(own.velocity, dtype=float), axes)
 
 
 @dataclass(frozen=True)
@@ -91,9 +91,10 @@ class RelativeTrack:
 
     def closest_approach(self, horizon: float) -> tuple[float, float]:
         """Time in [0, horizon] and distance of the closest approach to the planned route."""
-        ww = float(self.w @ self.w)
-        t = 0.0 if ww == 0.0 else float(np.clip(-(self.q0 @ self.w) / ww, 0.0, horizon))
-        return t, float(np.linalg.norm(self.at(t)))
+        (x, y, z), (u, v, w) = self.q0.tolist(), self.w.tolist()  # plain floats: faster here
+        ww = u * u + v * v + w * w
+        t = 0.0 if ww == 0.0 else min(max(-(x * u + y * v + z * w) / ww, 0.0), horizon)
+        return t, math.sqrt((x + t * u) ** 2 + (y + t * v) ** 2 + (z + t * w) ** 2)
 
 
 #: Uniform grid points on [0, T] on which a path's keep-out window and closest approach are
@@ -103,6 +104,11 @@ PATH_GRID = 4001
 #: PATH_EDGE_POINTS - 1 (5 rounds of 33 points: ~3e-8 of a grid step).
 PATH_EDGE_ROUNDS = 5
 PATH_EDGE_POINTS = 33
+#: Points per sample interval at which a path's chord error of ``rho`` is evaluated
+#: (:meth:`PathKeepOut.chord_gap`), and the relative cushion on the largest value found there.
+PATH_CHORD_SUBSAMPLES = 24
+PATH_CHORD_CUSHION = 1.05
+_CHORD_FRAC = np.linspace(0.0, 1.0, PATH_CHORD_SUBSAMPLES + 2)[1:-1]
 
 
 @dataclass(frozen=True)
@@ -159,7 +165,8 @@ def relative_tracks(scenario: Scenario,
     out: list[RelativeTrack | RelativePath] = []
     for intr in scenario.intruders:
         if isinstance(intr, Track):
-            out.append(RelativeTrack(frame.axes @ (intr.p0 - frame.p0), frame.axes @ (intr.v - frame.v)))
+            p0, v = np.array(intr.position, dtype=float), np.array(intr.velocity, dtype=float)
+            out.append(RelativeTrack(frame.axes @ (p0 - frame.p0), frame.axes @ (v - frame.v)))
         elif isinstance(intr, SampledPath):
             out.append(RelativePath(intr, frame))
         else:
@@ -196,8 +203,8 @@ class KeepOut:
         return self.track.q0[self.axis] + t * self.track.w[self.axis]
 
     @cached_property
-    def _s2(self) -> tuple[float, float, float]:
-        """Coefficients of ``s2(t) = a t^2 + b t + c``."""
+    def s2_coefficients(self) -> tuple[float, float, float]:
+        """``(a, b, c)`` of ``s2(t) = a t^2 + b t + c``: ``rho = sqrt(r^2 - s2)`` (m^2)."""
         others = [i for i in range(3) if i != self.axis]
         q0, w = self.track.q0[others], self.track.w[others]
         return float(w @ w), 2.0 * float(q0 @ w), float(q0 @ q0)
@@ -205,7 +212,7 @@ class KeepOut:
     def half_width(self, t: np.ndarray) -> np.ndarray:
         """``rho(t) = sqrt(r^2 - s2(t))``, 0 outside the window (m)."""
         t = np.asarray(t, dtype=float)
-        a, b, c = self._s2
+        a, b, c = self.s2_coefficients
         return np.sqrt(np.maximum(self.radius**2 - (c + t * (b + t * a)), 0.0))
 
     def bound(self, t: np.ndarray, sign: int) -> np.ndarray:
@@ -217,23 +224,50 @@ class KeepOut:
         next to it (m); 0 here, ``c`` being linear (see :meth:`PathKeepOut.center_chord_error`)."""
         return np.zeros(len(np.asarray(t)))
 
+    def chord_gap(self, t: np.ndarray, rho: np.ndarray | None = None) -> np.ndarray:
+        """Per interval of sorted ``t``: ``max (rho - chord(rho))`` over the part of the interval
+        inside the window, or 0 if that is negative or empty (m); exact, in closed form.
+        ``rho``: :meth:`half_width` at ``t``, if the caller has it.
+
+        On the window ``rho = sqrt(r^2 - s2)`` is concave (the square root of a concave,
+        nonnegative quadratic), so ``rho`` minus its chord is concave there and is largest where
+        ``rho'`` equals the chord's slope ``m``, clipped to the interval. With
+        ``s2 = a t^2 + b t + c``: ``rho' = -(2 a t + b) / (2 rho)`` and
+        ``rho^2 = D - (2 a t + b)^2 / (4 a)`` with ``D = r^2 - min s2``, so that point is
+        ``t = -b / (2 a) - m sqrt(D / a) / sqrt(a + m^2)``.
+        """
+        t = np.asarray(t, dtype=float)
+        if len(t) < 2:
+            return np.zeros(0)
+        a, b, c = self.s2_coefficients
+        depth = self.radius**2 - c + (b * b / (4.0 * a) if a > 0.0 else 0.0)  # D = rho_max^2
+        if a <= 0.0 or depth <= 0.0:  # rho constant on the window: its chord is exact
+            return np.zeros(len(t) - 1)
+        rho = self.half_width(t) if rho is None else rho
+        t0 = t[:-1]
+        m = np.diff(rho) / np.maximum(np.diff(t), np.finfo(float).tiny)  # a zero interval: m = 0
+        lo, hi = np.maximum(t0, self.t_in), np.minimum(t[1:], self.t_out)
+        ts = (-0.5 * b / a) - m * (math.sqrt(depth / a) / np.sqrt(a + m * m))
+        ts = np.minimum(np.maximum(ts, lo), hi)
+        gap = self.half_width(ts) - rho[:-1] - m * (ts - t0)
+        gap[lo > hi] = 0.0  # the interval misses the window
+        return np.maximum(gap, 0.0, out=gap)
+
     def angle_samples(self, count: int) -> np.ndarray:
         """Window times equally spaced in the angle ``atan2(rho, s)`` around the intruder.
 
         These cluster near the window edges, where ``rho`` is steep.
         """
-        q0, w, k = self.track.q0, self.track.w, self.axis
-        others = [i for i in range(3) if i != k]
+        q0, w = self.track.q0.tolist(), self.track.w.tolist()  # plain floats: three components
+        (p1, p2), (w1, w2) = ([v[i] for i in range(3) if i != self.axis] for v in (q0, w))
         # s(t) is the signed offset in the plane normal to the axis, along the relative motion.
-        wp = w[others]
-        speed = float(np.linalg.norm(wp))
+        speed = math.sqrt(w1 * w1 + w2 * w2)
         if speed == 0.0:
             return np.array([self.t_in, self.t_out])
-        t_mid = -float(q0[others] @ wp) / speed**2
-        d_min2 = float(np.sum((q0[others] + t_mid * wp) ** 2))
+        t_mid = -(p1 * w1 + p2 * w2) / speed**2
+        d_min2 = (p1 + t_mid * w1) ** 2 + (p2 + t_mid * w2) ** 2
         half = math.sqrt(max(self.radius**2 - d_min2, 0.0))
-        theta = np.linspace(0.0, math.pi, count)
-        t = t_mid - half * np.cos(theta) / speed
+        t = t_mid - half * _cosines(count) / speed
         return t[(t >= self.t_in) & (t <= self.t_out)]
 
 
@@ -279,11 +313,32 @@ class PathKeepOut(KeepOut):
         e[1:] = np.maximum(e[1:], err)
         return e
 
+    def chord_gap(self, t: np.ndarray, rho: np.ndarray | None = None) -> np.ndarray:
+        """Per interval of sorted ``t``: ``max (rho - chord(rho))`` over the part of the interval
+        inside the window, or 0 (m), from :data:`PATH_CHORD_SUBSAMPLES` points per interval
+        times :data:`PATH_CHORD_CUSHION` (``rho`` of a path has no closed form; the cushion
+        covers the finite sub-sampling). ``rho``: :meth:`half_width` at ``t``, if known."""
+        t = np.asarray(t, dtype=float)
+        if len(t) < 2:
+            return np.zeros(0)
+        rho = self.half_width(t) if rho is None else rho
+        sub = t[:-1, None] + _CHORD_FRAC[None, :] * np.diff(t)[:, None]
+        gap = self.half_width(sub) - (rho[:-1, None] + _CHORD_FRAC[None, :] * np.diff(rho)[:, None])
+        gap[(sub < self.t_in) | (sub > self.t_out)] = 0.0
+        return PATH_CHORD_CUSHION * gap.max(axis=1).clip(min=0.0)
+
     def angle_samples(self, count: int) -> np.ndarray:
         """Window times clustered at the window edges (cosine spacing)."""
-        theta = np.linspace(0.0, math.pi, count)
         mid, half = 0.5 * (self.t_in + self.t_out), 0.5 * (self.t_out - self.t_in)
-        return mid - half * np.cos(theta)
+        return mid - half * _cosines(count)
+
+
+@lru_cache(maxsize=8)
+def _cosines(count: int) -> np.ndarray:
+    """``cos`` of ``count`` angles equally spaced on [0, pi] (read-only: shared)."""
+    out = np.cos(np.linspace(0.0, math.pi, count))
+    out.flags.writeable = False
+    return out
 
 
 def _path_keepout(track: RelativePath, index: int, axis: int, radius: float,
@@ -320,9 +375,11 @@ def keepout(track: RelativeTrack | RelativePath, index: int, axis: int, radius: 
     """
     if isinstance(track, RelativePath):
         return _path_keepout(track, index, axis, radius, horizon)
-    others = [i for i in range(3) if i != axis]
-    q0, w = track.q0[others], track.w[others]
-    a, b, c0 = float(w @ w), 2.0 * float(q0 @ w), float(q0 @ q0) - radius**2
+    q0, w = track.q0.tolist(), track.w.tolist()
+    q0, w = [q0[i] for i in range(3) if i != axis], [w[i] for i in range(3) if i != axis]
+    a = w[0] * w[0] + w[1] * w[1]
+    b = 2.0 * (q0[0] * w[0] + q0[1] * w[1])
+    c0 = q0[0] * q0[0] + q0[1] * q0[1] - radius**2
     if a == 0.0:
         if c0 >= 0.0:
             return None
