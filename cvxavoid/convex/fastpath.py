@@ -139,14 +139,65 @@ class CanonicalData:
     var_offset: int
     var_size: int
     offset: float
+    _select: tuple | None = field(init=False, repr=False, compare=False)
 
-    def b(self, values: Sequence[np.ndarray]) -> np.ndarray:
-        """The constraint vector for parameter values (same order as at extraction)."""
+    def __post_init__(self) -> None:
+        # when no row of B holds more than one parameter entry (CVXPY's keep-out rows hold
+        # +-1 times one bound), b_i = B[i, -1] + B[i, j] p_j: the very sum B @ vec forms
+        # (its other terms are absent), without building vec or a sparse product; the rows
+        # and entries of a parameter are kept as slices and its coefficients as one number
+        # when they are (CVXPY's blocks: contiguous rows, the parameter in order, all -1 or 1;
+        # then c + p or c - p is written in place, the same numbers as c + (+-1) p)
+        B = sp.csr_matrix(self.B[:, :-1])
+        B.sort_indices()
+        select = None
+        if not B.nnz or int(np.diff(B.indptr).max()) <= 1:
+            rows = np.repeat(np.arange(B.shape[0]), np.diff(B.indptr))
+            per = []
+            for sl in self.param_slices:
+                inside = (B.indices >= sl.start) & (B.indices < sl.stop)
+                coef = B.data[inside]
+                coef = float(coef[0]) if coef.size and np.all(coef == coef[0]) else coef
+                rows_p = _as_slice(rows[inside])
+                op = None
+                if isinstance(rows_p, slice) and isinstance(coef, float) and abs(coef) == 1.0:
+                    op = np.add if coef > 0 else np.subtract
+                per.append((rows_p, _as_slice(B.indices[inside] - sl.start), coef, op))
+            select = (sp.csc_matrix(self.B[:, -1]).toarray().ravel(), per)
+        object.__setattr__(self, "_select", select)
+
+    def b(self, values: Sequence[np.ndarray], out: np.ndarray | None = None) -> np.ndarray:
+        """The constraint vector for parameter values (same order as at extraction).
+
+        ``out``, optional: an earlier answer of this method, overwritten with the new one
+        (only the rows that hold parameters are written) and returned.
+        """
+        if self._select is not None:
+            const, per = self._select
+            if out is None:
+                out = const.copy()
+            for (rows, cols, coef, op), v in zip(per, values, strict=True):
+                p = np.ravel(v, order="F")[cols]
+                if op is not None:
+                    op(const[rows], p, out=out[rows])
+                else:
+                    out[rows] = const[rows] + coef * p
+            return out
         vec = np.empty(self.B.shape[1])
         for sl, v in zip(self.param_slices, values, strict=True):
             vec[sl] = np.ravel(v, order="F")
         vec[-1] = 1.0
-        return self.B @ vec
+        if out is None:
+            return self.B @ vec
+        out[:] = self.B @ vec
+        return out
+
+
+def _as_slice(index: np.ndarray) -> np.ndarray | slice:
+    """``index`` as the equivalent slice when it is a contiguous increasing range."""
+    if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
 
 
 def canonical_data(
@@ -227,6 +278,8 @@ class ActiveSetResult:
     residuals : dict
         ``eq``, ``primal`` (largest bound violation), ``dual`` (most negative multiplier),
         ``stationarity`` (relative), ``gap`` (duality gap relative to the objective).
+    objective : float
+        ``1/2 x' P x + c' x`` at ``x`` (NaN without a point).
     """
 
     status: str
@@ -236,6 +289,7 @@ class ActiveSetResult:
     active: tuple[np.ndarray, np.ndarray]
     iterations: int
     residuals: dict = field(default_factory=dict)
+    objective: float = float("nan")
 
 
 def _distinct_rows(A: sp.csr_matrix) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
@@ -348,7 +402,9 @@ class CondensedQP:
     costs one LU and one back-substitution per column that ``G`` touches, and keeps a dense
     ``len(G)``-square matrix. A solve is then dense arithmetic on vectors of length ``len(G)``
     and an ``|active|``-sized inverse, updated in O(|active|^2) per step; the answer's point
-    comes from the sparse LU and its KKT conditions are checked on the sparse data.
+    comes from the kept columns ``K^-1 [G_j'; 0]`` of its active rows (each solved with the
+    sparse LU once, the first time its row is active: ``8 (n + m_z)`` bytes per row kept) and
+    its KKT conditions are checked on the sparse data.
     """
 
     def __init__(
@@ -400,6 +456,12 @@ class CondensedQP:
         self._rhs0 = np.concatenate([-self.c, self.b_z])  # the KKT right-hand side without bounds
         sol0 = lu.solve(self._rhs0)
         self.x0, self.nu0 = sol0[:n], sol0[n:]
+        self._sol0 = sol0
+        # K^-1 [G_j'; 0] of the distinct rows j that have been active (rows of _cols, row
+        # _cols_at[j] for row j): they depend on the QP only, and give the answer's point
+        # without a sparse solve
+        self._cols = np.empty((0, sol0.size))
+        self._cols_at = np.full(self.m, -1, dtype=np.int64)
         # S = G H G' = G_J H_JJ G_J' on the columns J that G touches (the inputs and the
         # deviation states: about a third of the rows of G on the default mesh)
         J = np.unique(G.indices)
@@ -522,14 +584,32 @@ class CondensedQP:
                           np.empty((cap, self.m)))
         return self._work
 
+    def _columns(self, rows: np.ndarray) -> np.ndarray:
+        """``K^-1 [G_j'; 0]`` for the distinct rows ``j`` in ``rows`` (distinct), as the rows of
+        an array; a row's is solved with the sparse LU (in blocks of ``_BLOCK``) the first time
+        it is asked for, and kept."""
+        missing = rows[self._cols_at[rows] < 0]
+        if missing.size:
+            new = np.empty((missing.size, self._sol0.size))
+            for j in range(0, missing.size, _BLOCK):
+                block = missing[j : j + _BLOCK]
+                rhs = np.zeros((self._sol0.size, block.size), order="F")
+                rhs[: self.n] = self.G[block].T.toarray()
+                new[j : j + block.size] = self._lu.solve(rhs).T
+            self._cols_at[missing] = self._cols.shape[0] + np.arange(missing.size)
+            self._cols = np.vstack([self._cols, new])
+        return self._cols[self._cols_at[rows]]
+
     def _finish(self, act, sgn, lam_a, b_n, iters, feas_tol) -> ActiveSetResult:
         """The primal and dual point of the active set, and its KKT certificate.
 
         The multipliers ``lam`` of the original rows come from the active ones; ``x`` and
-        ``nu`` from the sparse LU of the equality KKT matrix for them. The conditions are then
-        measured on the sparse data of the cone program, independently of the active-set
-        bookkeeping: equalities, primal feasibility of every row, dual sign, stationarity and
-        the duality gap ``lam' (b_n - A_n x)``. ``A_n x`` and ``A_n' lam`` are taken through
+        ``nu`` solve the equality KKT system for them, as ``[x0; nu0]`` minus the active rows'
+        kept columns ``K^-1 [G_j'; 0]`` (:meth:`_columns`) times their multipliers (the same
+        point as a sparse solve, to round-off, in a third of its time on Simulation I). The
+        conditions are then measured on the sparse data of the cone program, independently of
+        the active-set bookkeeping: equalities, primal feasibility of every row, dual sign,
+        stationarity and the duality gap ``lam' (b_n - A_n x)``. ``A_n x`` and ``A_n' lam`` are taken through
         the distinct rows (``A_n[i] = row_sign[i] * G[row_index[i]]`` holds exactly, entry by
         entry, by construction), which gives the same numbers at half the sparse work.
         """
@@ -544,15 +624,15 @@ class CondensedQP:
             else:
                 orig = np.where(sa > 0, self._orig_up[ia], self._orig_dn[ia])
             lam[orig] = lam_a
-        # A_n' lam = G' mu with mu the signed sum of the original rows' multipliers per distinct row
-        ineq = self._GT @ np.bincount(self.row_index, weights=self.row_sign * lam, minlength=self.m)
-        if ia.size:
-            rhs = self._rhs0.copy()
-            rhs[: self.n] -= ineq
-            sol = self._lu.solve(rhs)
-            x, nu = sol[: self.n], sol[self.n :]
-        else:
-            x, nu = self.x0.copy(), self.nu0.copy()
+        # A_n' lam = G' mu with mu the signed sum of the original rows' multipliers per distinct
+        # row: s_a lam_a on the active rows (one original row each, of sign s_a), 0 elsewhere
+        mu_a = sa * lam_a
+        mu = np.zeros(self.m)
+        mu[ia] = mu_a
+        ineq = self._GT @ mu
+        # K [x; nu] = [-c - G' mu; b_z]: [x; nu] = [x0; nu0] - sum_a mu_a K^-1 [G_a'; 0]
+        sol = self._sol0 - mu_a @ self._columns(ia) if ia.size else self._sol0.copy()
+        x, nu = sol[: self.n], sol[self.n :]
         slack = b_n - self.row_sign * (self.G @ x)[self.row_index]
         grad = self.P @ x + self.c
         stat = grad + self._AzT @ nu + ineq
@@ -574,7 +654,7 @@ class CondensedQP:
             and res["gap"] <= GAP_RTOL
         )
         status = OPTIMAL if ok else "not_certified"
-        return ActiveSetResult(status, x, nu, lam, (ia, sa), iters, res)
+        return ActiveSetResult(status, x, nu, lam, (ia, sa), iters, res, objective)
 
 
 def _drop_numpy(SA, Minv, val, act, sgn, j, k):
@@ -1033,8 +1113,9 @@ class FastQP:
     dense Schur complement of all distinct inequality rows (``m`` rows: ``8 m^2`` bytes, 15 MB
     on Simulation I's default mesh with ``m = 1390``). The factorization and the columns of the
     reduced inverse Hessian (:class:`ReducedInverse`) are shared by every ``FastQP`` on the same
-    transcription, e.g. a planner's copy with more keep-out samples. Not thread-safe (work
-    arrays are reused between solves).
+    transcription, e.g. a planner's copy with more keep-out samples. Each row that is ever
+    active keeps a column of the KKT system's inverse (``8 (n + m_z)`` bytes: 20 kB on
+    Simulation I). Not thread-safe (work arrays are reused between solves).
     """
 
     def __init__(self, qp: ChannelQP, method: str = "active_set", *, fallback: bool = True) -> None:
@@ -1057,13 +1138,25 @@ class FastQP:
         self._A_z = data.A[:nz]
         self._A_n = data.A[nz:]
         self._b_z = data.b([qp.lo.value, qp.hi.value])[:nz]
+        self._b = None  # the last solve's b (its parameter rows are rewritten by the next)
         # keep-out multipliers from those of the cone program's inequality rows: a row whose
         # b is -lo_i (CVXPY's ``lo <= E z`` as ``-E z <= -lo``) carries mu_lo_i, a row whose b
-        # is hi_i carries mu_hi_i; the transposed maps sum the rows that share a bound entry
-        B_n = data.B[nz:]
-        self._dual_maps = tuple(sp.csr_matrix(sign * B_n[:, sl].T)
-                                for sign, sl in zip((-1.0, 1.0), data.param_slices, strict=True))
+        # is hi_i carries mu_hi_i: mu_j = sum over the entries (i, j) of B_n of sign B_ij lam_i
+        # (the transposed parameter map), summed per j in row order; per parameter its rows,
+        # entries and coefficients (as slices and one number where they are: CVXPY's blocks)
+        self._dual_parts = []
+        for sg, sl in zip((-1.0, 1.0), data.param_slices, strict=True):
+            B_p = sp.csr_matrix(data.B[nz:, sl])
+            B_p.sort_indices()
+            rows = _as_slice(np.repeat(np.arange(B_p.shape[0]), np.diff(B_p.indptr)))
+            coef = sg * B_p.data
+            coef = coef[0] if coef.size and np.all(coef == coef[0]) else coef
+            coef = None if np.array_equal(coef, 1.0) else coef  # 1 x is x: no product
+            # each entry once, in order: the per-entry sums are the single terms themselves
+            once = np.array_equal(B_p.indices, np.arange(B_p.shape[1]))
+            self._dual_parts.append((rows, B_p.indices.astype(np.int64), coef, B_p.shape[1], once))
         self._zsl = slice(data.var_offset, data.var_offset + data.var_size)
+        self._z_is_x = self._zsl == slice(0, data.P.shape[0])
         self._warm: dict = {}
         self._n_eq = qp.transcription.A_eq.shape[0]
         if method == "active_set":
@@ -1071,6 +1164,12 @@ class FastQP:
             self.engine = CondensedQP(data.P, data.c, self._A_z, self._b_z, self._A_n, free=0.5 * UNBOUNDED,
                                       inverse=inverse)
             _INVERSES[qp.transcription] = self.engine.inverse
+            # the certificate's objective 1/2 x' P x + c' x is 1/2 z' P z when x is z, c = 0
+            # and P is this QP's (the same product and sum, so no second sparse product)
+            P_qp = sp.csr_matrix(qp.P)
+            self._engine_objective = bool(
+                self._z_is_x and not np.any(data.c) and data.offset == 0.0
+                and self.engine.P.shape == P_qp.shape and not (self.engine.P != P_qp).nnz)
         elif method == "clarabel":
             self.engine = self._setup_clarabel()
         else:
@@ -1109,7 +1208,9 @@ class FastQP:
         return self.plain.confirm_infeasible(lo, hi, failed)
 
     def _key(self, lo: np.ndarray, hi: np.ndarray) -> tuple[bool, bool]:
-        return bool(np.any(lo > -0.5 * UNBOUNDED)), bool(np.any(hi < 0.5 * UNBOUNDED))
+        # max/min rather than any(lo > ...): one pass, no temporary (same answer, NaN too)
+        return (bool(lo.max(initial=-np.inf) > -0.5 * UNBOUNDED),
+                bool(hi.min(initial=np.inf) < 0.5 * UNBOUNDED))
 
     def solve(self, lo: np.ndarray, hi: np.ndarray, **options) -> QPSolution:
         """Solve with keep-out bounds ``lo <= E z <= hi`` (scaled), like :meth:`ChannelQP.solve`.
@@ -1119,7 +1220,7 @@ class FastQP:
         t0 = time.perf_counter()
         lo = np.asarray(lo, dtype=float)
         hi = np.asarray(hi, dtype=float)
-        b = self.data.b([lo, hi])
+        b = self._b = self.data.b([lo, hi], self._b)
         key = self._key(lo, hi)
         self.stats.solves += 1
         self.stats.last_method = self.method
@@ -1129,13 +1230,16 @@ class FastQP:
             return self._solve_clarabel(b, t0)
         return self._solve_osqp(b, key, t0)
 
-    def _solution(self, x, nu, lam, t0, solver_time, detail="optimal") -> QPSolution:
+    def _solution(self, x, nu, lam, t0, solver_time, detail="optimal", objective=None) -> QPSolution:
         """The :class:`QPSolution` of an optimal point ``x`` of the cone program, with its
-        equality multipliers ``nu`` and inequality multipliers ``lam`` (rows of ``A_n``)."""
-        z = np.array(x[self._zsl])
+        equality multipliers ``nu`` and inequality multipliers ``lam`` (rows of ``A_n``);
+        ``objective``, ``1/2 z' P z`` when the caller has it (else computed here). ``x`` is
+        the caller's own array (``z`` may be a view of it)."""
+        z = x if self._z_is_x else np.array(x[self._zsl])
         # CVXPY's dual of ``A_eq z == b_eq`` is nu itself (checked in the tests)
-        eq = None if nu is None else np.asarray(nu[: self._n_eq])
-        objective = float(0.5 * z @ (self.P @ z))
+        eq = None if nu is None else nu[: self._n_eq]
+        if objective is None:
+            objective = float(0.5 * z @ (self.P @ z))
         return QPSolution(OPTIMAL, objective, z, eq, time.perf_counter() - t0, solver_time, detail,
                           self._bound_duals(lam))
 
@@ -1145,7 +1249,12 @@ class FastQP:
         if lam is None or not self.plain._bound_cons:
             return None
         lam = np.asarray(lam, dtype=float)
-        return tuple(np.maximum(M @ lam, 0.0) for M in self._dual_maps)
+        out = []
+        for rows, cols, coef, size, once in self._dual_parts:
+            terms = lam[rows] if coef is None else coef * lam[rows]
+            mu = terms if once else np.bincount(cols, weights=terms, minlength=size)
+            out.append(np.maximum(mu, 0.0))
+        return tuple(out)
 
     def _solve_active_set(self, lo, hi, b, key, t0, options) -> QPSolution:
         nz = self.data.n_zero
@@ -1158,7 +1267,8 @@ class FastQP:
         self.stats.warm_starts += warm is not None
         if res.status == OPTIMAL:
             self._warm[key] = res.active
-            return self._solution(res.x, res.nu, res.lam, t0, solver_time)
+            return self._solution(res.x, res.nu, res.lam, t0, solver_time,
+                                  objective=res.objective if self._engine_objective else None)
         self.stats.fallback_reasons.append(res.status)
         if not self.fallback:
             return QPSolution(SOLVER_ERROR, float("nan"), None, None, time.perf_counter() - t0,
@@ -1178,7 +1288,7 @@ class FastQP:
         if raw == "Solved":
             nz = self.data.n_zero
             y = np.asarray(sol.z)
-            return self._solution(np.asarray(sol.x), y[:nz], y[nz:], t0, solver_time)
+            return self._solution(np.array(sol.x), y[:nz], y[nz:], t0, solver_time)
         status = _backend_status(raw, "PrimalInfeasible")
         return QPSolution(status, float("nan"), None, None, time.perf_counter() - t0, solver_time, raw)
 
@@ -1199,7 +1309,7 @@ class FastQP:
             self._warm[key] = (np.array(res.x), np.array(res.y))
             nz = self.data.n_zero
             y = np.asarray(res.y)
-            return self._solution(np.asarray(res.x), y[:nz], y[nz:], t0, solver_time, "optimal")
+            return self._solution(np.array(res.x), y[:nz], y[nz:], t0, solver_time, "optimal")
         status = _backend_status(raw, "primal infeasible")
         return QPSolution(status, float("nan"), None, None, time.perf_counter() - t0, solver_time, raw)
 
