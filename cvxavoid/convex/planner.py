@@ -349,7 +349,9 @@ class Planner:
         of the relaxation below, and nothing is solved. With the keep-out rows' multipliers
         (the plain path), the Lagrangian is linear in the bounds, so the relaxation costs at
         least the plan's cost minus the multipliers times the bound changes (weak duality):
-        when that cannot reach ``RESOLVE_RTOL``, nothing is solved either. Otherwise the side
+        when that cannot reach ``RESOLVE_RTOL``, nothing is solved either; it is first bounded
+        for every finer sampling at once from the compensation itself (:func:`_exact_gain`),
+        which needs no finer sampling. Otherwise the side
         is solved again with the bounds that sampling those times as well gives the planner's rows
         (:class:`~cvxavoid.convex.bounds.SampledKeepOuts` ``finer``): a relaxation of the
         finer sampling, so its cost is a lower bound on what re-sampling could reach. The
@@ -363,6 +365,10 @@ class Planner:
         r = self.scenario.safety_distance
         if sampled is None or sampled.t is not self.disc.sample_t:
             sampled = self._sampled(enc)
+        duals = best.solution.bound_duals
+        if duals is not None and _exact_gain(best.signs, sampled, duals, float(self.scaling.length(1.0))) \
+                <= RESOLVE_RTOL * best.objective:
+            return False  # no finer sampling can gain RESOLVE_RTOL: the test below would say so
         finer = sampled.refined(keepout_samples(enc.keepouts))
         d = self.sample_rows @ best.solution.z  # scaled deviation at the samples
         tol = self.scaling.length(1e-6 * r)
@@ -373,7 +379,6 @@ class Planner:
         gain = np.maximum(lo - lo_f, hi_f - hi)
         if np.max(gain[binding], initial=0.0) <= self.scaling.length(CLEAR_RTOL * r):
             return False  # the plan is the relaxation's optimum too
-        duals = best.solution.bound_duals
         if duals is not None:  # weak duality: the relaxation gains at most mu . (bound change)
             changed = (lo != lo_f) | (hi != hi_f)
             bound = float(duals[0][changed] @ (lo - lo_f)[changed] + duals[1][changed] @ (hi_f - hi)[changed])
@@ -616,6 +621,28 @@ def _boundary_conflict(enc: Encounter, assignment: dict[int, int], horizon: floa
                     "safety distance, where the own UAV must be back on its route"
                 )
     return ""
+
+
+def _exact_gain(signs, sampled: SampledKeepOuts, duals: tuple[np.ndarray, np.ndarray], per_metre: float) -> float:
+    """An upper bound on the weak-duality gain bound of :meth:`Planner._too_coarse` for every
+    finer sampling at once, without sampling one: ``sum_j mu_j u_j`` over the rows with a
+    positive multiplier ``mu_j``, with ``u_j`` the largest :meth:`~cvxavoid.convex.bounds.
+    SampledKeepOuts.excess` of the keep-outs on that row's side (compensated minus exact
+    half-width; ``inf`` beside a window), in scaled units (``per_metre``). A finer sampling's
+    relaxed bound on such a row is at least the exact one (``c + s rho``) of the keep-out that
+    sets the row's bound, so it moves the bound by at most ``u_j``: when this is below
+    ``RESOLVE_RTOL`` of the cost, so is the bound the finer sampling's bounds give."""
+    total = 0.0
+    for mu, side in ((duals[0], 1), (duals[1], -1)):
+        act = np.flatnonzero(mu > 0.0)
+        if not len(act):
+            continue
+        u = np.zeros(len(act))
+        for k, s in enumerate(signs):
+            if s == side:
+                np.maximum(u, sampled.excess(k, act), out=u)
+        total += float(mu[act] @ u) * per_metre
+    return total
 
 
 def _dip_times(trajs, enc: Encounter, scenario: Scenario) -> np.ndarray:
