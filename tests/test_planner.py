@@ -226,3 +226,38 @@ def test_mesh_summary_follows_the_discretization(sim1):
     assert _mesh_summary(copy) == copy.disc.describe()
     assert _mesh_summary(copy)["samples"] == _mesh_summary(planner)["samples"] + 3
     assert _mesh_summary(planner) == planner.disc.describe()
+
+
+@pytest.mark.parametrize("name", ["simulation1", "two_intruders"])
+def test_exact_gain_bounds_the_finer_samplings_dual_bound(name, monkeypatch):
+    # the resolve check's first test (planner._exact_gain, from the compensation alone) is an
+    # upper bound on the weak-duality bound of the finer sampling's bounds computed as the
+    # check does it, on every perturbed encounter; the check decides as it does without it
+    from cvxavoid.bench import perturbed_encounters
+    from cvxavoid.convex import planner as planner_module
+    from cvxavoid.convex.planner import _choices
+    from cvxavoid.encounter.analysis import analyze
+    from cvxavoid.transcription.discretization import keepout_samples
+
+    sc = load_scenario(name)
+    planner = Planner(sc, fast=True)
+    passed = 0
+    for s in perturbed_encounters(sc, 8, 0, planner):
+        enc = analyze(s, planner.axis)
+        sampled = planner._sampled(enc)
+        best = planner._search(enc, _choices(s, enc, planner.axis), sampled).best
+        duals = best.solution.bound_duals
+        per_metre = float(planner.scaling.length(1.0))
+        gain = planner_module._exact_gain(best.signs, sampled, duals, per_metre)
+        finer = sampled.refined(keepout_samples(enc.keepouts))
+        sides = {k: v for k, v in enumerate(best.signs) if v}
+        lo, hi = planner._bounds(enc, sides, sampled)
+        lo_f, hi_f = planner._bounds(enc, sides, finer)
+        dual_bound = float(duals[0] @ (lo - lo_f) + duals[1] @ (hi_f - hi))
+        assert dual_bound <= gain * (1 + 1e-12), (s.name, dual_bound, gain)
+        passed += gain <= planner_module.RESOLVE_RTOL * best.objective
+        with_it = planner._too_coarse(enc, best, sampled)
+        monkeypatch.setattr(planner_module, "_exact_gain", lambda *a: float("inf"))
+        assert planner._too_coarse(enc, best, sampled) == with_it
+        monkeypatch.undo()
+    assert passed  # the shortcut is taken on some encounters

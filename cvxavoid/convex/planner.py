@@ -623,7 +623,9 @@ def _boundary_conflict(enc: Encounter, assignment: dict[int, int], horizon: floa
     return ""
 
 
-def _exact_gain(signs, sampled: SampledKeepOuts, duals: tuple[np.ndarray, np.ndarray], per_metre: float) -> float:
+def _exact_gain(
+    signs, sampled: SampledKeepOuts, duals: tuple[np.ndarray, np.ndarray], per_metre: float
+) -> float:
     """An upper bound on the weak-duality gain bound of :meth:`Planner._too_coarse` for every
     finer sampling at once, without sampling one: ``sum_j mu_j u_j`` over the rows with a
     positive multiplier ``mu_j``, with ``u_j`` the largest :meth:`~cvxavoid.convex.bounds.
