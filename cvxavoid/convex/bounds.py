@@ -185,24 +185,23 @@ class SampledKeepOuts:
         own = half_t[rows.start - mine.start:rows.stop - mine.start]
         return rows, ko.center(ts), np.minimum(half[np.searchsorted(tu, ts)], own)
 
-    def excess(self, k: int, rows: np.ndarray) -> np.ndarray:
-        """How far keep-out ``k``'s compensated half-width exceeds its exact half-width ``rho``
-        at the rows ``rows`` (indices into ``t``) of this sampling of ``t`` (m): at most what
-        any finer sampling (:meth:`refined`) can lower the bound of such a row by, since every
-        sampling compensates a row of the window to at least ``rho`` there. 0 at the rows the
-        keep-out does not bound; ``inf`` at the rows beside the window, which a finer sampling
-        can leave free. Needs ``compensate``."""
+    def excess(self, k: int, weights: np.ndarray) -> float:
+        """``sum_j weights_j (half_j - rho_j)`` over the rows of ``t`` that keep-out ``k``
+        bounds: the nonnegative ``weights`` (one per time of ``t``) times how far its
+        compensated half-width exceeds its exact half-width ``rho`` (m), which is at most what
+        any finer sampling (:meth:`refined`) can lower the bound of a row of the window by
+        (every sampling compensates such a row to at least ``rho``). ``inf`` when a row
+        beside the window, which a finer sampling can leave free, has a positive weight.
+        Needs ``compensate``."""
         if not self.compensate:
             raise ValueError("excess: needs compensate=True")
         idx, _, half = self._own_sample(k)
         ko = self.keepouts[k]
-        out = np.zeros(len(rows))
-        sel = (rows >= idx.start) & (rows < idx.stop)
-        mine = rows[sel]
-        tj = self.t[mine]
-        inside = (tj >= ko.t_in) & (tj <= ko.t_out)
-        out[sel] = np.where(inside, half[mine - idx.start] - ko.half_width(tj), np.inf)
-        return out
+        w, ts = weights[idx], self.t[idx]
+        # the rows of the window are consecutive: only the first and the last can be beside it
+        if len(ts) and ((ts[0] < ko.t_in and w[0] > 0.0) or (ts[-1] > ko.t_out and w[-1] > 0.0)):
+            return float("inf")
+        return float(w @ (half - ko.half_width(ts)))
 
     def bounds(self, assignment: Mapping[int, int], free: float) -> tuple[np.ndarray, np.ndarray]:
         """``lo, hi`` (m) at the sample times; see :func:`side_bounds`."""

@@ -627,24 +627,19 @@ def _exact_gain(
     signs, sampled: SampledKeepOuts, duals: tuple[np.ndarray, np.ndarray], per_metre: float
 ) -> float:
     """An upper bound on the weak-duality gain bound of :meth:`Planner._too_coarse` for every
-    finer sampling at once, without sampling one: ``sum_j mu_j u_j`` over the rows with a
-    positive multiplier ``mu_j``, with ``u_j`` the largest :meth:`~cvxavoid.convex.bounds.
-    SampledKeepOuts.excess` of the keep-outs on that row's side (compensated minus exact
-    half-width; ``inf`` beside a window), in scaled units (``per_metre``). A finer sampling's
-    relaxed bound on such a row is at least the exact one (``c + s rho``) of the keep-out that
-    sets the row's bound, so it moves the bound by at most ``u_j``: when this is below
-    ``RESOLVE_RTOL`` of the cost, so is the bound the finer sampling's bounds give."""
+    finer sampling at once, without sampling one: ``sum_k sum_j mu_j u_kj`` over the keep-outs
+    ``k`` and the rows ``j`` they bound on their side, with ``mu`` that side's multipliers and
+    ``u_kj`` the compensated minus the exact half-width (:meth:`~cvxavoid.convex.bounds.
+    SampledKeepOuts.excess`; ``inf`` if a row beside a window has a multiplier), in scaled
+    units (``per_metre``). A finer sampling's relaxed bound on a row of a window is at least
+    the exact one (``c + s rho``) of the keep-out that sets the row's bound, so it moves the
+    bound by at most that keep-out's ``u_kj``: when this sum is below ``RESOLVE_RTOL`` of the
+    cost, so is the bound that the finer sampling's bounds give."""
     total = 0.0
-    for mu, side in ((duals[0], 1), (duals[1], -1)):
-        act = np.flatnonzero(mu > 0.0)
-        if not len(act):
-            continue
-        u = np.zeros(len(act))
-        for k, s in enumerate(signs):
-            if s == side:
-                np.maximum(u, sampled.excess(k, act), out=u)
-        total += float(mu[act] @ u) * per_metre
-    return total
+    for k, s in enumerate(signs):
+        if s:
+            total += sampled.excess(k, duals[0] if s > 0 else duals[1])
+    return total * per_metre
 
 
 def _dip_times(trajs, enc: Encounter, scenario: Scenario) -> np.ndarray:
