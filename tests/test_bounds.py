@@ -8,7 +8,7 @@ deviation ``d`` along the maneuver axis is safe from an intruder at relative pos
 import numpy as np
 import pytest
 
-from cvxavoid.convex.bounds import side_bounds
+from cvxavoid.convex.bounds import SampledKeepOuts, side_bounds
 from cvxavoid.encounter.geometry import RelativeTrack, keepout
 
 R, T = 25.0, 60.0
@@ -140,3 +140,32 @@ def test_compiled_compensation_gives_the_same_numbers(track, axis):
     assert plain[0] == compiled[0]
     np.testing.assert_array_equal(compiled[2], plain[2])
     assert np.any(plain[2] > ko.half_width(t[plain[0]]) + 1e-3)  # a real compensation somewhere
+
+
+@pytest.mark.parametrize("call, match", [
+    (lambda s: SampledKeepOuts(s.keepouts, s.t, False, finer=np.array([1.0])), "finer: needs compensate"),
+    (lambda s: s.excess(0, np.ones(len(s.t))), "excess: needs compensate"),
+])
+def test_finer_sampling_and_excess_need_the_compensation(call, match):
+    ko = keepout(TRACKS[0], 0, 1, R, T)
+    plain = SampledKeepOuts([ko], np.linspace(0.0, T, 61), compensate=False)
+    with pytest.raises(ValueError, match=match):
+        call(plain)
+
+
+def test_excess_is_the_weighted_compensation_and_inf_beside_the_window():
+    # against the definition: sum_j w_j (half_j - rho_j) over the rows the keep-out bounds,
+    # with half - c the bounds' own half-width there; a weight beside the window gives inf
+    ko = keepout(TRACKS[0], 0, 1, R, T)
+    t = np.linspace(0.0, T, 241)
+    sk = SampledKeepOuts([ko], t)
+    lo, _ = sk.bounds({0: 1}, 1e9)
+    rows = np.flatnonzero(lo > -1e9)
+    inside = (t[rows] >= ko.t_in) & (t[rows] <= ko.t_out)
+    assert not inside[0] and not inside[-1] and inside[1:-1].all()  # a row beside each end
+    w = np.zeros(len(t))
+    w[rows[1:-1]] = np.linspace(1.0, 2.0, len(rows) - 2)
+    ref = float(np.sum(w[rows] * (lo[rows] - ko.center(t[rows]) - ko.half_width(t[rows]))))
+    assert ref > 0.0 and sk.excess(0, w) == pytest.approx(ref, rel=1e-12)
+    w[rows[0]] = 1e-3
+    assert sk.excess(0, w) == np.inf
