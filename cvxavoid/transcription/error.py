@@ -46,11 +46,17 @@ def node_groups(traj: ChannelTrajectory) -> list[tuple[int, np.ndarray, np.ndarr
     """The node values of ``traj`` stacked per segment degree N (LG points), in increasing N:
     ``[(N, segs, X, U), ...]`` with ``segs`` the segments' indices, ``X`` (segments, N + 1, n)
     the states at the support points and ``U`` (segments, N) the inputs at the LG points
-    (one group, the whole mesh, when every segment has the same degree)."""
+    (one group, the whole mesh, when every segment has the same degree; then possibly views of
+    the trajectory's own values: read only)."""
     count = tuple(map(len, traj.inputs))
     if len(set(count)) == 1:
-        X = np.concatenate(traj.states).reshape(len(count), count[0] + 1, -1)
-        return [(count[0], np.arange(len(count)), X, np.array(traj.inputs))]
+        S = len(count)
+        held = vars(traj)  # a trajectory unpacked from a solution holds its values stacked already
+        if "_state_basis" in held and "_input_basis" in held:  # (ChannelTrajectory.from_stacked)
+            X, U = held["_state_basis"].values, held["_input_basis"].values
+        else:
+            X, U = np.concatenate(traj.states), np.concatenate(traj.inputs)
+        return [(count[0], np.arange(S), X.reshape(S, count[0] + 1, -1), U.reshape(S, count[0]))]
     degree = np.array(count)
     out = []
     for N in np.unique(degree):
@@ -92,17 +98,20 @@ def segment_errors(
     ndarray, shape (segments,)
     """
     degree = tuple(map(len, traj.inputs))
-    out = np.zeros(len(degree))
-    ops = _error_operators(model, np.diff(traj.breaks) / 2, degree, points, state)
+    ops = _error_operators(model, np.asarray(traj.breaks, dtype=float), degree, points, state)
     groups = node_groups(traj) if groups is None else groups
     kernel = _error_kernel() if COMPILED else None
-    for (_, segs, E, which, P), (_, _, X, U) in zip(ops, groups, strict=True):  # both in increasing N
+    if kernel is not None and len(ops) == 1:  # one degree: the segments in order
+        (_, _, Et, which, Pt), (_, _, X, U) = ops[0], groups[0]
+        return kernel(Et, which, Pt, X, U, state)
+    out = np.zeros(len(degree))
+    for (_, segs, Et, which, Pt), (_, _, X, U) in zip(ops, groups, strict=True):  # both in increasing N
         if kernel is not None:
-            out[segs] = kernel(E, which, P, X, U, state)
+            out[segs] = kernel(Et, which, Pt, X, U, state)
             continue
         Z = np.concatenate([X[:, 0, :], U], axis=1)  # (segments, n + N): start state and inputs
-        exact = np.matmul(E[which], Z[:, :, None])[:, :, 0]
-        out[segs] = np.abs(exact - X[:, :, state] @ P.T).max(axis=1)
+        exact = np.matmul(Z[:, None, :], Et[which])[:, 0, :]
+        out[segs] = np.abs(exact - X[:, :, state] @ Pt).max(axis=1)
     return out
 
 
@@ -111,29 +120,30 @@ def segment_errors(
 COMPILED = True
 
 
-def _error_loops(E, which, P, X, U, state):  # pragma: no cover - compiled by numba
+def _error_loops(Et, which, Pt, X, U, state):  # pragma: no cover - compiled by numba
     """Per segment s, the largest |exact - planned| over the comparison points, the exact
-    flight ``E[which[s]] @ (X[s, 0], U[s])``, the planned state ``P @ X[s, :, state]`` (the
-    NumPy twin is in :func:`segment_errors`)."""
+    flight ``(X[s, 0], U[s]) @ Et[which[s]]``, the planned state ``X[s, :, state] @ Pt`` (the
+    operators transposed: the comparison points contiguous in the inner loops; the NumPy twin
+    is in :func:`segment_errors`)."""
     S, N1, n = X.shape
-    pts = E.shape[1]
+    pts = Et.shape[2]
     out = np.empty(S)
     acc = np.empty(pts)  # exact - planned at the comparison points (independent sums)
     for s in range(S):
-        e = E[which[s]]
+        e = Et[which[s]]
         acc[:] = 0.0
         for i in range(n):
             v = X[s, 0, i]
             for j in range(pts):
-                acc[j] += e[j, i] * v
+                acc[j] += e[i, j] * v
         for k in range(N1 - 1):
             v = U[s, k]
             for j in range(pts):
-                acc[j] += e[j, n + k] * v
+                acc[j] += e[n + k, j] * v
         for k in range(N1):
             v = X[s, k, state]
             for j in range(pts):
-                acc[j] -= P[j, k] * v
+                acc[j] -= Pt[k, j] * v
         worst = 0.0
         for j in range(pts):
             worst = max(worst, abs(acc[j]))
@@ -163,35 +173,37 @@ _OPERATOR_CACHE = 16
 
 
 def _error_operators(
-    model: ChannelModel, half_h: np.ndarray, degree: tuple[int, ...], points: int, state: int
+    model: ChannelModel, breaks: np.ndarray, degree: tuple[int, ...], points: int, state: int
 ):
-    """Per degree N: ``(N, segments, E, which, P)`` with ``E[which[s], j] @ z`` state ``state``
-    of the exact flight of segment ``s`` at its j-th comparison point from ``z = (x(-1), u_1 ..
-    u_N)`` (the start state and the N LG input values; one ``E`` per segment length), ``P`` the
-    interpolation from the support points to the comparison points (cached per mesh). A degree
+    """Per degree N: ``(N, segments, Et, which, Pt)`` with ``z @ Et[which[s], :, j]`` state
+    ``state`` of the exact flight of segment ``s`` at its j-th comparison point from ``z = (x(-1),
+    u_1 .. u_N)`` (the start state and the N LG input values; one ``Et`` per segment length),
+    ``Pt`` (N + 1, points) the interpolation from the support points to the comparison points
+    (both transposed: the points contiguous; cached per mesh). A degree
     N gets at least ``2 (N + n) + 1`` comparison points (n states): the error is a polynomial
     of degree N + n - 1 for a chain of integrators, and the points must resolve it (33 points
     up to N = 12 on the 4-state channels)."""
-    key = (model.A.tobytes(), model.B.tobytes(), half_h.tobytes(), degree, points, state)
+    key = (model.A.tobytes(), model.B.tobytes(), breaks.tobytes(), degree, points, state)  # the mesh
     ops = _OPERATORS.get(key)
     if ops is not None:
         _OPERATORS.move_to_end(key)
         return ops
     degree_arr = np.array(degree)
     # segments of one degree and (nearly) one length share the propagator
-    rounded = np.round(half_h, 9)
+    rounded = np.round(np.diff(breaks) / 2, 9)
     ops = []
     for N in np.unique(degree_arr):
         segs = np.flatnonzero(degree_arr == N)
         m = model.n_states + int(N)
         pts = max(points, 2 * (int(N) + model.n_states) + 1)
         lengths, which = np.unique(rounded[segs], return_inverse=True)
-        E = np.empty((len(lengths), pts, m))  # one per segment length: small, stays in cache
+        Et = np.empty((len(lengths), m, pts))  # one per segment length: small, stays in cache
         for i, hh in enumerate(lengths):
-            E[i] = _flight_rows(model, float(hh), int(N), pts, state)
-        E.setflags(write=False)
-        which.setflags(write=False)
-        ops.append((int(N), segs, E, which, _planned_matrix(int(N), pts)))
+            Et[i] = _flight_rows(model, float(hh), int(N), pts, state).T
+        Pt = np.ascontiguousarray(_planned_matrix(int(N), pts).T)
+        for x in (Et, which, Pt):
+            x.setflags(write=False)
+        ops.append((int(N), segs, Et, which, Pt))
     _OPERATORS[key] = ops
     if len(_OPERATORS) > _OPERATOR_CACHE:
         _OPERATORS.popitem(last=False)

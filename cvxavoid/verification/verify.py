@@ -200,6 +200,7 @@ def _residual_loops(X, U, xo, uo, gid, Ds, ws, A, B, breaks, terminal, lo, hi): 
     for i in range(n):
         scale[i] = max(scale[i], floor)
     hf = np.empty((Ds.shape[1], n))
+    dx = np.empty((Ds.shape[1], n))
     dyn = cont = viol = 0.0
     S = len(gid)
     for s in range(S):
@@ -214,12 +215,15 @@ def _residual_loops(X, U, xo, uo, gid, Ds, ws, A, B, breaks, terminal, lo, hi): 
                 for j in range(n):
                     acc += X[x0 + 1 + k, j] * A[i, j]
                 hf[k, i] = (acc + u * B[i]) * h
+        dx[:N] = 0.0  # D X at the LG points: each sum in the twin's order, the sums side by side
+        for m in range(N + 1):
+            for k in range(N):
+                c = Ds[g, k, m]
+                for i in range(n):
+                    dx[k, i] += c * X[x0 + m, i]
         for k in range(N):
             for i in range(n):
-                acc = 0.0
-                for m in range(N + 1):
-                    acc += Ds[g, k, m] * X[x0 + m, i]
-                dyn = max(dyn, abs(acc - hf[k, i]) / scale[i])
+                dyn = max(dyn, abs(dx[k, i] - hf[k, i]) / scale[i])
         for i in range(n):
             acc = 0.0
             for k in range(N):
@@ -299,9 +303,31 @@ def _kernels():
         except ImportError:
             _KERNELS.append(None)
         else:
+            global _lagrange_jit
             jit = numba.njit(cache=True, nogil=True)
-            _KERNELS.append((jit(_residual_loops), jit(_lagrange_loops), jit(_track_loops)))
+            _lagrange_jit = jit(_lagrange_loops)  # called by _distance_loops
+            _KERNELS.append((jit(_residual_loops), _lagrange_jit, jit(_track_loops), jit(_distance_loops)))
     return _KERNELS[0]
+
+
+def _distance_loops(t, breaks, nodes, weights, counts, values, gid, axis, q0, w):  # pragma: no cover
+    """The squared distance to a straight track ``q0 + w t`` of a plan on one channel
+    (``axis``) at times ``t``, its deviation by :func:`_lagrange_loops` (compiled with Numba;
+    the twin is :meth:`_Pieces._distance`'s NumPy path, the same steps)."""
+    d = _lagrange_jit(t, breaks, nodes, weights, counts, values, gid)
+    out = np.empty(len(t))
+    for p in range(len(t)):
+        acc = 0.0
+        for c in range(3):
+            g = q0[c] + t[p] * w[c]
+            if c == axis:
+                g -= d[p]
+            acc += g * g
+        out[p] = acc
+    return out
+
+
+_lagrange_jit = _lagrange_loops  # compiled once :func:`_kernels` has run
 
 
 def _residuals_numpy(traj: ChannelTrajectory, model: ChannelModel, groups: list
@@ -362,13 +388,17 @@ def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
     tables: list = []
     packed: list = []  # the compiled evaluation's: nodes, weights, counts, values, groups
 
+    def compiled_tables() -> list:
+        """The compiled evaluation's arguments after the times."""
+        if not packed:
+            packed.extend([breaks, *_packed_values(nodes, values, groups, len(breaks) - 1, kind)])
+        return packed
+
     def f(t: np.ndarray) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         kernels = _kernels() if polynomial.COMPILED else None
         if kernels is not None:
-            if not packed:
-                packed.extend(_packed_values(nodes, values, groups, len(breaks) - 1))
-            return kernels[1](t, breaks, *packed)
+            return kernels[1](t, *compiled_tables())
         seg = np.searchsorted(breaks[1:-1], t, side="right")  # the segment (the first / last outside)
         a = breaks[seg]
         x = 2.0 * (t - a) / (breaks[seg + 1] - a) - 1.0
@@ -387,23 +417,37 @@ def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
                 out[sel] = _lagrange(*nodes[i], x[sel], values[i][local[seg[sel]]])
         return out
 
+    f.compiled_tables = compiled_tables
     return f
 
 
-def _packed_values(nodes: list, values: list, groups: list, n_seg: int) -> list:
+@lru_cache(maxsize=64)
+def _one_group_tables(N: int, kind: str, n_seg: int) -> tuple:
+    """:func:`_packed_values`' tables that depend on the mesh alone, on a mesh of one degree N
+    (``n_seg`` segments): the nodes and weights (one row), their count, the segments' group."""
+    x, w = _nodes(N, kind)
+    out = (x[None, :].copy(), w[None, :].copy(), np.array([len(x)]), np.zeros(n_seg, dtype=np.int64))
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
+def _packed_values(nodes: list, values: list, groups: list, n_seg: int, kind: str) -> list:
     """:func:`_lagrange_loops`'s tables: each group's nodes and weights, padded, their
     counts, each segment's values (padded) and group."""
     if len(groups) == 1:
-        (x, w), V = nodes[0], values[0]
-        return [x[None, :], w[None, :], np.array([len(x)]), np.ascontiguousarray(V),
-                np.zeros(n_seg, dtype=np.int64)]
+        x, w, counts, gid = _one_group_tables(groups[0][0], kind, n_seg)
+        return [x, w, counts, np.ascontiguousarray(values[0]), gid]
     top = max(len(x) for x, _ in nodes)
     X, W, V = np.zeros((len(nodes), top)), np.zeros((len(nodes), top)), np.zeros((n_seg, top))
     gid = np.empty(n_seg, dtype=np.int64)
     for g, ((x, w), v, (_, segs, _, _)) in enumerate(zip(nodes, values, groups, strict=True)):
         X[g, : len(x)], W[g, : len(x)] = x, w
         V[segs, : v.shape[1]], gid[segs] = v, g
-    return [X, W, np.array([len(x) for x, _ in nodes]), V, gid]
+    out = [X, W, np.array([len(x) for x, _ in nodes]), V, gid]
+    for a in out[:3] + out[4:]:  # as :func:`_one_group_tables` gives them (one specialization)
+        a.setflags(write=False)
+    return out
 
 
 @lru_cache(maxsize=64)
@@ -554,12 +598,13 @@ class _Pieces:
 
     def _node_deviation(self, nodes: Mapping[int, list]) -> Callable[[np.ndarray], np.ndarray]:
         """:func:`deviation_function` evaluated from the stacked node values (:func:`_evaluator`)."""
-        parts = {axis: _evaluator(tr.breaks, nodes[axis], "states") for axis, tr in self.trajs.items()}
+        parts = [(axis, _evaluator(tr.breaks, nodes[axis], "states")) for axis, tr in self.trajs.items()]
+        self._parts = parts  # shared with the exact squared distance (:meth:`_distance`)
 
         def dev(t: np.ndarray) -> np.ndarray:
             t = np.atleast_1d(np.asarray(t, dtype=float))
             out = np.zeros((len(t), 3))
-            for axis, f in parts.items():
+            for axis, f in parts:
                 out[:, axis] = f(t)
             return out
 
@@ -585,7 +630,8 @@ class _Pieces:
             dev = np.zeros((len(segs), N + 1, 3))
             for axis, g in groups.items():
                 dev[:, :, axis] = g[i][2][:, :, 0] @ C
-            a, b = breaks[segs], breaks[segs + 1]
+            whole = len(segs) == len(breaks) - 1  # one degree: the breaks as they are
+            a, b = (breaks[:-1], breaks[1:]) if whole else (breaks[segs], breaks[segs + 1])
             out.append((a, b, 0.5 * (a + b), 0.5 * (b - a), dev))
         return out
 
@@ -632,21 +678,45 @@ class _Pieces:
                     G[:, 0] -= q0 + mid[:, None] * w
                     G[:, 1] -= half[:, None] * w
                     groups.append((squared_norm_coefficients(G), a, b))
-                return groups, self._distance(rel)
+                return groups, self._distance(rel, track)
         groups = []
         for a, b, t, dev in layout:
             G = values_to_coefficients(dev - rel(t))
             groups.append((squared_norm_coefficients(G), a, b))
         return groups, self._distance(rel)
 
-    def _distance(self, rel: Callable[[np.ndarray], np.ndarray]) -> Callable[[np.ndarray], np.ndarray]:
-        """The squared distance to ``rel`` (exact evaluation)."""
+    def _distance(self, rel: Callable[[np.ndarray], np.ndarray], straight: RelativeTrack | None = None
+                  ) -> Callable[[np.ndarray], np.ndarray]:
+        """The squared distance to ``rel`` (exact evaluation; ``straight``: the track, when
+        ``rel`` is its ``at``)."""
 
-        def f(t: np.ndarray) -> np.ndarray:
-            g = self.dev(t) - rel(t)
+        if self.nodes is None:
+
+            def f(t: np.ndarray) -> np.ndarray:
+                g = self.dev(t) - rel(t)
+                return np.einsum("ij,ij->i", g, g)
+
+            return f
+        parts = self._parts
+        kernels = _kernels() if polynomial.COMPILED else None
+        if kernels is not None and straight is not None and len(parts) == 1:  # one compiled pass
+            axis, ev = parts[0]
+            q0, w = np.asarray(straight.q0, dtype=float), np.asarray(straight.w, dtype=float)
+
+            def f_compiled(t: np.ndarray) -> np.ndarray:
+                t = np.atleast_1d(np.asarray(t, dtype=float))
+                return kernels[3](t, *ev.compiled_tables(), axis, q0, w)
+
+            return f_compiled
+
+        def f_nodes(t: np.ndarray) -> np.ndarray:  # rel - dev in place: the same squares, fewer steps
+            t = np.atleast_1d(np.asarray(t, dtype=float))
+            g = rel(t)
+            for axis, ev in parts:
+                g[:, axis] -= ev(t)
             return np.einsum("ij,ij->i", g, g)
 
-        return f
+        return f_nodes
 
 
 def verify_plan(
@@ -710,7 +780,7 @@ def verify_plan(
         seps.append(float(np.sqrt(value)))
         times.append(tm)
     if seps:
-        k = int(np.argmin(seps))
+        k = 0 if len(seps) == 1 else int(np.argmin(seps))
         min_sep, min_t = seps[k], times[k]
     else:
         min_sep, min_t = float("inf"), float("nan")
