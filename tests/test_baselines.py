@@ -238,8 +238,12 @@ def test_quick_report_structure_and_outputs(quick, tmp_path):
         # a timing: only its form is tested (each solver call's report is clipped to the wall
         # time around it, so the fraction is in [0, 1] even where a solver's clock reads more)
         assert 0.0 <= p["outside_solver_fraction"]["min"] <= p["outside_solver_fraction"]["max"] <= 1.0
-        # every QP of the call (call_parts) counts at least the side search's (timings["solver"])
-        assert p["solver_time"]["median"] >= p["search_solver_time"]["median"] - 1e-12
+        # both solver times are recorded; call_parts' (every QP of the call) is clipped per QP to
+        # the wall time around it, timings["solver"] (the search's QPs) is the solvers' own
+        # report, which can read more than the wall time (seen once in CI: 69 ms reported in a
+        # 48 ms call), so no inequality between them is asserted: it is a timing
+        assert p["solver_time"]["median"] >= 0.0 and p["search_solver_time"]["median"] >= 0.0
+        assert all(c["solver"] <= c["wall"] + 1e-12 for c in p["calls"])
         assert list(p["parts"]) == list(quick["call_parts"])
         assert p["parts_mean"]["other"] >= 0.0  # the parts do not exceed the whole call
     # issue 15's targets say what the summary says
