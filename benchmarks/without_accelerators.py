@@ -5,9 +5,9 @@ default install; a platform without their wheels gets the fallbacks measured her
 
 - the fast path (``Planner(simulation1, fast=True)``): median certified re-solve (the side
   search, ``PlanResult.solve_time``) and the whole ``solve`` call over ``--encounters`` new
-  encounters (``benchmarks.bench_core.encounters``, seed 0), after a first solve (JIT compile),
-  in wall time and in the process's CPU time (which other processes on the machine disturb
-  less; the load average is printed);
+  encounters (``cvxavoid.bench.perturbed_encounters``, seed 0: the ones bench_core uses),
+  after a first solve (JIT compile), in wall time and in the process's CPU time (which other
+  processes on the machine disturb less; the load average is printed);
 - with ``--certify``: the wall time of ``cvxavoid certify simulation1 --starts 3`` (IPOPT, or
   SciPy SLSQP without CasADi), and its summary line.
 
@@ -33,14 +33,14 @@ _FAST = """
 import json, statistics, sys, time
 for name in {hidden}:
     sys.modules[name] = None
-from benchmarks.bench_core import encounters
+from cvxavoid.bench import perturbed_encounters
 from cvxavoid import Planner, load_scenario
 from cvxavoid.convex.fastpath import numba_available
 sc = load_scenario("simulation1")
 planner = Planner(sc, fast=True)
 planner.solve()  # compiles the kernel (or loads numba's cache)
 rows = []
-for enc in encounters(sc, {n}):
+for enc in perturbed_encounters(sc, {n}):
     cpu = time.process_time()
     res = planner.solve(enc)
     cpu = time.process_time() - cpu

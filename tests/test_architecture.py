@@ -23,7 +23,8 @@ PKG = Path(__file__).resolve().parents[1] / "cvxavoid"
 #: Lowest first. Each entry is a module or a folder of ``cvxavoid``; a module may import from its
 #: own entry and from the entries before it. ``cvxavoid`` (the package ``__init__``) is the top.
 LAYERS = [
-    ["_version", "_lazy", "exceptions", "status", "files", "jsonable"],  # foundation: no cvxavoid imports
+    # foundation: no cvxavoid imports
+    ["_version", "_lazy", "_numba", "exceptions", "status", "files", "jsonable"],
     ["executors"],  # processes or Dask, for the library build and fleet planning
     ["traffic"],  # DAIDALUS traffic files: below scenario, whose traffic key reads them
     ["scenario"],

@@ -29,6 +29,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from cvxavoid._numba import compiled
 from cvxavoid.encounter.geometry import KeepOut
 
 __all__ = ["side_bounds", "SampledKeepOuts", "warm_up"]
@@ -98,20 +99,10 @@ def _straight_loops(ts, a, b, c, r2, t_in, t_out):  # pragma: no cover - compile
     return half
 
 
-_KERNEL: list = []
-
-
 def _kernel():
-    """:func:`_straight_loops` compiled by Numba (on first use, cached on disk), or None when
-    Numba is not installed (then NumPy computes the same numbers)."""
-    if not _KERNEL:
-        try:
-            import numba
-        except ImportError:
-            _KERNEL.append(None)
-        else:
-            _KERNEL.append(numba.njit(cache=True, nogil=True)(_straight_loops))
-    return _KERNEL[0]
+    """:func:`_straight_loops` compiled (:func:`cvxavoid._numba.compiled`), or None when Numba
+    is not installed (then NumPy computes the same numbers)."""
+    return compiled(_straight_loops)
 
 
 class SampledKeepOuts:

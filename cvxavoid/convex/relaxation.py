@@ -19,6 +19,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.optimize import nnls
 
+from cvxavoid._numba import compiled
 from cvxavoid.transcription.collocation import Transcription
 
 __all__ = ["PointRelaxation", "BOUND_POINTS"]
@@ -263,17 +264,7 @@ def _dual_loops(G, index, lo, hi, max_iter):  # pragma: no cover - compiled by N
     return value
 
 
-_KERNEL: list = []
-
-
 def _kernel():
-    """:func:`_dual_loops` compiled by Numba (on first use, cached on disk), or None when
-    Numba is not installed (then :func:`_dual_numpy` computes the bound)."""
-    if not _KERNEL:
-        try:
-            import numba
-        except ImportError:
-            _KERNEL.append(None)
-        else:
-            _KERNEL.append(numba.njit(cache=True, nogil=True)(_dual_loops))
-    return _KERNEL[0]
+    """:func:`_dual_loops` compiled (:func:`cvxavoid._numba.compiled`), or None when Numba is
+    not installed (then :func:`_dual_numpy` computes the bound)."""
+    return compiled(_dual_loops)

@@ -26,6 +26,7 @@ from functools import lru_cache
 import numpy as np
 import scipy.linalg as sla
 
+from cvxavoid._numba import compiled
 from cvxavoid.transcription.lg import interpolation_matrix, lg_nodes, support_points
 from cvxavoid.transcription.mesh import Mesh
 from cvxavoid.transcription.model import ChannelModel
@@ -151,20 +152,10 @@ def _error_loops(Et, which, Pt, X, U, state):  # pragma: no cover - compiled by 
     return out
 
 
-_KERNEL: list = []
-
-
 def _error_kernel():
-    """The Numba-compiled :func:`_error_loops` (compiled on first use, cached on disk), or None
-    when Numba is not installed."""
-    if not _KERNEL:
-        try:
-            import numba
-        except ImportError:
-            _KERNEL.append(None)
-        else:
-            _KERNEL.append(numba.njit(cache=True, nogil=True)(_error_loops))
-    return _KERNEL[0]
+    """:func:`_error_loops` compiled (:func:`cvxavoid._numba.compiled`), or None when Numba is
+    not installed."""
+    return compiled(_error_loops)
 
 
 #: Error operators of recent meshes (a planner's re-solves share one).
