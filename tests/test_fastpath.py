@@ -321,7 +321,10 @@ def test_no_bound_duals_from_an_uncertified_answer(sim1, monkeypatch, fallback):
     if fallback:
         ref = planner.qp.solve(lo, hi)
         assert sol.status == OPTIMAL and fast.stats.last_method == "plain"
-        assert all(np.array_equal(x, y) for x, y in zip(sol.bound_duals, ref.bound_duals, strict=True))
+        # the same CVXPY problem solved again: equal up to the re-solve's round-off (1.5e-11 of
+        # 0.19 seen after other tests had solved it), not bit for bit
+        assert all(np.allclose(x, y, rtol=1e-9, atol=1e-9 * max(1.0, float(np.max(y))))
+                   for x, y in zip(sol.bound_duals, ref.bound_duals, strict=True))
     else:
         assert sol.status == SOLVER_ERROR and sol.bound_duals is None
 

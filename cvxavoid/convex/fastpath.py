@@ -52,6 +52,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from cvxavoid._numba import compiled
 from cvxavoid.convex.problem import UNBOUNDED, ChannelQP, QPSolution, solver_options
 from cvxavoid.exceptions import FallbackWarning, ProblemError
 from cvxavoid.status import INFEASIBLE, INFEASIBLE_INACCURATE, OPTIMAL, SOLVER_ERROR
@@ -1024,20 +1025,18 @@ def _kernels():
     """The Numba-compiled ``(_gi_loops, _restart_loops)`` (compiled on first use, cached on
     disk), or None when Numba is not installed."""
     if not _KERNELS:
-        try:
-            import numba
-            import numba.extending
-        except ImportError:
+        if compiled(_gi_loops) is None:  # cvxavoid._numba: None without Numba
             _KERNELS.append(None)
             warnings.warn(
                 "numba is not installed: the fast path runs its active-set loop in plain Python, "
                 "up to about 2.5x slower per re-solve (pip install numba)", FallbackWarning, stacklevel=3)
         else:
-            jit = numba.njit(cache=True, nogil=True)
+            import numba.extending
+
             # the steps both kernels share, typed and compiled wherever a kernel calls them
             for step in (_schur_step, _add_row, _drop_row):
                 numba.extending.register_jitable(inline="always")(step)
-            _KERNELS.append((jit(_gi_loops), jit(_restart_loops)))
+            _KERNELS.append((compiled(_gi_loops), compiled(_restart_loops)))
     return _KERNELS[0]
 
 

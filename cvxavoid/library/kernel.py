@@ -34,6 +34,8 @@ import math
 
 import numpy as np
 
+from cvxavoid._numba import compiled
+
 __all__ = ["query_kernel", "compiled_kernel", "coordinates", "CODES", "INFO", "PARAMS", "RN_TOLERANCE"]
 
 #: Return codes of :func:`query_kernel` and what they mean (``reason`` of a fallback).
@@ -436,17 +438,10 @@ _COMPILED: list = []
 def compiled_kernel():
     """:func:`query_kernel` compiled with Numba (cached on disk), or the Python function."""
     if not _COMPILED:
-        try:
-            import numba
-        except ImportError:
-            _COMPILED.append(query_kernel)
-        else:
-            jit = numba.njit(cache=True, nogil=True)
-            g = globals()
-            g["_cell_range"] = jit(_cell_range)
-            g["_combine"] = jit(_combine)
-            g["_side_candidate"] = jit(_side_candidate)
-            g["_verify"] = jit(_verify)
-            g["coordinates"] = jit(coordinates)
-            _COMPILED.append(jit(query_kernel))
+        kernel = compiled(query_kernel)  # cvxavoid._numba: None without Numba
+        if kernel is not None:
+            g = globals()  # the helpers the kernel calls, compiled in their place
+            for name in ("_cell_range", "_combine", "_side_candidate", "_verify", "coordinates"):
+                g[name] = compiled(g[name])
+        _COMPILED.append(query_kernel if kernel is None else kernel)
     return _COMPILED[0]

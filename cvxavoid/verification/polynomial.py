@@ -38,6 +38,7 @@ from math import comb
 
 import numpy as np
 
+from cvxavoid._numba import compiled
 from cvxavoid.transcription.lg import interpolation_matrix
 
 __all__ = [
@@ -422,23 +423,15 @@ def _minimize_loops(c, m, g, a, b, Ms, mus, hulls, Ds, mds, Ss, parts, atol, flo
     return best, best_end, best_t, tries[:nt], left_low, left_mid
 
 
-_KERNELS: list = []
-
-
 def _kernel():
-    """The Numba-compiled ``(_minimize_loops, _excess_loops)`` (compiled on first use, cached on
-    disk), or None when Numba is not installed (the NumPy twins run)."""
+    """``(_minimize_loops, _excess_loops)`` compiled (:func:`cvxavoid._numba.compiled`), or None
+    when Numba is not installed (the NumPy twins run). The row helpers both kernels call are
+    compiled first and bound to the globals the kernels read."""
     global _row_cheap_jit, _row_bound_jit
-    if not _KERNELS:
-        try:
-            import numba
-        except ImportError:
-            _KERNELS.append(None)
-        else:
-            jit = numba.njit(cache=True, nogil=True)
-            _row_cheap_jit, _row_bound_jit = jit(_row_cheap), jit(_row_bound)  # called by both kernels
-            _KERNELS.append((jit(_minimize_loops), jit(_excess_loops)))
-    return _KERNELS[0]
+    if compiled(_row_cheap) is None:
+        return None
+    _row_cheap_jit, _row_bound_jit = compiled(_row_cheap), compiled(_row_bound)
+    return compiled(_minimize_loops), compiled(_excess_loops)
 
 
 _row_cheap_jit, _row_bound_jit = _row_cheap, _row_bound  # compiled once :func:`_kernel` has run

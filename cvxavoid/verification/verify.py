@@ -33,6 +33,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from cvxavoid._numba import compiled
 from cvxavoid.encounter.geometry import RelativePath, RelativeTrack
 from cvxavoid.transcription.error import node_groups, segment_errors
 from cvxavoid.transcription.lg import barycentric_weights, differentiation_matrix, lg_nodes, support_points
@@ -291,23 +292,14 @@ def _track_loops(dev, mid, half, q0, w):  # pragma: no cover - compiled by numba
     return out
 
 
-_KERNELS: list = []
-
-
 def _kernels():
-    """The Numba-compiled ``(_residual_loops, _lagrange_loops, _track_loops)`` (compiled on
-    first use, cached on disk), or None when Numba is not installed."""
-    if not _KERNELS:
-        try:
-            import numba
-        except ImportError:
-            _KERNELS.append(None)
-        else:
-            global _lagrange_jit
-            jit = numba.njit(cache=True, nogil=True)
-            _lagrange_jit = jit(_lagrange_loops)  # called by _distance_loops
-            _KERNELS.append((jit(_residual_loops), _lagrange_jit, jit(_track_loops), jit(_distance_loops)))
-    return _KERNELS[0]
+    """``(_residual_loops, _lagrange_loops, _track_loops, _distance_loops)`` compiled
+    (:func:`cvxavoid._numba.compiled`), or None when Numba is not installed."""
+    global _lagrange_jit
+    if compiled(_lagrange_loops) is None:
+        return None
+    _lagrange_jit = compiled(_lagrange_loops)  # called by _distance_loops
+    return compiled(_residual_loops), _lagrange_jit, compiled(_track_loops), compiled(_distance_loops)
 
 
 def _distance_loops(t, breaks, nodes, weights, counts, values, gid, axis, q0, w):  # pragma: no cover
