@@ -23,7 +23,7 @@ import json
 import statistics
 import time
 
-from cvxavoid.bench import CALL_PARTS, call_parts, machine, perturbed_encounters
+from cvxavoid.bench import CALL_PARTS, call_parts, machine, outside_solver_fraction, perturbed_encounters
 from cvxavoid.convex.planner import Planner
 from cvxavoid.evidence.nlp import NLPProblem, casadi_available
 from cvxavoid.files import atomic_write
@@ -36,31 +36,29 @@ def _path(planner: Planner, encs) -> dict:
     rows, parts = [], []
     with call_parts() as timer:
         for enc in encs:
-            timer.take(0.0)
-            t0 = time.perf_counter()
-            res = planner.solve(enc)
-            wall = time.perf_counter() - t0
-            parts.append(timer.take(wall))
+            res, wall, booked = timer.timed(planner.solve, enc)
+            parts.append(booked)
             if not (res.ok and res.certificate["certified"]):  # a timing of a wrong answer is no timing
                 raise RuntimeError(f"re-solve not certified and verified: {res.status}: {res.message}")
             rows.append((wall, res.solve_time, parts[-1]["solver"], parts[-1]["verify"],
                          res.timings["qp_solves"], res.cost, bool(res.timings.get("rebuilds")),
-                         res.timings["resolve"]))
+                         res.timings["solver"]))
     med = statistics.median
     out = {
         "resolve_median_s": med(r[1] for r in rows),
         "verified_median_s": med(r[0] for r in rows),
         "verify_median_s": med(r[3] for r in rows),
         "solver_time_median_s": med(r[2] for r in rows),
-        "outside_solver_median": med(1.0 - r[2] / r[0] for r in rows),
+        "outside_solver_median": med(outside_solver_fraction(r[2], r[0]) for r in rows),
         "parts_median_s": {k: med(p[k] for p in parts) for k in CALL_PARTS},
         "qp_solves_median": med(r[4] for r in rows),
         "rebuilds": sum(r[6] for r in rows),
-        # the check that the planner's mesh and samples resolve the encounter (Planner.solve)
-        "resolve_check_median_s": med(r[7] for r in rows),
+        # the side search's own QPs (timings["solver"]): what the overhead ratio divides by
+        "search_solver_time_median_s": med(r[7] for r in rows),
         "costs": [r[5] for r in rows],
     }
-    out["overhead_ratio"] = out["resolve_median_s"] / out["solver_time_median_s"]
+    # the side search over its own QPs' solver time, as cvxavoid.bench's headline divides
+    out["overhead_ratio"] = out["resolve_median_s"] / out["search_solver_time_median_s"]
     return out
 
 
@@ -137,9 +135,11 @@ def table(r: dict) -> str:
         "|---|---|---|",
         f"| certified two-sided re-solve (bounds, side search, QPs) | {ms(p['resolve_median_s'])} "
         f"| {ms(f['resolve_median_s'])} |",
-        f"| solver's own time ({p['qp_solves_median']:g} QP per certified solve) "
-        f"| {ms(p['solver_time_median_s'])} | {ms(f['solver_time_median_s'])} |",
-        f"| overhead ratio (re-solve / solver time) | {p['overhead_ratio']:.2f} "
+        f"| solver's own time, every QP of the call (the search's {p['qp_solves_median']:g} and the "
+        f"resolve check's) | {ms(p['solver_time_median_s'])} | {ms(f['solver_time_median_s'])} |",
+        f"| solver's own time, the side search's QPs | {ms(p['search_solver_time_median_s'])} "
+        f"| {ms(f['search_solver_time_median_s'])} |",
+        f"| overhead ratio (re-solve / its QPs' solver time) | {p['overhead_ratio']:.2f} "
         f"| {f['overhead_ratio']:.2f} |",
         f"| speed-up vs CasADi + IPOPT ({ms(r['ipopt_median_s'])}) | {x_(p['speedup_vs_ipopt'])} "
         f"| {x_(f['speedup_vs_ipopt'])} |",

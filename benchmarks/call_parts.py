@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import time
 
 from cvxavoid.bench import CALL_PARTS, call_parts, machine, perturbed_encounters
 from cvxavoid.convex.planner import Planner
@@ -43,13 +42,9 @@ def run(name: str, passes: int = 3, encounters: int = 21) -> dict:
     with call_parts() as timer:
         for _ in range(passes):
             for enc in encs:
-                timer.take(0.0)
-                t0 = time.perf_counter()
-                res = planner.solve(enc)
-                wall = time.perf_counter() - t0
+                res, wall, parts = timer.timed(planner.solve, enc)
                 if not (res.ok and res.certificate["certified"]):  # no timing of a wrong answer
                     raise RuntimeError(f"{name}: re-solve not certified and verified: {res.message}")
-                parts = timer.take(wall)
                 parts["whole"] = wall
                 parts["own"] = sum(parts[k] for k in OWN)
                 rows.append(parts)

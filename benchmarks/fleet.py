@@ -13,7 +13,7 @@ same at every size); one safety distance r for the fleet (default 15 m; the issu
 10-25 m); priorities in file order (random). Reported per run: wall time per phase (screening,
 planning, verification) and in total, the CPU time of the main process and of the worker
 processes (``getrusage(RUSAGE_CHILDREN)``), the sum of the planners' own wall times, UAVs
-with a verified plan (unchanged or optimal), the plans' sources (library / qp / scp), pairs
+with a verified plan (unchanged or optimal), the plans' sources (library / qp), pairs
 screened / neighbours /
 conflicting on the routes / planned against / measured in the verification, maneuvered UAVs,
 the extra cost over the straight routes (sum of J), and ``uptime``'s load average.
@@ -105,11 +105,11 @@ def simulation3(library: str | None = None) -> None:
     res = plan_fleet(load_fleet("simulation3"), library=library)
     f = res.fleet
     for u, p in zip(f.uavs, res.uavs, strict=True):
-        dz = 0.0
-        if p.maneuvered:
-            t = np.linspace(0, p.result.scenario.horizon, 4001)
-            dz = float(np.abs(p.result.deviation_at(t)[:, 2]).max())
-        side = p.result.side if p.result is not None else None
+        dz = 0.0  # over every piece of the maneuver, not only the first
+        for _, piece in p.pieces:
+            t = np.linspace(0, piece.scenario.horizon, 4001)
+            dz = max(dz, float(np.abs(piece.deviation_at(t)[:, 2]).max()))
+        side = p.to_dict()["side"] if p.result is not None else None  # merged over the pieces
         print(f"{u.name}: {p.status} ({p.source}), side {side}, J = {p.cost:.6g}, largest vertical deviation "
               f"{dz:.2f} m, against {p.intruders}")
     print("| pair | r (m) | routes: closest (m) | final: closest (m) | final / r |")

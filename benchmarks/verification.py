@@ -129,10 +129,7 @@ def measure(name: str, before, passes: int) -> dict:
                 planner_mod.verify_plan = fn
                 with call_parts() as parts:
                     for enc in encounters:
-                        t0 = time.perf_counter()
-                        p.solve(enc)
-                        wall = time.perf_counter() - t0
-                        booked = parts.take(wall)
+                        _, wall, booked = parts.timed(p.solve, enc)
                         call[key]["verify"].append(booked["verify"])
                         call[key]["solver"].append(booked["solver"])
                         call[key]["whole"].append(wall)

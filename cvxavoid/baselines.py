@@ -796,11 +796,7 @@ def _planner_record(planner, encounters: list[Scenario], refs: list[float | None
     with call_parts() as parts:
 
         def solve(enc: Scenario) -> _Timed:
-            parts.take(0.0)
-            t0 = time.perf_counter()
-            res = planner.solve(enc)
-            wall = time.perf_counter() - t0
-            return _Timed(res, wall, parts.take(wall))
+            return _Timed(*parts.timed(planner.solve, enc))
 
         first, timed = _passes(solve, encounters, passes, lambda r: r.wall)
     rows = [r.res for r in first]

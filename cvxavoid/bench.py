@@ -376,7 +376,6 @@ class CallParts:
         self._acc: dict[str, float] = {}
         self._stack: list[float] = []
         self._qp_depth = 0
-        self.calls = 0
 
     def wrap(self, part: str, fn: Callable, qp: bool = False) -> Callable:
         """``fn`` timed as ``part`` (exclusive of the wrapped calls it makes); for a QP call
@@ -415,6 +414,16 @@ class CallParts:
         out = {k: acc.get(k, 0.0) for k in CALL_PARTS if k != "other"}
         out["other"] = wall - sum(out.values())
         return out
+
+    def timed(self, fn: Callable, *args, **kwargs) -> tuple[object, float, dict[str, float]]:
+        """``fn(*args, **kwargs)`` as one whole call: its result, its wall time and its parts
+        (:meth:`take`, the accumulators cleared before the call). The one definition of the
+        whole call's timing that every report uses."""
+        self._acc = {}
+        t0 = time.perf_counter()
+        out = fn(*args, **kwargs)
+        wall = time.perf_counter() - t0
+        return out, wall, self.take(wall)
 
 
 def outside_solver_fraction(solver: float, wall: float) -> float:
@@ -539,11 +548,9 @@ def _run_qp(problem: Problem, method: Method, encs: list[Scenario], repeats: int
     rows, walls, parts = [], [], []
     with call_parts() as timer:  # the whole call's wall time and its parts, solver over every QP
         for enc in encs[:repeats]:
-            timer.take(0.0)
-            t0 = time.perf_counter()
-            res = planner.solve(enc)
-            walls.append(time.perf_counter() - t0)
-            parts.append(timer.take(walls[-1]))
+            res, wall, booked = timer.timed(planner.solve, enc)
+            walls.append(wall)
+            parts.append(booked)
             rows.append(res)
     rec = _record(
         problem, method,

@@ -118,7 +118,7 @@ class UAVPlan:
     maneuvered : bool
     source : str or None
         ``library`` for a library plan (:func:`library_plan`), ``qp`` for a one-sided plan
-        (``maneuver`` says which channel), ``scp`` for a free maneuver; None when unchanged.
+        (``maneuver`` says which channel); None when unchanged.
     cost : float
         The plan's J (0 when unchanged; nan without a plan).
     intruders : list of str
@@ -803,7 +803,7 @@ def plan_fleet(
         "pairs_planned": int(planned_relations),
         "pairs_verified": int(verified_pairs),
         "maneuvered": int(sum(p.maneuvered for p in uav_plans)),
-        "sources": {src: int(sum(p.source == src for p in uav_plans)) for src in ("library", "qp", "scp")},
+        "sources": {src: int(sum(p.source == src for p in uav_plans)) for src in ("library", "qp")},
         "library_refused": int(sum(p.source != "library" and p.message.startswith("library:")
                                    for p in uav_plans)),
         "unplanned": int(sum(p.status not in (UNCHANGED, OPTIMAL) for p in uav_plans)),

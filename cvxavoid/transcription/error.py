@@ -102,9 +102,6 @@ def segment_errors(
     ops = _error_operators(model, np.asarray(traj.breaks, dtype=float), degree, points, state)
     groups = node_groups(traj) if groups is None else groups
     kernel = _error_kernel() if COMPILED else None
-    if kernel is not None and len(ops) == 1:  # one degree: the segments in order
-        (_, _, Et, which, Pt), (_, _, X, U) = ops[0], groups[0]
-        return kernel(Et, which, Pt, X, U, state)
     out = np.zeros(len(degree))
     for (_, segs, Et, which, Pt), (_, _, X, U) in zip(ops, groups, strict=True):  # both in increasing N
         if kernel is not None:

@@ -85,10 +85,6 @@ class ChannelTrajectory:
         # the fields only: the bases and the shared layout are rebuilt on first use
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
-    def _segments(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        return t, self._layout.state_nodes.segments(t)
-
     @cached_property
     def _layout(self) -> TrajectoryLayout:
         return TrajectoryLayout(self.breaks, self.support_t, self.collocation_t)

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from fractions import Fraction
-from functools import lru_cache
+from functools import cache, lru_cache
 from math import comb
 
 import numpy as np
@@ -423,6 +423,7 @@ def _minimize_loops(c, m, g, a, b, Ms, mus, hulls, Ds, mds, Ss, parts, atol, flo
     return best, best_end, best_t, tries[:nt], left_low, left_mid
 
 
+@cache  # fixed per process: one look-up per call on the hot path
 def _kernel():
     """``(_minimize_loops, _excess_loops)`` compiled (:func:`cvxavoid._numba.compiled`), or None
     when Numba is not installed (the NumPy twins run). The row helpers both kernels call are

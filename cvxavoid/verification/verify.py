@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache, lru_cache
 
 import numpy as np
 
@@ -292,6 +292,7 @@ def _track_loops(dev, mid, half, q0, w):  # pragma: no cover - compiled by numba
     return out
 
 
+@cache  # fixed per process: one look-up per call on the hot path
 def _kernels():
     """``(_residual_loops, _lagrange_loops, _track_loops, _distance_loops)`` compiled
     (:func:`cvxavoid._numba.compiled`), or None when Numba is not installed."""
