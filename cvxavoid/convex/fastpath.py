@@ -609,8 +609,9 @@ class CondensedQP:
         kept columns ``K^-1 [G_j'; 0]`` (:meth:`_columns`) times their multipliers (the same
         point as a sparse solve, to round-off, in a third of its time on Simulation I). The
         conditions are then measured on the sparse data of the cone program, independently of
-        the active-set bookkeeping: equalities, primal feasibility of every row, dual sign,
-        stationarity and the duality gap ``lam' (b_n - A_n x)``. ``A_n x`` and ``A_n' lam`` are taken through
+        the active-set
+        bookkeeping: equalities, primal feasibility of every row, dual sign, stationarity and
+        the duality gap ``lam' (b_n - A_n x)``. ``A_n x`` and ``A_n' lam`` are taken through
         the distinct rows (``A_n[i] = row_sign[i] * G[row_index[i]]`` holds exactly, entry by
         entry, by construction), which gives the same numbers at half the sparse work.
         """
