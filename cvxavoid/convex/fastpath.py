@@ -607,9 +607,8 @@ class CondensedQP:
         The multipliers ``lam`` of the original rows come from the active ones; ``x`` and
         ``nu`` solve the equality KKT system for them, as ``[x0; nu0]`` minus the active rows'
         kept columns ``K^-1 [G_j'; 0]`` (:meth:`_columns`) times their multipliers (the same
-        point as a sparse solve, to round-off, in a third of its time on Simulation I). The
-        conditions are then measured on the sparse data of the cone program, independently of
-        the active-set
+        point as a sparse solve, to round-off, at a sixth of the time). The conditions are then
+        measured on the sparse data of the cone program, independently of the active-set
         bookkeeping: equalities, primal feasibility of every row, dual sign, stationarity and
         the duality gap ``lam' (b_n - A_n x)``. ``A_n x`` and ``A_n' lam`` are taken through
         the distinct rows (``A_n[i] = row_sign[i] * G[row_index[i]]`` holds exactly, entry by
