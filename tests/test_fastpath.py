@@ -433,21 +433,3 @@ def test_bound_duals_and_objective_equal_the_direct_formulas(sim1):
         sol = fast.solve(*_bounds(planner, enc, 1))
         assert sol.status == OPTIMAL
         assert sol.objective == pytest.approx(0.5 * sol.z @ (planner.qp.P @ sol.z), rel=1e-14)
-
-
-def test_kept_columns_solve_the_kkt_system(sim1):
-    """The kept columns ``K^-1 [G_j'; 0]`` of the answer's point, against ``K`` itself (built
-    here from ``P`` and ``A_z``) on random rows, asked for in two overlapping sets (the second
-    partly from the kept ones, in another order)."""
-    _, planner, _ = sim1
-    eng = FastQP(planner.qp).engine
-    K = sp.bmat([[eng.P, eng.A_z.T], [eng.A_z, None]], format="csr")
-    rng = np.random.default_rng(2)
-    first = rng.choice(eng.m, 40, replace=False)
-    second = np.r_[first[::-3], rng.choice(np.setdiff1d(np.arange(eng.m), first), 40, replace=False)]
-    for rows in (first, second):
-        cols = eng._columns(rows)
-        rhs = np.zeros((K.shape[0], rows.size))
-        rhs[: eng.n] = eng.G[rows].T.toarray()
-        assert np.abs(K @ cols.T - rhs).max() <= 1e-10 * max(1.0, np.abs(cols).max())
-    assert eng._cols.shape[0] == len(np.union1d(first, second))

@@ -403,9 +403,7 @@ class CondensedQP:
     costs one LU and one back-substitution per column that ``G`` touches, and keeps a dense
     ``len(G)``-square matrix. A solve is then dense arithmetic on vectors of length ``len(G)``
     and an ``|active|``-sized inverse, updated in O(|active|^2) per step; the answer's point
-    comes from the kept columns ``K^-1 [G_j'; 0]`` of its active rows (each solved with the
-    sparse LU once, the first time its row is active: ``8 (n + m_z)`` bytes per row kept) and
-    its KKT conditions are checked on the sparse data.
+    comes from the sparse LU and its KKT conditions are checked on the sparse data.
     """
 
     def __init__(
@@ -457,12 +455,6 @@ class CondensedQP:
         self._rhs0 = np.concatenate([-self.c, self.b_z])  # the KKT right-hand side without bounds
         sol0 = lu.solve(self._rhs0)
         self.x0, self.nu0 = sol0[:n], sol0[n:]
-        self._sol0 = sol0
-        # K^-1 [G_j'; 0] of the distinct rows j that have been active (rows of _cols, row
-        # _cols_at[j] for row j): they depend on the QP only, and give the answer's point
-        # without a sparse solve
-        self._cols = np.empty((0, sol0.size))
-        self._cols_at = np.full(self.m, -1, dtype=np.int64)
         # S = G H G' = G_J H_JJ G_J' on the columns J that G touches (the inputs and the
         # deviation states: about a third of the rows of G on the default mesh)
         J = np.unique(G.indices)
@@ -585,29 +577,11 @@ class CondensedQP:
                           np.empty((cap, self.m)))
         return self._work
 
-    def _columns(self, rows: np.ndarray) -> np.ndarray:
-        """``K^-1 [G_j'; 0]`` for the distinct rows ``j`` in ``rows`` (distinct), as the rows of
-        an array; a row's is solved with the sparse LU (in blocks of ``_BLOCK``) the first time
-        it is asked for, and kept."""
-        missing = rows[self._cols_at[rows] < 0]
-        if missing.size:
-            new = np.empty((missing.size, self._sol0.size))
-            for j in range(0, missing.size, _BLOCK):
-                block = missing[j : j + _BLOCK]
-                rhs = np.zeros((self._sol0.size, block.size), order="F")
-                rhs[: self.n] = self.G[block].T.toarray()
-                new[j : j + block.size] = self._lu.solve(rhs).T
-            self._cols_at[missing] = self._cols.shape[0] + np.arange(missing.size)
-            self._cols = np.vstack([self._cols, new])
-        return self._cols[self._cols_at[rows]]
-
     def _finish(self, act, sgn, lam_a, b_n, iters, feas_tol) -> ActiveSetResult:
         """The primal and dual point of the active set, and its KKT certificate.
 
         The multipliers ``lam`` of the original rows come from the active ones; ``x`` and
-        ``nu`` solve the equality KKT system for them, as ``[x0; nu0]`` minus the active rows'
-        kept columns ``K^-1 [G_j'; 0]`` (:meth:`_columns`) times their multipliers (the same
-        point as a sparse solve, to round-off, at a sixth of the time). The conditions are then
+        ``nu`` from the sparse LU of the equality KKT matrix for them. The conditions are then
         measured on the sparse data of the cone program, independently of the active-set
         bookkeeping: equalities, primal feasibility of every row, dual sign, stationarity and
         the duality gap ``lam' (b_n - A_n x)``. ``A_n x`` and ``A_n' lam`` are taken through
@@ -625,15 +599,15 @@ class CondensedQP:
             else:
                 orig = np.where(sa > 0, self._orig_up[ia], self._orig_dn[ia])
             lam[orig] = lam_a
-        # A_n' lam = G' mu with mu the signed sum of the original rows' multipliers per distinct
-        # row: s_a lam_a on the active rows (one original row each, of sign s_a), 0 elsewhere
-        mu_a = sa * lam_a
-        mu = np.zeros(self.m)
-        mu[ia] = mu_a
-        ineq = self._GT @ mu
-        # K [x; nu] = [-c - G' mu; b_z]: [x; nu] = [x0; nu0] - sum_a mu_a K^-1 [G_a'; 0]
-        sol = self._sol0 - mu_a @ self._columns(ia) if ia.size else self._sol0.copy()
-        x, nu = sol[: self.n], sol[self.n :]
+        # A_n' lam = G' mu with mu the signed sum of the original rows' multipliers per distinct row
+        ineq = self._GT @ np.bincount(self.row_index, weights=self.row_sign * lam, minlength=self.m)
+        if ia.size:
+            rhs = self._rhs0.copy()
+            rhs[: self.n] -= ineq
+            sol = self._lu.solve(rhs)
+            x, nu = sol[: self.n], sol[self.n :]
+        else:
+            x, nu = self.x0.copy(), self.nu0.copy()
         slack = b_n - self.row_sign * (self.G @ x)[self.row_index]
         grad = self.P @ x + self.c
         stat = grad + self._AzT @ nu + ineq
@@ -1112,9 +1086,8 @@ class FastQP:
     dense Schur complement of all distinct inequality rows (``m`` rows: ``8 m^2`` bytes, 15 MB
     on Simulation I's default mesh with ``m = 1390``). The factorization and the columns of the
     reduced inverse Hessian (:class:`ReducedInverse`) are shared by every ``FastQP`` on the same
-    transcription, e.g. a planner's copy with more keep-out samples. Each row that is ever
-    active keeps a column of the KKT system's inverse (``8 (n + m_z)`` bytes: 20 kB on
-    Simulation I). Not thread-safe (work arrays are reused between solves).
+    transcription, e.g. a planner's copy with more keep-out samples. Not thread-safe (work
+    arrays are reused between solves).
     """
 
     def __init__(self, qp: ChannelQP, method: str = "active_set", *, fallback: bool = True) -> None:
