@@ -471,7 +471,7 @@ class Planner:
                   f"re-solved with {FALLBACK_SOLVER}: {sol.solver_status}")
         time_ = (failed.solver_time or 0.0) + (sol.solver_time or 0.0)
         return QPSolution(sol.status, sol.objective, sol.z, sol.eq_duals,
-                          failed.solve_time + sol.solve_time, time_, detail)
+                          failed.solve_time + sol.solve_time, time_, detail, sol.bound_duals)
 
     def _search(self, enc: Encounter, choices, sampled: SampledKeepOuts | None = None) -> SideSearch:
         t = self.disc.sample_t
