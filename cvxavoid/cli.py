@@ -569,12 +569,7 @@ def _cmd_fleet(args: argparse.Namespace) -> int:
     if args.out is not None and args.out.exists() and not args.out.is_dir():
         raise _InputError(f"--out {args.out}: is not a directory")
     fleet = load_fleet(args.fleet)
-    library = None
-    if args.library is not None:
-        from cvxavoid.library import Library
-
-        library = Library.open(args.library)
-    result = plan_fleet(fleet, workers=args.workers, scheduler=args.scheduler, library=library)
+    result = plan_fleet(fleet, workers=args.workers, scheduler=args.scheduler, library=args.library)
     note = sys.stderr if args.json else sys.stdout
     if args.json:
         print(json.dumps(result.to_dict(), indent=2, allow_nan=False))

@@ -837,9 +837,6 @@ def _scenario_to_dict(s: Scenario) -> dict[str, Any]:
     v, lim, w = s.vehicle, s.input_limits, s.weights
     assert lim is not None  # filled in by Scenario.__post_init__
 
-    def track(t: Track) -> dict[str, list[float]]:
-        return {"position": _floats(t.position), "velocity": _floats(t.velocity)}
-
     return {
         "name": s.name,
         "vehicle": {
@@ -848,7 +845,7 @@ def _scenario_to_dict(s: Scenario) -> dict[str, Any]:
             "arm_length": float(v.arm_length),
             "inertia": _floats(v.inertia),
         },
-        "own": track(s.own),
+        "own": s.own.to_dict(),
         "intruders": [t.to_dict() for t in s.intruders],
         "safety_distance": float(s.safety_distance),
         "horizon": float(s.horizon),
