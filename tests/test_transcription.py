@@ -137,6 +137,47 @@ def test_unpacked_trajectory_is_the_interpolant_of_the_solution():
     assert traj.layout() == from_lists.layout() == restored.layout()
 
 
+def test_uniform_sampling_is_the_trajectory_in_the_world(monkeypatch):
+    # the output samples of a result (UniformSampling.world: the Numba kernel) against its
+    # NumPy twin (evaluate + _world_numpy, the same sums in the same order: equal) and against
+    # scipy's per-segment interpolant mapped by hand, on a mesh of mixed degrees; a trajectory
+    # built from lists (not on the layout) takes the trajectory's own methods, to round-off
+    from cvxavoid.transcription import trajectory
+
+    model = wide_model("lateral")
+    scaling = channel_scaling(model, Weights(), 25.0)
+    mesh = Mesh(np.array([0.0, 0.4, 1.0, 1.3, 2.0]), (8, 5, 8, 11))
+    tr = Transcription(model, mesh, scaling)
+    rng = np.random.default_rng(3)
+    traj = tr.unpack(rng.normal(size=tr.n_vars))
+    origin, velocity = rng.normal(size=3), rng.normal(size=3)
+    direction = np.linalg.qr(rng.normal(size=(3, 3)))[0][1]
+    sampling = tr.layout.uniform(2.0, 1201)
+    assert tr.layout.uniform(2.0, 1201) is sampling and tr.layout.uniform(2.0, 601) is not sampling
+    t = np.linspace(0.0, 2.0, 1201)
+    np.testing.assert_array_equal(sampling.t, t)
+    assert not sampling.t.flags.writeable
+    d = _per_segment_reference(mesh.breaks, t, traj.support_t, [x[:, 0] for x in traj.states])
+    u = _per_segment_reference(mesh.breaks, t, traj.collocation_t, traj.inputs)
+    ref = origin + t[:, None] * velocity + d[:, None] * direction
+    from_lists = ChannelTrajectory(traj.breaks, traj.support_t, traj.states, traj.collocation_t,
+                                   traj.inputs, traj.terminal_state)
+    compiled = trajectory.compiled(trajectory._world_loops) is not None
+    kernel = sampling.world(traj, origin, velocity, direction)
+    monkeypatch.setattr(trajectory, "compiled", lambda fn: None)  # the twin
+    twin = sampling.world(traj, origin, velocity, direction)
+    assert [x.shape for x in twin] == [(1201, 3), (1201,)]
+    for pos, ctl in (kernel, twin, sampling.world(from_lists, origin, velocity, direction)):
+        assert np.abs(pos - ref).max() <= 1e-12 * np.abs(ref).max()
+        assert np.abs(ctl - u).max() <= 1e-12 * np.abs(u).max()
+    if compiled:
+        np.testing.assert_array_equal(kernel[0], twin[0])
+        np.testing.assert_array_equal(kernel[1], twin[1])
+    dev, ctl = sampling.evaluate(traj)  # the operators: the trajectory's own products at t
+    np.testing.assert_array_equal(dev, traj.deviation_at(t))
+    np.testing.assert_array_equal(ctl, traj.inputs_at(t))
+
+
 def test_kept_operators_are_keyed_by_the_node_times_and_bounded():
     # two meshes evaluated at one long grid, alternately: each trajectory gets its own
     # interpolant (against short evaluations, which keep nothing); the kept operators stay

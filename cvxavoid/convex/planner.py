@@ -46,6 +46,7 @@ from cvxavoid.transcription.error import refine_mesh
 from cvxavoid.transcription.model import CHANNEL_AXIS, ChannelModel, channel_model
 from cvxavoid.transcription.scaling import ChannelScaling, channel_scaling
 from cvxavoid.transcription.trajectory import ChannelTrajectory
+from cvxavoid.transcription.trajectory import warm_up as warm_sampling
 from cvxavoid.verification.verify import SEPARATION_RTOL, dip_times, verify_plan
 
 __all__ = ["Planner", "resolve_maneuver"]
@@ -206,6 +207,7 @@ class Planner:
                                           compiled=self.fast is not False)
         if self.fast is not False:
             warm_bounds()  # compile (or load) the compensation kernel now, not in a solve
+            warm_sampling()  # and the output samples' kernel
 
     # ------------------------------------------------------------------ solve
     def solve(self, scenario: Scenario | None = None) -> PlanResult:
@@ -547,8 +549,10 @@ class Planner:
             )
             timings["qp_solves"] = sum(c.solution is not None for c in search.candidates)
         timings["refinements"] = refinements
-        t_out = _output_times(self, scenario.horizon)  # the trajectory's layout keeps its operators
-        position = _world_positions(enc.frame, t_out, axis, trajs[axis].deviation_at(t_out))
+        # the output samples, by the operators the mesh's layout keeps at these times
+        sampling = self.transcription.layout.uniform(scenario.horizon, OUTPUT_SAMPLES)
+        frame = enc.frame
+        position, control = sampling.world(trajs[axis], frame.p0, frame.v, frame.axes[axis])
         message = ""
         if status == INFEASIBLE:
             reasons = {c["status_detail"] for c in candidates if "safety distance" in c["status_detail"]}
@@ -581,9 +585,9 @@ class Planner:
             min_separation_time=ver.min_separation_time,
             solve_time=search_time,
             solver=self.solver,
-            t=t_out,
+            t=sampling.t.copy(),
             position=position,
-            control=trajs[axis].inputs_at(t_out)[:, None],
+            control=control[:, None],
             maneuver=self.channel,
             control_names=[self.model.input_name],
             conflicts=enc.conflicts,
@@ -657,15 +661,6 @@ def _certificate(
     scale: float,
 ):
     """Candidates (costs in SI with the cost ``scale``) and the certificate of a side search."""
-    names = SIDE_NAMES[axis]
-
-    def label(signs):
-        out = [None] * len(scenario.intruders)
-        for k, s in enumerate(signs):
-            if s:
-                out[enc.keepouts[k].intruder] = names[0 if s > 0 else 1]
-        return out
-
     if search is None:
         return [], {
             "method": "none",
@@ -673,17 +668,40 @@ def _certificate(
             "qp_solves": 0,
             "summary": "planned route is conflict-free: cost 0 is the global minimum",
         }
-    cands = [
-        {
-            "sides": label(c.signs),
+    names = SIDE_NAMES[axis]
+    intruder = [ko.intruder for ko in enc.keepouts]
+    n_intr = len(scenario.intruders)
+    # one pass over the nodes: their records and the tallies of the certificate's account
+    cands = []
+    solved = fallbacks = full = partial = by_bound = infeasible = 0
+    for c in search.candidates:
+        sides: list[str | None] = [None] * n_intr
+        below = 1  # the combinations under the node: its keep-outs without a side yet
+        for k, sign in enumerate(c.signs):
+            if sign:
+                sides[intruder[k]] = names[0 if sign > 0 else 1]
+            else:
+                below *= len(choices[k])
+        if c.solution is not None:
+            detail = c.solution.solver_status
+            solved += 1
+            fallbacks += "re-solved with" in detail
+            partial += not c.complete and 0 in c.signs
+        else:
+            detail = c.status
+        full += c.complete
+        if c.status == "pruned":
+            by_bound += below
+        elif c.status == INFEASIBLE:
+            infeasible += below
+        cands.append({
+            "sides": sides,
             "status": c.status,
-            "status_detail": c.solution.solver_status if c.solution is not None else c.status,
+            "status_detail": detail,
             "cost": c.objective * scale if math.isfinite(c.objective) else None,
             "complete": c.complete,
             "lower_bound": c.lower_bound * scale,
-        }
-        for c in search.candidates
-    ]
+        })
     k = len(enc.keepouts)
     n_comb = math.prod(len(c) for c in choices)
     forced = n_comb < 2**k
@@ -692,7 +710,6 @@ def _certificate(
         if forced
         else "both sides of every keep-out window"
     )
-    solved = sum(c.solution is not None for c in search.candidates)
     cert = {
         "method": "branch_and_bound",
         "keepouts": k,
@@ -701,14 +718,14 @@ def _certificate(
         "pruned_by_bound": search.pruned_bound,
         "pruned_infeasible": search.pruned_infeasible,
         "solver_failures": search.errors,
-        "fallback_solves": sum(
-            "re-solved with" in c.solution.solver_status for c in search.candidates if c.solution is not None
-        ),
+        "fallback_solves": fallbacks,
         "certified": search.certified and search.best is not None,
         "scope": scope,
     }
     if cert["certified"]:
-        cert["summary"] = f"global optimum over {scope}: " + _search_account(search, choices, n_comb)
+        cert["summary"] = f"global optimum over {scope}: " + _search_account(
+            n_comb, full, by_bound, infeasible, solved, partial
+        )
     elif search.errors:
         cert["summary"] = f"not certified: {search.errors} QP solve(s) failed"
     else:
@@ -717,19 +734,14 @@ def _certificate(
     return cands, cert
 
 
-def _search_account(search: SideSearch, choices: list[tuple[int, ...]], n_comb: int) -> str:
-    """What happened to each side combination, in words that add up to ``n_comb``."""
+def _search_account(n_comb: int, full: int, by_bound: int, infeasible: int, qps: int, partial: int) -> str:
+    """What happened to each side combination, in words that add up to ``n_comb``: ``full``
+    solved as a QP, ``by_bound`` ruled out by a lower bound, ``infeasible``, the rest dominated
+    by a relaxation; ``qps`` QPs solved, ``partial`` of them with keep-outs left out."""
 
     def plural(n: int, word: str) -> str:
         return f"{n} {word}" + ("" if n == 1 else "s")
 
-    def below(c) -> int:  # the combinations under a node: its keep-outs without a side yet
-        return math.prod(len(choices[j]) for j, s in enumerate(c.signs) if s == 0)
-
-    cands = search.candidates
-    full = sum(c.complete for c in cands)
-    by_bound = sum(below(c) for c in cands if c.status == "pruned")
-    infeasible = sum(below(c) for c in cands if c.status == INFEASIBLE)
     # completions of a relaxation whose solution already clears their keep-outs: none is cheaper
     dominated = n_comb - full - by_bound - infeasible
     parts = [f"{full} solved as a QP" + (" (the cheapest is the optimum)" if full > 1 else "")]
@@ -739,24 +751,11 @@ def _search_account(search: SideSearch, choices: list[tuple[int, ...]], n_comb: 
         parts.append(f"{infeasible} infeasible")
     if dominated:
         parts.append(f"{dominated} no cheaper than a relaxation whose plan already clears them")
-    qps = [c for c in cands if c.solution is not None]
-    partial = sum(not c.complete and 0 in c.signs for c in qps)
     text = f"of {plural(n_comb, 'side combination')}, " + ", ".join(parts)
-    text += f"; {plural(len(qps), 'QP')} solved in all"
+    text += f"; {plural(qps, 'QP')} solved in all"
     if partial:
         text += f", {partial} of them with some keep-outs left out (a lower bound)"
     return text
-
-
-def _world_positions(frame, t: np.ndarray, axis: int, deviation: np.ndarray) -> np.ndarray:
-    """``frame.to_world(t, dev)`` for a deviation ``dev`` that is zero but on route axis
-    ``axis`` (where it is ``deviation``), column by column: the same sums, without the
-    (len(t), 3) temporaries."""
-    out = np.empty((len(t), 3))
-    for j in range(3):
-        out[:, j] = frame.p0[j] + t * frame.v[j]
-        out[:, j] += deviation * frame.axes[axis, j]
-    return out
 
 
 def _mesh_summary(planner: Planner) -> dict:
@@ -769,13 +768,3 @@ def _mesh_summary(planner: Planner) -> dict:
         planner._described = kept
     summary = kept[1]
     return dict(summary, breaks=list(summary["breaks"]), degrees=list(summary["degrees"]))
-
-
-def _output_times(planner: Planner, horizon: float) -> np.ndarray:
-    """A copy of ``np.linspace(0, horizon, OUTPUT_SAMPLES)``, the times computed once per
-    planner and horizon."""
-    kept = planner.__dict__.get("_output_t")
-    if kept is None or kept[0] != horizon:
-        kept = (horizon, np.linspace(0.0, horizon, OUTPUT_SAMPLES))
-        planner._output_t = kept
-    return kept[1].copy()

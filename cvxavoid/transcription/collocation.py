@@ -243,19 +243,26 @@ class Transcription:
     # ------------------------------------------------------------------ postsolve
     def unpack(self, z: np.ndarray) -> ChannelTrajectory:
         """Node values in SI units (the inverse of the scaling) from a scaled solution ``z``."""
-        layout, state_idx, input_idx, terminal = self._unpacking
-        sc = self.scaling
-        xs = z[state_idx].reshape(-1, self.n)  # every segment's (N + 1) x n state block, stacked
+        layout, idx, scale, n_x, terminal = self._unpacking
+        v = z[idx]  # every segment's (N + 1) x n state block, stacked, then every LG input
+        v *= scale
         xf = terminal @ z[self.x_offset[-1] :]  # the last segment's quadrature
-        return ChannelTrajectory.from_stacked(layout, sc.unscale_states(xs), sc.unscale_input(z[input_idx]),
-                                              sc.unscale_states(xf))
+        return ChannelTrajectory.from_stacked(layout, v[:n_x].reshape(-1, self.n), v[n_x:],
+                                              self.scaling.unscale_states(xf))
+
+    @property
+    def layout(self) -> TrajectoryLayout:
+        """The node times of the trajectories :meth:`unpack` returns (one shared layout)."""
+        return self._unpacking[0]
 
     @cached_property
     def _unpacking(self):
         """What :meth:`unpack` needs that depends only on the mesh: the trajectory layout (node
-        times), the indices of the states and inputs in ``z``, and the map from the last
-        segment's variables to the terminal state ``X_0 + h/2 sum_k w_k (A X_k + B U_k)`` (its
-        quadrature row of :attr:`A_eq`, whose ``X_f`` is on the right-hand side)."""
+        times), the indices in ``z`` of the states then the inputs, the factors that unscale
+        them (:meth:`~cvxavoid.transcription.scaling.ChannelScaling.unscale_states` and
+        ``unscale_input`` as one elementwise product), the number of state values, and the map
+        from the last segment's variables to the terminal state ``X_0 + h/2 sum_k w_k (A X_k +
+        B U_k)`` (its quadrature row of :attr:`A_eq`, whose ``X_f`` is on the right-hand side)."""
         sup_t, col_t, state_idx, input_idx = [], [], [], []
         for s, N in enumerate(self.mesh.degrees):
             a, b = self.mesh.breaks[s], self.mesh.breaks[s + 1]
@@ -266,7 +273,11 @@ class Transcription:
         row, scale = self.quad_rows[-1]
         terminal = self.A_eq[row : row + self.n, self.x_offset[-1] :].toarray() / scale
         layout = TrajectoryLayout(self.mesh.breaks, sup_t, col_t)
-        return layout, np.concatenate(state_idx), np.concatenate(input_idx), terminal
+        state_idx, input_idx = np.concatenate(state_idx), np.concatenate(input_idx)
+        ones = np.ones((len(state_idx) // self.n, self.n))
+        factors = np.concatenate((self.scaling.unscale_states(ones).ravel(),
+                                  self.scaling.unscale_input(np.ones(len(input_idx)))))
+        return layout, np.concatenate((state_idx, input_idx)), factors, len(state_idx), terminal
 
     def costates(self, eq_duals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Costate estimates at the LG times from the equality multipliers.

@@ -9,6 +9,9 @@ What depends only on the node times (local node coordinates, barycentric weights
 interpolation operator at a grid of times evaluated again and again, such as a result's
 output samples) lives in a :class:`TrajectoryLayout`, which every trajectory unpacked on one
 mesh shares (:meth:`ChannelTrajectory.from_stacked`); the node values are the trajectory's own.
+A result's output samples (the deviation, the input and the world position at uniform times)
+are one pass over the operators of a :class:`UniformSampling` that the layout keeps
+(:meth:`TrajectoryLayout.uniform`).
 """
 
 from __future__ import annotations
@@ -19,9 +22,10 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
+from cvxavoid._numba import compiled
 from cvxavoid.transcription.lg import barycentric_weights
 
-__all__ = ["ChannelTrajectory", "TrajectoryLayout"]
+__all__ = ["ChannelTrajectory", "TrajectoryLayout", "UniformSampling", "warm_up"]
 
 #: An evaluation at between MEMO_MIN_TIMES and MEMO_MAX_TIMES times goes through the sparse
 #: interpolation operator at those times, which is kept: evaluating the same times on the same
@@ -177,6 +181,111 @@ class TrajectoryLayout:
         """A hashable key of the breaks and node times."""
         return (self.breaks.tobytes(), np.concatenate(self.support_t).tobytes(),
                 np.concatenate(self.collocation_t).tobytes())
+
+    def uniform(self, horizon: float, count: int) -> UniformSampling:
+        """The :class:`UniformSampling` of this layout at ``np.linspace(0, horizon, count)``,
+        built on first use and kept (it depends only on the layout, ``horizon`` and ``count``)."""
+        kept = self.__dict__.setdefault("_uniform", {})
+        key = (float(horizon), int(count))
+        sampling = kept.get(key)
+        if sampling is None:
+            sampling = kept[key] = UniformSampling(self, np.linspace(0.0, horizon, count))
+        return sampling
+
+
+class UniformSampling:
+    """A trajectory's deviation (state 0) and input at fixed times, and its world positions.
+
+    Keeps the layout's interpolation operators at ``t`` (the ones :meth:`ChannelTrajectory.
+    deviation_at` and :meth:`ChannelTrajectory.inputs_at` apply at ``t``): for a trajectory on
+    the layout, :meth:`world` is one pass over their rows (a Numba kernel,
+    :func:`_world_loops`; the twin is :meth:`evaluate` and :func:`_world_numpy`, the same
+    sums in the same order). Immutable (``t`` is read-only).
+
+    Parameters
+    ----------
+    layout : TrajectoryLayout
+        The node times.
+    t : ndarray
+        The sample times (s).
+    """
+
+    def __init__(self, layout: TrajectoryLayout, t: np.ndarray) -> None:
+        self.layout = layout
+        self.t = _frozen(t)
+        self.states_operator, self.inputs_operator = (
+            nodes.operator(self.t, nodes.segments(self.t))
+            for nodes in (layout.state_nodes, layout.input_nodes)
+        )
+
+    def evaluate(self, traj: ChannelTrajectory) -> tuple[np.ndarray, np.ndarray]:
+        """``(traj.deviation_at(t), traj.inputs_at(t))``: by the kept operators for a
+        trajectory on the layout (unpacked on its mesh), else by those methods."""
+        if traj.__dict__.get("_layout") is not self.layout:
+            return traj.deviation_at(self.t), traj.inputs_at(self.t)
+        return (self.states_operator @ traj._state_basis.values[:, 0],
+                self.inputs_operator @ traj._input_basis.values[:, 0])
+
+    def world(
+        self, traj: ChannelTrajectory, origin: np.ndarray, velocity: np.ndarray, direction: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """World positions ``origin + t velocity + d(t) direction`` (len(t), 3) of a
+        trajectory whose deviation ``d`` is along ``direction``, and its input ``u(t)``
+        (len(t),), at the times ``t``."""
+        kernel = compiled(_world_loops)
+        if kernel is None or traj.__dict__.get("_layout") is not self.layout:
+            d, u = self.evaluate(traj)
+            return _world_numpy(self.t, d, origin, velocity, direction), u
+        ls, lu = self.states_operator, self.inputs_operator
+        return kernel(ls.indptr, ls.indices, ls.data, np.ascontiguousarray(traj._state_basis.values),
+                      lu.indptr, lu.indices, lu.data, np.ascontiguousarray(traj._input_basis.values),
+                      self.t, origin, velocity, direction)
+
+
+def _world_numpy(
+    t: np.ndarray, deviation: np.ndarray, origin: np.ndarray, velocity: np.ndarray, direction: np.ndarray
+) -> np.ndarray:
+    """``origin + t velocity + deviation direction``, column by column: the NumPy twin of
+    :func:`_world_loops`'s positions (the same sums in the same order)."""
+    out = np.empty((len(t), 3))
+    for j in range(3):
+        out[:, j] = t * velocity[j] + origin[j]
+        out[:, j] += deviation * direction[j]
+    return out
+
+
+def _world_loops(s_ptr, s_idx, s_val, states, u_ptr, u_idx, u_val, inputs, t, origin, velocity,
+                 direction):  # pragma: no cover - compiled by Numba; the twin is covered
+    """:meth:`UniformSampling.world` in one pass over the operators' CSR rows: per time, the
+    deviation (column 0 of ``states``) and the input (column 0 of ``inputs``) as the row's
+    sums in order from 0 (as scipy's CSR product sums them), then the position."""
+    n = len(t)
+    position = np.empty((n, 3))
+    control = np.empty(n)
+    for i in range(n):
+        d = 0.0
+        for jj in range(s_ptr[i], s_ptr[i + 1]):
+            d += s_val[jj] * states[s_idx[jj], 0]
+        u = 0.0
+        for jj in range(u_ptr[i], u_ptr[i + 1]):
+            u += u_val[jj] * inputs[u_idx[jj], 0]
+        control[i] = u
+        for c in range(3):
+            position[i, c] = t[i] * velocity[c] + origin[c] + d * direction[c]
+    return position, control
+
+
+def warm_up() -> bool:
+    """Compile (or load from Numba's cache) :func:`_world_loops` on a tiny trajectory, through
+    :meth:`UniformSampling.world` (so with the argument types of every call), so that the
+    first result is not charged for it. Returns whether it is compiled."""
+    if compiled(_world_loops) is None:
+        return False
+    layout = TrajectoryLayout(np.array([0.0, 1.0]), [np.array([0.0, 0.5, 1.0])], [np.array([0.5, 1.0])])
+    traj = ChannelTrajectory.from_stacked(layout, np.zeros((3, 2)), np.zeros(2), np.zeros(2))
+    zero = np.zeros(3)
+    layout.uniform(1.0, 3).world(traj, zero, zero, np.eye(3)[1])
+    return True
 
 
 def _frozen(x: np.ndarray) -> np.ndarray:
