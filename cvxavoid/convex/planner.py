@@ -409,6 +409,13 @@ class Planner:
 
     def _check_compatible(self, scenario: Scenario) -> None:
         ref = self.scenario
+        if scenario is ref:
+            return
+        fixed = (scenario.vehicle, scenario.input_limits, scenario.weights, scenario.horizon,
+                 scenario.safety_distance, scenario.attitude_limit, scenario.maneuver)
+        if fixed == (ref.vehicle, ref.input_limits, ref.weights, ref.horizon, ref.safety_distance,
+                     ref.attitude_limit, ref.maneuver):
+            return  # the usual case, in one comparison; else the first field that differs
         for name in ("vehicle", "input_limits", "weights", "horizon", "safety_distance", "attitude_limit"):
             if getattr(scenario, name) != getattr(ref, name):
                 raise ProblemError(
