@@ -215,6 +215,31 @@ def test_result_samples_are_the_plan_at_the_output_times(sim1):
     assert first.mesh["degrees"] is not again.mesh["degrees"]
 
 
+@pytest.mark.parametrize("changes,match", [
+    ({"weights": {"deviation": 20.0, "input": 1.0}}, "^weights: differs from the scenario this Planner"),
+    ({"horizon": 41.0}, "^horizon: differs from the scenario this Planner"),
+    ({"safety_distance": 30.0}, "^safety_distance: differs from the scenario this Planner"),
+    ({"attitude_limit": 0.3}, "^attitude_limit: differs from the scenario this Planner"),
+    ({"maneuver": "vertical"}, "^maneuver: differs from the Planner's"),
+])
+def test_a_scenario_with_other_fixed_fields_is_refused(sim1, plain_planner, changes, match):
+    # the fields a re-solve must share, each named when it differs; equal fields pass, as
+    # equal copies (an encounter with other intruders) and the planner's own scenario do
+    from cvxavoid.exceptions import ProblemError
+
+    planner = plain_planner
+    with pytest.raises(ProblemError, match=match):
+        planner._check_compatible(sim1.replace(**changes))
+    planner._check_compatible(sim1)
+    planner._check_compatible(sim1.replace(intruders=sim1.intruders[:1], weights=dict(
+        deviation=sim1.weights.deviation, input=sim1.weights.input)))
+
+
+@pytest.fixture(scope="module")
+def plain_planner(sim1):
+    return Planner(sim1)
+
+
 def test_mesh_summary_follows_the_discretization(sim1):
     # the summary kept on a planner is its own discretization's, never a copy's
     from cvxavoid.convex.planner import _mesh_summary
