@@ -551,10 +551,12 @@ class Planner:
             certificate = dict(certificate, certified=False,
                                summary=f"not certified: {unmet}; on the last mesh, {certificate['summary']}")
         if search is not None:
-            timings["solver"] = float(
-                sum(c.solution.solver_time or 0.0 for c in search.candidates if c.solution is not None)
-            )
-            timings["qp_solves"] = sum(c.solution is not None for c in search.candidates)
+            solver = 0.0
+            for c in search.candidates:
+                if c.solution is not None:
+                    solver += c.solution.solver_time or 0.0
+            timings["solver"] = float(solver)
+            timings["qp_solves"] = certificate["qp_solves"]
         timings["refinements"] = refinements
         # the output samples, by the operators the mesh's layout keeps at these times
         sampling = self.transcription.layout.uniform(scenario.horizon, OUTPUT_SAMPLES)
@@ -603,11 +605,8 @@ class Planner:
             verification=ver,
             certificate=certificate,
             candidates=candidates,
-            mesh=_mesh_summary(self) | {
-                "segment_errors": ver.segment_errors,
-                "mesh_error": ver.mesh_error,
-                "rounds": int(timings.get("mesh_rounds", 0)),
-            },
+            mesh=_mesh_summary(self, segment_errors=ver.segment_errors, mesh_error=ver.mesh_error,
+                               rounds=int(timings.get("mesh_rounds", 0))),
             timings=timings,
             message=message,
             scenario=scenario,
@@ -765,13 +764,13 @@ def _search_account(n_comb: int, full: int, by_bound: int, infeasible: int, qps:
     return text
 
 
-def _mesh_summary(planner: Planner) -> dict:
-    """``planner.disc.describe()``, computed once per discretization (kept on the planner with
-    the discretization it describes; a copy on another one computes its own). The lists in it
-    are copies, so results do not share them."""
+def _mesh_summary(planner: Planner, **extra) -> dict:
+    """``planner.disc.describe() | extra``, the description computed once per discretization
+    (kept on the planner with the discretization it describes; a copy on another one computes
+    its own). The lists in it are copies, so results do not share them."""
     kept = planner.__dict__.get("_described")
     if kept is None or kept[0] is not planner.disc:
         kept = (planner.disc, planner.disc.describe())
         planner._described = kept
     summary = kept[1]
-    return dict(summary, breaks=list(summary["breaks"]), degrees=list(summary["degrees"]))
+    return dict(summary, breaks=list(summary["breaks"]), degrees=list(summary["degrees"]), **extra)
