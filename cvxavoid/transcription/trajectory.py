@@ -175,6 +175,7 @@ class TrajectoryLayout:
         self.collocation_t = [_frozen(x) for x in collocation_t]
         self.state_nodes = _Nodes(self.breaks, self.support_t)
         self.input_nodes = _Nodes(self.breaks, self.collocation_t)
+        self._uniform: dict[tuple[float, int], UniformSampling] = {}  # see uniform()
 
     @cached_property
     def key(self) -> tuple[bytes, bytes, bytes]:
@@ -185,11 +186,10 @@ class TrajectoryLayout:
     def uniform(self, horizon: float, count: int) -> UniformSampling:
         """The :class:`UniformSampling` of this layout at ``np.linspace(0, horizon, count)``,
         built on first use and kept (it depends only on the layout, ``horizon`` and ``count``)."""
-        kept = self.__dict__.setdefault("_uniform", {})
-        key = (float(horizon), int(count))
-        sampling = kept.get(key)
+        sampling = self._uniform.get((horizon, count))
         if sampling is None:
-            sampling = kept[key] = UniformSampling(self, np.linspace(0.0, horizon, count))
+            t = np.linspace(0.0, horizon, count)
+            sampling = self._uniform[float(horizon), int(count)] = UniformSampling(self, t)
         return sampling
 
 
