@@ -71,7 +71,9 @@ __all__ = [
     "METHODS",
     "AGREEMENT_RTOL",
     "CALL_PARTS",
+    "CALL_TARGETS",
     "CallParts",
+    "call_targets",
     "call_parts",
     "machine",
     "outside_solver_fraction",
@@ -367,6 +369,61 @@ CALL_PARTS = {
              "solve loop's bookkeeping, mesh refinement decisions",
 }
 
+#: The functions and methods :func:`call_parts` wraps, per part of :data:`CALL_PARTS`, as
+#: ``"module:qualified name"``; a method must be defined on that class itself. The one table of
+#: them: a target that a refactoring renamed or removed makes :func:`call_parts` raise (its time
+#: would otherwise show as ``other``). The ``qp_wrapper`` targets are QP calls: their reported
+#: ``solver_time`` is booked as ``solver``.
+CALL_TARGETS = {
+    "analysis": ("cvxavoid.convex.planner:analyze",),
+    "resolve_check": ("cvxavoid.convex.planner:Planner._resolving",
+                      "cvxavoid.convex.planner:Planner._too_coarse"),
+    "rebuild": ("cvxavoid.convex.planner:Planner._on", "cvxavoid.convex.planner:Planner._with"),
+    "bounds": ("cvxavoid.convex.planner:Planner._bounds",),
+    "lower_bounds": ("cvxavoid.convex.relaxation:PointRelaxation.bound",),
+    "search": ("cvxavoid.convex.planner:Planner._search",),
+    "qp_wrapper": ("cvxavoid.convex.problem:ChannelQP.solve",
+                   "cvxavoid.convex.problem:ChannelQP.confirm_infeasible",
+                   "cvxavoid.convex.fastpath:FastQP.solve"),
+    "verify": ("cvxavoid.convex.planner:Planner._verify",),
+    "result": ("cvxavoid.convex.planner:Planner._result",),
+}
+
+
+def call_targets() -> list[tuple[object, str, Callable, str]]:
+    """The targets of :data:`CALL_TARGETS` resolved: ``(owner, attribute, function, part)`` per
+    target, in the table's order.
+
+    Raises
+    ------
+    LookupError
+        If a part is not one of :data:`CALL_PARTS` or a target does not exist (a module, a
+        class, or an attribute defined on that class or module itself), naming the target.
+    """
+    import importlib
+
+    out = []
+    for part, names in CALL_TARGETS.items():
+        if part not in CALL_PARTS or part in ("solver", "other"):
+            raise LookupError(f"CALL_TARGETS: {part!r} is not a timed part of CALL_PARTS")
+        for name in names:
+            module, _, qualname = name.partition(":")
+            *path, attr = qualname.split(".")
+            try:
+                owner = importlib.import_module(module)
+                for p in path:
+                    owner = getattr(owner, p)
+            except (ImportError, AttributeError) as e:
+                raise LookupError(f"CALL_TARGETS[{part!r}]: {name}: {e}; update "
+                                  "cvxavoid.bench.CALL_TARGETS") from e
+            fn = vars(owner).get(attr)
+            if not callable(fn):
+                raise LookupError(f"CALL_TARGETS[{part!r}]: {name}: no {attr!r} defined on "
+                                  f"{getattr(owner, '__name__', owner)} (renamed or removed?); update "
+                                  "cvxavoid.bench.CALL_TARGETS")
+            out.append((owner, attr, fn, part))
+    return out
+
 
 class CallParts:
     """Exclusive wall times of the parts of planner calls (:data:`CALL_PARTS`), accumulated
@@ -458,35 +515,16 @@ def outside_solver_fraction(solver: float, wall: float) -> float:
 def call_parts():
     """Time the parts of every planner call made inside the ``with`` block.
 
-    Wraps, for the duration of the block only, the methods named in :data:`CALL_PARTS` on their
-    classes (a method a refactoring removed is skipped: its time then shows as ``other``).
-    The wrappers add about a microsecond per wrapped call. Yields the :class:`CallParts`.
+    Wraps, for the duration of the block only, the functions and methods of
+    :data:`CALL_TARGETS` (:func:`call_targets`: a target that does not exist raises
+    ``LookupError`` before anything is wrapped). The wrappers add about a microsecond per
+    wrapped call. Yields the :class:`CallParts`.
     """
-    from cvxavoid.convex import fastpath, planner, problem, relaxation
-
     parts = CallParts()
-    targets = [
-        (planner, "analyze", "analysis", False),
-        (planner.Planner, "_resolving", "resolve_check", False),
-        (planner.Planner, "_too_coarse", "resolve_check", False),
-        (planner.Planner, "_on", "rebuild", False),
-        (planner.Planner, "_with", "rebuild", False),
-        (planner.Planner, "_bounds", "bounds", False),
-        (relaxation.PointRelaxation, "bound", "lower_bounds", False),
-        (planner.Planner, "_search", "search", False),
-        (problem.ChannelQP, "solve", "qp_wrapper", True),
-        (problem.ChannelQP, "confirm_infeasible", "qp_wrapper", True),
-        (fastpath.FastQP, "solve", "qp_wrapper", True),
-        (planner.Planner, "_verify", "verify", False),
-        (planner.Planner, "_result", "result", False),
-    ]
     saved = []
-    for owner, attr, part, qp in targets:
-        fn = owner.__dict__.get(attr)
-        if fn is None:
-            continue
+    for owner, attr, fn, part in call_targets():
         saved.append((owner, attr, fn))
-        setattr(owner, attr, parts.wrap(part, fn, qp))
+        setattr(owner, attr, parts.wrap(part, fn, qp=part == "qp_wrapper"))
     try:
         yield parts
     finally:
