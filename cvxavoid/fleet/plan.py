@@ -133,6 +133,11 @@ class UAVPlan:
         A maneuver's pieces (:func:`local_windows`), each with the fleet time of its time 0
         (default: ``[(offset, result)]`` for a maneuver). Outside them the UAV flies its
         straight route (:func:`fleet_kinematics`).
+    library_refusal : str
+        Why the library did not serve this UAV when it was asked (:func:`library_plan`'s
+        reason: a refusal or a failed check; the plan is then the planner's, or none); empty
+        when it served the UAV or was not asked. :attr:`FleetResult.counts`
+        ``library_refused`` counts the UAVs with one.
     """
 
     name: str
@@ -147,6 +152,7 @@ class UAVPlan:
     result: PlanResult | None = field(default=None, repr=False)
     offset: float = 0.0
     pieces: list[tuple[float, PlanResult]] = field(default_factory=list, repr=False)
+    library_refusal: str = ""
 
     def __post_init__(self) -> None:
         if self.maneuvered and not self.pieces and self.result is not None:
@@ -158,6 +164,7 @@ class UAVPlan:
             "name": self.name, "status": self.status, "maneuvered": self.maneuvered,
             "source": self.source, "maneuver": self.maneuver, "cost": self.cost,
             "message": self.message, "intruders": self.intruders, "planning_time": self.planning_time,
+            "library_refusal": self.library_refusal,
         }
         if self.maneuvered:
             # per intruder, the side of the piece that passes it
@@ -499,7 +506,8 @@ def local_windows(scenario: Scenario) -> list[tuple[float, float]]:
 
 def local_scenario(scenario: Scenario, a: float, b: float) -> Scenario:
     """The scenario on ``[a, b]`` (time 0 = ``a``, horizon ``b - a``, the own UAV on its route
-    at ``a``, every intruder's clock shifted); the scenario itself for the whole horizon.
+    at ``a``, every intruder's clock shifted, every other field the scenario's); the scenario
+    itself for the whole horizon.
     Outside ``[a, b]`` the own UAV keeps its route: the local plan starts and ends on it in
     equilibrium, so route + local plans is a trajectory of the whole flight."""
     if a == 0.0 and b == scenario.horizon:
@@ -510,11 +518,8 @@ def local_scenario(scenario: Scenario, a: float, b: float) -> Scenario:
         p.shifted(a) if isinstance(p, SampledPath) else Track(tuple(map(float, p.at(a))), p.velocity)
         for p in scenario.intruders
     )
-    return Scenario(own=Track(start, own.velocity), intruders=intruders,
-                    safety_distance=scenario.safety_distance, horizon=b - a, vehicle=scenario.vehicle,
-                    maneuver=scenario.maneuver, side=scenario.side, input_limits=scenario.input_limits,
-                    weights=scenario.weights, discretization=scenario.discretization, name=scenario.name,
-                    attitude_limit=scenario.attitude_limit)
+    # every other field as it is (a field added to Scenario is carried over too)
+    return scenario.replace(own=Track(start, own.velocity), intruders=intruders, horizon=b - a)
 
 
 def _class_key(scenario: Scenario) -> tuple:
@@ -706,7 +711,7 @@ def plan_fleet(
             dependants[j].append(i)
     running: dict = {}
     planned_relations = 0
-    library_notes: dict[int, str] = {}  # why the library did not serve a UAV
+    refusals: dict[int, str] = {}  # why the library did not serve a UAV
 
     def finish(i: int, plan: UAVPlan, path: SampledPath) -> list[int]:
         plans[i], paths[i] = plan, path
@@ -735,7 +740,7 @@ def plan_fleet(
                 plan = UAVPlan(u.name, OPTIMAL, True, "library", "vertical", float(res.cost),
                                f"library: {why}", names, time.perf_counter() - t_lib, res, u.departure)
                 return finish(i, plan, path_of_result(u, plan))
-            library_notes[i] = f"library: {why}"
+            refusals[i] = why or "refused (no reason given)"
         sc = _scenario(fleet, i, [(j, paths[j]) for j in hs])
         if executor is None:
             return done(i, names, *_plan_job(sc, solver, fast))
@@ -744,14 +749,15 @@ def plan_fleet(
 
     def done(i: int, names: list[str], pieces: list, notes: str, seconds: float) -> list[int]:
         u = fleet.uavs[i]
-        lib_note = library_notes.get(i, "")
+        refusal = refusals.get(i, "")
+        lib_note = f"library: {refusal}" if refusal else ""
         pieces = [(u.departure + a, res) for a, res in pieces]
         offset, result = pieces[-1] if pieces else (u.departure, None)
         if pieces and all(res is not None and res.ok for _, res in pieces):
             channels = "+".join(dict.fromkeys(res.maneuver for _, res in pieces))
             plan = UAVPlan(u.name, OPTIMAL, True, "qp", channels, float(sum(res.cost for _, res in pieces)),
                            "; ".join(x for x in (lib_note, notes) if x), names, seconds, pieces[0][1],
-                           pieces[0][0], pieces)
+                           pieces[0][0], pieces, library_refusal=refusal)
             return finish(i, plan, path_of_result(u, plan))
         status = SOLVER_ERROR if result is None else result.status
         msg = notes or (result.message if result is not None else "")
@@ -761,7 +767,7 @@ def plan_fleet(
                 msg += "; verification: " + "; ".join(result.verification.problems)
         msg = "; ".join(x for x in (lib_note, msg) if x)
         plan = UAVPlan(u.name, status, False, None, None, float("nan"), msg.strip("; "), names, seconds,
-                       result, offset)
+                       result, offset, library_refusal=refusal)
         return finish(i, plan, _straight_path(u))  # it stays in the airspace on its route
 
     try:
@@ -804,8 +810,7 @@ def plan_fleet(
         "pairs_verified": int(verified_pairs),
         "maneuvered": int(sum(p.maneuvered for p in uav_plans)),
         "sources": {src: int(sum(p.source == src for p in uav_plans)) for src in ("library", "qp")},
-        "library_refused": int(sum(p.source != "library" and p.message.startswith("library:")
-                                   for p in uav_plans)),
+        "library_refused": int(sum(bool(p.library_refusal) for p in uav_plans)),
         "unplanned": int(sum(p.status not in (UNCHANGED, OPTIMAL) for p in uav_plans)),
         "extra_cost": float(sum(p.cost for p in uav_plans if p.maneuvered)),
     }
