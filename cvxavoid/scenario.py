@@ -140,7 +140,7 @@ class SampledPath:
     Parameters
     ----------
     t : ndarray
-        Strictly increasing sample times (s), at least 2.
+        Strictly increasing finite sample times (s), at least 2.
     position, velocity : ndarray
         World positions (m) and velocities (m/s) at ``t``.
     margin : float
@@ -158,6 +158,8 @@ class SampledPath:
         v = np.asarray(self.velocity, dtype=float).reshape(-1, 3)
         if t.ndim != 1 or len(t) < 2 or len(p) != len(t) or len(v) != len(t):
             raise ValueError("SampledPath: t (K,), position (K, 3), velocity (K, 3) with K >= 2")
+        if not np.all(np.isfinite(t)):  # an infinite time passes the order test, then gives nan
+            raise ValueError("SampledPath: times must be finite")
         if not np.all(np.diff(t) > 0):
             raise ValueError("SampledPath: t must be strictly increasing")
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):

@@ -64,6 +64,12 @@ def mutated(changes: dict[str, object]) -> dict:
     return data
 
 
+def path(**changes: object) -> dict:
+    """A valid intruder path (file form) for ``intruders.1`` of BASE, with some keys changed."""
+    return {"t": [0.0, 10.0], "position": [[200, -60, 30], [200, -10, 30]],
+            "velocity": [[0, 5, 0], [0, 5, 0]]} | changes
+
+
 ERROR_CASES = [
     # missing required keys
     ({"own": DELETE}, "own", "required"),
@@ -131,6 +137,20 @@ ERROR_CASES = [
     ({"side": ["left"]}, "side", "one entry per intruder (2), got 1"),
     ({"side": ["left", "right", "left"]}, "side", "one entry per intruder"),
     ({"side": 1}, "side", "expected 'auto', a side name or a list"),
+    # an intruder path (SampledPath): K >= 2 samples of matching lengths, finite values
+    ({"intruders.1": path(t=[0.0], position=[[200, -60, 30]], velocity=[[0, 5, 0]])}, "intruders[1]",
+     "SampledPath: t (K,), position (K, 3), velocity (K, 3) with K >= 2"),
+    ({"intruders.1": path(position=[[200, -60, 30], [200, -10, 30], [200, 40, 30]])}, "intruders[1]",
+     "with K >= 2"),
+    ({"intruders.1": path(velocity=[[0, 5, 0]])}, "intruders[1]", "with K >= 2"),
+    ({"intruders.1": path(t=[[0.0, 10.0]])}, "intruders[1]", "with K >= 2"),
+    ({"intruders.1": path(t=[0.0, math.inf])}, "intruders[1]", "SampledPath: times must be finite"),
+    ({"intruders.1": path(t=[math.nan, 10.0])}, "intruders[1]", "SampledPath: times must be finite"),
+    ({"intruders.1": path(position=[[200, -60, 30], [200, math.nan, 30]])}, "intruders[1]",
+     "SampledPath: positions and velocities must be finite"),
+    ({"intruders.1": path(velocity=[[0, 5, 0], [0, -math.inf, 0]])}, "intruders[1]",
+     "SampledPath: positions and velocities must be finite"),
+    ({"intruders.1": path(t=[10.0, 10.0])}, "intruders[1]", "SampledPath: t must be strictly increasing"),
     # intruder inside the safety distance at t = 0
     ({"intruders.1.position": [10, 5, 35]}, "intruders[1].position", "inside the safety"),
     # discretization
