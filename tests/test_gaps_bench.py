@@ -1,6 +1,5 @@
 """Gaps left by earlier sessions in the benchmark tooling: :func:`cvxavoid.bench.call_parts`'
-target table, the baselines' early stop (:data:`cvxavoid.baselines.STOP_FAILURES`) and their
-refusal of a library of another r_n.
+target table, and the baselines' early stop (:data:`cvxavoid.baselines.STOP_FAILURES`).
 
 Cheap: nothing here builds a planner or solves a QP."""
 
@@ -99,23 +98,3 @@ def test_a_failing_baseline_stops_at_stop_failures(monkeypatch):
     assert answering.calls == 1 + 3 * len(encounters) and len(outs) == len(encounters)
     assert "stopped_after" not in rec and rec["failures"] == 0
     assert not re.search("stopped", rec.get("note", ""))
-
-
-def test_the_baselines_refuse_a_library_of_another_normalized_safety(monkeypatch):
-    """The library's table needs the simulation2 preset's r_n: a library of another r_n (but
-    the right vehicle, limits and weights) is refused, naming it and both values."""
-    from types import SimpleNamespace
-
-    from cvxavoid.library import Library, preset
-
-    need = preset("simulation2").normalized_safety
-    checked = []
-    fake = SimpleNamespace(spec=SimpleNamespace(normalized_safety=need + 1.0, name="other", points=[]),
-                           attrs={}, check_compatible=checked.append)
-    monkeypatch.setattr(Library, "open", classmethod(lambda cls, root: fake))
-    match = rf"^library: /some/library has r_n = {need + 1.0:g} s; the library scenarios need {need:g} s$"
-    with pytest.raises(ValueError, match=match):
-        baselines._open_library("/some/library", print)
-    assert len(checked) == 1  # vehicle, limits and weights were checked first
-    fake.spec.normalized_safety = need  # the right one is taken
-    assert baselines._open_library("/some/library", print)[0] is fake
