@@ -72,7 +72,8 @@ def test_minimize_stopped_early_is_a_lower_bound_not_a_proof(twin, monkeypatch, 
 def test_the_verification_stopped_early_does_not_call_the_plan_safe(monkeypatch):
     """Through verify_plan: the plan of Simulation I keeps r over continuous time with the
     default limits; with MAX_ROUNDS = 0 the separation is only bounded below, and the
-    verification does not call the plan safe."""
+    verification does not call the plan safe. On the NumPy path (``COMPILED = False``), which
+    reads the limits at every call; the compiled minimize is held to the same above."""
     from cvxavoid.encounter.analysis import analyze
     from cvxavoid.transcription.model import CHANNEL_AXIS, channel_model
     from cvxavoid.verification.verify import verify_plan
@@ -87,6 +88,7 @@ def test_the_verification_stopped_early_does_not_call_the_plan_safe(monkeypatch)
         return verify_plan({axis: res.trajectories[axis]}, {axis: model}, tracks, sc.safety_distance,
                            sc.horizon)
 
+    monkeypatch.setattr(polynomial, "COMPILED", False)
     full = check()
     assert full.safe and full.min_separation == pytest.approx(res.min_separation, rel=1e-12)
     monkeypatch.setattr(polynomial, "MAX_ROUNDS", 0)
