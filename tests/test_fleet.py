@@ -437,6 +437,7 @@ def test_library_refuses_a_fixed_radius_and_the_qp_plans(small_library):
     b = plan_fleet(fleet, library=small_library).plan("B")
     assert b.status == "optimal" and b.source == "qp"
     assert "library:" in b.message and "r / |v_r| differs from the library's r_n" in b.message
+    assert "r / |v_r| differs from the library's r_n" in b.library_refusal
 
 
 def test_two_conflicts_far_apart_are_two_pieces_with_the_route_between():
