@@ -52,18 +52,57 @@ def _path() -> SampledPath:
     return SampledPath(t, pos, vel, margin=0.5)
 
 
+def _scenario() -> Scenario:
+    """A scenario with every field away from its default."""
+    return Scenario(own=Track((0.0, 0.0, 40.0), (8.0, 1.0, 0.0)),
+                    intruders=(Track((400.0, 60.0, 42.0), (-7.0, -1.0, 0.0)), _path()),
+                    safety_distance=15.0, horizon=60.0, vehicle=Vehicle(mass=1.5),
+                    maneuver="vertical", side=("up", "down"),
+                    input_limits=InputLimits((-1.0, 1.0), (-10.0, 5.0), (-1.0, 1.0)),
+                    weights=Weights(deviation=5.0, input=2.0), discretization={"segment_duration": 2.0},
+                    name="a piece", attitude_limit=0.3)
+
+
+#: Per field of Scenario, another valid value (with the other fields of :func:`_scenario`). A field
+#: added to Scenario must be given one here, and decided: an encounter field (the class planners
+#: re-solve encounters that differ in it) or a class field.
+OTHER_VALUES = {
+    "own": {"own": Track((0.0, 5.0, 40.0), (8.0, 0.0, 0.0))},
+    "intruders": {"intruders": (Track((300.0, 0.0, 45.0), (-6.0, 0.0, 0.0)),), "side": "auto"},
+    "side": {"side": ("down", "up")},
+    "name": {"name": "another"},
+    "safety_distance": {"safety_distance": 16.0},
+    "horizon": {"horizon": 64.0},
+    "vehicle": {"vehicle": Vehicle(mass=1.6)},
+    "maneuver": {"maneuver": "lateral", "side": "auto"},
+    "input_limits": {"input_limits": InputLimits((-1.0, 1.0), (-10.0, 4.0), (-1.0, 1.0))},
+    "weights": {"weights": Weights(deviation=6.0, input=2.0)},
+    "discretization": {"discretization": {"segment_duration": 3.0}},
+    "attitude_limit": {"attitude_limit": 0.2},
+}
+
+
+def test_the_class_planners_key_is_every_field_but_the_encounters():
+    """Two scenarios share a class planner exactly when they differ in encounter fields only
+    (own, intruders, side, name): the key is derived from the dataclass, so a field added to
+    Scenario separates classes (conservative) unless it is declared an encounter field."""
+    sc = _scenario()
+    key = fleet_plan._class_key(sc)
+    hash(key)
+    assert set(OTHER_VALUES) == {f.name for f in dataclasses.fields(Scenario)}, "a field without a value here"
+    for name, change in OTHER_VALUES.items():
+        other = sc.replace(**change)
+        assert getattr(other, name) != getattr(sc, name)
+        same = fleet_plan._class_key(other) == key
+        assert same == (name in fleet_plan.ENCOUNTER_FIELDS), name
+
+
 def test_local_scenario_keeps_every_other_field():
     """The scenario of a piece [a, b] moves the own UAV along its route to ``a``, shifts every
     intruder's clock by ``a`` and has the horizon ``b - a``; every other field of Scenario
     (listed from the dataclass, so a field added later is covered) is the scenario's own, each
     set here away from its default so that a field dropped back to its default fails."""
-    sc = Scenario(own=Track((0.0, 0.0, 40.0), (8.0, 1.0, 0.0)),
-                  intruders=(Track((400.0, 60.0, 42.0), (-7.0, -1.0, 0.0)), _path()),
-                  safety_distance=15.0, horizon=60.0, vehicle=Vehicle(mass=1.5),
-                  maneuver="vertical", side=("up", "down"),
-                  input_limits=InputLimits((-1.0, 1.0), (-10.0, 5.0), (-1.0, 1.0)),
-                  weights=Weights(deviation=5.0, input=2.0), discretization={"segment_duration": 2.0},
-                  name="a piece", attitude_limit=0.3)
+    sc = _scenario()
     default = Scenario(own=sc.own, intruders=sc.intruders, safety_distance=sc.safety_distance,
                        horizon=sc.horizon)
     a, b = 12.0, 40.0

@@ -72,7 +72,7 @@ from cvxavoid.verification.verify import SEPARATION_RTOL
 
 __all__ = [
     "UAVPlan", "FleetResult", "plan_fleet", "screen", "path_of_result", "fleet_kinematics",
-    "local_windows", "local_scenario", "class_planner", "UNCHANGED", "WINDOW",
+    "local_windows", "local_scenario", "class_planner", "UNCHANGED", "WINDOW", "ENCOUNTER_FIELDS",
 ]
 
 #: Status of a UAV that keeps its straight route.
@@ -522,15 +522,26 @@ def local_scenario(scenario: Scenario, a: float, b: float) -> Scenario:
     return scenario.replace(own=Track(start, own.velocity), intruders=intruders, horizon=b - a)
 
 
+#: The fields of a Scenario in which the encounters that share a class planner may differ (the
+#: planner re-solves them); every other field is part of the class (:func:`_class_key`).
+ENCOUNTER_FIELDS = ("own", "intruders", "side", "name")
+
+
 def _class_key(scenario: Scenario) -> tuple:
-    return (scenario.maneuver, scenario.horizon, scenario.safety_distance, scenario.vehicle,
-            scenario.input_limits, scenario.weights, scenario.attitude_limit,
-            tuple(sorted(scenario.discretization.items())))
+    """Every field of ``scenario`` but :data:`ENCOUNTER_FIELDS` (derived from the dataclass: a
+    field added to Scenario separates classes until it is listed there), hashable."""
+    key = []
+    for f in dataclass_fields(scenario):
+        if f.name not in ENCOUNTER_FIELDS:
+            v = getattr(scenario, f.name)
+            key.append((f.name, tuple(sorted(v.items())) if f.name == "discretization" else v))
+    return tuple(key)
 
 
 def class_planner(scenario: Scenario, solver: str, fast: bool | str = False) -> Planner:
     """The planner of this process for every encounter that shares ``scenario``'s vehicle,
-    limits, weights, maneuver, horizon, r and discretization (:data:`_PLANNERS`), built on
+    limits, weights, maneuver, horizon, r, discretization and attitude limit (every field but
+    :data:`ENCOUNTER_FIELDS`; :data:`_PLANNERS`), built on
     first use on a template whose keep-out spans the whole horizon: its mesh is fine and
     sampled everywhere, so :meth:`~cvxavoid.convex.planner.Planner.solve` re-solves any such
     encounter on its QP (the re-solve contract), without a new transcription or compile."""
