@@ -527,15 +527,15 @@ def local_scenario(scenario: Scenario, a: float, b: float) -> Scenario:
 ENCOUNTER_FIELDS = ("own", "intruders", "side", "name")
 
 
+#: The other fields, derived from the dataclass: a field added to Scenario separates classes
+#: until it is listed in ENCOUNTER_FIELDS.
+_CLASS_FIELDS = tuple(f.name for f in dataclass_fields(Scenario) if f.name not in ENCOUNTER_FIELDS)
+
+
 def _class_key(scenario: Scenario) -> tuple:
-    """Every field of ``scenario`` but :data:`ENCOUNTER_FIELDS` (derived from the dataclass: a
-    field added to Scenario separates classes until it is listed there), hashable."""
-    key = []
-    for f in dataclass_fields(scenario):
-        if f.name not in ENCOUNTER_FIELDS:
-            v = getattr(scenario, f.name)
-            key.append((f.name, tuple(sorted(v.items())) if f.name == "discretization" else v))
-    return tuple(key)
+    """Every field of ``scenario`` but :data:`ENCOUNTER_FIELDS`, hashable."""
+    return tuple(tuple(sorted(scenario.discretization.items())) if name == "discretization"
+                 else getattr(scenario, name) for name in _CLASS_FIELDS)
 
 
 def class_planner(scenario: Scenario, solver: str, fast: bool | str = False) -> Planner:
