@@ -525,8 +525,6 @@ def local_scenario(scenario: Scenario, a: float, b: float) -> Scenario:
 #: The fields of a Scenario in which the encounters that share a class planner may differ (the
 #: planner re-solves them); every other field is part of the class (:func:`_class_key`).
 ENCOUNTER_FIELDS = ("own", "intruders", "side", "name")
-
-
 #: The other fields, derived from the dataclass: a field added to Scenario separates classes
 #: until it is listed in ENCOUNTER_FIELDS.
 _CLASS_FIELDS = tuple(f.name for f in dataclass_fields(Scenario) if f.name not in ENCOUNTER_FIELDS)
@@ -541,10 +539,10 @@ def _class_key(scenario: Scenario) -> tuple:
 def class_planner(scenario: Scenario, solver: str, fast: bool | str = False) -> Planner:
     """The planner of this process for every encounter that shares ``scenario``'s vehicle,
     limits, weights, maneuver, horizon, r, discretization and attitude limit (every field but
-    :data:`ENCOUNTER_FIELDS`; :data:`_PLANNERS`), built on
-    first use on a template whose keep-out spans the whole horizon: its mesh is fine and
-    sampled everywhere, so :meth:`~cvxavoid.convex.planner.Planner.solve` re-solves any such
-    encounter on its QP (the re-solve contract), without a new transcription or compile."""
+    :data:`ENCOUNTER_FIELDS`; :data:`_PLANNERS`), built on first use on a template whose
+    keep-out spans the whole horizon: its mesh is fine and sampled everywhere, so
+    :meth:`~cvxavoid.convex.planner.Planner.solve` re-solves any such encounter on its QP (the
+    re-solve contract), without a new transcription or compile."""
     key = (_class_key(scenario), solver, fast)
     planner = _PLANNERS.get(key)
     if planner is None:
