@@ -176,6 +176,22 @@ def test_uniform_sampling_is_the_trajectory_in_the_world(monkeypatch):
     dev, ctl = sampling.evaluate(traj)  # the operators: the trajectory's own products at t
     np.testing.assert_array_equal(dev, traj.deviation_at(t))
     np.testing.assert_array_equal(ctl, traj.inputs_at(t))
+    # another transcription on the same mesh: its own layout, the operators shared; another
+    # mesh: its own operators; the samplings kept across layouts stay within MEMO_SIZE
+    again = Transcription(model, mesh, scaling)
+    shared = again.layout.uniform(2.0, 1201)
+    assert again.layout is not tr.layout and shared.layout is again.layout
+    assert shared.states_operator is sampling.states_operator
+    traj2 = again.unpack(rng.normal(size=tr.n_vars))
+    pos2, u2 = shared.world(traj2, origin, velocity, direction)
+    ref2 = origin + t[:, None] * velocity + traj2.deviation_at(t)[:, None] * direction
+    assert np.abs(pos2 - ref2).max() <= 1e-12 * np.abs(ref2).max()
+    np.testing.assert_array_equal(u2, traj2.inputs_at(t))
+    other = Transcription(model, Mesh(np.array([0.0, 1.0, 2.0]), (8, 8)), scaling).layout.uniform(2.0, 1201)
+    assert other.states_operator.shape != sampling.states_operator.shape
+    for k in range(trajectory.MEMO_SIZE + 3):
+        tr.layout.uniform(2.0, 10 + k)
+    assert 0 < len(trajectory._UNIFORM) <= trajectory.MEMO_SIZE
 
 
 def test_kept_operators_are_keyed_by_the_node_times_and_bounded():

@@ -16,6 +16,7 @@ are one pass over the operators of a :class:`UniformSampling` that the layout ke
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, fields
 from functools import cached_property
 
@@ -39,6 +40,10 @@ MEMO_MAX_TIMES = 5000
 #: (about 0.1 MB each for 1201 times), however many meshes and results are alive.
 MEMO_SIZE = 16
 _KEPT: dict[tuple[bytes, bytes], sp.csr_matrix] = {}
+#: The uniform samplings (:meth:`TrajectoryLayout.uniform`) kept across layouts, under the
+#: node times and the sampling (a new layout on a mesh seen before, a planner's copy on a fresh
+#: discretization, shares them), at most MEMO_SIZE (all dropped when one more is needed).
+_UNIFORM: dict[tuple[tuple[bytes, bytes, bytes], float, int], UniformSampling] = {}
 
 
 @dataclass(frozen=True)
@@ -185,11 +190,20 @@ class TrajectoryLayout:
 
     def uniform(self, horizon: float, count: int) -> UniformSampling:
         """The :class:`UniformSampling` of this layout at ``np.linspace(0, horizon, count)``,
-        built on first use and kept (it depends only on the layout, ``horizon`` and ``count``)."""
+        built on first use and kept, on the layout and in ``_UNIFORM`` for other layouts with
+        the same node times (it depends only on them, ``horizon`` and ``count``)."""
         sampling = self._uniform.get((horizon, count))
         if sampling is None:
-            t = np.linspace(0.0, horizon, count)
-            sampling = self._uniform[float(horizon), int(count)] = UniformSampling(self, t)
+            key = (self.key, float(horizon), int(count))
+            sampling = _UNIFORM.get(key)
+            if sampling is None:
+                sampling = UniformSampling(self, np.linspace(0.0, horizon, count))
+                if len(_UNIFORM) >= MEMO_SIZE:
+                    _UNIFORM.clear()
+                _UNIFORM[key] = sampling
+            elif sampling.layout is not self:
+                sampling = sampling.on(self)
+            self._uniform[key[1:]] = sampling
         return sampling
 
 
@@ -223,6 +237,13 @@ class UniformSampling:
             a.astype(np.uint32) if a is not L.data else a
             for L in (self.states_operator, self.inputs_operator) for a in (L.indptr, L.indices, L.data)
         )
+
+    def on(self, layout: TrajectoryLayout) -> UniformSampling:
+        """This sampling for ``layout``, a layout with the same node times (the operators are
+        shared)."""
+        out = copy.copy(self)
+        out.layout = layout
+        return out
 
     def evaluate(self, traj: ChannelTrajectory) -> tuple[np.ndarray, np.ndarray]:
         """``(traj.deviation_at(t), traj.inputs_at(t))``: by the kept operators for a
