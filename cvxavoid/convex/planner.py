@@ -709,7 +709,7 @@ def _certificate(
             "lower_bound": c.lower_bound * scale,
         })
     k = len(enc.keepouts)
-    n_comb = math.prod(len(c) for c in choices)
+    n_comb = math.prod(map(len, choices))
     forced = n_comb < 2**k
     scope = (
         "every side combination allowed by the 'side' option"
