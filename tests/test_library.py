@@ -354,16 +354,28 @@ def test_dask_local_cluster_build(tiny_library, tmp_path):
     assert report.content_hash == read_library(tiny_library)[2]["content_hash"]
 
 
-def test_slightly_smaller_safety_distance_is_planned_for_the_library_r_n(tiny_library):
-    """r / |v_r| up to RN_TOLERANCE below r_n (Simulation I: 25 m at 5.00066 m/s) is planned
-    with the library's larger keep-out and verified against the actual r; above r_n it is not
-    served (the library's plans would be unsafe)."""
+def test_slightly_smaller_safety_distance_is_planned_for_its_own_keep_out(tiny_library):
+    """r / |v_r| up to RN_TOLERANCE below r_n (Simulation I: 25 m at 5.00066 m/s) is served and
+    planned for its actual r: the keep-out depends on r_n only through w = sqrt(r_n^2 - b_n^2),
+    so the plan is the library's plan of the encounter at the library's r_n with the same w
+    (another miss distance), and it is safe for the actual r but not for the library's. Above
+    r_n it is not served (the library's plans would be unsafe)."""
     from cvxavoid.library.kernel import RN_TOLERANCE
 
     lib = Library.open(tiny_library)
-    sc = normalized_encounter(lib.spec, 5.0, 12.0, 0.1)
+    speed, dist, alpha = 5.0, 12.0, 0.1
+    sc = normalized_encounter(lib.spec, speed, dist, alpha)
     r = sc.safety_distance
     smaller = sc.replace(safety_distance=r * (1 - 0.5 * RN_TOLERANCE))
     res = lib.query(smaller)
-    assert res.source == "library" and _dense_separation(res, sc) >= 1 - 1e-9
+    assert res.source == "library" and _dense_separation(res, smaller) >= 1 - 1e-9
+    # the same w at the library's r_n: b_n^2 = r_n^2 - w^2
+    rn = lib.spec.normalized_safety
+    w2 = (smaller.safety_distance / speed) ** 2 - (dist * math.sin(alpha)) ** 2
+    twin = lib.query(normalized_encounter(lib.spec, speed, dist, math.asin(math.sqrt(rn**2 - w2) / dist)))
+    assert twin.source == "library"
+    assert twin.library["half_window"] == pytest.approx(res.library["half_window"], rel=1e-12)
+    np.testing.assert_allclose(res.zoh["d"], twin.zoh["d"], rtol=0, atol=1e-9 * np.max(np.abs(twin.zoh["d"])))
+    assert res.cost < lib.query(sc).cost  # a smaller keep-out costs less
+    assert _dense_separation(res, sc) < 1.0  # planned for the actual r, not the library's r_n
     assert lib.query(sc.replace(safety_distance=r * (1 + 1e-9))).source == "solve"

@@ -318,9 +318,10 @@ def coordinates(ox, oy, oz, ovx, ovy, ovz, ix, iy, iz, ivx, ivy, ivz, r):
     return speed, t_cpa, miss2, rn, w, dz, uz, a2, a1, a0
 
 
-#: A query whose r / |v_r| is at most this fraction below the library's r_n is planned with the
-#: library's r_n (a slightly larger keep-out: safe, and the verification uses the actual r), e.g.
-#: Simulation I's r = 25 m at |v_r| = 5.00066 m/s (r_n = 4.99934 s).
+#: A query whose r / |v_r| is at most this fraction below the library's r_n is served: its
+#: keep-out bound ``|v_r| sqrt(w^2 - (t - t_cpa)^2)`` depends on r_n only through its own
+#: half-window ``w = sqrt(r_n^2 - b_n^2)``, which the grid covers (``w < r_n``), so it is planned
+#: for its actual r, e.g. Simulation I's r = 25 m at |v_r| = 5.00066 m/s (r_n = 4.99934 s).
 RN_TOLERANCE = 1e-3
 
 #: Layout of the kernel's parameter vector: library constants, then the encounter.
@@ -354,11 +355,8 @@ def query_kernel(D, V, U, STATUS, NC, speeds, wgrid, prm, out_d, out_v, out_u, w
     if rn > rn_lib * (1.0 + 1e-12) or rn < rn_lib * (1.0 - RN_TOLERANCE):
         info[0] = 5.0
         return 5
-    # a slightly smaller safety distance (r_n within RN_TOLERANCE below the library's): plan for
-    # the library's r_n -- a larger keep-out, so still safe -- and verify against the actual r
-    bn2 = miss2 / (s * s)
-    w = math.sqrt(rn_lib * rn_lib - bn2) if bn2 < rn_lib * rn_lib else 0.0
-    info[20] = w
+    # r_n enters the keep-out only through w = sqrt(r_n^2 - b_n^2) (module spec's derivation), so
+    # a slightly smaller r_n is planned exactly from its own w (< the grid's last w)
     if abs(qz0) > 1e-9 * r or abs(wz) > 1e-9 * s:
         info[0] = 6.0
         return 6
