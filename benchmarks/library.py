@@ -44,10 +44,12 @@ from cvxavoid.library.spec import random_encounter
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def _builds(spec) -> tuple[dict, str]:
+def _builds(spec, tmp: Path) -> tuple[dict, str]:
+    """Build ``spec`` three ways (1 and 2 local workers, a Dask LocalCluster) into directories
+    under ``tmp``; their wall times and content hashes, and the first library's directory."""
     out, root = {}, None
     for label, kw in (("1 worker", {"workers": 1}), ("2 workers", {"workers": 2})):
-        d = tempfile.mkdtemp(prefix="cvxavoid-lib-")
+        d = tempfile.mkdtemp(prefix="cvxavoid-lib-", dir=tmp)
         t = time.perf_counter()
         rep = build_library(spec, d, progress=False, **kw)
         out[label] = {"wall_time": time.perf_counter() - t, "content_hash": rep.content_hash}
@@ -57,7 +59,7 @@ def _builds(spec) -> tuple[dict, str]:
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                       dashboard_address=None) as cluster:
-        d = tempfile.mkdtemp(prefix="cvxavoid-lib-")
+        d = tempfile.mkdtemp(prefix="cvxavoid-lib-", dir=tmp)
         t = time.perf_counter()
         rep = build_library(spec, d, scheduler=cluster.scheduler_address, progress=False)
         out["Dask LocalCluster, 2 worker processes"] = {
@@ -230,13 +232,14 @@ def main(argv=None) -> int:
     spec = preset("simulation2")
     report: dict = {"spec": spec.to_dict()}
     root = args.library
-    if not args.skip_builds:
-        report["builds"], built = _builds(spec)
-        root = root or built
-    if root is None:
-        root = tempfile.mkdtemp(prefix="cvxavoid-lib-")
-        build_library(spec, root, progress=False)
-    lib = Library.open(root)
+    with tempfile.TemporaryDirectory(prefix="cvxavoid-lib-") as tmp:  # the builds, removed after
+        if not args.skip_builds:
+            report["builds"], built = _builds(spec, Path(tmp))
+            root = root or built
+        if root is None:
+            root = tmp
+            build_library(spec, root, progress=False)
+        lib = Library.open(root)  # loaded into memory: the directory is not read again
     report["warm_start"] = [warm_start_study(lib, args.warm, args.seed + 1, tol)
                             for tol in (1e-2, 1e-4, 1e-6)]
     print(json.dumps(report["warm_start"], indent=1), file=sys.stderr)

@@ -51,10 +51,10 @@ SCENARIOS = ("simulation1", "near_head_on", "vertical_crossing")
 ENCOUNTERS = 21
 
 
-def earlier_verify(commit: str):
-    """``verify_plan`` of ``commit`` (with that commit's mesh-error estimate), as a module."""
+def earlier_verify(commit: str, tmp: Path):
+    """``verify_plan`` of ``commit`` (with that commit's mesh-error estimate), as a module
+    written to the directory ``tmp`` (which must outlive its use: Numba caches beside it)."""
     root = Path(__file__).resolve().parents[1]
-    tmp = Path(tempfile.mkdtemp(prefix="cvxavoid-verify-"))
     mods = {}
     for name, path in (("_before_error", "cvxavoid/transcription/error.py"),
                        ("_before_polynomial", "cvxavoid/verification/polynomial.py"),
@@ -166,10 +166,11 @@ def main(argv=None) -> int:
     ap.add_argument("--before", default=BEFORE, help="git commit of the earlier implementation")
     ap.add_argument("--json", type=Path, help="write the results here")
     args = ap.parse_args(argv)
-    before = earlier_verify(args.before)
-    load0 = os.getloadavg()
-    rows = [measure(name, before, args.passes) for name in SCENARIOS]
-    load1 = os.getloadavg()
+    with tempfile.TemporaryDirectory(prefix="cvxavoid-verify-") as tmp:
+        before = earlier_verify(args.before, Path(tmp))
+        load0 = os.getloadavg()
+        rows = [measure(name, before, args.passes) for name in SCENARIOS]
+        load1 = os.getloadavg()
     print(f"load average {load0[0]:.2f} -> {load1[0]:.2f}; medians of {args.passes} passes x "
           f"{ENCOUNTERS} encounters; wall time; before = {args.before}")
     print("| scenario (segments) | verification in the call before | after | ratio | verify_plan alone "

@@ -1159,19 +1159,29 @@ def _loadavg() -> list[str] | None:
 def _open_library(root: str | None, log: Callable[[str], None]):
     """The library at ``root`` (one for the scenarios of :data:`LIBRARY_SCENARIOS`: their
     vehicle, limits and weights, r_n = 5 s), or the ``simulation2`` preset built into a
-    temporary directory."""
+    temporary directory (removed once the library is loaded: ``Library.open`` reads it whole).
+
+    Raises
+    ------
+    LibraryError
+        ``root`` is not a complete library, or its vehicle, limits or weights differ.
+    ValueError
+        ``root``'s library has another r_n than the preset's.
+    """
     import tempfile
 
     from cvxavoid.library import Library, build_library, preset
 
     info: dict = {"preset": "simulation2", "directory": root}
     if root is None:
-        root = tempfile.mkdtemp(prefix="cvxavoid-baselines-lib-")
-        log(f"  building the simulation2 preset library in {root}")
-        t0 = time.perf_counter()
-        build_library(preset("simulation2"), root, progress=False)
-        info["build_s"] = time.perf_counter() - t0
-    lib = Library.open(root)
+        with tempfile.TemporaryDirectory(prefix="cvxavoid-baselines-lib-") as tmp:
+            log(f"  building the simulation2 preset library in {tmp} (removed after loading)")
+            t0 = time.perf_counter()
+            build_library(preset("simulation2"), tmp, progress=False)
+            info["build_s"] = time.perf_counter() - t0
+            lib = Library.open(tmp)
+    else:
+        lib = Library.open(root)
     lib.check_compatible(library_scenario(LIBRARY_SCENARIOS[0]))  # vehicle, limits, weights
     if lib.spec.normalized_safety != preset("simulation2").normalized_safety:
         raise ValueError(f"library: {root} has r_n = {lib.spec.normalized_safety:g} s; the library "
@@ -1615,8 +1625,10 @@ def write_outputs(report: dict, json_path: str | None = None, markdown: str | No
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command line: ``[--quick] [--encounters K] [--seed S] [--scenario NAME] [--steps N ...]
-    [--baseline NAME] [--json PATH] [--markdown PATH]``."""
+    """Command line: ``[--quick] [--encounters K] [--seed S] [--scenario NAME]... [--library DIR]
+    [--steps N ...] [--dt-fine DT ...] [--baseline NAME]... [--passes P] [--json PATH]
+    [--markdown PATH] [--quiet]`` (the arguments of :func:`run`; ``--library`` a built
+    ``simulation2`` preset library, ``--quiet`` no progress on stderr). Prints the markdown."""
     ap = argparse.ArgumentParser(
         prog="python -m benchmarks.run baselines",
         description="The planner's whole call against practitioners' baselines on exact ZOH grids.",

@@ -5,6 +5,7 @@ Timings are not asserted (they depend on the machine and its load); the benchmar
 
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from cvxavoid.baselines import ZOHGrid, build_baseline
 from cvxavoid.bench import outside_solver_fraction
 from cvxavoid.evidence.reference import channel_model
 from cvxavoid.exceptions import ProblemError
+from cvxavoid.library import LibraryError
 from cvxavoid.scenario import load_scenario
 
 pytest.importorskip("piqp")
@@ -373,6 +375,51 @@ def test_library_scenarios_are_served_and_reported(tiny_library):
     row = next(r for r in rep["summary"] if r["method"] == "library query")
     assert row["ratio_to_library"] == pytest.approx(1.0) and row["library_scenario"]
     assert "## The library's query path" in baselines.render_markdown(rep)
+
+
+@pytest.mark.parametrize(
+    ("spec", "exc", "match"),
+    [
+        ({"normalized_safety": 4.0}, ValueError,
+         r"library: .*small has r_n = 4 s; the library scenarios need 5 s"),
+        ({"weights": {"deviation": 1.0, "input": 1.0}}, LibraryError, r"weights: differs"),
+        ({}, LibraryError, r"not a library directory"),
+    ],
+)
+def test_open_library_refuses_a_library_for_other_encounters(tmp_path, spec, exc, match):
+    """``--library DIR``: a library whose r_n, weights (vehicle, limits) differ from the library
+    scenarios', or no library at all, is refused before anything is timed."""
+    from cvxavoid.library import LibrarySpec, build_library
+
+    root = tmp_path / "small"
+    if spec:  # the smallest library: one solved half-window (w = r_n) at 2 speeds
+        rn = spec.get("normalized_safety", 5.0)
+        build_library(LibrarySpec.from_dict({"name": "small", "speeds": [3.0, 8.0],
+                                             "half_windows": [0.0, rn], **spec}),
+                      root, workers=1, progress=False)
+    with pytest.raises(exc, match=match):
+        baselines._open_library(str(root), lambda s: None)
+
+
+def test_open_library_builds_into_a_directory_it_removes(tiny_library, monkeypatch):
+    """Without ``--library`` the preset is built into a temporary directory, removed once the
+    library is loaded (here the build is a copy of the tiny library, to stay cheap)."""
+    import shutil
+
+    import cvxavoid.library as library_pkg
+
+    built = []
+
+    def fake_build(spec, root, **kw):
+        assert spec.name == "simulation2"
+        shutil.copytree(tiny_library, root, dirs_exist_ok=True)
+        built.append(root)
+
+    monkeypatch.setattr(library_pkg, "build_library", fake_build)
+    lib, info = baselines._open_library(None, lambda s: None)
+    assert len(built) == 1 and not os.path.exists(built[0])
+    assert info["directory"] is None and info["build_s"] >= 0.0 and info["name"] == "tiny"
+    assert lib.query(baselines.library_scenario("library-v4")).source == "library"
 
 
 def test_call_parts_are_exclusive_and_restored():
