@@ -107,6 +107,7 @@ __all__ = [
     "COST_RTOL",
     "CvxpyQP",
     "IpoptNLP",
+    "LIBRARY_PASS_GAP_S",
     "LIBRARY_SCENARIOS",
     "MAX_STEPS",
     "ONE_PASS_S",
@@ -126,6 +127,7 @@ __all__ = [
     "build_baseline",
     "coarsest_passing",
     "graded_grid",
+    "library_comparisons",
     "library_plan_check",
     "library_scenario",
     "main",
@@ -147,6 +149,10 @@ N_STEPS = (50, 100, 200, 400, 800)
 #: A method whose first pass over the encounters has a median call above this (s) makes no
 #: further passes (the load's noise is small against it).
 ONE_PASS_S = 0.25
+#: Pause (s) between the library query's passes over the encounters: a pass takes ~5 ms, so
+#: back to back the passes share one short disturbance of a shared machine (in one run every
+#: pass on simulation1-vertical was 3.4x slow); the planners' passes are long enough apart.
+LIBRARY_PASS_GAP_S = 0.5
 #: A baseline's first pass over the encounters stops at this many failed answers (the resolution
 #: is disqualified by one; OSQP at its CVXPY defaults fails at 1-4 s a call).
 STOP_FAILURES = 3
@@ -756,12 +762,13 @@ def _accuracy(costs: Sequence[float], seps: Sequence[float], refs: Sequence[floa
 
 
 def _passes(solve: Callable, encounters: list[Scenario], passes: int, wall: Callable,
-            failed: Callable | None = None) -> tuple[list, list]:
+            failed: Callable | None = None, gap_s: float = 0.0) -> tuple[list, list]:
     """``passes`` passes over the encounters in order (so a warm start always comes from the
     previous encounter, never from the same one); only one if the first pass's median ``wall``
     exceeds :data:`ONE_PASS_S`. With ``failed``, the first pass stops at the
     :data:`STOP_FAILURES`-th failed answer (the resolution is then disqualified whatever the
-    rest do) and makes no further passes. Returns the first pass's answers (fewer than the
+    rest do) and makes no further passes. ``gap_s``: a pause (s) before each further pass.
+    Returns the first pass's answers (fewer than the
     encounters if it stopped) and, per encounter answered, the answer of the pass with the
     smallest ``wall`` (the time least disturbed by other load on a shared machine)."""
     first, n_failed = [], 0
@@ -772,7 +779,9 @@ def _passes(solve: Callable, encounters: list[Scenario], passes: int, wall: Call
             break
     runs = [first]
     if len(first) == len(encounters) and first and statistics.median(wall(r) for r in first) <= ONE_PASS_S:
-        runs += [[solve(enc) for enc in encounters] for _ in range(passes - 1)]
+        for _ in range(passes - 1):
+            time.sleep(gap_s)
+            runs.append([solve(enc) for enc in encounters])
     fastest = [min(col, key=wall) for col in zip(*runs, strict=True)]
     return runs[0], fastest
 
@@ -889,7 +898,8 @@ def library_plan_check(res, scenario: Scenario) -> tuple[float, float, float]:
 
 def _library_record(lib, encounters: list[Scenario], refs: list[float | None], radius: float,
                     passes: int) -> dict:
-    """Whole ``Library.query`` calls (wall time around the call) on the encounters, their
+    """Whole ``Library.query`` calls (wall time around the call; passes
+    :data:`LIBRARY_PASS_GAP_S` apart) on the encounters, their
     kernel time (``query_time``: map, interpolate, restore, verify) and their accuracy, measured
     by :func:`library_plan_check` for library-sourced plans (a fallback's online solve is
     taken at its own word, as the planner's)."""
@@ -901,7 +911,7 @@ def _library_record(lib, encounters: list[Scenario], refs: list[float | None], r
         wall = time.perf_counter() - t0
         return _Timed(res, wall, {"query": res.query_time, "result": wall - res.query_time})
 
-    first, timed = _passes(query, encounters, passes, lambda r: r.wall)
+    first, timed = _passes(query, encounters, passes, lambda r: r.wall, gap_s=LIBRARY_PASS_GAP_S)
     costs, seps, excess, sources = [], [], [], []
     for enc, r in zip(encounters, first, strict=True):
         res = r.res
@@ -1489,6 +1499,42 @@ def targets(report: dict) -> list[dict]:
     return out
 
 
+def library_comparisons(report: dict) -> list[dict]:
+    """The library query against each other method, per library scenario, from the summary.
+
+    ``ratio`` is the method's median whole call over the query's (a baseline at the coarsest
+    resolution found by :func:`coarsest_passing` meeting (a) and (b) on every encounter, as in
+    :func:`targets`). The comparison is at equal accuracy and safety (``equal`` True) only if
+    the query and the method both meet (a) and (b) on every encounter, without failures;
+    otherwise ``equal`` is False and ``note`` says which misses (a baseline that qualified at no
+    resolution tried shows its finest grid). The issue sets no least ratio for the query.
+    """
+    out = []
+    for sc in report["scenarios"]:
+        if not sc.get("library"):
+            continue
+        rows = [r for r in report["summary"] if r["scenario"] == sc["scenario"]]
+        query = next((r for r in rows if r["kind"] == "library"), None)
+        if query is None:
+            continue
+        query_ok = bool(query["qualifies"] and query["failures"] == 0)
+        for r in rows:
+            if r is query:
+                continue
+            ok = bool(r["qualifies"] and not r["unqualified"] and not r["failures"])
+            note = "; ".join(filter(None, [
+                None if query_ok else (f"the query meets (a) on {query['within_cost_rtol']} of "
+                                       f"{sc['encounters']} encounters" if not query["qualifies"]
+                                       else "the query has failures"),
+                None if ok else (f"{r['method']} meets (a) and (b) at no resolution tried"
+                                 if r["unqualified"] else f"{r['method']} fails or misses (a) or (b)"),
+            ]))
+            out.append({"scenario": sc["scenario"], "method": r["method"], "kind": r["kind"],
+                        "against": r["resolution"], "ratio": r["ratio_to_library"],
+                        "equal": bool(query_ok and ok), "note": note})
+    return out
+
+
 def render_markdown(report: dict) -> str:
     """Side-by-side tables (bundled and library scenarios), the planner's parts, the N searches
     and the run's machine and load as markdown."""
@@ -1541,10 +1587,25 @@ def render_markdown(report: dict) -> str:
             "the whole `Library.query` call (map, interpolate, restore safety, verify, result); its "
             "cost and separation are computed independently of the query "
             "(`library_plan_check`: exact cost of the plan, exact continuous-time distance to the "
-            "intruder track). The library is verified, not certified optimal. */ library query*: "
-            "median / the query's median.",
+            "intruder track). The library is verified, not certified optimal. The query solves no "
+            "QP (*solver's own*, *outside solver*: -); an encounter the library cannot serve is "
+            "solved online inside the call (*solved online*). Its passes are "
+            f"{LIBRARY_PASS_GAP_S:g} s apart. */ library query*: median / the query's median.",
             "",
             *_side_by_side(report, library=True),
+            "",
+            "### The query against each method (whole call)",
+            "",
+            "*ratio*: the method's median whole call / the query's, each baseline at the coarsest "
+            "resolution found meeting (a) and (b) on every encounter (*against*). *equal accuracy "
+            "and safety*: yes only where the query and the method both meet (a) and (b) on every "
+            "encounter; otherwise the ratio is not at equal accuracy, and why.",
+            "",
+            "| scenario | method | against | ratio | equal accuracy and safety |",
+            "|---|---|---|---|---|",
+            *(f"| {c['scenario']} | {c['method']} | {c['against']} | {_ratio(c['ratio'])} | "
+              f"{'yes' if c['equal'] else 'no (' + c['note'] + ')'} |"
+              for c in library_comparisons(report)),
         ]
         for sc in report["scenarios"]:
             q = next((r for r in sc["planners"] if r["kind"] == "library"), None)
@@ -1552,7 +1613,8 @@ def render_markdown(report: dict) -> str:
                 lines.append("")
                 lines.append(
                     f"{sc['scenario']}: query kernel {_ms(q['query_time']['median'])} median, result "
-                    f"assembly {_ms(q['result_time']['median'])}; cost error vs the reference median "
+                    f"assembly {_ms(q['result_time']['median'])}, whole call on the first pass "
+                    f"{_ms(q['wall_first_pass']['median'])}; cost error vs the reference median "
                     f"{_pct(q['cost_error_median'])}, max {_pct(q['cost_error_max_abs'])}, "
                     f"{q['within_cost_rtol']} of {sc['encounters']} within (a); largest input excess "
                     f"{q['input_excess_max']:.2g} N; {q['fallbacks']} solved online.")

@@ -215,6 +215,39 @@ def test_targets_hold_only_at_equal_accuracy_and_safety(fast, ipopt, clarabel, w
     assert got[0]["against"] == "N = 10"
 
 
+def _lib_row(method, ratio, kind="baseline", within=None, **kw):
+    return dict(_row(method, **kw), kind=kind, ratio_to_library=ratio, within_cost_rtol=within)
+
+
+@pytest.mark.parametrize(
+    ("query", "want"),
+    [
+        # the query meets (a) and (b): equal where the method does too
+        (_lib_row("library query", 1.0, kind="library", within=2), [True, False, False]),
+        # the query misses (a) on an encounter, or fails: equal nowhere, the note says why
+        (_lib_row("library query", 1.0, kind="library", within=1, qualifies=False),
+         [False, False, False]),
+        (_lib_row("library query", 1.0, kind="library", within=2, failures=1), [False, False, False]),
+    ],
+)
+def test_library_comparisons_are_equal_only_where_both_qualify(query, want):
+    others = [_lib_row("planner fast", 8.0, kind="planner"),
+              _lib_row("ipopt", 400.0, qualifies=False, unqualified=True),
+              _lib_row("piqp", 7.0, failures=1)]
+    report = {"scenarios": [{"scenario": "s", "library": True, "encounters": 2}],
+              "summary": [others[0], query, *others[1:]]}
+    got = baselines.library_comparisons(report)
+    assert [c["method"] for c in got] == ["planner fast", "ipopt", "piqp"]
+    assert [c["equal"] for c in got] == want
+    assert [c["ratio"] for c in got] == [8.0, 400.0, 7.0]
+    assert all(bool(c["note"]) == (not c["equal"]) for c in got)
+    if not query["qualifies"]:
+        assert "the query meets (a) on 1 of 2 encounters" in got[0]["note"]
+    assert "no resolution tried" in got[1]["note"]
+    # a bundled scenario (no query) has no comparison rows
+    assert baselines.library_comparisons({"scenarios": [{"scenario": "s"}], "summary": others}) == []
+
+
 @pytest.fixture(scope="module")
 def quick():
     pytest.importorskip("casadi")
@@ -374,7 +407,13 @@ def test_library_scenarios_are_served_and_reported(tiny_library):
         assert c == pytest.approx(qc, rel=1e-7)
     row = next(r for r in rep["summary"] if r["method"] == "library query")
     assert row["ratio_to_library"] == pytest.approx(1.0) and row["library_scenario"]
-    assert "## The library's query path" in baselines.render_markdown(rep)
+    comp = baselines.library_comparisons(rep)
+    others = [r for r in rep["summary"] if r["kind"] != "library"]
+    assert [c["method"] for c in comp] == [r["method"] for r in others]
+    for c, r in zip(comp, others, strict=True):
+        assert c["ratio"] == pytest.approx(r["wall"]["median"] / q["wall"]["median"])
+    text = baselines.render_markdown(rep)
+    assert "## The library's query path" in text and "### The query against each method" in text
 
 
 @pytest.mark.parametrize(
