@@ -215,6 +215,27 @@ def test_targets_hold_only_at_equal_accuracy_and_safety(fast, ipopt, clarabel, w
     assert got[0]["against"] == "N = 10"
 
 
+@pytest.mark.parametrize(("passes", "walls", "sleeps"), [
+    (3, [0.001], [0.5, 0.5]),          # fast: every pass, each further one after the gap
+    (3, [baselines.ONE_PASS_S + 1], []),  # slow: one pass only, no gap
+    (1, [0.001], []),
+])
+def test_passes_keep_the_fastest_and_pause_between_passes(monkeypatch, passes, walls, sleeps):
+    """``_passes``: the first pass's answers, each encounter's fastest pass, and the pause
+    (``gap_s``) before each further pass (the library query's passes are spaced so)."""
+    slept, log = [], []
+    monkeypatch.setattr(baselines.time, "sleep", slept.append)
+
+    def solve(enc):
+        log.append((enc, walls[0] * (1 + 0.1 * ((len(log) * 7) % 3))))  # varies between passes
+        return log[-1]
+
+    first, fastest = baselines._passes(solve, ["a", "b"], passes, lambda r: r[1], gap_s=0.5)
+    assert slept == sleeps
+    assert len(log) == 2 * (len(sleeps) + 1) and first == log[:2]
+    assert fastest == [min((x for x in log if x[0] == e), key=lambda x: x[1]) for e in "ab"]
+
+
 def _lib_row(method, ratio, kind="baseline", within=None, **kw):
     return dict(_row(method, **kw), kind=kind, ratio_to_library=ratio, within_cost_rtol=within)
 
