@@ -116,8 +116,9 @@ assert all(r.min_separation >= r.scenario.safety_distance * (1 - 1e-4) for r in 
 # ## Fig. 12: Simulation I from the library
 # Simulation I (|v_r| = 5.00066 m/s with its 3.536 m/s speeds, r = 25 m: r_n = 4.99934 s, within
 # the library's tolerance below r_n = 5, so it is served, planned for its own r -- the keep-out
-# depends on r_n only through w -- and verified for 25 m; D_n = 30, alpha = 8.13 deg, closest approach 21.2 m), here with the vertical maneuver. Its miss
-# distance is ``b_n = 30 sin(8.13 deg) = 4.24`` s. The library maps it by
+# depends on r_n only through w -- and verified for 25 m; D_n = 30, alpha = 8.13 deg, closest
+# approach 21.2 m), here with the vertical maneuver. Its miss distance is
+# ``b_n = 30 sin(8.13 deg) = 4.24`` s. The library maps it by
 # ``w = sqrt(r_n^2 - b_n^2) = 2.65`` s and extends the maneuver with straight route to the
 # horizon. The paper instead interpolates the D_n = 15 trajectories at alpha = 6.49 and 8.65 deg:
 # at D_n = 15 those angles mean b_n = 1.70 and 2.26, a different (much harder) encounter -- its
