@@ -371,8 +371,39 @@ def test_warm_start_takes_fewer_iterations_than_a_cold_start(sim1):
     objective = [0.5 * r.x @ (engine.P @ r.x) + engine.c @ r.x for r in (cold, warm)]
     assert objective[1] == pytest.approx(objective[0], rel=1e-9)
     assert 0 < warm.iterations < cold.iterations, (warm.iterations, cold.iterations)
-    # the iterations ran on candidate rows only: the rows ever active are a small part
-    assert 0 < engine.seen.sum() < 0.25 * engine.m
+    # the iterations ran on candidate rows only: the warm start's and those that entered are a
+    # small part of the rows, and among them every row active at the answer
+    assert 0 < len(warm.candidates) < 0.25 * engine.m
+    assert set(warm.active[0].tolist()) <= set(warm.candidates.tolist())
+    # given the candidates of the warm start's solve, the same optimum
+    seeded = engine.solve(b[2], warm=previous.active, candidates=previous.candidates)
+    assert seeded.status == OPTIMAL
+    assert 0.5 * seeded.x @ (engine.P @ seeded.x) == pytest.approx(objective[0], rel=1e-9)
+
+
+def test_a_resolve_does_not_depend_on_the_encounters_solved_before(sim1):
+    """Passes are independent: encounter A re-solved after B, on a fast planner that solved its
+    own encounter first, is bit for bit A re-solved alone on a fresh one, in the same number of
+    active-set iterations (a side pattern's warm start and candidate rows are its first solve's,
+    and a solve keeps nothing else), also when A is solved a second time."""
+    sc, _, encs = sim1
+    a, b = encs[1], encs[2]
+    alone, after = Planner(sc, fast=True), Planner(sc, fast=True)
+    for planner in (alone, after):
+        planner.solve()
+    after.solve(b)
+    runs = []
+    for planner in (alone, after, after):
+        before = planner.qp.stats.iterations
+        runs.append((planner.solve(a), planner.qp.stats.iterations - before))
+    (ref, its), *others = runs
+    assert ref.ok and its > 0
+    for res, n in others:
+        assert n == its
+        assert res.cost == ref.cost and res.side == ref.side
+        assert res.min_separation == ref.min_separation
+        np.testing.assert_array_equal(res.position, ref.position)
+        np.testing.assert_array_equal(res.control, ref.control)
 
 
 def _cone_data(B):

@@ -18,7 +18,8 @@ optimal active set changes by a few rows. This module exploits that:
    shared by the QPs of one transcription); the Schur complement ``S = G H G'`` of all
    distinct inequality rows ``G`` is formed once, so an iteration only touches dense vectors
    of the number of rows, and only of the candidate rows (those violated or tight at the
-   start, or active in an earlier solve; every row is checked before the answer is). Many
+   start, those of the warm start and those the solve is given, e.g. the rows its warm start's
+   solve scanned; every row is checked before the answer is). Many
    rows are dependent (the Bernstein rows of a saturated segment: 25 rows for 7 input
    values): such a row enters only through a dual step, and a fresh factorization of the
    active set restarts the iterations when their own updates have lost accuracy. It
@@ -94,6 +95,13 @@ PRIMAL_FACTOR = 10.0
 #: ``PRIMAL_FACTOR * feas_tol``, times the multipliers of a saturated side gives gaps of a few
 #: 1e-9 there.)
 GAP_RTOL = 1e-8
+#: A re-solve's candidate rows besides its own (:meth:`CondensedQP.solve`): the rows its side
+#: pattern's first solve scanned and those at most this many places from them in the order of
+#: the distinct rows (neighbouring sample times, neighbouring Bernstein coefficients), where a
+#: perturbed encounter's active rows move to. Measured on the 21 perturbed encounters of
+#: Simulation I / vertical_crossing / near_head_on (median iterations): 56 / 105 / 177 without
+#: the neighbours, 52 / 85 / 129 with 6 (50 / 93 / 136 with 3, 52 / 85 / 131 with 10).
+CANDIDATE_REACH = 6
 #: Restarts from a fresh factorization of the active set when the certificate of the point
 #: the iterations' own updates end at fails.
 MAX_RESTARTS = 4
@@ -281,6 +289,10 @@ class ActiveSetResult:
         ``stationarity`` (relative), ``gap`` (duality gap relative to the objective).
     objective : float
         ``1/2 x' P x + c' x`` at ``x`` (NaN without a point).
+    candidates : ndarray
+        The distinct rows that were candidates of every round by the end of the solve (those
+        it was given, its warm start's and those that entered the active set), for the
+        ``candidates`` of a later solve.
     """
 
     status: str
@@ -291,6 +303,7 @@ class ActiveSetResult:
     iterations: int
     residuals: dict = field(default_factory=dict)
     objective: float = float("nan")
+    candidates: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
 
 def _distinct_rows(A: sp.csr_matrix) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
@@ -464,8 +477,6 @@ class CondensedQP:
         self.S *= 0.5
         self.diag = np.diag(self.S).copy()
         self.g0 = G @ self.x0
-        #: Distinct rows that have been active in a solve (candidates of every later round).
-        self.seen = np.zeros(self.m, dtype=np.bool_)
         self.build_time = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ bounds
@@ -489,6 +500,7 @@ class CondensedQP:
         warm: tuple[np.ndarray, np.ndarray] | None = None,
         max_iter: int | None = None,
         feas_tol: float = FEAS_TOL,
+        candidates: np.ndarray | None = None,
     ) -> ActiveSetResult:
         """Solve for the inequality vector ``b_n``, optionally from a previous active set.
 
@@ -501,14 +513,21 @@ class CondensedQP:
             Limit on constraint additions and deletions (default ``4 * len(G) + 50``).
         feas_tol : float
             Primal feasibility tolerance on every row.
+        candidates : ndarray of int, optional
+            Distinct rows that are candidates of every round (e.g. the
+            :attr:`ActiveSetResult.candidates` of the solve ``warm`` comes from).
+
+        The answer and the iteration count depend on the arguments only, never on earlier
+        solves of this QP (the work arrays it reuses are overwritten).
 
         Notes
         -----
         The iterations run in rounds on *candidate* rows only: those violated or tight at the
-        round's start and those that have been active in any solve of this QP (:attr:`seen`;
-        the keep-out rows near the window and the Bernstein rows of saturated segments, a sixth
-        of the rows on Simulation I), which is where an iteration's work goes (each updates
-        the values of the rows it scans). A round ends when no candidate is violated; then
+        round's start, those of ``warm`` and ``candidates``, and those that entered the active
+        set in this solve (the keep-out rows near the window and the Bernstein rows of
+        saturated segments: about 80 of 1390 rows on Simulation I), which is where an
+        iteration's work goes (each updates the values of the rows it scans). A round ends
+        when no candidate is violated; then
         every row's value is recomputed (``g = g0 - lam' SA``) and any violated row starts a
         new round. Any violated row may enter in Goldfarb-Idnani, so this is the same method
         (only the order of the entering rows changes), and the answer is the same certified
@@ -530,22 +549,26 @@ class CondensedQP:
         max_iter = 4 * self.m + 50 if max_iter is None else max_iter
         kernels = _kernels() if self.compiled else None
         gi, restart = kernels if kernels is not None else (_gi_numpy, _restart_numpy)
-        SA, Minv, lam, act, sgn, g, SC = self._work_arrays()
+        SA, Minv, lam, act, sgn, g, SC, seen = self._work_arrays()
         work = (SA, Minv, lam, act, sgn, g)
         fresh = (self.S, self.diag, lo, hi, self.g0)
         k = iters = 0
         g[:] = self.g0
+        seen[:] = False  # this solve's own candidates (the kernels mark the rows that enter)
+        if candidates is not None:
+            seen[candidates] = True
         if warm is not None and len(warm[0]):
-            k, _ = restart(*fresh, np.asarray(warm[0], dtype=np.int64), np.asarray(warm[1], dtype=float),
+            rows = np.asarray(warm[0], dtype=np.int64)
+            seen[rows] = True
+            k, _ = restart(*fresh, rows, np.asarray(warm[1], dtype=float),
                            *work, DEPENDENT_RTOL, self.free, DUAL_RTOL)
         restarted = False
         for _ in range(MAX_RESTARTS + 1):
             before = iters
             while True:  # rounds on the candidate rows, until no row at all is violated
-                self.seen[act[:k]] = True
-                cand = np.flatnonzero(self.seen | (np.maximum(g - hi, lo - g) > -feas_tol))
+                cand = np.flatnonzero(seen | (np.maximum(g - hi, lo - g) > -feas_tol))
                 code, k, iters = gi(self.S, self.diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters,
-                                    max_iter, feas_tol, DEPENDENT_RTOL, cand, self.seen, SC)
+                                    max_iter, feas_tol, DEPENDENT_RTOL, cand, seen, SC)
                 if code or len(cand) == self.m:
                     break
                 g[:] = self.g0 - lam[:k] @ SA[:k] if k else self.g0  # every row, afresh
@@ -560,6 +583,7 @@ class CondensedQP:
             k, _ = restart(*fresh, act[:k].copy(), sgn[:k].copy(), *work, DEPENDENT_RTOL, self.free,
                            DUAL_RTOL)
             restarted = True
+        res.candidates = np.flatnonzero(seen)
         return res
 
     def _work_arrays(self):
@@ -568,13 +592,14 @@ class CondensedQP:
         ``SA[:k]`` holds the signed rows ``s_i S[a_i]`` of the active set, ``Minv[:k, :k]`` the
         inverse of ``M = diag(s) S_AA diag(s)``, ``lam[:k]`` the multipliers (all >= 0), ``g``
         the row values ``G x`` at the current point, ``SC`` the compiled kernel's copy of
-        ``SA`` on a round's candidate columns.
+        ``SA`` on a round's candidate columns, ``seen`` the solve's candidate rows besides
+        those violated or tight (the warm start's, those given and those that entered).
         """
         if self._work is None:
             cap = min(self.m, self.n, MAX_ACTIVE) + 1
             self._work = (np.empty((cap, self.m)), np.empty((cap, cap)), np.empty(cap),
                           np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(self.m),
-                          np.empty((cap, self.m)))
+                          np.empty((cap, self.m)), np.zeros(self.m, dtype=np.bool_))
         return self._work
 
     def _finish(self, act, sgn, lam_a, b_n, iters, feas_tol) -> ActiveSetResult:
@@ -1038,6 +1063,14 @@ _INVERSES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 # ---------------------------------------------------------------------------------- FastQP
+def _within_reach(rows: np.ndarray, m: int, reach: int = CANDIDATE_REACH) -> np.ndarray:
+    """The rows of ``range(m)`` at most ``reach`` places from one of ``rows``, in order."""
+    near = np.zeros(m + 2 * reach, dtype=np.bool_)
+    for shift in range(2 * reach + 1):
+        near[rows + shift] = True
+    return np.flatnonzero(near[reach : m + reach])
+
+
 @dataclass
 class FastStats:
     """Counters of a :class:`FastQP` (for benchmarks and tests)."""
@@ -1072,9 +1105,13 @@ class FastQP:
     -----
     Warm starts are kept per *side pattern* (whether any keep-out row has a lower, and whether
     any has an upper bound), so that the two sides of an intruder do not spoil each other's
-    start. Results are those of the plain path: same status, objective ``1/2 z' P z`` and
-    ``z``; ``eq_duals`` in CVXPY's sign convention (with nearly dependent active rows the
-    multipliers are not unique and can differ from Clarabel's by a few per cent);
+    start. The warm start of a pattern is its *first* solved QP (on a planner, usually its own
+    encounter), kept for every later solve of that pattern, with (``active_set``) the rows that
+    solve's rounds scanned and their neighbours (:data:`CANDIDATE_REACH`) as candidates: a
+    solve's answer and iteration count depend on its bounds and that first solve only, not on
+    the encounters solved in between. Results are those of the plain path: same status,
+    objective ``1/2 z' P z`` and ``z``; ``eq_duals`` in CVXPY's sign convention (with nearly
+    dependent active rows the multipliers are not unique and can differ from Clarabel's by a few per cent);
     ``bound_duals``, the multipliers of ``lo <= E z`` and ``E z <= hi`` (>= 0), mapped from the
     cone program's inequality multipliers through the parameter map ``B`` (every backend; the
     active set's only from a certified answer). Where many nearly dependent sample rows are
@@ -1129,7 +1166,10 @@ class FastQP:
             self._dual_parts.append((rows, B_p.indices.astype(np.int64), coef, B_p.shape[1], once))
         self._zsl = slice(data.var_offset, data.var_offset + data.var_size)
         self._z_is_x = self._zsl == slice(0, data.P.shape[0])
+        #: Per side pattern: the warm start (its first solve's active set, or OSQP's x and y)
+        #: and, for the active set, that solve's candidate rows.
         self._warm: dict = {}
+        self._candidates: dict = {}
         self._n_eq = qp.transcription.A_eq.shape[0]
         if method == "active_set":
             inverse = _INVERSES.get(qp.transcription)
@@ -1232,13 +1272,15 @@ class FastQP:
         nz = self.data.n_zero
         warm = self._warm.get(key)
         t1 = time.perf_counter()
-        res = self.engine.solve(b[nz:], warm=warm)
+        res = self.engine.solve(b[nz:], warm=warm, candidates=self._candidates.get(key))
         solver_time = time.perf_counter() - t1
         self.stats.iterations += res.iterations
         self.stats.last_iterations = res.iterations
         self.stats.warm_starts += warm is not None
         if res.status == OPTIMAL:
-            self._warm[key] = res.active
+            if warm is None:  # the pattern's first solve: its warm start from now on
+                self._warm[key] = res.active
+                self._candidates[key] = _within_reach(res.candidates, self.engine.m)
             return self._solution(res.x, res.nu, res.lam, t0, solver_time,
                                   objective=res.objective if self._engine_objective else None)
         self.stats.fallback_reasons.append(res.status)
@@ -1278,7 +1320,8 @@ class FastQP:
         self.stats.iterations += int(info.iter)
         raw = str(info.status)
         if raw == "solved" and res.x is not None:
-            self._warm[key] = (np.array(res.x), np.array(res.y))
+            if warm is None:  # the pattern's first solve: its warm start from now on
+                self._warm[key] = (np.array(res.x), np.array(res.y))
             nz = self.data.n_zero
             y = np.asarray(res.y)
             return self._solution(np.array(res.x), y[:nz], y[nz:], t0, solver_time, "optimal")
