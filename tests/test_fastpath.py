@@ -44,6 +44,8 @@ def test_active_set_equals_plain_qp(sim1, compiled):
     _, planner, encs = sim1
     fast = FastQP(planner.qp)
     fast.engine.compiled = compiled
+    if not compiled:
+        fast._keepout = None  # b and the side pattern the NumPy way too
     for enc in encs:
         for sign in (1, -1):
             lo, hi = _bounds(planner, enc, sign)
@@ -432,7 +434,7 @@ def test_b_equals_the_parameter_map_bit_for_bit(B, path):
     any coefficient, and rows holding several entries (the sparse product itself)."""
     data = _cone_data(B)
     select = data._select
-    kind = "general" if select is None else "blocks" if all(op for *_, op in select[1]) else "scattered"
+    kind = "general" if select is None else "blocks" if all(part[3] for part in select[1]) else "scattered"
     assert kind == path
     rng = np.random.default_rng(5)
     out = None
@@ -445,22 +447,56 @@ def test_b_equals_the_parameter_map_bit_for_bit(B, path):
 
 
 def test_bound_duals_and_objective_equal_the_direct_formulas(sim1):
-    """The keep-out multipliers from the per-block map against the transposed parameter map
-    ``max(sign B_n[:, p]' lam, 0)`` (bit for bit, on random multipliers with zeros and negative
-    entries), and the certificate's objective against ``1/2 z' P z`` (to round-off: the same
+    """The keep-out multipliers (from one span of rows, and by block) against the transposed
+    parameter map ``max(sign B_n[:, p]' lam, 0)`` (bit for bit, on random multipliers with zeros
+    and negative entries), and the certificate's objective against ``1/2 z' P z`` (to round-off: the same
     product, but a dot product may sum in another order)."""
     _, planner, encs = sim1
     fast = FastQP(planner.qp)
     data = fast.data
     B_n = data.B[data.n_zero :]
     rng = np.random.default_rng(11)
-    for _ in range(3):
-        lam = rng.normal(size=B_n.shape[0]) * (rng.uniform(size=B_n.shape[0]) < 0.3)
-        got = fast._bound_duals(lam)
-        for sign, sl, mu in zip((-1.0, 1.0), data.param_slices, got, strict=True):
-            assert np.array_equal(mu, np.maximum(sp.csr_matrix(sign * B_n[:, sl].T) @ lam, 0.0))
+    assert fast._dual_span is not None  # CVXPY's blocks: one span; then the per-block way
+    for span in (fast._dual_span, None):
+        fast._dual_span = span
+        for _ in range(3):
+            lam = rng.normal(size=B_n.shape[0]) * (rng.uniform(size=B_n.shape[0]) < 0.3)
+            got = fast._bound_duals(lam)
+            for sign, sl, mu in zip((-1.0, 1.0), data.param_slices, got, strict=True):
+                assert np.array_equal(mu, np.maximum(sp.csr_matrix(sign * B_n[:, sl].T) @ lam, 0.0))
     assert fast._engine_objective
     for enc in encs[:2]:
         sol = fast.solve(*_bounds(planner, enc, 1))
         assert sol.status == OPTIMAL
         assert sol.objective == pytest.approx(0.5 * sol.z @ (planner.qp.P @ sol.z), rel=1e-14)
+
+
+def test_keepout_kernel_equals_its_numpy_twin(sim1):
+    """FastQP's compiled update of b and side pattern (``_keepout_b``) against the NumPy way
+    (``CanonicalData.b`` and ``FastQP._key``), bit for bit: on the planner's own bounds of both
+    sides, on random bounds, with no row bounded and with a NaN (the pattern is then False, as
+    ``max`` / ``min``'s NaN compares)."""
+    if not numba_available():
+        pytest.skip("Numba is not installed")
+    _, planner, encs = sim1
+    fast = FastQP(planner.qp)
+    kernel, const, r_lo, r_hi, shape = fast._keepout
+    rng = np.random.default_rng(2)
+    big = fastpath.UNBOUNDED
+    cases = [_bounds(planner, encs[1], 1), _bounds(planner, encs[1], -1),
+             (np.full(shape, -big), np.full(shape, big)),
+             (rng.normal(size=shape), rng.normal(size=shape) + 3.0)]
+    lo, hi = rng.normal(size=shape), np.full(shape, big)
+    lo[7] = np.nan
+    cases.append((lo, hi))
+    keys = set()
+    for lo, hi in cases:
+        out = np.zeros_like(fast._b)
+        lo_max, hi_min = kernel(out, const, r_lo, lo, r_hi, hi)
+        key = (bool(lo_max > -0.5 * big), bool(hi_min < 0.5 * big))
+        ref = fast.data.b([lo, hi])
+        rows = np.r_[r_lo:r_lo + shape[0], r_hi:r_hi + shape[0]]
+        assert np.array_equal(out[rows], ref[rows], equal_nan=True)
+        assert key == fast._key(lo, hi)
+        keys.add(key)
+    assert keys == {(True, False), (False, True), (False, False), (True, True)}

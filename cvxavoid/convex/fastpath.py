@@ -45,8 +45,9 @@ import threading
 import time
 import warnings
 import weakref
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import cvxpy as cp
 import numpy as np
@@ -148,31 +149,27 @@ class CanonicalData:
     var_offset: int
     var_size: int
     offset: float
+    blocks: list = field(init=False, repr=False, compare=False)
     _select: tuple | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         # when no row of B holds more than one parameter entry (CVXPY's keep-out rows hold
         # +-1 times one bound), b_i = B[i, -1] + B[i, j] p_j: the very sum B @ vec forms
-        # (its other terms are absent), without building vec or a sparse product; the rows
-        # and entries of a parameter are kept as slices and its coefficients as one number
-        # when they are (CVXPY's blocks: contiguous rows, the parameter in order, all -1 or 1;
-        # then c + p or c - p is written in place, the same numbers as c + (+-1) p)
-        B = sp.csr_matrix(self.B[:, :-1])
-        B.sort_indices()
+        # (its other terms are absent), without building vec or a sparse product; on CVXPY's
+        # blocks (contiguous rows, the parameter in order, all -1 or 1) c + p or c - p is
+        # written in place, the same numbers as c + (+-1) p
+        blocks = _param_blocks(self.B, self.param_slices)
+        object.__setattr__(self, "blocks", blocks)
         select = None
-        if not B.nnz or int(np.diff(B.indptr).max()) <= 1:
-            rows = np.repeat(np.arange(B.shape[0]), np.diff(B.indptr))
+        if not self.B[:, :-1].nnz or int(np.diff(sp.csr_matrix(self.B[:, :-1]).indptr).max()) <= 1:
+            const = sp.csc_matrix(self.B[:, -1]).toarray().ravel()
             per = []
-            for sl in self.param_slices:
-                inside = (B.indices >= sl.start) & (B.indices < sl.stop)
-                coef = B.data[inside]
-                coef = float(coef[0]) if coef.size and np.all(coef == coef[0]) else coef
-                rows_p = _as_slice(rows[inside])
+            for rows, cols, coef in blocks:
                 op = None
-                if isinstance(rows_p, slice) and isinstance(coef, float) and abs(coef) == 1.0:
+                if isinstance(rows, slice) and isinstance(coef, float) and abs(coef) == 1.0:
                     op = np.add if coef > 0 else np.subtract
-                per.append((rows_p, _as_slice(B.indices[inside] - sl.start), coef, op))
-            select = (sp.csc_matrix(self.B[:, -1]).toarray().ravel(), per)
+                per.append((rows, cols, coef, op, const[rows]))
+            select = (const, per)
         object.__setattr__(self, "_select", select)
 
     def b(self, values: Sequence[np.ndarray], out: np.ndarray | None = None) -> np.ndarray:
@@ -181,25 +178,45 @@ class CanonicalData:
         ``out``, optional: an earlier answer of this method, overwritten with the new one
         (only the rows that hold parameters are written) and returned.
         """
-        if self._select is not None:
-            const, per = self._select
-            if out is None:
-                out = const.copy()
-            for (rows, cols, coef, op), v in zip(per, values, strict=True):
-                p = np.ravel(v, order="F")[cols]
+        return self.b_writer(out)(values)
+
+    def b_writer(self, out: np.ndarray | None = None) -> Callable[[Sequence[np.ndarray]], np.ndarray]:
+        """:meth:`b` for repeated solves: a function of the parameter values that writes their
+        constraint vector into one array (``out``, an earlier answer of :meth:`b`, else a new
+        one) and returns it, with that array's views of each parameter's rows made once."""
+        if self._select is None:
+            B = self.B
+            out = np.empty(B.shape[0]) if out is None else out
+
+            def product(values: Sequence[np.ndarray]) -> np.ndarray:
+                vec = np.empty(B.shape[1])
+                for sl, v in zip(self.param_slices, values, strict=True):
+                    vec[sl] = np.ravel(v, order="F")
+                vec[-1] = 1.0
+                out[:] = B @ vec
+                return out
+
+            return product
+        const, per = self._select
+        out = const.copy() if out is None else out
+        # a view of out's rows where they are a slice (else out[rows] is a copy: assigned)
+        parts = [(rows, cols, coef, op, const_p, out[rows] if isinstance(rows, slice) else None)
+                 for rows, cols, coef, op, const_p in per]
+
+        def write(values: Sequence[np.ndarray]) -> np.ndarray:
+            for (rows, cols, coef, op, const_p, view), v in zip(parts, values, strict=True):
+                p = np.ravel(v, order="F")
+                if cols is not None:
+                    p = p[cols]
                 if op is not None:
-                    op(const[rows], p, out=out[rows])
+                    op(const_p, p, out=view)
+                elif view is not None:
+                    view[...] = const_p + coef * p
                 else:
-                    out[rows] = const[rows] + coef * p
+                    out[rows] = const_p + coef * p
             return out
-        vec = np.empty(self.B.shape[1])
-        for sl, v in zip(self.param_slices, values, strict=True):
-            vec[sl] = np.ravel(v, order="F")
-        vec[-1] = 1.0
-        if out is None:
-            return self.B @ vec
-        out[:] = self.B @ vec
-        return out
+
+        return write
 
 
 def _as_slice(index: np.ndarray) -> np.ndarray | slice:
@@ -207,6 +224,32 @@ def _as_slice(index: np.ndarray) -> np.ndarray | slice:
     if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
         return slice(int(index[0]), int(index[0]) + index.size)
     return index
+
+
+def _param_blocks(B: sp.spmatrix, slices: Sequence[slice]) -> list[tuple]:
+    """Where each parameter enters the map ``B`` (its last column, the constant, left out).
+
+    Per parameter (``slices``: its columns of ``B``), ``(rows, cols, coef)`` of its entries
+    of ``B`` in row order (then column order): their rows, their places in the parameter's
+    flattened value and their coefficients; ``rows`` and ``cols`` as slices where they are
+    contiguous ranges, ``cols`` None when it is every entry once and in order, ``coef`` one
+    float when all are equal (CVXPY's blocks: contiguous rows, the parameter in order, all -1
+    or all 1). The one analysis of the map behind :meth:`CanonicalData.b` and the keep-out
+    multipliers of :class:`FastQP`.
+    """
+    B = sp.csr_matrix(B[:, :-1])
+    B.sort_indices()
+    rows = np.repeat(np.arange(B.shape[0]), np.diff(B.indptr))
+    out = []
+    for sl in slices:
+        inside = (B.indices >= sl.start) & (B.indices < sl.stop)
+        coef = B.data[inside]
+        coef = float(coef[0]) if coef.size and np.all(coef == coef[0]) else coef
+        cols = _as_slice(B.indices[inside] - sl.start)
+        if isinstance(cols, slice) and cols == slice(0, sl.stop - sl.start):
+            cols = None
+        out.append((_as_slice(rows[inside]), cols, coef))
+    return out
 
 
 def canonical_data(
@@ -465,9 +508,7 @@ class CondensedQP:
             inverse = ReducedInverse(self.P, self.A_z)
         self.inverse = inverse
         self._lu = lu = inverse.lu
-        self._rhs0 = np.concatenate([-self.c, self.b_z])  # the KKT right-hand side without bounds
-        sol0 = lu.solve(self._rhs0)
-        self.x0, self.nu0 = sol0[:n], sol0[n:]
+        x0 = lu.solve(np.concatenate([-self.c, self.b_z]))[:n]  # the optimum without bounds
         # S = G H G' = G_J H_JJ G_J' on the columns J that G touches (the inputs and the
         # deviation states: about a third of the rows of G on the default mesh)
         J = np.unique(G.indices)
@@ -476,7 +517,7 @@ class CondensedQP:
         self.S += self.S.T
         self.S *= 0.5
         self.diag = np.diag(self.S).copy()
-        self.g0 = G @ self.x0
+        self.g0 = G @ x0
         self.build_time = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ bounds
@@ -626,13 +667,8 @@ class CondensedQP:
             lam[orig] = lam_a
         # A_n' lam = G' mu with mu the signed sum of the original rows' multipliers per distinct row
         ineq = self._GT @ np.bincount(self.row_index, weights=self.row_sign * lam, minlength=self.m)
-        if ia.size:
-            rhs = self._rhs0.copy()
-            rhs[: self.n] -= ineq
-            sol = self._lu.solve(rhs)
-            x, nu = sol[: self.n], sol[self.n :]
-        else:
-            x, nu = self.x0.copy(), self.nu0.copy()
+        sol = self._lu.solve(np.concatenate([-self.c - ineq, self.b_z]))
+        x, nu = sol[: self.n], sol[self.n :]
         slack = b_n - self.row_sign * (self.G @ x)[self.row_index]
         grad = self.P @ x + self.c
         stat = grad + self._AzT @ nu + ineq
@@ -1146,24 +1182,47 @@ class FastQP:
             raise ProblemError("internal: fast path needs parameter-free equality constraints")
         self._A_z = data.A[:nz]
         self._A_n = data.A[nz:]
-        self._b_z = data.b([qp.lo.value, qp.hi.value])[:nz]
-        self._b = None  # the last solve's b (its parameter rows are rewritten by the next)
+        # b of every solve, written in place (only the parameters' rows change), and its rows
+        # of A_n (a view)
+        b = self._b = data.b([qp.lo.value, qp.hi.value])
+        self._write_b = data.b_writer(b)
+        self._b_z, self._b_n = b[:nz].copy(), b[nz:]
+        # on CVXPY's blocks (``-E z <= -lo`` and ``E z <= hi``, each on a run of rows, in
+        # order), b's update and the side pattern in one compiled pass (loaded now, not in a solve)
+        self._keepout = None
+        blocks = [] if data._select is None else data._select[1]
+        if [(cols, coef) for _, cols, coef, *_ in blocks] == [(None, -1.0), (None, 1.0)]:
+            (r_lo, *_), (r_hi, *_) = blocks
+            kernel = compiled(_keepout_b)
+            if kernel is not None and isinstance(r_lo, slice) and isinstance(r_hi, slice):
+                self._keepout = (kernel, data._select[0], r_lo.start, r_hi.start, (r_lo.stop - r_lo.start,))
+                kernel(b, data._select[0], r_lo.start, qp.lo.value, r_hi.start, qp.hi.value)
         # keep-out multipliers from those of the cone program's inequality rows: a row whose
         # b is -lo_i (CVXPY's ``lo <= E z`` as ``-E z <= -lo``) carries mu_lo_i, a row whose b
         # is hi_i carries mu_hi_i: mu_j = sum over the entries (i, j) of B_n of sign B_ij lam_i
-        # (the transposed parameter map), summed per j in row order; per parameter its rows,
-        # entries and coefficients (as slices and one number where they are: CVXPY's blocks)
-        self._dual_parts = []
-        for sg, sl in zip((-1.0, 1.0), data.param_slices, strict=True):
-            B_p = sp.csr_matrix(data.B[nz:, sl])
-            B_p.sort_indices()
-            rows = _as_slice(np.repeat(np.arange(B_p.shape[0]), np.diff(B_p.indptr)))
-            coef = sg * B_p.data
-            coef = coef[0] if coef.size and np.all(coef == coef[0]) else coef
+        # (the transposed parameter map), summed per j in row order; per parameter its rows of
+        # A_n, entries and coefficients (CanonicalData.blocks)
+        self._dual_parts = []  # none without keep-out rows (no multipliers to give)
+        blocks = data.blocks if qp._bound_cons else []
+        for sg, (rows, cols, coef), sl in zip((-1.0, 1.0), blocks, data.param_slices, strict=False):
+            rows = slice(rows.start - nz, rows.stop - nz) if isinstance(rows, slice) else rows - nz
+            coef = sg * coef
             coef = None if np.array_equal(coef, 1.0) else coef  # 1 x is x: no product
-            # each entry once, in order: the per-entry sums are the single terms themselves
-            once = np.array_equal(B_p.indices, np.arange(B_p.shape[1]))
-            self._dual_parts.append((rows, B_p.indices.astype(np.int64), coef, B_p.shape[1], once))
+            size = sl.stop - sl.start
+            # each entry once, in order (cols None): the per-entry sums are the single terms
+            if cols is not None:
+                cols = np.arange(size)[cols].astype(np.int64)
+            self._dual_parts.append((rows, cols, coef, size))
+        # CVXPY's blocks: both parameters' rows one after the other, coefficient 1 after the
+        # sign: mu is max(lam, 0) on their rows, cut in two (one product instead of two)
+        parts = self._dual_parts
+        self._dual_span = None
+        if (parts and all(isinstance(r, slice) and c is None and k is None for r, c, k, _ in parts)
+                and all(a[0].stop == b_[0].start for a, b_ in pairwise(parts))):
+            span = slice(parts[0][0].start, parts[-1][0].stop)
+            cuts = np.cumsum([0] + [r.stop - r.start for r, *_ in parts])
+            self._dual_span = (span, np.zeros(span.stop - span.start),
+                               [slice(int(a), int(b_)) for a, b_ in pairwise(cuts)])
         self._zsl = slice(data.var_offset, data.var_offset + data.var_size)
         self._z_is_x = self._zsl == slice(0, data.P.shape[0])
         #: Per side pattern: the warm start (its first solve's active set, or OSQP's x and y)
@@ -1220,9 +1279,11 @@ class FastQP:
         return self.plain.confirm_infeasible(lo, hi, failed)
 
     def _key(self, lo: np.ndarray, hi: np.ndarray) -> tuple[bool, bool]:
-        # max/min rather than any(lo > ...): one pass, no temporary (same answer, NaN too)
-        return (bool(lo.max(initial=-np.inf) > -0.5 * UNBOUNDED),
-                bool(hi.min(initial=np.inf) < 0.5 * UNBOUNDED))
+        # the largest lower and the smallest upper bound by argmax / argmin (one pass, no
+        # temporary, a fraction of max / min's cost; the first NaN if any, which compares
+        # False as max / min's NaN did)
+        return (bool(lo.size) and bool(lo[lo.argmax()] > -0.5 * UNBOUNDED),
+                bool(hi.size) and bool(hi[hi.argmin()] < 0.5 * UNBOUNDED))
 
     def solve(self, lo: np.ndarray, hi: np.ndarray, **options) -> QPSolution:
         """Solve with keep-out bounds ``lo <= E z <= hi`` (scaled), like :meth:`ChannelQP.solve`.
@@ -1232,12 +1293,19 @@ class FastQP:
         t0 = time.perf_counter()
         lo = np.asarray(lo, dtype=float)
         hi = np.asarray(hi, dtype=float)
-        b = self._b = self.data.b([lo, hi], self._b)
-        key = self._key(lo, hi)
+        keepout = self._keepout
+        if keepout is not None and lo.shape == hi.shape == keepout[4]:  # the kernel's bounds
+            kernel, const, r_lo, r_hi, _ = keepout
+            lo_max, hi_min = kernel(self._b, const, r_lo, lo, r_hi, hi)
+            b = self._b
+            key = (bool(lo_max > -0.5 * UNBOUNDED), bool(hi_min < 0.5 * UNBOUNDED))
+        else:  # the kernel's NumPy twin
+            b = self._write_b((lo, hi))
+            key = self._key(lo, hi)
         self.stats.solves += 1
         self.stats.last_method = self.method
         if self.method == "active_set":
-            return self._solve_active_set(lo, hi, b, key, t0, options)
+            return self._solve_active_set(lo, hi, key, t0, options)
         if self.method == "clarabel":
             return self._solve_clarabel(b, t0)
         return self._solve_osqp(b, key, t0)
@@ -1258,21 +1326,25 @@ class FastQP:
     def _bound_duals(self, lam: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | None:
         """Multipliers of the keep-out rows ``lo <= E z`` and ``E z <= hi`` (clipped at 0,
         as :meth:`ChannelQP.solve` gives them) from those of the rows of ``A_n``."""
-        if lam is None or not self.plain._bound_cons:
+        if lam is None or not self._dual_parts:
             return None
         lam = np.asarray(lam, dtype=float)
+        if self._dual_span is not None:
+            span, zeros, (cut_lo, cut_hi) = self._dual_span
+            mu = np.maximum(lam[span], zeros)  # an array of zeros: cheaper than the scalar 0.0
+            return mu[cut_lo], mu[cut_hi]
         out = []
-        for rows, cols, coef, size, once in self._dual_parts:
+        for rows, cols, coef, size in self._dual_parts:
             terms = lam[rows] if coef is None else coef * lam[rows]
-            mu = terms if once else np.bincount(cols, weights=terms, minlength=size)
+            mu = terms if cols is None else np.bincount(cols, weights=terms, minlength=size)
             out.append(np.maximum(mu, 0.0))
         return tuple(out)
 
-    def _solve_active_set(self, lo, hi, b, key, t0, options) -> QPSolution:
-        nz = self.data.n_zero
+    def _solve_active_set(self, lo, hi, key, t0, options) -> QPSolution:
         warm = self._warm.get(key)
+        candidates = self._candidates.get(key)
         t1 = time.perf_counter()
-        res = self.engine.solve(b[nz:], warm=warm, candidates=self._candidates.get(key))
+        res = self.engine.solve(self._b_n, warm=warm, candidates=candidates)
         solver_time = time.perf_counter() - t1
         self.stats.iterations += res.iterations
         self.stats.last_iterations = res.iterations
@@ -1327,6 +1399,27 @@ class FastQP:
             return self._solution(np.array(res.x), y[:nz], y[nz:], t0, solver_time, "optimal")
         status = _backend_status(raw, "primal infeasible")
         return QPSolution(status, float("nan"), None, None, time.perf_counter() - t0, solver_time, raw)
+
+
+def _keepout_b(out, const, r_lo, lo, r_hi, hi):
+    """Write the keep-out rows of ``b`` on CVXPY's blocks, ``out[r_lo + i] = const[r_lo + i]
+    - lo[i]`` and ``out[r_hi + i] = const[r_hi + i] + hi[i]`` (the numbers of
+    :meth:`CanonicalData.b`), and return ``(max(lo), min(hi))`` (NaN if any is NaN, as
+    ``max`` / ``min`` give them; -inf / inf without rows): :class:`FastQP`'s update of ``b``
+    and its side pattern (:meth:`FastQP._key`) in one pass, as loops for Numba."""
+    lo_max = -np.inf
+    for i in range(lo.shape[0]):
+        v = lo[i]
+        out[r_lo + i] = const[r_lo + i] - v
+        if v > lo_max or v != v:  # a NaN stays (nothing compares above it)
+            lo_max = v
+    hi_min = np.inf
+    for i in range(hi.shape[0]):
+        v = hi[i]
+        out[r_hi + i] = const[r_hi + i] + v
+        if v < hi_min or v != v:
+            hi_min = v
+    return lo_max, hi_min
 
 
 def _backend_status(raw: str, infeasible: str) -> str:
