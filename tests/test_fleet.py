@@ -314,8 +314,8 @@ def test_worker_processes_give_the_same_plans(sim3):
     costs and verification as planning in this process.
 
     Costs agree to the fast path's certificate, not bit for bit: a worker's class planner warm-
-    starts each piece from the pieces that worker solved before (its active set, and the rows
-    seen active), so it reaches the same QP's certified optimum along another path. Two
+    starts each side pattern from the first piece that worker solved with it (its active set
+    and candidate rows), so it reaches the same QP's certified optimum along another path. Two
     certified points differ in cost by about the certificate's tolerances (duality gap
     ``GAP_RTOL`` = 1e-8 relative; measured 5.5e-9 on UAV4); 1e-7 leaves room for that and
     still catches a different plan (another side, mesh or piece changes the cost by > 1e-4)."""

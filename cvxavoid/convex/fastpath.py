@@ -23,7 +23,7 @@ optimal active set changes by a few rows. This module exploits that:
    rows are dependent (the Bernstein rows of a saturated segment: 25 rows for 7 input
    values): such a row enters only through a dual step, and a fresh factorization of the
    active set restarts the iterations when their own updates have lost accuracy. It
-   warm-starts from the active set of a previous solve, and its answer is
+   warm-starts from the active set of another solve, and its answer is
    accepted only if the KKT conditions of the *original* cone program hold (equalities,
    primal feasibility of every row, dual signs, stationarity and the duality gap, measured
    with the sparse data), which makes it the global optimum of the convex QP to that gap.
@@ -32,7 +32,9 @@ optimal active set changes by a few rows. This module exploits that:
    solve whenever it cannot certify its answer, e.g. on an infeasible side; the certified
    multipliers give the keep-out rows' ``bound_duals``), ``"clarabel"``
    (Clarabel's own API on the extracted data, ``b`` updated in place) and ``"osqp"`` (OSQP's
-   own API, ``l``/``u`` updated, warm-started from the last solution of the same side).
+   own API, ``l``/``u`` updated, warm-started from the first solution of the same side
+   pattern). A side pattern's warm start is its first solve's, so re-solves do not depend on
+   each other (the encounters solved in between).
 
 A :class:`~cvxavoid.convex.planner.Planner` uses it when built with ``fast=True`` (the active
 set) or ``fast="clarabel"`` / ``fast="osqp"`` (one of :data:`METHODS`); it wraps every QP it
@@ -1342,7 +1344,7 @@ class FastQP:
 
     def _solve_active_set(self, lo, hi, key, t0, options) -> QPSolution:
         warm = self._warm.get(key)
-        candidates = self._candidates.get(key)
+        candidates = None if warm is None else self._candidates.get(key)  # the warm start's
         t1 = time.perf_counter()
         res = self.engine.solve(self._b_n, warm=warm, candidates=candidates)
         solver_time = time.perf_counter() - t1
