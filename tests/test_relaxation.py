@@ -95,3 +95,29 @@ def test_empty_box_and_no_active_point(planner, compiled):
     assert rel.bound(lo, hi) == 0.0
     lo[rel.index[3]], hi[rel.index[3]] = 0.5, 0.4
     assert rel.bound(lo, hi) == float("inf")
+
+
+@pytest.mark.skipif(not numba_available(), reason="no numba")
+def test_kernel_with_its_updated_factor_is_the_nnls_optimum_on_random_gram_matrices():
+    # correlated points pushed both ways: the stationary point has many wrong signs, so the
+    # kernel drops points (its warm start and Lawson-Hanson steps refactor the rows after
+    # them) and adds them back (one row each); the optimum is SciPy's NNLS on the same
+    # problem, and the value is reached from below by nonnegative iterates
+    from cvxavoid.convex.relaxation import _kernel
+
+    kernel = _kernel()
+    rng = np.random.default_rng(7)
+    n = 30
+    for _ in range(30):
+        X = rng.normal(size=(n, n)) + 3.0 * rng.normal(size=(n, 1))  # strongly correlated rows
+        G = X @ X.T / n + 1e-3 * np.eye(n)
+        push = rng.choice([-1.0, 1.0], n, p=[0.3, 0.7]) * rng.uniform(0.1, 2.0, n)
+        lo, hi = np.where(push > 0, push, -1e6), np.where(push < 0, push, 1e6)
+        sign = np.sign(push)
+        A = G * np.outer(sign, sign)
+        R = sla.cholesky(A)
+        nu, _ = nnls(R, sla.solve_triangular(R, np.abs(push), trans="T"), maxiter=1000)
+        expected = -0.5 * float(nu @ A @ nu) + float(np.abs(push) @ nu)
+        value = kernel(G, np.arange(n), lo, hi, 50 * n)
+        assert value == pytest.approx(expected, rel=1e-9)
+        assert 0 < np.count_nonzero(nu) < n  # some multipliers at 0: the iterations were needed

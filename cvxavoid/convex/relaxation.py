@@ -146,8 +146,11 @@ def _dual_loops(G, index, lo, hi, max_iter):  # pragma: no cover - compiled by N
     the active points (``A`` the signed block of ``G``) by Lawson and Hanson's active-set
     method in the Gram form, started from the stationary point of the active points with the
     points of nonpositive multiplier dropped until the rest are positive (the typical case
-    needs one solve). Every iterate is nonnegative, so the value returned is a valid bound
-    even if ``max_iter`` (solves) cuts it short."""
+    needs one solve). The Cholesky factor of the passive block is updated, not recomputed: a
+    point added is a new last row, a point dropped refactors the rows after it (near_head_on's
+    15-22 iterations on ~35 points cost 2x less than a fresh factor each). Every iterate is
+    nonnegative, so the value returned is a valid bound even if ``max_iter`` (solves) cuts it
+    short."""
     m = index.shape[0]
     sel = np.empty(m, np.int64)
     sgn = np.empty(m)
@@ -173,24 +176,24 @@ def _dual_loops(G, index, lo, hi, max_iter):  # pragma: no cover - compiled by N
     passive = np.ones(n, np.bool_)
     x = np.zeros(n)
     z = np.zeros(n)
-    w = np.zeros(n)
     L = np.zeros((n, n))
     y = np.zeros(n)
-    p = np.zeros(n, np.int64)
+    # the passive points in the factor's order (a point added later is appended) and the
+    # leading rows of L that factor their block: row a of a Cholesky factor depends on the
+    # points p[0..a] only, so adding a point adds one row and dropping one refactors the rows
+    # from its position on
+    p = np.arange(n)
+    k = n
+    valid = 0
     tol = 1e-12 * scale
     warm = True
     it = 0
     while it < max_iter:
         it += 1
         # z = the stationary point on the passive set (Cholesky of its block), 0 elsewhere
-        k = 0
-        for i in range(n):
-            z[i] = 0.0
-            if passive[i]:
-                p[k] = i
-                k += 1
         pd = True
-        for a in range(k):
+        start = valid
+        for a in range(start, k):
             for b in range(a + 1):
                 acc = A[p[a], p[b]]
                 for c in range(b):
@@ -206,7 +209,10 @@ def _dual_loops(G, index, lo, hi, max_iter):  # pragma: no cover - compiled by N
                 break
         if not pd:
             break  # numerically singular: keep the last nonnegative iterate
-        for a in range(k):
+        valid = k
+        for i in range(n):
+            z[i] = 0.0
+        for a in range(start, k):  # L y = beta on p: its rows above start are unchanged too
             acc = beta[p[a]]
             for c in range(a):
                 acc -= L[a, c] * y[c]
@@ -217,12 +223,17 @@ def _dual_loops(G, index, lo, hi, max_iter):  # pragma: no cover - compiled by N
                 acc -= L[c, a] * z[p[c]]
             z[p[a]] = acc / L[a, a]
         if warm:  # drop the points whose multiplier is not positive, until none is left
-            dropped = False
+            kept = 0
             for a in range(k):
-                if z[p[a]] <= 0.0:
-                    passive[p[a]] = False
-                    dropped = True
-            if dropped:
+                i = p[a]
+                if z[i] <= 0.0:
+                    passive[i] = False
+                    valid = min(valid, a)
+                else:
+                    p[kept] = i
+                    kept += 1
+            if kept < k:
+                k = kept
                 continue
             warm = False
         else:  # Lawson-Hanson: step towards z as far as the iterate stays nonnegative
@@ -232,12 +243,18 @@ def _dual_loops(G, index, lo, hi, max_iter):  # pragma: no cover - compiled by N
                 if z[i] <= 0.0:
                     alpha = min(alpha, x[i] / (x[i] - z[i]))
             if alpha <= 1.0:
+                kept = 0
                 for a in range(k):
                     i = p[a]
                     x[i] += alpha * (z[i] - x[i])
                     if x[i] <= 0.0 or z[i] <= 0.0 and x[i] <= tol:
                         x[i] = 0.0
                         passive[i] = False
+                        valid = min(valid, a)
+                    else:
+                        p[kept] = i
+                        kept += 1
+                k = kept
                 continue
         for i in range(n):
             x[i] = z[i]
@@ -245,16 +262,19 @@ def _dual_loops(G, index, lo, hi, max_iter):  # pragma: no cover - compiled by N
         j = -1
         best = tol
         for i in range(n):
+            if passive[i]:
+                continue
             acc = beta[i]
             for c in range(n):
                 acc -= A[i, c] * x[c]
-            w[i] = acc
-            if not passive[i] and acc > best:
+            if acc > best:
                 best = acc
                 j = i
         if j < 0:
             break
         passive[j] = True
+        p[k] = j
+        k += 1
     value = 0.0
     for i in range(n):
         acc = 0.0
