@@ -138,7 +138,8 @@ def test_compiled_compensation_gives_the_same_numbers(track, axis):
     t = np.sort(np.r_[t, t[150]])
     plain, compiled = _sample(ko, t, True), _sample(ko, t, True, compiled=True)
     assert plain[0] == compiled[0]
-    np.testing.assert_array_equal(compiled[2], plain[2])
+    for j in (1, 2, 3):  # centre, compensated and exact half-width
+        np.testing.assert_array_equal(compiled[j], plain[j])
     assert np.any(plain[2] > ko.half_width(t[plain[0]]) + 1e-3)  # a real compensation somewhere
 
 

@@ -37,52 +37,65 @@ __all__ = ["side_bounds", "SampledKeepOuts", "warm_up"]
 
 def _sample(
     ko: KeepOut, t: np.ndarray, compensate: bool, compiled: bool = False
-) -> tuple[slice, np.ndarray, np.ndarray]:
-    """The samples constrained by ``ko`` (a slice of ``t``), the centre ``c`` there and the
-    (compensated) half-width, so that side ``s`` is bounded by ``c + s * half`` (m).
+) -> tuple[slice, np.ndarray, np.ndarray, np.ndarray]:
+    """The samples constrained by ``ko`` (a slice of ``t``), the centre ``c`` there, the
+    (compensated) half-width, so that side ``s`` is bounded by ``c + s * half`` (m), and the
+    exact half-width ``rho`` there.
 
     The chord error of ``b = c + s rho`` does not depend on the side: ``c`` is linear in t, so
     ``s (b - chord(b)) = rho - chord(rho)`` (:meth:`~cvxavoid.encounter.geometry.KeepOut.
     chord_gap`, in closed form for a straight intruder), and one compensation serves both sides.
     ``compiled``: for a straight intruder, the same numbers from :func:`_straight_loops`
-    compiled by Numba (if installed).
+    compiled by Numba (if installed), in one call.
     """
+    kernel = _kernel() if compiled and compensate and type(ko) is KeepOut else None
+    if kernel is not None:
+        axis = ko.axis
+        start, stop, c, half, rho = kernel(t, ko.t_in, ko.t_out, float(ko.track.q0[axis]),
+                                           float(ko.track.w[axis]), *ko.s2_coefficients, ko.radius**2)
+        return slice(start, stop), c, half, rho
     # samples j0 .. j1 - 1 lie in [t_in, t_out]
     j0, j1 = int(np.searchsorted(t, ko.t_in, side="left")), int(np.searchsorted(t, ko.t_out, side="right"))
     if not compensate:
         ts = t[j0:j1]
-        return slice(j0, j1), ko.center(ts), ko.half_width(ts)
+        rho = ko.half_width(ts)
+        return slice(j0, j1), ko.center(ts), rho, rho
     # bound the neighbours just outside the window too (a window between two samples bounds both)
     inside = slice(max(j0 - 1, 0), min(j1, len(t) - 1) + 1)
     ts = t[inside]
-    kernel = _kernel() if compiled and type(ko) is KeepOut else None
-    if kernel is not None:
-        return inside, ko.center(ts), kernel(ts, *ko.s2_coefficients, ko.radius**2, ko.t_in, ko.t_out)
     rho = ko.half_width(ts)
     if len(ts) == 1:
-        return inside, ko.center(ts), rho
+        return inside, ko.center(ts), rho, rho
     err = ko.chord_gap(ts, rho)
     e = np.zeros(len(ts))
     e[:-1] = err
     e[1:] = np.maximum(e[1:], err)
     # the centre's chord error (0 for a straight intruder) is an exact bound too
-    return inside, ko.center(ts), rho + e + ko.center_chord_error(ts)
+    return inside, ko.center(ts), rho + e + ko.center_chord_error(ts), rho
 
 
-def _straight_loops(ts, a, b, c, r2, t_in, t_out):  # pragma: no cover - compiled by Numba
-    """``rho + e`` at sorted ``ts`` for a straight intruder (``s2 = a t^2 + b t + c``,
-    ``r2 = r^2``): :meth:`KeepOut.half_width` plus the larger
-    :meth:`KeepOut.chord_gap` of the intervals on either side, in loops (the same operations
-    in the same order, for Numba: one call instead of some thirty NumPy ones)."""
+def _straight_loops(t, t_in, t_out, q, w, a, b, c, r2):  # pragma: no cover - compiled by Numba
+    """:func:`_sample` with ``compensate`` for a straight intruder (centre ``q + w t``,
+    ``s2 = a t^2 + b t + c``, ``r2 = r^2``) at sorted ``t``, in loops: the rows ``start, stop``
+    (the window's samples and their neighbours), and there :meth:`KeepOut.center`,
+    :meth:`KeepOut.half_width` plus the larger :meth:`KeepOut.chord_gap` of the intervals on
+    either side, and :meth:`KeepOut.half_width` (the same operations in the same order, for
+    Numba: one call instead of some thirty NumPy ones)."""
+    j0 = np.searchsorted(t, t_in, side="left")
+    j1 = np.searchsorted(t, t_out, side="right")
+    start, stop = max(j0 - 1, 0), min(j1, t.shape[0] - 1) + 1
+    ts = t[start:stop]
     n = ts.shape[0]
+    center = np.empty(n)
     half = np.empty(n)
     for j in range(n):
+        center[j] = q + ts[j] * w
         v = r2 - (c + ts[j] * (b + ts[j] * a))
         half[j] = np.sqrt(v) if v > 0.0 else 0.0
+    rho = half.copy()
     depth = r2 - c + (b * b / (4.0 * a) if a > 0.0 else 0.0)
     if a <= 0.0 or depth <= 0.0 or n < 2:
-        return half
-    rho = half.copy()
+        return start, stop, center, half, rho
     mid, reach = -0.5 * b / a, np.sqrt(depth / a)
     tiny = np.finfo(np.float64).tiny
     for j in range(n - 1):
@@ -96,7 +109,7 @@ def _straight_loops(ts, a, b, c, r2, t_in, t_out):  # pragma: no cover - compile
         if gap > 0.0:
             half[j] = max(half[j], rho[j] + gap)
             half[j + 1] = max(half[j + 1], rho[j + 1] + gap)
-    return half
+    return start, stop, center, half, rho
 
 
 def _kernel():
@@ -163,18 +176,18 @@ class SampledKeepOuts:
         if self._union is None:
             return self._own_sample(k)
         ko = self.keepouts[k]
-        idx, _, half = _sample(ko, self._union, True, self.compiled)
+        idx, _, half, _ = _sample(ko, self._union, True, self.compiled)
         tu = self._union[idx]
         # the rows of t among these times: every time of t in their range (the union holds all
         # of t), a range inside the rows of t's own sampling (whose ends are in the union too)
         rows = slice(int(np.searchsorted(self.t, tu[0], side="left")),
                      int(np.searchsorted(self.t, tu[-1], side="right")))
         ts = self.t[rows]
-        mine, _, half_t = self._own_sample(k)
+        mine, c, half_t, rho = self._own_sample(k)
         # splitting an interval at a window edge can raise the compensation beside it (the chord
         # from rho = 0 at the edge is steeper): the smaller of the two keeps this a relaxation
-        own = half_t[rows.start - mine.start:rows.stop - mine.start]
-        return rows, ko.center(ts), np.minimum(half[np.searchsorted(tu, ts)], own)
+        own = slice(rows.start - mine.start, rows.stop - mine.start)
+        return rows, c[own], np.minimum(half[np.searchsorted(tu, ts)], half_t[own]), rho[own]
 
     def excess(self, k: int, weights: np.ndarray) -> float:
         """``sum_j weights_j (half_j - rho_j)`` over the rows of ``t`` that keep-out ``k``
@@ -186,26 +199,29 @@ class SampledKeepOuts:
         Needs ``compensate``."""
         if not self.compensate:
             raise ValueError("excess: needs compensate=True")
-        idx, _, half = self._own_sample(k)
-        ko = self.keepouts[k]
-        w, ts = weights[idx], self.t[idx]
+        idx, _, half, rho = self._own_sample(k)
+        ko, w, t = self.keepouts[k], weights[idx], self.t
         # the rows of the window are consecutive: only the first and the last can be beside it
-        if len(ts) and ((ts[0] < ko.t_in and w[0] > 0.0) or (ts[-1] > ko.t_out and w[-1] > 0.0)):
+        if idx.stop > idx.start and ((t[idx.start] < ko.t_in and w[0] > 0.0)
+                                     or (t[idx.stop - 1] > ko.t_out and w[-1] > 0.0)):
             return float("inf")
-        return float(w @ (half - ko.half_width(ts)))
+        return float(w @ (half - rho))
 
-    def bounds(self, assignment: Mapping[int, int], free: float) -> tuple[np.ndarray, np.ndarray]:
-        """``lo, hi`` (m) at the sample times; see :func:`side_bounds`."""
-        lo = np.full(len(self.t), -free)
-        hi = np.full(len(self.t), free)
+    def bounds(
+        self, assignment: Mapping[int, int], free: float, unit: float = 1.0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``lo, hi`` at the sample times, in units of ``unit`` metres (the same numbers as
+        the bounds in metres divided by ``unit``); see :func:`side_bounds`."""
+        lo = np.full(len(self.t), -free / unit)
+        hi = np.full(len(self.t), free / unit)
         for k, sign in assignment.items():
             if k not in self._sampled:
                 self._sampled[k] = self._sample(k)
-            idx, c, half = self._sampled[k]
+            idx, c, half, _ = self._sampled[k]
             if sign > 0:
-                lo[idx] = np.maximum(lo[idx], c + half)
+                np.maximum(lo[idx], (c + half) / unit, out=lo[idx])
             else:
-                hi[idx] = np.minimum(hi[idx], c - half)
+                np.minimum(hi[idx], (c - half) / unit, out=hi[idx])
         return lo, hi
 
 
@@ -214,7 +230,7 @@ def warm_up() -> bool:
     the first solve is not charged for it. Returns whether it is compiled."""
     kernel = _kernel()
     if kernel is not None:
-        kernel(np.array([0.0, 1.0]), 1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
+        kernel(np.array([0.0, 1.0]), 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0)
     return kernel is not None
 
 

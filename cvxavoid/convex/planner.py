@@ -429,9 +429,9 @@ class Planner:
         shared = sampled is not None
         sampled = sampled if shared else self._sampled(enc)
         key = tuple(sorted((k, s) for k, s in assignment.items() if s))
-        if key not in sampled.memo:
-            lo, hi = sampled.bounds(dict(key), UNBOUNDED * self.scenario.safety_distance)
-            lo, hi = self.scaling.length(lo), self.scaling.length(hi)
+        if key not in sampled.memo:  # scaled: in units of the scaling's length (m per unit)
+            lo, hi = sampled.bounds(dict(key), UNBOUNDED * self.scenario.safety_distance,
+                                    float(self.scaling.state_scale[0]))
             if not shared:
                 return lo, hi
             lo.flags.writeable = hi.flags.writeable = False

@@ -204,10 +204,9 @@ class KeepOut:
 
     @cached_property
     def s2_coefficients(self) -> tuple[float, float, float]:
-        """``(a, b, c)`` of ``s2(t) = a t^2 + b t + c``: ``rho = sqrt(r^2 - s2)`` (m^2)."""
-        others = [i for i in range(3) if i != self.axis]
-        q0, w = self.track.q0[others], self.track.w[others]
-        return float(w @ w), 2.0 * float(q0 @ w), float(q0 @ q0)
+        """``(a, b, c)`` of ``s2(t) = a t^2 + b t + c``: ``rho = sqrt(r^2 - s2)`` (m^2)
+        (:func:`keepout` stores the ones it solved for the window)."""
+        return _s2_coefficients(self.track, self.axis)
 
     def half_width(self, t: np.ndarray) -> np.ndarray:
         """``rho(t) = sqrt(r^2 - s2(t))``, 0 outside the window (m)."""
@@ -375,11 +374,8 @@ def keepout(track: RelativeTrack | RelativePath, index: int, axis: int, radius: 
     """
     if isinstance(track, RelativePath):
         return _path_keepout(track, index, axis, radius, horizon)
-    q0, w = track.q0.tolist(), track.w.tolist()
-    q0, w = [q0[i] for i in range(3) if i != axis], [w[i] for i in range(3) if i != axis]
-    a = w[0] * w[0] + w[1] * w[1]
-    b = 2.0 * (q0[0] * w[0] + q0[1] * w[1])
-    c0 = q0[0] * q0[0] + q0[1] * q0[1] - radius**2
+    s2 = a, b, c = _s2_coefficients(track, axis)
+    c0 = c - radius**2
     if a == 0.0:
         if c0 >= 0.0:
             return None
@@ -393,4 +389,14 @@ def keepout(track: RelativeTrack | RelativePath, index: int, axis: int, radius: 
         t_in, t_out = max(t_in, 0.0), min(t_out, horizon)
         if t_out <= t_in:
             return None
-    return KeepOut(index, axis, radius, track, t_in, t_out)
+    ko = KeepOut(index, axis, radius, track, t_in, t_out)
+    vars(ko)["s2_coefficients"] = s2  # the cached property's value (functools.cached_property)
+    return ko
+
+
+def _s2_coefficients(track: RelativeTrack, axis: int) -> tuple[float, float, float]:
+    """``(a, b, c)`` of the squared distance ``s2(t) = a t^2 + b t + c`` of a straight
+    track in the two axes other than ``axis`` (plain floats: two components)."""
+    q0, w = track.q0.tolist(), track.w.tolist()
+    (p1, p2), (w1, w2) = ([v[i] for i in range(3) if i != axis] for v in (q0, w))
+    return w1 * w1 + w2 * w2, 2.0 * (p1 * w1 + p2 * w2), p1 * p1 + p2 * p2
