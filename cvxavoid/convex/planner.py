@@ -41,7 +41,13 @@ from cvxavoid.result import PlanResult
 from cvxavoid.scenario import Scenario
 from cvxavoid.status import INFEASIBLE, INFEASIBLE_INACCURATE, NOT_CONVERGED, OPTIMAL, SOLVER_ERROR
 from cvxavoid.transcription.collocation import Transcription
-from cvxavoid.transcription.discretization import Discretization, discretize, keepout_samples, resolution
+from cvxavoid.transcription.discretization import (
+    Discretization,
+    discretize,
+    keepout_samples,
+    resolution,
+    time_scales,
+)
 from cvxavoid.transcription.error import refine_mesh
 from cvxavoid.transcription.model import CHANNEL_AXIS, ChannelModel, channel_model
 from cvxavoid.transcription.scaling import ChannelScaling, channel_scaling
@@ -328,7 +334,10 @@ class Planner:
 
         Decided in closed form from the windows (:func:`~cvxavoid.transcription.
         discretization.resolution`: the fresh options and fine region, no mesh or samples)."""
-        options, fine = resolution(scenario, self.model, enc.keepouts)
+        scales = self.__dict__.get("_time_scales")  # the model's and the weights' (compatible)
+        if scales is None:
+            scales = self._time_scales = time_scales(self.scenario, self.model)
+        options, fine = resolution(scenario, self.model, enc.keepouts, scales)
         if options != self.disc.options or not all(self.disc.covers(ko) for ko in enc.keepouts):
             return False
         # the fine regions may differ by a segment or two at their ends, where the plan has

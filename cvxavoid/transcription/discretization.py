@@ -50,8 +50,8 @@ from cvxavoid.transcription.mesh import Mesh, conflict_mesh, fine_region, merge_
 from cvxavoid.transcription.model import ChannelModel, characteristic_frequency, slowest_decay_rate
 
 __all__ = [
-    "Discretization", "discretize", "resolution", "keepout_samples", "uniform_samples", "DEFAULT_DEGREE",
-    "SINGLE_DEGREE",
+    "Discretization", "discretize", "resolution", "time_scales", "keepout_samples", "uniform_samples",
+    "DEFAULT_DEGREE", "SINGLE_DEGREE",
 ]
 
 DEFAULT_DEGREE = 7
@@ -182,6 +182,17 @@ def _characteristic_time(scenario: Scenario, models: Sequence[ChannelModel]) -> 
     return min(1.0 / characteristic_frequency(m, scenario.weights) for m in models)
 
 
+def time_scales(scenario: Scenario, models: ChannelModel | Sequence[ChannelModel]) -> tuple[float, float]:
+    """``(tc, decay)``: the characteristic time 1 / omega of the fastest channel and the time
+    in which the slowest attitude channel's unconstrained optimum decays by MARGIN_DECAY (s).
+    They depend on the models and the weights only, so a planner computes them once for all its
+    encounters (:func:`resolution`'s ``scales``)."""
+    models = [models] if isinstance(models, ChannelModel) else list(models)
+    attitude = [m for m in models if m.attitude_state is not None] or models
+    decay = min(slowest_decay_rate(m, scenario.weights) for m in attitude)
+    return _characteristic_time(scenario, models), math.log(1.0 / MARGIN_DECAY) / decay
+
+
 def _options(scenario: Scenario, tc: float) -> dict:
     """The resolved ``discretization`` options (defaults filled in) for a built mesh."""
     opts = scenario.discretization
@@ -201,29 +212,31 @@ def _options(scenario: Scenario, tc: float) -> dict:
     }
 
 
-def _margin(scenario: Scenario, models: Sequence[ChannelModel], keepouts: Sequence[KeepOut]) -> float:
-    """How far the fine region of an ``auto`` mesh extends beyond the windows (s): the decay of
-    the slowest attitude channel's unconstrained optimum to MARGIN_DECAY, plus the ramp time."""
-    attitude = [m for m in models if m.attitude_state is not None] or list(models)
-    decay = min(slowest_decay_rate(m, scenario.weights) for m in attitude)
-    return math.log(1.0 / MARGIN_DECAY) / decay + _ramp_time(scenario, models, keepouts)
+def _margin(scenario: Scenario, models: Sequence[ChannelModel], keepouts: Sequence[KeepOut],
+            decay: float) -> float:
+    """How far the fine region of an ``auto`` mesh extends beyond the windows (s): the decay
+    time of :func:`time_scales` plus the ramp time."""
+    return decay + _ramp_time(scenario, models, keepouts)
 
 
 def resolution(
-    scenario: Scenario, models: ChannelModel | Sequence[ChannelModel], keepouts: Sequence[KeepOut]
+    scenario: Scenario, models: ChannelModel | Sequence[ChannelModel], keepouts: Sequence[KeepOut],
+    scales: tuple[float, float] | None = None,
 ) -> tuple[dict, tuple[tuple[float, float], ...]]:
     """The resolved options and the fine region that :func:`discretize` would give these
     keep-outs, in closed form (no mesh, no samples): what decides whether a built mesh
-    resolves another encounter (:meth:`cvxavoid.convex.planner.Planner.solve`)."""
+    resolves another encounter (:meth:`cvxavoid.convex.planner.Planner.solve`). ``scales``:
+    :func:`time_scales` of ``scenario`` and ``models``, if the caller has them."""
     models = [models] if isinstance(models, ChannelModel) else list(models)
-    resolved = _options(scenario, _characteristic_time(scenario, models))
+    tc, decay = time_scales(scenario, models) if scales is None else scales
+    resolved = _options(scenario, tc)
     if resolved["mesh"] == "single" or not keepouts:
         return resolved, ()
     seg = resolved["segment_duration"]
     if seg <= 0:
         raise ProblemError("discretization.segment_duration: must be positive")
     windows = [(k.t_in, k.t_out) for k in keepouts]
-    margin = _margin(scenario, models, keepouts)
+    margin = _margin(scenario, models, keepouts, decay)
     return resolved, tuple(fine_region(scenario.horizon, windows, segment_duration=seg, margin=margin))
 
 
@@ -259,7 +272,7 @@ def discretize(
     T = scenario.horizon
     if T > MAX_HORIZON:  # also for scenarios built in code (Scenario.replace)
         raise ScenarioError("horizon", horizon_too_long(T))
-    tc = _characteristic_time(scenario, models)
+    tc, decay = time_scales(scenario, models)
     resolved = _options(scenario, tc)
     mode, degree, seg = resolved["mesh"], resolved["degree"], resolved["segment_duration"]
     keep = resolved["keepout"]
@@ -273,7 +286,7 @@ def discretize(
     else:
         if seg > T:
             raise ProblemError(f"discretization.segment_duration: {seg:g} s is longer than the horizon")
-        margin = _margin(scenario, models, keepouts)
+        margin = _margin(scenario, models, keepouts, decay)
         mesh = conflict_mesh(T, windows, segment_duration=seg, margin=margin, degree=degree)
         fine = tuple(fine_region(T, windows, segment_duration=seg, margin=margin))
     pad = PAD_TIMES * tc
