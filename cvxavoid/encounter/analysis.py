@@ -52,15 +52,16 @@ def analyze(scenario: Scenario, axis: int) -> Encounter:
     frame = route_frame(scenario)
     tracks = relative_tracks(scenario, frame)
     r, T = scenario.safety_distance, scenario.horizon
-    kos = [k for i, tr in enumerate(tracks) if (k := keepout(tr, i, axis, r, T)) is not None]
+    kos: list[KeepOut] = []
+    conflicts: list[bool] = []
+    sep, sep_t = float("inf"), float("nan")
+    for i, tr in enumerate(tracks):
+        if (k := keepout(tr, i, axis, r, T)) is not None:
+            kos.append(k)
+        t, d = tr.closest_approach(T)
+        # a maneuvering intruder's keep-out radius includes its path's margin (geometry.PathKeepOut)
+        conflicts.append(d < (r + tr.path.margin if isinstance(tr, RelativePath) else r))
+        if d < sep:  # the first smallest
+            sep, sep_t = d, t
     kos.sort(key=lambda k: k.t_in)
-    approach = [tr.closest_approach(T) for tr in tracks]
-    # a maneuvering intruder's keep-out radius includes its path's margin (geometry.PathKeepOut)
-    radii = [r + tr.path.margin if isinstance(tr, RelativePath) else r for tr in tracks]
-    conflicts = [d < rad for (_, d), rad in zip(approach, radii, strict=True)]
-    if approach:
-        i = min(range(len(approach)), key=lambda j: approach[j][1])  # the first smallest
-        sep, sep_t = approach[i][1], approach[i][0]
-    else:
-        sep, sep_t = float("inf"), float("nan")
     return Encounter(frame, tracks, kos, conflicts, sep, sep_t)

@@ -71,8 +71,8 @@ class RouteFrame:
 
 def route_frame(scenario: Scenario) -> RouteFrame:
     """The route frame of ``scenario``'s own UAV."""
-    a = scenario.heading
-    axes = np.array([[a[0], a[1], a[2]], [-a[1], a[0], 0.0], [0.0, 0.0, 1.0]])
+    a = scenario.heading.tolist()  # plain floats: faster to build the axes from
+    axes = np.array([a, [-a[1], a[0], 0.0], [0.0, 0.0, 1.0]])
     own = scenario.own
     return RouteFrame(np.array(own.position, dtype=float), np.array(own.velocity, dtype=float), axes)
 
@@ -163,10 +163,16 @@ def relative_tracks(scenario: Scenario,
     """
     frame = frame or route_frame(scenario)
     out: list[RelativeTrack | RelativePath] = []
+    # axes (x - own) in plain floats, row by row (three components: faster than NumPy here)
+    axes, p_own, v_own = frame.axes.tolist(), frame.p0.tolist(), frame.v.tolist()
+
+    def rotated(x, own) -> np.ndarray:
+        d0, d1, d2 = (float(x[0]) - own[0], float(x[1]) - own[1], float(x[2]) - own[2])
+        return np.array([e0 * d0 + e1 * d1 + e2 * d2 for e0, e1, e2 in axes])
+
     for intr in scenario.intruders:
         if isinstance(intr, Track):
-            p0, v = np.array(intr.position, dtype=float), np.array(intr.velocity, dtype=float)
-            out.append(RelativeTrack(frame.axes @ (p0 - frame.p0), frame.axes @ (v - frame.v)))
+            out.append(RelativeTrack(rotated(intr.position, p_own), rotated(intr.velocity, v_own)))
         elif isinstance(intr, SampledPath):
             out.append(RelativePath(intr, frame))
         else:
