@@ -147,8 +147,9 @@ def _dual_loops(G, index, lo, hi, max_iter):  # pragma: no cover - compiled by N
     method in the Gram form, started from the stationary point of the active points with the
     points of nonpositive multiplier dropped until the rest are positive (the typical case
     needs one solve). The Cholesky factor of the passive block is updated, not recomputed: a
-    point added is a new last row, a point dropped refactors the rows after it (near_head_on's
-    15-22 iterations on ~35 points cost 2x less than a fresh factor each). Every iterate is
+    point added is a new last row, a point dropped a rank-one update of the rows after it
+    (near_head_on's 15-22 iterations on ~35 points cost 2.5x less than a fresh factor each,
+    the same optimum to round-off). Every iterate is
     nonnegative, so the value returned is a valid bound even if ``max_iter`` (solves) cuts it
     short."""
     m = index.shape[0]
@@ -178,13 +179,16 @@ def _dual_loops(G, index, lo, hi, max_iter):  # pragma: no cover - compiled by N
     z = np.zeros(n)
     L = np.zeros((n, n))
     y = np.zeros(n)
-    # the passive points in the factor's order (a point added later is appended) and the
-    # leading rows of L that factor their block: row a of a Cholesky factor depends on the
-    # points p[0..a] only, so adding a point adds one row and dropping one refactors the rows
-    # from its position on
+    u = np.zeros(n)
+    # the passive points in the factor's order (a point added later is appended), the leading
+    # rows of L that factor their block and the leading entries of y = L^-1 beta that are
+    # current: row a of a Cholesky factor depends on the points p[0..a] only, so adding a
+    # point adds one row; dropping one point is a rank-one update of the rows after it (the
+    # Lawson-Hanson step), dropping several refactors the rows from the first (the warm start)
     p = np.arange(n)
     k = n
     valid = 0
+    solved = 0
     tol = 1e-12 * scale
     warm = True
     it = 0
@@ -192,8 +196,7 @@ def _dual_loops(G, index, lo, hi, max_iter):  # pragma: no cover - compiled by N
         it += 1
         # z = the stationary point on the passive set (Cholesky of its block), 0 elsewhere
         pd = True
-        start = valid
-        for a in range(start, k):
+        for a in range(valid, k):
             for b in range(a + 1):
                 acc = A[p[a], p[b]]
                 for c in range(b):
@@ -209,14 +212,14 @@ def _dual_loops(G, index, lo, hi, max_iter):  # pragma: no cover - compiled by N
                 break
         if not pd:
             break  # numerically singular: keep the last nonnegative iterate
-        valid = k
         for i in range(n):
             z[i] = 0.0
-        for a in range(start, k):  # L y = beta on p: its rows above start are unchanged too
+        for a in range(min(valid, solved), k):  # L y = beta on p
             acc = beta[p[a]]
             for c in range(a):
                 acc -= L[a, c] * y[c]
             y[a] = acc / L[a, a]
+        valid = solved = k
         for a in range(k - 1, -1, -1):
             acc = y[a]
             for c in range(a + 1, k):
@@ -228,7 +231,7 @@ def _dual_loops(G, index, lo, hi, max_iter):  # pragma: no cover - compiled by N
                 i = p[a]
                 if z[i] <= 0.0:
                     passive[i] = False
-                    valid = min(valid, a)
+                    valid = solved = min(valid, a)
                 else:
                     p[kept] = i
                     kept += 1
@@ -244,16 +247,37 @@ def _dual_loops(G, index, lo, hi, max_iter):  # pragma: no cover - compiled by N
                     alpha = min(alpha, x[i] / (x[i] - z[i]))
             if alpha <= 1.0:
                 kept = 0
+                first = k
                 for a in range(k):
                     i = p[a]
                     x[i] += alpha * (z[i] - x[i])
                     if x[i] <= 0.0 or z[i] <= 0.0 and x[i] <= tol:
                         x[i] = 0.0
                         passive[i] = False
-                        valid = min(valid, a)
+                        first = min(first, a)
                     else:
                         p[kept] = i
                         kept += 1
+                if kept == k - 1:
+                    # one point dropped, at row q: the rows after it move up one, and their
+                    # block gets the dropped column's part back (M M' + u u' = its new L L')
+                    q, m = first, k - 1 - first
+                    for i in range(m):
+                        u[i] = L[q + 1 + i, q]
+                        for b in range(q):
+                            L[q + i, b] = L[q + 1 + i, b]
+                        for b in range(i + 1):
+                            L[q + i, q + b] = L[q + 1 + i, q + 1 + b]
+                    for b in range(m):
+                        r = np.sqrt(L[q + b, q + b] ** 2 + u[b] ** 2)
+                        cos, sin = r / L[q + b, q + b], u[b] / L[q + b, q + b]
+                        L[q + b, q + b] = r
+                        for i in range(b + 1, m):
+                            L[q + i, q + b] = (L[q + i, q + b] + sin * u[i]) / cos
+                            u[i] = cos * u[i] - sin * L[q + i, q + b]
+                    valid, solved = kept, q
+                else:
+                    valid = solved = min(valid, first)
                 k = kept
                 continue
         for i in range(n):
