@@ -148,10 +148,9 @@ def _dual_loops(G, index, lo, hi, max_iter):  # pragma: no cover - compiled by N
     points of nonpositive multiplier dropped until the rest are positive (the typical case
     needs one solve). The Cholesky factor of the passive block is updated, not recomputed: a
     point added is a new last row, a point dropped a rank-one update of the rows after it
-    (near_head_on's 15-22 iterations on ~35 points cost 2.5x less than a fresh factor each,
-    the same optimum to round-off). Every iterate is
-    nonnegative, so the value returned is a valid bound even if ``max_iter`` (solves) cuts it
-    short."""
+    (the same optimum to round-off, for a fraction of a fresh factorization per iteration).
+    Every iterate is nonnegative, so the value returned is a valid bound even if ``max_iter``
+    (solves) cuts it short."""
     m = index.shape[0]
     sel = np.empty(m, np.int64)
     sgn = np.empty(m)
