@@ -375,8 +375,9 @@ class Planner:
         if sampled is None or sampled.t is not self.disc.sample_t:
             sampled = self._sampled(enc)
         duals = best.solution.bound_duals
-        if duals is not None and _exact_gain(best.signs, sampled, duals, float(self.scaling.length(1.0))) \
-                <= RESOLVE_RTOL * best.objective:
+        per_metre = 1.0 / float(self.scaling.state_scale[0])  # scaling.length(1.0)
+        limit = RESOLVE_RTOL * best.objective
+        if duals is not None and _exact_gain(best.signs, sampled, duals, per_metre) <= limit:
             return False  # no finer sampling can gain RESOLVE_RTOL: the test below would say so
         finer = sampled.refined(keepout_samples(enc.keepouts))
         d = self.sample_rows @ best.solution.z  # scaled deviation at the samples
@@ -391,11 +392,11 @@ class Planner:
         if duals is not None:  # weak duality: the relaxation gains at most mu . (bound change)
             changed = (lo != lo_f) | (hi != hi_f)
             bound = float(duals[0][changed] @ (lo - lo_f)[changed] + duals[1][changed] @ (hi_f - hi)[changed])
-            if bound <= RESOLVE_RTOL * best.objective:
+            if bound <= limit:
                 return False
         relaxed = self._solve_signs(enc, assignment, (lo_f, hi_f))
         gain = best.objective - relaxed.objective
-        return not (relaxed.status == OPTIMAL and gain <= RESOLVE_RTOL * best.objective)
+        return not (relaxed.status == OPTIMAL and gain <= limit)
 
     def _with(self, disc: Discretization) -> Planner:
         """A copy of this planner on ``disc`` (its own QP); ``self`` is unchanged, so a later
