@@ -49,6 +49,8 @@ __all__ = [
 SIDE_SIGN = {"left": 1, "right": -1, "up": 1, "down": -1}
 #: side names by axis: (name of the + side, name of the - side)
 SIDE_NAMES = {1: ("left", "right"), 2: ("up", "down")}
+#: the two axes other than each axis, in order
+_OTHER_AXES = {0: (1, 2), 1: (0, 2), 2: (0, 1)}
 
 
 @dataclass(frozen=True)
@@ -264,7 +266,8 @@ class KeepOut:
         These cluster near the window edges, where ``rho`` is steep.
         """
         q0, w = self.track.q0.tolist(), self.track.w.tolist()  # plain floats: three components
-        (p1, p2), (w1, w2) = ([v[i] for i in range(3) if i != self.axis] for v in (q0, w))
+        i, j = _OTHER_AXES[self.axis]
+        p1, p2, w1, w2 = q0[i], q0[j], w[i], w[j]
         # s(t) is the signed offset in the plane normal to the axis, along the relative motion.
         speed = math.sqrt(w1 * w1 + w2 * w2)
         if speed == 0.0:
@@ -404,5 +407,6 @@ def _s2_coefficients(track: RelativeTrack, axis: int) -> tuple[float, float, flo
     """``(a, b, c)`` of the squared distance ``s2(t) = a t^2 + b t + c`` of a straight
     track in the two axes other than ``axis`` (plain floats: two components)."""
     q0, w = track.q0.tolist(), track.w.tolist()
-    (p1, p2), (w1, w2) = ([v[i] for i in range(3) if i != axis] for v in (q0, w))
+    i, j = _OTHER_AXES[axis]
+    p1, p2, w1, w2 = q0[i], q0[j], w[i], w[j]
     return w1 * w1 + w2 * w2, 2.0 * (p1 * w1 + p2 * w2), p1 * p1 + p2 * p2
