@@ -263,3 +263,17 @@ def test_refine_mesh_uses_the_rate_a_raised_segment_showed():
     assert 2.0 in new.breaks.tolist() and new.breaks[-1] == 3.0
     # without the history: the spectral rule raises both (log(4) / log(10) < 1)
     assert refine_mesh(mesh, [5e-4, 4e-4, 2e-4], tol=1e-4).degrees == (12, 11, 10)
+
+
+@pytest.mark.parametrize("name", ["simulation1", "vertical_crossing"])
+def test_resolution_is_the_fresh_discretizations_fine_region_with_or_without_the_time_scales(name):
+    # the planner passes its time scales (computed once); the fine region and options must be
+    # those discretize builds for the same keep-outs, and those resolution computes itself
+    sc = load_scenario(name)
+    model = channel_model(sc.vehicle, sc.maneuver, sc.input_limits)
+    kos = analyze(sc, 1 if sc.maneuver == "lateral" else 2).keepouts
+    disc = dz.discretize(sc, model, kos)
+    scales = dz.time_scales(sc, model)
+    assert dz.resolution(sc, model, kos, scales) == dz.resolution(sc, model, kos) == (disc.options, disc.fine)
+    assert disc.fine  # an auto mesh with a fine region: the test can fail
+    assert scales[0] > 0.0 and scales[1] > 0.0
