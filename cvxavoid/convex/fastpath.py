@@ -18,11 +18,12 @@ optimal active set changes by a few rows. This module exploits that:
    shared by the QPs of one transcription); the Schur complement ``S = G H G'`` of all
    distinct inequality rows ``G`` is formed once, so an iteration only touches dense vectors
    of the number of rows, and only of the candidate rows (those violated or tight at the
-   start, or active in an earlier solve; every row is checked before the answer is). Many
+   start, those of the warm start and those the solve is given, e.g. the rows its warm start's
+   solve scanned; every row is checked before the answer is). Many
    rows are dependent (the Bernstein rows of a saturated segment: 25 rows for 7 input
    values): such a row enters only through a dual step, and a fresh factorization of the
    active set restarts the iterations when their own updates have lost accuracy. It
-   warm-starts from the active set of a previous solve, and its answer is
+   warm-starts from the active set of another solve, and its answer is
    accepted only if the KKT conditions of the *original* cone program hold (equalities,
    primal feasibility of every row, dual signs, stationarity and the duality gap, measured
    with the sparse data), which makes it the global optimum of the convex QP to that gap.
@@ -31,7 +32,9 @@ optimal active set changes by a few rows. This module exploits that:
    solve whenever it cannot certify its answer, e.g. on an infeasible side; the certified
    multipliers give the keep-out rows' ``bound_duals``), ``"clarabel"``
    (Clarabel's own API on the extracted data, ``b`` updated in place) and ``"osqp"`` (OSQP's
-   own API, ``l``/``u`` updated, warm-started from the last solution of the same side).
+   own API, ``l``/``u`` updated, warm-started from the first solution of the same side
+   pattern). A side pattern's warm start is its first solve's, so re-solves do not depend on
+   each other (the encounters solved in between).
 
 A :class:`~cvxavoid.convex.planner.Planner` uses it when built with ``fast=True`` (the active
 set) or ``fast="clarabel"`` / ``fast="osqp"`` (one of :data:`METHODS`); it wraps every QP it
@@ -44,8 +47,9 @@ import threading
 import time
 import warnings
 import weakref
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import cvxpy as cp
 import numpy as np
@@ -94,6 +98,13 @@ PRIMAL_FACTOR = 10.0
 #: ``PRIMAL_FACTOR * feas_tol``, times the multipliers of a saturated side gives gaps of a few
 #: 1e-9 there.)
 GAP_RTOL = 1e-8
+#: A re-solve's candidate rows besides its own (:meth:`CondensedQP.solve`): the rows its side
+#: pattern's first solve scanned and those at most this many places from them in the order of
+#: the distinct rows (neighbouring sample times, neighbouring Bernstein coefficients), where a
+#: perturbed encounter's active rows move to. Measured on the 21 perturbed encounters of
+#: Simulation I / vertical_crossing / near_head_on (median iterations): 56 / 105 / 177 without
+#: the neighbours, 52 / 85 / 129 with 6 (50 / 93 / 136 with 3, 52 / 85 / 131 with 10).
+CANDIDATE_REACH = 6
 #: Restarts from a fresh factorization of the active set when the certificate of the point
 #: the iterations' own updates end at fails.
 MAX_RESTARTS = 4
@@ -140,31 +151,27 @@ class CanonicalData:
     var_offset: int
     var_size: int
     offset: float
+    blocks: list = field(init=False, repr=False, compare=False)
     _select: tuple | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         # when no row of B holds more than one parameter entry (CVXPY's keep-out rows hold
         # +-1 times one bound), b_i = B[i, -1] + B[i, j] p_j: the very sum B @ vec forms
-        # (its other terms are absent), without building vec or a sparse product; the rows
-        # and entries of a parameter are kept as slices and its coefficients as one number
-        # when they are (CVXPY's blocks: contiguous rows, the parameter in order, all -1 or 1;
-        # then c + p or c - p is written in place, the same numbers as c + (+-1) p)
-        B = sp.csr_matrix(self.B[:, :-1])
-        B.sort_indices()
+        # (its other terms are absent), without building vec or a sparse product; on CVXPY's
+        # blocks (contiguous rows, the parameter in order, all -1 or 1) c + p or c - p is
+        # written in place, the same numbers as c + (+-1) p
+        blocks = _param_blocks(self.B, self.param_slices)
+        object.__setattr__(self, "blocks", blocks)
         select = None
-        if not B.nnz or int(np.diff(B.indptr).max()) <= 1:
-            rows = np.repeat(np.arange(B.shape[0]), np.diff(B.indptr))
+        if not self.B[:, :-1].nnz or int(np.diff(sp.csr_matrix(self.B[:, :-1]).indptr).max()) <= 1:
+            const = sp.csc_matrix(self.B[:, -1]).toarray().ravel()
             per = []
-            for sl in self.param_slices:
-                inside = (B.indices >= sl.start) & (B.indices < sl.stop)
-                coef = B.data[inside]
-                coef = float(coef[0]) if coef.size and np.all(coef == coef[0]) else coef
-                rows_p = _as_slice(rows[inside])
+            for rows, cols, coef in blocks:
                 op = None
-                if isinstance(rows_p, slice) and isinstance(coef, float) and abs(coef) == 1.0:
+                if isinstance(rows, slice) and isinstance(coef, float) and abs(coef) == 1.0:
                     op = np.add if coef > 0 else np.subtract
-                per.append((rows_p, _as_slice(B.indices[inside] - sl.start), coef, op))
-            select = (sp.csc_matrix(self.B[:, -1]).toarray().ravel(), per)
+                per.append((rows, cols, coef, op, const[rows]))
+            select = (const, per)
         object.__setattr__(self, "_select", select)
 
     def b(self, values: Sequence[np.ndarray], out: np.ndarray | None = None) -> np.ndarray:
@@ -173,25 +180,45 @@ class CanonicalData:
         ``out``, optional: an earlier answer of this method, overwritten with the new one
         (only the rows that hold parameters are written) and returned.
         """
-        if self._select is not None:
-            const, per = self._select
-            if out is None:
-                out = const.copy()
-            for (rows, cols, coef, op), v in zip(per, values, strict=True):
-                p = np.ravel(v, order="F")[cols]
+        return self.b_writer(out)(values)
+
+    def b_writer(self, out: np.ndarray | None = None) -> Callable[[Sequence[np.ndarray]], np.ndarray]:
+        """:meth:`b` for repeated solves: a function of the parameter values that writes their
+        constraint vector into one array (``out``, an earlier answer of :meth:`b`, else a new
+        one) and returns it, with that array's views of each parameter's rows made once."""
+        if self._select is None:
+            B = self.B
+            out = np.empty(B.shape[0]) if out is None else out
+
+            def product(values: Sequence[np.ndarray]) -> np.ndarray:
+                vec = np.empty(B.shape[1])
+                for sl, v in zip(self.param_slices, values, strict=True):
+                    vec[sl] = np.ravel(v, order="F")
+                vec[-1] = 1.0
+                out[:] = B @ vec
+                return out
+
+            return product
+        const, per = self._select
+        out = const.copy() if out is None else out
+        # a view of out's rows where they are a slice (else out[rows] is a copy: assigned)
+        parts = [(rows, cols, coef, op, const_p, out[rows] if isinstance(rows, slice) else None)
+                 for rows, cols, coef, op, const_p in per]
+
+        def write(values: Sequence[np.ndarray]) -> np.ndarray:
+            for (rows, cols, coef, op, const_p, view), v in zip(parts, values, strict=True):
+                p = np.ravel(v, order="F")
+                if cols is not None:
+                    p = p[cols]
                 if op is not None:
-                    op(const[rows], p, out=out[rows])
+                    op(const_p, p, out=view)
+                elif view is not None:
+                    view[...] = const_p + coef * p
                 else:
-                    out[rows] = const[rows] + coef * p
+                    out[rows] = const_p + coef * p
             return out
-        vec = np.empty(self.B.shape[1])
-        for sl, v in zip(self.param_slices, values, strict=True):
-            vec[sl] = np.ravel(v, order="F")
-        vec[-1] = 1.0
-        if out is None:
-            return self.B @ vec
-        out[:] = self.B @ vec
-        return out
+
+        return write
 
 
 def _as_slice(index: np.ndarray) -> np.ndarray | slice:
@@ -199,6 +226,32 @@ def _as_slice(index: np.ndarray) -> np.ndarray | slice:
     if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
         return slice(int(index[0]), int(index[0]) + index.size)
     return index
+
+
+def _param_blocks(B: sp.spmatrix, slices: Sequence[slice]) -> list[tuple]:
+    """Where each parameter enters the map ``B`` (its last column, the constant, left out).
+
+    Per parameter (``slices``: its columns of ``B``), ``(rows, cols, coef)`` of its entries
+    of ``B`` in row order (then column order): their rows, their places in the parameter's
+    flattened value and their coefficients; ``rows`` and ``cols`` as slices where they are
+    contiguous ranges, ``cols`` None when it is every entry once and in order, ``coef`` one
+    float when all are equal (CVXPY's blocks: contiguous rows, the parameter in order, all -1
+    or all 1). The one analysis of the map behind :meth:`CanonicalData.b` and the keep-out
+    multipliers of :class:`FastQP`.
+    """
+    B = sp.csr_matrix(B[:, :-1])
+    B.sort_indices()
+    rows = np.repeat(np.arange(B.shape[0]), np.diff(B.indptr))
+    out = []
+    for sl in slices:
+        inside = (B.indices >= sl.start) & (B.indices < sl.stop)
+        coef = B.data[inside]
+        coef = float(coef[0]) if coef.size and np.all(coef == coef[0]) else coef
+        cols = _as_slice(B.indices[inside] - sl.start)
+        if isinstance(cols, slice) and cols == slice(0, sl.stop - sl.start):
+            cols = None
+        out.append((_as_slice(rows[inside]), cols, coef))
+    return out
 
 
 def canonical_data(
@@ -281,6 +334,10 @@ class ActiveSetResult:
         ``stationarity`` (relative), ``gap`` (duality gap relative to the objective).
     objective : float
         ``1/2 x' P x + c' x`` at ``x`` (NaN without a point).
+    candidates : ndarray
+        The distinct rows that were candidates of every round by the end of the solve (those
+        it was given, its warm start's and those that entered the active set), for the
+        ``candidates`` of a later solve.
     """
 
     status: str
@@ -291,6 +348,7 @@ class ActiveSetResult:
     iterations: int
     residuals: dict = field(default_factory=dict)
     objective: float = float("nan")
+    candidates: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
 
 def _distinct_rows(A: sp.csr_matrix) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
@@ -452,9 +510,7 @@ class CondensedQP:
             inverse = ReducedInverse(self.P, self.A_z)
         self.inverse = inverse
         self._lu = lu = inverse.lu
-        self._rhs0 = np.concatenate([-self.c, self.b_z])  # the KKT right-hand side without bounds
-        sol0 = lu.solve(self._rhs0)
-        self.x0, self.nu0 = sol0[:n], sol0[n:]
+        x0 = lu.solve(np.concatenate([-self.c, self.b_z]))[:n]  # the optimum without bounds
         # S = G H G' = G_J H_JJ G_J' on the columns J that G touches (the inputs and the
         # deviation states: about a third of the rows of G on the default mesh)
         J = np.unique(G.indices)
@@ -463,9 +519,7 @@ class CondensedQP:
         self.S += self.S.T
         self.S *= 0.5
         self.diag = np.diag(self.S).copy()
-        self.g0 = G @ self.x0
-        #: Distinct rows that have been active in a solve (candidates of every later round).
-        self.seen = np.zeros(self.m, dtype=np.bool_)
+        self.g0 = G @ x0
         self.build_time = time.perf_counter() - t0
 
     # ------------------------------------------------------------------ bounds
@@ -489,6 +543,7 @@ class CondensedQP:
         warm: tuple[np.ndarray, np.ndarray] | None = None,
         max_iter: int | None = None,
         feas_tol: float = FEAS_TOL,
+        candidates: np.ndarray | None = None,
     ) -> ActiveSetResult:
         """Solve for the inequality vector ``b_n``, optionally from a previous active set.
 
@@ -501,14 +556,21 @@ class CondensedQP:
             Limit on constraint additions and deletions (default ``4 * len(G) + 50``).
         feas_tol : float
             Primal feasibility tolerance on every row.
+        candidates : ndarray of int, optional
+            Distinct rows that are candidates of every round (e.g. the
+            :attr:`ActiveSetResult.candidates` of the solve ``warm`` comes from).
+
+        The answer and the iteration count depend on the arguments only, never on earlier
+        solves of this QP (the work arrays it reuses are overwritten).
 
         Notes
         -----
         The iterations run in rounds on *candidate* rows only: those violated or tight at the
-        round's start and those that have been active in any solve of this QP (:attr:`seen`;
-        the keep-out rows near the window and the Bernstein rows of saturated segments, a sixth
-        of the rows on Simulation I), which is where an iteration's work goes (each updates
-        the values of the rows it scans). A round ends when no candidate is violated; then
+        round's start, those of ``warm`` and ``candidates``, and those that entered the active
+        set in this solve (the keep-out rows near the window and the Bernstein rows of
+        saturated segments: about 80 of 1390 rows on Simulation I), which is where an
+        iteration's work goes (each updates the values of the rows it scans). A round ends
+        when no candidate is violated; then
         every row's value is recomputed (``g = g0 - lam' SA``) and any violated row starts a
         new round. Any violated row may enter in Goldfarb-Idnani, so this is the same method
         (only the order of the entering rows changes), and the answer is the same certified
@@ -530,22 +592,26 @@ class CondensedQP:
         max_iter = 4 * self.m + 50 if max_iter is None else max_iter
         kernels = _kernels() if self.compiled else None
         gi, restart = kernels if kernels is not None else (_gi_numpy, _restart_numpy)
-        SA, Minv, lam, act, sgn, g, SC = self._work_arrays()
+        SA, Minv, lam, act, sgn, g, SC, seen = self._work_arrays()
         work = (SA, Minv, lam, act, sgn, g)
         fresh = (self.S, self.diag, lo, hi, self.g0)
         k = iters = 0
         g[:] = self.g0
+        seen[:] = False  # this solve's own candidates (the kernels mark the rows that enter)
+        if candidates is not None:
+            seen[candidates] = True
         if warm is not None and len(warm[0]):
-            k, _ = restart(*fresh, np.asarray(warm[0], dtype=np.int64), np.asarray(warm[1], dtype=float),
+            rows = np.asarray(warm[0], dtype=np.int64)
+            seen[rows] = True
+            k, _ = restart(*fresh, rows, np.asarray(warm[1], dtype=float),
                            *work, DEPENDENT_RTOL, self.free, DUAL_RTOL)
         restarted = False
         for _ in range(MAX_RESTARTS + 1):
             before = iters
             while True:  # rounds on the candidate rows, until no row at all is violated
-                self.seen[act[:k]] = True
-                cand = np.flatnonzero(self.seen | (np.maximum(g - hi, lo - g) > -feas_tol))
+                cand = np.flatnonzero(seen | (np.maximum(g - hi, lo - g) > -feas_tol))
                 code, k, iters = gi(self.S, self.diag, lo, hi, g, SA, Minv, lam, act, sgn, k, iters,
-                                    max_iter, feas_tol, DEPENDENT_RTOL, cand, self.seen, SC)
+                                    max_iter, feas_tol, DEPENDENT_RTOL, cand, seen, SC)
                 if code or len(cand) == self.m:
                     break
                 g[:] = self.g0 - lam[:k] @ SA[:k] if k else self.g0  # every row, afresh
@@ -560,6 +626,7 @@ class CondensedQP:
             k, _ = restart(*fresh, act[:k].copy(), sgn[:k].copy(), *work, DEPENDENT_RTOL, self.free,
                            DUAL_RTOL)
             restarted = True
+        res.candidates = np.flatnonzero(seen)
         return res
 
     def _work_arrays(self):
@@ -568,13 +635,14 @@ class CondensedQP:
         ``SA[:k]`` holds the signed rows ``s_i S[a_i]`` of the active set, ``Minv[:k, :k]`` the
         inverse of ``M = diag(s) S_AA diag(s)``, ``lam[:k]`` the multipliers (all >= 0), ``g``
         the row values ``G x`` at the current point, ``SC`` the compiled kernel's copy of
-        ``SA`` on a round's candidate columns.
+        ``SA`` on a round's candidate columns, ``seen`` the solve's candidate rows besides
+        those violated or tight (the warm start's, those given and those that entered).
         """
         if self._work is None:
             cap = min(self.m, self.n, MAX_ACTIVE) + 1
             self._work = (np.empty((cap, self.m)), np.empty((cap, cap)), np.empty(cap),
                           np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(self.m),
-                          np.empty((cap, self.m)))
+                          np.empty((cap, self.m)), np.zeros(self.m, dtype=np.bool_))
         return self._work
 
     def _finish(self, act, sgn, lam_a, b_n, iters, feas_tol) -> ActiveSetResult:
@@ -601,13 +669,8 @@ class CondensedQP:
             lam[orig] = lam_a
         # A_n' lam = G' mu with mu the signed sum of the original rows' multipliers per distinct row
         ineq = self._GT @ np.bincount(self.row_index, weights=self.row_sign * lam, minlength=self.m)
-        if ia.size:
-            rhs = self._rhs0.copy()
-            rhs[: self.n] -= ineq
-            sol = self._lu.solve(rhs)
-            x, nu = sol[: self.n], sol[self.n :]
-        else:
-            x, nu = self.x0.copy(), self.nu0.copy()
+        sol = self._lu.solve(np.concatenate([-self.c - ineq, self.b_z]))
+        x, nu = sol[: self.n], sol[self.n :]
         slack = b_n - self.row_sign * (self.G @ x)[self.row_index]
         grad = self.P @ x + self.c
         stat = grad + self._AzT @ nu + ineq
@@ -1038,6 +1101,14 @@ _INVERSES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 # ---------------------------------------------------------------------------------- FastQP
+def _within_reach(rows: np.ndarray, m: int, reach: int = CANDIDATE_REACH) -> np.ndarray:
+    """The rows of ``range(m)`` at most ``reach`` places from one of ``rows``, in order."""
+    near = np.zeros(m + 2 * reach, dtype=np.bool_)
+    for shift in range(2 * reach + 1):
+        near[rows + shift] = True
+    return np.flatnonzero(near[reach : m + reach])
+
+
 @dataclass
 class FastStats:
     """Counters of a :class:`FastQP` (for benchmarks and tests)."""
@@ -1072,9 +1143,13 @@ class FastQP:
     -----
     Warm starts are kept per *side pattern* (whether any keep-out row has a lower, and whether
     any has an upper bound), so that the two sides of an intruder do not spoil each other's
-    start. Results are those of the plain path: same status, objective ``1/2 z' P z`` and
-    ``z``; ``eq_duals`` in CVXPY's sign convention (with nearly dependent active rows the
-    multipliers are not unique and can differ from Clarabel's by a few per cent);
+    start. The warm start of a pattern is its *first* solved QP (on a planner, usually its own
+    encounter), kept for every later solve of that pattern, with (``active_set``) the rows that
+    solve's rounds scanned and their neighbours (:data:`CANDIDATE_REACH`) as candidates: a
+    solve's answer and iteration count depend on its bounds and that first solve only, not on
+    the encounters solved in between. Results are those of the plain path: same status,
+    objective ``1/2 z' P z`` and ``z``; ``eq_duals`` in CVXPY's sign convention (with nearly
+    dependent active rows the multipliers are not unique and can differ from Clarabel's by a few per cent);
     ``bound_duals``, the multipliers of ``lo <= E z`` and ``E z <= hi`` (>= 0), mapped from the
     cone program's inequality multipliers through the parameter map ``B`` (every backend; the
     active set's only from a certified answer). Where many nearly dependent sample rows are
@@ -1109,27 +1184,53 @@ class FastQP:
             raise ProblemError("internal: fast path needs parameter-free equality constraints")
         self._A_z = data.A[:nz]
         self._A_n = data.A[nz:]
-        self._b_z = data.b([qp.lo.value, qp.hi.value])[:nz]
-        self._b = None  # the last solve's b (its parameter rows are rewritten by the next)
+        # b of every solve, written in place (only the parameters' rows change), and its rows
+        # of A_n (a view)
+        b = self._b = data.b([qp.lo.value, qp.hi.value])
+        self._write_b = data.b_writer(b)
+        self._b_z, self._b_n = b[:nz].copy(), b[nz:]
+        # on CVXPY's blocks (``-E z <= -lo`` and ``E z <= hi``, each on a run of rows, in
+        # order), b's update and the side pattern in one compiled pass (loaded now, not in a solve)
+        self._keepout = None
+        blocks = [] if data._select is None else data._select[1]
+        if [(cols, coef) for _, cols, coef, *_ in blocks] == [(None, -1.0), (None, 1.0)]:
+            (r_lo, *_), (r_hi, *_) = blocks
+            kernel = compiled(_keepout_b)
+            if kernel is not None and isinstance(r_lo, slice) and isinstance(r_hi, slice):
+                self._keepout = (kernel, data._select[0], r_lo.start, r_hi.start, (r_lo.stop - r_lo.start,))
+                kernel(b, data._select[0], r_lo.start, qp.lo.value, r_hi.start, qp.hi.value)
         # keep-out multipliers from those of the cone program's inequality rows: a row whose
         # b is -lo_i (CVXPY's ``lo <= E z`` as ``-E z <= -lo``) carries mu_lo_i, a row whose b
         # is hi_i carries mu_hi_i: mu_j = sum over the entries (i, j) of B_n of sign B_ij lam_i
-        # (the transposed parameter map), summed per j in row order; per parameter its rows,
-        # entries and coefficients (as slices and one number where they are: CVXPY's blocks)
-        self._dual_parts = []
-        for sg, sl in zip((-1.0, 1.0), data.param_slices, strict=True):
-            B_p = sp.csr_matrix(data.B[nz:, sl])
-            B_p.sort_indices()
-            rows = _as_slice(np.repeat(np.arange(B_p.shape[0]), np.diff(B_p.indptr)))
-            coef = sg * B_p.data
-            coef = coef[0] if coef.size and np.all(coef == coef[0]) else coef
+        # (the transposed parameter map), summed per j in row order; per parameter its rows of
+        # A_n, entries and coefficients (CanonicalData.blocks)
+        self._dual_parts = []  # none without keep-out rows (no multipliers to give)
+        blocks = data.blocks if qp._bound_cons else []
+        for sg, (rows, cols, coef), sl in zip((-1.0, 1.0), blocks, data.param_slices, strict=False):
+            rows = slice(rows.start - nz, rows.stop - nz) if isinstance(rows, slice) else rows - nz
+            coef = sg * coef
             coef = None if np.array_equal(coef, 1.0) else coef  # 1 x is x: no product
-            # each entry once, in order: the per-entry sums are the single terms themselves
-            once = np.array_equal(B_p.indices, np.arange(B_p.shape[1]))
-            self._dual_parts.append((rows, B_p.indices.astype(np.int64), coef, B_p.shape[1], once))
+            size = sl.stop - sl.start
+            # each entry once, in order (cols None): the per-entry sums are the single terms
+            if cols is not None:
+                cols = np.arange(size)[cols].astype(np.int64)
+            self._dual_parts.append((rows, cols, coef, size))
+        # CVXPY's blocks: both parameters' rows one after the other, coefficient 1 after the
+        # sign: mu is max(lam, 0) on their rows, cut in two (one product instead of two)
+        parts = self._dual_parts
+        self._dual_span = None
+        if (parts and all(isinstance(r, slice) and c is None and k is None for r, c, k, _ in parts)
+                and all(a[0].stop == b_[0].start for a, b_ in pairwise(parts))):
+            span = slice(parts[0][0].start, parts[-1][0].stop)
+            cuts = np.cumsum([0] + [r.stop - r.start for r, *_ in parts])
+            self._dual_span = (span, np.zeros(span.stop - span.start),
+                               [slice(int(a), int(b_)) for a, b_ in pairwise(cuts)])
         self._zsl = slice(data.var_offset, data.var_offset + data.var_size)
         self._z_is_x = self._zsl == slice(0, data.P.shape[0])
+        #: Per side pattern: the warm start (its first solve's active set, or OSQP's x and y)
+        #: and, for the active set, that solve's candidate rows.
         self._warm: dict = {}
+        self._candidates: dict = {}
         self._n_eq = qp.transcription.A_eq.shape[0]
         if method == "active_set":
             inverse = _INVERSES.get(qp.transcription)
@@ -1180,9 +1281,11 @@ class FastQP:
         return self.plain.confirm_infeasible(lo, hi, failed)
 
     def _key(self, lo: np.ndarray, hi: np.ndarray) -> tuple[bool, bool]:
-        # max/min rather than any(lo > ...): one pass, no temporary (same answer, NaN too)
-        return (bool(lo.max(initial=-np.inf) > -0.5 * UNBOUNDED),
-                bool(hi.min(initial=np.inf) < 0.5 * UNBOUNDED))
+        # the largest lower and the smallest upper bound by argmax / argmin (one pass, no
+        # temporary, a fraction of max / min's cost; the first NaN if any, which compares
+        # False as max / min's NaN did)
+        return (bool(lo.size) and bool(lo[lo.argmax()] > -0.5 * UNBOUNDED),
+                bool(hi.size) and bool(hi[hi.argmin()] < 0.5 * UNBOUNDED))
 
     def solve(self, lo: np.ndarray, hi: np.ndarray, **options) -> QPSolution:
         """Solve with keep-out bounds ``lo <= E z <= hi`` (scaled), like :meth:`ChannelQP.solve`.
@@ -1192,12 +1295,19 @@ class FastQP:
         t0 = time.perf_counter()
         lo = np.asarray(lo, dtype=float)
         hi = np.asarray(hi, dtype=float)
-        b = self._b = self.data.b([lo, hi], self._b)
-        key = self._key(lo, hi)
+        keepout = self._keepout
+        if keepout is not None and lo.shape == hi.shape == keepout[4]:  # the kernel's bounds
+            kernel, const, r_lo, r_hi, _ = keepout
+            lo_max, hi_min = kernel(self._b, const, r_lo, lo, r_hi, hi)
+            b = self._b
+            key = (bool(lo_max > -0.5 * UNBOUNDED), bool(hi_min < 0.5 * UNBOUNDED))
+        else:  # the kernel's NumPy twin
+            b = self._write_b((lo, hi))
+            key = self._key(lo, hi)
         self.stats.solves += 1
         self.stats.last_method = self.method
         if self.method == "active_set":
-            return self._solve_active_set(lo, hi, b, key, t0, options)
+            return self._solve_active_set(lo, hi, key, t0, options)
         if self.method == "clarabel":
             return self._solve_clarabel(b, t0)
         return self._solve_osqp(b, key, t0)
@@ -1218,27 +1328,33 @@ class FastQP:
     def _bound_duals(self, lam: np.ndarray | None) -> tuple[np.ndarray, np.ndarray] | None:
         """Multipliers of the keep-out rows ``lo <= E z`` and ``E z <= hi`` (clipped at 0,
         as :meth:`ChannelQP.solve` gives them) from those of the rows of ``A_n``."""
-        if lam is None or not self.plain._bound_cons:
+        if lam is None or not self._dual_parts:
             return None
         lam = np.asarray(lam, dtype=float)
+        if self._dual_span is not None:
+            span, zeros, (cut_lo, cut_hi) = self._dual_span
+            mu = np.maximum(lam[span], zeros)  # an array of zeros: cheaper than the scalar 0.0
+            return mu[cut_lo], mu[cut_hi]
         out = []
-        for rows, cols, coef, size, once in self._dual_parts:
+        for rows, cols, coef, size in self._dual_parts:
             terms = lam[rows] if coef is None else coef * lam[rows]
-            mu = terms if once else np.bincount(cols, weights=terms, minlength=size)
+            mu = terms if cols is None else np.bincount(cols, weights=terms, minlength=size)
             out.append(np.maximum(mu, 0.0))
         return tuple(out)
 
-    def _solve_active_set(self, lo, hi, b, key, t0, options) -> QPSolution:
-        nz = self.data.n_zero
+    def _solve_active_set(self, lo, hi, key, t0, options) -> QPSolution:
         warm = self._warm.get(key)
+        candidates = None if warm is None else self._candidates.get(key)  # the warm start's
         t1 = time.perf_counter()
-        res = self.engine.solve(b[nz:], warm=warm)
+        res = self.engine.solve(self._b_n, warm=warm, candidates=candidates)
         solver_time = time.perf_counter() - t1
         self.stats.iterations += res.iterations
         self.stats.last_iterations = res.iterations
         self.stats.warm_starts += warm is not None
         if res.status == OPTIMAL:
-            self._warm[key] = res.active
+            if warm is None:  # the pattern's first solve: its warm start from now on
+                self._warm[key] = res.active
+                self._candidates[key] = _within_reach(res.candidates, self.engine.m)
             return self._solution(res.x, res.nu, res.lam, t0, solver_time,
                                   objective=res.objective if self._engine_objective else None)
         self.stats.fallback_reasons.append(res.status)
@@ -1278,12 +1394,34 @@ class FastQP:
         self.stats.iterations += int(info.iter)
         raw = str(info.status)
         if raw == "solved" and res.x is not None:
-            self._warm[key] = (np.array(res.x), np.array(res.y))
+            if warm is None:  # the pattern's first solve: its warm start from now on
+                self._warm[key] = (np.array(res.x), np.array(res.y))
             nz = self.data.n_zero
             y = np.asarray(res.y)
             return self._solution(np.array(res.x), y[:nz], y[nz:], t0, solver_time, "optimal")
         status = _backend_status(raw, "primal infeasible")
         return QPSolution(status, float("nan"), None, None, time.perf_counter() - t0, solver_time, raw)
+
+
+def _keepout_b(out, const, r_lo, lo, r_hi, hi):
+    """Write the keep-out rows of ``b`` on CVXPY's blocks, ``out[r_lo + i] = const[r_lo + i]
+    - lo[i]`` and ``out[r_hi + i] = const[r_hi + i] + hi[i]`` (the numbers of
+    :meth:`CanonicalData.b`), and return ``(max(lo), min(hi))`` (NaN if any is NaN, as
+    ``max`` / ``min`` give them; -inf / inf without rows): :class:`FastQP`'s update of ``b``
+    and its side pattern (:meth:`FastQP._key`) in one pass, as loops for Numba."""
+    lo_max = -np.inf
+    for i in range(lo.shape[0]):
+        v = lo[i]
+        out[r_lo + i] = const[r_lo + i] - v
+        if v > lo_max or v != v:  # a NaN stays (nothing compares above it)
+            lo_max = v
+    hi_min = np.inf
+    for i in range(hi.shape[0]):
+        v = hi[i]
+        out[r_hi + i] = const[r_hi + i] + v
+        if v < hi_min or v != v:
+            hi_min = v
+    return lo_max, hi_min
 
 
 def _backend_status(raw: str, infeasible: str) -> str:

@@ -41,7 +41,13 @@ from cvxavoid.result import PlanResult
 from cvxavoid.scenario import Scenario
 from cvxavoid.status import INFEASIBLE, INFEASIBLE_INACCURATE, NOT_CONVERGED, OPTIMAL, SOLVER_ERROR
 from cvxavoid.transcription.collocation import Transcription
-from cvxavoid.transcription.discretization import Discretization, discretize, keepout_samples, resolution
+from cvxavoid.transcription.discretization import (
+    Discretization,
+    discretize,
+    keepout_samples,
+    resolution,
+    time_scales,
+)
 from cvxavoid.transcription.error import refine_mesh
 from cvxavoid.transcription.model import CHANNEL_AXIS, ChannelModel, channel_model
 from cvxavoid.transcription.scaling import ChannelScaling, channel_scaling
@@ -330,7 +336,10 @@ class Planner:
 
         Decided in closed form from the windows (:func:`~cvxavoid.transcription.
         discretization.resolution`: the fresh options and fine region, no mesh or samples)."""
-        options, fine = resolution(scenario, self.model, enc.keepouts)
+        scales = self.__dict__.get("_time_scales")  # the model's and the weights' (compatible)
+        if scales is None:
+            scales = self._time_scales = time_scales(self.scenario, self.model)
+        options, fine = resolution(scenario, self.model, enc.keepouts, scales)
         if options != self.disc.options or not all(self.disc.covers(ko) for ko in enc.keepouts):
             return False
         # the fine regions may differ by a segment or two at their ends, where the plan has
@@ -368,8 +377,9 @@ class Planner:
         if sampled is None or sampled.t is not self.disc.sample_t:
             sampled = self._sampled(enc)
         duals = best.solution.bound_duals
-        if duals is not None and _exact_gain(best.signs, sampled, duals, float(self.scaling.length(1.0))) \
-                <= RESOLVE_RTOL * best.objective:
+        per_metre = 1.0 / float(self.scaling.state_scale[0])  # scaling.length(1.0)
+        limit = RESOLVE_RTOL * best.objective
+        if duals is not None and _exact_gain(best.signs, sampled, duals, per_metre) <= limit:
             return False  # no finer sampling can gain RESOLVE_RTOL: the test below would say so
         finer = sampled.refined(keepout_samples(enc.keepouts))
         d = self.sample_rows @ best.solution.z  # scaled deviation at the samples
@@ -384,11 +394,11 @@ class Planner:
         if duals is not None:  # weak duality: the relaxation gains at most mu . (bound change)
             changed = (lo != lo_f) | (hi != hi_f)
             bound = float(duals[0][changed] @ (lo - lo_f)[changed] + duals[1][changed] @ (hi_f - hi)[changed])
-            if bound <= RESOLVE_RTOL * best.objective:
+            if bound <= limit:
                 return False
         relaxed = self._solve_signs(enc, assignment, (lo_f, hi_f))
         gain = best.objective - relaxed.objective
-        return not (relaxed.status == OPTIMAL and gain <= RESOLVE_RTOL * best.objective)
+        return not (relaxed.status == OPTIMAL and gain <= limit)
 
     def _with(self, disc: Discretization) -> Planner:
         """A copy of this planner on ``disc`` (its own QP); ``self`` is unchanged, so a later
@@ -438,9 +448,9 @@ class Planner:
         shared = sampled is not None
         sampled = sampled if shared else self._sampled(enc)
         key = tuple(sorted((k, s) for k, s in assignment.items() if s))
-        if key not in sampled.memo:
-            lo, hi = sampled.bounds(dict(key), UNBOUNDED * self.scenario.safety_distance)
-            lo, hi = self.scaling.length(lo), self.scaling.length(hi)
+        if key not in sampled.memo:  # scaled: in units of the scaling's length (m per unit)
+            lo, hi = sampled.bounds(dict(key), UNBOUNDED * self.scenario.safety_distance,
+                                    float(self.scaling.state_scale[0]))
             if not shared:
                 return lo, hi
             lo.flags.writeable = hi.flags.writeable = False

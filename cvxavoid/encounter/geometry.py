@@ -49,6 +49,8 @@ __all__ = [
 SIDE_SIGN = {"left": 1, "right": -1, "up": 1, "down": -1}
 #: side names by axis: (name of the + side, name of the - side)
 SIDE_NAMES = {1: ("left", "right"), 2: ("up", "down")}
+#: the two axes other than each axis, in order
+_OTHER_AXES = {0: (1, 2), 1: (0, 2), 2: (0, 1)}
 
 
 @dataclass(frozen=True)
@@ -71,8 +73,8 @@ class RouteFrame:
 
 def route_frame(scenario: Scenario) -> RouteFrame:
     """The route frame of ``scenario``'s own UAV."""
-    a = scenario.heading
-    axes = np.array([[a[0], a[1], a[2]], [-a[1], a[0], 0.0], [0.0, 0.0, 1.0]])
+    a = scenario.heading.tolist()  # plain floats: faster to build the axes from
+    axes = np.array([a, [-a[1], a[0], 0.0], [0.0, 0.0, 1.0]])
     own = scenario.own
     return RouteFrame(np.array(own.position, dtype=float), np.array(own.velocity, dtype=float), axes)
 
@@ -163,10 +165,16 @@ def relative_tracks(scenario: Scenario,
     """
     frame = frame or route_frame(scenario)
     out: list[RelativeTrack | RelativePath] = []
+    # axes (x - own) in plain floats, row by row (three components: faster than NumPy here)
+    axes, p_own, v_own = frame.axes.tolist(), frame.p0.tolist(), frame.v.tolist()
+
+    def rotated(x, own) -> np.ndarray:
+        d0, d1, d2 = (float(x[0]) - own[0], float(x[1]) - own[1], float(x[2]) - own[2])
+        return np.array([e0 * d0 + e1 * d1 + e2 * d2 for e0, e1, e2 in axes])
+
     for intr in scenario.intruders:
         if isinstance(intr, Track):
-            p0, v = np.array(intr.position, dtype=float), np.array(intr.velocity, dtype=float)
-            out.append(RelativeTrack(frame.axes @ (p0 - frame.p0), frame.axes @ (v - frame.v)))
+            out.append(RelativeTrack(rotated(intr.position, p_own), rotated(intr.velocity, v_own)))
         elif isinstance(intr, SampledPath):
             out.append(RelativePath(intr, frame))
         else:
@@ -204,10 +212,9 @@ class KeepOut:
 
     @cached_property
     def s2_coefficients(self) -> tuple[float, float, float]:
-        """``(a, b, c)`` of ``s2(t) = a t^2 + b t + c``: ``rho = sqrt(r^2 - s2)`` (m^2)."""
-        others = [i for i in range(3) if i != self.axis]
-        q0, w = self.track.q0[others], self.track.w[others]
-        return float(w @ w), 2.0 * float(q0 @ w), float(q0 @ q0)
+        """``(a, b, c)`` of ``s2(t) = a t^2 + b t + c``: ``rho = sqrt(r^2 - s2)`` (m^2)
+        (:func:`keepout` stores the ones it solved for the window)."""
+        return _s2_coefficients(self.track, self.axis)
 
     def half_width(self, t: np.ndarray) -> np.ndarray:
         """``rho(t) = sqrt(r^2 - s2(t))``, 0 outside the window (m)."""
@@ -259,7 +266,8 @@ class KeepOut:
         These cluster near the window edges, where ``rho`` is steep.
         """
         q0, w = self.track.q0.tolist(), self.track.w.tolist()  # plain floats: three components
-        (p1, p2), (w1, w2) = ([v[i] for i in range(3) if i != self.axis] for v in (q0, w))
+        i, j = _OTHER_AXES[self.axis]
+        p1, p2, w1, w2 = q0[i], q0[j], w[i], w[j]
         # s(t) is the signed offset in the plane normal to the axis, along the relative motion.
         speed = math.sqrt(w1 * w1 + w2 * w2)
         if speed == 0.0:
@@ -375,11 +383,8 @@ def keepout(track: RelativeTrack | RelativePath, index: int, axis: int, radius: 
     """
     if isinstance(track, RelativePath):
         return _path_keepout(track, index, axis, radius, horizon)
-    q0, w = track.q0.tolist(), track.w.tolist()
-    q0, w = [q0[i] for i in range(3) if i != axis], [w[i] for i in range(3) if i != axis]
-    a = w[0] * w[0] + w[1] * w[1]
-    b = 2.0 * (q0[0] * w[0] + q0[1] * w[1])
-    c0 = q0[0] * q0[0] + q0[1] * q0[1] - radius**2
+    s2 = a, b, c = _s2_coefficients(track, axis)
+    c0 = c - radius**2
     if a == 0.0:
         if c0 >= 0.0:
             return None
@@ -393,4 +398,15 @@ def keepout(track: RelativeTrack | RelativePath, index: int, axis: int, radius: 
         t_in, t_out = max(t_in, 0.0), min(t_out, horizon)
         if t_out <= t_in:
             return None
-    return KeepOut(index, axis, radius, track, t_in, t_out)
+    ko = KeepOut(index, axis, radius, track, t_in, t_out)
+    vars(ko)["s2_coefficients"] = s2  # the cached property's value (functools.cached_property)
+    return ko
+
+
+def _s2_coefficients(track: RelativeTrack, axis: int) -> tuple[float, float, float]:
+    """``(a, b, c)`` of the squared distance ``s2(t) = a t^2 + b t + c`` of a straight
+    track in the two axes other than ``axis`` (plain floats: two components)."""
+    q0, w = track.q0.tolist(), track.w.tolist()
+    i, j = _OTHER_AXES[axis]
+    p1, p2, w1, w2 = q0[i], q0[j], w[i], w[j]
+    return w1 * w1 + w2 * w2, 2.0 * (p1 * w1 + p2 * w2), p1 * p1 + p2 * p2
