@@ -182,7 +182,7 @@ def test_resolves_on_a_wide_planner_are_not_costlier_than_fresh_plans():
 
 
 def test_result_samples_are_the_plan_at_the_output_times(sim1):
-    # a fast re-solve's output samples (two sparse products on the operators its mesh keeps)
+    # a fast re-solve's output samples (one pass over the operators its mesh's layout keeps)
     # against an independent evaluation of its node values: scipy's barycentric interpolant
     # per segment, mapped to the world by the route frame
     from scipy.interpolate import BarycentricInterpolator

@@ -30,7 +30,7 @@ __all__ = ["ChannelTrajectory", "TrajectoryLayout", "UniformSampling", "warm_up"
 
 #: An evaluation at between MEMO_MIN_TIMES and MEMO_MAX_TIMES times goes through the sparse
 #: interpolation operator at those times, which is kept: evaluating the same times on the same
-#: node times again (the output samples of every result on one mesh) is one sparse
+#: node times again (a grid of a result's methods, evaluated for every result on one mesh) is one sparse
 #: matrix-vector product. The operator depends only on the times and the node times, and is
 #: kept under both (never on anything else). Which way a value is computed depends only on the
 #: number of times, never on what is kept, so results do not depend on the calls before.
