@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, fields
-from functools import cached_property
+from functools import cache, cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -302,6 +302,7 @@ def _world_loops(s_ptr, s_idx, s_val, states, u_ptr, u_idx, u_val, inputs, t, or
     return position, control
 
 
+@cache  # once per process: a planner's copies (Planner._with) call it again
 def warm_up() -> bool:
     """Compile (or load from Numba's cache) :func:`_world_loops` on a tiny trajectory, through
     :meth:`UniformSampling.world` (so with the argument types of every call), so that the
