@@ -27,6 +27,7 @@ their bounds are; where a bound is not, the polynomial's extremum is computed th
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cache, lru_cache
@@ -35,6 +36,7 @@ import numpy as np
 
 from cvxavoid._numba import compiled
 from cvxavoid.encounter.geometry import RelativePath, RelativeTrack
+from cvxavoid.transcription import error
 from cvxavoid.transcription.error import node_groups, segment_errors
 from cvxavoid.transcription.lg import barycentric_weights, differentiation_matrix, lg_nodes, support_points
 from cvxavoid.transcription.model import ChannelModel
@@ -323,6 +325,123 @@ def _distance_loops(t, breaks, nodes, weights, counts, values, gid, axis, q0, w)
 _lagrange_jit = _lagrange_loops  # compiled once :func:`_kernels` has run
 
 
+def _one_pass_loops(X, U, terminal, dev0, c_in, c_att, alim, Q0, W, axis, atol, res, err, bounds,
+                    sep):  # pragma: no cover
+    """The whole verification of a one-channel plan on a mesh of one degree against straight
+    intruders in one compiled call (Numba; the twin is :func:`verify_plan`'s general path, the
+    same kernels in the same order, with NumPy between them).
+
+    ``X`` (support points, n) and ``U`` (LG points) are the stacked node values, ``dev0`` (S,
+    N + 1) the Chebyshev coefficients of the deviation on each segment, ``c_in`` and ``c_att``
+    those of the input and of the attitude state on the segments' quarters (``c_att`` without
+    rows: no attitude check; ``alim`` its limit), ``Q0`` and ``W`` (tracks, 3) the straight intruders, ``axis`` the
+    channel's, ``atol`` the
+    separation's tolerance on the squared distance; the tables (:func:`_one_pass_tables`):
+    ``res`` the residuals' (:func:`_residual_loops`), ``err`` the mesh error's
+    (:func:`~cvxavoid.transcription.error._error_loops`), ``bounds`` the input and attitude
+    bounds' (:func:`~cvxavoid.verification.polynomial._excess_loops`: the input limits, then per family the Bernstein matrix, its column sum, whether it applies, the
+    derivative matrix and the allowance), ``sep`` the separation's (:func:`_track_loops`,
+    :func:`~cvxavoid.verification.polynomial._minimize_loops`, :func:`_distance_loops`).
+
+    Returns ``(dynamics, continuity, boundary, input violation, segment errors, input excess
+    bound, attitude excess bound, separations, their times)``: the excess bounds as
+    :func:`~cvxavoid.verification.polynomial.excess_bound` gives them (-inf without rows), the
+    separations (m) as :func:`~cvxavoid.verification.polynomial.minimize` certifies them.
+    """
+    xo, uo, gid, Ds, ws, A, B, breaks, lo, hi = res
+    dyn, cont, bc, viol = _residual_jit(X, U, xo, uo, gid, Ds, ws, A, B, breaks, terminal, lo, hi)
+    S, N1 = dev0.shape
+    n = X.shape[1]
+    X3 = X.reshape((S, N1, n))
+    seg = _error_jit(err[0], err[1], err[2], X3, U.reshape((S, N1 - 1)), 0)
+    ilo, ihi, Min, muin, hullin, Din, allowin, Matt, muatt, hullatt, Datt, allowatt, rr = bounds
+    worst_in = _excess_jit(c_in, ilo, ihi, Min, muin, hullin, Din, rr, allowin)
+    worst_att = -np.inf
+    if c_att.shape[0]:
+        worst_att = _excess_jit(c_att, -alim, alim, Matt, muatt, hullatt, Datt, rr, allowatt)
+    mid, half, a, b, m, Ms, mus, hulls, Dq, mds, Ss, nodes, weights, counts, g0, limits = sep
+    dev = np.zeros((S, N1, 3))
+    dev[:, :, axis] = dev0
+    values = np.ascontiguousarray(X3[:, :, 0])
+    parts, rounds, pieces = limits
+    seps = np.empty(Q0.shape[0])
+    times = np.empty(Q0.shape[0])
+    for k in range(Q0.shape[0]):
+        c = _track_jit(dev, mid, half, Q0[k], W[k])
+        _, value, where, tries, left_low, left_mid = _minimize_jit(
+            c, m, g0, a, b, Ms, mus, hulls, Dq, mds, Ss, parts, atol, np.nan, rounds, pieces, rr)
+        if len(tries):  # the candidates evaluated exactly (minimize's last steps)
+            v = _distance_jit(tries, breaks, nodes, weights, counts, values, g0, axis, Q0[k], W[k])
+            j = np.argmin(v)
+            if v[j] < value:
+                value, where = v[j], tries[j]
+        if len(left_low):
+            j = np.argmin(left_low)
+            if left_low[j] < value - atol:
+                value, where = left_low[j], left_mid[j]
+        seps[k] = np.sqrt(value)
+        times[k] = where
+    return dyn, cont, bc, viol, seg, worst_in, worst_att, seps, times
+
+
+_residual_jit = _residual_loops  # compiled once :func:`_one_pass_kernel` has run
+_error_jit = _excess_jit = _track_jit = _minimize_jit = _distance_jit = None
+
+
+@cache  # fixed per process
+def _one_pass_kernel():
+    """:func:`_one_pass_loops` compiled, the kernels it calls bound first to the globals it
+    reads; None when Numba is not installed."""
+    global _residual_jit, _error_jit, _excess_jit, _track_jit, _minimize_jit, _distance_jit
+    kernels, bounds = _kernels(), polynomial._kernel()
+    if kernels is None or bounds is None:
+        return None
+    _residual_jit, _track_jit, _distance_jit = kernels[0], kernels[2], kernels[3]
+    _minimize_jit, _excess_jit = bounds
+    _error_jit = error._error_kernel()
+    return compiled(_one_pass_loops)
+
+
+#: :func:`_one_pass_tables` of recent meshes (a planner's re-solves share one).
+_TABLES: OrderedDict = OrderedDict()
+_TABLE_CACHE = 16
+
+
+def _one_pass_tables(model: ChannelModel, breaks: np.ndarray, N: int) -> tuple:
+    """The mesh's and model's tables of :func:`_one_pass_loops` (``res, err, bounds, sep``),
+    with the matrices that turn node values into Chebyshev coefficients (the deviation's and
+    the input's and attitude's on the quarters: ``C, K_in, K_att``); built from the same
+    cached pieces as the general path and kept per mesh and model (never per encounter)."""
+    key = (model.A.tobytes(), model.B.tobytes(), model.input_bounds, breaks.tobytes(), N)
+    out = _TABLES.get(key)
+    if out is not None:
+        _TABLES.move_to_end(key)
+        return out
+    S = len(breaks) - 1
+    breaks = np.array(breaks, dtype=float)
+    breaks.setflags(write=False)
+    lo, hi = (float(x) for x in model.input_bounds)
+    res = (*_residual_layout((N,) * S), model.A, model.B[:, 0].copy(), breaks, lo, hi)
+    _, _, Et, which, Pt = error._error_operators(model, breaks, (N,) * S, error.ERROR_POINTS, 0)[0]
+    families, NO = [], polynomial._NO_MATRIX
+    for q in (N - 1, N):  # the input (degree N - 1) and the state (N) polynomials
+        m = max(q, 2)
+        B = polynomial._bernstein(m)
+        M, mu, D = (B[0], B[1], NO) if B is not None else (NO, 0.0, polynomial._derivative_matrix(m))
+        families += [M, mu, B is not None, D, polynomial.ROUND_RTOL * (q + 1)]
+    bounds = (lo, hi, *families, polynomial.ROUND_RTOL)
+    a, b = breaks[:-1], breaks[1:]
+    limits = (polynomial.SPLIT_PARTS, polynomial.MAX_ROUNDS, polynomial.MAX_PIECES)
+    sep = (0.5 * (a + b), 0.5 * (b - a), a, b, *polynomial._packed((2 * N,)),
+           *_one_group_tables(N, "states", S), limits)
+    out = ((res, (Et, which, Pt), bounds, sep), _state_chebyshev(N), _quarters(N, "inputs"),
+           _quarters(N, "states"))
+    _TABLES[key] = out
+    if len(_TABLES) > _TABLE_CACHE:
+        _TABLES.popitem(last=False)
+    return out
+
+
 def _residuals_numpy(traj: ChannelTrajectory, model: ChannelModel, groups: list
                      ) -> tuple[float, float, float, float]:
     """:func:`_residuals` in NumPy, segments of equal degree at once (the twin of
@@ -549,7 +668,7 @@ def _excess(groups, evaluate: Callable[[np.ndarray], np.ndarray], lo: float, hi:
     rigorous upper bound, e.g. a solver's tolerance on a saturated input); otherwise the
     polynomial's extremum, certified to ``BOUND_RTOL`` of the limit (0 when it is within).
     """
-    tol = BOUND_RTOL * min(abs(x) for x in (lo, hi) if x) if (lo or hi) else BOUND_RTOL
+    tol = _bound_tol(lo, hi)
     worst = max(excess_bound(c, lo, hi) for c, _ in groups)
     if worst <= tol:
         return max(worst, 0.0)
@@ -564,6 +683,12 @@ def _excess(groups, evaluate: Callable[[np.ndarray], np.ndarray], lo: float, hi:
 
     low = minimize(margin, value, floor=0.0, atol=tol)
     return 0.0 if low is None else max(-low[0], 0.0)
+
+
+def _bound_tol(lo: float, hi: float) -> float:
+    """``BOUND_RTOL`` of the smaller nonzero limit (of 1 when both are 0): within it, an excess
+    of the Chebyshev bounds is reported as it is (:func:`_excess`)."""
+    return BOUND_RTOL * min(abs(x) for x in (lo, hi) if x) if (lo or hi) else BOUND_RTOL
 
 
 class _Pieces:
@@ -745,33 +870,11 @@ def verify_plan(
     mesh_tolerance : float, optional
         Largest acceptable mesh error (m); None: the error is reported only.
     """
-    nodes = {axis: node_groups(traj) for axis, traj in trajs.items()}  # stacked once
-    dyn = cont = bc = viol = 0.0
-    for axis, traj in trajs.items():
-        d, c, b, v = _residuals(traj, models[axis], nodes[axis])
-        dyn, cont, bc, viol = max(dyn, d), max(cont, c), max(bc, b), max(viol, v)
-    seg_err = None
-    for axis, traj in trajs.items():
-        e = segment_errors(traj, models[axis], groups=nodes[axis])
-        seg_err = e if seg_err is None or len(seg_err) != len(e) else np.maximum(seg_err, e)
+    checks = _one_pass(trajs, models, tracks, safety_distance, attitude_limit)
+    if checks is None:
+        checks = _checks(trajs, models, tracks, safety_distance, horizon, attitude_limit)
+    dyn, cont, bc, viol, seg_err, overshoot, att, seps, times = checks
     mesh_error = float(seg_err.max()) if seg_err is not None and len(seg_err) else 0.0
-    overshoot = att = 0.0
-    for axis, traj in trajs.items():
-        lo, hi = models[axis].input_bounds
-        overshoot = max(overshoot, _excess(_channel_groups(traj, nodes[axis], "inputs"),
-                                           _evaluator(traj.breaks, nodes[axis], "inputs"), lo, hi))
-        state = None if attitude_limit is None else models[axis].attitude_state  # roll / pitch, by name
-        if state is not None:
-            att = max(att, _excess(_channel_groups(traj, nodes[axis], "states", state),
-                                   _evaluator(traj.breaks, nodes[axis], "states", state),
-                                   -attitude_limit, attitude_limit))
-    pieces = _Pieces(trajs, horizon, nodes)
-    seps, times = [], []
-    for track in tracks:
-        # to 1e-9 r: the squared distance within 1e-9 r^2 near r
-        value, tm = minimize(*pieces.squared_distance(track), atol=SEPARATION_ATOL * safety_distance**2)
-        seps.append(float(np.sqrt(value)))
-        times.append(tm)
     if seps:
         k = 0 if len(seps) == 1 else int(np.argmin(seps))
         min_sep, min_t = seps[k], times[k]
@@ -817,3 +920,87 @@ def verify_plan(
         seg_err.tolist() if seg_err is not None else [],
         mesh_error,
     )
+
+
+def _checks(trajs, models, tracks, safety_distance, horizon, attitude_limit) -> tuple:
+    """The checks of :func:`verify_plan` on any plan: ``(dynamics, continuity, boundary, input
+    violation, segment errors, input overshoot, attitude violation, separations, times)``, kernel
+    by kernel (the NumPy twins where Numba is not installed); :func:`_one_pass` does the same in
+    one compiled call where it applies."""
+    nodes = {axis: node_groups(traj) for axis, traj in trajs.items()}  # stacked once
+    dyn = cont = bc = viol = 0.0
+    for axis, traj in trajs.items():
+        d, c, b, v = _residuals(traj, models[axis], nodes[axis])
+        dyn, cont, bc, viol = max(dyn, d), max(cont, c), max(bc, b), max(viol, v)
+    seg_err = None
+    for axis, traj in trajs.items():
+        e = segment_errors(traj, models[axis], groups=nodes[axis])
+        seg_err = e if seg_err is None or len(seg_err) != len(e) else np.maximum(seg_err, e)
+    overshoot = att = 0.0
+    for axis, traj in trajs.items():
+        lo, hi = models[axis].input_bounds
+        overshoot = max(overshoot, _excess(_channel_groups(traj, nodes[axis], "inputs"),
+                                           _evaluator(traj.breaks, nodes[axis], "inputs"), lo, hi))
+        state = None if attitude_limit is None else models[axis].attitude_state  # roll / pitch, by name
+        if state is not None:
+            att = max(att, _excess(_channel_groups(traj, nodes[axis], "states", state),
+                                   _evaluator(traj.breaks, nodes[axis], "states", state),
+                                   -attitude_limit, attitude_limit))
+    pieces = _Pieces(trajs, horizon, nodes)
+    seps, times = [], []
+    for track in tracks:
+        # to 1e-9 r: the squared distance within 1e-9 r^2 near r
+        value, tm = minimize(*pieces.squared_distance(track), atol=SEPARATION_ATOL * safety_distance**2)
+        seps.append(float(np.sqrt(value)))
+        times.append(tm)
+    return dyn, cont, bc, viol, seg_err, overshoot, att, seps, times
+
+
+def _one_pass(trajs, models, tracks, safety_distance, attitude_limit) -> tuple | None:
+    """:func:`_checks` by :func:`_one_pass_loops` (one compiled call, the same kernels) for a
+    one-channel plan on a mesh of one degree against straight intruders, where Numba is
+    installed; else None. Where an input or attitude bound exceeds its limit by more than
+    ``BOUND_RTOL``, the extremum is searched as :func:`_checks` does (:func:`_excess`)."""
+    if len(trajs) != 1 or not (polynomial.COMPILED and error.COMPILED):
+        return None
+    ((axis, traj),) = trajs.items()
+    count = set(map(len, traj.inputs))
+    if len(count) != 1 or any(isinstance(tr, RelativePath) for tr in tracks):
+        return None
+    kernel = _one_pass_kernel()
+    if kernel is None:
+        return None
+    (N,) = count
+    model = models[axis]
+    tables, C, K_in, K_att = _one_pass_tables(model, traj.breaks, N)
+    X, U = traj.node_values("states"), traj.node_values("inputs")  # copies: contiguous
+    S, n = len(traj.inputs), X.shape[1]
+    X3, U2 = X.reshape(S, N + 1, n), U.reshape(S, N)
+    state = None if attitude_limit is None else model.attitude_state
+    c_in = (U2 @ K_in).reshape(-1, N)
+    c_att = _NO_ROWS if state is None else (X3[:, :, state] @ K_att).reshape(-1, N + 1)
+    Q0 = np.array([tr.q0 for tr in tracks], dtype=float).reshape(-1, 3)
+    W = np.array([tr.w for tr in tracks], dtype=float).reshape(-1, 3)
+    dyn, cont, bc, viol, seg_err, worst_in, worst_att, seps, times = kernel(
+        X, U, np.asarray(traj.terminal_state, dtype=float), X3[:, :, 0] @ C, c_in, c_att,
+        0.0 if attitude_limit is None else float(attitude_limit), Q0, W, axis,
+        SEPARATION_ATOL * safety_distance**2, *tables)
+    lo, hi = model.input_bounds
+    if worst_in <= _bound_tol(lo, hi):
+        overshoot = max(worst_in, 0.0)
+    else:  # beyond the bounds' allowance: the extremum
+        groups = node_groups(traj)
+        overshoot = _excess(_channel_groups(traj, groups, "inputs"), _evaluator(traj.breaks, groups, "inputs"),
+                            lo, hi)
+    att = 0.0
+    if state is not None:
+        if worst_att <= _bound_tol(-attitude_limit, attitude_limit):
+            att = max(worst_att, 0.0)
+        else:
+            groups = node_groups(traj)
+            att = _excess(_channel_groups(traj, groups, "states", state),
+                          _evaluator(traj.breaks, groups, "states", state), -attitude_limit, attitude_limit)
+    return dyn, cont, bc, viol, seg_err, overshoot, att, seps.tolist(), times.tolist()
+
+
+_NO_ROWS = np.zeros((0, 3))
