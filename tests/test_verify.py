@@ -491,3 +491,33 @@ def test_compiled_verification_matches_its_numpy_twin(solved):
         for key, value in ref.to_dict().items():
             if key != "problems":
                 np.testing.assert_allclose(getattr(got, key), value, rtol=1e-10, atol=1e-12, err_msg=key)
+
+
+def test_one_compiled_pass_matches_the_checks_kernel_by_kernel(solved):
+    # _one_pass (one compiled call) against _checks (the same kernels, NumPy between them) on
+    # the planner's plan (two intruders) and random one-degree plans, with and without an
+    # attitude limit (a tight one: the extremum searched past the bounds' allowance)
+    from cvxavoid.verification.verify import _checks, _one_pass
+
+    sc, p, res, enc = solved
+    rng = np.random.default_rng(11)
+    trajs = [res.trajectories[p.axis]]
+    for S in (1, 5, 12):
+        breaks = np.r_[0.0, np.sort(rng.uniform(0.0, sc.horizon, S - 1)), sc.horizon]
+        trajs.append(synthetic_trajectory(rng, breaks, [int(rng.integers(2, 13))] * S, 3.0, n_states=4))
+    for traj in trajs:
+        for limit in (None, 0.3, 1e-3):
+            args = ({p.axis: traj}, {p.axis: p.model}, enc.tracks, sc.safety_distance)
+            got = _one_pass(*args, limit)
+            if got is None:
+                pytest.skip("numba is not installed: no compiled pass")
+            ref = _checks(*args, sc.horizon, limit)
+            assert len(got) == len(ref) == 9
+            for g, r in zip(got, ref, strict=True):
+                np.testing.assert_allclose(g, r, rtol=1e-13, atol=0.0)
+    # the plans it does not take: several channels, mixed degrees, a curved intruder
+    mixed = synthetic_trajectory(rng, np.array([0.0, 20.0, sc.horizon]), [4, 6], 3.0, n_states=4)
+    curved = random_case(np.random.default_rng(3), curved=True)[1]
+    for plan, tracks in (({1: trajs[1], 2: trajs[1]}, enc.tracks), ({p.axis: mixed}, enc.tracks),
+                         ({p.axis: trajs[1]}, [curved])):
+        assert _one_pass(plan, {a: p.model for a in plan}, tracks, sc.safety_distance, None) is None

@@ -328,20 +328,23 @@ _lagrange_jit = _lagrange_loops  # compiled once :func:`_kernels` has run
 def _one_pass_loops(X, U, terminal, dev0, c_in, c_att, alim, Q0, W, axis, atol, res, err, bounds,
                     sep):  # pragma: no cover
     """The whole verification of a one-channel plan on a mesh of one degree against straight
-    intruders in one compiled call (Numba; the twin is :func:`verify_plan`'s general path, the
-    same kernels in the same order, with NumPy between them).
+    intruders in one compiled call (Numba): the kernels of :func:`_checks` in the same order
+    on the same values (its results to the last bit; :func:`_checks` runs them one by one,
+    or their NumPy twins).
 
-    ``X`` (support points, n) and ``U`` (LG points) are the stacked node values, ``dev0`` (S,
-    N + 1) the Chebyshev coefficients of the deviation on each segment, ``c_in`` and ``c_att``
-    those of the input and of the attitude state on the segments' quarters (``c_att`` without
-    rows: no attitude check; ``alim`` its limit), ``Q0`` and ``W`` (tracks, 3) the straight intruders, ``axis`` the
-    channel's, ``atol`` the
-    separation's tolerance on the squared distance; the tables (:func:`_one_pass_tables`):
-    ``res`` the residuals' (:func:`_residual_loops`), ``err`` the mesh error's
+    ``X`` (support points, n) and ``U`` (LG points) are the stacked node values, ``dev0``
+    (S, N + 1) the Chebyshev coefficients of the deviation on each segment, ``c_in`` and
+    ``c_att`` those of the input and of the attitude state on the segments' quarters (``c_att``
+    without rows: no attitude check; ``alim`` its limit), ``Q0`` and ``W`` (tracks, 3) the
+    straight intruders, ``axis`` the channel's, ``atol`` the separation's tolerance on the
+    squared distance. The tables (:func:`_one_pass_tables`): ``res`` the residuals'
+    (:func:`_residual_loops`), ``err`` the mesh error's
     (:func:`~cvxavoid.transcription.error._error_loops`), ``bounds`` the input and attitude
-    bounds' (:func:`~cvxavoid.verification.polynomial._excess_loops`: the input limits, then per family the Bernstein matrix, its column sum, whether it applies, the
-    derivative matrix and the allowance), ``sep`` the separation's (:func:`_track_loops`,
-    :func:`~cvxavoid.verification.polynomial._minimize_loops`, :func:`_distance_loops`).
+    bounds' (:func:`~cvxavoid.verification.polynomial._excess_loops`: the input limits, per
+    family the Bernstein matrix, its column sum, whether it applies, the derivative matrix and
+    the allowance, then the rounding allowance), ``sep`` the separation's
+    (:func:`_track_loops`, :func:`~cvxavoid.verification.polynomial._minimize_loops`,
+    :func:`_distance_loops`).
 
     Returns ``(dynamics, continuity, boundary, input violation, segment errors, input excess
     bound, attitude excess bound, separations, their times)``: the excess bounds as
@@ -990,8 +993,8 @@ def _one_pass(trajs, models, tracks, safety_distance, attitude_limit) -> tuple |
         overshoot = max(worst_in, 0.0)
     else:  # beyond the bounds' allowance: the extremum
         groups = node_groups(traj)
-        overshoot = _excess(_channel_groups(traj, groups, "inputs"), _evaluator(traj.breaks, groups, "inputs"),
-                            lo, hi)
+        overshoot = _excess(_channel_groups(traj, groups, "inputs"),
+                            _evaluator(traj.breaks, groups, "inputs"), lo, hi)
     att = 0.0
     if state is not None:
         if worst_att <= _bound_tol(-attitude_limit, attitude_limit):
