@@ -473,7 +473,7 @@ def test_compiled_verification_matches_its_numpy_twin(solved):
         t = np.concatenate([rng.uniform(0.0, sc.horizon, 50), traj.breaks, np.concatenate(traj.support_t)])
         for kind, column in (("states", 0), ("states", 2), ("inputs", 0)):
             got_v, ref_v = _both(lambda t=t, traj=traj, kind=kind, column=column:
-                                 _evaluator(traj.breaks, node_groups(traj), kind, column)(t))
+                                 _evaluator(traj, node_groups(traj), kind, column)(t))
             X, U = brute_force(traj, t)
             np.testing.assert_allclose(got_v, ref_v, rtol=1e-12, atol=1e-12)
             np.testing.assert_allclose(ref_v, X[:, column] if kind == "states" else U, rtol=1e-9, atol=1e-9)
@@ -512,7 +512,7 @@ def test_one_compiled_pass_matches_the_checks_kernel_by_kernel(solved):
             if got is None:
                 pytest.skip("numba is not installed: no compiled pass")
             ref = _checks(*args, sc.horizon, limit)
-            assert len(got) == len(ref) == 9
+            assert len(got) == len(ref) == 10
             for g, r in zip(got, ref, strict=True):
                 np.testing.assert_allclose(g, r, rtol=1e-13, atol=0.0)
     # the plans it does not take: several channels, mixed degrees, a curved intruder

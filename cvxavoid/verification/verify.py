@@ -325,56 +325,58 @@ def _distance_loops(t, breaks, nodes, weights, counts, values, gid, axis, q0, w)
 _lagrange_jit = _lagrange_loops  # compiled once :func:`_kernels` has run
 
 
-def _one_pass_loops(X, U, terminal, dev0, c_in, c_att, alim, Q0, W, axis, atol, res, err, bounds,
-                    sep):  # pragma: no cover
+def _one_pass_loops(X, U, terminal, state, alim, QW, axis, atol, res, err, bounds, sep):  # pragma: no cover
     """The whole verification of a one-channel plan on a mesh of one degree against straight
-    intruders in one compiled call (Numba): the kernels of :func:`_checks` in the same order
-    on the same values (its results to the last bit; :func:`_checks` runs them one by one,
-    or their NumPy twins).
+    intruders in one compiled call (Numba): the steps of :func:`_checks` in the same order on
+    the same values (its results to the last bit; :func:`_checks` runs the kernels one by one
+    with NumPy between them, or their NumPy twins).
 
-    ``X`` (support points, n) and ``U`` (LG points) are the stacked node values, ``dev0``
-    (S, N + 1) the Chebyshev coefficients of the deviation on each segment, ``c_in`` and
-    ``c_att`` those of the input and of the attitude state on the segments' quarters (``c_att``
-    without rows: no attitude check; ``alim`` its limit), ``Q0`` and ``W`` (tracks, 3) the
-    straight intruders, ``axis`` the channel's, ``atol`` the separation's tolerance on the
-    squared distance. The tables (:func:`_one_pass_tables`): ``res`` the residuals'
-    (:func:`_residual_loops`), ``err`` the mesh error's
-    (:func:`~cvxavoid.transcription.error._error_loops`), ``bounds`` the input and attitude
-    bounds' (:func:`~cvxavoid.verification.polynomial._excess_loops`: the input limits, per
-    family the Bernstein matrix, its column sum, whether it applies, the derivative matrix and
-    the allowance, then the rounding allowance), ``sep`` the separation's
-    (:func:`_track_loops`, :func:`~cvxavoid.verification.polynomial._minimize_loops`,
-    :func:`_distance_loops`).
+    ``X`` (S, N + 1, n) and ``U`` (S, N) are the node values per segment (C order),
+    ``state`` the attitude state's column (-1: no attitude check) and ``alim`` its limit,
+    ``QW`` (tracks, 2, 3) the straight intruders' ``q0`` and ``w``, ``axis`` the channel's,
+    ``atol`` the separation's tolerance on the squared distance. The tables
+    (:func:`_one_pass_tables`): ``res`` the residuals' (:func:`_residual_loops`), ``err`` the
+    mesh error's (:func:`~cvxavoid.transcription.error._error_loops`), ``bounds`` the input
+    and attitude bounds' (:func:`~cvxavoid.verification.polynomial._excess_loops`: the input
+    limits, per family the matrix of the Chebyshev coefficients on the segments' quarters
+    (:func:`_quarters`), the Bernstein matrix, its column sum, whether it applies, the
+    derivative matrix and the allowance, then the rounding allowance), ``sep`` the
+    separation's (:func:`_state_chebyshev`, :func:`_track_loops`,
+    :func:`~cvxavoid.verification.polynomial._minimize_loops`, :func:`_distance_loops`). The
+    products of node values and matrices are NumPy's (``np.dot``: the same BLAS as ``@``).
 
-    Returns ``(dynamics, continuity, boundary, input violation, segment errors, input excess
-    bound, attitude excess bound, separations, their times)``: the excess bounds as
-    :func:`~cvxavoid.verification.polynomial.excess_bound` gives them (-inf without rows), the
-    separations (m) as :func:`~cvxavoid.verification.polynomial.minimize` certifies them.
+    Returns ``(dynamics, continuity, boundary, input violation, segment errors, mesh error,
+    input excess bound, attitude excess bound, separations, their times)``: the excess bounds
+    as :func:`~cvxavoid.verification.polynomial.excess_bound` gives them (-inf without an
+    attitude check), the separations (m) as
+    :func:`~cvxavoid.verification.polynomial.minimize` certifies them.
     """
+    S, N1, n = X.shape
     xo, uo, gid, Ds, ws, A, B, breaks, lo, hi = res
-    dyn, cont, bc, viol = _residual_jit(X, U, xo, uo, gid, Ds, ws, A, B, breaks, terminal, lo, hi)
-    S, N1 = dev0.shape
-    n = X.shape[1]
-    X3 = X.reshape((S, N1, n))
-    seg = _error_jit(err[0], err[1], err[2], X3, U.reshape((S, N1 - 1)), 0)
-    ilo, ihi, Min, muin, hullin, Din, allowin, Matt, muatt, hullatt, Datt, allowatt, rr = bounds
+    dyn, cont, bc, viol = _residual_jit(X.reshape((S * N1, n)), U.reshape(S * (N1 - 1)), xo, uo, gid, Ds, ws,
+                                        A, B, breaks, terminal, lo, hi)
+    seg = _error_jit(err[0], err[1], err[2], X, U, 0)
+    ilo, ihi, Kin, Min, muin, hullin, Din, allowin, Katt, Matt, muatt, hullatt, Datt, allowatt, rr = bounds
+    c_in = np.dot(U, Kin).reshape((-1, N1 - 1))
     worst_in = _excess_jit(c_in, ilo, ihi, Min, muin, hullin, Din, rr, allowin)
     worst_att = -np.inf
-    if c_att.shape[0]:
+    if state >= 0:
+        c_att = np.dot(np.ascontiguousarray(X[:, :, state]), Katt).reshape((-1, N1))
         worst_att = _excess_jit(c_att, -alim, alim, Matt, muatt, hullatt, Datt, rr, allowatt)
-    mid, half, a, b, m, Ms, mus, hulls, Dq, mds, Ss, nodes, weights, counts, g0, limits = sep
+    C, mid, half, a, b, m, Ms, mus, hulls, Dq, mds, Ss, nodes, weights, counts, g0, limits = sep
+    values = np.ascontiguousarray(X[:, :, 0])
     dev = np.zeros((S, N1, 3))
-    dev[:, :, axis] = dev0
-    values = np.ascontiguousarray(X3[:, :, 0])
+    dev[:, :, axis] = np.dot(values, C)
     parts, rounds, pieces = limits
-    seps = np.empty(Q0.shape[0])
-    times = np.empty(Q0.shape[0])
-    for k in range(Q0.shape[0]):
-        c = _track_jit(dev, mid, half, Q0[k], W[k])
+    seps = np.empty(QW.shape[0])
+    times = np.empty(QW.shape[0])
+    for k in range(QW.shape[0]):
+        q0, w = QW[k, 0], QW[k, 1]
+        c = _track_jit(dev, mid, half, q0, w)
         _, value, where, tries, left_low, left_mid = _minimize_jit(
             c, m, g0, a, b, Ms, mus, hulls, Dq, mds, Ss, parts, atol, np.nan, rounds, pieces, rr)
         if len(tries):  # the candidates evaluated exactly (minimize's last steps)
-            v = _distance_jit(tries, breaks, nodes, weights, counts, values, g0, axis, Q0[k], W[k])
+            v = _distance_jit(tries, breaks, nodes, weights, counts, values, g0, axis, q0, w)
             j = np.argmin(v)
             if v[j] < value:
                 value, where = v[j], tries[j]
@@ -384,7 +386,7 @@ def _one_pass_loops(X, U, terminal, dev0, c_in, c_att, alim, Q0, W, axis, atol, 
                 value, where = left_low[j], left_mid[j]
         seps[k] = np.sqrt(value)
         times[k] = where
-    return dyn, cont, bc, viol, seg, worst_in, worst_att, seps, times
+    return dyn, cont, bc, viol, seg, seg.max(), worst_in, worst_att, seps, times
 
 
 _residual_jit = _residual_loops  # compiled once :func:`_one_pass_kernel` has run
@@ -411,10 +413,9 @@ _TABLE_CACHE = 16
 
 
 def _one_pass_tables(model: ChannelModel, breaks: np.ndarray, N: int) -> tuple:
-    """The mesh's and model's tables of :func:`_one_pass_loops` (``res, err, bounds, sep``),
-    with the matrices that turn node values into Chebyshev coefficients (the deviation's and
-    the input's and attitude's on the quarters: ``C, K_in, K_att``); built from the same
-    cached pieces as the general path and kept per mesh and model (never per encounter)."""
+    """The tables of :func:`_one_pass_loops` (``res, err, bounds, sep``) on a mesh of degree
+    N, and the input bounds' tolerance (:func:`_bound_tol`); built from the same cached pieces
+    as :func:`_checks` and kept per mesh and model (never per encounter)."""
     key = (model.A.tobytes(), model.B.tobytes(), model.input_bounds, breaks.tobytes(), N)
     out = _TABLES.get(key)
     if out is not None:
@@ -427,18 +428,17 @@ def _one_pass_tables(model: ChannelModel, breaks: np.ndarray, N: int) -> tuple:
     res = (*_residual_layout((N,) * S), model.A, model.B[:, 0].copy(), breaks, lo, hi)
     _, _, Et, which, Pt = error._error_operators(model, breaks, (N,) * S, error.ERROR_POINTS, 0)[0]
     families, NO = [], polynomial._NO_MATRIX
-    for q in (N - 1, N):  # the input (degree N - 1) and the state (N) polynomials
+    for q, kind in ((N - 1, "inputs"), (N, "states")):  # the input (degree N - 1) and a state (N)
         m = max(q, 2)
         B = polynomial._bernstein(m)
         M, mu, D = (B[0], B[1], NO) if B is not None else (NO, 0.0, polynomial._derivative_matrix(m))
-        families += [M, mu, B is not None, D, polynomial.ROUND_RTOL * (q + 1)]
+        families += [_quarters(N, kind), M, mu, B is not None, D, polynomial.ROUND_RTOL * (q + 1)]
     bounds = (lo, hi, *families, polynomial.ROUND_RTOL)
     a, b = breaks[:-1], breaks[1:]
     limits = (polynomial.SPLIT_PARTS, polynomial.MAX_ROUNDS, polynomial.MAX_PIECES)
-    sep = (0.5 * (a + b), 0.5 * (b - a), a, b, *polynomial._packed((2 * N,)),
+    sep = (_state_chebyshev(N), 0.5 * (a + b), 0.5 * (b - a), a, b, *polynomial._packed((2 * N,)),
            *_one_group_tables(N, "states", S), limits)
-    out = ((res, (Et, which, Pt), bounds, sep), _state_chebyshev(N), _quarters(N, "inputs"),
-           _quarters(N, "states"))
+    out = (res, (Et, which, Pt), bounds, sep), _bound_tol(lo, hi)
     _TABLES[key] = out
     if len(_TABLES) > _TABLE_CACHE:
         _TABLES.popitem(last=False)
@@ -490,23 +490,23 @@ def deviation_function(trajs: Mapping[int, ChannelTrajectory]):
     return dev
 
 
-def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
+def _evaluator(traj: ChannelTrajectory, groups: list, kind: str, column: int = 0
                ) -> Callable[[np.ndarray], np.ndarray]:
-    """``f(t)``: the node polynomial of each segment at times ``t`` (s), evaluated exactly
-    (Lagrange, :func:`~cvxavoid.transcription.lg.interpolation_matrix`) from the node values
-    (``groups``: :func:`~cvxavoid.transcription.error.node_groups`): the inputs through the
-    LG points (``kind="inputs"``) or state ``column`` through the support points (``"states"``).
-    At a break, the later segment's polynomial (as :meth:`ChannelTrajectory.states_at`). On a
-    mesh of several degrees, the segments' tables are laid out on the first call."""
-    nodes = [_nodes(N, kind) for N, _, _, _ in groups]
-    values = [U if kind == "inputs" else X[:, :, column] for _, _, X, U in groups]
-    tables: list = []
+    """``f(t)``: the node polynomial of each segment at times ``t`` (s), evaluated exactly from
+    the node values (``groups``: :func:`~cvxavoid.transcription.error.node_groups`): the inputs
+    through the LG points (``kind="inputs"``) or state ``column`` through the support points
+    (``"states"``). At a break, the later segment's polynomial. Compiled
+    (:func:`_lagrange_loops`, its tables laid out on the first call) where Numba is installed;
+    else the trajectory's own evaluation (:meth:`ChannelTrajectory.states_at` /
+    :meth:`~ChannelTrajectory.inputs_at`, the same second barycentric formula)."""
     packed: list = []  # the compiled evaluation's: nodes, weights, counts, values, groups
 
     def compiled_tables() -> list:
         """The compiled evaluation's arguments after the times."""
         if not packed:
-            packed.extend([breaks, *_packed_values(nodes, values, groups, len(breaks) - 1, kind)])
+            nodes = [_nodes(N, kind) for N, _, _, _ in groups]
+            values = [U if kind == "inputs" else X[:, :, column] for _, _, X, U in groups]
+            packed.extend([traj.breaks, *_packed_values(nodes, values, groups, len(traj.breaks) - 1, kind)])
         return packed
 
     def f(t: np.ndarray) -> np.ndarray:
@@ -514,23 +514,7 @@ def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
         kernels = _kernels() if polynomial.COMPILED else None
         if kernels is not None:
             return kernels[1](t, *compiled_tables())
-        seg = np.searchsorted(breaks[1:-1], t, side="right")  # the segment (the first / last outside)
-        a = breaks[seg]
-        x = 2.0 * (t - a) / (breaks[seg + 1] - a) - 1.0
-        if len(nodes) == 1:
-            return _lagrange(*nodes[0], x, values[0][seg])
-        if not tables:  # each segment's degree group and place in it
-            group, local = np.empty(len(breaks) - 1, dtype=int), np.empty(len(breaks) - 1, dtype=int)
-            for i, (_, segs, _, _) in enumerate(groups):
-                group[segs], local[segs] = i, np.arange(len(segs))
-            tables.extend([group, local])
-        group, local = tables
-        out = np.empty(len(t))
-        for i in range(len(nodes)):
-            sel = group[seg] == i
-            if sel.any():
-                out[sel] = _lagrange(*nodes[i], x[sel], values[i][local[seg[sel]]])
-        return out
+        return traj.inputs_at(t) if kind == "inputs" else traj.states_at(t, column)
 
     f.compiled_tables = compiled_tables
     return f
@@ -580,22 +564,6 @@ def _nodes(N: int, kind: str) -> tuple[np.ndarray, np.ndarray]:
     and their barycentric weights."""
     x = lg_nodes(N)[0] if kind == "inputs" else support_points(N)
     return x, barycentric_weights(x)
-
-
-def _lagrange(nodes: np.ndarray, weights: np.ndarray, x: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Row i: the polynomial through ``values[i]`` at ``nodes`` evaluated at ``x[i]`` (the second
-    barycentric formula, as :func:`~cvxavoid.transcription.lg.interpolation_matrix`; a point on
-    a node takes that node's value)."""
-    diff = x[:, None] - nodes[None, :]
-    exact = diff == 0.0
-    if exact.any():
-        diff[exact] = 1.0
-        terms = weights / diff
-        hit = exact.any(axis=1)
-        terms[hit] = exact[hit]
-    else:
-        terms = weights / diff
-    return np.einsum("ij,ij->i", terms, values) / terms.sum(axis=1)
 
 
 def dip_times(
@@ -708,28 +676,26 @@ class _Pieces:
     def __init__(self, trajs: Mapping[int, ChannelTrajectory], horizon: float,
                  nodes: Mapping[int, list] | None = None) -> None:
         self.trajs = trajs
-        self.dev = deviation_function(trajs) if nodes is None else self._node_deviation(nodes)
+        if nodes is None:
+            nodes = {axis: node_groups(tr) for axis, tr in trajs.items()}
+        self.nodes = nodes
+        # the deviation per channel from its node values (:func:`_evaluator`), shared with the
+        # exact squared distance (:meth:`_distance`)
+        self._parts = [(axis, _evaluator(tr, nodes[axis], "states")) for axis, tr in trajs.items()]
         if len(trajs) == 1:
             self.breaks = next(iter(trajs.values())).breaks
         else:
             self.breaks = np.unique(np.concatenate([tr.breaks for tr in trajs.values()] or [[0.0, horizon]]))
         self.horizon = horizon
-        self.nodes = nodes
         self._straight = None
 
-    def _node_deviation(self, nodes: Mapping[int, list]) -> Callable[[np.ndarray], np.ndarray]:
-        """:func:`deviation_function` evaluated from the stacked node values (:func:`_evaluator`)."""
-        parts = [(axis, _evaluator(tr.breaks, nodes[axis], "states")) for axis, tr in self.trajs.items()]
-        self._parts = parts  # shared with the exact squared distance (:meth:`_distance`)
-
-        def dev(t: np.ndarray) -> np.ndarray:
-            t = np.atleast_1d(np.asarray(t, dtype=float))
-            out = np.zeros((len(t), 3))
-            for axis, f in parts:
-                out[:, axis] = f(t)
-            return out
-
-        return dev
+    def dev(self, t: np.ndarray) -> np.ndarray:
+        """The own deviation (len(t), 3) at times ``t`` (s), as :func:`deviation_function`."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        out = np.zeros((len(t), 3))
+        for axis, f in self._parts:
+            out[:, axis] = f(t)
+        return out
 
     def _on_one_mesh(self):
         """Where every channel has the same segments and degrees (the planners' plans): per
@@ -742,8 +708,7 @@ class _Pieces:
                             or [len(u) for u in tr.inputs] != [len(u) for u in trajs[0].inputs]
                             for tr in trajs[1:]):
             return None
-        nodes = self.nodes or {}
-        groups = {axis: nodes.get(axis) or node_groups(tr) for axis, tr in self.trajs.items()}
+        groups = self.nodes
         breaks = trajs[0].breaks
         out = []
         for i, (N, segs, _, _) in enumerate(next(iter(groups.values()))):
@@ -810,14 +775,6 @@ class _Pieces:
                   ) -> Callable[[np.ndarray], np.ndarray]:
         """The squared distance to ``rel`` (exact evaluation; ``straight``: the track, when
         ``rel`` is its ``at``)."""
-
-        if self.nodes is None:
-
-            def f(t: np.ndarray) -> np.ndarray:
-                g = self.dev(t) - rel(t)
-                return np.einsum("ij,ij->i", g, g)
-
-            return f
         parts = self._parts
         kernels = _kernels() if polynomial.COMPILED else None
         if kernels is not None and straight is not None and len(parts) == 1:  # one compiled pass
@@ -876,8 +833,7 @@ def verify_plan(
     checks = _one_pass(trajs, models, tracks, safety_distance, attitude_limit)
     if checks is None:
         checks = _checks(trajs, models, tracks, safety_distance, horizon, attitude_limit)
-    dyn, cont, bc, viol, seg_err, overshoot, att, seps, times = checks
-    mesh_error = float(seg_err.max()) if seg_err is not None and len(seg_err) else 0.0
+    dyn, cont, bc, viol, seg_err, mesh_error, overshoot, att, seps, times = checks
     if seps:
         k = 0 if len(seps) == 1 else int(np.argmin(seps))
         min_sep, min_t = seps[k], times[k]
@@ -927,7 +883,8 @@ def verify_plan(
 
 def _checks(trajs, models, tracks, safety_distance, horizon, attitude_limit) -> tuple:
     """The checks of :func:`verify_plan` on any plan: ``(dynamics, continuity, boundary, input
-    violation, segment errors, input overshoot, attitude violation, separations, times)``, kernel
+    violation, segment errors, mesh error, input overshoot, attitude violation, separations,
+    times)``, kernel
     by kernel (the NumPy twins where Numba is not installed); :func:`_one_pass` does the same in
     one compiled call where it applies."""
     nodes = {axis: node_groups(traj) for axis, traj in trajs.items()}  # stacked once
@@ -939,15 +896,16 @@ def _checks(trajs, models, tracks, safety_distance, horizon, attitude_limit) -> 
     for axis, traj in trajs.items():
         e = segment_errors(traj, models[axis], groups=nodes[axis])
         seg_err = e if seg_err is None or len(seg_err) != len(e) else np.maximum(seg_err, e)
+    mesh_error = float(seg_err.max()) if seg_err is not None and len(seg_err) else 0.0
     overshoot = att = 0.0
     for axis, traj in trajs.items():
         lo, hi = models[axis].input_bounds
         overshoot = max(overshoot, _excess(_channel_groups(traj, nodes[axis], "inputs"),
-                                           _evaluator(traj.breaks, nodes[axis], "inputs"), lo, hi))
+                                           _evaluator(traj, nodes[axis], "inputs"), lo, hi))
         state = None if attitude_limit is None else models[axis].attitude_state  # roll / pitch, by name
         if state is not None:
             att = max(att, _excess(_channel_groups(traj, nodes[axis], "states", state),
-                                   _evaluator(traj.breaks, nodes[axis], "states", state),
+                                   _evaluator(traj, nodes[axis], "states", state),
                                    -attitude_limit, attitude_limit))
     pieces = _Pieces(trajs, horizon, nodes)
     seps, times = [], []
@@ -956,7 +914,7 @@ def _checks(trajs, models, tracks, safety_distance, horizon, attitude_limit) -> 
         value, tm = minimize(*pieces.squared_distance(track), atol=SEPARATION_ATOL * safety_distance**2)
         seps.append(float(np.sqrt(value)))
         times.append(tm)
-    return dyn, cont, bc, viol, seg_err, overshoot, att, seps, times
+    return dyn, cont, bc, viol, seg_err, mesh_error, overshoot, att, seps, times
 
 
 def _one_pass(trajs, models, tracks, safety_distance, attitude_limit) -> tuple | None:
@@ -967,43 +925,28 @@ def _one_pass(trajs, models, tracks, safety_distance, attitude_limit) -> tuple |
     if len(trajs) != 1 or not (polynomial.COMPILED and error.COMPILED):
         return None
     ((axis, traj),) = trajs.items()
-    count = set(map(len, traj.inputs))
-    if len(count) != 1 or any(isinstance(tr, RelativePath) for tr in tracks):
+    groups = node_groups(traj)
+    if len(groups) != 1 or any(isinstance(tr, RelativePath) for tr in tracks):
         return None
     kernel = _one_pass_kernel()
     if kernel is None:
         return None
-    (N,) = count
+    N, _, X, U = groups[0]
     model = models[axis]
-    tables, C, K_in, K_att = _one_pass_tables(model, traj.breaks, N)
-    X, U = traj.node_values("states"), traj.node_values("inputs")  # copies: contiguous
-    S, n = len(traj.inputs), X.shape[1]
-    X3, U2 = X.reshape(S, N + 1, n), U.reshape(S, N)
+    tables, tol_in = _one_pass_tables(model, traj.breaks, N)
     state = None if attitude_limit is None else model.attitude_state
-    c_in = (U2 @ K_in).reshape(-1, N)
-    c_att = _NO_ROWS if state is None else (X3[:, :, state] @ K_att).reshape(-1, N + 1)
-    Q0 = np.array([tr.q0 for tr in tracks], dtype=float).reshape(-1, 3)
-    W = np.array([tr.w for tr in tracks], dtype=float).reshape(-1, 3)
-    dyn, cont, bc, viol, seg_err, worst_in, worst_att, seps, times = kernel(
-        X, U, np.asarray(traj.terminal_state, dtype=float), X3[:, :, 0] @ C, c_in, c_att,
-        0.0 if attitude_limit is None else float(attitude_limit), Q0, W, axis,
+    QW = np.array([(tr.q0, tr.w) for tr in tracks], dtype=float).reshape(-1, 2, 3)
+    dyn, cont, bc, viol, seg_err, mesh_error, worst_in, worst_att, seps, times = kernel(
+        np.ascontiguousarray(X), np.ascontiguousarray(U), np.asarray(traj.terminal_state, dtype=float),
+        -1 if state is None else state, 0.0 if state is None else float(attitude_limit), QW, axis,
         SEPARATION_ATOL * safety_distance**2, *tables)
-    lo, hi = model.input_bounds
-    if worst_in <= _bound_tol(lo, hi):
-        overshoot = max(worst_in, 0.0)
-    else:  # beyond the bounds' allowance: the extremum
-        groups = node_groups(traj)
-        overshoot = _excess(_channel_groups(traj, groups, "inputs"),
-                            _evaluator(traj.breaks, groups, "inputs"), lo, hi)
-    att = 0.0
-    if state is not None:
-        if worst_att <= _bound_tol(-attitude_limit, attitude_limit):
-            att = max(worst_att, 0.0)
-        else:
-            groups = node_groups(traj)
-            att = _excess(_channel_groups(traj, groups, "states", state),
-                          _evaluator(traj.breaks, groups, "states", state), -attitude_limit, attitude_limit)
-    return dyn, cont, bc, viol, seg_err, overshoot, att, seps.tolist(), times.tolist()
-
-
-_NO_ROWS = np.zeros((0, 3))
+    overshoot = max(worst_in, 0.0)
+    if worst_in > tol_in:  # beyond the bounds' allowance: the extremum
+        lo, hi = model.input_bounds
+        overshoot = _excess(_channel_groups(traj, groups, "inputs"), _evaluator(traj, groups, "inputs"),
+                            lo, hi)
+    att = 0.0 if state is None else max(worst_att, 0.0)
+    if state is not None and worst_att > _bound_tol(-attitude_limit, attitude_limit):
+        att = _excess(_channel_groups(traj, groups, "states", state),
+                      _evaluator(traj, groups, "states", state), -attitude_limit, attitude_limit)
+    return dyn, cont, bc, viol, seg_err, mesh_error, overshoot, att, seps.tolist(), times.tolist()
