@@ -521,3 +521,22 @@ def test_one_compiled_pass_matches_the_checks_kernel_by_kernel(solved):
     for plan, tracks in (({1: trajs[1], 2: trajs[1]}, enc.tracks), ({p.axis: mixed}, enc.tracks),
                          ({p.axis: trajs[1]}, [curved])):
         assert _one_pass(plan, {a: p.model for a in plan}, tracks, sc.safety_distance, None) is None
+
+
+@pytest.mark.parametrize(("limit", "value"), [("MAX_ROUNDS", 0), ("MAX_PIECES", 0), ("ROUND_RTOL", 1e-9)])
+def test_one_compiled_pass_reads_the_limits_at_each_call(solved, monkeypatch, limit, value):
+    # the constants of minimize and the bounds are read per call, as the kernel-by-kernel path
+    # reads them (nothing of them kept in the per-mesh tables)
+    from cvxavoid.verification import polynomial
+    from cvxavoid.verification.verify import _checks, _one_pass
+
+    sc, p, res, enc = solved
+    args = ({p.axis: res.trajectories[p.axis]}, {p.axis: p.model}, enc.tracks, sc.safety_distance)
+    if _one_pass(*args, 0.3) is None:  # also lays the mesh's tables out before the change
+        pytest.skip("numba is not installed: no compiled pass")
+    monkeypatch.setattr(polynomial, limit, value)
+    got, ref = _one_pass(*args, 0.3), _checks(*args, sc.horizon, 0.3)
+    for g, r in zip(got, ref, strict=True):
+        np.testing.assert_allclose(g, r, rtol=1e-13, atol=0.0)
+    if limit != "ROUND_RTOL":  # stopped early: a bound below the minimum, not the minimum
+        assert min(got[8]) < res.verification.min_separation * (1 - 1e-9)

@@ -325,7 +325,8 @@ def _distance_loops(t, breaks, nodes, weights, counts, values, gid, axis, q0, w)
 _lagrange_jit = _lagrange_loops  # compiled once :func:`_kernels` has run
 
 
-def _one_pass_loops(X, U, terminal, state, alim, QW, axis, atol, res, err, bounds, sep):  # pragma: no cover
+def _one_pass_loops(X, U, terminal, state, alim, QW, axis, atol, limits, res, err, bounds,
+                    sep):  # pragma: no cover
     """The whole verification of a one-channel plan on a mesh of one degree against straight
     intruders in one compiled call (Numba): the steps of :func:`_checks` in the same order on
     the same values (its results to the last bit; :func:`_checks` runs the kernels one by one
@@ -334,13 +335,15 @@ def _one_pass_loops(X, U, terminal, state, alim, QW, axis, atol, res, err, bound
     ``X`` (S, N + 1, n) and ``U`` (S, N) are the node values per segment (C order),
     ``state`` the attitude state's column (-1: no attitude check) and ``alim`` its limit,
     ``QW`` (tracks, 2, 3) the straight intruders' ``q0`` and ``w``, ``axis`` the channel's,
-    ``atol`` the separation's tolerance on the squared distance. The tables
+    ``atol`` the separation's tolerance on the squared distance, ``limits`` the module's
+    constants as :func:`_checks` reads them (``ROUND_RTOL, SPLIT_PARTS, MAX_ROUNDS,
+    MAX_PIECES`` of :mod:`~cvxavoid.verification.polynomial`). The tables
     (:func:`_one_pass_tables`): ``res`` the residuals' (:func:`_residual_loops`), ``err`` the
     mesh error's (:func:`~cvxavoid.transcription.error._error_loops`), ``bounds`` the input
     and attitude bounds' (:func:`~cvxavoid.verification.polynomial._excess_loops`: the input
     limits, per family the matrix of the Chebyshev coefficients on the segments' quarters
-    (:func:`_quarters`), the Bernstein matrix, its column sum, whether it applies, the
-    derivative matrix and the allowance, then the rounding allowance), ``sep`` the
+    (:func:`_quarters`), the Bernstein matrix, its column sum, whether it applies and the
+    derivative matrix), ``sep`` the
     separation's (:func:`_state_chebyshev`, :func:`_track_loops`,
     :func:`~cvxavoid.verification.polynomial._minimize_loops`, :func:`_distance_loops`). The
     products of node values and matrices are NumPy's (``np.dot``: the same BLAS as ``@``).
@@ -356,18 +359,18 @@ def _one_pass_loops(X, U, terminal, state, alim, QW, axis, atol, res, err, bound
     dyn, cont, bc, viol = _residual_jit(X.reshape((S * N1, n)), U.reshape(S * (N1 - 1)), xo, uo, gid, Ds, ws,
                                         A, B, breaks, terminal, lo, hi)
     seg = _error_jit(err[0], err[1], err[2], X, U, 0)
-    ilo, ihi, Kin, Min, muin, hullin, Din, allowin, Katt, Matt, muatt, hullatt, Datt, allowatt, rr = bounds
+    rr, parts, rounds, pieces = limits
+    ilo, ihi, Kin, Min, muin, hullin, Din, Katt, Matt, muatt, hullatt, Datt = bounds
     c_in = np.dot(U, Kin).reshape((-1, N1 - 1))
-    worst_in = _excess_jit(c_in, ilo, ihi, Min, muin, hullin, Din, rr, allowin)
+    worst_in = _excess_jit(c_in, ilo, ihi, Min, muin, hullin, Din, rr, rr * (N1 - 1))  # q + 1 = N
     worst_att = -np.inf
     if state >= 0:
         c_att = np.dot(np.ascontiguousarray(X[:, :, state]), Katt).reshape((-1, N1))
-        worst_att = _excess_jit(c_att, -alim, alim, Matt, muatt, hullatt, Datt, rr, allowatt)
-    C, mid, half, a, b, m, Ms, mus, hulls, Dq, mds, Ss, nodes, weights, counts, g0, limits = sep
+        worst_att = _excess_jit(c_att, -alim, alim, Matt, muatt, hullatt, Datt, rr, rr * N1)  # q + 1 = N + 1
+    C, mid, half, a, b, m, Ms, mus, hulls, Dq, mds, Ss, nodes, weights, counts, g0 = sep
     values = np.ascontiguousarray(X[:, :, 0])
     dev = np.zeros((S, N1, 3))
     dev[:, :, axis] = np.dot(values, C)
-    parts, rounds, pieces = limits
     seps = np.empty(QW.shape[0])
     times = np.empty(QW.shape[0])
     for k in range(QW.shape[0]):
@@ -412,6 +415,12 @@ _TABLES: OrderedDict = OrderedDict()
 _TABLE_CACHE = 16
 
 
+def _limits() -> tuple:
+    """The constants of :mod:`~cvxavoid.verification.polynomial` that :func:`_one_pass_loops`
+    reads, as they are now (the kernel-by-kernel path reads them at each call too)."""
+    return polynomial.ROUND_RTOL, polynomial.SPLIT_PARTS, polynomial.MAX_ROUNDS, polynomial.MAX_PIECES
+
+
 def _one_pass_tables(model: ChannelModel, breaks: np.ndarray, N: int) -> tuple:
     """The tables of :func:`_one_pass_loops` (``res, err, bounds, sep``) on a mesh of degree
     N, and the input bounds' tolerance (:func:`_bound_tol`); built from the same cached pieces
@@ -432,12 +441,11 @@ def _one_pass_tables(model: ChannelModel, breaks: np.ndarray, N: int) -> tuple:
         m = max(q, 2)
         B = polynomial._bernstein(m)
         M, mu, D = (B[0], B[1], NO) if B is not None else (NO, 0.0, polynomial._derivative_matrix(m))
-        families += [_quarters(N, kind), M, mu, B is not None, D, polynomial.ROUND_RTOL * (q + 1)]
-    bounds = (lo, hi, *families, polynomial.ROUND_RTOL)
+        families += [_quarters(N, kind), M, mu, B is not None, D]
+    bounds = (lo, hi, *families)
     a, b = breaks[:-1], breaks[1:]
-    limits = (polynomial.SPLIT_PARTS, polynomial.MAX_ROUNDS, polynomial.MAX_PIECES)
     sep = (_state_chebyshev(N), 0.5 * (a + b), 0.5 * (b - a), a, b, *polynomial._packed((2 * N,)),
-           *_one_group_tables(N, "states", S), limits)
+           *_one_group_tables(N, "states", S))
     out = (res, (Et, which, Pt), bounds, sep), _bound_tol(lo, hi)
     _TABLES[key] = out
     if len(_TABLES) > _TABLE_CACHE:
@@ -939,7 +947,7 @@ def _one_pass(trajs, models, tracks, safety_distance, attitude_limit) -> tuple |
     dyn, cont, bc, viol, seg_err, mesh_error, worst_in, worst_att, seps, times = kernel(
         np.ascontiguousarray(X), np.ascontiguousarray(U), np.asarray(traj.terminal_state, dtype=float),
         -1 if state is None else state, 0.0 if state is None else float(attitude_limit), QW, axis,
-        SEPARATION_ATOL * safety_distance**2, *tables)
+        SEPARATION_ATOL * safety_distance**2, _limits(), *tables)
     overshoot = max(worst_in, 0.0)
     if worst_in > tol_in:  # beyond the bounds' allowance: the extremum
         lo, hi = model.input_bounds
