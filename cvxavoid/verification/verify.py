@@ -23,6 +23,11 @@ cleared, the others split and bounded again until the minimum is certified to
 ``SEPARATION_ATOL`` r (the reported value is attained, and nothing lower by more exists). The
 input (degree N - 1) and the attitude (degree N) of each segment are within their limits when
 their bounds are; where a bound is not, the polynomial's extremum is computed the same way.
+
+Each check is a compiled kernel with a NumPy twin (tested against it). For the planners' usual
+plan -- one channel on a mesh of one degree against straight intruders -- the kernels run in
+one compiled call (:func:`_one_pass_loops`: the same kernels in the same order, on tables kept
+per mesh and model), the Python between them only where a bound needs its extremum searched.
 """
 
 from __future__ import annotations
@@ -343,10 +348,10 @@ def _one_pass_loops(X, U, terminal, state, alim, QW, axis, atol, limits, res, er
     and attitude bounds' (:func:`~cvxavoid.verification.polynomial._excess_loops`: the input
     limits, per family the matrix of the Chebyshev coefficients on the segments' quarters
     (:func:`_quarters`), the Bernstein matrix, its column sum, whether it applies and the
-    derivative matrix), ``sep`` the
-    separation's (:func:`_state_chebyshev`, :func:`_track_loops`,
-    :func:`~cvxavoid.verification.polynomial._minimize_loops`, :func:`_distance_loops`). The
-    products of node values and matrices are NumPy's (``np.dot``: the same BLAS as ``@``).
+    derivative matrix), ``sep`` the separation's (:func:`_state_chebyshev`,
+    :func:`_track_loops`, :func:`~cvxavoid.verification.polynomial._minimize_loops`,
+    :func:`_distance_loops`). The products of node values and matrices are NumPy's
+    (``np.dot``: the same BLAS as ``@``).
 
     Returns ``(dynamics, continuity, boundary, input violation, segment errors, mesh error,
     input excess bound, attitude excess bound, separations, their times)``: the excess bounds
@@ -892,9 +897,8 @@ def verify_plan(
 def _checks(trajs, models, tracks, safety_distance, horizon, attitude_limit) -> tuple:
     """The checks of :func:`verify_plan` on any plan: ``(dynamics, continuity, boundary, input
     violation, segment errors, mesh error, input overshoot, attitude violation, separations,
-    times)``, kernel
-    by kernel (the NumPy twins where Numba is not installed); :func:`_one_pass` does the same in
-    one compiled call where it applies."""
+    times)``, kernel by kernel (the NumPy twins where Numba is not installed);
+    :func:`_one_pass` does the same in one compiled call where it applies."""
     nodes = {axis: node_groups(traj) for axis, traj in trajs.items()}  # stacked once
     dyn = cont = bc = viol = 0.0
     for axis, traj in trajs.items():
