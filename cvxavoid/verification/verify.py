@@ -947,7 +947,9 @@ def _one_pass(trajs, models, tracks, safety_distance, attitude_limit) -> tuple |
     model = models[axis]
     tables, tol_in = _one_pass_tables(model, traj.breaks, N)
     state = None if attitude_limit is None else model.attitude_state
-    QW = np.array([(tr.q0, tr.w) for tr in tracks], dtype=float).reshape(-1, 2, 3)
+    QW = np.empty((len(tracks), 2, 3))  # row by row: cheaper than np.array's discovery of a nested list
+    for k, tr in enumerate(tracks):
+        QW[k, 0], QW[k, 1] = tr.q0, tr.w
     dyn, cont, bc, viol, seg_err, mesh_error, worst_in, worst_att, seps, times = kernel(
         np.ascontiguousarray(X), np.ascontiguousarray(U), np.asarray(traj.terminal_state, dtype=float),
         -1 if state is None else state, 0.0 if state is None else float(attitude_limit), QW, axis,
