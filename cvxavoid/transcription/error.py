@@ -57,13 +57,21 @@ def node_groups(traj: ChannelTrajectory) -> list[tuple[int, np.ndarray, np.ndarr
             X, U = held["_state_basis"].values, held["_input_basis"].values
         else:
             X, U = np.concatenate(traj.states), np.concatenate(traj.inputs)
-        return [(count[0], np.arange(S), X.reshape(S, count[0] + 1, -1), U.reshape(S, count[0]))]
+        return [(count[0], _every_segment(S), X.reshape(S, count[0] + 1, -1), U.reshape(S, count[0]))]
     degree = np.array(count)
     out = []
     for N in np.unique(degree):
         segs = np.flatnonzero(degree == N)
         out.append((int(N), segs, np.array([traj.states[s] for s in segs]),
                     np.array([traj.inputs[s] for s in segs])))
+    return out
+
+
+@lru_cache(maxsize=64)
+def _every_segment(S: int) -> np.ndarray:
+    """``arange(S)``, read only: the segments of a mesh of one degree (:func:`node_groups`)."""
+    out = np.arange(S)
+    out.setflags(write=False)
     return out
 
 
