@@ -439,7 +439,8 @@ def _one_pass_tables(model: ChannelModel, breaks: np.ndarray, N: int) -> tuple:
     breaks = np.array(breaks, dtype=float)
     breaks.setflags(write=False)
     lo, hi = (float(x) for x in model.input_bounds)
-    res = (*_residual_layout((N,) * S), model.A, model.B[:, 0].copy(), breaks, lo, hi)
+    # copies of the model's arrays (the key is their content)
+    res = (*_residual_layout((N,) * S), model.A.copy(), model.B[:, 0].copy(), breaks, lo, hi)
     _, _, Et, which, Pt = error._error_operators(model, breaks, (N,) * S, error.ERROR_POINTS, 0)[0]
     families, NO = [], polynomial._NO_MATRIX
     for q, kind in ((N - 1, "inputs"), (N, "states")):  # the input (degree N - 1) and a state (N)
