@@ -540,3 +540,26 @@ def test_one_compiled_pass_reads_the_limits_at_each_call(solved, monkeypatch, li
         np.testing.assert_allclose(g, r, rtol=1e-13, atol=0.0)
     if limit != "ROUND_RTOL":  # stopped early: a bound below the minimum, not the minimum
         assert min(got[8]) < res.verification.min_separation * (1 - 1e-9)
+
+
+def test_one_compiled_pass_keeps_no_table_of_another_model(solved):
+    # the same mesh with another model (input limits, dynamics): the tables follow the model,
+    # the results those of the kernel-by-kernel path
+    from cvxavoid.verification.verify import _checks, _one_pass
+
+    sc, p, res, enc = solved
+    traj = res.trajectories[p.axis]
+    lo, hi = p.model.input_bounds
+    models = [p.model, dataclasses.replace(p.model, input_bounds=(0.5 * lo, 0.5 * hi)),
+              dataclasses.replace(p.model, A=2.0 * p.model.A)]
+    for model in models + models[:1]:
+        args = ({p.axis: traj}, {p.axis: model}, enc.tracks, sc.safety_distance)
+        got = _one_pass(*args, None)
+        if got is None:
+            pytest.skip("numba is not installed: no compiled pass")
+        for g, r in zip(got, _checks(*args, sc.horizon, None), strict=True):
+            np.testing.assert_allclose(g, r, rtol=1e-13, atol=0.0)
+    halved = _one_pass({p.axis: traj}, {p.axis: models[1]}, enc.tracks, sc.safety_distance, None)
+    faster = _one_pass({p.axis: traj}, {p.axis: models[2]}, enc.tracks, sc.safety_distance, None)
+    assert halved[6] > 0.1 * hi  # the planned input now exceeds the halved limits
+    assert faster[0] > 1e3 * RESIDUAL_TOL  # the plan does not follow the doubled dynamics
