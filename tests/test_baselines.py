@@ -5,6 +5,7 @@ Timings are not asserted (they depend on the machine and its load); the benchmar
 
 import json
 import math
+import os
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from cvxavoid.baselines import ZOHGrid, build_baseline
 from cvxavoid.bench import outside_solver_fraction
 from cvxavoid.evidence.reference import channel_model
 from cvxavoid.exceptions import ProblemError
+from cvxavoid.library import LibraryError
 from cvxavoid.scenario import load_scenario
 
 pytest.importorskip("piqp")
@@ -213,6 +215,60 @@ def test_targets_hold_only_at_equal_accuracy_and_safety(fast, ipopt, clarabel, w
     assert got[0]["against"] == "N = 10"
 
 
+@pytest.mark.parametrize(("passes", "walls", "sleeps"), [
+    (3, [0.001], [0.5, 0.5]),          # fast: every pass, each further one after the gap
+    (3, [baselines.ONE_PASS_S + 1], []),  # slow: one pass only, no gap
+    (1, [0.001], []),
+])
+def test_passes_keep_the_fastest_and_pause_between_passes(monkeypatch, passes, walls, sleeps):
+    """``_passes``: the first pass's answers, each encounter's fastest pass, and the pause
+    (``gap_s``) before each further pass (the library query's passes are spaced so)."""
+    slept, log = [], []
+    monkeypatch.setattr(baselines.time, "sleep", slept.append)
+
+    def solve(enc):
+        log.append((enc, walls[0] * (1 + 0.1 * ((len(log) * 7) % 3))))  # varies between passes
+        return log[-1]
+
+    first, fastest = baselines._passes(solve, ["a", "b"], passes, lambda r: r[1], gap_s=0.5)
+    assert slept == sleeps
+    assert len(log) == 2 * (len(sleeps) + 1) and first == log[:2]
+    assert fastest == [min((x for x in log if x[0] == e), key=lambda x: x[1]) for e in "ab"]
+
+
+def _lib_row(method, ratio, kind="baseline", within=None, **kw):
+    return dict(_row(method, **kw), kind=kind, ratio_to_library=ratio, within_cost_rtol=within)
+
+
+@pytest.mark.parametrize(
+    ("query", "want"),
+    [
+        # the query meets (a) and (b): equal where the method does too
+        (_lib_row("library query", 1.0, kind="library", within=2), [True, False, False]),
+        # the query misses (a) on an encounter, or fails: equal nowhere, the note says why
+        (_lib_row("library query", 1.0, kind="library", within=1, qualifies=False),
+         [False, False, False]),
+        (_lib_row("library query", 1.0, kind="library", within=2, failures=1), [False, False, False]),
+    ],
+)
+def test_library_comparisons_are_equal_only_where_both_qualify(query, want):
+    others = [_lib_row("planner fast", 8.0, kind="planner"),
+              _lib_row("ipopt", 400.0, qualifies=False, unqualified=True),
+              _lib_row("piqp", 7.0, failures=1)]
+    report = {"scenarios": [{"scenario": "s", "library": True, "encounters": 2}],
+              "summary": [others[0], query, *others[1:]]}
+    got = baselines.library_comparisons(report)
+    assert [c["method"] for c in got] == ["planner fast", "ipopt", "piqp"]
+    assert [c["equal"] for c in got] == want
+    assert [c["ratio"] for c in got] == [8.0, 400.0, 7.0]
+    assert all(bool(c["note"]) == (not c["equal"]) for c in got)
+    if not query["qualifies"]:
+        assert "the query meets (a) on 1 of 2 encounters" in got[0]["note"]
+    assert "no resolution tried" in got[1]["note"]
+    # a bundled scenario (no query) has no comparison rows
+    assert baselines.library_comparisons({"scenarios": [{"scenario": "s"}], "summary": others}) == []
+
+
 @pytest.fixture(scope="module")
 def quick():
     pytest.importorskip("casadi")
@@ -372,7 +428,58 @@ def test_library_scenarios_are_served_and_reported(tiny_library):
         assert c == pytest.approx(qc, rel=1e-7)
     row = next(r for r in rep["summary"] if r["method"] == "library query")
     assert row["ratio_to_library"] == pytest.approx(1.0) and row["library_scenario"]
-    assert "## The library's query path" in baselines.render_markdown(rep)
+    comp = baselines.library_comparisons(rep)
+    others = [r for r in rep["summary"] if r["kind"] != "library"]
+    assert [c["method"] for c in comp] == [r["method"] for r in others]
+    for c, r in zip(comp, others, strict=True):
+        assert c["ratio"] == pytest.approx(r["wall"]["median"] / q["wall"]["median"])
+    text = baselines.render_markdown(rep)
+    assert "## The library's query path" in text and "### The query against each method" in text
+
+
+@pytest.mark.parametrize(
+    ("spec", "exc", "match"),
+    [
+        ({"normalized_safety": 4.0}, ValueError,
+         r"library: .*small has r_n = 4 s; the library scenarios need 5 s"),
+        ({"weights": {"deviation": 1.0, "input": 1.0}}, LibraryError, r"weights: differs"),
+        ({}, LibraryError, r"not a library directory"),
+    ],
+)
+def test_open_library_refuses_a_library_for_other_encounters(tmp_path, spec, exc, match):
+    """``--library DIR``: a library whose r_n, weights (vehicle, limits) differ from the library
+    scenarios', or no library at all, is refused before anything is timed."""
+    from cvxavoid.library import LibrarySpec, build_library
+
+    root = tmp_path / "small"
+    if spec:  # the smallest library: one solved half-window (w = r_n) at 2 speeds
+        rn = spec.get("normalized_safety", 5.0)
+        build_library(LibrarySpec.from_dict({"name": "small", "speeds": [3.0, 8.0],
+                                             "half_windows": [0.0, rn], **spec}),
+                      root, workers=1, progress=False)
+    with pytest.raises(exc, match=match):
+        baselines._open_library(str(root), lambda s: None)
+
+
+def test_open_library_builds_into_a_directory_it_removes(tiny_library, monkeypatch):
+    """Without ``--library`` the preset is built into a temporary directory, removed once the
+    library is loaded (here the build is a copy of the tiny library, to stay cheap)."""
+    import shutil
+
+    import cvxavoid.library as library_pkg
+
+    built = []
+
+    def fake_build(spec, root, **kw):
+        assert spec.name == "simulation2"
+        shutil.copytree(tiny_library, root, dirs_exist_ok=True)
+        built.append(root)
+
+    monkeypatch.setattr(library_pkg, "build_library", fake_build)
+    lib, info = baselines._open_library(None, lambda s: None)
+    assert len(built) == 1 and not os.path.exists(built[0])
+    assert info["directory"] is None and info["build_s"] >= 0.0 and info["name"] == "tiny"
+    assert lib.query(baselines.library_scenario("library-v4")).source == "library"
 
 
 def test_call_parts_are_exclusive_and_restored():
