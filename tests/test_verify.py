@@ -473,7 +473,7 @@ def test_compiled_verification_matches_its_numpy_twin(solved):
         t = np.concatenate([rng.uniform(0.0, sc.horizon, 50), traj.breaks, np.concatenate(traj.support_t)])
         for kind, column in (("states", 0), ("states", 2), ("inputs", 0)):
             got_v, ref_v = _both(lambda t=t, traj=traj, kind=kind, column=column:
-                                 _evaluator(traj.breaks, node_groups(traj), kind, column)(t))
+                                 _evaluator(traj, node_groups(traj), kind, column)(t))
             X, U = brute_force(traj, t)
             np.testing.assert_allclose(got_v, ref_v, rtol=1e-12, atol=1e-12)
             np.testing.assert_allclose(ref_v, X[:, column] if kind == "states" else U, rtol=1e-9, atol=1e-9)
@@ -491,3 +491,75 @@ def test_compiled_verification_matches_its_numpy_twin(solved):
         for key, value in ref.to_dict().items():
             if key != "problems":
                 np.testing.assert_allclose(getattr(got, key), value, rtol=1e-10, atol=1e-12, err_msg=key)
+
+
+def test_one_compiled_pass_matches_the_checks_kernel_by_kernel(solved):
+    # _one_pass (one compiled call) against _checks (the same kernels, NumPy between them) on
+    # the planner's plan (two intruders) and random one-degree plans, with and without an
+    # attitude limit (a tight one: the extremum searched past the bounds' allowance)
+    from cvxavoid.verification.verify import _checks, _one_pass
+
+    sc, p, res, enc = solved
+    rng = np.random.default_rng(11)
+    trajs = [res.trajectories[p.axis]]
+    for S in (1, 5, 12):
+        breaks = np.r_[0.0, np.sort(rng.uniform(0.0, sc.horizon, S - 1)), sc.horizon]
+        trajs.append(synthetic_trajectory(rng, breaks, [int(rng.integers(2, 13))] * S, 3.0, n_states=4))
+    for traj in trajs:
+        for limit in (None, 0.3, 1e-3):
+            args = ({p.axis: traj}, {p.axis: p.model}, enc.tracks, sc.safety_distance)
+            got = _one_pass(*args, limit)
+            if got is None:
+                pytest.skip("numba is not installed: no compiled pass")
+            ref = _checks(*args, sc.horizon, limit)
+            assert len(got) == len(ref) == 10
+            for g, r in zip(got, ref, strict=True):
+                np.testing.assert_allclose(g, r, rtol=1e-13, atol=0.0)
+    # the plans it does not take: several channels, mixed degrees, a curved intruder
+    mixed = synthetic_trajectory(rng, np.array([0.0, 20.0, sc.horizon]), [4, 6], 3.0, n_states=4)
+    curved = random_case(np.random.default_rng(3), curved=True)[1]
+    for plan, tracks in (({1: trajs[1], 2: trajs[1]}, enc.tracks), ({p.axis: mixed}, enc.tracks),
+                         ({p.axis: trajs[1]}, [curved])):
+        assert _one_pass(plan, {a: p.model for a in plan}, tracks, sc.safety_distance, None) is None
+
+
+@pytest.mark.parametrize(("limit", "value"), [("MAX_ROUNDS", 0), ("MAX_PIECES", 0), ("ROUND_RTOL", 1e-9)])
+def test_one_compiled_pass_reads_the_limits_at_each_call(solved, monkeypatch, limit, value):
+    # the constants of minimize and the bounds are read per call, as the kernel-by-kernel path
+    # reads them (nothing of them kept in the per-mesh tables)
+    from cvxavoid.verification import polynomial
+    from cvxavoid.verification.verify import _checks, _one_pass
+
+    sc, p, res, enc = solved
+    args = ({p.axis: res.trajectories[p.axis]}, {p.axis: p.model}, enc.tracks, sc.safety_distance)
+    if _one_pass(*args, 0.3) is None:  # also lays the mesh's tables out before the change
+        pytest.skip("numba is not installed: no compiled pass")
+    monkeypatch.setattr(polynomial, limit, value)
+    got, ref = _one_pass(*args, 0.3), _checks(*args, sc.horizon, 0.3)
+    for g, r in zip(got, ref, strict=True):
+        np.testing.assert_allclose(g, r, rtol=1e-13, atol=0.0)
+    if limit != "ROUND_RTOL":  # stopped early: a bound below the minimum, not the minimum
+        assert min(got[8]) < res.verification.min_separation * (1 - 1e-9)
+
+
+def test_one_compiled_pass_keeps_no_table_of_another_model(solved):
+    # the same mesh with another model (input limits, dynamics): the tables follow the model,
+    # the results those of the kernel-by-kernel path
+    from cvxavoid.verification.verify import _checks, _one_pass
+
+    sc, p, res, enc = solved
+    traj = res.trajectories[p.axis]
+    lo, hi = p.model.input_bounds
+    models = [p.model, dataclasses.replace(p.model, input_bounds=(0.5 * lo, 0.5 * hi)),
+              dataclasses.replace(p.model, A=2.0 * p.model.A)]
+    for model in models + models[:1]:
+        args = ({p.axis: traj}, {p.axis: model}, enc.tracks, sc.safety_distance)
+        got = _one_pass(*args, None)
+        if got is None:
+            pytest.skip("numba is not installed: no compiled pass")
+        for g, r in zip(got, _checks(*args, sc.horizon, None), strict=True):
+            np.testing.assert_allclose(g, r, rtol=1e-13, atol=0.0)
+    halved = _one_pass({p.axis: traj}, {p.axis: models[1]}, enc.tracks, sc.safety_distance, None)
+    faster = _one_pass({p.axis: traj}, {p.axis: models[2]}, enc.tracks, sc.safety_distance, None)
+    assert halved[6] > 0.1 * hi  # the planned input now exceeds the halved limits
+    assert faster[0] > 1e3 * RESIDUAL_TOL  # the plan does not follow the doubled dynamics

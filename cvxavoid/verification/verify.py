@@ -23,10 +23,16 @@ cleared, the others split and bounded again until the minimum is certified to
 ``SEPARATION_ATOL`` r (the reported value is attained, and nothing lower by more exists). The
 input (degree N - 1) and the attitude (degree N) of each segment are within their limits when
 their bounds are; where a bound is not, the polynomial's extremum is computed the same way.
+
+Each check is a compiled kernel with a NumPy twin (tested against it). For the planners' usual
+plan -- one channel on a mesh of one degree against straight intruders -- the kernels run in
+one compiled call (:func:`_one_pass_loops`: the same kernels in the same order, on tables kept
+per mesh and model), the Python between them only where a bound needs its extremum searched.
 """
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cache, lru_cache
@@ -35,6 +41,7 @@ import numpy as np
 
 from cvxavoid._numba import compiled
 from cvxavoid.encounter.geometry import RelativePath, RelativeTrack
+from cvxavoid.transcription import error
 from cvxavoid.transcription.error import node_groups, segment_errors
 from cvxavoid.transcription.lg import barycentric_weights, differentiation_matrix, lg_nodes, support_points
 from cvxavoid.transcription.model import ChannelModel
@@ -323,6 +330,135 @@ def _distance_loops(t, breaks, nodes, weights, counts, values, gid, axis, q0, w)
 _lagrange_jit = _lagrange_loops  # compiled once :func:`_kernels` has run
 
 
+def _one_pass_loops(X, U, terminal, state, alim, QW, axis, atol, limits, res, err, bounds,
+                    sep):  # pragma: no cover
+    """The whole verification of a one-channel plan on a mesh of one degree against straight
+    intruders in one compiled call (Numba): the steps of :func:`_checks` in the same order on
+    the same values (its results to the last bit; :func:`_checks` runs the kernels one by one
+    with NumPy between them, or their NumPy twins).
+
+    ``X`` (S, N + 1, n) and ``U`` (S, N) are the node values per segment (C order),
+    ``state`` the attitude state's column (-1: no attitude check) and ``alim`` its limit,
+    ``QW`` (tracks, 2, 3) the straight intruders' ``q0`` and ``w``, ``axis`` the channel's,
+    ``atol`` the separation's tolerance on the squared distance, ``limits`` the module's
+    constants as :func:`_checks` reads them (``ROUND_RTOL, SPLIT_PARTS, MAX_ROUNDS,
+    MAX_PIECES`` of :mod:`~cvxavoid.verification.polynomial`). The tables
+    (:func:`_one_pass_tables`): ``res`` the residuals' (:func:`_residual_loops`), ``err`` the
+    mesh error's (:func:`~cvxavoid.transcription.error._error_loops`), ``bounds`` the input
+    and attitude bounds' (:func:`~cvxavoid.verification.polynomial._excess_loops`: the input
+    limits, per family the matrix of the Chebyshev coefficients on the segments' quarters
+    (:func:`_quarters`), the Bernstein matrix, its column sum, whether it applies and the
+    derivative matrix), ``sep`` the separation's (:func:`_state_chebyshev`,
+    :func:`_track_loops`, :func:`~cvxavoid.verification.polynomial._minimize_loops`,
+    :func:`_distance_loops`). The products of node values and matrices are NumPy's
+    (``np.dot``: the same BLAS as ``@``).
+
+    Returns ``(dynamics, continuity, boundary, input violation, segment errors, mesh error,
+    input excess bound, attitude excess bound, separations, their times)``: the excess bounds
+    as :func:`~cvxavoid.verification.polynomial.excess_bound` gives them (-inf without an
+    attitude check), the separations (m) as
+    :func:`~cvxavoid.verification.polynomial.minimize` certifies them.
+    """
+    S, N1, n = X.shape
+    xo, uo, gid, Ds, ws, A, B, breaks, lo, hi = res
+    dyn, cont, bc, viol = _residual_jit(X.reshape((S * N1, n)), U.reshape(S * (N1 - 1)), xo, uo, gid, Ds, ws,
+                                        A, B, breaks, terminal, lo, hi)
+    seg = _error_jit(err[0], err[1], err[2], X, U, 0)
+    rr, parts, rounds, pieces = limits
+    ilo, ihi, Kin, Min, muin, hullin, Din, Katt, Matt, muatt, hullatt, Datt = bounds
+    c_in = np.dot(U, Kin).reshape((-1, N1 - 1))
+    worst_in = _excess_jit(c_in, ilo, ihi, Min, muin, hullin, Din, rr, rr * (N1 - 1))  # q + 1 = N
+    worst_att = -np.inf
+    if state >= 0:
+        c_att = np.dot(np.ascontiguousarray(X[:, :, state]), Katt).reshape((-1, N1))
+        worst_att = _excess_jit(c_att, -alim, alim, Matt, muatt, hullatt, Datt, rr, rr * N1)  # q + 1 = N + 1
+    C, mid, half, a, b, m, Ms, mus, hulls, Dq, mds, Ss, nodes, weights, counts, g0 = sep
+    values = np.ascontiguousarray(X[:, :, 0])
+    dev = np.zeros((S, N1, 3))
+    dev[:, :, axis] = np.dot(values, C)
+    seps = np.empty(QW.shape[0])
+    times = np.empty(QW.shape[0])
+    for k in range(QW.shape[0]):
+        q0, w = QW[k, 0], QW[k, 1]
+        c = _track_jit(dev, mid, half, q0, w)
+        _, value, where, tries, left_low, left_mid = _minimize_jit(
+            c, m, g0, a, b, Ms, mus, hulls, Dq, mds, Ss, parts, atol, np.nan, rounds, pieces, rr)
+        if len(tries):  # the candidates evaluated exactly (minimize's last steps)
+            v = _distance_jit(tries, breaks, nodes, weights, counts, values, g0, axis, q0, w)
+            j = np.argmin(v)
+            if v[j] < value:
+                value, where = v[j], tries[j]
+        if len(left_low):
+            j = np.argmin(left_low)
+            if left_low[j] < value - atol:
+                value, where = left_low[j], left_mid[j]
+        seps[k] = np.sqrt(value)
+        times[k] = where
+    return dyn, cont, bc, viol, seg, seg.max(), worst_in, worst_att, seps, times
+
+
+_residual_jit = _residual_loops  # compiled once :func:`_one_pass_kernel` has run
+_error_jit = _excess_jit = _track_jit = _minimize_jit = _distance_jit = None
+
+
+@cache  # fixed per process
+def _one_pass_kernel():
+    """:func:`_one_pass_loops` compiled, the kernels it calls bound first to the globals it
+    reads; None when Numba is not installed."""
+    global _residual_jit, _error_jit, _excess_jit, _track_jit, _minimize_jit, _distance_jit
+    kernels, bounds = _kernels(), polynomial._kernel()
+    if kernels is None or bounds is None:
+        return None
+    _residual_jit, _track_jit, _distance_jit = kernels[0], kernels[2], kernels[3]
+    _minimize_jit, _excess_jit = bounds
+    _error_jit = error._error_kernel()
+    return compiled(_one_pass_loops)
+
+
+#: :func:`_one_pass_tables` of recent meshes (a planner's re-solves share one).
+_TABLES: OrderedDict = OrderedDict()
+_TABLE_CACHE = 16
+
+
+def _limits() -> tuple:
+    """The constants of :mod:`~cvxavoid.verification.polynomial` that :func:`_one_pass_loops`
+    reads, as they are now (the kernel-by-kernel path reads them at each call too)."""
+    return polynomial.ROUND_RTOL, polynomial.SPLIT_PARTS, polynomial.MAX_ROUNDS, polynomial.MAX_PIECES
+
+
+def _one_pass_tables(model: ChannelModel, breaks: np.ndarray, N: int) -> tuple:
+    """The tables of :func:`_one_pass_loops` (``res, err, bounds, sep``) on a mesh of degree
+    N, and the input bounds' tolerance (:func:`_bound_tol`); built from the same cached pieces
+    as :func:`_checks` and kept per mesh and model (never per encounter)."""
+    key = (model.A.tobytes(), model.B.tobytes(), model.input_bounds, breaks.tobytes(), N)
+    out = _TABLES.get(key)
+    if out is not None:
+        _TABLES.move_to_end(key)
+        return out
+    S = len(breaks) - 1
+    breaks = np.array(breaks, dtype=float)
+    breaks.setflags(write=False)
+    lo, hi = (float(x) for x in model.input_bounds)
+    # copies of the model's arrays (the key is their content)
+    res = (*_residual_layout((N,) * S), model.A.copy(), model.B[:, 0].copy(), breaks, lo, hi)
+    _, _, Et, which, Pt = error._error_operators(model, breaks, (N,) * S, error.ERROR_POINTS, 0)[0]
+    families, NO = [], polynomial._NO_MATRIX
+    for q, kind in ((N - 1, "inputs"), (N, "states")):  # the input (degree N - 1) and a state (N)
+        m = max(q, 2)
+        B = polynomial._bernstein(m)
+        M, mu, D = (B[0], B[1], NO) if B is not None else (NO, 0.0, polynomial._derivative_matrix(m))
+        families += [_quarters(N, kind), M, mu, B is not None, D]
+    bounds = (lo, hi, *families)
+    a, b = breaks[:-1], breaks[1:]
+    sep = (_state_chebyshev(N), 0.5 * (a + b), 0.5 * (b - a), a, b, *polynomial._packed((2 * N,)),
+           *_one_group_tables(N, "states", S))
+    out = (res, (Et, which, Pt), bounds, sep), _bound_tol(lo, hi)
+    _TABLES[key] = out
+    if len(_TABLES) > _TABLE_CACHE:
+        _TABLES.popitem(last=False)
+    return out
+
+
 def _residuals_numpy(traj: ChannelTrajectory, model: ChannelModel, groups: list
                      ) -> tuple[float, float, float, float]:
     """:func:`_residuals` in NumPy, segments of equal degree at once (the twin of
@@ -368,23 +504,23 @@ def deviation_function(trajs: Mapping[int, ChannelTrajectory]):
     return dev
 
 
-def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
+def _evaluator(traj: ChannelTrajectory, groups: list, kind: str, column: int = 0
                ) -> Callable[[np.ndarray], np.ndarray]:
-    """``f(t)``: the node polynomial of each segment at times ``t`` (s), evaluated exactly
-    (Lagrange, :func:`~cvxavoid.transcription.lg.interpolation_matrix`) from the node values
-    (``groups``: :func:`~cvxavoid.transcription.error.node_groups`): the inputs through the
-    LG points (``kind="inputs"``) or state ``column`` through the support points (``"states"``).
-    At a break, the later segment's polynomial (as :meth:`ChannelTrajectory.states_at`). On a
-    mesh of several degrees, the segments' tables are laid out on the first call."""
-    nodes = [_nodes(N, kind) for N, _, _, _ in groups]
-    values = [U if kind == "inputs" else X[:, :, column] for _, _, X, U in groups]
-    tables: list = []
+    """``f(t)``: the node polynomial of each segment at times ``t`` (s), evaluated exactly from
+    the node values (``groups``: :func:`~cvxavoid.transcription.error.node_groups`): the inputs
+    through the LG points (``kind="inputs"``) or state ``column`` through the support points
+    (``"states"``). At a break, the later segment's polynomial. Compiled
+    (:func:`_lagrange_loops`, its tables laid out on the first call) where Numba is installed;
+    else the trajectory's own evaluation (:meth:`ChannelTrajectory.states_at` /
+    :meth:`~ChannelTrajectory.inputs_at`, the same second barycentric formula)."""
     packed: list = []  # the compiled evaluation's: nodes, weights, counts, values, groups
 
     def compiled_tables() -> list:
         """The compiled evaluation's arguments after the times."""
         if not packed:
-            packed.extend([breaks, *_packed_values(nodes, values, groups, len(breaks) - 1, kind)])
+            nodes = [_nodes(N, kind) for N, _, _, _ in groups]
+            values = [U if kind == "inputs" else X[:, :, column] for _, _, X, U in groups]
+            packed.extend([traj.breaks, *_packed_values(nodes, values, groups, len(traj.breaks) - 1, kind)])
         return packed
 
     def f(t: np.ndarray) -> np.ndarray:
@@ -392,23 +528,7 @@ def _evaluator(breaks: np.ndarray, groups: list, kind: str, column: int = 0
         kernels = _kernels() if polynomial.COMPILED else None
         if kernels is not None:
             return kernels[1](t, *compiled_tables())
-        seg = np.searchsorted(breaks[1:-1], t, side="right")  # the segment (the first / last outside)
-        a = breaks[seg]
-        x = 2.0 * (t - a) / (breaks[seg + 1] - a) - 1.0
-        if len(nodes) == 1:
-            return _lagrange(*nodes[0], x, values[0][seg])
-        if not tables:  # each segment's degree group and place in it
-            group, local = np.empty(len(breaks) - 1, dtype=int), np.empty(len(breaks) - 1, dtype=int)
-            for i, (_, segs, _, _) in enumerate(groups):
-                group[segs], local[segs] = i, np.arange(len(segs))
-            tables.extend([group, local])
-        group, local = tables
-        out = np.empty(len(t))
-        for i in range(len(nodes)):
-            sel = group[seg] == i
-            if sel.any():
-                out[sel] = _lagrange(*nodes[i], x[sel], values[i][local[seg[sel]]])
-        return out
+        return traj.inputs_at(t) if kind == "inputs" else traj.states_at(t, column)
 
     f.compiled_tables = compiled_tables
     return f
@@ -458,22 +578,6 @@ def _nodes(N: int, kind: str) -> tuple[np.ndarray, np.ndarray]:
     and their barycentric weights."""
     x = lg_nodes(N)[0] if kind == "inputs" else support_points(N)
     return x, barycentric_weights(x)
-
-
-def _lagrange(nodes: np.ndarray, weights: np.ndarray, x: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Row i: the polynomial through ``values[i]`` at ``nodes`` evaluated at ``x[i]`` (the second
-    barycentric formula, as :func:`~cvxavoid.transcription.lg.interpolation_matrix`; a point on
-    a node takes that node's value)."""
-    diff = x[:, None] - nodes[None, :]
-    exact = diff == 0.0
-    if exact.any():
-        diff[exact] = 1.0
-        terms = weights / diff
-        hit = exact.any(axis=1)
-        terms[hit] = exact[hit]
-    else:
-        terms = weights / diff
-    return np.einsum("ij,ij->i", terms, values) / terms.sum(axis=1)
 
 
 def dip_times(
@@ -549,7 +653,7 @@ def _excess(groups, evaluate: Callable[[np.ndarray], np.ndarray], lo: float, hi:
     rigorous upper bound, e.g. a solver's tolerance on a saturated input); otherwise the
     polynomial's extremum, certified to ``BOUND_RTOL`` of the limit (0 when it is within).
     """
-    tol = BOUND_RTOL * min(abs(x) for x in (lo, hi) if x) if (lo or hi) else BOUND_RTOL
+    tol = _bound_tol(lo, hi)
     worst = max(excess_bound(c, lo, hi) for c, _ in groups)
     if worst <= tol:
         return max(worst, 0.0)
@@ -566,6 +670,12 @@ def _excess(groups, evaluate: Callable[[np.ndarray], np.ndarray], lo: float, hi:
     return 0.0 if low is None else max(-low[0], 0.0)
 
 
+def _bound_tol(lo: float, hi: float) -> float:
+    """``BOUND_RTOL`` of the smaller nonzero limit (of 1 when both are 0): within it, an excess
+    of the Chebyshev bounds is reported as it is (:func:`_excess`)."""
+    return BOUND_RTOL * min(abs(x) for x in (lo, hi) if x) if (lo or hi) else BOUND_RTOL
+
+
 class _Pieces:
     """The pieces on which the own deviation and an intruder's relative position are both
     polynomials, with the Chebyshev coefficients of the squared distance on each.
@@ -580,28 +690,26 @@ class _Pieces:
     def __init__(self, trajs: Mapping[int, ChannelTrajectory], horizon: float,
                  nodes: Mapping[int, list] | None = None) -> None:
         self.trajs = trajs
-        self.dev = deviation_function(trajs) if nodes is None else self._node_deviation(nodes)
+        if nodes is None:
+            nodes = {axis: node_groups(tr) for axis, tr in trajs.items()}
+        self.nodes = nodes
+        # the deviation per channel from its node values (:func:`_evaluator`), shared with the
+        # exact squared distance (:meth:`_distance`)
+        self._parts = [(axis, _evaluator(tr, nodes[axis], "states")) for axis, tr in trajs.items()]
         if len(trajs) == 1:
             self.breaks = next(iter(trajs.values())).breaks
         else:
             self.breaks = np.unique(np.concatenate([tr.breaks for tr in trajs.values()] or [[0.0, horizon]]))
         self.horizon = horizon
-        self.nodes = nodes
         self._straight = None
 
-    def _node_deviation(self, nodes: Mapping[int, list]) -> Callable[[np.ndarray], np.ndarray]:
-        """:func:`deviation_function` evaluated from the stacked node values (:func:`_evaluator`)."""
-        parts = [(axis, _evaluator(tr.breaks, nodes[axis], "states")) for axis, tr in self.trajs.items()]
-        self._parts = parts  # shared with the exact squared distance (:meth:`_distance`)
-
-        def dev(t: np.ndarray) -> np.ndarray:
-            t = np.atleast_1d(np.asarray(t, dtype=float))
-            out = np.zeros((len(t), 3))
-            for axis, f in parts:
-                out[:, axis] = f(t)
-            return out
-
-        return dev
+    def dev(self, t: np.ndarray) -> np.ndarray:
+        """The own deviation (len(t), 3) at times ``t`` (s), as :func:`deviation_function`."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        out = np.zeros((len(t), 3))
+        for axis, f in self._parts:
+            out[:, axis] = f(t)
+        return out
 
     def _on_one_mesh(self):
         """Where every channel has the same segments and degrees (the planners' plans): per
@@ -614,8 +722,7 @@ class _Pieces:
                             or [len(u) for u in tr.inputs] != [len(u) for u in trajs[0].inputs]
                             for tr in trajs[1:]):
             return None
-        nodes = self.nodes or {}
-        groups = {axis: nodes.get(axis) or node_groups(tr) for axis, tr in self.trajs.items()}
+        groups = self.nodes
         breaks = trajs[0].breaks
         out = []
         for i, (N, segs, _, _) in enumerate(next(iter(groups.values()))):
@@ -682,14 +789,6 @@ class _Pieces:
                   ) -> Callable[[np.ndarray], np.ndarray]:
         """The squared distance to ``rel`` (exact evaluation; ``straight``: the track, when
         ``rel`` is its ``at``)."""
-
-        if self.nodes is None:
-
-            def f(t: np.ndarray) -> np.ndarray:
-                g = self.dev(t) - rel(t)
-                return np.einsum("ij,ij->i", g, g)
-
-            return f
         parts = self._parts
         kernels = _kernels() if polynomial.COMPILED else None
         if kernels is not None and straight is not None and len(parts) == 1:  # one compiled pass
@@ -745,33 +844,10 @@ def verify_plan(
     mesh_tolerance : float, optional
         Largest acceptable mesh error (m); None: the error is reported only.
     """
-    nodes = {axis: node_groups(traj) for axis, traj in trajs.items()}  # stacked once
-    dyn = cont = bc = viol = 0.0
-    for axis, traj in trajs.items():
-        d, c, b, v = _residuals(traj, models[axis], nodes[axis])
-        dyn, cont, bc, viol = max(dyn, d), max(cont, c), max(bc, b), max(viol, v)
-    seg_err = None
-    for axis, traj in trajs.items():
-        e = segment_errors(traj, models[axis], groups=nodes[axis])
-        seg_err = e if seg_err is None or len(seg_err) != len(e) else np.maximum(seg_err, e)
-    mesh_error = float(seg_err.max()) if seg_err is not None and len(seg_err) else 0.0
-    overshoot = att = 0.0
-    for axis, traj in trajs.items():
-        lo, hi = models[axis].input_bounds
-        overshoot = max(overshoot, _excess(_channel_groups(traj, nodes[axis], "inputs"),
-                                           _evaluator(traj.breaks, nodes[axis], "inputs"), lo, hi))
-        state = None if attitude_limit is None else models[axis].attitude_state  # roll / pitch, by name
-        if state is not None:
-            att = max(att, _excess(_channel_groups(traj, nodes[axis], "states", state),
-                                   _evaluator(traj.breaks, nodes[axis], "states", state),
-                                   -attitude_limit, attitude_limit))
-    pieces = _Pieces(trajs, horizon, nodes)
-    seps, times = [], []
-    for track in tracks:
-        # to 1e-9 r: the squared distance within 1e-9 r^2 near r
-        value, tm = minimize(*pieces.squared_distance(track), atol=SEPARATION_ATOL * safety_distance**2)
-        seps.append(float(np.sqrt(value)))
-        times.append(tm)
+    checks = _one_pass(trajs, models, tracks, safety_distance, attitude_limit)
+    if checks is None:
+        checks = _checks(trajs, models, tracks, safety_distance, horizon, attitude_limit)
+    dyn, cont, bc, viol, seg_err, mesh_error, overshoot, att, seps, times = checks
     if seps:
         k = 0 if len(seps) == 1 else int(np.argmin(seps))
         min_sep, min_t = seps[k], times[k]
@@ -817,3 +893,75 @@ def verify_plan(
         seg_err.tolist() if seg_err is not None else [],
         mesh_error,
     )
+
+
+def _checks(trajs, models, tracks, safety_distance, horizon, attitude_limit) -> tuple:
+    """The checks of :func:`verify_plan` on any plan: ``(dynamics, continuity, boundary, input
+    violation, segment errors, mesh error, input overshoot, attitude violation, separations,
+    times)``, kernel by kernel (the NumPy twins where Numba is not installed);
+    :func:`_one_pass` does the same in one compiled call where it applies."""
+    nodes = {axis: node_groups(traj) for axis, traj in trajs.items()}  # stacked once
+    dyn = cont = bc = viol = 0.0
+    for axis, traj in trajs.items():
+        d, c, b, v = _residuals(traj, models[axis], nodes[axis])
+        dyn, cont, bc, viol = max(dyn, d), max(cont, c), max(bc, b), max(viol, v)
+    seg_err = None
+    for axis, traj in trajs.items():
+        e = segment_errors(traj, models[axis], groups=nodes[axis])
+        seg_err = e if seg_err is None or len(seg_err) != len(e) else np.maximum(seg_err, e)
+    mesh_error = float(seg_err.max()) if seg_err is not None and len(seg_err) else 0.0
+    overshoot = att = 0.0
+    for axis, traj in trajs.items():
+        lo, hi = models[axis].input_bounds
+        overshoot = max(overshoot, _excess(_channel_groups(traj, nodes[axis], "inputs"),
+                                           _evaluator(traj, nodes[axis], "inputs"), lo, hi))
+        state = None if attitude_limit is None else models[axis].attitude_state  # roll / pitch, by name
+        if state is not None:
+            att = max(att, _excess(_channel_groups(traj, nodes[axis], "states", state),
+                                   _evaluator(traj, nodes[axis], "states", state),
+                                   -attitude_limit, attitude_limit))
+    pieces = _Pieces(trajs, horizon, nodes)
+    seps, times = [], []
+    for track in tracks:
+        # to 1e-9 r: the squared distance within 1e-9 r^2 near r
+        value, tm = minimize(*pieces.squared_distance(track), atol=SEPARATION_ATOL * safety_distance**2)
+        seps.append(float(np.sqrt(value)))
+        times.append(tm)
+    return dyn, cont, bc, viol, seg_err, mesh_error, overshoot, att, seps, times
+
+
+def _one_pass(trajs, models, tracks, safety_distance, attitude_limit) -> tuple | None:
+    """:func:`_checks` by :func:`_one_pass_loops` (one compiled call, the same kernels) for a
+    one-channel plan on a mesh of one degree against straight intruders, where Numba is
+    installed; else None. Where an input or attitude bound exceeds its limit by more than
+    ``BOUND_RTOL``, the extremum is searched as :func:`_checks` does (:func:`_excess`)."""
+    if len(trajs) != 1 or not (polynomial.COMPILED and error.COMPILED):
+        return None
+    ((axis, traj),) = trajs.items()
+    groups = node_groups(traj)
+    if len(groups) != 1 or any(isinstance(tr, RelativePath) for tr in tracks):
+        return None
+    kernel = _one_pass_kernel()
+    if kernel is None:
+        return None
+    N, _, X, U = groups[0]
+    model = models[axis]
+    tables, tol_in = _one_pass_tables(model, traj.breaks, N)
+    state = None if attitude_limit is None else model.attitude_state
+    QW = np.empty((len(tracks), 2, 3))  # row by row: cheaper than np.array's discovery of a nested list
+    for k, tr in enumerate(tracks):
+        QW[k, 0], QW[k, 1] = tr.q0, tr.w
+    dyn, cont, bc, viol, seg_err, mesh_error, worst_in, worst_att, seps, times = kernel(
+        np.ascontiguousarray(X), np.ascontiguousarray(U), np.asarray(traj.terminal_state, dtype=float),
+        -1 if state is None else state, 0.0 if state is None else float(attitude_limit), QW, axis,
+        SEPARATION_ATOL * safety_distance**2, _limits(), *tables)
+    overshoot = max(worst_in, 0.0)
+    if worst_in > tol_in:  # beyond the bounds' allowance: the extremum
+        lo, hi = model.input_bounds
+        overshoot = _excess(_channel_groups(traj, groups, "inputs"), _evaluator(traj, groups, "inputs"),
+                            lo, hi)
+    att = 0.0 if state is None else max(worst_att, 0.0)
+    if state is not None and worst_att > _bound_tol(-attitude_limit, attitude_limit):
+        att = _excess(_channel_groups(traj, groups, "states", state),
+                      _evaluator(traj, groups, "states", state), -attitude_limit, attitude_limit)
+    return dyn, cont, bc, viol, seg_err, mesh_error, overshoot, att, seps.tolist(), times.tolist()
