@@ -99,17 +99,15 @@ def search_sides(
     """
     out = SideSearch(best=None)
 
-    def signs_of(assign: dict[int, int]) -> tuple[int, ...]:
-        return tuple(assign.get(k, 0) for k in range(n_keepouts))
-
-    def visit(assign: dict[int, int], depth: int) -> None:
+    def visit(assign: dict[int, int], parent: tuple[int, ...], depth: int) -> None:
+        # ``parent``: the signs of ``assign`` per keep-out (0 from ``depth`` on), carried along
         kids = []
         for sign in choices[depth]:
             node = {**assign, depth: sign}
-            kids.append((lower_bound(node) if lower_bound else 0.0, sign, node))
+            signs = parent[:depth] + (sign,) + parent[depth + 1 :]
+            kids.append((lower_bound(node) if lower_bound else 0.0, sign, node, signs))
         kids.sort(key=lambda kid: kid[0])
-        for lb, _, node in kids:
-            signs = signs_of(node)
+        for lb, _, node, signs in kids:
             if out.best is not None and lb >= out.best.objective * (1 + PRUNE_RTOL):
                 out.pruned_bound += 1
                 out.candidates.append(SideCandidate(signs, "pruned", np.nan, None, False, lb))
@@ -130,7 +128,8 @@ def search_sides(
                 continue
             rest = {k: clear_of(sol.z, k) for k in range(depth + 1, n_keepouts)}
             if all(rest[k] in choices[k] for k in rest):
-                cand = SideCandidate(signs_of({**node, **rest}), OPTIMAL, sol.objective, sol, True, lb)
+                cand = SideCandidate(signs[: depth + 1] + tuple(rest.values()), OPTIMAL, sol.objective, sol,
+                                     True, lb)
                 out.candidates.append(cand)
                 # a tie within PRUNE_RTOL (mirror-symmetric sides) goes to the first visited:
                 # the best bound, then the order of the choices, not round-off
@@ -138,10 +137,10 @@ def search_sides(
                     out.best = cand
                 continue
             out.candidates.append(SideCandidate(signs, "branched", sol.objective, sol, False, lb))
-            visit(node, depth + 1)
+            visit(node, signs, depth + 1)
 
     if n_keepouts:
-        visit({}, 0)
+        visit({}, (0,) * n_keepouts, 0)
     if out.best is not None:
         # a failed node whose lower bound the final incumbent meets cannot hide a cheaper side
         for i, cand in enumerate(out.candidates):
