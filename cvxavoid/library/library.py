@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from cvxavoid.encounter.geometry import route_frame
+from cvxavoid.encounter.relative import pair_coordinates
 from cvxavoid.jsonable import jsonable
 from cvxavoid.library.kernel import CODES, INFO, PARAMS, compiled_kernel
 from cvxavoid.library.point import SIDES
@@ -31,7 +32,8 @@ from cvxavoid.scenario import Scenario
 from cvxavoid.status import OPTIMAL
 from cvxavoid.verification.verify import Verification
 
-__all__ = ["Library", "LibraryPlan", "OUTPUT_SAMPLES", "zoh_deviation", "zoh_input", "zoh_states"]
+__all__ = ["Library", "LibraryPlan", "OUTPUT_SAMPLES", "zoh_deviation", "zoh_input", "zoh_samples",
+           "zoh_states"]
 
 #: Output samples of a library plan's trajectory (as the planner's results).
 OUTPUT_SAMPLES = 1201
@@ -86,32 +88,47 @@ class LibraryPlan(PlanResult):
 def zoh_deviation(zoh: dict, t: np.ndarray) -> np.ndarray:
     """The library plan's deviation at world times ``t``: piecewise quadratic in
     ``|t - t_cpa|`` on the cells, zero (the planned route) beyond the maneuver."""
-    return zoh_states(zoh, t)[0]
+    return zoh_samples(zoh, t)[0]
+
+
+def _cells(zoh: dict, t: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``t - t_cpa``, ``tau = |t - t_cpa|``, the cell ``q`` of each time, the time ``x`` into it,
+    the cell's input and the maneuver's end ``n h`` (shared by the evaluations below)."""
+    dt = np.asarray(t, dtype=float) - zoh["t_cpa"]
+    tau = np.abs(dt)
+    h, n = zoh["cell"], len(zoh["u"])
+    q = np.minimum((tau / h).astype(int), n - 1)
+    return dt, tau, q, tau - q * h, zoh["u"][q], n * h
+
+
+def _deviation(zoh: dict, q: np.ndarray, x: np.ndarray, uq: np.ndarray) -> np.ndarray:
+    """The deviation ``x`` into cells ``q`` (inputs ``uq``), before the cut at the end."""
+    return zoh["d"][q] + zoh["v"][q] * x + 0.5 * uq / zoh["mass"] * x * x
+
+
+def zoh_samples(zoh: dict, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The library plan's deviation and input (N) at world times ``t``, from one cell lookup
+    (:func:`zoh_deviation`, :func:`zoh_input`)."""
+    _, tau, q, x, uq, end = _cells(zoh, t)
+    return (np.where(tau <= end, _deviation(zoh, q, x, uq), 0.0),
+            np.where(tau < end, uq, 0.0))
 
 
 def zoh_states(zoh: dict, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The library plan's vertical deviation, its rate and its acceleration at world times
     ``t`` (the trajectory is symmetric about ``t_cpa``: the rate changes sign there); zero
     beyond the maneuver."""
-    dt = np.asarray(t, dtype=float) - zoh["t_cpa"]
-    tau = np.abs(dt)
-    h, n = zoh["cell"], len(zoh["u"])
-    q = np.minimum((tau / h).astype(int), n - 1)
-    x = tau - q * h
-    acc = zoh["u"][q] / zoh["mass"]
-    dev = zoh["d"][q] + zoh["v"][q] * x + 0.5 * zoh["u"][q] / zoh["mass"] * x * x
+    dt, tau, q, x, uq, end = _cells(zoh, t)
+    acc = uq / zoh["mass"]
     rate = np.sign(dt) * (zoh["v"][q] + acc * x)
-    inside = tau <= n * h
-    return (np.where(inside, dev, 0.0), np.where(inside, rate, 0.0),
-            np.where(tau < n * h, acc, 0.0))
+    inside = tau <= end
+    return (np.where(inside, _deviation(zoh, q, x, uq), 0.0), np.where(inside, rate, 0.0),
+            np.where(tau < end, acc, 0.0))
 
 
 def zoh_input(zoh: dict, t: np.ndarray) -> np.ndarray:
     """The library plan's input (N) at world times ``t`` (constant on each cell)."""
-    tau = np.abs(np.asarray(t, dtype=float) - zoh["t_cpa"])
-    h, n = zoh["cell"], len(zoh["u"])
-    q = np.minimum((tau / h).astype(int), n - 1)
-    return np.where(tau < n * h, zoh["u"][q], 0.0)
+    return zoh_samples(zoh, t)[1]
 
 
 class Library:
@@ -245,8 +262,11 @@ class Library:
             separation_times=[info["node_separation_time"]], safe=sep >= r * (1 - 1e-12), ok=True)
         frame = route_frame(scenario)
         t_out = np.linspace(0.0, scenario.horizon, OUTPUT_SAMPLES)
-        dev = np.zeros((OUTPUT_SAMPLES, 3))
-        dev[:, 2] = zoh_deviation(zoh, t_out)
+        dev, control = zoh_samples(zoh, t_out)
+        # frame.to_world(t_out, dev * e_up) without the (K, 3) product: the deviation is
+        # along the route frame's third axis only (same values: the other terms are 0 * a)
+        position = frame.route(t_out)
+        position += dev[:, None] * frame.axes[2]
         how = "interpolated"
         if info["retreat"] > 0:
             how += f", moved {info['retreat']:.3g} towards the safe neighbour"
@@ -262,8 +282,7 @@ class Library:
         return LibraryPlan(
             status=OPTIMAL, cost=info["cost"] if conflict else 0.0, side=[side if conflict else None],
             conflict=conflict, min_separation=sep, min_separation_time=info["node_separation_time"],
-            solve_time=qt, solver="library", t=t_out, position=frame.to_world(t_out, dev),
-            control=zoh_input(zoh, t_out)[:, None], maneuver="vertical", control_names=["U1-mg"],
+            solve_time=qt, solver="library", t=t_out, position=position, control=control[:, None], maneuver="vertical", control_names=["U1-mg"],
             conflicts=[conflict], passing_sides=[side if conflict else None],
             planned_min_separation=co.miss if 0.0 <= co.t_cpa <= scenario.horizon else float("nan"),
             verification=ver,
@@ -282,9 +301,8 @@ def _coords(scenario: Scenario) -> LibraryCoordinates:
 
 
 def _coordinates_dict(co: LibraryCoordinates, scenario: Scenario) -> dict[str, Any]:
-    from cvxavoid.encounter.relative import scenario_relative
-
-    rel = scenario_relative(scenario)
+    own, intr = scenario.own, scenario.intruders[0]
+    d_n, alpha = pair_coordinates(own.position, own.velocity, intr.position, intr.velocity)
     return {"speed": co.speed, "t_cpa": co.t_cpa, "miss": co.miss,
-            "D_n": float(rel.D_n[0]), "alpha_deg": math.degrees(float(rel.alpha[0])),
+            "D_n": d_n, "alpha_deg": math.degrees(alpha),
             "normalized_safety": co.normalized_safety, "half_window": co.half_window}
