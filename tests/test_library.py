@@ -379,3 +379,44 @@ def test_slightly_smaller_safety_distance_is_planned_for_its_own_keep_out(tiny_l
     assert res.cost < lib.query(sc).cost  # a smaller keep-out costs less
     assert _dense_separation(res, sc) < 1.0  # planned for the actual r, not the library's r_n
     assert lib.query(sc.replace(safety_distance=r * (1 + 1e-9))).source == "solve"
+
+
+def test_query_result_is_the_general_formulas(tiny_library):
+    """The query's fast result assembly gives what the general formulas give: output positions
+    ``frame.to_world`` of the deviation, the input of ``zoh_states``' acceleration, the
+    library coordinates of ``library_coordinates`` and the paper's ``(D_n, alpha)`` of
+    ``scenario_relative``."""
+    from cvxavoid.encounter.relative import scenario_relative
+    from cvxavoid.library.library import zoh_input, zoh_samples, zoh_states
+    from cvxavoid.library.spec import library_coordinates
+
+    lib = Library.open(tiny_library)
+    rng = np.random.default_rng(11)
+    served = 0
+    for _ in range(6):
+        sc = random_encounter(lib.spec, rng)
+        res = lib.query(sc)
+        if res.source != "library":
+            continue
+        served += 1
+        t = res.t
+        dev = res.deviation_at(t)
+        assert np.count_nonzero(dev[:, 2]) > 0
+        np.testing.assert_allclose(res.position, res.frame.to_world(t, dev), rtol=1e-15, atol=1e-12)
+        d, rate, acc = zoh_states(res.zoh, t)
+        np.testing.assert_array_equal(dev[:, 2], d)
+        np.testing.assert_allclose(res.control[:, 0], acc * lib.spec.vehicle.mass, rtol=1e-14)
+        np.testing.assert_array_equal(res.control[:, 0], zoh_input(res.zoh, t))
+        np.testing.assert_array_equal(zoh_samples(res.zoh, t)[0], d)
+        intr = sc.intruders[0]
+        co = library_coordinates(sc.own.position, sc.own.velocity, intr.position, intr.velocity,
+                                 sc.safety_distance)
+        rel = scenario_relative(sc)
+        for key, want in (("speed", co.speed), ("t_cpa", co.t_cpa), ("miss", co.miss),
+                          ("normalized_safety", co.normalized_safety),
+                          ("half_window", co.half_window), ("D_n", float(rel.D_n[0])),
+                          ("alpha_deg", math.degrees(float(rel.alpha[0])))):
+            assert res.library[key] == pytest.approx(want, rel=1e-14), key
+        assert res.planned_min_separation == pytest.approx(co.miss, rel=1e-14)
+        assert res.zoh["t_cpa"] == pytest.approx(co.t_cpa, rel=1e-14)
+    assert served >= 4

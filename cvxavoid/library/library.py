@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from cvxavoid.encounter.geometry import route_frame
+from cvxavoid.encounter.geometry import RouteFrame, route_frame
 from cvxavoid.encounter.relative import pair_coordinates
 from cvxavoid.jsonable import jsonable
 from cvxavoid.library.kernel import CODES, INFO, PARAMS, compiled_kernel
@@ -101,16 +101,18 @@ def _cells(zoh: dict, t: np.ndarray) -> tuple[np.ndarray, ...]:
     return dt, tau, q, tau - q * h, zoh["u"][q], n * h
 
 
-def _deviation(zoh: dict, q: np.ndarray, x: np.ndarray, uq: np.ndarray) -> np.ndarray:
-    """The deviation ``x`` into cells ``q`` (inputs ``uq``), before the cut at the end."""
-    return zoh["d"][q] + zoh["v"][q] * x + 0.5 * uq / zoh["mass"] * x * x
+def _deviation(zoh: dict, q: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The deviation ``x`` into cells ``q``, before the cut at the end (``u / (2 m)`` formed per
+    cell, then looked up: the same numbers as per sample, with fewer operations)."""
+    half_acc = 0.5 * zoh["u"] / zoh["mass"]
+    return zoh["d"][q] + zoh["v"][q] * x + half_acc[q] * x * x
 
 
 def zoh_samples(zoh: dict, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The library plan's deviation and input (N) at world times ``t``, from one cell lookup
     (:func:`zoh_deviation`, :func:`zoh_input`)."""
     _, tau, q, x, uq, end = _cells(zoh, t)
-    return (np.where(tau <= end, _deviation(zoh, q, x, uq), 0.0),
+    return (np.where(tau <= end, _deviation(zoh, q, x), 0.0),
             np.where(tau < end, uq, 0.0))
 
 
@@ -122,7 +124,7 @@ def zoh_states(zoh: dict, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
     acc = uq / zoh["mass"]
     rate = np.sign(dt) * (zoh["v"][q] + acc * x)
     inside = tau <= end
-    return (np.where(inside, _deviation(zoh, q, x, uq), 0.0), np.where(inside, rate, 0.0),
+    return (np.where(inside, _deviation(zoh, q, x), 0.0), np.where(inside, rate, 0.0),
             np.where(tau < end, acc, 0.0))
 
 
@@ -240,20 +242,23 @@ class Library:
         base = {f.name: getattr(res, f.name) for f in fields(PlanResult)}
         lib = {}
         if scenario.maneuver == "vertical" and len(scenario.intruders) == 1:
-            lib = _coordinates_dict(_coords(scenario), scenario)
+            co = _coords(scenario)
+            lib = _coordinates_dict(co.speed, co.t_cpa, co.miss, co.normalized_safety,
+                                    co.half_window, scenario)
         return LibraryPlan(**base, source="solve", reason=reason, query_time=qt, library=lib)
 
     def _library_result(self, scenario: Scenario, qt: float) -> LibraryPlan:
-        co = _coords(scenario)
         info = dict(zip(INFO, self._info.tolist(), strict=True))
+        # the kernel's own library coordinates (kernel.coordinates, as library_coordinates)
+        t_cpa, w = info["t_cpa"], info["half_window"]
         n = int(info["cells"])
-        zoh = {"t_cpa": co.t_cpa, "cell": self.spec.cell, "mass": self.spec.vehicle.mass,
+        zoh = {"t_cpa": t_cpa, "cell": self.spec.cell, "mass": self.spec.vehicle.mass,
                "d": self._out[0][: n + 1].copy(), "v": self._out[1][: n + 1].copy(),
                "u": self._out[2][:n].copy()}
         side = SIDES[int(info["side"])]
         r = scenario.safety_distance
         sep = info["bound_separation"]
-        conflict = co.half_window > 0.0 and 0.0 < co.t_cpa < scenario.horizon
+        conflict = w > 0.0 and 0.0 < t_cpa < scenario.horizon
         ver = Verification(
             dynamics_residual=info["dynamics_residual"], continuity_residual=0.0,
             boundary_error=info["boundary_error"], input_violation=max(info["input_violation"], 0.0),
@@ -263,16 +268,14 @@ class Library:
         frame = route_frame(scenario)
         t_out = np.linspace(0.0, scenario.horizon, OUTPUT_SAMPLES)
         dev, control = zoh_samples(zoh, t_out)
-        # frame.to_world(t_out, dev * e_up) without the (K, 3) product: the deviation is
-        # along the route frame's third axis only (same values: the other terms are 0 * a)
-        position = frame.route(t_out)
-        position += dev[:, None] * frame.axes[2]
+        position = _world_positions(frame, t_out, dev)
         how = "interpolated"
         if info["retreat"] > 0:
             how += f", moved {info['retreat']:.3g} towards the safe neighbour"
         elif info["scale"] > 1:
             how += f", scaled by {info['scale']:.6g} to restore r"
-        lib = _coordinates_dict(co, scenario) | {
+        speed, miss = info["speed"], math.sqrt(info["miss2"])
+        lib = _coordinates_dict(speed, t_cpa, miss, r / speed, w, scenario) | {
             "scale": info["scale"], "retreat": info["retreat"], "speed_weight": info["mu"],
             "window_weight": info["lam"], "speed_index": int(info["k"]),
             "window_index": int(info["i"]), "cells": n,
@@ -282,9 +285,10 @@ class Library:
         return LibraryPlan(
             status=OPTIMAL, cost=info["cost"] if conflict else 0.0, side=[side if conflict else None],
             conflict=conflict, min_separation=sep, min_separation_time=info["node_separation_time"],
-            solve_time=qt, solver="library", t=t_out, position=position, control=control[:, None], maneuver="vertical", control_names=["U1-mg"],
+            solve_time=qt, solver="library", t=t_out, position=position, control=control[:, None],
+            maneuver="vertical", control_names=["U1-mg"],
             conflicts=[conflict], passing_sides=[side if conflict else None],
-            planned_min_separation=co.miss if 0.0 <= co.t_cpa <= scenario.horizon else float("nan"),
+            planned_min_separation=miss if 0.0 <= t_cpa <= scenario.horizon else float("nan"),
             verification=ver,
             certificate={"method": "library", "certified": False,
                          "summary": "library interpolation: feasible and verified over continuous "
@@ -300,9 +304,26 @@ def _coords(scenario: Scenario) -> LibraryCoordinates:
                                intr.velocity, scenario.safety_distance)
 
 
-def _coordinates_dict(co: LibraryCoordinates, scenario: Scenario) -> dict[str, Any]:
+def _coordinates_dict(speed: float, t_cpa: float, miss: float, normalized_safety: float,
+                      half_window: float, scenario: Scenario) -> dict[str, Any]:
+    """The result's ``library`` coordinates: the library's (:class:`LibraryCoordinates`) and the
+    paper's ``(D_n, alpha)`` (:func:`cvxavoid.encounter.relative.pair_coordinates`)."""
     own, intr = scenario.own, scenario.intruders[0]
     d_n, alpha = pair_coordinates(own.position, own.velocity, intr.position, intr.velocity)
-    return {"speed": co.speed, "t_cpa": co.t_cpa, "miss": co.miss,
-            "D_n": d_n, "alpha_deg": math.degrees(alpha),
-            "normalized_safety": co.normalized_safety, "half_window": co.half_window}
+    return {"speed": speed, "t_cpa": t_cpa, "miss": miss, "D_n": d_n,
+            "alpha_deg": math.degrees(alpha), "normalized_safety": normalized_safety,
+            "half_window": half_window}
+
+
+def _world_positions(frame: RouteFrame, t: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """``frame.to_world(t, deviation)`` for a deviation ``up`` along the frame's third axis only
+    (the same numbers: the other axes' terms are ``0 * a``), filled column by column: 2-3x
+    faster than the ``(K, 3)`` broadcasts on 1201 samples."""
+    out = np.empty((len(t), 3))
+    for j in range(3):
+        col = out[:, j]
+        np.multiply(t, frame.v[j], out=col)
+        col += frame.p0[j]
+        if frame.axes[2, j] != 0.0:
+            col += up * frame.axes[2, j]
+    return out
