@@ -420,3 +420,34 @@ def test_query_result_is_the_general_formulas(tiny_library):
         assert res.planned_min_separation == pytest.approx(co.miss, rel=1e-14)
         assert res.zoh["t_cpa"] == pytest.approx(co.t_cpa, rel=1e-14)
     assert served >= 4
+
+
+def test_output_samples_kernel_is_its_numpy_twin(tiny_library):
+    """The compiled output pass, its plain-Python loop and its NumPy twin (run without Numba)
+    give the same numbers, bit for bit, on a served query (both sides of ``t_cpa``, the cells'
+    ends and the flat route beyond the maneuver)."""
+    from cvxavoid._numba import compiled
+    from cvxavoid.library.library import _sample_loops, _world_positions, zoh_samples
+
+    lib = Library.open(tiny_library)
+    sc = normalized_encounter(lib.spec, 5.0, 12.0, 0.1)
+    res = lib.query(sc)
+    assert res.source == "library"
+    z, frame = res.zoh, res.frame
+    t = np.concatenate([res.t, z["t_cpa"] + z["cell"] * np.arange(-len(z["u"]), len(z["u"]) + 1)])
+    dev, control = zoh_samples(z, t)
+    twin = _world_positions(frame, t, dev)
+    position, ctrl = np.empty((len(t), 3)), np.empty(len(t))
+    args = (t, z["t_cpa"], z["cell"], z["mass"], z["d"], z["v"], z["u"], frame.p0, frame.v,
+            frame.axes[2])
+    _sample_loops(*args, position, ctrl)
+    np.testing.assert_array_equal(position, twin)
+    np.testing.assert_array_equal(ctrl, control)
+    kernel = compiled(_sample_loops)
+    if kernel is not None:
+        position[:], ctrl[:] = np.nan, np.nan
+        kernel(*args, position, ctrl)
+        np.testing.assert_array_equal(position, twin)
+        np.testing.assert_array_equal(ctrl, control)
+    np.testing.assert_array_equal(res.position, twin[: len(res.t)])
+    assert np.any(control == 0.0) and np.any(control != 0.0)

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from cvxavoid._numba import compiled
 from cvxavoid.encounter.geometry import RouteFrame, route_frame
 from cvxavoid.encounter.relative import pair_coordinates
 from cvxavoid.jsonable import jsonable
@@ -267,8 +268,7 @@ class Library:
             separation_times=[info["node_separation_time"]], safe=sep >= r * (1 - 1e-12), ok=True)
         frame = route_frame(scenario)
         t_out = np.linspace(0.0, scenario.horizon, OUTPUT_SAMPLES)
-        dev, control = zoh_samples(zoh, t_out)
-        position = _world_positions(frame, t_out, dev)
+        position, control = _output_samples(zoh, frame, t_out)
         how = "interpolated"
         if info["retreat"] > 0:
             how += f", moved {info['retreat']:.3g} towards the safe neighbour"
@@ -327,3 +327,37 @@ def _world_positions(frame: RouteFrame, t: np.ndarray, up: np.ndarray) -> np.nda
         if frame.axes[2, j] != 0.0:
             col += up * frame.axes[2, j]
     return out
+
+
+def _sample_loops(t, t_cpa, h, mass, d, v, u, p0, vel, up, position, control):
+    """:func:`_output_samples`' loop (compiled by Numba): per sample the cell lookup and
+    deviation of :func:`zoh_samples` and the world position of :func:`_world_positions`, with
+    the same operations in the same order."""
+    n = u.shape[0]
+    end = n * h
+    for s in range(t.shape[0]):
+        tau = abs(t[s] - t_cpa)
+        q = min(int(tau / h), n - 1)
+        x = tau - q * h
+        uq = u[q]
+        dev = d[q] + v[q] * x + 0.5 * uq / mass * x * x if tau <= end else 0.0
+        control[s] = uq if tau < end else 0.0
+        for j in range(3):
+            p = t[s] * vel[j] + p0[j]
+            if up[j] != 0.0:
+                p += dev * up[j]
+            position[s, j] = p
+
+
+def _output_samples(zoh: dict, frame: RouteFrame, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World positions ``(K, 3)`` and inputs ``(K,)`` of a library plan at the times ``t``: one
+    compiled pass (:func:`_sample_loops`), or without Numba its NumPy twin
+    (:func:`zoh_samples`, :func:`_world_positions`)."""
+    loops = compiled(_sample_loops)
+    if loops is None:
+        dev, control = zoh_samples(zoh, t)
+        return _world_positions(frame, t, dev), control
+    position, control = np.empty((len(t), 3)), np.empty(len(t))
+    loops(t, float(zoh["t_cpa"]), float(zoh["cell"]), float(zoh["mass"]), zoh["d"], zoh["v"],
+          zoh["u"], frame.p0, frame.v, frame.axes[2], position, control)
+    return position, control
