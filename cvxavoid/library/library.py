@@ -94,7 +94,7 @@ def zoh_deviation(zoh: dict, t: np.ndarray) -> np.ndarray:
 
 def _cells(zoh: dict, t: np.ndarray) -> tuple[np.ndarray, ...]:
     """``t - t_cpa``, ``tau = |t - t_cpa|``, the cell ``q`` of each time, the time ``x`` into it,
-    the cell's input and the maneuver's end ``n h`` (shared by the evaluations below)."""
+    the cell's input and the maneuver's end ``n h`` (shared by the ``zoh_*`` evaluations)."""
     dt = np.asarray(t, dtype=float) - zoh["t_cpa"]
     tau = np.abs(dt)
     h, n = zoh["cell"], len(zoh["u"])
