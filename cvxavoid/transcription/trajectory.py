@@ -9,23 +9,28 @@ What depends only on the node times (local node coordinates, barycentric weights
 interpolation operator at a grid of times evaluated again and again, such as a result's
 output samples) lives in a :class:`TrajectoryLayout`, which every trajectory unpacked on one
 mesh shares (:meth:`ChannelTrajectory.from_stacked`); the node values are the trajectory's own.
+A result's output samples (the deviation, the input and the world position at uniform times)
+are one pass over the operators of a :class:`UniformSampling` that the layout keeps
+(:meth:`TrajectoryLayout.uniform`).
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, fields
-from functools import cached_property
+from functools import cache, cached_property
 
 import numpy as np
 import scipy.sparse as sp
 
+from cvxavoid._numba import compiled
 from cvxavoid.transcription.lg import barycentric_weights
 
-__all__ = ["ChannelTrajectory", "TrajectoryLayout"]
+__all__ = ["ChannelTrajectory", "TrajectoryLayout", "UniformSampling", "warm_up"]
 
 #: An evaluation at between MEMO_MIN_TIMES and MEMO_MAX_TIMES times goes through the sparse
 #: interpolation operator at those times, which is kept: evaluating the same times on the same
-#: node times again (the output samples of every result on one mesh) is one sparse
+#: node times again (a grid of a result's methods, evaluated for every result on one mesh) is one sparse
 #: matrix-vector product. The operator depends only on the times and the node times, and is
 #: kept under both (never on anything else). Which way a value is computed depends only on the
 #: number of times, never on what is kept, so results do not depend on the calls before.
@@ -35,6 +40,10 @@ MEMO_MAX_TIMES = 5000
 #: (about 0.1 MB each for 1201 times), however many meshes and results are alive.
 MEMO_SIZE = 16
 _KEPT: dict[tuple[bytes, bytes], sp.csr_matrix] = {}
+#: The uniform samplings (:meth:`TrajectoryLayout.uniform`) kept across layouts, under the
+#: node times and the sampling (a new layout on a mesh seen before, a planner's copy on a fresh
+#: discretization, shares them), at most MEMO_SIZE (all dropped when one more is needed).
+_UNIFORM: dict[tuple[tuple[bytes, bytes, bytes], float, int], UniformSampling] = {}
 
 
 @dataclass(frozen=True)
@@ -171,12 +180,140 @@ class TrajectoryLayout:
         self.collocation_t = [_frozen(x) for x in collocation_t]
         self.state_nodes = _Nodes(self.breaks, self.support_t)
         self.input_nodes = _Nodes(self.breaks, self.collocation_t)
+        self._uniform: dict[tuple[float, int], UniformSampling] = {}  # see uniform()
 
     @cached_property
     def key(self) -> tuple[bytes, bytes, bytes]:
         """A hashable key of the breaks and node times."""
         return (self.breaks.tobytes(), np.concatenate(self.support_t).tobytes(),
                 np.concatenate(self.collocation_t).tobytes())
+
+    def uniform(self, horizon: float, count: int) -> UniformSampling:
+        """The :class:`UniformSampling` of this layout at ``np.linspace(0, horizon, count)``,
+        built on first use and kept, on the layout and in ``_UNIFORM`` for other layouts with
+        the same node times (it depends only on them, ``horizon`` and ``count``)."""
+        sampling = self._uniform.get((horizon, count))
+        if sampling is None:
+            key = (self.key, float(horizon), int(count))
+            sampling = _UNIFORM.get(key)
+            if sampling is None:
+                sampling = UniformSampling(self, np.linspace(0.0, horizon, count))
+                if len(_UNIFORM) >= MEMO_SIZE:
+                    _UNIFORM.clear()
+                _UNIFORM[key] = sampling
+            elif sampling.layout is not self:
+                sampling = sampling.on(self)
+            self._uniform[key[1:]] = sampling
+        return sampling
+
+
+class UniformSampling:
+    """A trajectory's deviation (state 0) and input at fixed times, and its world positions.
+
+    Keeps the layout's interpolation operators at ``t`` (the ones :meth:`ChannelTrajectory.
+    deviation_at` and :meth:`ChannelTrajectory.inputs_at` apply at ``t``): for a trajectory on
+    the layout, :meth:`world` is one pass over their rows (a Numba kernel,
+    :func:`_world_loops`; the twin is :meth:`evaluate` and :func:`_world_numpy`, the same
+    sums in the same order). Immutable (``t`` is read-only).
+
+    Parameters
+    ----------
+    layout : TrajectoryLayout
+        The node times.
+    t : ndarray
+        The sample times (s).
+    """
+
+    def __init__(self, layout: TrajectoryLayout, t: np.ndarray) -> None:
+        self.layout = layout
+        self.t = _frozen(t)
+        self.states_operator, self.inputs_operator = (
+            nodes.operator(self.t, nodes.segments(self.t))
+            for nodes in (layout.state_nodes, layout.input_nodes)
+        )
+        # the kernel's copy of the CSR arrays, with unsigned indices: no negative-index handling
+        # in its inner loop (on Simulation I's state operator, 9.5 us against 22 us with int32)
+        self._rows = tuple(
+            a.astype(np.uint32) if a is not L.data else a
+            for L in (self.states_operator, self.inputs_operator) for a in (L.indptr, L.indices, L.data)
+        )
+
+    def on(self, layout: TrajectoryLayout) -> UniformSampling:
+        """This sampling for ``layout``, a layout with the same node times (the operators are
+        shared)."""
+        out = copy.copy(self)
+        out.layout = layout
+        return out
+
+    def evaluate(self, traj: ChannelTrajectory) -> tuple[np.ndarray, np.ndarray]:
+        """``(traj.deviation_at(t), traj.inputs_at(t))``: by the kept operators for a
+        trajectory on the layout (unpacked on its mesh), else by those methods."""
+        if traj.__dict__.get("_layout") is not self.layout:
+            return traj.deviation_at(self.t), traj.inputs_at(self.t)
+        return (self.states_operator @ traj._state_basis.values[:, 0],
+                self.inputs_operator @ traj._input_basis.values[:, 0])
+
+    def world(
+        self, traj: ChannelTrajectory, origin: np.ndarray, velocity: np.ndarray, direction: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """World positions ``origin + t velocity + d(t) direction`` (len(t), 3) of a
+        trajectory whose deviation ``d`` is along ``direction``, and its input ``u(t)``
+        (len(t),), at the times ``t``."""
+        kernel = compiled(_world_loops)
+        if kernel is None or traj.__dict__.get("_layout") is not self.layout:
+            d, u = self.evaluate(traj)
+            return _world_numpy(self.t, d, origin, velocity, direction), u
+        s_ptr, s_idx, s_val, u_ptr, u_idx, u_val = self._rows
+        return kernel(s_ptr, s_idx, s_val, np.ascontiguousarray(traj._state_basis.values),
+                      u_ptr, u_idx, u_val, np.ascontiguousarray(traj._input_basis.values),
+                      self.t, origin, velocity, direction)
+
+
+def _world_numpy(
+    t: np.ndarray, deviation: np.ndarray, origin: np.ndarray, velocity: np.ndarray, direction: np.ndarray
+) -> np.ndarray:
+    """``origin + t velocity + deviation direction``, column by column: the NumPy twin of
+    :func:`_world_loops`'s positions (the same sums in the same order)."""
+    out = np.empty((len(t), 3))
+    for j in range(3):
+        out[:, j] = t * velocity[j] + origin[j]
+        out[:, j] += deviation * direction[j]
+    return out
+
+
+def _world_loops(s_ptr, s_idx, s_val, states, u_ptr, u_idx, u_val, inputs, t, origin, velocity,
+                 direction):  # pragma: no cover - compiled by Numba; the twin is covered
+    """:meth:`UniformSampling.world` in one pass over the operators' CSR rows: per time, the
+    deviation (column 0 of ``states``) and the input (column 0 of ``inputs``) as the row's
+    sums in order from 0 (as scipy's CSR product sums them), then the position."""
+    n = len(t)
+    position = np.empty((n, 3))
+    control = np.empty(n)
+    for i in range(n):
+        d = 0.0
+        for jj in range(s_ptr[i], s_ptr[i + 1]):
+            d += s_val[jj] * states[s_idx[jj], 0]
+        u = 0.0
+        for jj in range(u_ptr[i], u_ptr[i + 1]):
+            u += u_val[jj] * inputs[u_idx[jj], 0]
+        control[i] = u
+        for c in range(3):
+            position[i, c] = t[i] * velocity[c] + origin[c] + d * direction[c]
+    return position, control
+
+
+@cache  # once per process: a planner's copies (Planner._with) call it again
+def warm_up() -> bool:
+    """Compile (or load from Numba's cache) :func:`_world_loops` on a tiny trajectory, through
+    :meth:`UniformSampling.world` (so with the argument types of every call), so that the
+    first result is not charged for it. Returns whether it is compiled."""
+    if compiled(_world_loops) is None:
+        return False
+    layout = TrajectoryLayout(np.array([0.0, 1.0]), [np.array([0.0, 0.5, 1.0])], [np.array([0.5, 1.0])])
+    traj = ChannelTrajectory.from_stacked(layout, np.zeros((3, 2)), np.zeros(2), np.zeros(2))
+    zero = np.zeros(3)
+    layout.uniform(1.0, 3).world(traj, zero, zero, np.eye(3)[1])
+    return True
 
 
 def _frozen(x: np.ndarray) -> np.ndarray:
