@@ -500,3 +500,20 @@ def test_keepout_kernel_equals_its_numpy_twin(sim1):
         assert key == fast._key(lo, hi)
         keys.add(key)
     assert keys == {(True, False), (False, True), (False, False), (True, True)}
+
+
+@pytest.mark.parametrize("method", fastpath.METHODS)
+def test_a_mesh_without_keepout_samples_builds_and_solves(method):
+    """A scenario without a conflict has no keep-out samples: its bounds are empty parameters,
+    which CVXPY leaves out of the problem (the fast path used to refuse the planner with
+    "internal: fast path needs every parameter of the problem")."""
+    sc = load_scenario("no_conflict")
+    planner = Planner(sc)
+    assert planner.qp.lo.size == 0
+    plain = planner.qp.solve(np.zeros(0), np.zeros(0))
+    fast = FastQP(planner.qp, method).solve(np.zeros(0), np.zeros(0))
+    assert plain.status == fast.status == OPTIMAL
+    assert fast.objective == pytest.approx(plain.objective, abs=1e-9)
+    np.testing.assert_allclose(fast.z, plain.z, atol=1e-6)
+    result = Planner(sc, fast=True).solve()
+    assert result.status == OPTIMAL and result.verification.ok and result.cost == 0.0

@@ -1178,7 +1178,9 @@ class FastQP:
         self.lo, self.hi = qp.lo, qp.hi
         self.build_time = qp.build_time
         self.stats = FastStats()
-        self.data = data = canonical_data(qp.problem, [qp.lo, qp.hi], qp.z)
+        # a mesh without keep-out samples has empty bounds, which CVXPY leaves out of the problem
+        self._params = (qp.lo, qp.hi) if qp.lo.size else ()
+        self.data = data = canonical_data(qp.problem, self._params, qp.z)
         nz = data.n_zero
         if data.B[:nz, :-1].nnz:
             raise ProblemError("internal: fast path needs parameter-free equality constraints")
@@ -1186,7 +1188,7 @@ class FastQP:
         self._A_n = data.A[nz:]
         # b of every solve, written in place (only the parameters' rows change), and its rows
         # of A_n (a view)
-        b = self._b = data.b([qp.lo.value, qp.hi.value])
+        b = self._b = data.b(self._values(qp.lo.value, qp.hi.value))
         self._write_b = data.b_writer(b)
         self._b_z, self._b_n = b[:nz].copy(), b[nz:]
         # on CVXPY's blocks (``-E z <= -lo`` and ``E z <= hi``, each on a run of rows, in
@@ -1260,7 +1262,7 @@ class FastQP:
             setattr(settings, k, v)
         d = self.data
         cones = [clarabel.ZeroConeT(d.n_zero), clarabel.NonnegativeConeT(d.A.shape[0] - d.n_zero)]
-        b = d.b([self.lo.value, self.hi.value])
+        b = d.b(self._values(self.lo.value, self.hi.value))
         return clarabel.DefaultSolver(d.P_triu, d.c, d.A, b, cones, settings)
 
     def _setup_osqp(self):
@@ -1268,7 +1270,7 @@ class FastQP:
 
         d = self.data
         nz = d.n_zero
-        b = d.b([self.lo.value, self.hi.value])
+        b = d.b(self._values(self.lo.value, self.hi.value))
         l_ = np.concatenate([b[:nz], np.full(d.A.shape[0] - nz, -np.inf)])
         solver = osqp.OSQP()
         opts = solver_options("OSQP")
@@ -1287,6 +1289,10 @@ class FastQP:
         return (bool(lo.size) and bool(lo[lo.argmax()] > -0.5 * UNBOUNDED),
                 bool(hi.size) and bool(hi[hi.argmin()] < 0.5 * UNBOUNDED))
 
+    def _values(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The parameter values of the cone program's ``b`` for keep-out bounds ``lo``, ``hi``."""
+        return (lo, hi) if self._params else ()
+
     def solve(self, lo: np.ndarray, hi: np.ndarray, **options) -> QPSolution:
         """Solve with keep-out bounds ``lo <= E z <= hi`` (scaled), like :meth:`ChannelQP.solve`.
 
@@ -1302,7 +1308,7 @@ class FastQP:
             b = self._b
             key = (bool(lo_max > -0.5 * UNBOUNDED), bool(hi_min < 0.5 * UNBOUNDED))
         else:  # the kernel's NumPy twin
-            b = self._write_b((lo, hi))
+            b = self._write_b(self._values(lo, hi))
             key = self._key(lo, hi)
         self.stats.solves += 1
         self.stats.last_method = self.method
