@@ -427,7 +427,8 @@ def test_output_samples_kernel_is_its_numpy_twin(tiny_library):
     give the same numbers, bit for bit, on a served query (both sides of ``t_cpa``, the cells'
     ends and the flat route beyond the maneuver)."""
     from cvxavoid._numba import compiled
-    from cvxavoid.library.library import _sample_loops, _world_positions, zoh_samples
+    from cvxavoid.encounter.geometry import positions_along
+    from cvxavoid.library.library import _sample_loops, zoh_samples
 
     lib = Library.open(tiny_library)
     sc = normalized_encounter(lib.spec, 5.0, 12.0, 0.1)
@@ -436,7 +437,7 @@ def test_output_samples_kernel_is_its_numpy_twin(tiny_library):
     z, frame = res.zoh, res.frame
     t = np.concatenate([res.t, z["t_cpa"] + z["cell"] * np.arange(-len(z["u"]), len(z["u"]) + 1)])
     dev, control = zoh_samples(z, t)
-    twin = _world_positions(frame, t, dev)
+    twin = positions_along(t, dev, frame.p0, frame.v, frame.axes[2])
     position, ctrl = np.empty((len(t), 3)), np.empty(len(t))
     args = (t, z["t_cpa"], z["cell"], z["mass"], z["d"], z["v"], z["u"], frame.p0, frame.v,
             frame.axes[2])

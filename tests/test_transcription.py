@@ -139,7 +139,7 @@ def test_unpacked_trajectory_is_the_interpolant_of_the_solution():
 
 def test_uniform_sampling_is_the_trajectory_in_the_world(monkeypatch):
     # the output samples of a result (UniformSampling.world: the Numba kernel) against its
-    # NumPy twin (evaluate + _world_numpy, the same sums in the same order: equal) and against
+    # NumPy twin (evaluate + geometry.positions_along, the same sums in the same order: equal) and against
     # scipy's per-segment interpolant mapped by hand, on a mesh of mixed degrees; a trajectory
     # built from lists (not on the layout) takes the trajectory's own methods, to round-off
     from cvxavoid.transcription import trajectory

@@ -41,6 +41,7 @@ __all__ = [
     "KeepOut",
     "PathKeepOut",
     "route_frame",
+    "positions_along",
     "relative_tracks",
     "keepout",
 ]
@@ -69,6 +70,20 @@ class RouteFrame:
     def to_world(self, t: np.ndarray, deviation: np.ndarray) -> np.ndarray:
         """World positions of the route plus ``deviation`` (``(..., 3)`` in route axes)."""
         return self.route(t) + np.asarray(deviation) @ self.axes
+
+
+def positions_along(
+    t: np.ndarray, deviation: np.ndarray, origin: np.ndarray, velocity: np.ndarray, direction: np.ndarray
+) -> np.ndarray:
+    """World positions ``origin + t velocity + deviation direction`` ``(len(t), 3)`` of a
+    deviation along one direction (a route frame's axis: :meth:`RouteFrame.to_world` for a
+    deviation on that axis only), column by column: the same sums without ``(len(t), 3)``
+    temporaries. The NumPy twin of the output kernels' positions (same sums, same order)."""
+    out = np.empty((len(t), 3))
+    for j in range(3):
+        out[:, j] = t * velocity[j] + origin[j]
+        out[:, j] += deviation * direction[j]
+    return out
 
 
 def route_frame(scenario: Scenario) -> RouteFrame:

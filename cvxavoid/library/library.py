@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from cvxavoid._numba import compiled
-from cvxavoid.encounter.geometry import RouteFrame, route_frame
+from cvxavoid.encounter.geometry import RouteFrame, positions_along, route_frame
 from cvxavoid.encounter.relative import pair_coordinates
 from cvxavoid.jsonable import jsonable
 from cvxavoid.library.kernel import CODES, INFO, PARAMS, compiled_kernel
@@ -315,23 +315,9 @@ def _coordinates_dict(speed: float, t_cpa: float, miss: float, normalized_safety
             "half_window": half_window}
 
 
-def _world_positions(frame: RouteFrame, t: np.ndarray, up: np.ndarray) -> np.ndarray:
-    """``frame.to_world(t, deviation)`` for a deviation ``up`` along the frame's third axis only
-    (the same numbers: the other axes' terms are ``0 * a``), filled column by column: 2-3x
-    faster than the ``(K, 3)`` broadcasts on 1201 samples."""
-    out = np.empty((len(t), 3))
-    for j in range(3):
-        col = out[:, j]
-        np.multiply(t, frame.v[j], out=col)
-        col += frame.p0[j]
-        if frame.axes[2, j] != 0.0:
-            col += up * frame.axes[2, j]
-    return out
-
-
 def _sample_loops(t, t_cpa, h, mass, d, v, u, p0, vel, up, position, control):
     """:func:`_output_samples`' loop (compiled by Numba): per sample the cell lookup and
-    deviation of :func:`zoh_samples` and the world position of :func:`_world_positions`, with
+    deviation of :func:`zoh_samples` and the world position of :func:`positions_along`, with
     the same operations in the same order."""
     n = u.shape[0]
     end = n * h
@@ -352,11 +338,11 @@ def _sample_loops(t, t_cpa, h, mass, d, v, u, p0, vel, up, position, control):
 def _output_samples(zoh: dict, frame: RouteFrame, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World positions ``(K, 3)`` and inputs ``(K,)`` of a library plan at the times ``t``: one
     compiled pass (:func:`_sample_loops`), or without Numba its NumPy twin
-    (:func:`zoh_samples`, :func:`_world_positions`)."""
+    (:func:`zoh_samples`, :func:`positions_along`)."""
     loops = compiled(_sample_loops)
     if loops is None:
         dev, control = zoh_samples(zoh, t)
-        return _world_positions(frame, t, dev), control
+        return positions_along(t, dev, frame.p0, frame.v, frame.axes[2]), control
     position, control = np.empty((len(t), 3)), np.empty(len(t))
     loops(t, float(zoh["t_cpa"]), float(zoh["cell"]), float(zoh["mass"]), zoh["d"], zoh["v"],
           zoh["u"], frame.p0, frame.v, frame.axes[2], position, control)

@@ -24,6 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from cvxavoid._numba import compiled
+from cvxavoid.encounter.geometry import positions_along
 from cvxavoid.transcription.lg import barycentric_weights
 
 __all__ = ["ChannelTrajectory", "TrajectoryLayout", "UniformSampling", "warm_up"]
@@ -213,7 +214,7 @@ class UniformSampling:
     Keeps the layout's interpolation operators at ``t`` (the ones :meth:`ChannelTrajectory.
     deviation_at` and :meth:`ChannelTrajectory.inputs_at` apply at ``t``): for a trajectory on
     the layout, :meth:`world` is one pass over their rows (a Numba kernel,
-    :func:`_world_loops`; the twin is :meth:`evaluate` and :func:`_world_numpy`, the same
+    :func:`_world_loops`; the twin is :meth:`evaluate` and :func:`positions_along`, the same
     sums in the same order). Immutable (``t`` is read-only).
 
     Parameters
@@ -262,23 +263,11 @@ class UniformSampling:
         kernel = compiled(_world_loops)
         if kernel is None or traj.__dict__.get("_layout") is not self.layout:
             d, u = self.evaluate(traj)
-            return _world_numpy(self.t, d, origin, velocity, direction), u
+            return positions_along(self.t, d, origin, velocity, direction), u
         s_ptr, s_idx, s_val, u_ptr, u_idx, u_val = self._rows
         return kernel(s_ptr, s_idx, s_val, np.ascontiguousarray(traj._state_basis.values),
                       u_ptr, u_idx, u_val, np.ascontiguousarray(traj._input_basis.values),
                       self.t, origin, velocity, direction)
-
-
-def _world_numpy(
-    t: np.ndarray, deviation: np.ndarray, origin: np.ndarray, velocity: np.ndarray, direction: np.ndarray
-) -> np.ndarray:
-    """``origin + t velocity + deviation direction``, column by column: the NumPy twin of
-    :func:`_world_loops`'s positions (the same sums in the same order)."""
-    out = np.empty((len(t), 3))
-    for j in range(3):
-        out[:, j] = t * velocity[j] + origin[j]
-        out[:, j] += deviation * direction[j]
-    return out
 
 
 def _world_loops(s_ptr, s_idx, s_val, states, u_ptr, u_idx, u_val, inputs, t, origin, velocity,
