@@ -372,9 +372,15 @@ class Scenario:
     @property
     def heading(self) -> np.ndarray:
         """Unit along-track vector: the own horizontal velocity direction (+x if it hovers)."""
-        vh = np.array([self.own.velocity[0], self.own.velocity[1], 0.0])
-        n = math.hypot(vh[0], vh[1])
-        return vh / n if n > 0 else np.array([1.0, 0.0, 0.0])
+        hx, hy = self.heading_xy
+        return np.array([hx, hy, 0.0])
+
+    @property
+    def heading_xy(self) -> tuple[float, float]:
+        """The horizontal components of :attr:`heading` as plain floats (its third is 0)."""
+        vx, vy = float(self.own.velocity[0]), float(self.own.velocity[1])
+        n = math.hypot(vx, vy)
+        return (vx / n, vy / n) if n > 0 else (1.0, 0.0)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, name: str = "",

@@ -62,6 +62,12 @@ class RouteFrame:
     v: np.ndarray
     axes: np.ndarray
 
+    @cached_property
+    def floats(self) -> tuple[list[float], list[float], list[list[float]]]:
+        """``p0``, ``v`` and ``axes`` as plain floats (:func:`route_frame` stores the ones it
+        built the arrays from)."""
+        return self.p0.tolist(), self.v.tolist(), self.axes.tolist()
+
     def route(self, t: np.ndarray) -> np.ndarray:
         """Planned positions, shape ``t.shape + (3,)``."""
         t = np.asarray(t, dtype=float)
@@ -88,10 +94,13 @@ def positions_along(
 
 def route_frame(scenario: Scenario) -> RouteFrame:
     """The route frame of ``scenario``'s own UAV."""
-    a = scenario.heading.tolist()  # plain floats: faster to build the axes from
-    axes = np.array([a, [-a[1], a[0], 0.0], [0.0, 0.0, 1.0]])
+    hx, hy = scenario.heading_xy  # plain floats: faster to build the axes from
     own = scenario.own
-    return RouteFrame(np.array(own.position, dtype=float), np.array(own.velocity, dtype=float), axes)
+    p0, v = [float(x) for x in own.position], [float(x) for x in own.velocity]
+    axes = [[hx, hy, 0.0], [-hy, hx, 0.0], [0.0, 0.0, 1.0]]
+    frame = RouteFrame(np.array(p0), np.array(v), np.array(axes))
+    vars(frame)["floats"] = p0, v, axes  # the cached property's value (functools.cached_property)
+    return frame
 
 
 @dataclass(frozen=True)
@@ -101,6 +110,12 @@ class RelativeTrack:
     q0: np.ndarray
     w: np.ndarray
 
+    @cached_property
+    def floats(self) -> tuple[list[float], list[float]]:
+        """``q0`` and ``w`` as plain floats (:func:`relative_tracks` stores the ones it built
+        the arrays from)."""
+        return self.q0.tolist(), self.w.tolist()
+
     def at(self, t: np.ndarray | float) -> np.ndarray:
         """``q(t)``, shape ``t.shape + (3,)``."""
         t = np.asarray(t, dtype=float)
@@ -108,7 +123,7 @@ class RelativeTrack:
 
     def closest_approach(self, horizon: float) -> tuple[float, float]:
         """Time in [0, horizon] and distance of the closest approach to the planned route."""
-        (x, y, z), (u, v, w) = self.q0.tolist(), self.w.tolist()  # plain floats: faster here
+        (x, y, z), (u, v, w) = self.floats  # plain floats: faster here
         ww = u * u + v * v + w * w
         t = 0.0 if ww == 0.0 else min(max(-(x * u + y * v + z * w) / ww, 0.0), horizon)
         return t, math.sqrt((x + t * u) ** 2 + (y + t * v) ** 2 + (z + t * w) ** 2)
@@ -181,15 +196,18 @@ def relative_tracks(scenario: Scenario,
     frame = frame or route_frame(scenario)
     out: list[RelativeTrack | RelativePath] = []
     # axes (x - own) in plain floats, row by row (three components: faster than NumPy here)
-    axes, p_own, v_own = frame.axes.tolist(), frame.p0.tolist(), frame.v.tolist()
+    p_own, v_own, axes = frame.floats
 
-    def rotated(x, own) -> np.ndarray:
+    def rotated(x, own) -> list[float]:
         d0, d1, d2 = (float(x[0]) - own[0], float(x[1]) - own[1], float(x[2]) - own[2])
-        return np.array([e0 * d0 + e1 * d1 + e2 * d2 for e0, e1, e2 in axes])
+        return [e0 * d0 + e1 * d1 + e2 * d2 for e0, e1, e2 in axes]
 
     for intr in scenario.intruders:
         if isinstance(intr, Track):
-            out.append(RelativeTrack(rotated(intr.position, p_own), rotated(intr.velocity, v_own)))
+            q0, w = rotated(intr.position, p_own), rotated(intr.velocity, v_own)
+            track = RelativeTrack(np.array(q0), np.array(w))
+            vars(track)["floats"] = q0, w  # the cached property's value
+            out.append(track)
         elif isinstance(intr, SampledPath):
             out.append(RelativePath(intr, frame))
         else:
@@ -280,7 +298,7 @@ class KeepOut:
 
         These cluster near the window edges, where ``rho`` is steep.
         """
-        q0, w = self.track.q0.tolist(), self.track.w.tolist()  # plain floats: three components
+        q0, w = self.track.floats  # plain floats: three components
         i, j = _OTHER_AXES[self.axis]
         p1, p2, w1, w2 = q0[i], q0[j], w[i], w[j]
         # s(t) is the signed offset in the plane normal to the axis, along the relative motion.
@@ -421,7 +439,7 @@ def keepout(track: RelativeTrack | RelativePath, index: int, axis: int, radius: 
 def _s2_coefficients(track: RelativeTrack, axis: int) -> tuple[float, float, float]:
     """``(a, b, c)`` of the squared distance ``s2(t) = a t^2 + b t + c`` of a straight
     track in the two axes other than ``axis`` (plain floats: two components)."""
-    q0, w = track.q0.tolist(), track.w.tolist()
+    q0, w = track.floats
     i, j = _OTHER_AXES[axis]
     p1, p2, w1, w2 = q0[i], q0[j], w[i], w[j]
     return w1 * w1 + w2 * w2, 2.0 * (p1 * w1 + p2 * w2), p1 * p1 + p2 * p2
