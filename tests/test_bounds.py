@@ -143,6 +143,28 @@ def test_compiled_compensation_gives_the_same_numbers(track, axis):
     assert np.any(plain[2] > ko.half_width(t[plain[0]]) + 1e-3)  # a real compensation somewhere
 
 
+@pytest.mark.parametrize("finer", [False, True])
+def test_compiled_bounds_update_gives_the_same_numbers(finer):
+    # the fast path's update kernel (bounds._bound_loops) against np.maximum / np.minimum, for
+    # one and two keep-outs per side, both signs, scaled, on the own and on a finer sampling
+    from cvxavoid.convex.bounds import warm_up
+    from cvxavoid.transcription.discretization import keepout_samples
+
+    if not warm_up():
+        pytest.skip("numba is not installed")
+    kos = [keepout(tr, i, 1, R, T) for i, tr in enumerate(TRACKS[:2])]
+    t = np.linspace(0.0, T, 1201)
+    extra = keepout_samples(kos) if finer else None
+    for assignment in ({0: 1}, {1: -1}, {0: 1, 1: 1}, {0: -1, 1: -1}, {0: 1, 1: -1}, {}):
+        plain = SampledKeepOuts(kos, t, finer=extra).bounds(assignment, 1e6, 7.5)
+        fast = SampledKeepOuts(kos, t, finer=extra, compiled=True).bounds(assignment, 1e6, 7.5,
+                                                                         read_only=True)
+        for p, f in zip(plain, fast, strict=True):
+            np.testing.assert_array_equal(f, p)
+            assert p.flags.writeable and not f.flags.writeable  # read_only: shared rows stay intact
+        assert np.any(plain[0] > -1e6 / 7.5) == any(s > 0 for s in assignment.values())  # can fail
+
+
 @pytest.mark.parametrize("call, match", [
     (lambda s: SampledKeepOuts(s.keepouts, s.t, False, finer=np.array([1.0])), "finer: needs compensate"),
     (lambda s: s.excess(0, np.ones(len(s.t))), "excess: needs compensate"),

@@ -26,6 +26,7 @@ is exactly 0 and the bounds are unchanged.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from functools import lru_cache
 
 import numpy as np
 
@@ -51,8 +52,9 @@ def _sample(
     kernel = _kernel() if compiled and compensate and type(ko) is KeepOut else None
     if kernel is not None:
         axis = ko.axis
-        start, stop, c, half, rho = kernel(t, ko.t_in, ko.t_out, float(ko.track.q0[axis]),
-                                           float(ko.track.w[axis]), *ko.s2_coefficients, ko.radius**2)
+        q0, w = ko.track.floats
+        start, stop, c, half, rho = kernel(t, ko.t_in, ko.t_out, q0[axis], w[axis],
+                                           *ko.s2_coefficients, ko.radius**2)
         return slice(start, stop), c, half, rho
     # samples j0 .. j1 - 1 lie in [t_in, t_out]
     j0, j1 = int(np.searchsorted(t, ko.t_in, side="left")), int(np.searchsorted(t, ko.t_out, side="right"))
@@ -116,6 +118,29 @@ def _kernel():
     """:func:`_straight_loops` compiled (:func:`cvxavoid._numba.compiled`), or None when Numba
     is not installed (then NumPy computes the same numbers)."""
     return compiled(_straight_loops)
+
+
+def _bound_loops(rows, start, c, half, unit, sign):  # pragma: no cover - compiled by Numba
+    """:meth:`SampledKeepOuts.bounds`'s update of one keep-out, in place, in a loop: on
+    ``rows[start : start + len(c)]`` the larger of each row and ``(c + half) / unit`` for
+    ``sign > 0``, the smaller of each row and ``(c - half) / unit`` otherwise, as
+    ``np.maximum`` / ``np.minimum`` do it (a NaN wins, a tie keeps the row): one call instead
+    of five NumPy ones."""
+    for j in range(c.shape[0]):
+        r = rows[start + j]
+        if sign > 0:
+            v = (c[j] + half[j]) / unit
+            if v > r or v != v:
+                rows[start + j] = v
+        else:
+            v = (c[j] - half[j]) / unit
+            if v < r or v != v:
+                rows[start + j] = v
+
+
+def _bound_kernel():
+    """:func:`_bound_loops` compiled, or None when Numba is not installed (then NumPy)."""
+    return compiled(_bound_loops)
 
 
 class SampledKeepOuts:
@@ -208,21 +233,46 @@ class SampledKeepOuts:
         return float(w @ (half - rho))
 
     def bounds(
-        self, assignment: Mapping[int, int], free: float, unit: float = 1.0
+        self, assignment: Mapping[int, int], free: float, unit: float = 1.0, read_only: bool = False
     ) -> tuple[np.ndarray, np.ndarray]:
         """``lo, hi`` at the sample times, in units of ``unit`` metres (the same numbers as
-        the bounds in metres divided by ``unit``); see :func:`side_bounds`."""
-        lo = np.full(len(self.t), -free / unit)
-        hi = np.full(len(self.t), free / unit)
+        the bounds in metres divided by ``unit``); see :func:`side_bounds`. ``read_only``:
+        return read-only arrays, a side that no keep-out bounds being a shared constant row."""
+        free_lo, free_hi = _free_rows(len(self.t), free / unit)  # -free / unit == -(free / unit)
+        kernel = _bound_kernel() if self.compiled and self.compensate else None
+        lo = hi = None
         for k, sign in assignment.items():
             if k not in self._sampled:
                 self._sampled[k] = self._sample(k)
             idx, c, half, _ = self._sampled[k]
             if sign > 0:
-                np.maximum(lo[idx], (c + half) / unit, out=lo[idx])
+                lo = rows = free_lo.copy() if lo is None else lo
             else:
-                np.minimum(hi[idx], (c - half) / unit, out=hi[idx])
-        return lo, hi
+                hi = rows = free_hi.copy() if hi is None else hi
+            if kernel is not None and type(self.keepouts[k]) is KeepOut:  # _sample's kernel's arrays
+                kernel(rows, idx.start, c, half, unit, 1 if sign > 0 else -1)
+            elif sign > 0:
+                rows = rows[idx]
+                np.maximum(rows, (c + half) / unit, out=rows)
+            else:
+                rows = rows[idx]
+                np.minimum(rows, (c - half) / unit, out=rows)
+        if not read_only:
+            return (free_lo.copy() if lo is None else lo), (free_hi.copy() if hi is None else hi)
+        for rows in (lo, hi):
+            if rows is not None:
+                rows.setflags(write=False)
+        return (free_lo if lo is None else lo), (free_hi if hi is None else hi)
+
+
+@lru_cache(maxsize=16)
+def _free_rows(count: int, free: float) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` times ``-free`` and ``count`` times ``free``, read-only (shared): the rows that
+    no keep-out bounds (they depend on the sample count and the planner's scales only)."""
+    lo, hi = np.full(count, -free), np.full(count, free)
+    lo.setflags(write=False)
+    hi.setflags(write=False)
+    return lo, hi
 
 
 def warm_up() -> bool:
@@ -230,7 +280,8 @@ def warm_up() -> bool:
     the first solve is not charged for it. Returns whether it is compiled."""
     kernel = _kernel()
     if kernel is not None:
-        kernel(np.array([0.0, 1.0]), 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0)
+        _, _, c, half, _ = kernel(np.array([0.0, 1.0]), 0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0)
+        _bound_kernel()(np.zeros(2), 0, c, half, 1.0, 1)  # the types SampledKeepOuts.bounds passes
     return kernel is not None
 
 

@@ -447,13 +447,12 @@ class Planner:
         bound, its QP and the resolve check use the same arrays."""
         shared = sampled is not None
         sampled = sampled if shared else self._sampled(enc)
-        key = tuple(sorted((k, s) for k, s in assignment.items() if s))
+        key = tuple(sorted([ks for ks in assignment.items() if ks[1]]))
         if key not in sampled.memo:  # scaled: in units of the scaling's length (m per unit)
             lo, hi = sampled.bounds(dict(key), UNBOUNDED * self.scenario.safety_distance,
-                                    float(self.scaling.state_scale[0]))
+                                    self.scaling.state_scale.item(0), read_only=shared)
             if not shared:
                 return lo, hi
-            lo.flags.writeable = hi.flags.writeable = False
             sampled.memo[key] = lo, hi
         return sampled.memo[key]
 
