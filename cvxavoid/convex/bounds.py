@@ -12,7 +12,11 @@ left is the deviation's own curvature, ``|d''| dt^2 / 8`` (micrometres at the de
 which the continuous-time verification measures.
 
 The sample just outside each window also gets a bound (with ``rho = 0`` there), so the
-intervals straddling the window edges are covered without knowing the edge times.
+intervals straddling the window edges are covered without knowing the edge times. When the
+edge is itself a sample (a fresh discretization samples every window's ends), no interval
+straddles it and the sample beside it is left free: bounding it by the centre ``c`` there
+asked the plan to clear the intruder's path before the window opens, by ``|c'|`` times the
+spacing (3.7 m for a 74 m/s intruder at the default spacing, +6 % in J).
 
 A maneuvering intruder (:class:`~cvxavoid.encounter.geometry.PathKeepOut`) has a centre ``c``
 that is not linear in t. Then ``s (b - chord(b)) = s (c - chord(c)) + (rho - chord(rho))``, and
@@ -60,8 +64,11 @@ def _sample(
         ts = t[j0:j1]
         rho = ko.half_width(ts)
         return slice(j0, j1), ko.center(ts), rho, rho
-    # bound the neighbours just outside the window too (a window between two samples bounds both)
-    inside = slice(max(j0 - 1, 0), min(j1, len(t) - 1) + 1)
+    # bound the neighbours just outside the window too (a window between two samples bounds
+    # both), unless the edge is a sample: no interval then straddles it
+    start = j0 if j0 < len(t) and t[j0] == ko.t_in else max(j0 - 1, 0)
+    stop = j1 if j1 > 0 and t[j1 - 1] == ko.t_out else min(j1, len(t) - 1) + 1
+    inside = slice(start, stop)
     ts = t[inside]
     rho = ko.half_width(ts)
     if len(ts) == 1:
@@ -83,7 +90,8 @@ def _straight_loops(t, t_in, t_out, q, w, a, b, c, r2):  # pragma: no cover - co
     Numba: one call instead of some thirty NumPy ones)."""
     j0 = np.searchsorted(t, t_in, side="left")
     j1 = np.searchsorted(t, t_out, side="right")
-    start, stop = max(j0 - 1, 0), min(j1, t.shape[0] - 1) + 1
+    start = j0 if j0 < t.shape[0] and t[j0] == t_in else max(j0 - 1, 0)
+    stop = j1 if j1 > 0 and t[j1 - 1] == t_out else min(j1, t.shape[0] - 1) + 1
     ts = t[start:stop]
     n = ts.shape[0]
     center = np.empty(n)

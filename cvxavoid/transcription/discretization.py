@@ -9,7 +9,9 @@ mesh                 ``auto`` (conflict-resolved multi-interval)     ``auto``
                      or ``single`` (one global polynomial)
 degree               LG points per segment                         7 (auto), 41 (single)
 segment_duration     fine-segment length in s (auto mesh, on a     min(6 / omega, 0.85 s)
-                     global grid of multiples of it)               (0.84 s lat., 0.85 s vert.)
+                     global grid of multiples of it)               (0.84 s lat., 0.85 s vert.),
+                                                                   halved for short windows
+                                                                   (:func:`fine_segment`)
 keepout              ``dense`` (sample times + compensation) or    ``dense``
                      ``nodes`` (collocation points only, as in
                      the paper; the path may cut the sphere)
@@ -50,7 +52,8 @@ from cvxavoid.transcription.mesh import Mesh, conflict_mesh, fine_region, merge_
 from cvxavoid.transcription.model import ChannelModel, characteristic_frequency, slowest_decay_rate
 
 __all__ = [
-    "Discretization", "discretize", "resolution", "time_scales", "keepout_samples", "uniform_samples",
+    "Discretization", "discretize", "resolution", "time_scales", "fine_segment", "keepout_samples",
+    "uniform_samples",
     "DEFAULT_DEGREE", "SINGLE_DEGREE",
 ]
 
@@ -70,6 +73,9 @@ SINGLE_DEGREE = 41
 #: 2 % above the fine-grid reference, 0.75 s ones 0.04 %)
 SEGMENT_TIMES = 6.0
 MAX_SEGMENT = 0.85
+#: fine segments per window, at least: the default fine segment is halved until it is at most
+#: max(shortest window, SEGMENT_TIMES / omega) / WINDOW_SEGMENTS (:func:`fine_segment`)
+WINDOW_SEGMENTS = 4
 #: the unconstrained optimum decays by this factor over the mesh margin
 MARGIN_DECAY = 1e-5
 #: keep-out samples per window equally spaced in angle (clustered at the window edges)
@@ -193,14 +199,36 @@ def time_scales(scenario: Scenario, models: ChannelModel | Sequence[ChannelModel
     return _characteristic_time(scenario, models), math.log(1.0 / MARGIN_DECAY) / decay
 
 
-def _options(scenario: Scenario, tc: float) -> dict:
+def fine_segment(tc: float, keepouts: Sequence[KeepOut]) -> float:
+    """The default fine-segment length (s): ``min(SEGMENT_TIMES tc, MAX_SEGMENT)``, halved
+    until at most ``max(w, SEGMENT_TIMES tc) / WINDOW_SEGMENTS`` with ``w`` the shortest
+    window (s) and ``tc`` the characteristic time (:func:`time_scales`).
+
+    The segments must resolve the maneuver's shape inside a window, which a short window of
+    a fast intruder sets, not the model: a 74 m/s intruder crossing the lateral axis in a
+    2.7 s window asks for three saturated input switches in 2 s, and 0.84 s segments of degree
+    7 planned it 0.6 % above the continuous optimum (0.42 s ones 0.15 %); on the seeded random
+    encounters, lateral windows of 0.4-1.8 s were planned 0.7-2.4 % above it (within 0.33 %
+    with this rule). A window shorter than ``SEGMENT_TIMES tc`` lies inside the model's own
+    response time, which then sets the shape (the vertical channel's segments, capped at
+    0.85 s < 6 tc / 4, are never halved). Halving keeps the fine segments on nested global
+    grids (:func:`~cvxavoid.transcription.mesh.fine_region`)."""
+    seg = min(SEGMENT_TIMES * tc, MAX_SEGMENT)
+    if keepouts:
+        need = max(min(k.t_out - k.t_in for k in keepouts), SEGMENT_TIMES * tc) / WINDOW_SEGMENTS
+        while seg > need * (1.0 + 1e-9):
+            seg /= 2.0
+    return seg
+
+
+def _options(scenario: Scenario, tc: float, keepouts: Sequence[KeepOut]) -> dict:
     """The resolved ``discretization`` options (defaults filled in) for a built mesh."""
     opts = scenario.discretization
     mode = opts.get("mesh", "auto")
     degree = int(opts.get("degree", SINGLE_DEGREE if mode == "single" else DEFAULT_DEGREE))
     seg = None
     if mode != "single":
-        seg = float(opts.get("segment_duration", min(SEGMENT_TIMES * tc, MAX_SEGMENT)))
+        seg = float(opts["segment_duration"]) if "segment_duration" in opts else fine_segment(tc, keepouts)
     return {
         "mesh": mode,
         "degree": degree,
@@ -229,7 +257,7 @@ def resolution(
     :func:`time_scales` of ``scenario`` and ``models``, if the caller has them."""
     models = [models] if isinstance(models, ChannelModel) else list(models)
     tc, decay = time_scales(scenario, models) if scales is None else scales
-    resolved = _options(scenario, tc)
+    resolved = _options(scenario, tc, keepouts)
     if resolved["mesh"] == "single" or not keepouts:
         return resolved, ()
     seg = resolved["segment_duration"]
@@ -273,7 +301,7 @@ def discretize(
     if T > MAX_HORIZON:  # also for scenarios built in code (Scenario.replace)
         raise ScenarioError("horizon", horizon_too_long(T))
     tc, decay = time_scales(scenario, models)
-    resolved = _options(scenario, tc)
+    resolved = _options(scenario, tc, keepouts)
     mode, degree, seg = resolved["mesh"], resolved["degree"], resolved["segment_duration"]
     keep = resolved["keepout"]
     per_seg = resolved["samples_per_segment"]
