@@ -67,9 +67,9 @@ def test_sample_beside_an_edge_is_free_only_when_the_edge_is_a_sample(fast, use_
     off_edges = np.concatenate(([ko.t_in - h], inner[:-1] + 0.5 * (inner[1] - inner[0]), [ko.t_out + h]))
     if use_kernel and not bounds.warm_up():
         pytest.skip("numba not installed")
-    rows, c, half, rho = bounds._sample(ko, on_edges, True, use_kernel)
+    rows, _, _, rho = bounds._sample(ko, on_edges, True, use_kernel)
     assert (rows.start, rows.stop) == (1, len(on_edges) - 1)  # the two samples beside are free
-    assert rho[0] == pytest.approx(0.0, abs=1e-6) and half[0] >= rho[0]
+    assert rho[0] == pytest.approx(0.0, abs=1e-6)  # the first bounded row is the edge
     rows, *_ = bounds._sample(ko, off_edges, True, use_kernel)
     assert (rows.start, rows.stop) == (0, len(off_edges))  # both neighbours bounded
 

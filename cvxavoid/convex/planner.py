@@ -335,7 +335,10 @@ class Planner:
         ``FINE_SLACK`` segments at the ends.
 
         Decided in closed form from the windows (:func:`~cvxavoid.transcription.
-        discretization.resolution`: the fresh options and fine region, no mesh or samples)."""
+        discretization.resolution`: the fresh options and fine region, no mesh or samples).
+        The options include the fine segment, which a short window shortens
+        (:func:`~cvxavoid.transcription.discretization.fine_segment`): a mesh of longer
+        segments does not resolve it."""
         scales = self.__dict__.get("_time_scales")  # the model's and the weights' (compatible)
         if scales is None:
             scales = self._time_scales = time_scales(self.scenario, self.model)
