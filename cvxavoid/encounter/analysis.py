@@ -63,5 +63,6 @@ def analyze(scenario: Scenario, axis: int) -> Encounter:
         conflicts.append(d < (r + tr.path.margin if isinstance(tr, RelativePath) else r))
         if d < sep:  # the first smallest
             sep, sep_t = d, t
-    kos.sort(key=lambda k: k.t_in)
+    if len(kos) > 1:
+        kos.sort(key=lambda k: k.t_in)
     return Encounter(frame, tracks, kos, conflicts, sep, sep_t)

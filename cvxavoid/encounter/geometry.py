@@ -96,7 +96,7 @@ def route_frame(scenario: Scenario) -> RouteFrame:
     """The route frame of ``scenario``'s own UAV."""
     hx, hy = scenario.heading_xy  # plain floats: faster to build the axes from
     own = scenario.own
-    p0, v = [float(x) for x in own.position], [float(x) for x in own.velocity]
+    p0, v = list(map(float, own.position)), list(map(float, own.velocity))
     axes = [[hx, hy, 0.0], [-hy, hx, 0.0], [0.0, 0.0, 1.0]]
     frame = RouteFrame(np.array(p0), np.array(v), np.array(axes))
     vars(frame)["floats"] = p0, v, axes  # the cached property's value (functools.cached_property)
@@ -196,11 +196,11 @@ def relative_tracks(scenario: Scenario,
     frame = frame or route_frame(scenario)
     out: list[RelativeTrack | RelativePath] = []
     # axes (x - own) in plain floats, row by row (three components: faster than NumPy here)
-    p_own, v_own, axes = frame.floats
+    p_own, v_own, ((a0, a1, a2), (b0, b1, b2), (c0, c1, c2)) = frame.floats
 
     def rotated(x, own) -> list[float]:
         d0, d1, d2 = (float(x[0]) - own[0], float(x[1]) - own[1], float(x[2]) - own[2])
-        return [e0 * d0 + e1 * d1 + e2 * d2 for e0, e1, e2 in axes]
+        return [a0 * d0 + a1 * d1 + a2 * d2, b0 * d0 + b1 * d1 + b2 * d2, c0 * d0 + c1 * d1 + c2 * d2]
 
     for intr in scenario.intruders:
         if isinstance(intr, Track):
