@@ -449,3 +449,25 @@ def test_plot_relative_panels():
     import matplotlib.pyplot as plt
 
     plt.close("all")
+
+
+@pytest.mark.parametrize("velocity", [(3.0, -4.0, 1.0), (0.0, 0.0, 2.0), (-1e-3, 7, 0)])
+def test_route_frame_floats_are_its_arrays_and_heading_is_unit(velocity):
+    # the plain floats the analysis works in (RouteFrame.floats, RelativeTrack.floats) are the
+    # numbers of the arrays they stand beside; the heading from its definition (+x if hovering)
+    from cvxavoid.encounter.geometry import route_frame
+
+    intruder = Track((200.0, 5.0, 31.0), (-6.0, 1, 0.0))
+    sc = Scenario(own=Track((1.0, 2.0, 30.0), velocity), intruders=(intruder,), safety_distance=25.0,
+                  horizon=60.0, maneuver="vertical")
+    vx, vy = float(velocity[0]), float(velocity[1])
+    n = math.hypot(vx, vy)
+    np.testing.assert_array_equal(sc.heading, [vx / n, vy / n, 0.0] if n > 0 else [1.0, 0.0, 0.0])
+    frame = route_frame(sc)
+    p0, v, axes = frame.floats
+    assert (p0, v, axes) == (frame.p0.tolist(), frame.v.tolist(), frame.axes.tolist())
+    assert all(type(x) is float for x in (*p0, *v, *axes[0]))
+    np.testing.assert_allclose(frame.axes @ frame.axes.T, np.eye(3), atol=1e-15)
+    (tr,) = relative_tracks(sc, frame)
+    assert tr.floats == (tr.q0.tolist(), tr.w.tolist())
+    np.testing.assert_allclose(tr.q0, frame.axes @ (np.array([200.0, 5.0, 31.0]) - frame.p0), rtol=1e-14)
