@@ -754,10 +754,6 @@ def _search_account(n_comb: int, full: int, by_bound: int, infeasible: int, qps:
     """What happened to each side combination, in words that add up to ``n_comb``: ``full``
     solved as a QP, ``by_bound`` ruled out by a lower bound, ``infeasible``, the rest dominated
     by a relaxation; ``qps`` QPs solved, ``partial`` of them with keep-outs left out."""
-
-    def plural(n: int, word: str) -> str:
-        return f"{n} {word}" + ("" if n == 1 else "s")
-
     # completions of a relaxation whose solution already clears their keep-outs: none is cheaper
     dominated = n_comb - full - by_bound - infeasible
     parts = [f"{full} solved as a QP" + (" (the cheapest is the optimum)" if full > 1 else "")]
@@ -767,11 +763,16 @@ def _search_account(n_comb: int, full: int, by_bound: int, infeasible: int, qps:
         parts.append(f"{infeasible} infeasible")
     if dominated:
         parts.append(f"{dominated} no cheaper than a relaxation whose plan already clears them")
-    text = f"of {plural(n_comb, 'side combination')}, " + ", ".join(parts)
-    text += f"; {plural(qps, 'QP')} solved in all"
+    text = f"of {_plural(n_comb, 'side combination')}, " + ", ".join(parts)
+    text += f"; {_plural(qps, 'QP')} solved in all"
     if partial:
         text += f", {partial} of them with some keep-outs left out (a lower bound)"
     return text
+
+
+def _plural(n: int, word: str) -> str:
+    """``n`` and ``word``, plural unless ``n`` is 1."""
+    return f"{n} {word}" + ("" if n == 1 else "s")
 
 
 def _mesh_summary(planner: Planner, **extra) -> dict:

@@ -98,6 +98,8 @@ def search_sides(
         ``lower_bound(assignment)``: a number that the assignment's QP optimum cannot be below.
     """
     out = SideSearch(best=None)
+    found = out.candidates
+    threshold = 1 + PRUNE_RTOL
 
     def visit(assign: dict[int, int], parent: tuple[int, ...], depth: int) -> None:
         # ``parent``: the signs of ``assign`` per keep-out (0 from ``depth`` on), carried along
@@ -105,12 +107,18 @@ def search_sides(
         for sign in choices[depth]:
             node = {**assign, depth: sign}
             signs = parent[:depth] + (sign,) + parent[depth + 1 :]
-            kids.append((lower_bound(node) if lower_bound else 0.0, sign, node, signs))
-        kids.sort(key=lambda kid: kid[0])
-        for lb, _, node, signs in kids:
-            if out.best is not None and lb >= out.best.objective * (1 + PRUNE_RTOL):
+            kids.append((lower_bound(node) if lower_bound else 0.0, node, signs))
+        if len(kids) == 2:  # both sides: best bound first (a tie keeps the choices' order)
+            if kids[1][0] < kids[0][0]:
+                kids.reverse()
+        elif len(kids) > 2:
+            kids.sort(key=lambda kid: kid[0])
+        leaf = depth + 1 == n_keepouts
+        for lb, node, signs in kids:
+            best = out.best
+            if best is not None and lb >= best.objective * threshold:
                 out.pruned_bound += 1
-                out.candidates.append(SideCandidate(signs, "pruned", np.nan, None, False, lb))
+                found.append(SideCandidate(signs, "pruned", np.nan, None, False, lb))
                 continue
             sol = solve(node)
             if sol.status != OPTIMAL:
@@ -120,32 +128,36 @@ def search_sides(
                     out.pruned_infeasible += 1
                 else:
                     out.errors += 1
-                out.candidates.append(SideCandidate(signs, status, np.nan, sol, False, lb))
+                found.append(SideCandidate(signs, status, np.nan, sol, False, lb))
                 continue
-            if out.best is not None and sol.objective >= out.best.objective * (1 + PRUNE_RTOL):
+            if best is not None and sol.objective >= best.objective * threshold:
                 out.pruned_bound += 1
-                out.candidates.append(SideCandidate(signs, "pruned", sol.objective, sol, False, lb))
+                found.append(SideCandidate(signs, "pruned", sol.objective, sol, False, lb))
                 continue
-            rest = {k: clear_of(sol.z, k) for k in range(depth + 1, n_keepouts)}
-            if all(rest[k] in choices[k] for k in rest):
-                cand = SideCandidate(signs[: depth + 1] + tuple(rest.values()), OPTIMAL, sol.objective, sol,
-                                     True, lb)
-                out.candidates.append(cand)
+            if leaf:  # every keep-out assigned: nothing left to keep clear of
+                complete = signs
+            else:
+                rest = tuple(clear_of(sol.z, k) for k in range(depth + 1, n_keepouts))
+                clear = all(r in choices[k] for k, r in enumerate(rest, depth + 1))
+                complete = signs[: depth + 1] + rest if clear else None
+            if complete is not None:
+                cand = SideCandidate(complete, OPTIMAL, sol.objective, sol, True, lb)
+                found.append(cand)
                 # a tie within PRUNE_RTOL (mirror-symmetric sides) goes to the first visited:
                 # the best bound, then the order of the choices, not round-off
-                if out.best is None or cand.objective < out.best.objective * (1 - PRUNE_RTOL):
+                if best is None or cand.objective < best.objective * (1 - PRUNE_RTOL):
                     out.best = cand
                 continue
-            out.candidates.append(SideCandidate(signs, "branched", sol.objective, sol, False, lb))
+            found.append(SideCandidate(signs, "branched", sol.objective, sol, False, lb))
             visit(node, signs, depth + 1)
 
     if n_keepouts:
         visit({}, (0,) * n_keepouts, 0)
-    if out.best is not None:
+    if out.best is not None and out.errors:
         # a failed node whose lower bound the final incumbent meets cannot hide a cheaper side
-        for i, cand in enumerate(out.candidates):
-            if cand.status == SOLVER_ERROR and cand.lower_bound >= out.best.objective * (1 + PRUNE_RTOL):
-                out.candidates[i] = replace(cand, status="pruned")
+        for i, cand in enumerate(found):
+            if cand.status == SOLVER_ERROR and cand.lower_bound >= out.best.objective * threshold:
+                found[i] = replace(cand, status="pruned")
                 out.errors -= 1
                 out.pruned_bound += 1
     return out

@@ -243,12 +243,12 @@ class Transcription:
     # ------------------------------------------------------------------ postsolve
     def unpack(self, z: np.ndarray) -> ChannelTrajectory:
         """Node values in SI units (the inverse of the scaling) from a scaled solution ``z``."""
-        layout, idx, scale, n_x, terminal = self._unpacking
+        layout, idx, scale, n_x, terminal, last, state_scale = self._unpacking
         v = z[idx]  # every segment's (N + 1) x n state block, stacked, then every LG input
         v *= scale
-        xf = terminal @ z[self.x_offset[-1] :]  # the last segment's quadrature
-        return ChannelTrajectory.from_stacked(layout, v[:n_x].reshape(-1, self.n), v[n_x:],
-                                              self.scaling.unscale_states(xf))
+        xf = terminal @ z[last:]  # the last segment's quadrature
+        xf *= state_scale  # ChannelScaling.unscale_states, in place
+        return ChannelTrajectory.from_stacked(layout, v[:n_x].reshape(-1, self.n), v[n_x:], xf)
 
     @property
     def layout(self) -> TrajectoryLayout:
@@ -260,9 +260,10 @@ class Transcription:
         """What :meth:`unpack` needs that depends only on the mesh: the trajectory layout (node
         times), the indices in ``z`` of the states then the inputs, the factors that unscale
         them (:meth:`~cvxavoid.transcription.scaling.ChannelScaling.unscale_states` and
-        ``unscale_input`` as one elementwise product), the number of state values, and the map
+        ``unscale_input`` as one elementwise product), the number of state values, the map
         from the last segment's variables to the terminal state ``X_0 + h/2 sum_k w_k (A X_k +
-        B U_k)`` (its quadrature row of :attr:`A_eq`, whose ``X_f`` is on the right-hand side)."""
+        B U_k)`` (its quadrature row of :attr:`A_eq`, whose ``X_f`` is on the right-hand side),
+        the offset of those variables in ``z`` and the states' unscaling factors."""
         sup_t, col_t, state_idx, input_idx = [], [], [], []
         for s, N in enumerate(self.mesh.degrees):
             a, b = self.mesh.breaks[s], self.mesh.breaks[s + 1]
@@ -277,7 +278,9 @@ class Transcription:
         ones = np.ones((len(state_idx) // self.n, self.n))
         factors = np.concatenate((self.scaling.unscale_states(ones).ravel(),
                                   self.scaling.unscale_input(np.ones(len(input_idx)))))
-        return layout, np.concatenate((state_idx, input_idx)), factors, len(state_idx), terminal
+        state_scale = np.asarray(self.scaling.state_scale, dtype=float)
+        return (layout, np.concatenate((state_idx, input_idx)), factors, len(state_idx), terminal,
+                int(self.x_offset[-1]), state_scale)
 
     def costates(self, eq_duals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Costate estimates at the LG times from the equality multipliers.

@@ -83,12 +83,17 @@ class ChannelTrajectory:
         ``inputs`` are views of them; the layout's node data is shared, not recomputed."""
         states = np.asarray(states, dtype=float)
         inputs = np.asarray(inputs, dtype=float)
-        traj = cls(layout.breaks, list(layout.support_t), layout.state_nodes.split(states),
-                   list(layout.collocation_t), layout.input_nodes.split(inputs), terminal_state)
-        cache = traj.__dict__  # what the cached properties below would compute from the fields
-        cache["_layout"] = layout
-        cache["_state_basis"] = _Basis(layout.state_nodes, states)
-        cache["_input_basis"] = _Basis(layout.input_nodes, inputs[:, None])
+        traj = object.__new__(cls)
+        # the fields and what the cached properties below would compute from them, set in the
+        # instance dict in one go (the generated __init__ of a frozen dataclass sets each
+        # field through object.__setattr__; it has no __post_init__ to skip)
+        traj.__dict__.update(
+            breaks=layout.breaks, support_t=list(layout.support_t),
+            states=layout.state_nodes.split(states), collocation_t=list(layout.collocation_t),
+            inputs=layout.input_nodes.split(inputs), terminal_state=terminal_state,
+            _layout=layout, _state_basis=_Basis(layout.state_nodes, states),
+            _input_basis=_Basis(layout.input_nodes, inputs[:, None]),
+        )
         return traj
 
     def __getstate__(self) -> dict:
@@ -329,6 +334,7 @@ class _Nodes:
         self.offset = np.concatenate(([0], np.cumsum(self.count)[:-1]))
         self.size = int(self.count.sum())
         self.groups = {}
+        self._shape = (len(self.count), int(self.count[0]))  # split's, with one node count
         for m in np.unique(self.count):
             segs = np.flatnonzero(self.count == m)
             tau = 2.0 * (np.array([node_t[s] for s in segs]) - self.a[segs, None]) / self.h[segs, None] - 1.0
@@ -349,7 +355,7 @@ class _Nodes:
     def split(self, stacked: np.ndarray) -> list[np.ndarray]:
         """Per-segment views of values stacked by segment."""
         if len(self.groups) == 1:
-            return list(stacked.reshape(len(self.count), -1, *stacked.shape[1:]))
+            return list(stacked.reshape(self._shape + stacked.shape[1:]))
         return np.split(stacked, self.offset[1:])
 
     def weights(self, t: np.ndarray, seg: np.ndarray):
