@@ -3,6 +3,7 @@ an SCP cut short says so (status ``not_converged``, CLI exit code 5)."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import cvxpy as cp
@@ -130,6 +131,44 @@ def test_search_prunes_only_on_established_infeasibility(failure, failed_bound, 
     assert out.pruned_infeasible == 0
     assert out.certified is certified and out.errors == (0 if certified else 1)
     assert out.best.signs == (-1, 1) and out.best.objective == 2.0
+
+
+@pytest.mark.parametrize(("seed", "tie"), [(s, False) for s in range(6)] + [(0, True)])
+def test_search_finds_the_brute_force_optimum_best_bound_first(seed, tie):
+    # synthetic sides: a partial assignment costs the sum of its sides' costs (a relaxation of
+    # every completion), its lower bound is 0.9 of that, and no solution keeps clear of a
+    # keep-out it was not asked to; 1 to 3 keep-outs, on odd seeds the last one's side forced.
+    # The search returns the cheapest full assignment (brute force), visits the first level's
+    # sides in increasing lower bound (a tie: in the order of the choices), and accounts for
+    # every node it made
+    rng = np.random.default_rng(seed)
+    n = 1 if tie else 1 + seed % 3
+    cost = {(k, s): rng.uniform(0.5, 2.0) for k in range(n) for s in (1, -1)}
+    if tie:
+        cost[0, -1] = cost[0, 1]
+    choices = [(1, -1)] * n
+    if seed % 2:
+        choices[-1] = (-1,)
+    solved = []
+
+    def total(signs):
+        return sum(cost[k, s] for k, s in enumerate(signs))
+
+    def signs(a):
+        return tuple(a[k] for k in sorted(a))
+
+    def solve(a):
+        solved.append(signs(a))
+        return _sol(OPTIMAL, total(solved[-1]), np.zeros(1))
+
+    out = search_sides(n, choices, solve, lambda z, k: 0, lambda a: 0.9 * total(signs(a)))
+    brute = min(itertools.product(*choices), key=total)  # the first of equal costs
+    assert out.certified and out.best.signs == brute and out.best.objective == total(brute)
+    first = min(choices[0], key=lambda s: cost[0, s])  # min keeps the first of a tie
+    assert solved[0] == (first,)
+    assert all(c.status in (OPTIMAL, "pruned", "branched") for c in out.candidates)
+    assert out.pruned_bound == sum(c.status == "pruned" for c in out.candidates)
+    assert sum(c.solution is not None for c in out.candidates) == len(solved)
 
 
 def test_scp_capped_at_one_iteration_is_not_converged(capsys):
