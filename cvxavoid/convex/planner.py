@@ -517,12 +517,13 @@ class Planner:
                 return -1
             return 0
 
+        bound = self.relaxation.bound
         return search_sides(
             len(enc.keepouts),
             choices,
             lambda a: self._solve_signs(enc, a, bounds(a)),
             clear_of,
-            lambda a: self.relaxation.bound(*bounds(a)),
+            lambda a: bound(*bounds(a)),
         )
 
     # ------------------------------------------------------------------ result
