@@ -334,7 +334,7 @@ class _Nodes:
         self.offset = np.concatenate(([0], np.cumsum(self.count)[:-1]))
         self.size = int(self.count.sum())
         self.groups = {}
-        self._shape = (len(self.count), int(self.count[0]))  # split's, with one node count
+        self._shape = (len(self.count), int(self.count.max(initial=0)))  # split's, one node count
         for m in np.unique(self.count):
             segs = np.flatnonzero(self.count == m)
             tau = 2.0 * (np.array([node_t[s] for s in segs]) - self.a[segs, None]) / self.h[segs, None] - 1.0
