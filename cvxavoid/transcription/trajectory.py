@@ -83,17 +83,12 @@ class ChannelTrajectory:
         ``inputs`` are views of them; the layout's node data is shared, not recomputed."""
         states = np.asarray(states, dtype=float)
         inputs = np.asarray(inputs, dtype=float)
-        traj = object.__new__(cls)
-        # the fields and what the cached properties below would compute from them, set in the
-        # instance dict in one go (the generated __init__ of a frozen dataclass sets each
-        # field through object.__setattr__; it has no __post_init__ to skip)
-        traj.__dict__.update(
-            breaks=layout.breaks, support_t=list(layout.support_t),
-            states=layout.state_nodes.split(states), collocation_t=list(layout.collocation_t),
-            inputs=layout.input_nodes.split(inputs), terminal_state=terminal_state,
-            _layout=layout, _state_basis=_Basis(layout.state_nodes, states),
-            _input_basis=_Basis(layout.input_nodes, inputs[:, None]),
-        )
+        traj = cls(layout.breaks, list(layout.support_t), layout.state_nodes.split(states),
+                   list(layout.collocation_t), layout.input_nodes.split(inputs), terminal_state)
+        cache = traj.__dict__  # what the cached properties below would compute from the fields
+        cache["_layout"] = layout
+        cache["_state_basis"] = _Basis(layout.state_nodes, states)
+        cache["_input_basis"] = _Basis(layout.input_nodes, inputs[:, None])
         return traj
 
     def __getstate__(self) -> dict:
