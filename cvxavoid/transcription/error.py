@@ -52,11 +52,7 @@ def node_groups(traj: ChannelTrajectory) -> list[tuple[int, np.ndarray, np.ndarr
     count = tuple(map(len, traj.inputs))
     if len(set(count)) == 1:
         S = len(count)
-        held = vars(traj)  # a trajectory unpacked from a solution holds its values stacked already
-        if "_state_basis" in held and "_input_basis" in held:  # (ChannelTrajectory.from_stacked)
-            X, U = held["_state_basis"].values, held["_input_basis"].values
-        else:
-            X, U = np.concatenate(traj.states), np.concatenate(traj.inputs)
+        X, U = traj.stacked()  # views of the values a trajectory unpacked on its mesh holds
         return [(count[0], _every_segment(S), X.reshape(S, count[0] + 1, -1), U.reshape(S, count[0]))]
     degree = np.array(count)
     out = []

@@ -157,6 +157,20 @@ class ChannelTrajectory:
             np.zeros(n_states),
         )
 
+    def stacked(self) -> tuple[np.ndarray, np.ndarray]:
+        """The node values stacked by segment, read only: states (total support points, n) and
+        inputs (total LG points,), as :meth:`node_values` gives them but without copies. Views
+        of the values a trajectory unpacked on its mesh holds (:meth:`from_stacked`); for one
+        built from its lists, their concatenation (and no :class:`TrajectoryLayout`)."""
+        held = self.__dict__
+        if "_state_basis" in held and "_input_basis" in held:
+            X, U = held["_state_basis"].values.view(), held["_input_basis"].values[:, 0]
+        else:
+            X, U = np.concatenate(self.states), np.concatenate(self.inputs)
+        X.setflags(write=False)
+        U.setflags(write=False)
+        return X, U
+
 
 class TrajectoryLayout:
     """The breaks and node times of one mesh, and what follows from them alone.

@@ -863,11 +863,12 @@ def verify_plan(
         problems.append(f"continuity residual {cont:.2e} exceeds {RESIDUAL_TOL:g}")
     if bc > RESIDUAL_TOL:
         problems.append(f"boundary error {bc:.2e} exceeds {RESIDUAL_TOL:g}")
-    bound_scale = max((max(abs(x) for x in models[a].input_bounds) for a in models), default=1.0)
-    if viol > RESIDUAL_TOL * bound_scale:
-        problems.append(f"input limits exceeded by {viol:.2e} N")
-    if limit_rtol is not None and overshoot > limit_rtol * bound_scale:
-        problems.append(f"input polynomial exceeds its limits by {overshoot:.2e} N between the LG points")
+    if viol > 0.0 or overshoot > 0.0:  # (never a problem at or below 0: the scale is >= 0)
+        bound_scale = max((max(abs(x) for x in models[a].input_bounds) for a in models), default=1.0)
+        if viol > RESIDUAL_TOL * bound_scale:
+            problems.append(f"input limits exceeded by {viol:.2e} N")
+        if limit_rtol is not None and overshoot > limit_rtol * bound_scale:
+            problems.append(f"input polynomial exceeds its limits by {overshoot:.2e} N between the LG points")
     att_rtol = ATTITUDE_RTOL if limit_rtol is None else limit_rtol
     if attitude_limit is not None and att > att_rtol * attitude_limit:
         problems.append(f"attitude limit exceeded by {att:.2e} rad")
@@ -938,30 +939,39 @@ def _one_pass(trajs, models, tracks, safety_distance, attitude_limit) -> tuple |
     if len(trajs) != 1 or not (polynomial.COMPILED and error.COMPILED):
         return None
     ((axis, traj),) = trajs.items()
-    groups = node_groups(traj)
-    if len(groups) != 1 or any(isinstance(tr, RelativePath) for tr in tracks):
+    inputs = traj.inputs
+    N = len(inputs[0]) if inputs else 0
+    if not N or any(len(u) != N for u in inputs):
         return None
+    QW = np.empty((len(tracks), 2, 3))  # row by row: cheaper than np.array's discovery of a nested list
+    for k, tr in enumerate(tracks):
+        if isinstance(tr, RelativePath):
+            return None
+        QW[k, 0], QW[k, 1] = tr.q0, tr.w
     kernel = _one_pass_kernel()
     if kernel is None:
         return None
-    N, _, X, U = groups[0]
+    X, U = (np.ascontiguousarray(v) for v in traj.stacked())  # as node_groups stacks them
+    for v in (X, U):  # read only either way: one specialization of the kernel
+        v.setflags(write=False)
+    S = len(inputs)
     model = models[axis]
     tables, tol_in = _one_pass_tables(model, traj.breaks, N)
     state = None if attitude_limit is None else model.attitude_state
-    QW = np.empty((len(tracks), 2, 3))  # row by row: cheaper than np.array's discovery of a nested list
-    for k, tr in enumerate(tracks):
-        QW[k, 0], QW[k, 1] = tr.q0, tr.w
     dyn, cont, bc, viol, seg_err, mesh_error, worst_in, worst_att, seps, times = kernel(
-        np.ascontiguousarray(X), np.ascontiguousarray(U), np.asarray(traj.terminal_state, dtype=float),
-        -1 if state is None else state, 0.0 if state is None else float(attitude_limit), QW, axis,
-        SEPARATION_ATOL * safety_distance**2, _limits(), *tables)
+        X.reshape(S, N + 1, -1), U.reshape(S, N),
+        np.asarray(traj.terminal_state, dtype=float), -1 if state is None else state,
+        0.0 if state is None else float(attitude_limit), QW, axis, SEPARATION_ATOL * safety_distance**2,
+        _limits(), *tables)
     overshoot = max(worst_in, 0.0)
     if worst_in > tol_in:  # beyond the bounds' allowance: the extremum
         lo, hi = model.input_bounds
+        groups = node_groups(traj)
         overshoot = _excess(_channel_groups(traj, groups, "inputs"), _evaluator(traj, groups, "inputs"),
                             lo, hi)
     att = 0.0 if state is None else max(worst_att, 0.0)
     if state is not None and worst_att > _bound_tol(-attitude_limit, attitude_limit):
+        groups = node_groups(traj)
         att = _excess(_channel_groups(traj, groups, "states", state),
                       _evaluator(traj, groups, "states", state), -attitude_limit, attitude_limit)
     return dyn, cont, bc, viol, seg_err, mesh_error, overshoot, att, seps.tolist(), times.tolist()
