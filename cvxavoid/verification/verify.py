@@ -940,9 +940,10 @@ def _one_pass(trajs, models, tracks, safety_distance, attitude_limit) -> tuple |
         return None
     ((axis, traj),) = trajs.items()
     inputs = traj.inputs
-    N = len(inputs[0]) if inputs else 0
-    if not N or any(len(u) != N for u in inputs):
+    degrees = set(map(len, inputs))
+    if len(degrees) != 1:  # a mesh of one degree (and at least one segment)
         return None
+    (N,) = degrees
     QW = np.empty((len(tracks), 2, 3))  # row by row: cheaper than np.array's discovery of a nested list
     for k, tr in enumerate(tracks):
         if isinstance(tr, RelativePath):
