@@ -140,29 +140,31 @@ def test_unpacked_trajectory_is_the_interpolant_of_the_solution():
 def test_stacked_node_values_are_read_only_views_and_build_no_layout():
     # stacked(): the trajectory's own stacked values for an unpacked one (views, no copy), the
     # concatenation of the lists for one built from them (without building its layout), read
-    # only either way, and equal to node_values() (copies) on a mesh of mixed degrees
+    # only either way, equal to node_values() (copies), and the degree of a mesh of one degree
+    # (None on a mesh of mixed degrees)
     model = wide_model("lateral")
-    mesh = Mesh(np.array([0.0, 0.4, 1.0, 2.0]), (8, 5, 8))
-    tr = Transcription(model, mesh, channel_scaling(model, Weights(), 25.0))
-    traj = tr.unpack(np.random.default_rng(1).normal(size=tr.n_vars))
-    from_lists = ChannelTrajectory(traj.breaks, traj.support_t, traj.states, traj.collocation_t,
-                                   traj.inputs, traj.terminal_state)
-    for tj in (from_lists, traj):
-        X, U = tj.stacked()
-        assert tj is traj or "_layout" not in tj.__dict__  # no TrajectoryLayout built for the lists
-        assert X.shape == (sum(N + 1 for N in mesh.degrees), model.n_states)
-        assert U.shape == (sum(mesh.degrees),)
-        assert np.array_equal(X, np.concatenate(traj.states))
-        assert np.array_equal(U, np.concatenate(traj.inputs))
-        assert np.array_equal(X, tj.node_values("states")) and np.array_equal(U, tj.node_values("inputs"))
-        for v in (X, U):
-            assert not v.flags.writeable
-            with pytest.raises(ValueError, match="read-only"):
-                v[0] = 1.0
-    assert np.shares_memory(traj.stacked()[0], traj.states[0])  # views of the unpacked values
-    assert np.shares_memory(traj.stacked()[1], traj.inputs[0])
-    assert traj.states[0].flags.writeable  # the trajectory's own arrays keep their flags
-
+    for degrees, one in (((8, 5, 8), None), ((6, 6, 6), 6)):
+        mesh = Mesh(np.array([0.0, 0.4, 1.0, 2.0]), degrees)
+        tr = Transcription(model, mesh, channel_scaling(model, Weights(), 25.0))
+        traj = tr.unpack(np.random.default_rng(1).normal(size=tr.n_vars))
+        from_lists = ChannelTrajectory(traj.breaks, traj.support_t, traj.states, traj.collocation_t,
+                                       traj.inputs, traj.terminal_state)
+        for tj in (from_lists, traj):
+            X, U, N = tj.stacked()
+            assert tj is traj or "_layout" not in tj.__dict__  # no TrajectoryLayout built for the lists
+            assert N == one
+            assert X.shape == (sum(N + 1 for N in degrees), model.n_states)
+            assert U.shape == (sum(degrees),)
+            assert np.array_equal(X, np.concatenate(traj.states))
+            assert np.array_equal(U, np.concatenate(traj.inputs))
+            assert np.array_equal(X, tj.node_values("states")) and np.array_equal(U, tj.node_values("inputs"))
+            for v in (X, U):
+                assert not v.flags.writeable
+                with pytest.raises(ValueError, match="read-only"):
+                    v[0] = 1.0
+        assert np.shares_memory(traj.stacked()[0], traj.states[0])  # views of the unpacked values
+        assert np.shares_memory(traj.stacked()[1], traj.inputs[0])
+        assert traj.states[0].flags.writeable  # the trajectory's own arrays keep their flags
 
 def test_uniform_sampling_is_the_trajectory_in_the_world(monkeypatch):
     # the output samples of a result (UniformSampling.world: the Numba kernel) against its

@@ -49,12 +49,11 @@ def node_groups(traj: ChannelTrajectory) -> list[tuple[int, np.ndarray, np.ndarr
     the states at the support points and ``U`` (segments, N) the inputs at the LG points
     (one group, the whole mesh, when every segment has the same degree; then possibly views of
     the trajectory's own values: read only)."""
-    count = tuple(map(len, traj.inputs))
-    if len(set(count)) == 1:
-        S = len(count)
-        X, U = traj.stacked()  # views of the values a trajectory unpacked on its mesh holds
-        return [(count[0], _every_segment(S), X.reshape(S, count[0] + 1, -1), U.reshape(S, count[0]))]
-    degree = np.array(count)
+    X, U, N = traj.stacked()  # views of the values a trajectory unpacked on its mesh holds
+    if N is not None:
+        S = len(traj.inputs)
+        return [(N, _every_segment(S), X.reshape(S, N + 1, -1), U.reshape(S, N))]
+    degree = np.array([len(u) for u in traj.inputs])
     out = []
     for N in np.unique(degree):
         segs = np.flatnonzero(degree == N)

@@ -157,19 +157,23 @@ class ChannelTrajectory:
             np.zeros(n_states),
         )
 
-    def stacked(self) -> tuple[np.ndarray, np.ndarray]:
+    def stacked(self) -> tuple[np.ndarray, np.ndarray, int | None]:
         """The node values stacked by segment, read only: states (total support points, n) and
-        inputs (total LG points,), as :meth:`node_values` gives them but without copies. Views
-        of the values a trajectory unpacked on its mesh holds (:meth:`from_stacked`); for one
-        built from its lists, their concatenation (and no :class:`TrajectoryLayout`)."""
+        inputs (total LG points,), as :meth:`node_values` gives them but without copies, and
+        the segments' degree (LG points) when they all have one, else None. Views of the
+        values a trajectory unpacked on its mesh holds (:meth:`from_stacked`), its degree from
+        its layout; for one built from its lists, their concatenation and their lengths (no
+        :class:`TrajectoryLayout` is built)."""
         held = self.__dict__
-        if "_state_basis" in held and "_input_basis" in held:
+        if "_state_basis" in held and "_input_basis" in held:  # then its layout is held too
             X, U = held["_state_basis"].values.view(), held["_input_basis"].values[:, 0]
+            degrees = held["_layout"].input_nodes.groups  # keyed by the node count
         else:
             X, U = np.concatenate(self.states), np.concatenate(self.inputs)
+            degrees = set(map(len, self.inputs))
         X.setflags(write=False)
         U.setflags(write=False)
-        return X, U
+        return X, U, next(iter(degrees)) if len(degrees) == 1 else None
 
 
 class TrajectoryLayout:

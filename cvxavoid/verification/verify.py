@@ -939,11 +939,9 @@ def _one_pass(trajs, models, tracks, safety_distance, attitude_limit) -> tuple |
     if len(trajs) != 1 or not (polynomial.COMPILED and error.COMPILED):
         return None
     ((axis, traj),) = trajs.items()
-    inputs = traj.inputs
-    degrees = set(map(len, inputs))
-    if len(degrees) != 1:  # a mesh of one degree (and at least one segment)
+    X, U, N = traj.stacked()  # as node_groups stacks them
+    if N is None:  # not a mesh of one degree
         return None
-    (N,) = degrees
     QW = np.empty((len(tracks), 2, 3))  # row by row: cheaper than np.array's discovery of a nested list
     for k, tr in enumerate(tracks):
         if isinstance(tr, RelativePath):
@@ -952,15 +950,12 @@ def _one_pass(trajs, models, tracks, safety_distance, attitude_limit) -> tuple |
     kernel = _one_pass_kernel()
     if kernel is None:
         return None
-    X, U = (np.ascontiguousarray(v) for v in traj.stacked())  # as node_groups stacks them
-    for v in (X, U):  # read only either way: one specialization of the kernel
-        v.setflags(write=False)
-    S = len(inputs)
+    S = len(traj.inputs)
     model = models[axis]
     tables, tol_in = _one_pass_tables(model, traj.breaks, N)
     state = None if attitude_limit is None else model.attitude_state
     dyn, cont, bc, viol, seg_err, mesh_error, worst_in, worst_att, seps, times = kernel(
-        X.reshape(S, N + 1, -1), U.reshape(S, N),
+        np.ascontiguousarray(X).reshape(S, N + 1, -1), np.ascontiguousarray(U).reshape(S, N),
         np.asarray(traj.terminal_state, dtype=float), -1 if state is None else state,
         0.0 if state is None else float(attitude_limit), QW, axis, SEPARATION_ATOL * safety_distance**2,
         _limits(), *tables)
