@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from cvxavoid.encounter.paths import SampledPath
 from cvxavoid.fleet import Fleet, plan_fleet
@@ -124,3 +125,21 @@ def test_local_scenario_keeps_every_other_field():
         np.testing.assert_allclose(here.at(s), there.at(a + s), rtol=0, atol=1e-9)
     assert loc.intruders[1].margin == sc.intruders[1].margin
     assert local_scenario(sc, 0.0, sc.horizon) is sc
+
+
+def test_a_planner_refuses_exactly_the_fields_its_encounters_share():
+    """``Planner._check_compatible`` derives its fields from the dataclass like the fleet's
+    class key: a re-solve may differ in the encounter fields and the discretization (the
+    resolve check's), and is refused, naming the field, in every other one."""
+    from cvxavoid.convex.planner import Planner
+    from cvxavoid.exceptions import ProblemError
+
+    sc = _scenario()
+    planner = Planner(sc)
+    for name, change in OTHER_VALUES.items():
+        other = sc.replace(**change)
+        if name in (*fleet_plan.ENCOUNTER_FIELDS, "discretization"):
+            planner._check_compatible(other)
+        else:
+            with pytest.raises(ProblemError, match=f"^{name}: differs from"):
+                planner._check_compatible(other)

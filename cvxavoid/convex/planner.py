@@ -24,8 +24,10 @@ from __future__ import annotations
 
 import copy
 import math
+import operator
 import time
 from collections.abc import Mapping
+from dataclasses import fields
 
 import numpy as np
 
@@ -55,7 +57,18 @@ from cvxavoid.transcription.trajectory import ChannelTrajectory
 from cvxavoid.transcription.trajectory import warm_up as warm_sampling
 from cvxavoid.verification.verify import SEPARATION_RTOL, dip_times, verify_plan
 
-__all__ = ["Planner", "resolve_maneuver"]
+__all__ = ["Planner", "resolve_maneuver", "ENCOUNTER_FIELDS"]
+
+#: The fields of a Scenario in which the encounters a Planner re-solves may differ; every other
+#: field but the discretization (the resolve check's) must equal the planner's
+#: (:meth:`Planner._check_compatible`; the fleet's class planners share this rule).
+ENCOUNTER_FIELDS = ("own", "intruders", "side", "name")
+#: The fields a re-solved scenario must share, derived from the dataclass (a field added to
+#: Scenario is checked until it is listed in ENCOUNTER_FIELDS), the maneuver last (its message).
+_FIXED_FIELDS = tuple(
+    f.name for f in fields(Scenario) if f.name not in (*ENCOUNTER_FIELDS, "discretization", "maneuver")
+) + ("maneuver",)
+_fixed = operator.attrgetter(*_FIXED_FIELDS)
 
 #: Output samples of the trajectory in a result.
 OUTPUT_SAMPLES = 1201
@@ -421,15 +434,12 @@ class Planner:
         return work._with(disc)
 
     def _check_compatible(self, scenario: Scenario) -> None:
+        """Refuse a scenario that differs from the planner's in a field other than
+        :data:`ENCOUNTER_FIELDS` and the discretization (which the resolve check handles)."""
         ref = self.scenario
-        if scenario is ref:
-            return
-        fixed = (scenario.vehicle, scenario.input_limits, scenario.weights, scenario.horizon,
-                 scenario.safety_distance, scenario.attitude_limit, scenario.maneuver)
-        if fixed == (ref.vehicle, ref.input_limits, ref.weights, ref.horizon, ref.safety_distance,
-                     ref.attitude_limit, ref.maneuver):
+        if scenario is ref or _fixed(scenario) == _fixed(ref):
             return  # the usual case, in one comparison; else the first field that differs
-        for name in ("vehicle", "input_limits", "weights", "horizon", "safety_distance", "attitude_limit"):
+        for name in _FIXED_FIELDS[:-1]:
             if getattr(scenario, name) != getattr(ref, name):
                 raise ProblemError(
                     f"{name}: differs from the scenario this Planner was built for; build a new Planner"

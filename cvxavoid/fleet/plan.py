@@ -52,7 +52,7 @@ from dataclasses import fields as dataclass_fields
 import numpy as np
 from scipy.spatial import cKDTree
 
-from cvxavoid.convex.planner import Planner
+from cvxavoid.convex.planner import ENCOUNTER_FIELDS, Planner
 from cvxavoid.encounter.analysis import analyze
 from cvxavoid.encounter.daa import sphere_window
 from cvxavoid.encounter.geometry import RelativePath, route_frame
@@ -522,11 +522,10 @@ def local_scenario(scenario: Scenario, a: float, b: float) -> Scenario:
     return scenario.replace(own=Track(start, own.velocity), intruders=intruders, horizon=b - a)
 
 
-#: The fields of a Scenario in which the encounters that share a class planner may differ (the
-#: planner re-solves them); every other field is part of the class (:func:`_class_key`).
-ENCOUNTER_FIELDS = ("own", "intruders", "side", "name")
-#: The other fields, derived from the dataclass: a field added to Scenario separates classes
-#: until it is listed in ENCOUNTER_FIELDS.
+#: The encounters that share a class planner may differ in the planner's ENCOUNTER_FIELDS
+#: (:data:`cvxavoid.convex.planner.ENCOUNTER_FIELDS`: it re-solves them); every other field is
+#: part of the class (:func:`_class_key`). The other fields, derived from the dataclass: a
+#: field added to Scenario separates classes until it is listed in ENCOUNTER_FIELDS.
 _CLASS_FIELDS = tuple(f.name for f in dataclass_fields(Scenario) if f.name not in ENCOUNTER_FIELDS)
 
 
