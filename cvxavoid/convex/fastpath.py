@@ -139,6 +139,9 @@ class CanonicalData:
         Where the CVXPY variable sits in ``x``.
     offset : float
         Constant term of the objective.
+    blocks : list of (rows, cols, coef)
+        Per parameter, its rows of ``b``, the entries of its value they take (None: each in
+        order) and their coefficients: the parameter map read once, for ``b`` and the duals.
     """
 
     P: sp.csc_matrix
@@ -1207,7 +1210,7 @@ class FastQP:
         # (the transposed parameter map), summed per j in row order; per parameter its rows of
         # A_n, entries and coefficients (CanonicalData.blocks)
         self._dual_parts = []  # none without keep-out rows (no multipliers to give)
-        blocks = data.blocks if qp._bound_cons else []
+        blocks = data.blocks  # [] without keep-out rows
         for sg, (rows, cols, coef), sl in zip((-1.0, 1.0), blocks, data.param_slices, strict=False):
             rows = slice(rows.start - nz, rows.stop - nz) if isinstance(rows, slice) else rows - nz
             coef = sg * coef

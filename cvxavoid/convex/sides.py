@@ -37,7 +37,7 @@ __all__ = ["SideCandidate", "SideSearch", "search_sides"]
 PRUNE_RTOL = 1e-9
 
 
-@dataclass(frozen=True, init=False)
+@dataclass(frozen=True)
 class SideCandidate:
     """One solved node: the signs per keep-out (0 = not imposed), status and scaled cost."""
 
@@ -48,13 +48,6 @@ class SideCandidate:
     complete: bool
     lower_bound: float = 0.0
 
-    def __init__(self, signs: tuple[int, ...], status: str, objective: float, solution: QPSolution | None,
-                 complete: bool, lower_bound: float = 0.0) -> None:
-        # the fields set in the instance dict: the generated __init__ of a frozen dataclass sets
-        # each through object.__setattr__, twice as slow, once per node of every search
-        d = self.__dict__
-        d["signs"], d["status"], d["objective"] = signs, status, objective
-        d["solution"], d["complete"], d["lower_bound"] = solution, complete, lower_bound
 
 
 @dataclass

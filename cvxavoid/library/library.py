@@ -279,7 +279,7 @@ class Library:
             "scale": info["scale"], "retreat": info["retreat"], "speed_weight": info["mu"],
             "window_weight": info["lam"], "speed_index": int(info["k"]),
             "window_index": int(info["i"]), "cells": n,
-            "library_half_window": info["half_window"], "node_separation": info["node_separation"],
+            "node_separation": info["node_separation"],
             "other_side_cost": info["other_cost"] if math.isfinite(info["other_cost"]) else None,
         }
         return LibraryPlan(
@@ -329,10 +329,7 @@ def _sample_loops(t, t_cpa, h, mass, d, v, u, p0, vel, up, position, control):
         dev = d[q] + v[q] * x + 0.5 * uq / mass * x * x if tau <= end else 0.0
         control[s] = uq if tau < end else 0.0
         for j in range(3):
-            p = t[s] * vel[j] + p0[j]
-            if up[j] != 0.0:
-                p += dev * up[j]
-            position[s, j] = p
+            position[s, j] = t[s] * vel[j] + p0[j] + dev * up[j]
 
 
 def _output_samples(zoh: dict, frame: RouteFrame, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
