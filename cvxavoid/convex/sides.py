@@ -49,7 +49,6 @@ class SideCandidate:
     lower_bound: float = 0.0
 
 
-
 @dataclass
 class SideSearch:
     """Outcome of the search."""

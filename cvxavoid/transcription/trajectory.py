@@ -222,6 +222,8 @@ class TrajectoryLayout:
                 _UNIFORM[key] = sampling
             elif sampling.layout is not self:
                 sampling = sampling.on(self)
+            if len(self._uniform) >= MEMO_SIZE:  # bounded like _UNIFORM (a planner asks one)
+                self._uniform.clear()
             self._uniform[key[1:]] = sampling
         return sampling
 
