@@ -149,9 +149,10 @@ N_STEPS = (50, 100, 200, 400, 800)
 #: A method whose first pass over the encounters has a median call above this (s) makes no
 #: further passes (the load's noise is small against it).
 ONE_PASS_S = 0.25
-#: Pause (s) between the library query's passes over the encounters: a pass takes ~5 ms, so
+#: Pause (s) between the library query's passes over the encounters: a pass takes ~1-5 ms, so
 #: back to back the passes share one short disturbance of a shared machine (in one run every
-#: pass on simulation1-vertical was 3.4x slow); the planners' passes are long enough apart.
+#: pass on simulation1-vertical was 3.4x slow). The fast planner's passes (25-40 ms) have no
+#: pause: they could share one too (not changed, since that needs a new baselines run).
 LIBRARY_PASS_GAP_S = 0.5
 #: A baseline's first pass over the encounters stops at this many failed answers (the resolution
 #: is disqualified by one; OSQP at its CVXPY defaults fails at 1-4 s a call).
@@ -1523,9 +1524,9 @@ def library_comparisons(report: dict) -> list[dict]:
                 continue
             ok = bool(r["qualifies"] and not r["unqualified"] and not r["failures"])
             note = "; ".join(filter(None, [
-                None if query_ok else (f"the query meets (a) on {query['within_cost_rtol']} of "
-                                       f"{sc['encounters']} encounters" if not query["qualifies"]
-                                       else "the query has failures"),
+                None if query_ok else (f"the query does not meet (a) and (b) on every encounter "
+                                       f"({query['within_cost_rtol']} of {sc['encounters']} within (a))"
+                                       if not query["qualifies"] else "the query has failures"),
                 None if ok else (f"{r['method']} meets (a) and (b) at no resolution tried"
                                  if r["unqualified"] else f"{r['method']} fails or misses (a) or (b)"),
             ]))

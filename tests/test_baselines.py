@@ -263,7 +263,7 @@ def test_library_comparisons_are_equal_only_where_both_qualify(query, want):
     assert [c["ratio"] for c in got] == [8.0, 400.0, 7.0]
     assert all(bool(c["note"]) == (not c["equal"]) for c in got)
     if not query["qualifies"]:
-        assert "the query meets (a) on 1 of 2 encounters" in got[0]["note"]
+        assert "the query does not meet (a) and (b) on every encounter (1 of 2 within (a))" in got[0]["note"]
     assert "no resolution tried" in got[1]["note"]
     # a bundled scenario (no query) has no comparison rows
     assert baselines.library_comparisons({"scenarios": [{"scenario": "s"}], "summary": others}) == []
