@@ -198,6 +198,7 @@ class Planner:
         self.axis = CHANNEL_AXIS[self.channel]
         self.model: ChannelModel = channel_model(scenario.vehicle, self.channel, scenario.input_limits)
         self.scaling: ChannelScaling = channel_scaling(self.model, scenario.weights, scenario.safety_distance)
+        self._time_scales = time_scales(scenario, self.model)  # the resolve check's (fixed fields)
         enc = analyze(scenario, self.axis)  # geometry
         self.disc: Discretization = discretize(scenario, self.model, enc.keepouts)  # mesh, samples
         self.transcription = Transcription(self.model, self.disc.mesh, self.scaling)  # transcribe
@@ -352,10 +353,7 @@ class Planner:
         The options include the fine segment, which a short window shortens
         (:func:`~cvxavoid.transcription.discretization.fine_segment`): a mesh of longer
         segments does not resolve it."""
-        scales = self.__dict__.get("_time_scales")  # the model's and the weights' (compatible)
-        if scales is None:
-            scales = self._time_scales = time_scales(self.scenario, self.model)
-        options, fine = resolution(scenario, self.model, enc.keepouts, scales)
+        options, fine = resolution(scenario, self.model, enc.keepouts, self._time_scales)
         if options != self.disc.options or not all(self.disc.covers(ko) for ko in enc.keepouts):
             return False
         # the fine regions may differ by a segment or two at their ends, where the plan has
@@ -393,7 +391,7 @@ class Planner:
         if sampled is None or sampled.t is not self.disc.sample_t:
             sampled = self._sampled(enc)
         duals = best.solution.bound_duals
-        per_metre = 1.0 / float(self.scaling.state_scale[0])  # scaling.length(1.0)
+        per_metre = float(self.scaling.length(1.0))
         limit = RESOLVE_RTOL * best.objective
         if duals is not None and _exact_gain(best.signs, sampled, duals, per_metre) <= limit:
             return False  # no finer sampling can gain RESOLVE_RTOL: the test below would say so
