@@ -514,13 +514,19 @@ def excess_bound(c: np.ndarray, lo: float, hi: float) -> float:
     if kernels is None:
         return _excess_numpy(c, lo, hi)
     q = c.shape[1] - 1
+    c = np.ascontiguousarray(c, dtype=float)
+    return kernels[1](c, lo, hi, *_excess_tables(q), ROUND_RTOL, ROUND_RTOL * (q + 1))
+
+
+def _excess_tables(q: int) -> tuple[np.ndarray, float, bool, np.ndarray]:
+    """The tables :func:`excess_bound`'s kernel bounds a degree-``q`` polynomial with:
+    ``(M, mu, hull, D)``, the Bernstein hull's matrix and its factor where it exists (``hull``),
+    else the derivative matrix for the monotone-piece bound (the unused one empty)."""
     m = max(q, 2)
     B = _bernstein(m)
-    c = np.ascontiguousarray(c, dtype=float)
-    allowance = ROUND_RTOL * (q + 1)
     if B is not None:
-        return kernels[1](c, lo, hi, B[0], B[1], True, _NO_MATRIX, ROUND_RTOL, allowance)
-    return kernels[1](c, lo, hi, _NO_MATRIX, 0.0, False, _derivative_matrix(m), ROUND_RTOL, allowance)
+        return B[0], B[1], True, _NO_MATRIX
+    return _NO_MATRIX, 0.0, False, _derivative_matrix(m)
 
 
 def _excess_numpy(c: np.ndarray, lo: float, hi: float) -> float:

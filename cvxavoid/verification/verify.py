@@ -442,12 +442,9 @@ def _one_pass_tables(model: ChannelModel, breaks: np.ndarray, N: int) -> tuple:
     # copies of the model's arrays (the key is their content)
     res = (*_residual_layout((N,) * S), model.A.copy(), model.B[:, 0].copy(), breaks, lo, hi)
     _, _, Et, which, Pt = error._error_operators(model, breaks, (N,) * S, error.ERROR_POINTS, 0)[0]
-    families, NO = [], polynomial._NO_MATRIX
+    families = []
     for q, kind in ((N - 1, "inputs"), (N, "states")):  # the input (degree N - 1) and a state (N)
-        m = max(q, 2)
-        B = polynomial._bernstein(m)
-        M, mu, D = (B[0], B[1], NO) if B is not None else (NO, 0.0, polynomial._derivative_matrix(m))
-        families += [_quarters(N, kind), M, mu, B is not None, D]
+        families += [_quarters(N, kind), *polynomial._excess_tables(q)]
     bounds = (lo, hi, *families)
     a, b = breaks[:-1], breaks[1:]
     sep = (_state_chebyshev(N), 0.5 * (a + b), 0.5 * (b - a), a, b, *polynomial._packed((2 * N,)),
