@@ -400,7 +400,7 @@ def call_targets() -> list[tuple[object, str, Callable, str]]:
         If a part is not one of :data:`CALL_PARTS` or a target does not exist (a module, a
         class, or an attribute defined on that class or module itself), naming the target.
     """
-    import importlib
+    import pkgutil
 
     out = []
     for part, names in CALL_TARGETS.items():
@@ -410,10 +410,8 @@ def call_targets() -> list[tuple[object, str, Callable, str]]:
             module, _, qualname = name.partition(":")
             *path, attr = qualname.split(".")
             try:
-                owner = importlib.import_module(module)
-                for p in path:
-                    owner = getattr(owner, p)
-            except (ImportError, AttributeError) as e:
+                owner = pkgutil.resolve_name(f"{module}:{'.'.join(path)}")
+            except (ImportError, AttributeError, ValueError) as e:
                 raise LookupError(f"CALL_TARGETS[{part!r}]: {name}: {e}; update "
                                   "cvxavoid.bench.CALL_TARGETS") from e
             fn = vars(owner).get(attr)
