@@ -30,7 +30,7 @@ is exactly 0 and the bounds are unchanged.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from functools import lru_cache
+from functools import cache, lru_cache
 
 import numpy as np
 
@@ -283,6 +283,7 @@ def _free_rows(count: int, free: float) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
+@cache  # once per process: a planner's copies (Planner._with) build again
 def warm_up() -> bool:
     """Compile (or load from Numba's cache) the compensation kernel on a tiny input, so that
     the first solve is not charged for it. Returns whether it is compiled."""

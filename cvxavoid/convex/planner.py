@@ -23,6 +23,7 @@ result                    :mod:`cvxavoid.result`
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import operator
 import time
@@ -103,6 +104,15 @@ CLEAR_RTOL = 1e-9
 DIP_RTOL = SEPARATION_RTOL / 10
 #: Values of the ``fast`` option: the :mod:`cvxavoid.convex.fastpath` method of each.
 FAST_METHODS = {True: "active_set", "active_set": "active_set", "clarabel": "clarabel", "osqp": "osqp"}
+
+
+@functools.cache  # once per process: a planner's copies (Planner._with, _on) build again
+def _warm_active_set() -> bool:
+    """:func:`cvxavoid.convex.fastpath.warm_up`: the active-set kernels compiled (or loaded)
+    when the first fast planner is built, not in its first solve."""
+    from cvxavoid.convex.fastpath import warm_up
+
+    return warm_up()
 
 
 def resolve_maneuver(scenario: Scenario, maneuver: str | None, side: str | None) -> Scenario:
@@ -228,6 +238,8 @@ class Planner:
         if self.fast is not False:
             warm_bounds()  # compile (or load) the compensation kernel now, not in a solve
             warm_sampling()  # and the output samples' kernel
+            if self.qp.method == "active_set":
+                _warm_active_set()  # and the active set's
 
     # ------------------------------------------------------------------ solve
     def solve(self, scenario: Scenario | None = None) -> PlanResult:
