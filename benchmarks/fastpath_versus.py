@@ -6,7 +6,8 @@ from the repository root, with ``PATH`` another checkout's ``cvxavoid/convex/fas
 ``ChannelQP`` of the bundled scenario (one intruder) and solve the keep-out bounds of the base
 encounter and 21 perturbed ones (``perturbed_encounters(sc, 21, 0, planner)``) for one side
 (``-1``: the side the planner solves; ``1``: the expensive side, which its pruning skips),
-warm-started from the previous encounter as in the planner, alternating the two versions each
+warm-started as in the planner (each side pattern from its first solve: the base encounter's),
+alternating the two versions each
 round so that both see the same load. Reported per version: medians of the
 wall time of ``FastQP.solve`` and of its solver time, of the active-set iterations, and the
 fallbacks to the plain path. The first (cold) solve of each round is left out.

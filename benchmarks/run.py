@@ -8,8 +8,8 @@ what is measured. ``--quick`` takes under a minute on 2 cores; the full run, who
 "Against what a user would pick instead" (:func:`cvxavoid.baselines.main`): the planner's whole
 call against practitioners' baselines on exact zero-order-hold grids, each at the coarsest grid
 found meeting accuracy and safety (:func:`cvxavoid.baselines.coarsest_passing`: doubling, then
-bisection to within 10 %). The full run took 8 min on 2 cores before the bisection, which adds
-about three grids per baseline and scenario; ``--quick`` takes about 10 s.
+bisection to within 10 %). The full run takes about 11 min on 2 cores (654 s on 7f152e6);
+``--quick`` takes about 10 s.
 """
 
 from __future__ import annotations

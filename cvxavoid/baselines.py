@@ -59,8 +59,9 @@ solver's own time summed over every QP of the call, the resolve check's relaxati
 library the wall time around ``Library.query``. The fraction outside the solver is
 :func:`cvxavoid.bench.outside_solver_fraction` per call (each solver call's report clipped to
 the wall time around it), median over the encounters, for the planners and the baselines alike.
-Every method makes ``passes`` (default 3) passes over the encounters in order, so warm starts
-come from the previous encounter as in use; each encounter's time is its fastest pass (the
+Every method makes ``passes`` (default 3) passes over the encounters in order, so a warm start
+comes from an earlier encounter as in use (the fast planner's from each side pattern's first
+solve, the base encounter's), never from the same one; each encounter's time is its fastest pass (the
 machine is shared), its answer the first pass's (one pass for a method slower than
 :data:`ONE_PASS_S`). Medians and p10 / p90 over the encounters; failures (no optimal answer)
 are counted and disqualify a grid (a baseline's first pass stops at :data:`STOP_FAILURES`). For IPOPT, worse
@@ -764,8 +765,8 @@ def _accuracy(costs: Sequence[float], seps: Sequence[float], refs: Sequence[floa
 
 def _passes(solve: Callable, encounters: list[Scenario], passes: int, wall: Callable,
             failed: Callable | None = None, gap_s: float = 0.0) -> tuple[list, list]:
-    """``passes`` passes over the encounters in order (so a warm start always comes from the
-    previous encounter, never from the same one); only one if the first pass's median ``wall``
+    """``passes`` passes over the encounters in order (so a warm start always comes from an
+    earlier encounter, never from the same one); only one if the first pass's median ``wall``
     exceeds :data:`ONE_PASS_S`. With ``failed``, the first pass stops at the
     :data:`STOP_FAILURES`-th failed answer (the resolution is then disqualified whatever the
     rest do) and makes no further passes. ``gap_s``: a pause (s) before each further pass.

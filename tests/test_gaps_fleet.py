@@ -8,6 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from cvxavoid.convex.planner import ENCOUNTER_FIELDS
 from cvxavoid.encounter.paths import SampledPath
 from cvxavoid.fleet import Fleet, plan_fleet
 from cvxavoid.fleet import plan as fleet_plan
@@ -95,7 +96,7 @@ def test_the_class_planners_key_is_every_field_but_the_encounters():
         other = sc.replace(**change)
         assert getattr(other, name) != getattr(sc, name)
         same = fleet_plan._class_key(other) == key
-        assert same == (name in fleet_plan.ENCOUNTER_FIELDS), name
+        assert same == (name in ENCOUNTER_FIELDS), name
 
 
 def test_local_scenario_keeps_every_other_field():
@@ -138,7 +139,7 @@ def test_a_planner_refuses_exactly_the_fields_its_encounters_share():
     planner = Planner(sc)
     for name, change in OTHER_VALUES.items():
         other = sc.replace(**change)
-        if name in (*fleet_plan.ENCOUNTER_FIELDS, "discretization"):
+        if name in (*ENCOUNTER_FIELDS, "discretization"):
             planner._check_compatible(other)
         else:
             with pytest.raises(ProblemError, match=f"^{name}: differs from"):

@@ -58,7 +58,7 @@ from cvxavoid.transcription.trajectory import ChannelTrajectory
 from cvxavoid.transcription.trajectory import warm_up as warm_sampling
 from cvxavoid.verification.verify import SEPARATION_RTOL, dip_times, verify_plan
 
-__all__ = ["Planner", "resolve_maneuver", "ENCOUNTER_FIELDS"]
+__all__ = ["Planner", "resolve_maneuver", "ENCOUNTER_FIELDS", "FIXED_FIELDS"]
 
 #: The fields of a Scenario in which the encounters a Planner re-solves may differ; every other
 #: field but the discretization (the resolve check's) must equal the planner's
@@ -66,10 +66,10 @@ __all__ = ["Planner", "resolve_maneuver", "ENCOUNTER_FIELDS"]
 ENCOUNTER_FIELDS = ("own", "intruders", "side", "name")
 #: The fields a re-solved scenario must share, derived from the dataclass (a field added to
 #: Scenario is checked until it is listed in ENCOUNTER_FIELDS), the maneuver last (its message).
-_FIXED_FIELDS = tuple(
+FIXED_FIELDS = tuple(
     f.name for f in fields(Scenario) if f.name not in (*ENCOUNTER_FIELDS, "discretization", "maneuver")
 ) + ("maneuver",)
-_fixed = operator.attrgetter(*_FIXED_FIELDS)
+_fixed = operator.attrgetter(*FIXED_FIELDS)
 
 #: Output samples of the trajectory in a result.
 OUTPUT_SAMPLES = 1201
@@ -449,7 +449,7 @@ class Planner:
         ref = self.scenario
         if scenario is ref or _fixed(scenario) == _fixed(ref):
             return  # the usual case, in one comparison; else the first field that differs
-        for name in _FIXED_FIELDS[:-1]:
+        for name in FIXED_FIELDS[:-1]:
             if getattr(scenario, name) != getattr(ref, name):
                 raise ProblemError(
                     f"{name}: differs from the scenario this Planner was built for; build a new Planner"

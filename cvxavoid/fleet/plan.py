@@ -52,7 +52,7 @@ from dataclasses import fields as dataclass_fields
 import numpy as np
 from scipy.spatial import cKDTree
 
-from cvxavoid.convex.planner import ENCOUNTER_FIELDS, Planner
+from cvxavoid.convex.planner import FIXED_FIELDS, Planner
 from cvxavoid.encounter.analysis import analyze
 from cvxavoid.encounter.daa import sphere_window
 from cvxavoid.encounter.geometry import RelativePath, route_frame
@@ -72,7 +72,7 @@ from cvxavoid.verification.verify import SEPARATION_RTOL
 
 __all__ = [
     "UAVPlan", "FleetResult", "plan_fleet", "screen", "path_of_result", "fleet_kinematics",
-    "local_windows", "local_scenario", "class_planner", "UNCHANGED", "WINDOW", "ENCOUNTER_FIELDS",
+    "local_windows", "local_scenario", "class_planner", "UNCHANGED", "WINDOW",
 ]
 
 #: Status of a UAV that keeps its straight route.
@@ -524,9 +524,10 @@ def local_scenario(scenario: Scenario, a: float, b: float) -> Scenario:
 
 #: The encounters that share a class planner may differ in the planner's ENCOUNTER_FIELDS
 #: (:data:`cvxavoid.convex.planner.ENCOUNTER_FIELDS`: it re-solves them); every other field is
-#: part of the class (:func:`_class_key`). The other fields, derived from the dataclass: a
-#: field added to Scenario separates classes until it is listed in ENCOUNTER_FIELDS.
-_CLASS_FIELDS = tuple(f.name for f in dataclass_fields(Scenario) if f.name not in ENCOUNTER_FIELDS)
+#: part of the class (:func:`_class_key`): the planner's FIXED_FIELDS (derived from the
+#: dataclass: a field added to Scenario separates classes until it is listed in
+#: ENCOUNTER_FIELDS) and the discretization.
+_CLASS_FIELDS = (*FIXED_FIELDS, "discretization")
 
 
 def _class_key(scenario: Scenario) -> tuple:
