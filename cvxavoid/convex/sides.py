@@ -100,12 +100,7 @@ def search_sides(
             node = {**assign, depth: sign}
             signs = parent[:depth] + (sign,) + parent[depth + 1 :]
             kids.append((lower_bound(node) if lower_bound else 0.0, node, signs))
-        if len(kids) == 2:  # both sides: best bound first (a tie keeps the choices' order)
-            if kids[1][0] < kids[0][0]:
-                kids.reverse()
-        elif len(kids) > 2:
-            kids.sort(key=lambda kid: kid[0])
-        leaf = depth + 1 == n_keepouts
+        kids.sort(key=lambda kid: kid[0])  # best bound first (stable: a tie keeps the choices' order)
         for lb, node, signs in kids:
             best = out.best
             if best is not None and lb >= best.objective * threshold:
@@ -126,12 +121,9 @@ def search_sides(
                 out.pruned_bound += 1
                 found.append(SideCandidate(signs, "pruned", sol.objective, sol, False, lb))
                 continue
-            if leaf:  # every keep-out assigned: nothing left to keep clear of
-                complete = signs
-            else:
-                rest = tuple(clear_of(sol.z, k) for k in range(depth + 1, n_keepouts))
-                clear = all(r in choices[k] for k, r in enumerate(rest, depth + 1))
-                complete = signs[: depth + 1] + rest if clear else None
+            rest = tuple(clear_of(sol.z, k) for k in range(depth + 1, n_keepouts))
+            clear = all(r in choices[k] for k, r in enumerate(rest, depth + 1))
+            complete = signs[: depth + 1] + rest if clear else None
             if complete is not None:
                 cand = SideCandidate(complete, OPTIMAL, sol.objective, sol, True, lb)
                 found.append(cand)
