@@ -63,6 +63,5 @@ def analyze(scenario: Scenario, axis: int) -> Encounter:
         conflicts.append(d < (r + tr.path.margin if isinstance(tr, RelativePath) else r))
         if d < sep:  # the first smallest
             sep, sep_t = d, t
-    if len(kos) > 1:
-        kos.sort(key=lambda k: k.t_in)
+    kos.sort(key=lambda k: k.t_in)
     return Encounter(frame, tracks, kos, conflicts, sep, sep_t)

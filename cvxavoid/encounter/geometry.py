@@ -64,8 +64,8 @@ class RouteFrame:
 
     @cached_property
     def floats(self) -> tuple[list[float], list[float], list[list[float]]]:
-        """``p0``, ``v`` and ``axes`` as plain floats (:func:`route_frame` stores the ones it
-        built the arrays from)."""
+        """``p0``, ``v`` and ``axes`` as plain floats (the very floats the arrays were built
+        from: ``tolist`` is exact)."""
         return self.p0.tolist(), self.v.tolist(), self.axes.tolist()
 
     def route(self, t: np.ndarray) -> np.ndarray:
@@ -98,9 +98,7 @@ def route_frame(scenario: Scenario) -> RouteFrame:
     own = scenario.own
     p0, v = list(map(float, own.position)), list(map(float, own.velocity))
     axes = [[hx, hy, 0.0], [-hy, hx, 0.0], [0.0, 0.0, 1.0]]
-    frame = RouteFrame(np.array(p0), np.array(v), np.array(axes))
-    vars(frame)["floats"] = p0, v, axes  # the cached property's value (functools.cached_property)
-    return frame
+    return RouteFrame(np.array(p0), np.array(v), np.array(axes))
 
 
 @dataclass(frozen=True)
@@ -112,8 +110,7 @@ class RelativeTrack:
 
     @cached_property
     def floats(self) -> tuple[list[float], list[float]]:
-        """``q0`` and ``w`` as plain floats (:func:`relative_tracks` stores the ones it built
-        the arrays from)."""
+        """``q0`` and ``w`` as plain floats (the very floats the arrays were built from)."""
         return self.q0.tolist(), self.w.tolist()
 
     def at(self, t: np.ndarray | float) -> np.ndarray:
@@ -206,7 +203,6 @@ def relative_tracks(scenario: Scenario,
         if isinstance(intr, Track):
             q0, w = rotated(intr.position, p_own), rotated(intr.velocity, v_own)
             track = RelativeTrack(np.array(q0), np.array(w))
-            vars(track)["floats"] = q0, w  # the cached property's value
             out.append(track)
         elif isinstance(intr, SampledPath):
             out.append(RelativePath(intr, frame))
@@ -245,8 +241,9 @@ class KeepOut:
 
     @cached_property
     def s2_coefficients(self) -> tuple[float, float, float]:
-        """``(a, b, c)`` of ``s2(t) = a t^2 + b t + c``: ``rho = sqrt(r^2 - s2)`` (m^2)
-        (:func:`keepout` stores the ones it solved for the window)."""
+        """``(a, b, c)`` of ``s2(t) = a t^2 + b t + c``: ``rho = sqrt(r^2 - s2)`` (m^2), for a
+        straight intruder only (a maneuvering one's :class:`PathKeepOut` has no closed form;
+        :func:`keepout` stores the ones it solved for the window)."""
         return _s2_coefficients(self.track, self.axis)
 
     def half_width(self, t: np.ndarray) -> np.ndarray:

@@ -136,8 +136,8 @@ def slowest_decay_rate(model: ChannelModel, weights: Weights) -> float:
 
     The unconstrained optimal deviation decays at least this fast away from the conflict, so it
     sets how far beyond a keep-out window the mesh must stay fine. It depends only on the model
-    and the weights, so each pair's eigenvalues are computed once (a planner asks on every
-    re-solve).
+    and the weights, so each pair's eigenvalues are computed once (every discretization asks:
+    a planner's build, its copies on fresh meshes, the fleet's local pieces).
     """
     n = model.n_states
     return _decay_rate(n, tuple(model.A.ravel()), tuple(model.B.ravel()),
